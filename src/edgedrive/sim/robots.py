@@ -1,0 +1,166 @@
+"""Robot kinematics: a differential drive (OriginBot, TurtleBot 4) and a car (Donkey).
+
+Poses are (x m, y m, yaw rad) in the world frame. Both models integrate exactly along an arc
+over a step (no Euler drift on circles), with speed and acceleration limits and optional
+wheel-slip noise from the simulator's RNG.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field
+
+from edgedrive.config import ConfigError, StrictModel, load_model
+from edgedrive.types import CarCommand, Twist
+
+
+class DiffDriveSpec(StrictModel):
+    """A differential drive robot. Speeds in m/s, accelerations in m/s², lengths in m."""
+
+    kind: Literal["diff_drive"] = "diff_drive"
+    name: str = "diff_drive"
+    wheel_separation: Annotated[float, Field(gt=0.02, le=2.0)]
+    max_wheel_speed: Annotated[float, Field(gt=0)]  # each wheel's rim speed
+    max_linear_accel: Annotated[float, Field(gt=0)]
+    max_angular_accel: Annotated[float, Field(gt=0)]  # rad/s²
+    slip_std: Annotated[float, Field(ge=0, le=0.5)] = 0.0  # relative wheel-speed noise
+    footprint_radius: Annotated[float, Field(gt=0, le=2.0)] = 0.1
+
+
+class CarSpec(StrictModel):
+    """A car-like robot (bicycle model) driven by steering and throttle in [-1, 1]."""
+
+    kind: Literal["car"] = "car"
+    name: str = "car"
+    wheelbase: Annotated[float, Field(gt=0.02, le=2.0)]
+    max_steer_deg: Annotated[float, Field(gt=0, le=60)]
+    max_speed: Annotated[float, Field(gt=0)]  # m/s at full throttle
+    throttle_time_constant: Annotated[float, Field(gt=0, le=5)] = 0.3  # s, first-order lag
+    steer_rate_deg_s: Annotated[float, Field(gt=0)] = 360.0
+    slip_std: Annotated[float, Field(ge=0, le=0.5)] = 0.0
+    footprint_radius: Annotated[float, Field(gt=0, le=2.0)] = 0.12
+
+
+RobotSpec = DiffDriveSpec | CarSpec
+ROBOT_PROFILES = ("originbot", "turtlebot4", "donkey")
+
+
+def load_robot(name_or_path: str | Path) -> RobotSpec:
+    p = Path(name_or_path)
+    if not (p.suffix in (".yaml", ".yml") or p.exists()):
+        if str(name_or_path) not in ROBOT_PROFILES:
+            raise ConfigError(
+                f"unknown robot {str(name_or_path)!r}: give a YAML path or one of {', '.join(ROBOT_PROFILES)}"
+            )
+        p = Path(str(resources.files("edgedrive.sim") / "robots" / f"{name_or_path}.yaml"))
+    from edgedrive.config import load_yaml
+
+    data = load_yaml(p)
+    kind = data.get("kind", "diff_drive") if isinstance(data, dict) else "diff_drive"
+    if kind == "car":
+        return load_model(CarSpec, p)
+    if kind != "diff_drive":
+        raise ConfigError(f"{p}: kind: {kind!r} is not one of diff_drive, car")
+    return load_model(DiffDriveSpec, p)
+
+
+def _arc(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
+    x, y, th = pose
+    if abs(w) < 1e-9:
+        return np.array([x + v * dt * math.cos(th), y + v * dt * math.sin(th), th])
+    r = v / w
+    th2 = th + w * dt
+    return np.array(
+        [x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)), th2]
+    )
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class DiffDrive:
+    """Twist-driven differential drive. ``step`` returns the pose after ``dt`` seconds."""
+
+    def __init__(self, spec: DiffDriveSpec, rng: np.random.Generator):
+        self.spec = spec
+        self.rng = rng
+        self.pose = np.zeros(3)
+        self.v = 0.0  # m/s, actual
+        self.w = 0.0  # rad/s, actual
+
+    def reset(self, pose: tuple[float, float, float]) -> None:
+        self.pose = np.array(pose, dtype=np.float64)
+        self.v = self.w = 0.0
+
+    def step(self, cmd: Twist, dt: float) -> None:
+        s = self.spec
+        v_cmd, w_cmd = cmd.linear_x, cmd.angular_z
+        if not cmd.is_finite():
+            v_cmd = w_cmd = 0.0  # a NaN command is a stop, never a runaway
+        # Wheel-speed limit: scale both so the turn radius is kept.
+        half = s.wheel_separation / 2
+        vl, vr = v_cmd - w_cmd * half, v_cmd + w_cmd * half
+        peak = max(abs(vl), abs(vr))
+        if peak > s.max_wheel_speed:
+            k = s.max_wheel_speed / peak
+            v_cmd, w_cmd = v_cmd * k, w_cmd * k
+        dv = float(np.clip(v_cmd - self.v, -s.max_linear_accel * dt, s.max_linear_accel * dt))
+        dw = float(np.clip(w_cmd - self.w, -s.max_angular_accel * dt, s.max_angular_accel * dt))
+        self.v += dv
+        self.w += dw
+        v, w = self.v, self.w
+        if s.slip_std > 0:
+            vl = (v - w * half) * (1 + s.slip_std * self.rng.standard_normal())
+            vr = (v + w * half) * (1 + s.slip_std * self.rng.standard_normal())
+            v, w = (vl + vr) / 2, (vr - vl) / s.wheel_separation
+        self.pose = _arc(self.pose, v, w, dt)
+        self.pose[2] = _wrap(self.pose[2])
+        self._actual = (v, w)
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """The body velocity of the last step (m/s, rad/s), slip included."""
+        return getattr(self, "_actual", (self.v, self.w))
+
+
+class Car:
+    """Bicycle-model car driven by :class:`CarCommand` (steering > 0 turns left)."""
+
+    def __init__(self, spec: CarSpec, rng: np.random.Generator):
+        self.spec = spec
+        self.rng = rng
+        self.pose = np.zeros(3)
+        self.v = 0.0
+        self.steer = 0.0  # rad
+
+    def reset(self, pose: tuple[float, float, float]) -> None:
+        self.pose = np.array(pose, dtype=np.float64)
+        self.v = self.steer = 0.0
+
+    def step(self, cmd: CarCommand, dt: float) -> None:
+        s = self.spec
+        st, th = (cmd.steering, cmd.throttle) if cmd.is_finite() else (0.0, 0.0)
+        st, th = float(np.clip(st, -1, 1)), float(np.clip(th, -1, 1))
+        target = math.radians(s.max_steer_deg) * st
+        rate = math.radians(s.steer_rate_deg_s) * dt
+        self.steer += float(np.clip(target - self.steer, -rate, rate))
+        self.v += (th * s.max_speed - self.v) * (1 - math.exp(-dt / s.throttle_time_constant))
+        v = self.v * (1 + s.slip_std * self.rng.standard_normal()) if s.slip_std > 0 else self.v
+        w = v * math.tan(self.steer) / s.wheelbase
+        self.pose = _arc(self.pose, v, w, dt)
+        self.pose[2] = _wrap(self.pose[2])
+        self._actual = (v, w)
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        return getattr(self, "_actual", (self.v, 0.0))
+
+
+def make_robot(spec: RobotSpec, rng: np.random.Generator) -> DiffDrive | Car:
+    return Car(spec, rng) if isinstance(spec, CarSpec) else DiffDrive(spec, rng)

@@ -1,0 +1,62 @@
+"""Top-down pictures of a world: the floor as baked for an episode, and driven paths on it."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from edgedrive.sim.conditions import get_condition, sample
+from edgedrive.sim.render import Scene
+from edgedrive.sim.world import WorldSpec
+
+
+def floor_image(world: WorldSpec, px_per_m: float = 150.0, seed: int = 0) -> np.ndarray:
+    """The world's floor under nominal light, BGR uint8, ``px_per_m`` pixels per metre."""
+    rng = np.random.default_rng(seed)
+    scene = Scene(world, sample("nominal", get_condition("nominal"), rng), rng, resolution=0.004)
+    w = int(round(world.floor.size[0] * px_per_m))
+    h = int(round(world.floor.size[1] * px_per_m))
+    return cv2.resize(scene.texture, (w, h), interpolation=cv2.INTER_AREA)
+
+
+def world_to_px(world: WorldSpec, xy: np.ndarray, px_per_m: float) -> np.ndarray:
+    sx, sy = world.floor.size
+    col = (np.asarray(xy)[:, 0] + sx / 2) * px_per_m
+    row = (sy / 2 - np.asarray(xy)[:, 1]) * px_per_m
+    return np.stack([col, row], axis=1)
+
+
+def draw_topdown(
+    world: WorldSpec,
+    tracks: Sequence[tuple[str, np.ndarray, tuple[int, int, int]]],
+    px_per_m: float = 150.0,
+    title: str | None = None,
+    markers: Sequence[tuple[np.ndarray, tuple[int, int, int]]] = (),
+) -> np.ndarray:
+    """The floor with each (label, (N, 2) xy in m, BGR colour) track drawn on it, and a legend."""
+    img = floor_image(world, px_per_m)
+    for _, xy, color in tracks:
+        if len(xy) < 2:
+            continue
+        pts = np.round(world_to_px(world, xy, px_per_m) * 16).astype(np.int32)
+        cv2.polylines(img, [pts], False, color, 2, cv2.LINE_AA, 4)
+    for xy, color in markers:
+        c = world_to_px(world, np.asarray(xy).reshape(1, 2), px_per_m)[0]
+        cv2.drawMarker(img, (int(c[0]), int(c[1])), color, cv2.MARKER_TILTED_CROSS, 14, 2)
+    # A legend and a 1 m scale bar on a strip below the floor.
+    strip = np.full((34 + 22 * len(tracks), img.shape[1], 3), 255, np.uint8)
+    y = 24
+    if title:
+        cv2.putText(strip, title, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        y += 22
+    for label, _, color in tracks:
+        cv2.line(strip, (10, y - 5), (40, y - 5), color, 3)
+        cv2.putText(strip, label, (48, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        y += 22
+    x1 = img.shape[1] - 10
+    x0 = int(x1 - px_per_m)
+    cv2.line(strip, (x0, 12), (x1, 12), (0, 0, 0), 2)
+    cv2.putText(strip, "1 m", (x0, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.vstack([img, strip[: max(y, 34)]])
