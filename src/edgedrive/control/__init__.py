@@ -1,0 +1,1 @@
+"""Control: line following, sign behaviour, collision monitoring (ROS-free, no torch)."""

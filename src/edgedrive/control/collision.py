@@ -1,0 +1,537 @@
+"""Lidar collision monitor: zones in the robot frame that stop, slow or cap a velocity command.
+
+The seed (002) looks at a front sector of +-45 deg, counts returns closer than 0.4 m, raises a
+Bool "obstacle" flag when more than 3 are found (debounced over consecutive scans) and stops the
+robot. The seed's profile (``configs/collision_seed.yaml``) is that rule written as one ``stop``
+zone. The general form follows the Nav2 collision monitor:
+
+* ``stop``: any command becomes zero;
+* ``slowdown``: the command is multiplied by ``slowdown_ratio``;
+* ``limit``: the command is scaled so that |linear_x| <= ``linear_limit_mps`` and
+  |angular_z| <= ``angular_limit_radps`` (both components by one factor, which keeps the arc);
+* ``approach``: the zone's shape is the robot's footprint, moved forward along the commanded arc
+  for up to ``time_before_collision_s``; if scan points would enter it after time ``t`` the
+  command is scaled by ``t / time_before_collision_s``, so that at the scaled speed the time to
+  collision stays at the limit.
+
+A zone acts when at least ``min_points`` scan points lie inside it. Among the acting zones the
+most restrictive one (the smallest speed ratio) wins. Zone shapes are polygons, circles or
+sectors in the robot base frame (REP 103: x forward, y left, m, angles counter-clockwise).
+
+Scan beams are placed by their angle (``angle_min + i * angle_increment``, lidar frame) and
+moved into the base frame with the lidar's mounting pose (x, y, yaw relative to base): the
+seed's lidar has 0 deg pointing to the robot's right, so its mounting yaw is -90 deg. No beam
+index is hard-coded anywhere.
+
+Range semantics follow sensor_msgs/LaserScan: a range r is a point only when
+range_min <= r <= range_max; NaN is an erroneous reading, +inf means no return within range_max,
+-inf an object closer than range_min, and finite values outside the limits are invalid. None of
+them is a point (unless ``negative_inf_as_point`` is set, which places -inf at range_min); each
+kind is counted in :class:`ScanReport` and in :attr:`CollisionMonitor.totals`.
+
+If no scan has arrived for longer than ``source_timeout_s`` (by the clock passed to
+:meth:`CollisionMonitor.filter`, compared with the scan's stamp), the command becomes zero.
+This module is robot-side: numpy only, no torch.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from edgedrive.config import StrictModel, load_model
+from edgedrive.types import STOP, LaserScan, Twist
+
+log = logging.getLogger(__name__)
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+COLLISION_PROFILES: dict[str, Path] = {
+    "seed": CONFIG_DIR / "collision_seed.yaml",
+    "zones": CONFIG_DIR / "collision_zones.yaml",
+}
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+XY = tuple[FiniteFloat, FiniteFloat]
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+class LidarMount(StrictModel):
+    """The lidar frame's pose in the robot base frame: position in m, yaw in deg (left positive)."""
+
+    x_m: FiniteFloat = 0.0
+    y_m: FiniteFloat = 0.0
+    yaw_deg: FiniteFloat = 0.0
+
+
+class PolygonShape(StrictModel):
+    """A simple polygon in the base frame; vertices in m, in order (either winding)."""
+
+    type: Literal["polygon"]
+    points_m: Annotated[list[XY], Field(min_length=3)]
+
+
+class CircleShape(StrictModel):
+    """A disc in the base frame: centre in m, radius in m."""
+
+    type: Literal["circle"]
+    center_m: XY = (0.0, 0.0)
+    radius_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class SectorShape(StrictModel):
+    """An annular sector around the base origin: angles in deg from the robot's x axis
+    (counter-clockwise), distances in m from the base origin."""
+
+    type: Literal["sector"]
+    angle_min_deg: FiniteFloat
+    angle_max_deg: FiniteFloat
+    range_max_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    range_min_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> SectorShape:
+        width = self.angle_max_deg - self.angle_min_deg
+        if not 0 < width <= 360:
+            raise ValueError("angle_max_deg must be greater than angle_min_deg by at most 360")
+        if self.range_min_m >= self.range_max_m:
+            raise ValueError("range_min_m must be less than range_max_m")
+        return self
+
+
+Shape = Annotated[PolygonShape | CircleShape | SectorShape, Field(discriminator="type")]
+FootprintShape = Annotated[PolygonShape | CircleShape, Field(discriminator="type")]
+
+
+class _ZoneBase(StrictModel):
+    name: Annotated[str, Field(min_length=1)]
+    min_points: Annotated[int, Field(ge=1)] = 1
+
+
+class _DebouncedZone(_ZoneBase):
+    shape: Shape
+    # Consecutive scans with >= min_points before the zone acts, and consecutive scans below
+    # min_points before it lets go (the seed's counter uses 1 and 1).
+    debounce_scans: Annotated[int, Field(ge=1)] = 1
+    release_scans: Annotated[int, Field(ge=1)] = 1
+
+
+class StopZone(_DebouncedZone):
+    action: Literal["stop"]
+
+
+class SlowdownZone(_DebouncedZone):
+    action: Literal["slowdown"]
+    slowdown_ratio: Annotated[float, Field(ge=0, le=1)]  # share of the command kept
+
+
+class LimitZone(_DebouncedZone):
+    action: Literal["limit"]
+    linear_limit_mps: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    angular_limit_radps: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+
+
+class ApproachZone(_ZoneBase):
+    """The footprint is simulated along the commanded arc; no debounce (it depends on the command)."""
+
+    action: Literal["approach"]
+    shape: FootprintShape
+    time_before_collision_s: Annotated[float, Field(gt=0, le=30, allow_inf_nan=False)]
+    simulation_time_step_s: Annotated[float, Field(gt=0, le=5, allow_inf_nan=False)] = 0.1
+
+    @model_validator(mode="after")
+    def _check(self) -> ApproachZone:
+        if self.time_before_collision_s / self.simulation_time_step_s > 1000:
+            raise ValueError("time_before_collision_s / simulation_time_step_s must be <= 1000")
+        return self
+
+
+Zone = Annotated[StopZone | SlowdownZone | LimitZone | ApproachZone, Field(discriminator="action")]
+
+
+class CollisionConfig(StrictModel):
+    """A collision-monitor profile (see the module docstring)."""
+
+    profile: str = "custom"
+    lidar: LidarMount = LidarMount()
+    source_timeout_s: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    negative_inf_as_point: bool = False
+    zones: Annotated[list[Zone], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> CollisionConfig:
+        dup = [n for n, c in Counter(z.name for z in self.zones).items() if c > 1]
+        if dup:
+            raise ValueError(f"zone names must be unique; repeated: {dup}")
+        return self
+
+
+def load_collision_config(source: str | Path = "seed") -> CollisionConfig:
+    """Load a profile by name (``seed``, ``zones``: the shipped YAML files) or from a YAML path."""
+    path = COLLISION_PROFILES.get(str(source), Path(source))
+    return load_model(CollisionConfig, path)
+
+
+# ----------------------------------------------------------------------------- geometry
+
+
+class _CompiledShape:
+    """A zone shape as arrays, with a vectorized inside test and a bounding radius (m)."""
+
+    def __init__(self, shape: PolygonShape | CircleShape | SectorShape) -> None:
+        self.kind = shape.type
+        if isinstance(shape, PolygonShape):
+            v = np.asarray(shape.points_m, dtype=np.float64)
+            self.xi, self.yi = v[:, 0], v[:, 1]
+            self.xj, self.yj = np.roll(self.xi, -1), np.roll(self.yi, -1)
+            dy = self.yj - self.yi
+            # Horizontal edges never satisfy the crossing condition; a zero slope avoids 0/0.
+            self.inv_slope = np.divide(
+                self.xj - self.xi, dy, out=np.zeros_like(dy), where=dy != 0.0
+            )
+            self.bbox = (v[:, 0].min(), v[:, 0].max(), v[:, 1].min(), v[:, 1].max())
+            self.bound = float(np.hypot(v[:, 0], v[:, 1]).max())
+        elif isinstance(shape, CircleShape):
+            self.cx, self.cy = shape.center_m
+            self.r2 = shape.radius_m**2
+            self.bound = math.hypot(self.cx, self.cy) + shape.radius_m
+        else:
+            self.a0 = math.radians(shape.angle_min_deg)
+            self.width = math.radians(shape.angle_max_deg - shape.angle_min_deg)
+            self.rmin2 = shape.range_min_m**2
+            self.rmax2 = shape.range_max_m**2
+            self.bound = shape.range_max_m
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Boolean mask of the points (x, y in m, base frame) that lie inside the shape."""
+        if self.kind == "circle":
+            return (x - self.cx) ** 2 + (y - self.cy) ** 2 <= self.r2
+        if self.kind == "sector":
+            d2 = x * x + y * y
+            ang = np.mod(np.arctan2(y, x) - self.a0, 2.0 * math.pi)
+            return (d2 <= self.rmax2) & (d2 >= self.rmin2) & (ang <= self.width)
+        x0, x1, y0, y1 = self.bbox
+        cand = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+        out = np.zeros(x.shape, dtype=bool)
+        idx = np.flatnonzero(cand)
+        if idx.size == 0:
+            return out
+        px, py = x.ravel()[idx, None], y.ravel()[idx, None]
+        # Even-odd crossing test, all points against all edges at once.
+        crosses = (self.yi > py) != (self.yj > py)
+        x_at = self.xi + (py - self.yi) * self.inv_slope
+        inside = np.logical_xor.reduce(crosses & (px < x_at), axis=1)
+        out.ravel()[idx] = inside
+        return out
+
+
+def arc_poses(
+    linear_x: float, angular_z: float, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses (x m, y m, yaw rad) reached at times t (s) from the origin at constant (v, w)."""
+    theta = angular_z * t
+    if abs(angular_z) > 1e-9:
+        radius = linear_x / angular_z
+        return radius * np.sin(theta), radius * (1.0 - np.cos(theta)), theta
+    return linear_x * t, np.zeros_like(t), theta
+
+
+# ----------------------------------------------------------------------------- results
+
+
+@dataclass(slots=True)
+class ScanReport:
+    """What one scan contained, beam by beam, and how many points each zone saw."""
+
+    stamp: float
+    n_beams: int
+    n_points: int
+    n_nan: int
+    n_pos_inf: int
+    n_neg_inf: int
+    n_below_min: int  # finite readings < range_min (invalid, not points)
+    n_above_max: int  # finite readings > range_max (invalid, not points)
+    zone_counts: dict[str, int]
+    active: dict[str, bool]  # debounced state of each stop/slowdown/limit zone after this scan
+
+
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """The monitor's decision for one command.
+
+    action is ``none``, a zone action (``stop``, ``slowdown``, ``limit``, ``approach``) or a
+    safety stop (``timeout``, ``no_scan``, ``invalid_cmd``); ratio is the factor applied to
+    both components of the command (0 = stop).
+    """
+
+    cmd: Twist
+    action: str
+    ratio: float
+    zone: str | None = None
+    time_to_collision_s: float | None = None
+    reason: str = ""
+
+    @property
+    def stopped(self) -> bool:
+        return self.ratio == 0.0
+
+
+_PRIORITY = {"stop": 0, "approach": 1, "limit": 2, "slowdown": 3}
+
+
+@dataclass(slots=True)
+class _ZoneState:
+    hits: int = 0  # consecutive scans at or above min_points
+    misses: int = 0  # consecutive scans below min_points
+    active: bool = False
+
+
+@dataclass(slots=True)
+class _Totals:
+    scans: int = 0
+    beams: int = 0
+    points: int = 0
+    nan: int = 0
+    pos_inf: int = 0
+    neg_inf: int = 0
+    below_min: int = 0
+    above_max: int = 0
+    angle_max_mismatch: int = 0  # scans whose angle_max disagrees with angle_min + (n-1)*inc
+    timeouts: int = 0  # filter calls answered with a timeout / no-scan stop
+    by_action: Counter[str] = field(default_factory=Counter)
+
+
+# ----------------------------------------------------------------------------- monitor
+
+
+class CollisionMonitor:
+    """Filters velocity commands against the latest lidar scan (see the module docstring).
+
+    Call :meth:`update_scan` for every scan and :meth:`filter` for every command. The seed's
+    Bool flag is :attr:`obstacle` (some ``stop`` zone is active).
+    """
+
+    def __init__(self, config: CollisionConfig) -> None:
+        self.config = config
+        m = config.lidar
+        self._mount = (m.x_m, m.y_m, math.radians(m.yaw_deg))
+        self._shapes = {z.name: _CompiledShape(z.shape) for z in config.zones}
+        self._states = {z.name: _ZoneState() for z in config.zones if z.action != "approach"}
+        self._beam_key: tuple[float, float, int] | None = None
+        self._cos = self._sin = np.empty(0)
+        self._px = self._py = np.empty(0)
+        self._last_stamp: float | None = None
+        self.last_report: ScanReport | None = None
+        self.totals = _Totals()
+
+    # -- scans
+
+    def _beam_dirs(self, scan: LaserScan, n: int) -> tuple[np.ndarray, np.ndarray]:
+        key = (scan.angle_min, scan.angle_increment, n)
+        if key != self._beam_key:
+            # Beam directions in the base frame; cached because a lidar's geometry is fixed.
+            ang = scan.angle_min + scan.angle_increment * np.arange(n) + self._mount[2]
+            self._cos, self._sin = np.cos(ang), np.sin(ang)
+            self._beam_key = key
+            expected_max = scan.angle_min + scan.angle_increment * (n - 1)
+            if abs(expected_max - scan.angle_max) > abs(scan.angle_increment) * 1.01:
+                log.warning(
+                    "scan angle_max %.4f rad disagrees with angle_min + (n-1)*increment = %.4f rad;"
+                    " beams are placed by angle_min and angle_increment",
+                    scan.angle_max,
+                    expected_max,
+                )
+                self.totals.angle_max_mismatch += 1
+        return self._cos, self._sin
+
+    def update_scan(self, scan: LaserScan) -> ScanReport:
+        """Take a scan: extract points in the base frame and update each zone's debounce state."""
+        ranges = np.asarray(scan.ranges, dtype=np.float64)
+        if ranges.ndim != 1 or ranges.size == 0:
+            raise ValueError(
+                f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}"
+            )
+        for name in ("stamp", "angle_min", "angle_increment", "range_min", "range_max"):
+            if not math.isfinite(getattr(scan, name)):
+                raise ValueError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
+        if scan.angle_increment == 0.0:
+            raise ValueError("LaserScan.angle_increment must be non-zero")
+        if not 0.0 <= scan.range_min < scan.range_max:
+            raise ValueError(
+                f"LaserScan needs 0 <= range_min < range_max, got {scan.range_min}, {scan.range_max}"
+            )
+        n = ranges.size
+        cos, sin = self._beam_dirs(scan, n)
+
+        nan = np.isnan(ranges)
+        pos_inf = ranges == np.inf
+        neg_inf = ranges == -np.inf
+        finite = ~(nan | pos_inf | neg_inf)
+        with np.errstate(invalid="ignore"):
+            below = finite & (ranges < scan.range_min)
+            above = finite & (ranges > scan.range_max)
+        valid = finite & ~below & ~above
+        r = ranges
+        if self.config.negative_inf_as_point and neg_inf.any():
+            r = np.where(neg_inf, scan.range_min, ranges)
+            valid = valid | neg_inf
+        rv = r[valid]
+        mx, my, _ = self._mount
+        self._px = mx + rv * cos[valid]
+        self._py = my + rv * sin[valid]
+        self._last_stamp = scan.stamp
+
+        counts: dict[str, int] = {}
+        for zone in self.config.zones:
+            if zone.action == "approach":
+                continue
+            c = int(np.count_nonzero(self._shapes[zone.name].contains(self._px, self._py)))
+            counts[zone.name] = c
+            st = self._states[zone.name]
+            if c >= zone.min_points:
+                st.hits += 1
+                st.misses = 0
+                if not st.active and st.hits >= zone.debounce_scans:
+                    st.active = True
+                    log.info("zone %s active: %d points (min %d)", zone.name, c, zone.min_points)
+            else:
+                st.misses += 1
+                st.hits = 0
+                if st.active and st.misses >= zone.release_scans:
+                    st.active = False
+                    log.info("zone %s clear", zone.name)
+
+        t = self.totals
+        t.scans += 1
+        t.beams += n
+        t.points += int(rv.size)
+        report = ScanReport(
+            stamp=scan.stamp,
+            n_beams=n,
+            n_points=int(rv.size),
+            n_nan=int(nan.sum()),
+            n_pos_inf=int(pos_inf.sum()),
+            n_neg_inf=int(neg_inf.sum()),
+            n_below_min=int(below.sum()),
+            n_above_max=int(above.sum()),
+            zone_counts=counts,
+            active={k: s.active for k, s in self._states.items()},
+        )
+        t.nan += report.n_nan
+        t.pos_inf += report.n_pos_inf
+        t.neg_inf += report.n_neg_inf
+        t.below_min += report.n_below_min
+        t.above_max += report.n_above_max
+        self.last_report = report
+        return report
+
+    @property
+    def points(self) -> np.ndarray:
+        """The latest scan's points in the base frame, shape (N, 2), m."""
+        return np.column_stack([self._px, self._py])
+
+    @property
+    def obstacle(self) -> bool:
+        """The seed's Bool flag: some stop zone is active (debounced)."""
+        return any(self._states[z.name].active for z in self.config.zones if z.action == "stop")
+
+    def scan_age(self, now: float) -> float:
+        """Seconds since the latest scan's stamp (inf before the first scan)."""
+        return math.inf if self._last_stamp is None else now - self._last_stamp
+
+    # -- commands
+
+    def time_to_collision(self, zone: ApproachZone, cmd: Twist) -> float | None:
+        """First time (s) at which >= min_points scan points lie inside the zone's footprint
+        moved along the arc of ``cmd``, or None if none within ``time_before_collision_s``."""
+        shape = self._shapes[zone.name]
+        horizon = zone.time_before_collision_s
+        v, w = cmd.linear_x, cmd.angular_z
+        # The footprint's points stay within shape.bound of the robot origin, which moves at
+        # most |v| * horizon: farther points can never be hit.
+        reach = abs(v) * horizon + shape.bound
+        near = self._px * self._px + self._py * self._py <= reach * reach
+        # ... and within shape.bound of the path's line or circle (centre (0, v/w)).
+        if abs(w) > 1e-9 and abs(v / w) < 1e3:
+            radius = v / w
+            near &= np.abs(np.hypot(self._px, self._py - radius) - abs(radius)) <= shape.bound
+        else:
+            near &= np.abs(self._py) <= shape.bound
+        if np.count_nonzero(near) < zone.min_points:
+            return None
+        px, py = self._px[near], self._py[near]
+        n_steps = math.ceil(horizon / zone.simulation_time_step_s - 1e-9)
+        t = np.minimum(np.arange(n_steps + 1) * zone.simulation_time_step_s, horizon)
+        if v == 0.0 and w == 0.0:
+            t = t[:1]
+        x, y, yaw = arc_poses(v, w, t)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        dx, dy = px[None, :] - x[:, None], py[None, :] - y[:, None]
+        # Points in the robot frame at each future pose.
+        qx, qy = c * dx + s * dy, c * dy - s * dx
+        counts = shape.contains(qx, qy).sum(axis=1)
+        hit = np.flatnonzero(counts >= zone.min_points)
+        return float(t[hit[0]]) if hit.size else None
+
+    def filter(self, cmd: Twist, now: float) -> Verdict:
+        """The command made safe against the latest scan, at time ``now`` (s, same clock as the
+        scan stamps)."""
+        verdict = self._decide(cmd, now)
+        self.totals.by_action[verdict.action] += 1
+        return verdict
+
+    def _decide(self, cmd: Twist, now: float) -> Verdict:
+        if not cmd.is_finite():
+            return Verdict(STOP, "invalid_cmd", 0.0, reason=f"non-finite command {cmd}")
+        if self._last_stamp is None:
+            self.totals.timeouts += 1
+            return Verdict(STOP, "no_scan", 0.0, reason="no scan received yet")
+        age = now - self._last_stamp
+        if not math.isfinite(now) or age > self.config.source_timeout_s:
+            self.totals.timeouts += 1
+            return Verdict(
+                STOP,
+                "timeout",
+                0.0,
+                reason=f"last scan {age:.3f} s old > source_timeout_s {self.config.source_timeout_s}",
+            )
+
+        best: tuple[float, int, str, str, float | None] | None = None
+        for zone in self.config.zones:
+            ttc = None
+            if zone.action == "approach":
+                ttc = self.time_to_collision(zone, cmd)
+                if ttc is None:
+                    continue
+                ratio = ttc / zone.time_before_collision_s
+            elif not self._states[zone.name].active:
+                continue
+            elif zone.action == "stop":
+                ratio = 0.0
+            elif zone.action == "slowdown":
+                ratio = zone.slowdown_ratio
+            else:
+                ratio = 1.0
+                if abs(cmd.linear_x) > zone.linear_limit_mps:
+                    ratio = zone.linear_limit_mps / abs(cmd.linear_x)
+                if abs(cmd.angular_z) > zone.angular_limit_radps:
+                    ratio = min(ratio, zone.angular_limit_radps / abs(cmd.angular_z))
+            cand = (ratio, _PRIORITY[zone.action], zone.name, zone.action, ttc)
+            if best is None or cand[:2] < best[:2]:
+                best = cand
+        if best is None or best[0] >= 1.0:
+            return Verdict(cmd, "none", 1.0)
+        ratio, _, name, action, ttc = best
+        out = STOP if ratio == 0.0 else Twist(cmd.linear_x * ratio, cmd.angular_z * ratio)
+        reason = f"zone {name} ({action})"
+        if ttc is not None:
+            reason += f": time to collision {ttc:.2f} s"
+        return Verdict(out, action, ratio, zone=name, time_to_collision_s=ttc, reason=reason)

@@ -1,0 +1,608 @@
+"""Sign-driven behaviour (seed 002) as a ROS-free state machine.
+
+Per tick the caller passes the time (s), the detector's latest result (a list of
+:class:`~edgedrive.types.Detection`, or None when no new frame arrived), the latest odometry
+(or None) and, optionally, a base command from a line follower. The controller returns a
+:class:`~edgedrive.types.Twist` (m/s, rad/s; REP 103). Without a base command it drives
+straight at the cruise speed; with one it keeps the base command's arc and sets its speed
+(``base_speed_mode``), and turns replace it while they run.
+
+Sign selection: only detections with confidence >= ``min_confidence`` count; among those whose
+class is not latched (below), the largest box (by area) wins.
+
+What each action does (the seed's table is ``configs/signs_seed.yaml``):
+
+* ``speed``: the cruise speed becomes ``speed_mps`` as soon as the sign is seen (speed_10/20/30).
+* ``slow``: the speed is capped at ``speed_mps`` from the sighting until the sign has been out of
+  view for ``hold_after_lost_s`` (bump), then the cruise speed returns.
+* ``go``: the cruise speed returns to ``default_speed_mps`` and any slow cap ends (straight).
+* ``turn``: the robot keeps driving towards the sign (APPROACH) until it is close, then rotates
+  in place by ``angle_deg`` (left positive) on odometry feedback, like the Create 3 RotateAngle
+  action: the yaw change is accumulated tick by tick (wrapped to (-pi, pi], so odometry must
+  come faster than half a turn per message), the rate slows linearly inside ``slow_zone_deg``
+  of the target down to ``min_angular_speed_radps``, and the turn ends within
+  ``tolerance_deg`` (or, as a fault, after ``timeout_s``).
+* ``stop``: APPROACH, then stand still for ``hold_s`` and resume cruising. The seed instead
+  stays stopped while the sign is in view; holding and resuming is this module's choice, so a
+  stop sign cannot park the robot for good.
+
+"Close" is decided by the proximity profile: ``box_width`` (the seed: box width >= 45 px) or
+``pinhole`` (distance ~= fy * sign_height_m / box_height_px <= trigger distance), which carries
+over to another camera by changing fy. The seed also stops at speed/straight/bump signs when
+their box grows past the threshold; that is not kept (it is what makes the seed's robot stop
+for good in front of any sign).
+
+While approaching, only the approached sign is tracked (other signs wait until CRUISE), and
+any bump slow cap ends. Where the seed idles until it sees a sign, this controller cruises at
+the default speed from the start (or follows the base command).
+
+De-duplication: a sign class that was acted on is latched and ignored until no detection of
+that class has been seen for ``rearm_after_s``. An APPROACH whose sign has not been seen for
+``lost_timeout_s`` gives up and returns to CRUISE.
+
+Safety: the optional :class:`~edgedrive.control.collision.CollisionMonitor` filters every
+command. A stop verdict (obstacle or stale scan) moves the machine to OBSTACLE_HOLD; once the
+monitor lets the held command through, the interrupted state resumes. Non-finite inputs,
+odometry older than ``odometry_timeout_s``, or no detector result for ``detections_timeout_s``
+move it to SAFE_STOP (zero output) until the inputs are good again. Rejected detections are
+counted in :attr:`SignController.stats`, never dropped silently.
+
+Every state change is logged (``logging``) and appended to :attr:`SignController.transitions`;
+every sign acted on is appended to :attr:`SignController.events`. No torch here.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from numbers import Integral
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from edgedrive.config import StrictModel, load_model
+from edgedrive.control.collision import CollisionMonitor, Verdict
+from edgedrive.signs import NUM_SIGN_CLASSES, SIGN_CLASSES
+from edgedrive.types import STOP, Detection, Odometry, Twist
+
+log = logging.getLogger(__name__)
+
+CONFIG_DIR = Path(__file__).parent / "configs"
+SIGN_PROFILES: dict[str, Path] = {
+    "seed": CONFIG_DIR / "signs_seed.yaml",
+    "camera": CONFIG_DIR / "signs_camera.yaml",
+}
+
+Speed = Annotated[float, Field(ge=0, le=2.0, allow_inf_nan=False)]  # m/s
+Seconds = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+PosSeconds = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+OptPx = Annotated[float, Field(gt=0, allow_inf_nan=False)] | None
+OptM = Annotated[float, Field(gt=0, allow_inf_nan=False)] | None
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+class SpeedAction(StrictModel):
+    type: Literal["speed"]
+    speed_mps: Speed
+
+
+class SlowAction(StrictModel):
+    type: Literal["slow"]
+    speed_mps: Speed
+    hold_after_lost_s: Seconds
+
+
+class GoAction(StrictModel):
+    type: Literal["go"]
+
+
+class _CloseAction(StrictModel):
+    # Per-sign override of the proximity threshold (only the one matching proximity.method).
+    close_width_px: OptPx = None
+    trigger_distance_m: OptM = None
+
+
+class TurnAction(_CloseAction):
+    type: Literal["turn"]
+    angle_deg: Annotated[float, Field(ge=-360, le=360, allow_inf_nan=False)]  # left positive
+
+    @field_validator("angle_deg")
+    @classmethod
+    def _nonzero(cls, v: float) -> float:
+        if v == 0:
+            raise ValueError("a turn of 0 deg does nothing")
+        return v
+
+
+class StopAction(_CloseAction):
+    type: Literal["stop"]
+    hold_s: Seconds
+
+
+Action = Annotated[
+    SpeedAction | SlowAction | GoAction | TurnAction | StopAction, Field(discriminator="type")
+]
+
+
+class BoxWidthProximity(StrictModel):
+    """The seed's rule: a sign is close when its box is at least this wide (px)."""
+
+    method: Literal["box_width"]
+    close_width_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class PinholeProximity(StrictModel):
+    """Distance from the box height and the camera: d = fy_px * sign_height_m / height_px."""
+
+    method: Literal["pinhole"]
+    fy_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    sign_height_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    trigger_distance_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+Proximity = Annotated[BoxWidthProximity | PinholeProximity, Field(discriminator="method")]
+
+
+class TurnConfig(StrictModel):
+    angular_speed_radps: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
+    min_angular_speed_radps: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
+    tolerance_deg: Annotated[float, Field(gt=0, le=45, allow_inf_nan=False)]
+    slow_zone_deg: Annotated[float, Field(ge=0, le=180, allow_inf_nan=False)]
+    timeout_s: PosSeconds
+
+    @model_validator(mode="after")
+    def _check(self) -> TurnConfig:
+        if self.min_angular_speed_radps > self.angular_speed_radps:
+            raise ValueError("min_angular_speed_radps must be <= angular_speed_radps")
+        return self
+
+
+class SignControllerConfig(StrictModel):
+    """A sign-behaviour profile (see the module docstring); speeds m/s, times s."""
+
+    profile: str = "custom"
+    min_confidence: Annotated[float, Field(ge=0, le=1)]
+    default_speed_mps: Speed
+    base_speed_mode: Literal["replace", "scale"] = "replace"
+    rearm_after_s: Seconds
+    lost_timeout_s: PosSeconds
+    detections_timeout_s: PosSeconds
+    odometry_timeout_s: PosSeconds
+    turn: TurnConfig
+    proximity: Proximity
+    actions: dict[str, Action]
+
+    @field_validator("actions")
+    @classmethod
+    def _all_classes(cls, v: dict[str, Action]) -> dict[str, Action]:
+        unknown = sorted(set(v) - set(SIGN_CLASSES))
+        missing = [c for c in SIGN_CLASSES if c not in v]
+        if unknown:
+            raise ValueError(f"unknown sign classes {unknown}; expected {list(SIGN_CLASSES)}")
+        if missing:
+            raise ValueError(f"missing sign classes {missing}; every class needs an action")
+        return v
+
+    @model_validator(mode="after")
+    def _override_matches_method(self) -> SignControllerConfig:
+        wrong = "trigger_distance_m" if self.proximity.method == "box_width" else "close_width_px"
+        for name, a in self.actions.items():
+            if isinstance(a, _CloseAction) and getattr(a, wrong) is not None:
+                raise ValueError(
+                    f"actions.{name}.{wrong} does not apply to proximity.method "
+                    f"{self.proximity.method!r}"
+                )
+        return self
+
+
+def load_sign_config(source: str | Path = "seed") -> SignControllerConfig:
+    """Load a profile by name (``seed``, ``camera``: the shipped YAML files) or a YAML path."""
+    path = SIGN_PROFILES.get(str(source), Path(source))
+    return load_model(SignControllerConfig, path)
+
+
+# ----------------------------------------------------------------------------- state machine
+
+
+class SignState(StrEnum):
+    CRUISE = "CRUISE"  # driving at the cruise speed
+    SLOW = "SLOW"  # driving under a slow cap (bump)
+    APPROACH = "APPROACH"  # driving towards a turn/stop sign until it is close
+    TURNING = "TURNING"  # closed-loop rotation in place
+    STOPPED_AT_SIGN = "STOPPED_AT_SIGN"  # standing at a stop sign for hold_s
+    OBSTACLE_HOLD = "OBSTACLE_HOLD"  # the collision monitor stopped the command
+    SAFE_STOP = "SAFE_STOP"  # stale or non-finite inputs
+
+
+_OVERRIDES = (SignState.OBSTACLE_HOLD, SignState.SAFE_STOP)
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    """A state change: time in s, from and to states, and why."""
+
+    time: float
+    from_state: SignState
+    to_state: SignState
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class SignEvent:
+    """A sign acted on: time in s, class name, action type and what it did."""
+
+    time: float
+    sign: str
+    action: str
+    detail: str
+
+
+def wrap_angle(a: float) -> float:
+    """Angle in rad wrapped to (-pi, pi]."""
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def _odom_finite(o: Odometry) -> bool:
+    vals = (o.stamp, o.pose.x, o.pose.y, o.pose.yaw, o.linear_x, o.angular_z)
+    return all(math.isfinite(v) for v in vals)
+
+
+def _det_finite(d: Detection) -> bool:
+    return all(math.isfinite(v) for v in (d.confidence, d.x1, d.y1, d.x2, d.y2))
+
+
+class SignController:
+    """Seed 002's sign behaviour with an optional collision monitor in front of the output."""
+
+    def __init__(self, config: SignControllerConfig, monitor: CollisionMonitor | None = None):
+        self.config = config
+        self.monitor = monitor
+        self._actions = tuple(config.actions[name] for name in SIGN_CLASSES)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to CRUISE at the default speed, forgetting inputs, latches and history."""
+        self._mode = SignState.CRUISE
+        self._override: SignState | None = None
+        self._mode_since = 0.0
+        self._override_since = 0.0
+        self.cruise_speed = self.config.default_speed_mps
+        self._slow_cap: float | None = None
+        self._slow_class: int | None = None
+        self._target: int | None = None
+        self._turn_goal = 0.0
+        self._turn_done = 0.0
+        self._turn_prev_yaw = 0.0
+        self._held_cmd = STOP
+        self._odom: Odometry | None = None
+        self._dets: list[Detection] = []
+        self._det_time: float | None = None
+        self._last_seen: dict[int, float] = {}
+        self._latched: set[int] = set()
+        self.transitions: list[Transition] = []
+        self.events: list[SignEvent] = []
+        self.stats: Counter[str] = Counter()
+        self.last_verdict: Verdict | None = None
+
+    # -- public read-outs
+
+    @property
+    def state(self) -> SignState:
+        return self._override or self._mode
+
+    @property
+    def target(self) -> str | None:
+        """The sign being approached or turned for, if any."""
+        return None if self._target is None else SIGN_CLASSES[self._target]
+
+    @property
+    def latched(self) -> frozenset[str]:
+        return frozenset(SIGN_CLASSES[c] for c in self._latched)
+
+    @property
+    def turned_rad(self) -> float:
+        """Yaw accumulated in the current (or last) turn, rad."""
+        return self._turn_done
+
+    def estimate_distance_m(self, det: Detection) -> float | None:
+        """Pinhole distance to a sign (m), or None under the box_width profile."""
+        p = self.config.proximity
+        if not isinstance(p, PinholeProximity) or det.height <= 0:
+            return None
+        return p.fy_px * p.sign_height_m / det.height
+
+    def is_close(self, det: Detection) -> bool:
+        """Whether the sign is close enough for its turn/stop to start."""
+        a = self._actions[det.class_id]
+        p = self.config.proximity
+        if isinstance(p, BoxWidthProximity):
+            limit = getattr(a, "close_width_px", None) or p.close_width_px
+            return det.width >= limit
+        trigger = getattr(a, "trigger_distance_m", None) or p.trigger_distance_m
+        dist = self.estimate_distance_m(det)
+        return dist is not None and dist <= trigger
+
+    # -- transitions
+
+    def _set(self, now: float, new: SignState, reason: str) -> None:
+        old = self.state
+        if new in _OVERRIDES:
+            if self._override is None:
+                self._override_since = now
+            self._override = new
+        else:
+            if self._override is not None:
+                # Time spent held does not count towards the interrupted state's timers.
+                self._mode_since += now - self._override_since
+                self._override = None
+            if new != self._mode:
+                self._mode = new
+                self._mode_since = now
+        if new != old:
+            self.transitions.append(Transition(now, old, new, reason))
+            log.info("t=%.3f s: %s -> %s (%s)", now, old.value, new.value, reason)
+
+    def _event(self, now: float, cls: int, detail: str) -> None:
+        name = SIGN_CLASSES[cls]
+        ev = SignEvent(now, name, self._actions[cls].type, detail)
+        self.events.append(ev)
+        log.info("t=%.3f s: sign %s: %s", now, name, detail)
+
+    # -- inputs
+
+    def _ingest(
+        self,
+        now: float,
+        detections: Sequence[Detection] | None,
+        odom: Odometry | None,
+        base: Twist | None,
+        detections_stamp: float | None,
+    ) -> str | None:
+        """Take this tick's inputs; return a fault reason, or None if all is well."""
+        fault = None
+        if odom is not None:
+            if not _odom_finite(odom):
+                self.stats["odometry_nonfinite"] += 1
+                fault = "non-finite odometry"
+            elif self._odom is None or odom.stamp >= self._odom.stamp:
+                if self._odom is not None and self._mode == SignState.TURNING:
+                    self._turn_done += wrap_angle(odom.pose.yaw - self._turn_prev_yaw)
+                self._turn_prev_yaw = odom.pose.yaw
+                self._odom = odom
+            else:
+                self.stats["odometry_out_of_order"] += 1
+        if detections is not None:
+            stamp = now if detections_stamp is None else detections_stamp
+            if not math.isfinite(stamp):
+                self.stats["detections_nonfinite_stamp"] += 1
+                fault = "non-finite detections stamp"
+            elif any(not _det_finite(d) for d in detections):
+                self.stats["detections_nonfinite"] += 1
+                fault = "non-finite detection"
+            else:
+                self._dets = self._accept(detections, stamp)
+                self._det_time = stamp
+        if base is not None and not base.is_finite():
+            self.stats["base_nonfinite"] += 1
+            fault = "non-finite base command"
+        if fault:
+            return fault
+        if self._odom is None:
+            return "no odometry yet"
+        if now - self._odom.stamp > self.config.odometry_timeout_s:
+            self.stats["odometry_stale"] += 1
+            return f"odometry {now - self._odom.stamp:.3f} s old"
+        if self._det_time is None:
+            return "no detector result yet"
+        if now - self._det_time > self.config.detections_timeout_s:
+            self.stats["detections_stale"] += 1
+            return f"detections {now - self._det_time:.3f} s old"
+        return None
+
+    def _accept(self, detections: Sequence[Detection], stamp: float) -> list[Detection]:
+        out = []
+        for d in detections:
+            self.stats["detections_seen"] += 1
+            if not isinstance(d.class_id, Integral) or not 0 <= d.class_id < NUM_SIGN_CLASSES:
+                self.stats["rejected_class_id"] += 1
+            elif d.label and d.label != SIGN_CLASSES[d.class_id]:
+                self.stats["rejected_label_mismatch"] += 1
+            elif d.width <= 0 or d.height <= 0:
+                self.stats["rejected_degenerate_box"] += 1
+            elif d.confidence < self.config.min_confidence:
+                self.stats["rejected_low_confidence"] += 1
+            else:
+                out.append(d)
+                self._last_seen[d.class_id] = stamp
+        self.stats["detections_accepted"] += len(out)
+        return out
+
+    # -- behaviour
+
+    def _rearm(self, now: float) -> None:
+        for c in list(self._latched):
+            if now - self._last_seen.get(c, -math.inf) >= self.config.rearm_after_s:
+                self._latched.discard(c)
+                log.debug("t=%.3f s: sign %s re-armed", now, SIGN_CLASSES[c])
+
+    def _select(self) -> Detection | None:
+        cands = [d for d in self._dets if d.class_id not in self._latched]
+        return max(cands, key=lambda d: d.area) if cands else None
+
+    def _drive(self, speed: float, base: Twist | None) -> Twist:
+        if base is None:
+            return Twist(speed, 0.0)
+        if base.linear_x <= 1e-6:
+            # The line follower is stopped, reversing or rotating in place: its call.
+            return base
+        if self.config.base_speed_mode == "scale":
+            k = speed / self.config.default_speed_mps if self.config.default_speed_mps else 0.0
+        else:
+            k = speed / base.linear_x
+        return Twist(base.linear_x * k, base.angular_z * k)
+
+    def _turn_cmd(self) -> Twist:
+        t = self.config.turn
+        rem = self._turn_goal - self._turn_done
+        slow = math.radians(t.slow_zone_deg)
+        rate = t.angular_speed_radps
+        if slow > 0 and abs(rem) < slow:
+            rate = max(t.min_angular_speed_radps, rate * abs(rem) / slow)
+        return Twist(0.0, math.copysign(rate, rem))
+
+    def _start_close_action(self, now: float, det: Detection) -> None:
+        cls = det.class_id
+        a = self._actions[cls]
+        self._latched.add(cls)
+        how = f"width {det.width:.0f} px"
+        dist = self.estimate_distance_m(det)
+        if dist is not None:
+            how = f"distance {dist:.2f} m"
+        if isinstance(a, TurnAction):
+            self._turn_goal = math.radians(a.angle_deg)
+            self._turn_done = 0.0
+            assert self._odom is not None  # _ingest guarantees fresh odometry
+            self._turn_prev_yaw = self._odom.pose.yaw
+            self._event(now, cls, f"turn {a.angle_deg:+.0f} deg ({how})")
+            self._set(now, SignState.TURNING, f"{SIGN_CLASSES[cls]} close ({how})")
+        else:
+            self._event(now, cls, f"stop for {a.hold_s:.1f} s ({how})")
+            self._set(now, SignState.STOPPED_AT_SIGN, f"{SIGN_CLASSES[cls]} close ({how})")
+
+    def _step(self, now: float, base: Twist | None) -> Twist:
+        cfg = self.config
+        self._rearm(now)
+        mode = self._mode
+
+        if mode == SignState.SLOW:
+            assert self._slow_class is not None
+            lost = now - self._last_seen.get(self._slow_class, -math.inf)
+            slow = self._actions[self._slow_class]
+            assert isinstance(slow, SlowAction)
+            if lost >= slow.hold_after_lost_s:
+                self._slow_cap = None
+                self._set(now, SignState.CRUISE, f"{SIGN_CLASSES[self._slow_class]} passed")
+
+        if self._mode in (SignState.CRUISE, SignState.SLOW):
+            det = self._select()
+            if det is not None:
+                cls, a = det.class_id, self._actions[det.class_id]
+                name = SIGN_CLASSES[cls]
+                if isinstance(a, SpeedAction):
+                    self._latched.add(cls)
+                    self.cruise_speed = a.speed_mps
+                    self._event(now, cls, f"cruise speed {a.speed_mps:.2f} m/s")
+                elif isinstance(a, GoAction):
+                    self._latched.add(cls)
+                    self.cruise_speed = cfg.default_speed_mps
+                    self._slow_cap = None
+                    self._event(now, cls, f"go at {cfg.default_speed_mps:.2f} m/s")
+                    self._set(now, SignState.CRUISE, f"{name} seen")
+                elif isinstance(a, SlowAction):
+                    self._latched.add(cls)
+                    self._slow_cap, self._slow_class = a.speed_mps, cls
+                    self._event(now, cls, f"slow to {a.speed_mps:.2f} m/s")
+                    self._set(now, SignState.SLOW, f"{name} seen")
+                else:
+                    self._target = cls
+                    self._slow_cap = None
+                    self._set(now, SignState.APPROACH, f"{name} seen")
+
+        if self._mode == SignState.APPROACH:
+            assert self._target is not None
+            seen = [d for d in self._dets if d.class_id == self._target]
+            if seen:
+                det = max(seen, key=lambda d: d.area)
+                if self.is_close(det):
+                    self._start_close_action(now, det)
+            elif now - self._last_seen.get(self._target, -math.inf) > cfg.lost_timeout_s:
+                self._set(now, SignState.CRUISE, f"{SIGN_CLASSES[self._target]} lost")
+                self._target = None
+
+        if self._mode == SignState.TURNING:
+            rem = self._turn_goal - self._turn_done
+            if abs(rem) <= math.radians(cfg.turn.tolerance_deg):
+                self._set(
+                    now, SignState.CRUISE, f"turn done at {math.degrees(self._turn_done):.1f} deg"
+                )
+                self._target = None
+            elif now - self._mode_since > cfg.turn.timeout_s:
+                log.warning("turn timed out after %.1f s", now - self._mode_since)
+                self.stats["turn_timeouts"] += 1
+                self._set(
+                    now,
+                    SignState.CRUISE,
+                    f"turn timed out at {math.degrees(self._turn_done):.1f} deg",
+                )
+                self._target = None
+
+        if self._mode == SignState.STOPPED_AT_SIGN:
+            assert self._target is not None
+            a = self._actions[self._target]
+            assert isinstance(a, StopAction)
+            if now - self._mode_since >= a.hold_s:
+                self._set(now, SignState.CRUISE, f"held {a.hold_s:.1f} s at stop")
+                self._target = None
+
+        if self._mode == SignState.TURNING:
+            return self._turn_cmd()
+        if self._mode == SignState.STOPPED_AT_SIGN:
+            return STOP
+        speed = self.cruise_speed
+        if self._mode == SignState.SLOW and self._slow_cap is not None:
+            speed = min(speed, self._slow_cap)
+        return self._drive(speed, base)
+
+    # -- the tick
+
+    def tick(
+        self,
+        now: float,
+        detections: Sequence[Detection] | None = None,
+        odom: Odometry | None = None,
+        base: Twist | None = None,
+        detections_stamp: float | None = None,
+    ) -> Twist:
+        """One control step at time ``now`` (s); returns the command to send.
+
+        ``detections`` is the detector's result for a new frame (``[]``: a frame with no
+        signs; None: no new frame since the last tick) taken at ``detections_stamp`` (s,
+        default ``now``). ``odom`` is a new odometry message or None. ``base`` is the line
+        follower's command for this tick, or None to drive straight.
+        """
+        if not math.isfinite(now):
+            self.stats["time_nonfinite"] += 1
+            return STOP
+        fault = self._ingest(now, detections, odom, base, detections_stamp)
+        if fault is not None:
+            self.stats["safe_stop_ticks"] += 1
+            self._set(now, SignState.SAFE_STOP, fault)
+            return STOP
+        if self._override == SignState.SAFE_STOP:
+            self._set(now, self._mode, "inputs valid again")
+
+        if self._override == SignState.OBSTACLE_HOLD:
+            assert self.monitor is not None
+            verdict = self.monitor.filter(self._held_cmd, now)
+            self.last_verdict = verdict
+            if verdict.stopped:
+                return STOP
+            self._set(now, self._mode, "obstacle cleared")
+
+        cmd = self._step(now, base)
+        if self.monitor is None:
+            return cmd
+        verdict = self.monitor.filter(cmd, now)
+        self.last_verdict = verdict
+        if verdict.stopped and (cmd.linear_x != 0.0 or cmd.angular_z != 0.0):
+            self._held_cmd = cmd
+            self._set(now, SignState.OBSTACLE_HOLD, verdict.reason or verdict.action)
+        return verdict.cmd

@@ -1,0 +1,89 @@
+"""The road-sign classes of seed 002, defined once.
+
+Every part that names a sign (the detector's training labels, the YOLO dataset yaml, the simulator's
+sign faces, the sign controller) reads :data:`SIGN_CLASSES`; a class's index is its position here.
+The order is the seed's YOLO ``names`` list and must not change, or trained models and labels on
+disk would mean different signs.
+
+A horizontal image flip turns a left turn into a right turn. The seed trains with no flip
+augmentation; an augmentation that flips must swap labels with :func:`mirror_index`
+(or :func:`flip_permutation`), never keep them.
+"""
+
+from __future__ import annotations
+
+from numbers import Integral
+from typing import Final
+
+SIGN_CLASSES: Final[tuple[str, ...]] = (
+    "bump",
+    "left_turn",
+    "left_Uturn",
+    "right_turn",
+    "right_Uturn",
+    "speed_10",
+    "speed_20",
+    "speed_30",
+    "stop",
+    "straight",
+)
+NUM_SIGN_CLASSES: Final = len(SIGN_CLASSES)
+
+# Left/right partners under a horizontal flip; every other class is its own mirror image.
+_MIRROR_PAIRS: Final = (("left_turn", "right_turn"), ("left_Uturn", "right_Uturn"))
+MIRROR: Final[dict[str, str]] = {
+    **{a: b for a, b in _MIRROR_PAIRS},
+    **{b: a for a, b in _MIRROR_PAIRS},
+}
+DIRECTION_BEARING: Final[frozenset[str]] = frozenset(MIRROR)
+LEFT_SIGNS: Final[frozenset[str]] = frozenset(a for a, _ in _MIRROR_PAIRS)
+RIGHT_SIGNS: Final[frozenset[str]] = frozenset(b for _, b in _MIRROR_PAIRS)
+
+
+def sign_index(name: str) -> int:
+    """Class index of a sign name; raises ValueError naming the allowed names."""
+    try:
+        return SIGN_CLASSES.index(name)
+    except ValueError:
+        raise ValueError(
+            f"unknown sign class {name!r}; expected one of {list(SIGN_CLASSES)}"
+        ) from None
+
+
+def sign_name(index: int) -> str:
+    """Sign name of a class index; raises ValueError for an index outside 0..9."""
+    if isinstance(index, bool) or not isinstance(index, Integral):
+        raise ValueError(f"sign class index must be an integer, got {index!r}")
+    if not 0 <= index < NUM_SIGN_CLASSES:
+        raise ValueError(
+            f"sign class index must be an int in 0..{NUM_SIGN_CLASSES - 1}, got {index!r}"
+        )
+    return SIGN_CLASSES[int(index)]
+
+
+def _name(sign: str | int) -> str:
+    if isinstance(sign, str):
+        sign_index(sign)  # validates the name
+        return sign
+    return sign_name(sign)
+
+
+def is_direction_bearing(sign: str | int) -> bool:
+    """True for the signs whose meaning changes under a left/right flip (turns and U-turns)."""
+    return _name(sign) in DIRECTION_BEARING
+
+
+def mirror(sign: str) -> str:
+    """The class a sign becomes in a horizontally flipped image (itself if not direction-bearing)."""
+    sign_index(sign)  # validates the name
+    return MIRROR.get(sign, sign)
+
+
+def mirror_index(index: int) -> int:
+    """:func:`mirror` on class indices."""
+    return sign_index(mirror(sign_name(index)))
+
+
+def flip_permutation() -> tuple[int, ...]:
+    """``perm[i]`` is the class index that class ``i`` becomes under a horizontal flip."""
+    return tuple(mirror_index(i) for i in range(NUM_SIGN_CLASSES))
