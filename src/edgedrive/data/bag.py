@@ -1,0 +1,664 @@
+"""Record, read and recover rosbag2 bags with MCAP storage.
+
+A bag is a directory ``<name>/`` holding ``metadata.yaml`` (rosbag2 format version 8,
+``storage_identifier: mcap``) and ``<name>_0.mcap`` (profile ``ros2``, CDR messages, ``ros2msg``
+schemas). Messages are serialized with rosbags' CDR serializer and stored with the ``mcap``
+library's writer, which does the chunk compression (none, lz4 or zstd).
+
+Crash safety: the MCAP file is written chunk by chunk and each finished chunk is flushed to
+the operating system, so a recorder killed with SIGKILL leaves a file whose complete chunks
+:func:`recover_bag` turns back into a complete bag. A chunk is finished when it holds
+``chunk_size`` bytes or when ``max_chunk_interval_s`` of wall-clock time passed since the
+last one, which bounds the loss to one chunk or that much time.
+
+Time: every message has a log time (``stamp_s`` passed to ``write_*``, s) that orders the bag;
+the header stamps inside messages keep the stamp of the edgedrive object (sensor time).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final, Literal, NamedTuple
+
+import yaml
+from mcap.reader import NonSeekingReader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from pydantic import Field
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from edgedrive.config import StrictModel, validate
+from edgedrive.data import bag_messages as bm
+from edgedrive.data.bag_messages import BagError
+from edgedrive.types import CarCommand, Image, LaserScan, Odometry, Twist
+
+__all__ = [
+    "BagError",
+    "BagMessage",
+    "BagRecorder",
+    "RecorderConfig",
+    "RecordSummary",
+    "RecoveryReport",
+    "bag_info",
+    "read_bag",
+    "recover",
+    "recover_bag",
+]
+
+log = logging.getLogger(__name__)
+
+METADATA_FILE: Final = "metadata.yaml"
+ROSBAG2_VERSION: Final = 8
+_MCAP_PROFILE: Final = "ros2"
+_CDR: Final = "cdr"
+_ROS2MSG: Final = "ros2msg"
+# mcap's own size trigger is disabled: this module finishes chunks itself so that each one is
+# flushed to the OS as soon as it is complete.
+_NEVER: Final = 2**62
+
+_COMPRESSION: Final[Mapping[str, CompressionType]] = {
+    "none": CompressionType.NONE,
+    "lz4": CompressionType.LZ4,
+    "zstd": CompressionType.ZSTD,
+}
+
+Compression = Literal["none", "lz4", "zstd"]
+ImageFormat = Literal["raw", "jpeg"]
+
+
+class RecorderConfig(StrictModel):
+    """Recorder settings (YAML-loadable). Topic overrides map a kind to a topic name."""
+
+    compression: Compression = "zstd"
+    image_format: ImageFormat = "raw"
+    jpeg_quality: int = Field(90, ge=1, le=100)
+    chunk_size: int = Field(4 * 2**20, ge=1024, description="bytes per MCAP chunk")
+    max_chunk_interval_s: float = Field(
+        1.0, gt=0.0, description="finish a chunk at least this often"
+    )
+    topics: dict[str, str] = Field(default_factory=dict)
+    on_error: Literal["raise", "count"] = "raise"
+
+
+@dataclass(frozen=True)
+class RecordSummary:
+    """What a recorder wrote. Byte counts are of the MCAP file; ratio = payload / file size."""
+
+    path: Path
+    messages: dict[str, int]
+    dropped: int
+    dropped_by_topic: dict[str, int]
+    errors: list[str]
+    payload_bytes: int
+    bytes_written: int
+    compression_ratio: float
+    duration_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "messages": dict(self.messages),
+            "total_messages": sum(self.messages.values()),
+            "dropped": self.dropped,
+            "dropped_by_topic": dict(self.dropped_by_topic),
+            "errors": list(self.errors),
+            "payload_bytes": self.payload_bytes,
+            "bytes_written": self.bytes_written,
+            "compression_ratio": self.compression_ratio,
+            "duration_s": self.duration_s,
+        }
+
+
+class _Channel(NamedTuple):
+    id: int
+    topic: str
+    msgtype: str
+    rihs01: str
+
+
+class _BagWriter:
+    """A rosbag2 directory with one MCAP file, written from already serialized CDR messages."""
+
+    def __init__(self, out_dir: str | Path, compression: Compression, chunk_size: int) -> None:
+        self.dir = Path(out_dir)
+        if self.dir.exists() and (not self.dir.is_dir() or any(self.dir.iterdir())):
+            raise BagError(f"{self.dir}: already exists and is not an empty directory")
+        if compression not in _COMPRESSION:
+            raise BagError(f"{self.dir}: compression must be one of {', '.join(_COMPRESSION)}")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.mcap_path = self.dir / f"{self.dir.name}_0.mcap"
+        # A BufferedWriter of our own: mcap's flush() then pushes every finished chunk to the OS.
+        self._file = open(self.mcap_path, "xb")  # noqa: SIM115 - closed in close()
+        self._writer = McapWriter(
+            self._file, chunk_size=_NEVER, compression=_COMPRESSION[compression]
+        )
+        self._writer.start(profile=_MCAP_PROFILE, library="edgedrive")
+        self.chunk_size = chunk_size
+        self.compression = compression
+        self._schemas: dict[tuple[str, str], int] = {}
+        self.channels: dict[str, _Channel] = {}
+        self.counts: Counter[str] = Counter()
+        self._seq: Counter[int] = Counter()
+        self.payload_bytes = 0
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        self.min_ns: int | None = None
+        self.max_ns: int | None = None
+        self.closed = False
+        self._final_size = 0
+
+    def add_channel(self, topic: str, msgtype: str, msgdef: str, rihs01: str) -> _Channel:
+        if topic in self.channels:
+            raise BagError(f"{self.dir}: topic {topic} registered twice")
+        key = (msgtype, msgdef)
+        sid = self._schemas.get(key)
+        if sid is None:
+            sid = self._writer.register_schema(msgtype, _ROS2MSG, msgdef.encode())
+            self._schemas[key] = sid
+        # rosbag2's mcap plugin stores the QoS profiles as channel metadata; none are offered.
+        cid = self._writer.register_channel(topic, _CDR, sid, {"offered_qos_profiles": ""})
+        ch = _Channel(cid, topic, msgtype, rihs01)
+        self.channels[topic] = ch
+        return ch
+
+    def write(self, ch: _Channel, log_ns: int, data: bytes | memoryview) -> None:
+        payload = bytes(data) if isinstance(data, memoryview) else data
+        self._writer.add_message(
+            ch.id, log_time=log_ns, data=payload, publish_time=log_ns, sequence=self._seq[ch.id]
+        )
+        self._seq[ch.id] += 1
+        self.counts[ch.topic] += 1
+        self.payload_bytes += len(payload)
+        self.min_ns = log_ns if self.min_ns is None else min(self.min_ns, log_ns)
+        self.max_ns = log_ns if self.max_ns is None else max(self.max_ns, log_ns)
+        self._pending += len(payload)
+        if self._pending >= self.chunk_size:
+            self.flush()
+
+    def maybe_flush(self, max_interval_s: float) -> None:
+        if self._pending and time.monotonic() - self._last_flush >= max_interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Finish the open chunk and hand it to the OS (survives SIGKILL, not power loss)."""
+        self._writer.flush()
+        self._pending = 0
+        self._last_flush = time.monotonic()
+
+    def bytes_written(self) -> int:
+        return self._final_size if self.closed else self._file.tell()
+
+    def metadata(self) -> dict[str, Any]:
+        start = self.min_ns or 0
+        duration = (self.max_ns - start) if self.max_ns is not None else 0
+        total = sum(self.counts.values())
+        name = self.mcap_path.name
+        return {
+            "version": ROSBAG2_VERSION,
+            "storage_identifier": "mcap",
+            "relative_file_paths": [name],
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": total,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": ch.topic,
+                        "type": ch.msgtype,
+                        "serialization_format": _CDR,
+                        "offered_qos_profiles": "",
+                        "type_description_hash": ch.rihs01,
+                    },
+                    "message_count": self.counts[ch.topic],
+                }
+                for ch in self.channels.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": total,
+                }
+            ],
+            "custom_data": {"edgedrive.mcap_compression": self.compression},
+            "ros_distro": "edgedrive",
+        }
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        info = self.metadata()
+        # rosbag2's mcap plugin keeps a copy of the metadata inside the file as well.
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False)}
+        )
+        self._writer.finish()
+        self._final_size = self._file.tell()
+        self._file.close()
+        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+        tmp = self.dir / (METADATA_FILE + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(self.dir / METADATA_FILE)
+
+
+def _msgdef(msgtype: str) -> str:
+    """The ros2msg schema text of ``msgtype``; custom types keep their commented definition."""
+    text, _ = bm.TYPESTORE.generate_msgdef(msgtype, ros_version=2)
+    custom = bm.CUSTOM_MSGS.get(msgtype)
+    if custom is None:
+        return text
+    sep = "=" * 80 + "\n"
+    parts = text.split(sep)
+    return sep.join([custom.rstrip("\n") + "\n", *parts[1:]])
+
+
+class BagRecorder:
+    """Write edgedrive messages to a rosbag2/MCAP bag; use as a context manager.
+
+    ``out_dir`` must not exist (or be empty). ``topics`` overrides the topic name per kind
+    (keys of :data:`edgedrive.data.bag_messages.DEFAULT_TOPICS`); ``image_format`` "raw" writes
+    sensor_msgs/Image on the ``image`` topic, "jpeg" sensor_msgs/CompressedImage on
+    ``image_jpeg``. With ``on_error="raise"`` a message that cannot be written raises
+    :class:`BagError` after being counted as dropped; with "count" it is only counted (and
+    its reason kept in :meth:`summary`), for live recording that must not stop.
+    """
+
+    def __init__(
+        self,
+        out_dir: str | Path,
+        topics: Mapping[str, str] | None = None,
+        compression: Compression = "zstd",
+        image_format: ImageFormat = "raw",
+        jpeg_quality: int = 90,
+        *,
+        chunk_size: int = 4 * 2**20,
+        max_chunk_interval_s: float = 1.0,
+        on_error: Literal["raise", "count"] = "raise",
+    ) -> None:
+        cfg = validate(
+            RecorderConfig,
+            {
+                "compression": compression,
+                "image_format": image_format,
+                "jpeg_quality": jpeg_quality,
+                "chunk_size": chunk_size,
+                "max_chunk_interval_s": max_chunk_interval_s,
+                "topics": dict(topics or {}),
+                "on_error": on_error,
+            },
+            source="BagRecorder",
+        )
+        unknown = sorted(set(cfg.topics) - set(bm.DEFAULT_TOPICS))
+        if unknown:
+            raise BagError(
+                f"BagRecorder: topics: unknown kind(s) {', '.join(unknown)}; "
+                f"expected: {', '.join(bm.DEFAULT_TOPICS)}"
+            )
+        self.config = cfg
+        self.topics = {**bm.DEFAULT_TOPICS, **cfg.topics}
+        self._bag = _BagWriter(out_dir, cfg.compression, cfg.chunk_size)
+        self._channels: dict[str, _Channel] = {}
+        self.dropped: Counter[str] = Counter()
+        self.errors: list[str] = []
+        self._t0 = time.monotonic()
+
+    @classmethod
+    def from_config(cls, out_dir: str | Path, cfg: RecorderConfig) -> BagRecorder:
+        return cls(out_dir, **cfg.model_dump())
+
+    @property
+    def path(self) -> Path:
+        return self._bag.dir
+
+    def __enter__(self) -> BagRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- writing ---------------------------------------------------------------------------
+
+    def _channel(self, kind: str) -> _Channel:
+        ch = self._channels.get(kind)
+        if ch is None:
+            msgtype = bm.KIND_TYPES[kind]
+            ch = self._bag.add_channel(
+                self.topics[kind], msgtype, _msgdef(msgtype), bm.TYPESTORE.hash_rihs01(msgtype)
+            )
+            self._channels[kind] = ch
+        return ch
+
+    def _write(self, kind: str, stamp_s: float, build: Callable[[], Any]) -> None:
+        topic = self.topics[kind]
+        try:
+            if self._bag.closed:
+                raise BagError(f"{self.path}: the recorder is closed")
+            log_ns = bm.to_ns(stamp_s)
+            msg = build()
+            ch = self._channel(kind)
+            data = bm.TYPESTORE.serialize_cdr(msg, ch.msgtype)
+            self._bag.write(ch, log_ns, data)
+            self._bag.maybe_flush(self.config.max_chunk_interval_s)
+        except Exception as err:  # every failure is counted, then raised or kept
+            self.dropped[topic] += 1
+            reason = f"{topic} at {stamp_s!r} s: {err}"
+            if len(self.errors) < 100:
+                self.errors.append(reason)
+            if self.config.on_error == "raise":
+                if isinstance(err, BagError):
+                    raise
+                raise BagError(f"{self.path}: cannot write {reason}") from err
+            log.warning("dropped %s", reason)
+
+    def write_image(self, stamp_s: float, image: Image) -> None:
+        """A camera frame; raw or JPEG according to ``image_format``."""
+        if self.config.image_format == "jpeg":
+            q = self.config.jpeg_quality
+            self._write("image_jpeg", stamp_s, lambda: bm.image_to_jpeg_msg(image, q))
+        else:
+            self._write("image", stamp_s, lambda: bm.image_to_msg(image))
+
+    def write_scan(self, stamp_s: float, scan: LaserScan) -> None:
+        self._write("scan", stamp_s, lambda: bm.scan_to_msg(scan))
+
+    def write_twist(self, stamp_s: float, cmd: Twist) -> None:
+        self._write("cmd_vel", stamp_s, lambda: bm.twist_to_msg(cmd))
+
+    def write_car(self, stamp_s: float, cmd: CarCommand) -> None:
+        self._write("car", stamp_s, lambda: bm.car_to_msg(stamp_s, cmd))
+
+    def write_odom(self, stamp_s: float, odom: Odometry) -> None:
+        self._write("odom", stamp_s, lambda: bm.odom_to_msg(odom))
+
+    def write_truth(self, stamp_s: float, truth: Mapping[str, Any] | Any) -> None:
+        """Simulator ground truth: a dict (or dataclass) with the fields of TRUTH_FIELDS."""
+        self._write("truth", stamp_s, lambda: bm.truth_to_msg(stamp_s, truth))
+
+    def flush(self) -> None:
+        """Finish the open chunk now (e.g. before a risky operation)."""
+        self._bag.flush()
+
+    def close(self) -> None:
+        """Finish the MCAP file and write metadata.yaml. Safe to call twice."""
+        self._bag.close()
+
+    def summary(self) -> RecordSummary:
+        written = self._bag.bytes_written()
+        payload = self._bag.payload_bytes
+        bag = self._bag
+        dur = 0.0 if bag.min_ns is None or bag.max_ns is None else (bag.max_ns - bag.min_ns) * 1e-9
+        return RecordSummary(
+            path=self.path,
+            messages={t: bag.counts[t] for t in bag.channels},
+            dropped=sum(self.dropped.values()),
+            dropped_by_topic=dict(self.dropped),
+            errors=list(self.errors),
+            payload_bytes=payload,
+            bytes_written=written,
+            compression_ratio=payload / written if written else math.nan,
+            duration_s=dur,
+        )
+
+
+# --- reading -------------------------------------------------------------------------------
+
+
+class BagMessage(NamedTuple):
+    """One message read back: topic, log time (s) and the converted object."""
+
+    topic: str
+    stamp: float
+    msg: Any
+
+
+def _locate(path: Path) -> Path:
+    """Check that ``path`` looks like a readable bag; return what to hand to rosbags."""
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    if path.is_file():
+        if path.suffix != ".mcap":
+            raise BagError(f"{path}: not a bag (expected a rosbag2 directory or an .mcap file)")
+        _check_magic(path)
+        return path
+    meta = path / METADATA_FILE
+    mcaps = sorted(path.glob("*.mcap"))
+    if not meta.is_file():
+        if mcaps:
+            raise BagError(
+                f"{path}: missing {METADATA_FILE}; the recording was probably interrupted. "
+                f"Run `edgedrive bag recover {path}` to rebuild it from its complete chunks."
+            )
+        raise BagError(f"{path}: not a rosbag2 directory (no {METADATA_FILE}, no .mcap file)")
+    try:
+        info = yaml.safe_load(meta.read_text(encoding="utf-8"))
+        storage = info["rosbag2_bagfile_information"]["storage_identifier"]
+    except (yaml.YAMLError, KeyError, TypeError, UnicodeDecodeError) as err:
+        raise BagError(f"{meta}: not a rosbag2 metadata file ({err!r})") from None
+    if storage == "mcap":
+        for f in mcaps:
+            _check_magic(f)
+    elif storage != "sqlite3":
+        raise BagError(f"{meta}: storage_identifier {storage!r}; expected mcap or sqlite3")
+    return path
+
+
+def _check_magic(f: Path) -> None:
+    with open(f, "rb") as fh:
+        head = fh.read(8)
+        tail = b""
+        if f.stat().st_size >= 16:
+            fh.seek(-8, io.SEEK_END)
+            tail = fh.read(8)
+    if head != b"\x89MCAP0\r\n":
+        raise BagError(f"{f}: not an MCAP file (bad magic bytes)")
+    if tail != b"\x89MCAP0\r\n":
+        raise BagError(
+            f"{f}: truncated MCAP file (no footer; the recording did not finish). "
+            f"Run `edgedrive bag recover {f.parent}` to rebuild it from its complete chunks."
+        )
+
+
+def _open_reader(path: Path) -> Any:
+    from rosbags.highlevel import AnyReader
+
+    target = _locate(path)
+    reader = AnyReader([target], default_typestore=bm.TYPESTORE)
+    try:
+        reader.open()
+    except Exception as err:  # rosbags raises several kinds; all mean "cannot read this bag"
+        raise BagError(f"{path}: cannot open bag: {err}") from None
+    return reader
+
+
+def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """Yield ``(topic, stamp_s, msg)`` in log-time order, converted to edgedrive types.
+
+    Image (CompressedImage decoded with OpenCV), LaserScan, Twist (also from TwistStamped),
+    Odometry, CarCommand and the ground-truth dict come back as edgedrive objects; other types
+    as rosbags' decoded message. ``topics`` restricts the topics (an unknown name is an error).
+    A missing, truncated or foreign bag raises :class:`BagError`.
+    """
+    p = Path(path)
+    reader = _open_reader(p)
+    try:
+        wanted = None if topics is None else set(topics)
+        conns = reader.connections
+        if wanted is not None:
+            missing = sorted(wanted - {c.topic for c in conns})
+            if missing:
+                have = ", ".join(sorted({c.topic for c in conns}))
+                raise BagError(f"{p}: no topic(s) {', '.join(missing)} in bag (has: {have})")
+            conns = [c for c in conns if c.topic in wanted]
+        it = reader.messages(connections=conns)
+        while True:
+            try:
+                conn, ts, raw = next(it)
+            except StopIteration:
+                return
+            except Exception as err:
+                raise BagError(f"{p}: corrupt bag data: {err}") from None
+            try:
+                obj = bm.from_ros(conn.msgtype, reader.deserialize(raw, conn.msgtype))
+            except Exception as err:
+                raise BagError(
+                    f"{p}: cannot decode {conn.msgtype} on {conn.topic} at {ts * 1e-9:.9f} s: {err}"
+                ) from None
+            yield BagMessage(conn.topic, ts * 1e-9, obj)
+    finally:
+        reader.close()
+
+
+def bag_info(path: str | Path) -> dict[str, Any]:
+    """Topics (type, count), start and duration (s) of a bag."""
+    p = Path(path)
+    reader = _open_reader(p)
+    try:
+        topics = {
+            name: {"type": info.msgtype, "count": info.msgcount}
+            for name, info in reader.topics.items()
+        }
+        return {
+            "path": str(p),
+            "topics": topics,
+            "messages": sum(v["count"] for v in topics.values()),
+            "start_s": reader.start_time * 1e-9,
+            "duration_s": (reader.end_time - reader.start_time) * 1e-9,
+        }
+    finally:
+        reader.close()
+
+
+# --- recovery ------------------------------------------------------------------------------
+
+
+@dataclass
+class RecoveryReport:
+    """What :func:`recover` salvaged: per-topic counts, what it could not keep, and why."""
+
+    out_dir: Path
+    counts: dict[str, int] = field(default_factory=dict)
+    undecodable: dict[str, int] = field(default_factory=dict)
+    skipped_non_ros2: dict[str, int] = field(default_factory=dict)
+    discarded_tail_bytes: int = 0
+    stop_reason: str = ""
+    files: list[str] = field(default_factory=list)
+
+
+def _default_recovery_dir(src: Path) -> Path:
+    base = src.parent / (src.stem if src.is_file() else src.name)
+    return base.with_name(base.name + "_recovered")
+
+
+def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryReport:
+    """Rebuild a complete bag from an unfinished recording (e.g. after SIGKILL).
+
+    ``path`` is the bag directory (its ``.mcap`` files are read in name order) or one
+    ``.mcap`` file. Every message of every complete chunk is checked to decode with its own
+    schema and copied, bytes unchanged, into a new bag at ``out_dir`` (default: a sibling
+    ``<name>_recovered``); the original is left untouched.
+    """
+    src = Path(path)
+    if not src.exists():
+        raise BagError(f"{src}: no such file or directory")
+    files = [src] if src.is_file() else sorted(src.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{src}: no .mcap file to recover")
+    dst = Path(out_dir) if out_dir is not None else _default_recovery_dir(src)
+    for f in files:
+        with open(f, "rb") as fh:
+            if fh.read(8) != b"\x89MCAP0\r\n":
+                raise BagError(f"{f}: not an MCAP file (bad magic bytes); nothing to recover")
+    out = _BagWriter(dst, "zstd", 4 * 2**20)
+    report = RecoveryReport(out_dir=dst, files=[str(f) for f in files])
+    decoders: dict[tuple[str, bytes], Any] = {}
+    channels: dict[str, _Channel] = {}
+    counts: Counter[str] = Counter()
+    bad: Counter[str] = Counter()
+    foreign: Counter[str] = Counter()
+    try:
+        for f in files:
+            size = f.stat().st_size
+            with open(f, "rb") as fh:
+                good_pos = 0
+                try:
+                    reader = NonSeekingReader(fh, validate_crcs=True)
+                    for schema, channel, message in reader.iter_messages(log_time_order=False):
+                        good_pos = fh.tell()
+                        topic = channel.topic
+                        if (
+                            schema is None
+                            or schema.encoding != _ROS2MSG
+                            or channel.message_encoding != _CDR
+                        ):
+                            foreign[topic] += 1
+                            continue
+                        key = (schema.name, schema.data)
+                        if key not in decoders:
+                            decoders[key] = _schema_store(schema.name, schema.data)
+                        store = decoders[key]
+                        ch = channels.get(topic)
+                        if store is None or (ch is not None and ch.msgtype != schema.name):
+                            # An unparsable schema, or a second type on one topic.
+                            bad[topic] += 1
+                            continue
+                        try:
+                            store.deserialize_cdr(message.data, schema.name)
+                        except Exception:
+                            bad[topic] += 1
+                            continue
+                        if ch is None:
+                            ch = out.add_channel(
+                                topic,
+                                schema.name,
+                                schema.data.decode(),
+                                store.hash_rihs01(schema.name),
+                            )
+                            channels[topic] = ch
+                        out.write(ch, message.log_time, message.data)
+                        counts[topic] += 1
+                    good_pos = size
+                except Exception as err:  # whatever fails past the last good chunk is the tail
+                    report.stop_reason += f"{f.name}: {type(err).__name__}: {err}; "
+                report.discarded_tail_bytes += max(0, size - good_pos)
+    finally:
+        out.close()
+    report.counts = dict(counts)
+    report.undecodable = dict(bad)
+    report.skipped_non_ros2 = dict(foreign)
+    report.stop_reason = report.stop_reason.rstrip("; ") or "complete file"
+    log.info(
+        "recovered %d messages into %s (discarded %d tail bytes: %s)",
+        sum(counts.values()),
+        dst,
+        report.discarded_tail_bytes,
+        report.stop_reason,
+    )
+    return report
+
+
+def _schema_store(name: str, data: bytes) -> Any:
+    """A typestore holding the types of one ros2msg schema, or None if it does not parse."""
+    try:
+        store = get_typestore(Stores.EMPTY)
+        store.register(get_types_from_msg(data.decode(), name))
+        store.hash_rihs01(name)
+    except Exception as err:  # rosbags' parser raises several kinds for bad text
+        log.warning("schema %s does not parse (%s); its messages count as undecodable", name, err)
+        return None
+    return store
+
+
+def recover_bag(path: str | Path, out_dir: str | Path | None = None) -> dict[str, int]:
+    """Recover an unfinished recording (see :func:`recover`); return messages kept per topic."""
+    return recover(path, out_dir).counts
