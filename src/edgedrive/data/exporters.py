@@ -1,0 +1,178 @@
+"""Exporters from an edgedrive dataset to the seeds' formats.
+
+* :func:`export_xy` writes seed 000's ``xy_XXX_YYY_<uuid>.jpg`` folders (line task). The file
+  name holds integer px, so labels are rounded half up (:func:`~edgedrive.data.importers.round_half_up`);
+  the report counts the labels that moved and the largest move (<= 0.5 px). Integer labels
+  survive a round trip exactly.
+* :func:`export_yolo` writes a YOLO folder (boxes task): ``images/<split>/``, ``labels/<split>/``
+  with ``class cx cy w h`` normalized to 6 decimals (< 0.001 px at 960 px), and ``data.yaml``
+  with the class names, which Ultralytics and the YOLO importer both read.
+
+Images are copied byte for byte. Exporters never drop a sample silently: a sample they cannot
+write is listed in the report with its reason.
+"""
+
+from __future__ import annotations
+
+import shutil
+import uuid
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from edgedrive.data.dataset import (
+    SPLITS,
+    Dataset,
+    ImageFileError,
+    Problem,
+    Sample,
+    Task,
+    probe_image,
+    safe_name,
+)
+from edgedrive.data.importers import round_half_up, xy_name
+
+# Export-made UUIDs are name-based (uuid5) so the same dataset always exports the same names.
+_XY_NAMESPACE = uuid.UUID("6f1c7c59-3d0c-4c56-9a3e-0e5d2b1e7a10")
+
+
+@dataclass(slots=True)
+class ExportReport:
+    """What an export wrote; ``rounded``/``max_rounding_px`` are for the xy_ name's integer px."""
+
+    out_dir: str
+    fmt: str
+    exported: int = 0
+    rounded: int = 0
+    max_rounding_px: float = 0.0
+    per_split: Counter[str] = field(default_factory=Counter)
+    problems: list[Problem] = field(default_factory=list)
+
+    def summary(self) -> str:
+        lines = [f"{self.fmt} export to {self.out_dir}: {self.exported} samples"]
+        if self.fmt == "xy":
+            lines.append(
+                f"  {self.rounded} labels rounded to integer px (largest move "
+                f"{self.max_rounding_px:.3f} px)"
+            )
+        lines += [f"  skipped: {p}" for p in self.problems]
+        return "\n".join(lines)
+
+
+def _open(dataset: Dataset | str | Path) -> Dataset:
+    return dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+
+
+def _prepare_out(out_dir: Path, overwrite: bool) -> None:
+    if out_dir.exists() and any(out_dir.iterdir()):
+        if not overwrite:
+            raise FileExistsError(f"{out_dir}: not empty; pass overwrite=True")
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+
+def _selected(ds: Dataset, split: str | None) -> list[Sample]:
+    return ds.samples if split is None else ds.split(split)
+
+
+def export_xy(
+    dataset: Dataset | str | Path,
+    out_dir: str | Path,
+    *,
+    split: str | None = None,
+    by_session: bool = True,
+    overwrite: bool = False,
+) -> ExportReport:
+    """Write a line dataset as ``xy_`` files: ``out_dir/<session>/xy_...jpg`` (``by_session``,
+    so re-importing keeps the sessions and thus the splits) or flat in ``out_dir``.
+
+    The uuid in the name is the one imported (``provenance.uuid``) or a stable uuid5 of the id.
+    """
+    ds = _open(dataset)
+    if ds.task is not Task.LINE:
+        raise ValueError(f"xy_ export needs a line dataset; {ds.root} is {ds.task.value}")
+    out = Path(out_dir)
+    _prepare_out(out, overwrite)
+    report = ExportReport(str(out), "xy")
+    written: dict[Path, str] = {}
+    for s in _selected(ds, split):
+        src = ds.image_path(s)
+        if not src.is_file():
+            report.problems.append(Problem(str(src), "missing_image", f"sample {s.id}"))
+            continue
+        uid = s.provenance.get("uuid") or str(uuid.uuid5(_XY_NAMESPACE, s.id))
+        x, y = s.point()
+        dest_dir = out / safe_name(s.session) if by_session else out
+        dest = dest_dir / xy_name(x, y, safe_name(str(uid)), src.suffix.lower())
+        if dest in written:
+            report.problems.append(
+                Problem(
+                    str(dest), "duplicate_id", f"samples {written[dest]} and {s.id} share a name"
+                )
+            )
+            continue
+        dest_dir.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dest)
+        written[dest] = s.id
+        move = max(abs(round_half_up(x) - x), abs(round_half_up(y) - y))
+        if move > 0:
+            report.rounded += 1
+            report.max_rounding_px = max(report.max_rounding_px, move)
+        report.exported += 1
+        report.per_split[s.split] += 1
+    return report
+
+
+def export_yolo(
+    dataset: Dataset | str | Path,
+    out_dir: str | Path,
+    *,
+    split: str | None = None,
+    overwrite: bool = False,
+) -> ExportReport:
+    """Write a boxes dataset as a YOLO folder laid out by split, with ``data.yaml``."""
+    ds = _open(dataset)
+    if ds.task is not Task.BOXES:
+        raise ValueError(f"YOLO export needs a boxes dataset; {ds.root} is {ds.task.value}")
+    out = Path(out_dir)
+    _prepare_out(out, overwrite)
+    report = ExportReport(str(out), "yolo")
+    for s in _selected(ds, split):
+        src = ds.image_path(s)
+        if s.width and s.height:
+            w, h = s.width, s.height
+        else:
+            try:
+                w, h = probe_image(src)
+            except ImageFileError as err:
+                report.problems.append(Problem(str(src), err.reason, f"sample {s.id}"))
+                continue
+        if not src.is_file():
+            report.problems.append(Problem(str(src), "missing_image", f"sample {s.id}"))
+            continue
+        name = safe_name(s.id)
+        img_dest = out / "images" / s.split / (name + src.suffix.lower())
+        lbl_dest = out / "labels" / s.split / (name + ".txt")
+        if lbl_dest.exists():
+            report.problems.append(Problem(str(lbl_dest), "duplicate_id", f"sample {s.id}"))
+            continue
+        img_dest.parent.mkdir(parents=True, exist_ok=True)
+        lbl_dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, img_dest)
+        rows = [
+            f"{c} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} {(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}"
+            for c, x1, y1, x2, y2 in s.boxes()
+        ]
+        lbl_dest.write_text("".join(r + "\n" for r in rows), encoding="utf-8")
+        report.exported += 1
+        report.per_split[s.split] += 1
+    data = {
+        "path": ".",
+        **{sp: f"images/{sp}" for sp in SPLITS if report.per_split.get(sp)},
+        "nc": len(ds.classes),
+        "names": dict(enumerate(ds.classes)),
+    }
+    (out / "data.yaml").write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return report
