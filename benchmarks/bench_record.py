@@ -6,9 +6,9 @@ with the source, as in the simulator loop, so "share of one core" is the recorde
 CPU time divided by the simulated time it recorded (< 1 means it keeps up with real time on
 one core). Frames are prepared before timing.
 
-Frames: synthetic by default (a lit floor with a gradient, sensor noise and a guide line),
-or real images from ``--frames DIR`` (any .jpg/.png, resized to 960x544). To use the
-simulator's renderer, replace :func:`frame_source` (the single hook).
+Frames: the simulator's (the expert driving the test track under nominal light, sensor noise
+included) by default; ``--synthetic`` for noise-and-gradient frames, or real images from
+``--frames DIR`` (any .jpg/.png, resized to 960x544).
 
     .venv/bin/python benchmarks/bench_record.py               # 5 s simulated, 3 repeats
     .venv/bin/python benchmarks/bench_record.py --seconds 2 --repeats 1
@@ -71,13 +71,29 @@ def frames_from_dir(path: Path, n: int) -> list[np.ndarray]:
     return out
 
 
+def sim_frames(n: int) -> list[np.ndarray]:
+    """``n`` consecutive 960x544 frames of the simulator's expert driving the test track."""
+    from edgedrive.sim.expert import PurePursuitExpert
+    from edgedrive.sim.simulator import Simulator
+
+    sim = Simulator("test_track", condition="nominal", seed=0)
+    expert = PurePursuitExpert(sim.path, sim.robot_spec)
+    obs = sim.reset()
+    out = []
+    for _ in range(n):
+        obs = sim.step(expert.act(obs))
+        out.append(obs.image.data)
+    return out
+
+
 def frame_source(args: argparse.Namespace) -> Callable[[int], np.ndarray]:
-    """THE HOOK: return ``k -> bgr8 frame``. Swap in the simulator's renderer here."""
-    frames = (
-        frames_from_dir(Path(args.frames), args.distinct)
-        if args.frames
-        else synthetic_frames(args.distinct, args.noise)
-    )
+    """``k -> bgr8 frame``: the simulator's frames by default, else a folder or synthetic ones."""
+    if args.frames:
+        frames = frames_from_dir(Path(args.frames), args.distinct)
+    elif args.synthetic:
+        frames = synthetic_frames(args.distinct, args.noise)
+    else:
+        frames = sim_frames(args.distinct)
     return lambda k: frames[k % len(frames)]
 
 
@@ -128,9 +144,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per run")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--distinct", type=int, default=16, help="distinct frames to cycle")
+    ap.add_argument("--distinct", type=int, default=60, help="distinct frames to cycle")
     ap.add_argument("--noise", type=float, default=3.0, help="synthetic sensor noise std, 0-255")
     ap.add_argument("--frames", default="", help="directory of real frames instead")
+    ap.add_argument(
+        "--synthetic",
+        action="store_true",
+        help="noise-and-gradient frames instead of the simulator's",
+    )
     args = ap.parse_args()
 
     frames = frame_source(args)

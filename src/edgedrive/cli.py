@@ -25,6 +25,115 @@ def _cmd_sim(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_record(a: argparse.Namespace) -> int:
+    from edgedrive.data.record import format_summary, record_sim
+
+    summary, facts = record_sim(
+        a.out,
+        world=a.world,
+        driver=a.driver,
+        duration_s=a.duration,
+        condition=a.condition,
+        robot=a.robot,
+        seed=a.seed,
+        compression=a.compression,
+        image_format=a.image_format,
+        jpeg_quality=a.jpeg_quality,
+    )
+    print(format_summary(summary, facts))
+    return 0 if summary.dropped == 0 else 1
+
+
+def _cmd_bag_info(a: argparse.Namespace) -> int:
+    from edgedrive.data.bag import bag_info
+
+    info = bag_info(a.bag)
+    print(f"{a.bag}: {info.get('duration_s', 0):.1f} s")
+    for topic, t in sorted(info["topics"].items()):
+        print(f"  {topic:24s} {t['count']:7d}  {t['type']}")
+    return 0
+
+
+def _cmd_bag_recover(a: argparse.Namespace) -> int:
+    from edgedrive.data.bag import recover
+
+    r = recover(a.bag, a.out)
+    print(f"recovered into {r.out_dir} ({r.stop_reason or 'read to the end'})")
+    for topic, n in sorted(r.counts.items()):
+        bad = r.undecodable.get(topic, 0)
+        print(f"  {topic:24s} {n:7d} messages" + (f", {bad} undecodable" if bad else ""))
+    if r.discarded_tail_bytes:
+        print(f"  discarded {r.discarded_tail_bytes} bytes of an unfinished chunk")
+    for topic, n in sorted(r.skipped_non_ros2.items()):
+        print(f"  skipped {n} non-ROS 2 messages on {topic}")
+    return 0 if r.counts else 1
+
+
+def _cmd_dataset_build(a: argparse.Namespace) -> int:
+    from edgedrive.data.build import build_from_bags
+
+    overrides = {v: "val" for v in a.val_session}
+    r = build_from_bags(
+        a.bags,
+        a.out,
+        task=a.task,
+        every=a.every,
+        val_fraction=a.val_fraction,
+        split_overrides=overrides or None,
+        strict=a.strict,
+        overwrite=a.overwrite,
+    )
+    print(r.summary())
+    return 0
+
+
+def _cmd_dataset_info(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_info
+
+    return main_info(a.path)
+
+
+def _cmd_dataset_preview(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_preview
+
+    return main_preview(a.path, a.out, n=a.n, split=a.split)
+
+
+def _cmd_dataset_validate(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_validate
+
+    return main_validate(a.path, fmt=a.format)
+
+
+def _cmd_dataset_import(a: argparse.Namespace) -> int:
+    from edgedrive.data.importers import ImportSkipError, import_dataset
+
+    try:
+        # A pickle index is read with an unpickler that refuses every Python object.
+        r = import_dataset(
+            a.format,
+            a.sources,
+            a.out,
+            val_fraction=a.val_fraction,
+            strict=a.strict,
+            overwrite=a.overwrite,
+        )
+    except ImportSkipError as err:
+        print(f"edgedrive dataset import: --strict: {err}", file=sys.stderr)
+        return 1
+    print(r.summary())
+    return 0
+
+
+def _cmd_dataset_export(a: argparse.Namespace) -> int:
+    from edgedrive.data.exporters import export_xy, export_yolo
+
+    fn = export_xy if a.format == "xy" else export_yolo
+    r = fn(a.path, a.out, split=a.split, overwrite=a.overwrite)
+    print(r.summary())
+    return 0
+
+
 def _cmd_worlds(a: argparse.Namespace) -> int:
     from edgedrive.sim.conditions import load_conditions
     from edgedrive.sim.world import BUILTIN_WORLDS, load_world
@@ -61,10 +170,102 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("worlds", help="list the built-in worlds and appearance conditions")
     s.set_defaults(func=_cmd_worlds)
+
+    s = sub.add_parser(
+        "record",
+        help="drive the simulator and record a rosbag2/MCAP bag",
+        description="Record camera, scan, command, odometry and ground truth from the simulator "
+        "into a rosbag2 directory (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open.",
+    )
+    s.add_argument("--world", default="oval")
+    s.add_argument(
+        "--driver",
+        default="expert",
+        choices=["expert", "wander"],
+        help="expert: pure pursuit; wander: expert plus a random weave (varied labels)",
+    )
+    s.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default 60)")
+    s.add_argument("--condition", default="nominal")
+    s.add_argument("--robot", default="originbot")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--compression", default="zstd", choices=["none", "lz4", "zstd"])
+    s.add_argument(
+        "--image-format",
+        default="jpeg",
+        choices=["raw", "jpeg"],
+        help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
+    )
+    s.add_argument("--jpeg-quality", type=int, default=90)
+    s.add_argument("--out", required=True, help="bag directory to create")
+    s.set_defaults(func=_cmd_record)
+
+    bag = sub.add_parser("bag", help="inspect and recover bags").add_subparsers(
+        dest="bag_verb", metavar="VERB", required=True
+    )
+    s = bag.add_parser("info", help="topics, types and message counts")
+    s.add_argument("bag")
+    s.set_defaults(func=_cmd_bag_info)
+    s = bag.add_parser(
+        "recover", help="recover a recording killed mid-write, up to its last complete chunk"
+    )
+    s.add_argument("bag")
+    s.add_argument("--out", default=None, help="output bag (default: <bag>_recovered)")
+    s.set_defaults(func=_cmd_bag_recover)
+
+    ds = sub.add_parser(
+        "dataset", help="build, import, export and inspect datasets"
+    ).add_subparsers(dest="dataset_verb", metavar="VERB", required=True)
+    s = ds.add_parser("build", help="build a dataset from simulator bags (auto-labelled)")
+    s.add_argument("bags", nargs="+")
+    s.add_argument("--task", default="line", choices=["line", "drive"])
+    s.add_argument("--out", required=True)
+    s.add_argument("--every", type=int, default=1, help="keep every Nth synchronized frame")
+    s.add_argument("--val-fraction", type=float, default=0.2)
+    s.add_argument(
+        "--val-session", action="append", default=[], help="put this session (bag name) in val"
+    )
+    s.add_argument("--strict", action="store_true", help="a skipped frame is an error")
+    s.add_argument("--overwrite", action="store_true")
+    s.set_defaults(func=_cmd_dataset_build)
+    s = ds.add_parser(
+        "import", help="import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle"
+    )
+    s.add_argument("format", choices=["xy", "yolo", "donkey", "pickle"])
+    s.add_argument("sources", nargs="+")
+    s.add_argument("--out", required=True)
+    s.add_argument("--val-fraction", type=float, default=0.1)
+    s.add_argument("--strict", action="store_true")
+    s.add_argument("--overwrite", action="store_true")
+    s.set_defaults(func=_cmd_dataset_import)
+    s = ds.add_parser("export", help="export to xy_ folders or YOLO format")
+    s.add_argument("format", choices=["xy", "yolo"])
+    s.add_argument("path")
+    s.add_argument("--out", required=True)
+    s.add_argument("--split", default=None)
+    s.add_argument("--overwrite", action="store_true")
+    s.set_defaults(func=_cmd_dataset_export)
+    s = ds.add_parser(
+        "info", help="counts per split, task, condition and session; label histograms"
+    )
+    s.add_argument("path")
+    s.set_defaults(func=_cmd_dataset_info)
+    s = ds.add_parser("preview", help="a contact-sheet PNG with the labels drawn")
+    s.add_argument("path")
+    s.add_argument("--out", default="preview.png")
+    s.add_argument("-n", type=int, default=16)
+    s.add_argument("--split", default=None)
+    s.set_defaults(func=_cmd_dataset_preview)
+    s = ds.add_parser("validate", help="check every image and label; non-zero exit on any problem")
+    s.add_argument("path")
+    s.add_argument("--format", default="auto", choices=["auto", "edgedrive", "xy", "yolo"])
+    s.set_defaults(func=_cmd_dataset_validate)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from edgedrive.data.bag_messages import BagError
+    from edgedrive.data.dataset import DatasetError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -75,6 +276,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as err:
         print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
         return 2
+    except (BagError, DatasetError, FileExistsError, FileNotFoundError, ValueError) as err:
+        print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -71,7 +71,7 @@ float64 cross_track_error_m  # signed distance from the line, m, > 0 when the ro
 float64 heading_error_rad  # robot yaw minus line direction, rad
 float64 progress_m  # distance travelled along the line since the start, m
 int32 lap  # completed laps
-bool line_visible  # whether the line crosses the crop's middle row
+bool line_visible  # whether any of the line's centreline lies inside the line-follower crop
 float64 line_x_px  # the label point in crop pixels (edgedrive.contract); NaN if not visible
 float64 line_y_px  # crop pixels; NaN if not visible
 string world  # world file name

@@ -1,0 +1,161 @@
+"""Record the simulator into a rosbag2/MCAP bag: camera, scan, command, odometry, ground truth.
+
+The simulator is the message source here; a ROS 2 topic source writes through the same
+:class:`~edgedrive.data.bag.BagRecorder`. Every message of a step carries the step's simulated
+time, so image, command and ground truth of one step share one stamp.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from edgedrive.data.bag import BagRecorder, RecordSummary
+from edgedrive.sim.expert import PurePursuitExpert
+from edgedrive.sim.simulator import GroundTruth, Simulator
+from edgedrive.types import CarCommand, Twist
+
+DRIVERS = ("expert", "wander")
+
+
+def truth_payload(t: GroundTruth) -> dict:
+    """The ground-truth message fields (edgedrive_msgs/GroundTruth) of one step."""
+    return {
+        "x": t.pose.x,
+        "y": t.pose.y,
+        "yaw": t.pose.yaw,
+        "cross_track_error_m": t.cross_track_error_m,
+        "heading_error_rad": t.heading_error_rad,
+        "progress_m": t.progress_m,
+        "lap": t.laps,
+        "line_visible": t.line_visible,
+        "line_x_px": t.line_x_px,
+        "line_y_px": t.line_y_px,
+        "world": t.world,
+        "condition": t.condition,
+    }
+
+
+@dataclass
+class WanderingExpert:
+    """The expert with a slow random weave added (an Ornstein-Uhlenbeck process on the yaw
+    rate), so recordings show the line off-centre and at an angle, and the recovery from it.
+    The labels stay exact: they come from the ground truth, not from the driver.
+
+    sigma in rad/s, tau in s, max_offset_m: beyond this lateral error the weave is cut off.
+    """
+
+    expert: PurePursuitExpert
+    rng: np.random.Generator
+    dt: float
+    sigma: float = 0.8
+    tau: float = 0.8
+    max_offset_m: float = 0.08
+    _w: float = 0.0
+
+    def act(self, obs) -> Twist | CarCommand:
+        cmd = self.expert.act(obs)
+        a = math.exp(-self.dt / self.tau)
+        self._w = a * self._w + math.sqrt(1 - a * a) * self.sigma * float(
+            self.rng.standard_normal()
+        )
+        w = self._w
+        if abs(obs.truth.cross_track_error_m) > self.max_offset_m:
+            w = 0.0  # let the expert bring it back
+        if isinstance(cmd, CarCommand):
+            return CarCommand(float(np.clip(cmd.steering + 0.3 * w, -1, 1)), cmd.throttle)
+        return Twist(cmd.linear_x, cmd.angular_z + w)
+
+
+def make_driver(name: str, sim: Simulator, seed: int = 0, speed: float | None = None):
+    """A driver by name: ``expert`` (pure pursuit) or ``wander`` (expert plus a random weave)."""
+    kw = {"speed": speed} if speed is not None else {}
+    expert = PurePursuitExpert(sim.path, sim.robot_spec, **kw)
+    if name == "expert":
+        return expert
+    if name == "wander":
+        return WanderingExpert(expert, np.random.default_rng(seed + 7919), sim.dt)
+    raise ValueError(f"unknown driver {name!r}: choose one of {', '.join(DRIVERS)}")
+
+
+def record_sim(
+    out: str | Path,
+    world: str = "oval",
+    driver: str = "expert",
+    duration_s: float = 60.0,
+    condition: str = "nominal",
+    robot: str = "originbot",
+    camera: str = "seed000",
+    seed: int = 0,
+    compression: str = "zstd",
+    image_format: str = "jpeg",
+    jpeg_quality: int = 90,
+    speed: float | None = None,
+    progress: bool = True,
+) -> tuple[RecordSummary, dict]:
+    """Drive the simulator for ``duration_s`` simulated seconds and record every message.
+
+    Returns the recorder's summary and run facts (wall time, real-time factor, laps).
+    """
+    sim = Simulator(world, robot=robot, camera=camera, condition=condition, seed=seed)
+    drv = make_driver(driver, sim, seed, speed)
+    steps = int(round(duration_s / sim.dt))
+    obs = sim.reset()
+    t0 = time.perf_counter()
+    cpu0 = time.process_time()
+    with BagRecorder(
+        out, compression=compression, image_format=image_format, jpeg_quality=jpeg_quality
+    ) as rec:
+        bar = tqdm(
+            total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress
+        )
+        for _ in range(steps):
+            cmd = drv.act(obs)
+            # The command decided on this frame is stamped with the frame's time.
+            if isinstance(cmd, CarCommand):
+                rec.write_car(obs.stamp, cmd)
+            else:
+                rec.write_twist(obs.stamp, cmd)
+            obs = sim.step(cmd)
+            rec.write_image(obs.stamp, obs.image)
+            rec.write_odom(obs.stamp, obs.odom)
+            rec.write_truth(obs.stamp, truth_payload(obs.truth))
+            if obs.scan is not None:
+                rec.write_scan(obs.stamp, obs.scan)
+            bar.update(1)
+        bar.close()
+    wall = time.perf_counter() - t0
+    facts = {
+        "world": sim.world.name,
+        "condition": condition,
+        "driver": driver,
+        "sim_time_s": obs.stamp,
+        "wall_time_s": wall,
+        "cpu_time_s": time.process_time() - cpu0,
+        "real_time_factor": obs.stamp / wall if wall > 0 else math.inf,
+        "laps": obs.truth.laps,
+    }
+    return rec.summary(), facts
+
+
+def format_summary(summary: RecordSummary, facts: dict) -> str:
+    """A human summary: messages per topic, drops, bytes and compression."""
+    lines = [
+        f"recorded {summary.path}: {facts['sim_time_s']:.1f} s simulated in {facts['wall_time_s']:.1f} s "
+        f"({facts['real_time_factor']:.1f}x real time), {facts['laps']} laps on {facts['world']} "
+        f"under {facts['condition']}"
+    ]
+    for topic, n in sorted(summary.messages.items()):
+        lines.append(f"  {topic:24s} {n:7d} messages")
+    lines.append(
+        f"  dropped: {summary.dropped}   file: {summary.bytes_written / 1e6:.1f} MB   "
+        f"payload: {summary.payload_bytes / 1e6:.1f} MB   compression {summary.compression_ratio:.2f}x"
+    )
+    for err in summary.errors[:10]:
+        lines.append(f"  error: {err}")
+    return "\n".join(lines)
