@@ -5,7 +5,9 @@ world-fixed lighting (spotlights, hard shadows) into one top-down image, and pas
 episode's camera response (exposure, white balance, gamma, contrast: one lookup table). Per frame,
 :class:`Renderer` warps it into the camera with ``cv2.warpPerspective`` (exact perspective,
 bilinear sampling) and applies the effects that vary over the image or over time: vignetting,
-lens and motion blur, sensor noise and JPEG.
+lens and motion blur, sensor noise and JPEG. Vertical objects (signs, obstacles) are drawn over
+the floor by :class:`edgedrive.sim.objects.ObjectLayer` before those effects, so blur, noise and
+JPEG apply to them too; a world without them costs nothing extra.
 
 Applying the pointwise camera response before the warp instead of after it differs only where
 bilinear sampling mixes two texels (a fraction of a grey level), and saves a pass per frame.
@@ -20,6 +22,7 @@ import numpy as np
 
 from edgedrive.sim.camera import Camera
 from edgedrive.sim.conditions import Appearance, white_balance_gains
+from edgedrive.sim.objects import ObjectLayer, WorldObjects
 from edgedrive.sim.textures import make_floor
 from edgedrive.sim.world import BorderSpec, CrossingLineSpec, PatchSpec, StainSpec, WorldSpec
 
@@ -218,12 +221,22 @@ class Scene:
 
 
 class Renderer:
-    """Renders a :class:`Scene` through a :class:`Camera` at a robot pose."""
+    """Renders a :class:`Scene` through a :class:`Camera` at a robot pose, with the world's
+    signs and obstacles (``objects``, at the time they were last updated) when given."""
 
-    def __init__(self, camera: Camera, scene: Scene, rng: np.random.Generator):
+    def __init__(
+        self,
+        camera: Camera,
+        scene: Scene,
+        rng: np.random.Generator,
+        objects: WorldObjects | None = None,
+    ):
         self.camera = camera
         self.scene = scene
         self.rng = rng
+        self.objects = (
+            ObjectLayer(objects, camera, scene.lut) if objects is not None and objects else None
+        )
         a = scene.appearance
         w, h = camera.width, camera.height
         self.first_floor_row = int(min(max(math.floor(camera.horizon_row) + 1, 0), h))
@@ -304,6 +317,8 @@ class Renderer:
                 borderMode=cv2.BORDER_CONSTANT,
                 borderValue=self.scene.beyond_bgr,
             )
+        if self.objects is not None:
+            self.objects.draw(out, pose, (r0, r1))
         band = out[r0:r1]
         if self.vignette is not None:
             cv2.multiply(band, self.vignette[r0:r1], dst=band, scale=1.0 / 255.0)

@@ -15,13 +15,28 @@ The label is where the guide line's centreline crosses the middle row of the lin
   the label is the visible centreline point inside the crop closest to the middle row (the first
   along the path among equals), so y differs from 112 — what a person clicking the line would do.
 * If no part of the centreline lies inside the crop, ``line_visible`` is false and the label is
-  NaN. Dataset builders count such frames and skip them for the line task.
+  NaN. Dataset builders count such frames and skip them for the line task. The label is
+  geometric: an obstacle standing on the line hides it in the image but not in the label.
+
+Signs, obstacles and collisions
+-------------------------------
+The world's signs and obstacles (:mod:`edgedrive.sim.objects`) are drawn by the camera and seen
+by the lidar; moving obstacles follow their motion as a function of the simulated clock. Each
+observation carries ``signs`` (one :class:`~edgedrive.sim.objects.SignTruth` per sign in view,
+with its box, visible fraction, distance and the label rule documented in that module) and
+``obstacles`` (where each obstacle is). The robot's footprint circle is tested against the
+obstacles, sign posts and arena walls every step: ``GroundTruth.collision`` is true while it
+touches one, ``collisions`` counts the contacts since reset (a contact that lasts several
+steps counts once) and ``clearance_m`` is the distance to the nearest one. By default a
+collision is only reported (the robot drives through, so an evaluation can count it); with
+``stop_on_collision`` a step that would move the robot deeper into an obstacle is undone and the
+robot stopped.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -29,6 +44,7 @@ from edgedrive import contract
 from edgedrive.sim.camera import Camera, CameraSpec, load_camera
 from edgedrive.sim.conditions import ConditionSpec, get_condition, sample
 from edgedrive.sim.lidar import Lidar, LidarSpec
+from edgedrive.sim.objects import ObjectLayer, ObstacleState, SignTruth, WorldObjects
 from edgedrive.sim.render import Renderer, Scene
 from edgedrive.sim.robots import Car, CarSpec, DiffDrive, RobotSpec, load_robot, make_robot
 from edgedrive.sim.world import WorldSpec, load_world
@@ -56,6 +72,9 @@ class GroundTruth:
     line_on_mid_row: bool  # the label lies on the crop's middle row
     world: str
     condition: str
+    collision: bool = False  # the robot's footprint touches an obstacle, sign post or wall
+    collisions: int = 0  # contacts since reset, each counted once however long it lasts
+    clearance_m: float = math.inf  # footprint to the nearest obstacle, post or wall, m
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -73,6 +92,8 @@ class Observation:
     scan: LaserScan | None
     odom: Odometry
     truth: GroundTruth
+    signs: list[SignTruth] = field(default_factory=list)  # signs in view, by index
+    obstacles: list[ObstacleState] = field(default_factory=list)
 
 
 def _wrap(a: float) -> float:
@@ -94,6 +115,8 @@ class Simulator:
         render_rows: tuple[int, int] | None = None,
         conditions_file: str | None = None,
         texture_resolution: float = 0.002,
+        stop_on_collision: bool = False,
+        sign_truth: bool = True,
     ):
         self.world = load_world(world) if isinstance(world, str) else world
         self.robot_spec = load_robot(robot) if isinstance(robot, str) else robot
@@ -109,6 +132,12 @@ class Simulator:
         self.dt = 1.0 / self.camera.spec.rate_hz
         self.crop_rows = self.camera.line_crop_rows()
         self._seed = seed
+        self.stop_on_collision = stop_on_collision
+        self.objects = WorldObjects(self.world)
+        # Sign ground truth without colours, for frames rendered in part or not at all.
+        self._sign_layer = (
+            ObjectLayer(self.objects, self.camera) if sign_truth and self.objects.signs else None
+        )
         self._segments, self._circles = self._static_geometry()
         self._episode = 0
         self.reset(seed=seed)
@@ -123,7 +152,9 @@ class Simulator:
             hx, hy = self.world.floor.size[0] / 2, self.world.floor.size[1] / 2
             c = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
             segs = [(*c[i], *c[(i + 1) % 4]) for i in range(4)]
-        return np.array(segs, np.float64).reshape(-1, 4), np.zeros((0, 3))
+        walls = np.array(segs, np.float64).reshape(-1, 4)
+        o_segs, o_circles = self.objects.static_lidar_geometry()
+        return np.vstack([walls, o_segs]), o_circles
 
     # -- episode ---------------------------------------------------------------------------
 
@@ -162,7 +193,7 @@ class Simulator:
             self.appearance = sample(self.condition, self.condition_spec, self.rng)
             if self.render_enabled:
                 self.scene = Scene(self.world, self.appearance, self.rng, self.texture_resolution)
-                self.renderer = Renderer(self.camera, self.scene, self.rng)
+                self.renderer = Renderer(self.camera, self.scene, self.rng, self.objects)
         self.robot: DiffDrive | Car = make_robot(self.robot_spec, self.rng)
         self.lidar = Lidar(self.lidar_spec, self.rng)
         start = pose if pose is not None else self.start_pose(s)
@@ -174,6 +205,10 @@ class Simulator:
         self._progress = 0.0
         self._scans = 0
         self.collided = False
+        self._collisions = 0
+        self._in_contact = False
+        self._blocked = False
+        self.objects.update(0.0)
         return self._observe()
 
     # -- stepping --------------------------------------------------------------------------
@@ -189,10 +224,28 @@ class Simulator:
             raise TypeError(
                 f"robot {self.robot_spec.name!r} is a differential drive: send a Twist, not {type(cmd).__name__}"
             )
+        before = self.robot.pose.copy()
         self.robot.step(cmd, self.dt)  # type: ignore[arg-type]
         self.step_count += 1
         self.t = self.step_count * self.dt  # no accumulated float drift
+        self.objects.update(self.t)
+        self._blocked = False
+        if self.stop_on_collision:
+            after = self._clearance(self.robot.pose)
+            # Undo only moves into an obstacle, so a robot an obstacle ran into can back out.
+            if after <= 0 and after < self._clearance(before):
+                self.robot.pose = before
+                self.robot.v = 0.0
+                if isinstance(self.robot, DiffDrive):
+                    self.robot.w = 0.0
+                self.robot._actual = (0.0, 0.0)
+                self._blocked = True
         return self._observe()
+
+    def _clearance(self, pose) -> float:
+        return self.objects.clearance(
+            float(pose[0]), float(pose[1]), self.robot_spec.footprint_radius
+        )
 
     def _track(self, xy: np.ndarray):
         proj = self.path.project(xy, near_s=self._s, window=0.5)
@@ -207,6 +260,12 @@ class Simulator:
         pose = tuple(float(v) for v in self.robot.pose)
         proj = self._track(np.array(pose[:2]))
         lx, ly, visible, on_row = self.line_label(pose, proj.s)
+        clearance = self._clearance(pose)
+        contact = clearance <= 0 or self._blocked
+        if contact and not self._in_contact:
+            self._collisions += 1
+        self._in_contact = contact
+        self.collided = self.collided or contact
         laps = (
             int(self._progress // self.path.length)
             if self.path.closed
@@ -227,19 +286,37 @@ class Simulator:
             line_on_mid_row=on_row,
             world=self.world.name,
             condition=self.condition,
+            collision=contact,
+            collisions=self._collisions,
+            clearance_m=clearance,
         )
         v, w = self.robot.velocity
         odom = Odometry(stamp=self.t, pose=Pose2D(*pose), linear_x=v, angular_z=w)
         image = None
+        signs: list[SignTruth] = []
+        drawn_truth = False
         if self.render_enabled:
             frame = self.renderer.render(pose, angular_z=w, rows=self.render_rows)
             image = Image(stamp=self.t, data=frame, encoding="bgr8")
+            rows = self.render_rows
+            layer = self.renderer.objects
+            if layer is not None and (rows is None or tuple(rows) == (0, self.camera.height)):
+                signs, drawn_truth = layer.last_signs, True
+        if self._sign_layer is not None and not drawn_truth:
+            signs = self._sign_layer.sign_truth(pose)
+        elif self._sign_layer is None:
+            signs = []
         scan = None
         # Count scans rather than summing periods, so float drift never skips one.
         if self.t + 1e-9 >= self._scans / self.lidar_spec.rate_hz:
-            scan = self.lidar.scan(self.t, pose, self._segments, self._circles)
+            segs, circles = self._segments, self._circles
+            if self.objects.moving:
+                m_segs, m_circles = self.objects.moving_lidar_geometry()
+                segs, circles = np.vstack([segs, m_segs]), np.vstack([circles, m_circles])
+            scan = self.lidar.scan(self.t, pose, segs, circles)
             self._scans += 1
-        return Observation(self.step_count, self.t, image, scan, odom, truth)
+        obstacles = self.objects.states() if self.objects.obstacles else []
+        return Observation(self.step_count, self.t, image, scan, odom, truth, signs, obstacles)
 
     # -- ground truth ----------------------------------------------------------------------
 

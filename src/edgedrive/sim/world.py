@@ -15,10 +15,22 @@ A world file looks like::
     distractors:
       - {type: patch, center: [0.5, 0.2], size: [0.1, 0.05], yaw_deg: 30, color: [40, 40, 40]}
     start: {s: 0.0}
+    signs:                 # road signs on thin posts (seed 002's classes)
+      - {class_name: stop, s: 2.0, offset: -0.3}      # beside the line, facing the robot
+      - {class_name: bump, x: 0.5, y: 1.0, yaw_deg: 180}
+    obstacles:             # boxes, cylinders and walls; any of them may move
+      - {type: box, center: [1.0, 0.0], size: [0.15, 0.15, 0.15], yaw_deg: 10}
+      - type: box
+        center: [0.0, -0.4]
+        size: [0.12, 0.12, 0.12]
+        motion: {waypoints: [[0.0, 0.4]], speed: 0.1}   # back and forth across the line
+      - {type: cylinder, center: [-1.0, 0.3], radius: 0.05, height: 0.2}
+      - {type: wall, start: [-1.5, -1.0], end: [-0.5, -1.0], height: 0.3}
 """
 
 from __future__ import annotations
 
+import math
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -27,7 +39,9 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from edgedrive.config import ConfigError, StrictModel, load_model
+from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.path import Path as LinePath
+from edgedrive.sim.sign_faces import SIGN_POST_HEIGHT_M, SIGN_SIZE_M
 from edgedrive.sim.textures import FloorTexture
 
 Channel = Annotated[int, Field(ge=0, le=255)]
@@ -108,8 +122,108 @@ class StartSpec(StrictModel):
     yaw_offset_deg: Annotated[float, Field(ge=-90, le=90)] = 0.0
 
 
+SignClass = Literal[SIGN_CLASSES]  # type: ignore[valid-type]
+
+
+class SignSpec(StrictModel):
+    """A road sign: a square face of ``size`` m on a thin post, its bottom edge ``post_height``
+    m above the floor.
+
+    Placed either by arc length ``s`` along the line (m) and a lateral ``offset`` (m, > 0 left of
+    the direction of travel), or by world ``x``, ``y`` (m). ``yaw_deg`` is the world direction the
+    face looks towards (its normal); by default the face looks back along the line at the point
+    nearest the sign, i.e. at a robot driving towards it. ``yaw_offset_deg`` turns it from there.
+    """
+
+    class_name: SignClass
+    s: Annotated[float, Field(ge=0)] | None = None
+    offset: float = 0.3
+    x: float | None = None
+    y: float | None = None
+    yaw_deg: float | None = None
+    yaw_offset_deg: float = 0.0
+    size: Annotated[float, Field(gt=0.02, le=1.0)] = SIGN_SIZE_M
+    post_height: Annotated[float, Field(ge=0, le=2.0)] = SIGN_POST_HEIGHT_M
+    post_radius: Annotated[float, Field(gt=0.002, le=0.1)] = 0.008
+    post_color: RGB = (150, 150, 155)
+    back_color: RGB = (170, 170, 175)  # what is seen from behind
+
+    @model_validator(mode="after")
+    def _placement(self) -> SignSpec:
+        by_s, by_xy = self.s is not None, (self.x is not None, self.y is not None)
+        if by_s and any(by_xy):
+            raise ValueError("give either s (with offset) or x and y, not both")
+        if not by_s and not all(by_xy):
+            raise ValueError("give s (arc length along the line, m) or both x and y (m)")
+        return self
+
+
+class MotionSpec(StrictModel):
+    """How an obstacle moves: its centre goes from its start position through ``waypoints``
+    (world m) at ``speed`` m/s. ``ping_pong`` turns back at the last waypoint, ``loop`` returns
+    to the start and repeats, ``once`` stops at the last waypoint. ``phase`` (m) is how far
+    along that route it already is at t = 0; ``start_time`` (s) delays the start."""
+
+    waypoints: list[XY] = Field(min_length=1)
+    speed: Annotated[float, Field(gt=0, le=5.0)]
+    mode: Literal["ping_pong", "loop", "once"] = "ping_pong"
+    phase: Annotated[float, Field(ge=0)] = 0.0
+    start_time: Annotated[float, Field(ge=0)] = 0.0
+
+
+class BoxObstacleSpec(StrictModel):
+    """A box standing on the floor: footprint ``size[0]`` along its yaw x ``size[1]``, height
+    ``size[2]`` (m)."""
+
+    type: Literal["box"]
+    center: XY
+    size: tuple[Positive, Positive, Positive]
+    yaw_deg: float = 0.0
+    color: RGB = (176, 134, 86)  # cardboard
+    motion: MotionSpec | None = None
+
+
+class CylinderObstacleSpec(StrictModel):
+    """An upright cylinder (a bin, a bottle, a person's leg), radius and height in m."""
+
+    type: Literal["cylinder"]
+    center: XY
+    radius: Annotated[float, Field(gt=0.005, le=5.0)]
+    height: Positive
+    color: RGB = (60, 110, 170)
+    motion: MotionSpec | None = None
+
+
+class WallObstacleSpec(StrictModel):
+    """A straight wall from ``start`` to ``end`` (m), ``thickness`` and ``height`` in m. With a
+    motion, the waypoints are positions of the wall's midpoint."""
+
+    type: Literal["wall"]
+    start: XY
+    end: XY
+    height: Positive = 0.3
+    thickness: Annotated[float, Field(gt=0.002, le=1.0)] = 0.02
+    color: RGB = (225, 222, 215)
+    motion: MotionSpec | None = None
+
+    @model_validator(mode="after")
+    def _length(self) -> WallObstacleSpec:
+        if math.dist(self.start, self.end) < 0.01:
+            raise ValueError("a wall needs start and end at least 0.01 m apart")
+        return self
+
+    @property
+    def center(self) -> XY:
+        return ((self.start[0] + self.end[0]) / 2, (self.start[1] + self.end[1]) / 2)
+
+
+Obstacle = Annotated[
+    BoxObstacleSpec | CylinderObstacleSpec | WallObstacleSpec, Field(discriminator="type")
+]
+
+
 class WorldSpec(StrictModel):
-    """A simulator world. Signs and obstacles are added by later schema versions."""
+    """A simulator world: floor, guide line, distractors, signs and obstacles."""
 
     name: str
     description: str = ""
@@ -118,6 +232,8 @@ class WorldSpec(StrictModel):
     distractors: list[Distractor] = Field(default_factory=list)
     walls: bool = True  # arena walls along the floor's edge, seen by the lidar
     start: StartSpec = StartSpec()
+    signs: list[SignSpec] = Field(default_factory=list)
+    obstacles: list[Obstacle] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _check_geometry(self) -> WorldSpec:
@@ -142,6 +258,37 @@ class WorldSpec(StrictModel):
             raise ValueError(
                 f"start.s: {self.start.s} m is beyond the end of the line ({self.path.length:.2f} m)"
             )
+
+        def inside(where: str, x: float, y: float) -> None:
+            if not (-hx <= x <= hx and -hy <= y <= hy):
+                raise ValueError(
+                    f"{where}: point ({x}, {y}) lies outside the floor "
+                    f"(x in [{-hx}, {hx}], y in [{-hy}, {hy}] m)"
+                )
+
+        for i, sg in enumerate(self.signs):
+            if sg.s is not None:
+                if not self.line.closed and sg.s > self.path.length:
+                    raise ValueError(
+                        f"signs[{i}].s: {sg.s} m is beyond the end of the line "
+                        f"({self.path.length:.2f} m)"
+                    )
+                p = self.path.point_at(sg.s)
+                yaw = self.path.yaw_at(sg.s)
+                x = float(p[0] - sg.offset * math.sin(yaw))
+                y = float(p[1] + sg.offset * math.cos(yaw))
+                inside(f"signs[{i}] (s={sg.s}, offset={sg.offset})", x, y)
+            else:
+                inside(f"signs[{i}].x/y", sg.x, sg.y)  # type: ignore[arg-type]
+        for i, ob in enumerate(self.obstacles):
+            if isinstance(ob, WallObstacleSpec):
+                inside(f"obstacles[{i}].start", *ob.start)
+                inside(f"obstacles[{i}].end", *ob.end)
+            else:
+                inside(f"obstacles[{i}].center", *ob.center)
+            if ob.motion is not None:
+                for k, (x, y) in enumerate(ob.motion.waypoints):
+                    inside(f"obstacles[{i}].motion.waypoints[{k}]", x, y)
         return self
 
     @cached_property
@@ -149,7 +296,7 @@ class WorldSpec(StrictModel):
         return LinePath(self.line.waypoints, closed=self.line.closed)
 
 
-BUILTIN_WORLDS = ("oval", "figure8", "test_track")
+BUILTIN_WORLDS = ("oval", "figure8", "test_track", "signs_course")
 
 
 def builtin_world_path(name: str) -> Path:
