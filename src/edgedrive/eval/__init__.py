@@ -1,0 +1,1 @@
+"""Evaluation: closed-loop scenarios, metrics, reports and plots."""

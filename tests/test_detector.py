@@ -1,0 +1,321 @@
+"""Sign data compositor, ONNX Runtime detector and the torch detector (training, export)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from edgedrive.learn.sign_synth import (
+    HELDOUT_LIGHTING,
+    IMAGE_HEIGHT,
+    IMAGE_WIDTH,
+    LIGHTING,
+    SynthConfig,
+    SynthStats,
+    generate_sign_dataset,
+    label_from_alpha,
+    read_boxes_dataset,
+    render_scene,
+)
+from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
+from edgedrive.signs import SIGN_CLASSES, sign_index
+from edgedrive.types import Detection
+
+# ---------------------------------------------------------------- compositor
+
+
+def _mask(h=150, w=300, box=(100, 40, 140, 80)):
+    m = np.zeros((h, w), np.float32)
+    x1, y1, x2, y2 = box
+    m[y1:y2, x1:x2] = 1.0
+    return m
+
+
+def test_label_rules_keep_a_whole_face():
+    m = _mask()
+    box, reason = label_from_alpha(m, m, float(m.sum()), SynthConfig())
+    assert reason is None
+    assert box == (100.0, 40.0, 140.0, 80.0)
+
+
+def test_label_rules_truncation_at_60_percent():
+    m = _mask()
+    total = float(m.sum())
+    cut = m.copy()
+    cut[:, 100:117] = 0  # 17 of 40 columns outside: 57.5% inside -> dropped
+    assert label_from_alpha(cut, cut, total, SynthConfig()) == (None, "truncated")
+    cut = m.copy()
+    cut[:, 100:114] = 0  # 65% inside -> kept, box is the visible part
+    box, reason = label_from_alpha(cut, cut, total, SynthConfig())
+    assert reason is None and box[0] == 114.0
+
+
+def test_label_rules_occlusion_at_50_percent_and_tiny():
+    m = _mask()
+    total = float(m.sum())
+    vis = m.copy()
+    vis[40:62] = 0  # 22 of 40 rows hidden: 45% visible -> dropped
+    assert label_from_alpha(m, vis, total, SynthConfig()) == (None, "occluded")
+    small = _mask(box=(10, 10, 20, 17))  # 7 px tall
+    assert label_from_alpha(small, small, float(small.sum()), SynthConfig()) == (None, "tiny")
+
+
+def test_scene_boxes_are_inside_and_tall_enough():
+    rng = np.random.default_rng(3)
+    stats = SynthStats()
+    cfg = SynthConfig(signs_per_image=(3, 4))
+    n_boxes = 0
+    for _ in range(6):
+        img, boxes = render_scene(rng, cfg, LIGHTING["nominal"], stats)
+        assert img.shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3) and img.dtype == np.uint8
+        for b in boxes:
+            assert 0 <= b.x1 < b.x2 <= IMAGE_WIDTH and 0 <= b.y1 < b.y2 <= IMAGE_HEIGHT
+            assert b.y2 - b.y1 >= cfg.min_box_h_px
+            assert 0 <= b.class_id < len(SIGN_CLASSES)
+        n_boxes += len(boxes)
+    # Every sign asked for is either a box, a counted drop or a counted placement failure.
+    assert n_boxes + sum(stats.dropped.values()) + stats.placement_failed >= 18
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("signs")
+    generate_sign_dataset(
+        out, n_train=6, n_val=2, n_test=4, seed=5, cfg=SynthConfig(images_per_session=2)
+    )
+    return out
+
+
+def test_dataset_format(tiny_dataset):
+    head = json.loads((tiny_dataset / "dataset.json").read_text())
+    assert head["format"] == "edgedrive-dataset" and head["task"] == "boxes"
+    assert head["classes"] == list(SIGN_CLASSES)
+    assert head["image_size"] == [IMAGE_WIDTH, IMAGE_HEIGHT]
+    lines = [json.loads(x) for x in (tiny_dataset / "samples.jsonl").read_text().splitlines()]
+    assert len(lines) == 12
+    split_of: dict[str, str] = {}
+    for d in lines:
+        assert split_of.setdefault(d["session"], d["split"]) == d["split"]  # split per session
+        img = cv2.imread(str(tiny_dataset / d["image"]))
+        assert img.shape == (IMAGE_HEIGHT, IMAGE_WIDTH, 3)
+        if d["split"] == "test":
+            assert d["provenance"]["condition"] in HELDOUT_LIGHTING
+        else:
+            assert d["provenance"]["condition"] not in HELDOUT_LIGHTING
+    stats = json.loads((tiny_dataset / "synth_stats.json").read_text())
+    assert sum(stats["boxes"].values()) == sum(len(d["label"]["boxes"]) for d in lines)
+    assert stats["images"] == {"train": 6, "val": 2, "test": 4}
+    classes, samples = read_boxes_dataset(tiny_dataset)
+    assert classes == list(SIGN_CLASSES) and len(samples) == 12
+
+
+def test_generation_is_deterministic(tmp_path):
+    cfg = SynthConfig(images_per_session=2)
+    generate_sign_dataset(tmp_path / "a", 2, 0, 0, seed=9, cfg=cfg)
+    generate_sign_dataset(tmp_path / "b", 2, 0, 0, seed=9, cfg=cfg)
+    assert (tmp_path / "a/samples.jsonl").read_text() == (tmp_path / "b/samples.jsonl").read_text()
+    with pytest.raises(FileExistsError):
+        generate_sign_dataset(tmp_path / "a", 1, 0, 0)
+
+
+def test_read_errors_name_file_line_and_field(tiny_dataset, tmp_path):
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "dataset.json").write_text((tiny_dataset / "dataset.json").read_text())
+    good = (tiny_dataset / "samples.jsonl").read_text().splitlines()[0]
+    d = json.loads(good)
+    d["label"]["boxes"] = [{"class_id": 12, "x1": 0, "y1": 0, "x2": 5, "y2": 5}]
+    (bad / "samples.jsonl").write_text(good + "\n" + json.dumps(d) + "\n")
+    with pytest.raises(ValueError, match=r"samples.jsonl:2: label.boxes\[0\].class_id"):
+        read_boxes_dataset(bad)
+
+
+# ---------------------------------------------------------------- ONNX Runtime detector
+
+
+def _const_model(path: Path, boxes, scores, labels, size=(300, 150)) -> Path:
+    """A graph that ignores its input and returns fixed detections (tests pre/post-processing)."""
+    w, h = size
+    b = np.asarray(boxes, np.float32).reshape(-1, 4)
+    nodes = [
+        helper.make_node(
+            "Constant",
+            [],
+            ["boxes"],
+            value=helper.make_tensor("b", TensorProto.FLOAT, b.shape, b.ravel()),
+        ),
+        helper.make_node(
+            "Constant",
+            [],
+            ["scores"],
+            value=helper.make_tensor("s", TensorProto.FLOAT, [len(scores)], scores),
+        ),
+        helper.make_node(
+            "Constant",
+            [],
+            ["labels"],
+            value=helper.make_tensor("l", TensorProto.INT64, [len(labels)], labels),
+        ),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "const",
+        [helper.make_tensor_value_info("input", TensorProto.FLOAT, [1, 3, h, w])],
+        [
+            helper.make_tensor_value_info("boxes", TensorProto.FLOAT, [None, 4]),
+            helper.make_tensor_value_info("scores", TensorProto.FLOAT, [None]),
+            helper.make_tensor_value_info("labels", TensorProto.INT64, [None]),
+        ],
+    )
+    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    m.ir_version = 8
+    for k, v in {
+        "classes": json.dumps(list(SIGN_CLASSES)),
+        "image_size": json.dumps([w, h]),
+        "label_offset": "1",
+    }.items():
+        e = m.metadata_props.add()
+        e.key, e.value = k, v
+    onnx.save(m, str(path))
+    return path
+
+
+def test_onnx_detector_postprocessing(tmp_path):
+    lu, ru, stop = sign_index("left_Uturn"), sign_index("right_Uturn"), sign_index("stop")
+    model = _const_model(
+        tmp_path / "m.onnx",
+        boxes=[[10, 10, 40, 40], [11, 10, 41, 40], [100, 20, 130, 60], [200, 5, 220, 25]],
+        scores=[0.80, 0.70, 0.90, 0.30],
+        labels=[lu + 1, ru + 1, stop + 1, 1],
+    )
+    det = OnnxSignDetector(model, conf=0.6)
+    out = det.detect(np.zeros((150, 300, 3), np.uint8))
+    assert all(isinstance(d, Detection) for d in out)
+    # Below conf dropped; the overlapping right_Uturn loses to left_Uturn; most confident first.
+    assert [d.label for d in out] == ["stop", "left_Uturn"]
+    assert out[0].confidence == pytest.approx(0.9)
+    assert (out[1].x1, out[1].y2) == (10.0, 40.0)
+    # Without the class-agnostic NMS both U-turn boxes come out.
+    assert (
+        len(
+            OnnxSignDetector(model, conf=0.6, agnostic_iou=None).detect(
+                np.zeros((150, 300, 3), np.uint8)
+            )
+        )
+        == 3
+    )
+    # A frame of another size: boxes come back in that frame's pixels.
+    big = det.detect(np.zeros((300, 600, 3), np.uint8))
+    assert (big[0].x1, big[0].y1, big[0].x2, big[0].y2) == (200.0, 40.0, 260.0, 120.0)
+
+
+def test_onnx_detector_errors(tmp_path):
+    model = _const_model(tmp_path / "m.onnx", [[0, 0, 1, 1]], [0.9], [1])
+    det = OnnxSignDetector(model)
+    with pytest.raises(ValueError, match="HxWx3 uint8"):
+        det.detect(np.zeros((150, 300), np.uint8))
+    with pytest.raises(FileNotFoundError):
+        OnnxSignDetector(tmp_path / "missing.onnx")
+    m = onnx.load(str(model))
+    del m.metadata_props[:]
+    onnx.save(m, str(tmp_path / "nometa.onnx"))
+    with pytest.raises(ValueError, match="metadata"):
+        OnnxSignDetector(tmp_path / "nometa.onnx")
+
+
+def test_nms_numpy():
+    boxes = np.array([[0, 0, 10, 10], [1, 0, 11, 10], [20, 20, 30, 30]], np.float32)
+    keep = nms_numpy(boxes, np.array([0.5, 0.9, 0.4]), 0.5)
+    assert keep.tolist() == [1, 2]
+
+
+# ---------------------------------------------------------------- torch side
+
+torch = pytest.importorskip("torch")
+
+
+@pytest.mark.train
+def test_flip_swaps_direction_classes(tiny_dataset):
+    from edgedrive.learn.detector import _flippable, _to_target
+    from edgedrive.learn.sign_synth import BoxSample, SignBox
+
+    s = BoxSample(
+        "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_turn"), 10, 5, 30, 25),)
+    )
+    t = _to_target(s, 300, flip=True)
+    assert t["labels"].tolist() == [sign_index("right_turn") + 1]
+    assert t["boxes"].tolist() == [[270.0, 5.0, 290.0, 25.0]]
+    assert _to_target(s, 300, flip=False)["labels"].tolist() == [sign_index("left_turn") + 1]
+    assert _flippable(s, SIGN_CLASSES)
+    text = BoxSample(
+        "y", Path("y.jpg"), "train", "s", (SignBox(sign_index("speed_10"), 1, 1, 9, 9),)
+    )
+    assert not _flippable(text, SIGN_CLASSES)
+
+
+@pytest.mark.slow
+@pytest.mark.train
+def test_checkpoint_round_trip(tmp_path):
+    from edgedrive.learn.detector import (
+        build_detector,
+        load_detector_checkpoint,
+        save_detector_checkpoint,
+    )
+
+    torch.manual_seed(0)
+    m = build_detector("ssdlite").eval()
+    meta = {
+        "arch": "ssdlite",
+        "classes": list(SIGN_CLASSES),
+        "input_size": [320, 160],
+        "image_size": [300, 150],
+        "label_offset": 1,
+    }
+    p = save_detector_checkpoint(tmp_path / "d.pt", m, meta)
+    torch.load(p, weights_only=True)  # must not need pickle of arbitrary objects
+    m2, meta2 = load_detector_checkpoint(p)
+    assert meta2 == meta
+    sd, sd2 = m.state_dict(), m2.state_dict()
+    assert sd.keys() == sd2.keys()
+    assert all(torch.equal(sd[k], sd2[k]) for k in sd)
+
+
+@pytest.mark.slow
+@pytest.mark.train
+def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
+    from edgedrive.learn.detector import (
+        evaluate_onnx,
+        export_detector_onnx,
+        load_detector_checkpoint,
+        train_detector,
+    )
+
+    torch.set_num_threads(1)
+    metrics = train_detector(tiny_dataset, tmp_path, epochs=1, seed=0, batch_size=6, threads=1)
+    assert metrics["steps"] == 1 and metrics["epochs_completed"] == 1
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["test"]["n_images"] == 4
+    assert (tmp_path / "confusion_test.png").is_file()
+    onnx_path = export_detector_onnx(
+        tmp_path / "detector.pt", tmp_path / "d.onnx", score_thresh=0.0
+    )
+    model, _ = load_detector_checkpoint(tmp_path / "detector.pt")
+    model.score_thresh = 0.0
+    _, samples = read_boxes_dataset(tiny_dataset)
+    bgr = cv2.imread(str(samples[0].image))
+    x = torch.from_numpy(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)).permute(2, 0, 1).float() / 255
+    with torch.no_grad():
+        ref = model([x])[0]
+    det = OnnxSignDetector(onnx_path, conf=0.0, agnostic_iou=None)
+    out = det.detect(bgr)
+    assert len(out) == len(ref["scores"]) > 0
+    got = np.array(sorted(d.confidence for d in out))
+    assert np.allclose(got, np.sort(ref["scores"].numpy()), atol=1e-4)
+    rep = evaluate_onnx(onnx_path, tiny_dataset, split="test")
+    assert rep["n_images"] == 4
