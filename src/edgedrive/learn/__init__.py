@@ -1,0 +1,4 @@
+"""Offline learning: models, training, ONNX export and INT8 quantization (the ``train`` extra).
+
+The only package allowed to import torch; robot-side code never imports it.
+"""

@@ -1,0 +1,130 @@
+"""Export a line checkpoint to ONNX with the seed's interface, and check it against torch.
+
+The graph has one input ``contract.ONNX_INPUT_NAME`` (float32 (1, 3, H, W), normalized RGB as
+``edgedrive.perception.preprocess.normalize`` makes it) and one output
+``contract.ONNX_OUTPUT_NAME`` (float32 (1, 2) = the seed's normalized (xn, yn)).
+
+It uses the TorchScript exporter (``dynamo=False``) because the vendor toolchain of the seed's
+board reads opset 10/11 and the dynamo exporter starts at opset 18. The input spec, label
+convention and model name are written into ``metadata_props`` so the runtime reads the input
+size and normalization from the file instead of guessing it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME, SEED_ONNX_OPSET
+from edgedrive.learn.models import LABEL_CONVENTION, load_checkpoint
+from edgedrive.perception.preprocess import InputSpec
+
+#: Largest |torch - ONNX Runtime| difference accepted on the normalized output.
+EXPORT_ATOL = 1e-4
+
+
+class ExportMismatchError(RuntimeError):
+    """The exported graph's output differs from torch's by more than the tolerance."""
+
+
+def ort_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
+    """A CPU ONNX Runtime session with ``threads`` intra-op threads (sequential execution)."""
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.log_severity_level = 3
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+
+
+def run_onnx(session: ort.InferenceSession, images: np.ndarray) -> np.ndarray:
+    """Run a batch-1 line model on (N, 3, H, W) float32 images one by one; (N, 2) outputs."""
+    out = [session.run([ONNX_OUTPUT_NAME], {ONNX_INPUT_NAME: x[None]})[0][0] for x in images]
+    return np.asarray(out, dtype=np.float32).reshape(-1, 2)
+
+
+def onnx_opset(path: str | Path) -> int:
+    """The default-domain opset a model file imports."""
+    model = onnx.load(str(path), load_external_data=False)
+    return next(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
+
+
+def check_matches_torch(
+    model: torch.nn.Module,
+    onnx_path: str | Path,
+    spec: InputSpec,
+    n: int = 4,
+    seed: int = 0,
+    atol: float = EXPORT_ATOL,
+) -> float:
+    """Compare torch and ONNX Runtime on ``n`` random inputs; return the max |difference|.
+
+    Raises :class:`ExportMismatchError` above ``atol`` (normalized output units; 1e-4 is
+    0.05 frame px).
+    """
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n, 3, spec.height, spec.width)).astype(np.float32)
+    model.eval()
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)).numpy()
+    got = run_onnx(ort_session(onnx_path), x)
+    diff = float(np.max(np.abs(ref - got)))
+    if not diff <= atol:
+        raise ExportMismatchError(
+            f"{onnx_path}: ONNX Runtime output differs from torch by {diff:.3g} (> {atol:.1g})"
+        )
+    return diff
+
+
+def export_onnx(
+    checkpoint: str | Path,
+    out_path: str | Path,
+    opset: int = SEED_ONNX_OPSET,
+    check: bool = True,
+) -> Path:
+    """Export a checkpoint (``model.pt``) to ONNX at ``opset`` (11 = the seed's) and verify it.
+
+    The check (``check=True``) compares ONNX Runtime with torch on random inputs and raises
+    :class:`ExportMismatchError` on a mismatch; the file is then not left at ``out_path``.
+    """
+    model, spec, ckpt = load_checkpoint(checkpoint)
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    with warnings.catch_warnings():
+        # The legacy exporter is a deliberate choice (opset 11 for the board); silence its notice.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            model,
+            (torch.zeros(spec.shape),),
+            str(tmp),
+            export_params=True,
+            opset_version=opset,
+            do_constant_folding=True,
+            input_names=[ONNX_INPUT_NAME],
+            output_names=[ONNX_OUTPUT_NAME],
+            dynamo=False,
+        )
+    proto = onnx.load(str(tmp))
+    meta = {
+        **spec.to_metadata(),
+        "edgedrive.model": str(ckpt["model"]),
+        "edgedrive.label": LABEL_CONVENTION,
+        "edgedrive.checkpoint": Path(checkpoint).name,
+    }
+    onnx.helper.set_model_props(proto, meta)
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(tmp))
+    try:
+        if check:
+            check_matches_torch(model, tmp, spec)
+    except Exception:
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(out_path)
+    return out_path

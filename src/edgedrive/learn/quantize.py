@@ -1,0 +1,399 @@
+"""INT8 (ONNX Runtime static QDQ) quantization with an accuracy gate, latency, vendor files.
+
+* :func:`quantize_int8` calibrates on ~100 preprocessed images, quantizes to QDQ, checks the
+  result loads in ONNX Runtime, then gates it: FP32 and INT8 run on held-out (validation) images
+  and the drift between their line points, in 960x544 frame px, must have mean <= 2 px and
+  P95 <= 5 px. A model that fails is written as ``<name>.rejected.onnx`` (never under the
+  deployable name) and :class:`Int8GateError` is raised (or a report with ``passed=False``).
+* Per-channel QDQ needs opset >= 13 (``DequantizeLinear`` gained ``axis`` there; an opset-11
+  model quantizes, then ONNX Runtime refuses to load it). With ``per_channel=True`` an older
+  graph is converted to opset 13 for quantization only; the FP32 opset-11 file for the board
+  is left as it is.
+* :func:`latency_table` measures median FP32 vs INT8 latency at 1 and 2 threads.
+* :func:`write_hb_mapper_files` writes the config and calibration folder the X3 board's
+  toolchain (hb_mapper, not runnable here) expects.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+import yaml
+
+from edgedrive.contract import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    ONNX_INPUT_NAME,
+    VENDOR_MEAN_255,
+    VENDOR_SCALE_255,
+    norm_to_frame,
+)
+from edgedrive.learn.export import onnx_opset, ort_session, run_onnx
+from edgedrive.perception.preprocess import InputSpec, normalize_batch
+
+#: The accuracy gate (960x544 frame px).
+GATE_MAX_MEAN_PX = 2.0
+GATE_MAX_P95_PX = 5.0
+#: Calibration images to use by default (the seed's toolchain asks for 20..100).
+DEFAULT_CALIBRATION = 100
+PER_CHANNEL_MIN_OPSET = 13
+
+
+class Int8GateError(RuntimeError):
+    """The INT8 model drifts too far from FP32; ``report`` has the figures and the paths."""
+
+    def __init__(self, message: str, report: Int8Report) -> None:
+        super().__init__(message)
+        self.report = report
+
+
+@dataclass
+class Int8Report:
+    """Result of a quantization: drift in 960x544 frame px and where the file went."""
+
+    passed: bool
+    mean_px: float
+    p95_px: float
+    max_px: float
+    n_gate: int
+    n_calibration: int
+    per_channel: bool
+    source_opset: int
+    quantized_opset: int
+    path: str  # the deployable INT8 file, or the .rejected.onnx file when not passed
+    fp32_path: str
+    max_mean_px: float = GATE_MAX_MEAN_PX
+    max_p95_px: float = GATE_MAX_P95_PX
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def rejected_path(out_path: str | Path) -> Path:
+    """``model.int8.onnx`` -> ``model.int8.rejected.onnx``."""
+    p = Path(out_path)
+    stem = p.name[: -len(".onnx")] if p.name.endswith(".onnx") else p.name
+    return p.with_name(stem + ".rejected.onnx")
+
+
+class _Reader:
+    """ONNX Runtime CalibrationDataReader over (N, 3, H, W) float32 images, one per call."""
+
+    def __init__(self, images: np.ndarray) -> None:
+        self._images = images
+        self._it: Iterator[np.ndarray] = iter(images)
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        x = next(self._it, None)
+        return None if x is None else {ONNX_INPUT_NAME: x[None].astype(np.float32)}
+
+    def rewind(self) -> None:
+        self._it = iter(self._images)
+
+
+def _as_nchw(images: np.ndarray | Sequence[np.ndarray], what: str) -> np.ndarray:
+    arr = np.asarray(images, dtype=np.float32)
+    if arr.ndim == 5 and arr.shape[1] == 1:  # a stack of (1, 3, H, W) preprocess() outputs
+        arr = arr[:, 0]
+    if arr.ndim != 4 or arr.shape[1] != 3 or len(arr) == 0:
+        raise ValueError(f"{what}: expected preprocessed images (N, 3, H, W), got {arr.shape}")
+    return arr
+
+
+def drift_px(fp32_path: str | Path, int8_path: str | Path, images: np.ndarray) -> np.ndarray:
+    """Per-image distance between FP32 and INT8 line points, in 960x544 frame px."""
+    images = _as_nchw(images, "drift images")
+    a = run_onnx(ort_session(fp32_path), images).astype(np.float64)
+    b = run_onnx(ort_session(int8_path), images).astype(np.float64)
+    ax, ay = norm_to_frame(a[:, 0], a[:, 1])
+    bx, by = norm_to_frame(b[:, 0], b[:, 1])
+    return np.hypot(ax - bx, ay - by)
+
+
+def quantize_int8(
+    onnx_path: str | Path,
+    out_path: str | Path,
+    calibration_images: np.ndarray | Sequence[np.ndarray],
+    per_channel: bool = False,
+    gate_images: np.ndarray | Sequence[np.ndarray] | None = None,
+    method: str = "minmax",
+    max_mean_px: float = GATE_MAX_MEAN_PX,
+    max_p95_px: float = GATE_MAX_P95_PX,
+    raise_on_fail: bool = True,
+) -> Int8Report:
+    """Quantize an FP32 line model to INT8 QDQ, verify it loads, and gate its drift.
+
+    ``calibration_images`` and ``gate_images``: preprocessed float32 (N, 3, H, W) (or a stack of
+    ``preprocess`` outputs). Gate on validation images; without ``gate_images`` the calibration
+    images are used and the report says so. ``method``: "minmax", "entropy" or "percentile".
+    """
+    from onnxruntime.quantization import (
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    methods = {
+        "minmax": CalibrationMethod.MinMax,
+        "entropy": CalibrationMethod.Entropy,
+        "percentile": CalibrationMethod.Percentile,
+    }
+    if method not in methods:
+        raise ValueError(f"method: expected one of {', '.join(methods)}, got {method!r}")
+    onnx_path, out_path = Path(onnx_path), Path(out_path)
+    calib = _as_nchw(calibration_images, "calibration_images")
+    notes: list[str] = []
+    if gate_images is None:
+        gate = calib
+        notes.append("gated on the calibration images (no gate_images given)")
+    else:
+        gate = _as_nchw(gate_images, "gate_images")
+    src_opset = onnx_opset(onnx_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="edgedrive-int8-") as td:
+        src = onnx_path
+        if per_channel and src_opset < PER_CHANNEL_MIN_OPSET:
+            from onnx import version_converter
+
+            src = Path(td) / "fp32_opset13.onnx"
+            converted = version_converter.convert_version(
+                onnx.load(str(onnx_path)), PER_CHANNEL_MIN_OPSET
+            )
+            onnx.save(converted, str(src))
+            notes.append(
+                f"per-channel needs opset >= {PER_CHANNEL_MIN_OPSET}: quantized an opset-"
+                f"{PER_CHANNEL_MIN_OPSET} conversion of the opset-{src_opset} graph"
+            )
+        prepped = Path(td) / "prepped.onnx"
+        quant_pre_process(str(src), str(prepped), skip_symbolic_shape=True)
+        tmp_out = Path(td) / "int8.onnx"
+        quantize_static(
+            str(prepped),
+            str(tmp_out),
+            _Reader(calib),
+            quant_format=QuantFormat.QDQ,
+            per_channel=per_channel,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=methods[method],
+        )
+        # Verify it loads: ORT refuses some QDQ graphs (per-channel below opset 13) only here.
+        try:
+            ort_session(tmp_out)
+        except Exception as err:
+            raise RuntimeError(
+                f"{onnx_path}: the INT8 model does not load in ONNX Runtime: {err}"
+            ) from err
+        q_opset = onnx_opset(tmp_out)
+        d = drift_px(onnx_path, tmp_out, gate)
+        mean, p95 = float(d.mean()), float(np.percentile(d, 95))
+        passed = bool(mean <= max_mean_px and p95 <= max_p95_px)
+        final = out_path if passed else rejected_path(out_path)
+        if not passed and out_path.exists():
+            # A stale accepted model beside a new FP32 one would be deployed by mistake.
+            out_path.unlink()
+            notes.append(f"removed the stale {out_path.name}")
+        tmp_out.replace(final)
+    report = Int8Report(
+        passed=passed,
+        mean_px=mean,
+        p95_px=p95,
+        max_px=float(d.max()),
+        n_gate=len(gate),
+        n_calibration=len(calib),
+        per_channel=per_channel,
+        source_opset=src_opset,
+        quantized_opset=q_opset,
+        path=str(final),
+        fp32_path=str(onnx_path),
+        max_mean_px=max_mean_px,
+        max_p95_px=max_p95_px,
+        notes=notes,
+    )
+    final.with_name(final.name[: -len(".onnx")] + ".report.json").write_text(
+        json.dumps(report.to_dict(), indent=2), encoding="utf-8"
+    )
+    if not passed and raise_on_fail:
+        raise Int8GateError(
+            f"INT8 REJECTED: FP32-to-INT8 drift mean {mean:.2f} px (max {max_mean_px}), "
+            f"P95 {p95:.2f} px (max {max_p95_px}) in 960-px frame pixels over {len(gate)} "
+            f"images; written as {final}, not as {out_path}",
+            report,
+        )
+    return report
+
+
+def dataset_images(
+    data_dir: str | Path,
+    spec: InputSpec,
+    split: str = "train",
+    n: int | None = DEFAULT_CALIBRATION,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` images of one split, preprocessed as at runtime.
+
+    Returns (uint8 RGB (N, H, W, 3), float32 (N, 3, H, W)); an evenly spread, seeded pick.
+    """
+    from edgedrive.learn.train_line import load_rgb, read_line_samples
+
+    samples = [s for s in read_line_samples(data_dir) if s.split == split]
+    if not samples:
+        raise ValueError(f"{data_dir}: no samples with split {split!r}")
+    if n is not None and len(samples) > n:
+        rng = np.random.default_rng(seed)
+        samples = [samples[i] for i in sorted(rng.choice(len(samples), n, replace=False))]
+    rgbs = []
+    for s in samples:
+        rgb = load_rgb(s.image, spec)
+        if rgb is None:
+            raise ValueError(f"{s.image}: cannot be read (sample {s.id})")
+        rgbs.append(rgb)
+    rgb_u8 = np.stack(rgbs)
+    return rgb_u8, normalize_batch(rgb_u8, spec)
+
+
+def quantize_from_dataset(
+    onnx_path: str | Path,
+    out_path: str | Path,
+    data_dir: str | Path,
+    spec: InputSpec,
+    n_calibration: int = DEFAULT_CALIBRATION,
+    per_channel: bool = False,
+    raise_on_fail: bool = True,
+) -> Int8Report:
+    """Calibrate on ``n_calibration`` train images and gate on the whole val split."""
+    _, calib = dataset_images(data_dir, spec, "train", n_calibration)
+    _, gate = dataset_images(data_dir, spec, "val", None)
+    return quantize_int8(onnx_path, out_path, calib, per_channel, gate, raise_on_fail=raise_on_fail)
+
+
+def latency_ms(path: str | Path, threads: int, runs: int = 100, warmup: int = 10) -> float:
+    """Median wall time in ms of one batch-1 ONNX Runtime inference at ``threads`` threads."""
+    sess = ort_session(path, threads)
+    inp = sess.get_inputs()[0]
+    shape = [d if isinstance(d, int) else 1 for d in inp.shape]
+    x = np.random.default_rng(0).standard_normal(shape).astype(np.float32)
+    for _ in range(warmup):
+        sess.run(None, {inp.name: x})
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        sess.run(None, {inp.name: x})
+        times.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(times)
+
+
+def latency_table(
+    models: dict[str, str | Path], threads: Sequence[int] = (1, 2), runs: int = 100
+) -> list[dict[str, Any]]:
+    """Rows ``{"model", "threads", "median_ms"}`` for each named model file and thread count."""
+    return [
+        {"model": name, "threads": t, "median_ms": latency_ms(path, t, runs)}
+        for name, path in models.items()
+        for t in threads
+    ]
+
+
+def format_latency_table(rows: list[dict[str, Any]]) -> str:
+    """A Markdown table: one row per model, one column per thread count (median ms)."""
+    threads = sorted({r["threads"] for r in rows})
+    names = list(dict.fromkeys(r["model"] for r in rows))
+    cell = {(r["model"], r["threads"]): r["median_ms"] for r in rows}
+    head = "| model | " + " | ".join(f"{t} thread{'s' if t > 1 else ''} (ms)" for t in threads)
+    lines = [head + " |", "|---" * (len(threads) + 1) + "|"]
+    for n in names:
+        vals = " | ".join(f"{cell[(n, t)]:.2f}" if (n, t) in cell else "-" for t in threads)
+        lines.append(f"| {n} | {vals} |")
+    return "\n".join(lines)
+
+
+def _vendor_norm(spec: InputSpec) -> tuple[str, str]:
+    """mean and scale strings on 0..255 values, as hb_mapper's data_mean_and_scale wants."""
+    if tuple(spec.mean) == IMAGENET_MEAN and tuple(spec.std) == IMAGENET_STD:
+        mean, scale = VENDOR_MEAN_255, VENDOR_SCALE_255
+    else:
+        mean = tuple(round(255.0 * m, 4) for m in spec.mean)
+        scale = tuple(round(1.0 / (255.0 * s), 7) for s in spec.std)
+    return " ".join(str(v) for v in mean), " ".join(str(v) for v in scale)
+
+
+def write_hb_mapper_files(
+    onnx_path: str | Path,
+    out_dir: str | Path,
+    calibration_rgb: np.ndarray,
+    spec: InputSpec,
+    model_name: str = "line_follower",
+) -> Path:
+    """Write ``hb_mapper_config.yaml`` and ``calibration_data_rgb/*.rgb`` for the X3 toolchain.
+
+    ``calibration_rgb``: uint8 RGB (N, H, W, 3) at the model input size, *before*
+    normalization (the toolchain inserts mean/scale itself, from the config). Each file is
+    one image as raw uint8 NCHW bytes (1x3xHxW). Returns the config path. The board feeds
+    NV12 at runtime (``input_type_rt: nv12``); its width and height must be even.
+    """
+    out_dir = Path(out_dir)
+    rgb = np.asarray(calibration_rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[1:] != (spec.height, spec.width, 3):
+        raise ValueError(
+            f"calibration_rgb: expected uint8 (N, {spec.height}, {spec.width}, 3), "
+            f"got {rgb.dtype} {rgb.shape}"
+        )
+    if spec.width % 2 or spec.height % 2:
+        raise ValueError(
+            f"nv12 input needs an even width and height, got {spec.width}x{spec.height}"
+        )
+    cal_dir = out_dir / "calibration_data_rgb"
+    cal_dir.mkdir(parents=True, exist_ok=True)
+    for i, img in enumerate(rgb):
+        np.ascontiguousarray(img.transpose(2, 0, 1)).tofile(cal_dir / f"{i:04d}.rgb")
+    mean, scale = _vendor_norm(spec)
+    config = {
+        "model_parameters": {
+            "onnx_model": Path(onnx_path).name,
+            "march": "bernoulli2",  # the X3's BPU
+            "layer_out_dump": False,
+            "working_dir": "model_output",
+            "output_model_file_prefix": f"{model_name}_{spec.width}x{spec.height}_nv12",
+        },
+        "input_parameters": {
+            "input_name": ONNX_INPUT_NAME,
+            "input_type_rt": "nv12",
+            "input_type_train": "rgb",
+            "input_layout_train": "NCHW",
+            "input_shape": f"1x3x{spec.height}x{spec.width}",
+            "norm_type": "data_mean_and_scale",
+            "mean_value": mean,
+            "scale_value": scale,
+        },
+        "calibration_parameters": {
+            "cal_data_dir": f"./{cal_dir.name}",
+            "cal_data_type": "uint8",
+            "preprocess_on": False,
+            "calibration_type": "kl",
+        },
+        "compiler_parameters": {
+            "compile_mode": "latency",
+            "debug": False,
+            "optimize_level": "O3",
+        },
+    }
+    path = out_dir / "hb_mapper_config.yaml"
+    header = (
+        "# hb_mapper makertbin --config hb_mapper_config.yaml --model-type onnx\n"
+        f"# Written by edgedrive for {Path(onnx_path).name}; {len(rgb)} calibration images.\n"
+        "# Not validated here: the vendor toolchain does not run on this machine.\n"
+    )
+    path.write_text(header + yaml.safe_dump(config, sort_keys=False), encoding="utf-8")
+    return path

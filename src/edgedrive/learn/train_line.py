@@ -1,0 +1,465 @@
+"""Train a line-point model on an edgedrive ``line`` dataset (docs/dataset-format.md).
+
+What it does, following seed 000 where the seed says something:
+
+* targets are the seed's normalized point ``contract.crop_to_norm(x, y)`` (crop px -> [-1, 1]);
+* augmentation ``ColorJitter(0.3, 0.3, 0.3, 0.3)`` on the resized uint8 RGB image, and an
+  optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
+  (``edgedrive.perception.preprocess``);
+* Adam and MSE; batch 24; the best-on-validation checkpoint is kept.
+
+Unlike the seed, validation uses the dataset's own ``val`` split (assigned per session, so
+near-duplicate frames of one session never sit on both sides), never a random 10% of frames.
+
+Outputs in ``out_dir``: ``model.pt`` (best checkpoint, ``torch.load(weights_only=True)``),
+``metrics.json`` and ``loss.png``. Pixel errors are in 960x544 frame pixels.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import random
+import re
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from edgedrive.contract import CROP_HEIGHT, CROP_MID_ROW, CROP_WIDTH, crop_to_norm, norm_to_frame
+from edgedrive.learn.models import build_model, model_info, save_checkpoint, spec_to_dict
+from edgedrive.perception.preprocess import InputSpec, crop, resize_rgb
+
+log = logging.getLogger(__name__)
+
+#: Decode the whole dataset into one uint8 array when it needs at most this many bytes.
+CACHE_LIMIT_BYTES = 2 * 1024**3
+
+CHECKPOINT_NAME = "model.pt"
+METRICS_NAME = "metrics.json"
+PLOT_NAME = "loss.png"
+
+_SEED_NAME = re.compile(r"^xy_(\d+)_(\d+)_.+\.(jpg|jpeg|png)$", re.IGNORECASE)
+
+
+def seed_name_to_crop(name: str) -> tuple[float, float]:
+    """The seed's label in a file name ``xy_XXX_YYY_<uuid>.jpg`` -> (x, y) in crop px."""
+    m = _SEED_NAME.match(Path(name).name)
+    if not m:
+        raise ValueError(f"{name}: not a seed label file name (expected xy_XXX_YYY_<uuid>.jpg)")
+    return float(m.group(1)), float(m.group(2))
+
+
+@dataclass(frozen=True)
+class LineSample:
+    """One line sample: image path, label (x, y) in crop px, split and session."""
+
+    id: str
+    image: Path
+    x: float
+    y: float
+    split: str
+    session: str
+
+
+def read_line_samples(data_dir: str | Path) -> list[LineSample]:
+    """The samples of a ``line`` dataset, via ``edgedrive.data.dataset.Dataset``.
+
+    A malformed index raises :class:`edgedrive.data.dataset.DatasetError` naming the file, the
+    line and the field; a dataset of another task raises ValueError.
+    """
+    from edgedrive.data.dataset import Dataset, Task
+
+    ds = Dataset.open(data_dir)
+    if ds.task is not Task.LINE:
+        raise ValueError(f"{ds.root}: task: expected 'line', got {ds.task.value!r}")
+    return [
+        LineSample(
+            id=s.id,
+            image=ds.image_path(s),
+            x=s.point()[0],
+            y=s.point()[1],
+            split=s.split,
+            session=s.session,
+        )
+        for s in ds
+    ]
+
+
+def load_rgb(path: Path, spec: InputSpec) -> np.ndarray | None:
+    """Read an image file, crop and resize it as the runtime does: HxWx3 uint8 RGB, or None."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        return None
+    return resize_rgb(crop(bgr), spec)
+
+
+def targets_of(samples: list[LineSample]) -> np.ndarray:
+    """Normalized (xn, yn) targets, float32 (N, 2)."""
+    return np.asarray([crop_to_norm(s.x, s.y) for s in samples], dtype=np.float32).reshape(-1, 2)
+
+
+def normalize_torch(chw_u8: torch.Tensor, spec: InputSpec) -> torch.Tensor:
+    """uint8 (..., 3, H, W) RGB -> float32 ``(v / 255 - mean) / std``, as preprocess.normalize."""
+    mean = torch.tensor(spec.mean, dtype=torch.float32).view(3, 1, 1)
+    std = torch.tensor(spec.std, dtype=torch.float32).view(3, 1, 1)
+    return (chw_u8.to(torch.float32) / 255.0 - mean) / std
+
+
+class LineTorchDataset(Dataset):
+    """(image, target) pairs: normalized float32 (3, H, W) and (xn, yn).
+
+    ``images`` is an (N, H, W, 3) uint8 RGB cache; when None, files are decoded per item.
+    """
+
+    def __init__(
+        self,
+        samples: list[LineSample],
+        spec: InputSpec,
+        images: np.ndarray | None = None,
+        augment: bool = False,
+        hflip: bool = False,
+    ) -> None:
+        from torchvision.transforms import ColorJitter
+
+        self.samples = samples
+        self.spec = spec
+        self.images = images
+        self.targets = torch.from_numpy(targets_of(samples))
+        self.augment = augment
+        self.hflip = hflip
+        self.jitter = ColorJitter(0.3, 0.3, 0.3, 0.3)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def rgb(self, i: int) -> np.ndarray:
+        if self.images is not None:
+            return self.images[i]
+        rgb = load_rgb(self.samples[i].image, self.spec)
+        if rgb is None:  # checked up front; a file vanishing mid-training is an error
+            raise OSError(f"{self.samples[i].image}: cannot be read")
+        return rgb
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        img = torch.from_numpy(np.ascontiguousarray(self.rgb(i))).permute(2, 0, 1)
+        target = self.targets[i].clone()
+        if self.augment:
+            # Flip first: ColorJitter is per-pixel, so the order does not change the result.
+            if self.hflip and torch.rand(()) < 0.5:
+                img = img.flip(-1)
+                target[0] = -target[0]
+            img = self.jitter(img)
+        return normalize_torch(img, self.spec), target
+
+
+def _decode_all(
+    samples: list[LineSample], spec: InputSpec, progress: bool
+) -> tuple[list[LineSample], np.ndarray | None, Counter]:
+    """Check every image is readable; decode into one uint8 cache if it fits CACHE_LIMIT_BYTES."""
+    from tqdm import tqdm
+
+    skipped: Counter = Counter()
+    fits = len(samples) * spec.width * spec.height * 3 <= CACHE_LIMIT_BYTES
+    kept: list[LineSample] = []
+    cache: list[np.ndarray] = []
+    for s in tqdm(samples, desc="decode", disable=not progress, leave=False):
+        if not s.image.is_file():
+            skipped["missing image file"] += 1
+            log.warning("%s: image file missing; sample %s skipped", s.image, s.id)
+            continue
+        if fits:
+            rgb = load_rgb(s.image, spec)
+        else:
+            # Too big to cache: still check the header decodes so no sample drops mid-run.
+            rgb = cv2.imread(str(s.image), cv2.IMREAD_REDUCED_COLOR_8)
+        if rgb is None:
+            skipped["unreadable image"] += 1
+            log.warning("%s: image cannot be decoded; sample %s skipped", s.image, s.id)
+            continue
+        kept.append(s)
+        if fits:
+            cache.append(rgb)
+    images = np.stack(cache) if fits and cache else None
+    return kept, images, skipped
+
+
+def _seed_everything(seed: int) -> torch.Generator:
+    random.seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 - seeds any legacy global-RNG use in user code
+    torch.manual_seed(seed)
+    return torch.Generator().manual_seed(seed)
+
+
+def _worker_init(worker_id: int) -> None:
+    # Each worker's torch seed is derived from the loader generator; make numpy/random follow it.
+    s = torch.initial_seed() % 2**32
+    np.random.seed(s)  # noqa: NPY002 - as above, per worker
+    random.seed(s)
+
+
+def pixel_errors(pred: np.ndarray, target: np.ndarray) -> dict[str, float]:
+    """Errors between normalized points, in 960x544 frame px: Euclidean and x-only mean/P95."""
+    px, py = norm_to_frame(pred[:, 0].astype(np.float64), pred[:, 1].astype(np.float64))
+    tx, ty = norm_to_frame(target[:, 0].astype(np.float64), target[:, 1].astype(np.float64))
+    err = np.hypot(px - tx, py - ty)
+    ex = np.abs(px - tx)
+    return {
+        "px_mean": float(err.mean()),
+        "px_p95": float(np.percentile(err, 95)),
+        "x_px_mean": float(ex.mean()),
+        "x_px_p95": float(np.percentile(ex, 95)),
+    }
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, loader: DataLoader, device: torch.device) -> np.ndarray:
+    """Normalized predictions (N, 2) for a loader, in loader order."""
+    model.eval()
+    out = [model(x.to(device)).float().cpu() for x, _ in loader]
+    return torch.cat(out).numpy() if out else np.empty((0, 2), np.float32)
+
+
+def _plot(history: list[dict[str, Any]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [h["epoch"] for h in history]
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    ax.plot(ep, [h["train_loss"] for h in history], "o-", label="train MSE")
+    ax.plot(ep, [h["val_loss"] for h in history], "s-", label="val MSE")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE on normalized (x, y)")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def train_line(
+    data_dir: str | Path,
+    model: str,
+    epochs: int,
+    out_dir: str | Path,
+    batch_size: int = 24,
+    lr: float = 1e-3,
+    seed: int = 0,
+    hflip: bool = False,
+    device: str | None = None,
+    workers: int = 0,
+    progress: bool = True,
+    weights: str | Path | None = None,
+    spec: InputSpec | None = None,
+    lr_schedule: str = "constant",
+) -> dict[str, Any]:
+    """Train ``model`` ("resnet18", "fast"/"linecnn") on the dataset; return the metrics dict.
+
+    The best-on-validation checkpoint goes to ``out_dir/model.pt``; ``metrics.json`` and
+    ``loss.png`` beside it. ``weights``: optional local ResNet18 state-dict file (fc excluded).
+    ``spec``: train at another input size than the model's registered one (stored in the
+    checkpoint, so export and runtime follow it). ``lr_schedule``: "constant" (the seed's) or
+    "cosine" (per-batch cosine decay from ``lr`` to 0 over the run).
+    """
+    from tqdm import tqdm
+
+    if lr_schedule not in ("constant", "cosine"):
+        raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {lr_schedule!r}")
+    if epochs < 1:
+        raise ValueError(f"epochs: expected >= 1, got {epochs}")
+    if batch_size < 1:
+        raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    info = model_info(model)
+    gen = _seed_everything(seed)
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+
+    samples = read_line_samples(data_dir)
+    split_counts = Counter(s.split for s in samples)
+    if split_counts["val"] == 0:
+        raise ValueError(
+            f"{data_dir}: the dataset has no val split (splits: {dict(split_counts)}); "
+            "validation needs samples with split 'val' (splits are assigned per session)"
+        )
+    if split_counts["train"] == 0:
+        raise ValueError(
+            f"{data_dir}: the dataset has no train split (splits: {dict(split_counts)})"
+        )
+    spec = spec or info.spec
+    used = [s for s in samples if s.split in ("train", "val")]
+    kept, images, skipped = _decode_all(used, spec, progress)
+    train_idx = [i for i, s in enumerate(kept) if s.split == "train"]
+    val_idx = [i for i, s in enumerate(kept) if s.split == "val"]
+    if not train_idx or not val_idx:
+        raise ValueError(
+            f"{data_dir}: no readable train or val images left (skipped: {dict(skipped)})"
+        )
+
+    def subset(idx: list[int], augment: bool) -> LineTorchDataset:
+        sub_images = images[idx] if images is not None else None
+        return LineTorchDataset([kept[i] for i in idx], spec, sub_images, augment, hflip)
+
+    train_ds, val_ds = subset(train_idx, True), subset(val_idx, False)
+    loader_kw: dict[str, Any] = {
+        "batch_size": batch_size,
+        "num_workers": workers,
+        "worker_init_fn": _worker_init if workers else None,
+        "pin_memory": dev.type == "cuda",
+    }
+    train_loader = DataLoader(train_ds, shuffle=True, generator=gen, **loader_kw)
+    val_loader = DataLoader(val_ds, shuffle=False, **loader_kw)
+
+    net, _ = build_model(info.name, spec, weights)
+    net.to(dev)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    sched = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * len(train_loader))
+        if lr_schedule == "cosine"
+        else None
+    )
+    loss_fn = torch.nn.MSELoss()
+    val_targets = val_ds.targets.numpy()
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out_dir / CHECKPOINT_NAME
+    history: list[dict[str, Any]] = []
+    best: dict[str, Any] | None = None
+
+    def _write_metrics(
+        history: list[dict[str, Any]], best: dict[str, Any], complete: bool
+    ) -> dict[str, Any]:
+        # Written after every epoch too, so a long run can be watched and a crash leaves a record.
+        metrics: dict[str, Any] = {
+            "model": info.name,
+            "input": spec_to_dict(spec),
+            "data_dir": str(data_dir),
+            "n_train": len(train_idx),
+            "n_val": len(val_idx),
+            "n_test_unused": split_counts["test"],
+            "skipped": dict(skipped),
+            "cached": images is not None,
+            "complete": complete,
+            "epochs": history,
+            "best_epoch": best["epoch"],
+            "best": best,
+            "batch_size": batch_size,
+            "lr": lr,
+            "lr_schedule": lr_schedule,
+            "seed": seed,
+            "hflip": hflip,
+            "device": str(dev),
+            "frame_px": "960x544 frame pixels",
+            "checkpoint": str(ckpt_path),
+            "metrics_path": str(out_dir / METRICS_NAME),
+            "plot_path": str(out_dir / PLOT_NAME),
+        }
+        (out_dir / METRICS_NAME).write_text(json.dumps(metrics, indent=2), encoding="utf-8")
+        return metrics
+
+    for epoch in range(1, epochs + 1):
+        net.train()
+        t0 = time.perf_counter()
+        total, n_seen = 0.0, 0
+        bar = tqdm(train_loader, desc=f"epoch {epoch}/{epochs}", disable=not progress, leave=False)
+        for x, y in bar:
+            x, y = x.to(dev, non_blocking=True), y.to(dev, non_blocking=True)
+            opt.zero_grad(set_to_none=True)
+            loss = loss_fn(net(x), y)
+            loss.backward()
+            opt.step()
+            if sched is not None:
+                sched.step()
+            total += loss.item() * len(x)
+            n_seen += len(x)
+            bar.set_postfix(loss=f"{total / n_seen:.4f}")
+        train_s = time.perf_counter() - t0
+        pred = predict(net, val_loader, dev)
+        val_loss = float(np.mean((pred - val_targets) ** 2))
+        errs = pixel_errors(pred, val_targets)
+        row = {
+            "epoch": epoch,
+            "train_loss": total / n_seen,
+            "val_loss": val_loss,
+            "val_px_mean": errs["px_mean"],
+            "val_px_p95": errs["px_p95"],
+            "val_x_px_mean": errs["x_px_mean"],
+            "val_x_px_p95": errs["x_px_p95"],
+            "train_images_per_s": n_seen / train_s,
+            "seconds": time.perf_counter() - t0,
+        }
+        history.append(row)
+        improved = best is None or val_loss < best["val_loss"]
+        if improved:
+            best = dict(row)
+            save_checkpoint(ckpt_path, net, info.name, spec, metrics=best)
+        _write_metrics(history, best, complete=epoch == epochs)
+        if progress:
+            tqdm.write(
+                f"epoch {epoch}: train {row['train_loss']:.5f} val {val_loss:.5f} "
+                f"val px mean {errs['px_mean']:.1f} p95 {errs['px_p95']:.1f} "
+                f"({row['train_images_per_s']:.0f} img/s){' *' if improved else ''}"
+            )
+
+    assert best is not None
+    metrics = _write_metrics(history, best, complete=True)
+    _plot(history, out_dir / PLOT_NAME, f"{info.name} {spec.width}x{spec.height}")
+    return metrics
+
+
+def write_synthetic_line_dataset(
+    out_dir: str | Path,
+    n: int = 48,
+    seed: int = 0,
+    val_fraction: float = 0.25,
+) -> Path:
+    """A tiny line dataset for tests and smoke runs: a dark line on a light, noisy floor.
+
+    Each 960x224 crop-px image shows a straight dark band through a known point on the middle
+    row at a random tilt; the label is that point. Sessions of about 4 frames; the first
+    ``val_fraction`` of the sessions are ``val`` (fixed, not hashed, so tiny sets always have one).
+    """
+    from edgedrive.data.dataset import DatasetWriter
+
+    out_dir = Path(out_dir)
+    rng = np.random.default_rng(seed)
+    w, h = CROP_WIDTH, CROP_HEIGHT
+    n_sessions = max(2, n // 4)
+    n_val = min(n_sessions - 1, max(1, round(n_sessions * val_fraction)))
+    splits = {f"s{i}": ("val" if i < n_val else "train") for i in range(n_sessions)}
+    with DatasetWriter(
+        out_dir,
+        "line",
+        split_overrides=splits,
+        overwrite=True,
+        jpeg_quality=90,
+        created_by="edgedrive.learn.train_line.write_synthetic_line_dataset",
+        notes="synthetic",
+    ) as writer:
+        for i in range(n):
+            x = float(rng.uniform(0.1 * w, 0.9 * w))
+            y = float(CROP_MID_ROW)
+            tilt = float(rng.uniform(-0.6, 0.6))  # px of x per px of y
+            bg = int(rng.integers(150, 230))
+            img = np.clip(bg + rng.normal(0, 6, (h, w, 3)), 0, 255).astype(np.uint8)
+            p0 = (round(x - tilt * y), 0)
+            p1 = (round(x + tilt * (h - 1 - y)), h - 1)
+            dark = int(rng.integers(10, 60))
+            cv2.line(img, p0, p1, (dark, dark, dark), thickness=int(rng.integers(18, 30)))
+            writer.add(
+                img,
+                {"x": round(x, 1), "y": y},
+                session=f"s{i % n_sessions}",
+                provenance={"world": "synthetic"},
+                sample_id=f"s{i % n_sessions}-{i:05d}",
+            )
+    return out_dir

@@ -1,0 +1,4 @@
+"""Robot-side perception: preprocessing shared with training, ONNX Runtime inference, baselines.
+
+numpy, OpenCV and ONNX Runtime only; nothing here imports torch.
+"""

@@ -1,0 +1,295 @@
+"""The one definition of network input preprocessing, shared by training, export checks and runtime.
+
+Robot-side code: numpy and OpenCV only, no torch. Training (``edgedrive.learn``) calls
+:func:`crop` and :func:`resize_rgb` from here, runs its colour augmentation on the resized uint8 RGB
+image, then normalizes with the same mean/std as :func:`normalize`, so a frame seen on the robot
+reaches the network exactly as a training frame did.
+
+Pipeline, for one camera frame (960x544 px, or an already-cropped 960x224 px image):
+
+1. :func:`to_bgr` decodes the message encoding (bgr8, rgb8, mono8, nv12, jpeg) to HxWx3 BGR uint8;
+2. :func:`crop` keeps rows ``CROP_TOP..CROP_BOTTOM`` (the seed's crop, ``edgedrive.contract``);
+3. :func:`resize_rgb` resizes to the model's input (``InputSpec``) with ``cv2.INTER_AREA`` and
+   swaps to RGB. INTER_AREA averages the source pixels under each output pixel, so a large
+   downscale (960 -> 160 columns) does not alias a thin guide line away;
+4. :func:`normalize` scales to [0, 1], subtracts the RGB mean, divides by the RGB std, and returns
+   CHW float32.
+
+Labels do not depend on the input size: the network always regresses the seed's normalized
+point (``edgedrive.contract.crop_to_norm``), so any ``InputSpec`` keeps the same label convention.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+
+import cv2
+import numpy as np
+
+from edgedrive.contract import (
+    CROP_BOTTOM,
+    CROP_HEIGHT,
+    CROP_TOP,
+    CROP_WIDTH,
+    FRAME_HEIGHT,
+    FRAME_WIDTH,
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    SEED_INPUT_SIZE,
+)
+
+#: The one interpolation used to resize the crop to the network input (see module docstring).
+RESIZE_INTERPOLATION: int = cv2.INTER_AREA
+
+
+class Encoding(StrEnum):
+    """Image encodings accepted by :func:`to_bgr` (ROS ``sensor_msgs`` names, plus ``jpeg``)."""
+
+    BGR8 = "bgr8"
+    RGB8 = "rgb8"
+    MONO8 = "mono8"
+    NV12 = "nv12"
+    JPEG = "jpeg"
+
+    @classmethod
+    def parse(cls, value: str | Encoding) -> Encoding:
+        """Parse an encoding name; an unknown one raises ValueError listing the allowed names."""
+        if isinstance(value, Encoding):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            allowed = ", ".join(e.value for e in cls)
+            raise ValueError(
+                f"unknown image encoding {value!r}; expected one of: {allowed}"
+            ) from None
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """A network input: width x height in px, RGB mean and std (on [0, 1] values, RGB order)."""
+
+    width: int
+    height: int
+    mean: tuple = IMAGENET_MEAN
+    std: tuple = IMAGENET_STD
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(
+                f"InputSpec: width and height must be > 0 px, got {self.width}x{self.height}"
+            )
+        if len(self.mean) != 3 or len(self.std) != 3:
+            raise ValueError("InputSpec: mean and std must have 3 values (R, G, B)")
+        if any(s <= 0 for s in self.std):
+            raise ValueError(f"InputSpec: std must be > 0, got {self.std}")
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """The NCHW input tensor shape for batch 1."""
+        return (1, 3, self.height, self.width)
+
+    def to_metadata(self) -> dict[str, str]:
+        """String key/values to store in a model file (ONNX metadata_props, checkpoints)."""
+        return {
+            "edgedrive.input_width": str(self.width),
+            "edgedrive.input_height": str(self.height),
+            "edgedrive.input_mean": " ".join(repr(float(m)) for m in self.mean),
+            "edgedrive.input_std": " ".join(repr(float(s)) for s in self.std),
+            "edgedrive.input_color": "rgb",
+            "edgedrive.input_resize": "cv2.INTER_AREA",
+        }
+
+    @classmethod
+    def from_metadata(cls, meta: Mapping[str, str]) -> InputSpec:
+        """Inverse of :meth:`to_metadata` (e.g. ``session.get_modelmeta().custom_metadata_map``)."""
+        try:
+            return cls(
+                width=int(meta["edgedrive.input_width"]),
+                height=int(meta["edgedrive.input_height"]),
+                mean=tuple(float(v) for v in meta["edgedrive.input_mean"].split()),
+                std=tuple(float(v) for v in meta["edgedrive.input_std"].split()),
+            )
+        except KeyError as err:
+            raise ValueError(
+                f"model metadata has no {err.args[0]!r}; not an edgedrive model?"
+            ) from None
+
+
+#: The seed's input: the 960x224 crop squashed to 224x224.
+SEED_SPEC = InputSpec(SEED_INPUT_SIZE, SEED_INPUT_SIZE)
+#: The fast default: 160x64 keeps 6 frame px per input column (the accuracy target is 19.2 px)
+#: at 1/5 of the seed's pixels; see docs/models.md for the measurements behind it.
+FAST_SPEC = InputSpec(160, 64)
+
+SPECS: dict[str, InputSpec] = {"seed": SEED_SPEC, "fast": FAST_SPEC}
+
+
+def get_spec(name: str) -> InputSpec:
+    """Look up a named input spec ("seed", "fast"); an unknown name lists the known ones."""
+    try:
+        return SPECS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown input spec {name!r}; known: {', '.join(sorted(SPECS))}"
+        ) from None
+
+
+def _require_u8(data: np.ndarray, what: str) -> np.ndarray:
+    if not isinstance(data, np.ndarray):
+        raise TypeError(f"{what}: expected a numpy array, got {type(data).__name__}")
+    if data.dtype != np.uint8:
+        raise ValueError(f"{what}: expected dtype uint8, got {data.dtype}")
+    return data
+
+
+def to_bgr(
+    data: np.ndarray,
+    encoding: str | Encoding,
+    width: int | None = None,
+    height: int | None = None,
+) -> np.ndarray:
+    """Decode an image buffer to an HxWx3 BGR uint8 array.
+
+    ``bgr8``/``rgb8``: HxWx3; ``mono8``: HxW (or HxWx1); ``nv12``: a (H*3/2, W) array, or a flat
+    buffer with ``width``/``height`` in px; ``jpeg``: 1-D uint8 encoded bytes.
+    """
+    enc = Encoding.parse(encoding)
+    data = _require_u8(np.asarray(data) if not isinstance(data, np.ndarray) else data, enc.value)
+    if enc is Encoding.JPEG:
+        out = cv2.imdecode(data.reshape(-1), cv2.IMREAD_COLOR)
+        if out is None:
+            raise ValueError("jpeg: the buffer could not be decoded as an image")
+        return out
+    if enc is Encoding.NV12:
+        if data.ndim == 1:
+            if width is None or height is None:
+                raise ValueError("nv12: a flat buffer needs width and height (px)")
+            if data.size != width * height * 3 // 2:
+                raise ValueError(
+                    f"nv12: a {width}x{height} frame needs {width * height * 3 // 2} bytes, "
+                    f"got {data.size}"
+                )
+            data = data.reshape(height * 3 // 2, width)
+        if data.ndim != 2 or data.shape[0] % 3 != 0 or data.shape[1] % 2 != 0:
+            raise ValueError(
+                f"nv12: expected a (H*3/2, W) array with even H and W, got {data.shape}"
+            )
+        return cv2.cvtColor(data, cv2.COLOR_YUV2BGR_NV12)
+    if enc is Encoding.MONO8:
+        if data.ndim == 3 and data.shape[2] == 1:
+            data = data[:, :, 0]
+        if data.ndim != 2:
+            raise ValueError(f"mono8: expected an HxW array, got shape {data.shape}")
+        return cv2.cvtColor(data, cv2.COLOR_GRAY2BGR)
+    if data.ndim != 3 or data.shape[2] != 3:
+        raise ValueError(f"{enc.value}: expected an HxWx3 array, got shape {data.shape}")
+    if enc is Encoding.RGB8:
+        return cv2.cvtColor(data, cv2.COLOR_RGB2BGR)
+    return data
+
+
+def bgr_to_nv12(bgr: np.ndarray) -> np.ndarray:
+    """Encode HxWx3 BGR uint8 (even H, W) as NV12: a (H*3/2, W) uint8 array (Y plane, then UV)."""
+    _require_u8(bgr, "bgr_to_nv12")
+    h, w = bgr.shape[:2]
+    if h % 2 or w % 2:
+        raise ValueError(f"bgr_to_nv12: width and height must be even, got {w}x{h}")
+    i420 = cv2.cvtColor(bgr, cv2.COLOR_BGR2YUV_I420)  # Y, then U plane, then V plane
+    y = i420[:h]
+    u = i420[h : h + h // 4].reshape(-1)
+    v = i420[h + h // 4 :].reshape(-1)
+    uv = np.empty(u.size * 2, dtype=np.uint8)
+    uv[0::2] = u
+    uv[1::2] = v
+    return np.concatenate([y.reshape(-1), uv]).reshape(h * 3 // 2, w)
+
+
+def crop(bgr: np.ndarray) -> np.ndarray:
+    """The contract crop: rows CROP_TOP..CROP_BOTTOM of a 960x544 frame -> 960x224.
+
+    A 960x224 image (already cropped, as stored in line datasets) passes through unchanged.
+    """
+    h, w = bgr.shape[:2]
+    if (w, h) == (CROP_WIDTH, CROP_HEIGHT):
+        return bgr
+    if (w, h) == (FRAME_WIDTH, FRAME_HEIGHT):
+        return bgr[CROP_TOP:CROP_BOTTOM]
+    raise ValueError(
+        f"crop: expected a {FRAME_WIDTH}x{FRAME_HEIGHT} camera frame or a {CROP_WIDTH}x{CROP_HEIGHT} "
+        f"crop, got {w}x{h} (width x height, px)"
+    )
+
+
+def resize_rgb(crop_bgr: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """Resize a BGR crop to ``spec`` (cv2.INTER_AREA) and return HxWx3 uint8 RGB."""
+    _require_u8(crop_bgr, "resize_rgb")
+    if crop_bgr.shape[1] == spec.width and crop_bgr.shape[0] == spec.height:
+        small = crop_bgr
+    else:
+        small = cv2.resize(crop_bgr, (spec.width, spec.height), interpolation=RESIZE_INTERPOLATION)
+    return cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
+
+
+def _mean_std(spec: InputSpec) -> tuple[np.ndarray, np.ndarray]:
+    mean = np.asarray(spec.mean, dtype=np.float32).reshape(3, 1, 1)
+    std = np.asarray(spec.std, dtype=np.float32).reshape(3, 1, 1)
+    return mean, std
+
+
+def normalize(rgb_u8: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """HxWx3 uint8 RGB -> float32 (3, H, W): ``(v / 255 - mean) / std`` per channel."""
+    _require_u8(rgb_u8, "normalize")
+    if rgb_u8.shape != (spec.height, spec.width, 3):
+        raise ValueError(
+            f"normalize: expected a {spec.height}x{spec.width}x3 RGB image, got {rgb_u8.shape}"
+        )
+    mean, std = _mean_std(spec)
+    chw = rgb_u8.transpose(2, 0, 1).astype(np.float32) / np.float32(255.0)
+    return (chw - mean) / std
+
+
+def frame_to_rgb(
+    data: np.ndarray,
+    encoding: str | Encoding,
+    spec: InputSpec,
+    width: int | None = None,
+    height: int | None = None,
+) -> np.ndarray:
+    """Decode, crop and resize a frame: the uint8 RGB image training augments (HxWx3)."""
+    return resize_rgb(crop(to_bgr(data, encoding, width, height)), spec)
+
+
+def preprocess(
+    data: np.ndarray,
+    encoding: str | Encoding,
+    spec: InputSpec,
+    width: int | None = None,
+    height: int | None = None,
+) -> np.ndarray:
+    """One frame to the network input: float32 (1, 3, H, W)."""
+    return normalize(frame_to_rgb(data, encoding, spec, width, height), spec)[None]
+
+
+def preprocess_batch(
+    frames: Iterable[np.ndarray], encoding: str | Encoding, spec: InputSpec
+) -> np.ndarray:
+    """Several frames of one encoding to float32 (N, 3, H, W)."""
+    out = [normalize(frame_to_rgb(f, encoding, spec), spec) for f in frames]
+    if not out:
+        return np.empty((0, 3, spec.height, spec.width), dtype=np.float32)
+    return np.stack(out)
+
+
+def normalize_batch(rgb_u8: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """(N, H, W, 3) uint8 RGB -> float32 (N, 3, H, W); the batch form of :func:`normalize`."""
+    _require_u8(rgb_u8, "normalize_batch")
+    if rgb_u8.ndim != 4 or rgb_u8.shape[1:] != (spec.height, spec.width, 3):
+        raise ValueError(
+            f"normalize_batch: expected (N, {spec.height}, {spec.width}, 3), got {rgb_u8.shape}"
+        )
+    mean, std = _mean_std(spec)
+    nchw = rgb_u8.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255.0)
+    return (nchw - mean[None]) / std[None]
