@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/edgedrive sim --out $(DEMO_OUT)
+	$(VENV)/bin/edgedrive demo --out $(DEMO_OUT)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from edgedrive import __version__
 from edgedrive.config import ConfigError
@@ -134,6 +135,43 @@ def _cmd_dataset_export(a: argparse.Namespace) -> int:
     return 0
 
 
+def _split_list(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def _cmd_eval(a: argparse.Namespace) -> int:
+    from edgedrive.eval.line_eval import THRESHOLD, evaluate
+
+    models = _split_list(a.model)
+    for m in models:
+        if m != THRESHOLD and not Path(m).is_file():
+            raise FileNotFoundError(f"--model: {m}: no such ONNX file (or use 'threshold')")
+    results = evaluate(
+        _split_list(a.world),
+        models,
+        _split_list(a.conditions),
+        _split_list(a.controller),
+        a.out,
+        laps=a.laps,
+        seed=a.seed,
+        jobs=a.jobs,
+    )
+    ok = sum(r.laps_completed for r in results)
+    total = sum(r.laps_attempted for r in results)
+    print(f"{ok}/{total} laps completed; wrote {a.out}/results.json and trajectories.png")
+    return 0
+
+
+def _cmd_demo(a: argparse.Namespace) -> int:
+    from edgedrive.demo import QUICK, DemoPlan, run_demo
+
+    plan = QUICK if a.quick else DemoPlan()
+    if a.laps is not None:
+        plan = DemoPlan(**{**plan.__dict__, "laps": a.laps})
+    run_demo(a.out, plan=plan, jobs=a.jobs, seed=a.seed)
+    return 0
+
+
 def _cmd_worlds(a: argparse.Namespace) -> int:
     from edgedrive.sim.conditions import load_conditions
     from edgedrive.sim.world import BUILTIN_WORLDS, load_world
@@ -168,6 +206,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="runs/sim", help="output directory (default: runs/sim)")
     s.set_defaults(func=_cmd_sim)
 
+    s = sub.add_parser(
+        "demo",
+        help="the main job: record, train, export (ONNX, INT8), drive held-out conditions, compare",
+        description="Record simulator data under training conditions, train the fast default line "
+        "model, export ONNX and INT8, drive the test track in closed loop under held-out "
+        "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
+        "results.json and the models under --out.",
+    )
+    s.add_argument("--out", default="runs/demo")
+    s.add_argument(
+        "--quick", action="store_true", help="a small version (a minute), for trying it out"
+    )
+    s.add_argument("--laps", type=int, default=None, help="laps per closed-loop run (default 10)")
+    s.add_argument("--jobs", type=int, default=2, help="processes for recording and closed loop")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_demo)
+
     s = sub.add_parser("worlds", help="list the built-in worlds and appearance conditions")
     s.set_defaults(func=_cmd_worlds)
 
@@ -198,6 +253,30 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jpeg-quality", type=int, default=90)
     s.add_argument("--out", required=True, help="bag directory to create")
     s.set_defaults(func=_cmd_record)
+
+    s = sub.add_parser(
+        "eval",
+        help="closed-loop line following in the simulator, scored against ground truth",
+        description="Drive every (world, model, condition, controller) combination for --laps laps "
+        "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "
+        "true (green) line points. A lap fails beyond 0.15 m from the line or after 5 s without "
+        "progress; the next lap then starts from a reset pose.",
+    )
+    s.add_argument(
+        "--world", default="test_track", help="world name(s) or YAML path(s), comma-separated"
+    )
+    s.add_argument(
+        "--model", required=True, help="ONNX model path(s), or 'threshold' for the baseline"
+    )
+    s.add_argument("--laps", type=int, default=10)
+    s.add_argument("--conditions", default="nominal", help="comma-separated conditions")
+    s.add_argument(
+        "--controller", default="pursuit", help="seed, pd, pursuit or a YAML path (comma-separated)"
+    )
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--jobs", type=int, default=2, help="runs in parallel (processes)")
+    s.add_argument("--out", default="runs/eval")
+    s.set_defaults(func=_cmd_eval)
 
     bag = sub.add_parser("bag", help="inspect and recover bags").add_subparsers(
         dest="bag_verb", metavar="VERB", required=True

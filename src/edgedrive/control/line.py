@@ -7,6 +7,12 @@ Two profiles, both ROS-free classes with ``update(estimate, t) -> Twist`` and ``
   a lost line; here a lost or non-finite estimate stops the robot at once.
 * ``"pd"`` (:class:`PdLineController`): PD on the bearing of the line point, speed lowered in
   curves and at low confidence, acceleration limits, and a bounded hold when the line is lost.
+* ``"pursuit"``: the same controller with ``steering: pursuit``: the line point is back-projected
+  onto the floor with the camera model, and the turn rate is the pure-pursuit arc through it
+  (``w = v * 2 y / d^2``) plus a damping term on the lateral offset's rate. The bearing law has a
+  steady-state offset on curves (it needs a non-zero bearing to turn); the arc through the point
+  does not, so it keeps the robot on the line through curves. Speed follows the arc's curvature
+  (``v <= sqrt(a_lat / |curvature|)``) and the confidence.
 
 Frames: REP 103 robot frame, x forward, y left, z up; angular.z > 0 turns left (CCW). Image x is
 the column, increasing to the right, so a line point at x > 480 px is right of centre and the
@@ -32,7 +38,11 @@ from edgedrive.types import STOP, Twist
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 #: Built-in profile name -> its YAML file under CONFIG_DIR.
-PROFILES: dict[str, str] = {"seed": "line_seed.yaml", "pd": "line_pd.yaml"}
+PROFILES: dict[str, str] = {
+    "seed": "line_seed.yaml",
+    "pd": "line_pd.yaml",
+    "pursuit": "line_pursuit.yaml",
+}
 
 
 @runtime_checkable
@@ -104,9 +114,16 @@ class PdLineConfig(StrictModel):
     # Lost line: hold a decaying command for lost_frames_to_stop frames, then stop.
     lost_frames_to_stop: int = Field(ge=0)
     hold_decay_per_frame: float = Field(ge=0, le=1)
+    # Steering law: "bearing" (PD on the bearing) or "pursuit" (the arc through the floor point,
+    # which needs the camera model: a profile name such as seed000 or a camera YAML path).
+    steering: Literal["bearing", "pursuit"] = "bearing"
+    camera: str | None = None
+    max_lateral_accel_m_s2: float = Field(0.4, gt=0)  # pursuit: speed limit on curves
 
     @model_validator(mode="after")
     def _check(self) -> PdLineConfig:
+        if self.steering == "pursuit" and self.camera is None:
+            raise ValueError("steering: pursuit needs camera: (a camera profile name or YAML path)")
         if self.min_linear_m_s > self.max_linear_m_s:
             raise ValueError(
                 f"min_linear_m_s ({self.min_linear_m_s}) must be <= max_linear_m_s "
@@ -185,7 +202,20 @@ class PdLineController:
 
     def __init__(self, config: PdLineConfig) -> None:
         self.config = config
+        self._camera = None
+        if config.steering == "pursuit":
+            from edgedrive.sim.camera import Camera, load_camera  # the pinhole model only
+
+            self._camera = Camera(load_camera(config.camera))
         self.reset()
+
+    def floor_point(self, x_px: float, y_px: float) -> tuple[float, float] | None:
+        """The floor point (m, robot base frame) seen at frame pixel (x, y); None above the horizon."""
+        assert self._camera is not None
+        import numpy as np
+
+        p = self._camera.pixel_to_floor((0.0, 0.0, 0.0), np.array([[x_px, y_px]]))[0]
+        return (float(p[0]), float(p[1])) if np.isfinite(p).all() else None
 
     def reset(self) -> None:
         """Forget the previous command, time, bearing and lost count (e.g. at a new run)."""
@@ -265,6 +295,8 @@ class PdLineController:
 
         self._lost_run = 0
         self.stats.tracked += 1
+        if self._camera is not None:
+            return self._pursuit(estimate, dt, gap)
         b = self.bearing(estimate.x_px)
         if self._b_prev is None or gap:
             self._b_dot = 0.0
@@ -282,6 +314,29 @@ class PdLineController:
         s_c = _clamp((estimate.confidence - c.min_confidence) / (1.0 - c.min_confidence), 0, 1)
         v = c.min_linear_m_s + (c.max_linear_m_s - c.min_linear_m_s) * s_b * s_r * s_c
         return self._rate_limit(v, w, dt)
+
+    def _pursuit(self, estimate: LineEstimate, dt: float, gap: bool) -> Twist:
+        """The arc through the line's floor point; b_prev/b_dot hold the lateral offset (m)."""
+        c = self.config
+        pt = self.floor_point(estimate.x_px, estimate.y_px)
+        if pt is None:
+            self.stats.non_finite += 1
+            return self._stop()
+        x, y = pt
+        d2 = max(x * x + y * y, 1e-4)
+        kappa = 2.0 * y / d2
+        if self._b_prev is None or gap:
+            self._b_dot = 0.0
+        else:
+            a = dt / (c.derivative_tau_s + dt)
+            self._b_dot += a * ((y - self._b_prev) / dt - self._b_dot)
+        self._b_prev = y
+        s_c = _clamp((estimate.confidence - c.min_confidence) / (1.0 - c.min_confidence), 0, 1)
+        v = min(c.max_linear_m_s, math.sqrt(c.max_lateral_accel_m_s2 / max(abs(kappa), 1e-6)))
+        v = c.min_linear_m_s + (v - c.min_linear_m_s) * s_c
+        w = v * kappa + c.kd_rad_s_per_rad_s * self._b_dot
+        w = _clamp(w, -c.max_angular_rad_s, c.max_angular_rad_s)
+        return self._rate_limit(max(v, c.min_linear_m_s), w, dt)
 
 
 # --------------------------------------------------------------------------------------------
@@ -310,7 +365,7 @@ def make_line_controller(config: LineControllerConfig) -> SeedLineController | P
 
 
 def load_line_controller(name_or_path: str | Path) -> SeedLineController | PdLineController:
-    """A controller from a built-in profile name ("seed", "pd") or a YAML file path."""
+    """A controller from a built-in profile name ("seed", "pd", "pursuit") or a YAML file path."""
     key = str(name_or_path)
     if key in PROFILES:
         path = CONFIG_DIR / PROFILES[key]

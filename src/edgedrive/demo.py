@@ -1,0 +1,304 @@
+"""The main job, ``edgedrive demo``: seed 000's claim tested end to end in the simulator.
+
+1. record simulator bags under the training conditions (the wandering expert, labels from ground
+   truth);
+2. build the line dataset from the bags (sessions split, never frames);
+3. train the fast default model;
+4. export ONNX (opset 11, the seed's) and the INT8 model, through the accuracy gate;
+5. drive the built-in test track in closed loop under conditions the model never saw;
+6. compare the INT8 CNN with the threshold baseline (tuned once on nominal light),
+and write ``report.md`` with the plots and ``results.json`` (the ``edgedrive eval`` schema).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+TRAIN_WORLDS = ("oval", "figure8", "test_track")
+TRAIN_CONDITIONS = ("nominal", "warm", "cool", "textured", "noisy")
+HELD_OUT_CONDITIONS = ("dim", "bright", "shadows", "spotlight")
+EVAL_WORLD = "test_track"
+VAL_SESSIONS = ("oval_cool", "figure8_textured", "test_track_noisy")
+
+
+@dataclass(frozen=True)
+class DemoPlan:
+    """How much of everything; ``quick`` is the small version the end-to-end test runs."""
+
+    record_seconds: float = 24.0
+    every: int = 2
+    epochs: int = 12
+    laps: int = 10
+    eval_conditions: tuple[str, ...] = HELD_OUT_CONDITIONS
+    train_worlds: tuple[str, ...] = TRAIN_WORLDS
+    train_conditions: tuple[str, ...] = TRAIN_CONDITIONS
+    eval_world: str = EVAL_WORLD
+    model: str = "fast"
+
+
+QUICK = DemoPlan(
+    record_seconds=4.0,
+    every=2,
+    epochs=2,
+    laps=1,
+    eval_conditions=("dim",),
+    train_worlds=("oval",),
+    train_conditions=("nominal", "warm"),
+    eval_world="oval",
+)
+
+
+def _record_one(kw: dict) -> dict:
+    from edgedrive.data.record import record_sim
+
+    summary, facts = record_sim(progress=False, **kw)
+    return {
+        **facts,
+        "dropped": summary.dropped,
+        "messages": summary.messages,
+        "bag": str(summary.path),
+    }
+
+
+def _stamp_metadata(path: Path, train_conditions: tuple[str, ...], dataset: Path) -> None:
+    import onnx
+
+    from edgedrive.eval.line_eval import TRAIN_CONDITIONS_KEY
+
+    proto = onnx.load(str(path))
+    props = {p.key: p.value for p in proto.metadata_props}
+    props[TRAIN_CONDITIONS_KEY] = ",".join(train_conditions)
+    props["edgedrive.dataset"] = str(dataset)
+    onnx.helper.set_model_props(proto, props)
+    onnx.save(proto, str(path))
+
+
+def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: int = 0) -> dict:
+    """Run the whole pipeline into ``out``; returns the summary written to results.json."""
+    from edgedrive.data.build import build_from_bags
+    from edgedrive.eval.line_eval import THRESHOLD, evaluate
+    from edgedrive.learn.export import export_onnx
+    from edgedrive.learn.models import load_checkpoint
+    from edgedrive.learn.quantize import (
+        Int8GateError,
+        format_latency_table,
+        latency_table,
+        quantize_from_dataset,
+    )
+    from edgedrive.learn.train_line import train_line
+
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    # 1. Record.
+    t = time.perf_counter()
+    print(
+        f"[1/6] recording {len(plan.train_worlds) * len(plan.train_conditions)} sessions "
+        f"of {plan.record_seconds:.0f} s (training conditions: {', '.join(plan.train_conditions)})",
+        flush=True,
+    )
+    kws = []
+    for i, w in enumerate(plan.train_worlds):
+        for j, c in enumerate(plan.train_conditions):
+            kws.append(
+                dict(
+                    out=out / "bags" / f"{w}_{c}",
+                    world=w,
+                    driver="wander",
+                    duration_s=plan.record_seconds,
+                    condition=c,
+                    seed=seed + 100 * i + j,
+                )
+            )
+    with ProcessPoolExecutor(max_workers=max(jobs, 1)) as pool:
+        recordings = list(pool.map(_record_one, kws))
+    dropped = sum(r["dropped"] for r in recordings)
+    timings["record_s"] = time.perf_counter() - t
+    print(
+        f"      {sum(sum(r['messages'].values()) for r in recordings)} messages, {dropped} dropped "
+        f"({timings['record_s']:.0f} s)",
+        flush=True,
+    )
+
+    # 2. Dataset.
+    t = time.perf_counter()
+    bags = [Path(r["bag"]) for r in recordings]
+    names = {b.name for b in bags}
+    val = {s: "val" for s in VAL_SESSIONS if s in names} or {bags[-1].name: "val"}
+    report = build_from_bags(
+        bags, out / "dataset", task="line", every=plan.every, split_overrides=val, val_fraction=0.0
+    )
+    timings["dataset_s"] = time.perf_counter() - t
+    print(
+        f"[2/6] dataset: {report.imported} samples, {report.num_skipped} skipped "
+        f"({dict(report.skipped)}), val sessions {sorted(val)} ({timings['dataset_s']:.0f} s)",
+        flush=True,
+    )
+
+    # 3. Train.
+    t = time.perf_counter()
+    print(f"[3/6] training the {plan.model!r} model for {plan.epochs} epochs", flush=True)
+    metrics = train_line(
+        out / "dataset", plan.model, plan.epochs, out / "model", seed=seed, progress=True
+    )
+    timings["train_s"] = time.perf_counter() - t
+
+    # 4. Export and INT8.
+    t = time.perf_counter()
+    ckpt = out / "model" / "model.pt"
+    fp32 = export_onnx(ckpt, out / "model" / "model.onnx", opset=11)
+    _, spec, _ = load_checkpoint(ckpt)
+    try:
+        int8_report = quantize_from_dataset(
+            fp32, out / "model" / "model.int8.onnx", out / "dataset", spec
+        )
+        int8 = Path(int8_report.path)
+    except Int8GateError as err:
+        print(f"      {err}", flush=True)
+        int8_report, int8 = err.report, None
+    for p in (fp32, int8):
+        if p is not None:
+            _stamp_metadata(p, plan.train_conditions, out / "dataset")
+    latency = latency_table(
+        {"fp32": fp32, **({"int8": int8} if int8 else {})}, threads=(1, 2), runs=50
+    )
+    timings["export_s"] = time.perf_counter() - t
+    print(
+        f"[4/6] exported {fp32.name} (opset 11)"
+        + (f" and {int8.name}" if int8 else " (INT8 REJECTED)")
+        + f"; INT8 drift mean {int8_report.mean_px:.2f} px, P95 {int8_report.p95_px:.2f} px",
+        flush=True,
+    )
+
+    # 5-6. Closed loop: the INT8 CNN (or FP32 if INT8 was rejected) against the threshold baseline.
+    t = time.perf_counter()
+    cnn = int8 or fp32
+    print(
+        f"[5/6] closed loop on {plan.eval_world}, {plan.laps} laps under held-out "
+        f"{', '.join(plan.eval_conditions)}: {cnn.name} vs the threshold baseline",
+        flush=True,
+    )
+    results = evaluate(
+        [plan.eval_world],
+        [str(cnn), THRESHOLD],
+        list(plan.eval_conditions),
+        ["pursuit"],
+        out / "eval",
+        laps=plan.laps,
+        seed=seed,
+        jobs=jobs,
+    )
+    timings["eval_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_all
+
+    summary = {
+        "runs": [{k: v for k, v in asdict(r).items() if k != "trajectory"} for r in results],
+        "offline": {
+            "val_mean_px": metrics["best"]["val_px_mean"],
+            "val_p95_px": metrics["best"]["val_px_p95"],
+            "val_x_p95_px": metrics["best"]["val_x_px_p95"],
+            "best_epoch": metrics["best_epoch"],
+            "train_images_per_s": metrics["best"]["train_images_per_s"],
+            "metrics_file": "model/metrics.json",
+        },
+        "int8": int8_report.to_dict(),
+        "latency_ms": latency,
+        "dataset": {
+            "samples": report.imported,
+            "skipped": dict(report.skipped),
+            "excluded": dict(report.excluded),
+            "val_sessions": sorted(val),
+        },
+        "recordings": recordings,
+        "timings_s": timings,
+        "plan": asdict(plan),
+        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count()},
+    }
+    (out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
+    write_report(out, summary, metrics, format_latency_table(latency))
+    print(
+        f"[6/6] report: {out / 'report.md'}; the whole demo took {timings['total_s']:.0f} s",
+        flush=True,
+    )
+    return summary
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}"
+
+
+def write_report(out: Path, s: dict, metrics: dict, latency_md: str) -> Path:
+    """report.md: the claim, the closed-loop table, offline accuracy, INT8 and timings."""
+    rows = []
+    for r in s["runs"]:
+        lap = f"{r['mean_lap_time_s']:.1f}" if r["mean_lap_time_s"] else "-"
+        rows.append(
+            f"| {r['condition']} | {r['model']} | {'yes' if r['held_out'] else 'no' if r['held_out'] is False else '?'} "
+            f"| {r['laps_completed']}/{r['laps_attempted']} | {_pct(r['mean_cross_track_error_m'])} "
+            f"| {_pct(r['max_cross_track_error_m'])} | {lap} | {r['off_track_events']} | {r['stop_events']} "
+            f"| {r['perception_fps']:.0f} |"
+        )
+    i8 = s["int8"]
+    t = s["timings_s"]
+    off = s["offline"]
+    gifs = sorted(p.name for p in (out / "eval").glob("camera_*.gif"))
+    text = f"""# edgedrive demo: does a CNN follow the line where a tuned threshold fails?
+
+Seed 000 claims that a CNN that regresses the line's position follows the line under lighting
+changes that break a threshold. Here both drive the same track in closed loop, in the simulator,
+under lighting conditions the CNN never saw in training ({", ".join(s["plan"]["eval_conditions"])}).
+The baseline's threshold was tuned once on nominal light, as a user would. Both use the same
+controller (`pursuit`). A lap fails beyond 0.15 m from the line or after 5 s without progress.
+
+## Closed loop on `{s["plan"]["eval_world"]}`
+
+| condition | model | held out | laps | mean cte (cm) | max cte (cm) | lap time (s) | off-track | stops | perception fps |
+|---|---|---|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+
+![trajectories](eval/trajectories.png)
+
+Camera view (red cross: prediction, green circle: ground truth):
+{chr(10).join(f"![{g}](eval/{g})" for g in gifs)}
+
+## Offline accuracy (validation sessions {", ".join(s["dataset"]["val_sessions"])})
+
+Line point error in 960-px frame pixels on the best epoch: mean {off.get("val_mean_px")}, P95
+{off.get("val_p95_px")} (target P95 <= 19.2 px, 2% of the frame width). Training curves:
+
+![loss](model/loss.png)
+
+## INT8
+
+{"Accepted" if i8["passed"] else "REJECTED"}: FP32-to-INT8 drift over {i8["n_gate"]} validation images,
+mean {i8["mean_px"]:.2f} px (gate 2), P95 {i8["p95_px"]:.2f} px (gate 5); calibrated on
+{i8["n_calibration"]} training images.
+
+ONNX Runtime latency, median per frame (inference only):
+
+{latency_md}
+
+## Data
+
+{s["dataset"]["samples"]} samples from {len(s["recordings"])} recorded sessions; skipped: {s["dataset"]["skipped"]};
+excluded: {s["dataset"]["excluded"]}. Training conditions: {", ".join(s["plan"]["train_conditions"])}.
+
+## Time
+
+record {t["record_s"]:.0f} s, dataset {t["dataset_s"]:.0f} s, train {t["train_s"]:.0f} s, export and INT8
+{t["export_s"]:.0f} s, closed loop {t["eval_s"]:.0f} s: **{t["total_s"]:.0f} s in all** on
+{s["machine"]["cpu_count"]} CPU cores.
+"""
+    p = out / "report.md"
+    p.write_text(text)
+    return p

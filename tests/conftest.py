@@ -1,0 +1,19 @@
+"""Test-session settings.
+
+pytest-xdist runs two workers on the two cores; a library that also starts one compute thread
+per core (torch's OpenMP pool, OpenCV) would then oversubscribe them, and OpenMP's spin-waiting
+makes that many times slower, not merely twice. One thread per worker keeps the suite's time
+predictable. Set before torch or cv2 is imported by any test module.
+"""
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+try:
+    import cv2
+
+    cv2.setNumThreads(1)
+except ImportError:  # pragma: no cover
+    pass
