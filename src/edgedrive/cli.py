@@ -162,6 +162,71 @@ def _cmd_eval(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_line(a: argparse.Namespace) -> int:
+    from edgedrive.learn.train_line import train_line
+
+    m = train_line(
+        a.data,
+        a.model,
+        a.epochs,
+        a.out,
+        batch_size=a.batch_size,
+        lr=a.lr,
+        seed=a.seed,
+        hflip=a.hflip,
+        workers=a.workers,
+        weights=a.weights,
+        lr_schedule=a.lr_schedule,
+    )
+    b = m["best"]
+    print(
+        f"best epoch {m['best_epoch']}: val error mean {b['val_px_mean']:.1f} px, P95 "
+        f"{b['val_px_p95']:.1f} px (960-px frame); wrote {a.out}/model.pt, metrics.json, loss.png"
+    )
+    return 0
+
+
+def _cmd_export_line(a: argparse.Namespace) -> int:
+    from edgedrive.learn.export import export_onnx
+    from edgedrive.learn.models import load_checkpoint
+    from edgedrive.learn.quantize import (
+        Int8GateError,
+        dataset_images,
+        format_latency_table,
+        latency_table,
+        quantize_from_dataset,
+        write_hb_mapper_files,
+    )
+
+    out = Path(a.out)
+    fp32 = export_onnx(a.checkpoint, out, opset=a.opset)
+    print(f"wrote {fp32} (opset {a.opset}, input 'input', output 'output')")
+    models = {"fp32": fp32}
+    status = 0
+    if a.int8:
+        if not a.data:
+            raise ValueError("--int8 needs --data DATASET (calibration and the accuracy gate)")
+        _, spec, _ = load_checkpoint(a.checkpoint)
+        int8_path = out.with_name(out.stem + ".int8.onnx")
+        try:
+            r = quantize_from_dataset(fp32, int8_path, a.data, spec, per_channel=a.per_channel)
+            print(
+                f"wrote {r.path}: drift mean {r.mean_px:.2f} px, P95 {r.p95_px:.2f} px over {r.n_gate} val images"
+            )
+            models["int8"] = Path(r.path)
+        except Int8GateError as err:
+            print(f"edgedrive export: {err}", file=sys.stderr)
+            status = 1
+        if a.x3:
+            rgb, _ = dataset_images(a.data, spec, "train", 100)
+            d = write_hb_mapper_files(fp32, out.parent / "x3", rgb, spec)
+            print(
+                f"wrote the X3 toolchain files under {d} (not runnable here: needs the vendor docker)"
+            )
+    print(format_latency_table(latency_table(models, threads=(1, 2), runs=50)))
+    return status
+
+
 def _cmd_demo(a: argparse.Namespace) -> int:
     from edgedrive.demo import QUICK, DemoPlan, run_demo
 
@@ -222,6 +287,50 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, default=2, help="processes for recording and closed loop")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=_cmd_demo)
+
+    train = sub.add_parser("train", help="train a model (needs the train extra)").add_subparsers(
+        dest="train_verb", metavar="TASK", required=True
+    )
+    s = train.add_parser("line", help="the line-point regressor (seed 000)")
+    s.add_argument("--data", required=True, help="a line dataset (edgedrive dataset build/import)")
+    s.add_argument(
+        "--model", default="fast", help="fast (linecnn 160x64, default) or resnet18 (the seed's)"
+    )
+    s.add_argument("--epochs", type=int, default=15)
+    s.add_argument("--out", required=True)
+    s.add_argument("--batch-size", type=int, default=24)
+    s.add_argument("--lr", type=float, default=1e-3)
+    s.add_argument("--lr-schedule", default="cosine", choices=["constant", "cosine"])
+    s.add_argument("--hflip", action="store_true", help="random horizontal flip with x -> -x")
+    s.add_argument(
+        "--weights", default=None, help="local ResNet18 state-dict file (nothing is downloaded)"
+    )
+    s.add_argument("--workers", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_train_line)
+
+    export = sub.add_parser(
+        "export", help="export to ONNX and INT8 (needs the train extra)"
+    ).add_subparsers(dest="export_verb", metavar="TASK", required=True)
+    s = export.add_parser("line", help="ONNX (opset 11 by default), INT8 through the accuracy gate")
+    s.add_argument("--checkpoint", required=True, help="model.pt from `edgedrive train line`")
+    s.add_argument(
+        "--out", required=True, help="model.onnx path; INT8 goes beside it as .int8.onnx"
+    )
+    s.add_argument("--opset", type=int, default=11)
+    s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
+    s.add_argument(
+        "--per-channel", action="store_true", help="per-channel INT8 (quantizes an opset-13 copy)"
+    )
+    s.add_argument(
+        "--data", default=None, help="dataset for calibration (train) and the gate (val)"
+    )
+    s.add_argument(
+        "--x3",
+        action="store_true",
+        help="also write the X3 board's hb_mapper config and calibration",
+    )
+    s.set_defaults(func=_cmd_export_line)
 
     s = sub.add_parser("worlds", help="list the built-in worlds and appearance conditions")
     s.set_defaults(func=_cmd_worlds)

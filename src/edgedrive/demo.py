@@ -33,7 +33,7 @@ class DemoPlan:
 
     record_seconds: float = 24.0
     every: int = 2
-    epochs: int = 12
+    epochs: int = 15
     laps: int = 10
     eval_conditions: tuple[str, ...] = HELD_OUT_CONDITIONS
     train_worlds: tuple[str, ...] = TRAIN_WORLDS
