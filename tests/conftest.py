@@ -9,6 +9,7 @@ predictable. Set before torch or cv2 is imported by any test module.
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 try:

@@ -177,6 +177,7 @@ def _cmd_train_line(a: argparse.Namespace) -> int:
         workers=a.workers,
         weights=a.weights,
         lr_schedule=a.lr_schedule,
+        augment=a.augment,
     )
     b = m["best"]
     print(
@@ -302,6 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lr", type=float, default=1e-3)
     s.add_argument("--lr-schedule", default="cosine", choices=["constant", "cosine"])
     s.add_argument("--hflip", action="store_true", help="random horizontal flip with x -> -x")
+    s.add_argument(
+        "--augment",
+        default="wide",
+        choices=["seed", "wide"],
+        help="seed: ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness 0.25-1.9, contrast 0.5-1.5",
+    )
     s.add_argument(
         "--weights", default=None, help="local ResNet18 state-dict file (nothing is downloaded)"
     )

@@ -40,6 +40,7 @@ class DemoPlan:
     train_conditions: tuple[str, ...] = TRAIN_CONDITIONS
     eval_world: str = EVAL_WORLD
     model: str = "fast"
+    augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.train_line.JITTERS
 
 
 QUICK = DemoPlan(

@@ -256,18 +256,15 @@ def evaluate(
                     )
     results: list[RunResult] = []
     t0 = time.perf_counter()
-    if jobs > 1 and len(jobs_kw) > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for r in pool.map(_run_star, jobs_kw):
-                results.append(r)
-                if progress:
-                    print(_line(r), flush=True)
-    else:
-        for kw in jobs_kw:
-            r = _run_star(kw)
+    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(jobs_kw) > 1 else None
+    try:
+        for r in (pool.map(_run_star, jobs_kw) if pool else map(_run_star, jobs_kw)):
             results.append(r)
             if progress:
                 print(_line(r), flush=True)
+    finally:
+        if pool:
+            pool.shutdown()
     write_results(
         out, results, meta={"laps": laps, "seed": seed, "wall_time_s": time.perf_counter() - t0}
     )

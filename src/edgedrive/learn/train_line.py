@@ -3,8 +3,10 @@
 What it does, following seed 000 where the seed says something:
 
 * targets are the seed's normalized point ``contract.crop_to_norm(x, y)`` (crop px -> [-1, 1]);
-* augmentation ``ColorJitter(0.3, 0.3, 0.3, 0.3)`` on the resized uint8 RGB image, and an
-  optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
+* augmentation on the resized uint8 RGB image: ``augment="seed"`` is the seed's
+  ``ColorJitter(0.3, 0.3, 0.3, 0.3)``; ``augment="wide"`` widens the brightness range to
+  0.25..1.9 and contrast to 0.5..1.5 (exposure changes of a real room go far beyond +-30%);
+  an optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
   (``edgedrive.perception.preprocess``);
 * Adam and MSE; batch 24; the best-on-validation checkpoint is kept.
 
@@ -125,6 +127,7 @@ class LineTorchDataset(Dataset):
         images: np.ndarray | None = None,
         augment: bool = False,
         hflip: bool = False,
+        jitter: str = "seed",
     ) -> None:
         from torchvision.transforms import ColorJitter
 
@@ -134,7 +137,9 @@ class LineTorchDataset(Dataset):
         self.targets = torch.from_numpy(targets_of(samples))
         self.augment = augment
         self.hflip = hflip
-        self.jitter = ColorJitter(0.3, 0.3, 0.3, 0.3)
+        if jitter not in JITTERS:
+            raise ValueError(f"augment: expected one of {', '.join(JITTERS)}, got {jitter!r}")
+        self.jitter = ColorJitter(**JITTERS[jitter])
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -247,6 +252,13 @@ def _plot(history: list[dict[str, Any]], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+#: Photometric augmentations by name (torchvision ColorJitter arguments).
+JITTERS: dict[str, dict[str, Any]] = {
+    "seed": {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.3},
+    "wide": {"brightness": (0.25, 1.9), "contrast": (0.5, 1.5), "saturation": 0.4, "hue": 0.1},
+}
+
+
 def train_line(
     data_dir: str | Path,
     model: str,
@@ -262,6 +274,7 @@ def train_line(
     weights: str | Path | None = None,
     spec: InputSpec | None = None,
     lr_schedule: str = "constant",
+    augment: str = "seed",
 ) -> dict[str, Any]:
     """Train ``model`` ("resnet18", "fast"/"linecnn") on the dataset; return the metrics dict.
 
@@ -269,7 +282,8 @@ def train_line(
     ``loss.png`` beside it. ``weights``: optional local ResNet18 state-dict file (fc excluded).
     ``spec``: train at another input size than the model's registered one (stored in the
     checkpoint, so export and runtime follow it). ``lr_schedule``: "constant" (the seed's) or
-    "cosine" (per-batch cosine decay from ``lr`` to 0 over the run).
+    "cosine" (per-batch cosine decay from ``lr`` to 0 over the run). ``augment``: "seed"
+    (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (see :data:`JITTERS`).
     """
     from tqdm import tqdm
 
@@ -277,6 +291,8 @@ def train_line(
         raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {lr_schedule!r}")
     if epochs < 1:
         raise ValueError(f"epochs: expected >= 1, got {epochs}")
+    if augment not in JITTERS:
+        raise ValueError(f"augment: expected one of {', '.join(JITTERS)}, got {augment!r}")
     if batch_size < 1:
         raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
     data_dir, out_dir = Path(data_dir), Path(out_dir)
@@ -305,9 +321,11 @@ def train_line(
             f"{data_dir}: no readable train or val images left (skipped: {dict(skipped)})"
         )
 
+    jitter = augment
+
     def subset(idx: list[int], augment: bool) -> LineTorchDataset:
         sub_images = images[idx] if images is not None else None
-        return LineTorchDataset([kept[i] for i in idx], spec, sub_images, augment, hflip)
+        return LineTorchDataset([kept[i] for i in idx], spec, sub_images, augment, hflip, jitter)
 
     train_ds, val_ds = subset(train_idx, True), subset(val_idx, False)
     loader_kw: dict[str, Any] = {
@@ -357,6 +375,7 @@ def train_line(
             "lr_schedule": lr_schedule,
             "seed": seed,
             "hflip": hflip,
+            "augment": jitter,
             "device": str(dev),
             "frame_px": "960x544 frame pixels",
             "checkpoint": str(ckpt_path),
