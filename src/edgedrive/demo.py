@@ -150,7 +150,15 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
     t = time.perf_counter()
     print(f"[3/6] training the {plan.model!r} model for {plan.epochs} epochs", flush=True)
     metrics = train_line(
-        out / "dataset", plan.model, plan.epochs, out / "model", seed=seed, progress=True
+        out / "dataset",
+        plan.model,
+        plan.epochs,
+        out / "model",
+        seed=seed,
+        progress=True,
+        hflip=True,
+        lr_schedule="cosine",
+        augment=plan.augment,
     )
     timings["train_s"] = time.perf_counter() - t
 

@@ -51,7 +51,7 @@ from edgedrive.sim.world import WorldSpec, load_world
 from edgedrive.types import CarCommand, Image, LaserScan, Odometry, Pose2D, Twist
 
 _LOOK_BEHIND_M = 0.1
-_LOOK_AHEAD_M = 2.5
+_LOOK_AHEAD_MAX_M = 2.5  # for cameras whose crop reaches the horizon
 
 
 @dataclass(frozen=True)
@@ -131,6 +131,7 @@ class Simulator:
         self.path = self.world.path
         self.dt = 1.0 / self.camera.spec.rate_hz
         self.crop_rows = self.camera.line_crop_rows()
+        self._look_ahead = self._crop_reach()
         self._seed = seed
         self.stop_on_collision = stop_on_collision
         self.objects = WorldObjects(self.world)
@@ -141,6 +142,16 @@ class Simulator:
         self._segments, self._circles = self._static_geometry()
         self._episode = 0
         self.reset(seed=seed)
+
+    def _crop_reach(self) -> float:
+        """How far along the line (m) the label search must look: the farthest floor point in
+        the crop, plus the camera's offset and a margin (the line may curve back into view)."""
+        cam = self.camera
+        top = self.crop_rows[0]
+        corners = cam.pixel_to_floor((0.0, 0.0, 0.0), np.array([[0.0, top], [cam.width - 1.0, top]]))
+        if not np.isfinite(corners).all():
+            return _LOOK_AHEAD_MAX_M
+        return float(min(np.hypot(corners[:, 0], corners[:, 1]).max() * 1.5 + 0.2, _LOOK_AHEAD_MAX_M))
 
     @property
     def is_car(self) -> bool:
@@ -248,7 +259,9 @@ class Simulator:
         )
 
     def _track(self, xy: np.ndarray):
-        proj = self.path.project(xy, near_s=self._s, window=0.5)
+        # One step moves the robot a few cm; 0.3 m either side keeps the tracking local (at a
+        # crossing the other branch is far away along the line) and cheap.
+        proj = self.path.project(xy, near_s=self._s, window=0.3)
         ds = proj.s - self._s
         if self.path.closed:
             ds = (ds + self.path.length / 2) % self.path.length - self.path.length / 2
@@ -324,7 +337,7 @@ class Simulator:
         self, pose: tuple[float, float, float], s0: float
     ) -> tuple[float, float, bool, bool]:
         """The line point in crop pixels (see the module docstring): x, y, visible, on_mid_row."""
-        pts, _ = self.path.window(s0, _LOOK_BEHIND_M, _LOOK_AHEAD_M)
+        pts, _ = self.path.window(s0, _LOOK_BEHIND_M, self._look_ahead)
         uvz = self.camera.project(pose, np.column_stack([pts, np.zeros(len(pts))]))
         top, bottom = self.crop_rows
         w = self.camera.width
