@@ -42,8 +42,10 @@ def test_expert_completes_a_lap_on_every_builtin_world(world):
         worst = max(worst, abs(obs.truth.cross_track_error_m))
     assert obs.truth.laps == 1, f"no lap on {world} in {obs.stamp:.0f} s"
     assert worst < 0.05
-    # Progress agrees with the line's length at the moment the lap completes.
-    assert obs.truth.progress_m == pytest.approx(sim.path.length, abs=0.05)
+    # Progress agrees with the line's length at the moment the lap completes (an open line is
+    # driven from the world's start to its end).
+    expected = sim.path.length if sim.path.closed else sim.path.length - sim.world.start.s
+    assert obs.truth.progress_m == pytest.approx(expected, abs=0.05)
 
 
 def test_car_expert_completes_a_lap():

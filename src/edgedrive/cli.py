@@ -229,6 +229,12 @@ def _cmd_export_line(a: argparse.Namespace) -> int:
 
 
 def _cmd_demo(a: argparse.Namespace) -> int:
+    if a.scenario == "signs":
+        from edgedrive.demo_signs import run_signs_demo
+
+        out = a.out if a.out != DEFAULT_DEMO_OUT else "runs/demo_signs"
+        run_signs_demo(out, quick=a.quick, jobs=a.jobs, seed=a.seed)
+        return 0
     from edgedrive.demo import QUICK, DemoPlan, run_demo
 
     plan = QUICK if a.quick else DemoPlan()
@@ -250,6 +256,9 @@ def _cmd_worlds(a: argparse.Namespace) -> int:
     for name, c in load_conditions().items():
         print(f"  {name:12s} {c.description}")
     return 0
+
+
+DEFAULT_DEMO_OUT = "runs/demo"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -278,13 +287,24 @@ def build_parser() -> argparse.ArgumentParser:
         description="Record simulator data under training conditions, train the fast default line "
         "model, export ONNX and INT8, drive the test track in closed loop under held-out "
         "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
-        "results.json and the models under --out.",
+        "results.json and the models under --out. `edgedrive demo signs` is seed 002's "
+        "scenario: sign data from the simulator, the detector trained within 15 minutes, the "
+        "closed-loop sign scenarios and course.",
     )
-    s.add_argument("--out", default="runs/demo")
     s.add_argument(
-        "--quick", action="store_true", help="a small version (a minute), for trying it out"
+        "scenario",
+        nargs="?",
+        default="line",
+        choices=["line", "signs"],
+        help="line (default): seed 000's CNN line follower against a threshold; signs: seed 002",
     )
-    s.add_argument("--laps", type=int, default=None, help="laps per closed-loop run (default 10)")
+    s.add_argument(
+        "--out", default=DEFAULT_DEMO_OUT, help="default runs/demo (runs/demo_signs for signs)"
+    )
+    s.add_argument("--quick", action="store_true", help="a small version (a minute or two)")
+    s.add_argument(
+        "--laps", type=int, default=None, help="line: laps per closed-loop run (default 10)"
+    )
     s.add_argument("--jobs", type=int, default=2, help="processes for recording and closed loop")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=_cmd_demo)

@@ -258,7 +258,7 @@ def evaluate(
     t0 = time.perf_counter()
     pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(jobs_kw) > 1 else None
     try:
-        for r in (pool.map(_run_star, jobs_kw) if pool else map(_run_star, jobs_kw)):
+        for r in pool.map(_run_star, jobs_kw) if pool else map(_run_star, jobs_kw):
             results.append(r)
             if progress:
                 print(_line(r), flush=True)

@@ -64,7 +64,9 @@ class GroundTruth:
     heading_error_rad: float  # robot yaw minus the line's direction, in [-pi, pi)
     s_m: float  # arc length of the closest centreline point
     progress_m: float  # distance driven along the line since reset (can go down when reversing)
-    laps: int  # completed laps (closed lines) since reset
+    laps: (
+        int  # completed laps (closed lines) since reset; 1 once the end of an open line is reached
+    )
     curvature: float  # 1/m of the line at s, > 0 turning left
     line_visible: bool  # some of the centreline is inside the line-follower crop
     line_x_px: float  # label in crop pixels, NaN when not visible
@@ -148,10 +150,14 @@ class Simulator:
         the crop, plus the camera's offset and a margin (the line may curve back into view)."""
         cam = self.camera
         top = self.crop_rows[0]
-        corners = cam.pixel_to_floor((0.0, 0.0, 0.0), np.array([[0.0, top], [cam.width - 1.0, top]]))
+        corners = cam.pixel_to_floor(
+            (0.0, 0.0, 0.0), np.array([[0.0, top], [cam.width - 1.0, top]])
+        )
         if not np.isfinite(corners).all():
             return _LOOK_AHEAD_MAX_M
-        return float(min(np.hypot(corners[:, 0], corners[:, 1]).max() * 1.5 + 0.2, _LOOK_AHEAD_MAX_M))
+        return float(
+            min(np.hypot(corners[:, 0], corners[:, 1]).max() * 1.5 + 0.2, _LOOK_AHEAD_MAX_M)
+        )
 
     @property
     def is_car(self) -> bool:
@@ -282,7 +288,8 @@ class Simulator:
         laps = (
             int(self._progress // self.path.length)
             if self.path.closed
-            else int(self._progress >= self.path.length - 1e-6)
+            # An open line is done when its end is reached, from wherever the episode started.
+            else int(proj.s >= self.path.length - 0.01)
         )
         truth = GroundTruth(
             stamp=self.t,

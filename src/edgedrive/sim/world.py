@@ -296,7 +296,7 @@ class WorldSpec(StrictModel):
         return LinePath(self.line.waypoints, closed=self.line.closed)
 
 
-BUILTIN_WORLDS = ("oval", "figure8", "test_track", "signs_course")
+BUILTIN_WORLDS = ("oval", "figure8", "test_track", "signs_course", "signs_route")
 
 
 def builtin_world_path(name: str) -> Path:
