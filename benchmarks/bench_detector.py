@@ -32,7 +32,8 @@ def _untrained_model(tmp: Path) -> Path:
     import torch
 
     from edgedrive.learn.detector import (
-        DEFAULT_INPUT_SIZE,
+        DEFAULT_ARCH,
+        INPUT_SIZES,
         build_detector,
         export_detector_onnx,
         save_detector_checkpoint,
@@ -42,13 +43,13 @@ def _untrained_model(tmp: Path) -> Path:
 
     torch.manual_seed(0)
     meta = {
-        "arch": "ssdlite",
+        "arch": DEFAULT_ARCH,
         "classes": list(SIGN_CLASSES),
-        "input_size": list(DEFAULT_INPUT_SIZE),
+        "input_size": list(INPUT_SIZES[DEFAULT_ARCH]),
         "image_size": [IMAGE_WIDTH, IMAGE_HEIGHT],
         "label_offset": 1,
     }
-    ckpt = save_detector_checkpoint(tmp / "untrained.pt", build_detector("ssdlite").eval(), meta)
+    ckpt = save_detector_checkpoint(tmp / "untrained.pt", build_detector().eval(), meta)
     return export_detector_onnx(ckpt, tmp / "untrained.onnx")
 
 
@@ -86,7 +87,9 @@ def main() -> None:
     print(
         json.dumps(
             {
-                "model": str(args.model) if args.model else "untrained ssdlite (exported here)",
+                "model": str(args.model)
+                if args.model
+                else "untrained default arch (exported here)",
                 "threads": args.threads,
                 "frames": args.frames,
                 "frame_size": [det.width, det.height],

@@ -259,7 +259,69 @@ def test_flip_swaps_direction_classes(tiny_dataset):
     assert not _flippable(text, SIGN_CLASSES)
 
 
-@pytest.mark.slow
+@pytest.mark.train
+def test_augment_batch_flips_image_and_swaps_class(tmp_path):
+    from edgedrive.learn.detector import _Augment
+    from edgedrive.learn.sign_synth import BoxSample, SignBox
+
+    rgb = np.zeros((150, 300, 3), np.uint8)
+    rgb[:, :10] = 200  # a bright stripe on the left edge
+    s = BoxSample(
+        "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_Uturn"), 10, 5, 30, 25),)
+    )
+    aug = _Augment(SIGN_CLASSES, flip_prob=1.0, rng=np.random.default_rng(0), photometric=False)
+    imgs, tgts = aug.batch([s, s], [rgb, rgb])
+    assert imgs[0].shape == (3, 150, 300) and imgs[0].dtype == torch.float32
+    assert float(imgs[0][:, :, -10:].mean()) == pytest.approx(200 / 255, abs=1e-5)  # now right
+    assert float(imgs[0][:, :, :10].mean()) == 0.0
+    assert tgts[1]["labels"].tolist() == [sign_index("right_Uturn") + 1]
+    assert rgb[0, 0, 0] == 200  # the cached image is not modified
+    text = BoxSample("y", Path("y.jpg"), "train", "s", (SignBox(sign_index("stop"), 1, 1, 9, 9),))
+    imgs, tgts = aug.batch([text], [rgb])
+    assert float(imgs[0][:, :, :10].mean()) > 0.7  # text sign: never flipped
+    assert tgts[0]["labels"].tolist() == [sign_index("stop") + 1]
+
+
+@pytest.mark.train
+def test_photometric_ranges_and_determinism():
+    from edgedrive.learn.detector import Photometric
+
+    x = torch.rand(8, 3, 30, 60, generator=torch.Generator().manual_seed(0))
+    a = Photometric(np.random.default_rng(1))(x.clone())
+    b = Photometric(np.random.default_rng(1))(x.clone())
+    assert torch.equal(a, b) and a.shape == x.shape
+    assert float(a.min()) >= 0.0 and float(a.max()) <= 1.0
+    per_image_change = (a - x).abs().mean(dim=(1, 2, 3))
+    assert int((per_image_change > 1e-3).sum()) >= 6  # p=0.8 per effect: almost all change
+    off = Photometric(np.random.default_rng(1), p=0.0, noise_p=0.0)
+    assert torch.allclose(off(x.clone()), x, atol=1e-6)  # neutral factors are the identity
+    dark = Photometric(np.random.default_rng(2), p=0.0, noise_p=0.0, gain=(0.5, 0.5))
+    dark.p = 1.0
+    dark.contrast = dark.saturation = (1.0, 1.0)
+    dark.tint = dark.ramp = (0.0, 0.0)
+    dark.gamma = (1.0, 1.0)
+    assert torch.allclose(dark(x.clone()), x * 0.5, atol=1e-6)
+    with pytest.raises(ValueError, match="B, 3, H, W"):
+        Photometric(np.random.default_rng(0))(x[0])
+
+
+@pytest.mark.train
+def test_tiny_backbone_levels_and_builder_errors():
+    from edgedrive.learn.detector import ARCHS, DEFAULT_ARCH, TinyFPNBackbone, build_detector
+
+    bb = TinyFPNBackbone().eval()
+    with torch.no_grad():
+        feats = bb(torch.rand(1, 3, 160, 320))
+    assert bb.strides == (8, 16, 32)
+    assert [tuple(f.shape[-2:]) for f in feats.values()] == [(20, 40), (10, 20), (5, 10)]
+    assert all(f.shape[1] == bb.out_channels for f in feats.values())
+    assert DEFAULT_ARCH == "fcos_tiny" and set(ARCHS) >= {"fcos_tiny", "ssdlite"}
+    with pytest.raises(ValueError, match="unknown detector arch"):
+        build_detector("yolo")  # type: ignore[arg-type]
+    n_params = sum(p.numel() for p in build_detector().parameters())
+    assert n_params < 1_000_000  # small enough to train for many epochs on a CPU
+
+
 @pytest.mark.train
 def test_checkpoint_round_trip(tmp_path):
     from edgedrive.learn.detector import (
@@ -269,11 +331,11 @@ def test_checkpoint_round_trip(tmp_path):
     )
 
     torch.manual_seed(0)
-    m = build_detector("ssdlite").eval()
+    m = build_detector().eval()
     meta = {
-        "arch": "ssdlite",
+        "arch": "fcos_tiny",
         "classes": list(SIGN_CLASSES),
-        "input_size": [320, 160],
+        "input_size": [300, 150],
         "image_size": [300, 150],
         "label_offset": 1,
     }
@@ -299,14 +361,19 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
     torch.set_num_threads(1)
     metrics = train_detector(tiny_dataset, tmp_path, epochs=1, seed=0, batch_size=6, threads=1)
     assert metrics["steps"] == 1 and metrics["epochs_completed"] == 1
+    assert metrics["arch"] == "fcos_tiny" and metrics["images_seen"] == 6
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["test"]["n_images"] == 4
     assert (tmp_path / "confusion_test.png").is_file()
+    # An untrained model's scores are near-ties, so top-k and NMS may keep different boxes
+    # in torch and ONNX Runtime: compare with no suppression and no top-k cut instead.
+    limits = {"nms_iou": 1.0, "max_detections": 100_000, "topk_candidates": 100_000}
     onnx_path = export_detector_onnx(
-        tmp_path / "detector.pt", tmp_path / "d.onnx", score_thresh=0.0
+        tmp_path / "detector.pt", tmp_path / "d.onnx", score_thresh=0.0, **limits
     )
     model, _ = load_detector_checkpoint(tmp_path / "detector.pt")
-    model.score_thresh = 0.0
+    model.score_thresh, model.nms_thresh = 0.0, 1.0
+    model.detections_per_img = model.topk_candidates = 100_000
     _, samples = read_boxes_dataset(tiny_dataset)
     bgr = cv2.imread(str(samples[0].image))
     x = torch.from_numpy(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)).permute(2, 0, 1).float() / 255
@@ -314,8 +381,28 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
         ref = model([x])[0]
     det = OnnxSignDetector(onnx_path, conf=0.0, agnostic_iou=None)
     out = det.detect(bgr)
-    assert len(out) == len(ref["scores"]) > 0
+    # FCOS keeps a logit for network label 0 (background): the runtime drops and counts those.
+    sign = ref["labels"] >= 1
+    assert len(out) == int(sign.sum()) > 1000
+    assert det.dropped_bad_label == int((~sign).sum()) > 0
     got = np.array(sorted(d.confidence for d in out))
-    assert np.allclose(got, np.sort(ref["scores"].numpy()), atol=1e-4)
-    rep = evaluate_onnx(onnx_path, tiny_dataset, split="test")
+    assert np.allclose(got, np.sort(ref["scores"][sign].numpy()), atol=1e-4)
+    rep = evaluate_onnx(
+        export_detector_onnx(tmp_path / "detector.pt", tmp_path / "e.onnx"),
+        tiny_dataset,
+        split="test",
+    )
     assert rep["n_images"] == 4
+
+
+@pytest.mark.slow
+@pytest.mark.train
+def test_training_reduces_the_loss(tiny_dataset, tmp_path):
+    from edgedrive.learn.detector import train_detector
+
+    m = train_detector(
+        tiny_dataset, tmp_path, epochs=12, seed=0, batch_size=6, threads=1, log_every=1, lr=2e-3
+    )
+    losses = [h["loss"] for h in m["history"]]
+    assert len(losses) == 12
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])

@@ -1,18 +1,23 @@
 """The road-sign detector (seed 002): build, train, evaluate and export to ONNX.
 
-The detector is torchvision's SSDlite (MobileNetV3-Large backbone, BSD-3-Clause), built with
-``weights=None, weights_backbone=None`` (nothing is downloaded) and adapted to seed 002's small
-300x150 px images: the model's own transform resizes to ``input_size`` (320x160 px, not the
-320x320 square), and the default-box scales start at 5% of the image instead of 20% so that
-8..20 px signs have matching anchors. FCOS and RetinaNet (MobileNetV3-FPN backbone) are
-available as ``arch`` for comparison; see docs/detector.md for the measurements behind the choice.
+The default detector (``arch="fcos_tiny"``) is torchvision's FCOS (anchor-free; its own head
+with GroupNorm, focal/GIoU/centerness losses, target assignment and NMS; BSD-3-Clause) on a small
+backbone built here from standard layers: five conv-BN-ReLU stages (16..128 channels, each
+halving the resolution) and torchvision's ``FeaturePyramidNetwork`` on strides 8, 16 and 32 px.
+It takes seed 002's 300x150 px images at their native size (no upscaling) and is built with
+random weights (nothing is downloaded). About 40x fewer multiply-adds than SSDlite-MobileNetV3,
+so a CPU trains it for many epochs in minutes; docs/detector.md has the measurements.
+``"ssdlite"``, ``"fcos"`` and ``"retinanet"`` (MobileNetV3-Large backbones) stay available for
+comparison.
 
 Labels: torchvision reserves label 0 for background, so network label = class_id + 1.
 
-Augmentation: photometric jitter (``torchvision.transforms.v2.ColorJitter``) and a horizontal flip
-that **swaps the class** of direction-bearing signs (``edgedrive.signs.flip_permutation``). Faces
-with text (speed, stop) are not mirror images of any class, so an image holding one is never
-flipped (the seed's advice, "no left/right flip", is kept for them).
+Augmentation: photometric (gain, contrast, saturation, colour tint, a directional shading ramp,
+gamma, sensor noise; torchvision ``transforms.v2.functional`` where it has the operation) and a
+horizontal flip that **swaps the class** of direction-bearing signs
+(``edgedrive.signs.flip_permutation``). Faces with text (speed, stop) are not mirror images of any
+class, so an image holding one is never flipped (the seed's advice, "no left/right flip", is kept
+for them).
 
 The checkpoint is a plain dict of tensors and primitives (``torch.load(weights_only=True)``).
 The ONNX graph takes ``input`` float32 (1, 3, 150, 300) RGB in [0, 1] and returns ``boxes``
@@ -26,9 +31,10 @@ import json
 import math
 import time
 import warnings
+from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, get_args
 
 import cv2
 import numpy as np
@@ -37,34 +43,145 @@ from torch import nn
 from torchvision.models.detection import FCOS, RetinaNet, ssdlite320_mobilenet_v3_large
 from torchvision.models.detection.anchor_utils import AnchorGenerator, DefaultBoxGenerator
 from torchvision.models.detection.backbone_utils import mobilenet_backbone
+from torchvision.models.detection.fcos import FCOSHead
+from torchvision.models.detection.ssd import SSD, SSDHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
-from torchvision.transforms import v2
+from torchvision.ops import FeaturePyramidNetwork
+from torchvision.transforms.v2 import functional as TF
 
 from edgedrive.eval.detection_metrics import ImageBoxes, evaluate_detections, save_confusion_png
 from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH, BoxSample, read_boxes_dataset
 from edgedrive.signs import SIGN_CLASSES, flip_permutation
 from edgedrive.sim.sign_faces import MIRROR_SYMMETRIC
 
-Arch = Literal["ssdlite", "fcos", "retinanet"]
+Arch = Literal["fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
+ARCHS: Final[tuple[str, ...]] = get_args(Arch)
+DEFAULT_ARCH: Final = "fcos_tiny"
+# Network input (width, height) px per arch; images of any size are resized to it in the model.
+INPUT_SIZES: Final[dict[str, tuple[int, int]]] = {
+    "fcos_tiny": (IMAGE_WIDTH, IMAGE_HEIGHT),
+    "ssd_tiny": (IMAGE_WIDTH, IMAGE_HEIGHT),
+    "ssdlite": (320, 160),
+    "fcos": (IMAGE_WIDTH, IMAGE_HEIGHT),
+    "retinanet": (IMAGE_WIDTH, IMAGE_HEIGHT),
+}
+DEFAULT_INPUT_SIZE: Final = INPUT_SIZES[DEFAULT_ARCH]
 CHECKPOINT_FORMAT: Final = "edgedrive-sign-detector"
 CHECKPOINT_VERSION: Final = 1
-DEFAULT_INPUT_SIZE: Final = (320, 160)  # width, height px fed to the network after resizing
 DEFAULT_OPSET: Final = 17
 ONNX_INPUT: Final = "input"
 ONNX_OUTPUTS: Final = ("boxes", "scores", "labels")
 
+# fcos_tiny: channels and extra 3x3 convs per stage (each stage starts with a stride-2 conv),
+# the stages that feed the FPN (strides 8, 16, 32 px) and the FPN/head width.
+TINY_WIDTHS: Final = (16, 32, 64, 128, 128)
+TINY_DEPTHS: Final = (0, 0, 1, 1, 1)
+TINY_LEVELS: Final = (2, 3, 4)
+TINY_FPN_CHANNELS: Final = 32
+TINY_HEAD_CONVS: Final = 2
+# ssd_tiny: square anchor sides per FPN level, px (a sqrt(2) progression: every sign 8..70 px
+# overlaps one by IoU >= 0.5), and height/width ratios (yawed faces are taller than wide).
+SSD_TINY_FPN_CHANNELS: Final = 64
+SSD_TINY_SIZES: Final = ((10, 14), (20, 28), (40, 56))
+SSD_TINY_RATIOS: Final = (1.0, 1.4)
+
+
+def _conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+    )
+
+
+class TinyFPNBackbone(nn.Module):
+    """Conv-BN-ReLU stages (each halving the resolution) and a torchvision FPN.
+
+    ``forward`` maps an (N, 3, H, W) batch to an ordered dict of FPN maps, finest first, each
+    with ``out_channels`` channels; level ``i`` of ``levels`` has stride ``2 ** (i + 1)`` px.
+    """
+
+    def __init__(
+        self,
+        widths: Sequence[int] = TINY_WIDTHS,
+        depths: Sequence[int] = TINY_DEPTHS,
+        levels: Sequence[int] = TINY_LEVELS,
+        fpn_channels: int = TINY_FPN_CHANNELS,
+    ):
+        super().__init__()
+        if len(widths) != len(depths) or not levels or max(levels) >= len(widths):
+            raise ValueError(f"TinyFPNBackbone: bad widths {widths} / depths {depths} / {levels}")
+        stages, c = [], 3
+        for w, d in zip(widths, depths, strict=True):
+            stages.append(
+                nn.Sequential(_conv_bn_relu(c, w, 2), *[_conv_bn_relu(w, w) for _ in range(d)])
+            )
+            c = w
+        self.stages = nn.ModuleList(stages)
+        self.levels = tuple(levels)
+        self.fpn = FeaturePyramidNetwork([widths[i] for i in self.levels], fpn_channels)
+        self.out_channels = fpn_channels
+        self.strides = tuple(2 ** (i + 1) for i in self.levels)
+
+    def forward(self, x: torch.Tensor) -> OrderedDict[str, torch.Tensor]:
+        feats: OrderedDict[str, torch.Tensor] = OrderedDict()
+        for i, stage in enumerate(self.stages):
+            x = stage(x)
+            if i in self.levels:
+                feats[str(i)] = x
+        return self.fpn(feats)
+
 
 def build_detector(
-    arch: Arch = "ssdlite",
+    arch: Arch = DEFAULT_ARCH,
     num_classes: int = len(SIGN_CLASSES),
-    input_size: tuple[int, int] = DEFAULT_INPUT_SIZE,
+    input_size: tuple[int, int] | None = None,
 ) -> nn.Module:
     """A randomly initialised torchvision detector for ``num_classes`` classes (+ background).
 
-    ``input_size`` is (width, height) in px; images of any size are resized to it in the model.
+    ``input_size`` is (width, height) in px (default: ``INPUT_SIZES[arch]``); images of any size
+    are resized to it in the model.
     """
-    w, h = input_size
+    if arch not in ARCHS:
+        raise ValueError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
+    w, h = input_size or INPUT_SIZES[arch]
     n = num_classes + 1
+    if arch == "fcos_tiny":
+        bb = TinyFPNBackbone()
+        # FCOS assigns a location to a box by the box's extent relative to the anchor size
+        # (4x..8x per level) and samples centres within 1.5x of it: anchor size = stride.
+        ag = AnchorGenerator(tuple((s,) for s in bb.strides), ((1.0,),) * len(bb.strides))
+        head = FCOSHead(bb.out_channels, 1, n, num_convs=TINY_HEAD_CONVS)
+        m = FCOS(
+            bb,
+            n,
+            min_size=h,
+            max_size=w,
+            anchor_generator=ag,
+            head=head,
+            score_thresh=0.05,
+            nms_thresh=0.5,
+            detections_per_img=50,
+            topk_candidates=200,
+        )
+        return m
+    if arch == "ssd_tiny":
+        bb = TinyFPNBackbone(fpn_channels=SSD_TINY_FPN_CHANNELS)
+        ag = AnchorGenerator(SSD_TINY_SIZES, (SSD_TINY_RATIOS,) * len(SSD_TINY_SIZES))
+        head = SSDHead([bb.out_channels] * len(bb.strides), ag.num_anchors_per_location(), n)
+        return SSD(
+            bb,
+            ag,  # type: ignore[arg-type]  # same call and xyxy output as DefaultBoxGenerator
+            (w, h),
+            n,
+            image_mean=[0.5] * 3,
+            image_std=[0.25] * 3,
+            head=head,
+            score_thresh=0.05,
+            nms_thresh=0.5,
+            detections_per_img=50,
+            topk_candidates=200,
+        )
     if arch == "ssdlite":
         m = ssdlite320_mobilenet_v3_large(weights=None, weights_backbone=None, num_classes=n)
         # Same normalization as the builder, but a 2:1 input instead of the 320x320 square.
@@ -76,21 +193,19 @@ def build_detector(
         m.detections_per_img = 50
         m.topk_candidates = 200
         return m
-    if arch in ("fcos", "retinanet"):
-        bb = mobilenet_backbone(
-            backbone_name="mobilenet_v3_large", weights=None, fpn=True, trainable_layers=6
+    bb = mobilenet_backbone(
+        backbone_name="mobilenet_v3_large", weights=None, fpn=True, trainable_layers=6
+    )
+    if arch == "fcos":
+        ag = AnchorGenerator(sizes=((16,), (32,), (64,)), aspect_ratios=((1.0,),) * 3)
+        m = FCOS(bb, n, min_size=h, max_size=w, anchor_generator=ag)
+    else:
+        ag = AnchorGenerator(
+            sizes=((16, 24), (32, 48), (64, 96)), aspect_ratios=((0.5, 1.0, 2.0),) * 3
         )
-        if arch == "fcos":
-            ag = AnchorGenerator(sizes=((16,), (32,), (64,)), aspect_ratios=((1.0,),) * 3)
-            m = FCOS(bb, n, min_size=h, max_size=w, anchor_generator=ag)
-        else:
-            ag = AnchorGenerator(
-                sizes=((16, 24), (32, 48), (64, 96)), aspect_ratios=((0.5, 1.0, 2.0),) * 3
-            )
-            m = RetinaNet(bb, n, min_size=h, max_size=w, anchor_generator=ag)
-        m.detections_per_img = 50
-        return m
-    raise ValueError(f"unknown detector arch {arch!r}; expected one of ssdlite, fcos, retinanet")
+        m = RetinaNet(bb, n, min_size=h, max_size=w, anchor_generator=ag)
+    m.detections_per_img = 50
+    return m
 
 
 # ---------------------------------------------------------------- data
@@ -128,23 +243,116 @@ def _to_target(sample: BoxSample, width: int, flip: bool) -> dict[str, torch.Ten
     }
 
 
-class _Augment:
-    """Training augmentation: colour jitter, and flip-with-class-swap where that is correct."""
+class Photometric:
+    """Random lighting for a batch of float RGB images (B, 3, H, W) in [0, 1] (augmentation).
 
-    def __init__(self, classes: Sequence[str], flip_prob: float, rng: np.random.Generator):
+    Each effect is applied to each image with probability ``p`` (``noise_p`` for noise), with
+    factors drawn uniformly from the ranges: ``gain`` (brightness), ``contrast``, ``saturation``,
+    ``tint`` (red down and blue up by the factor: > 0 cool, < 0 warm), ``ramp`` (amplitude of a
+    linear shading across the image, in a random direction), ``gamma`` and ``noise`` (Gaussian
+    sigma, in [0, 1] units). The ranges are physical lighting changes wider than the training
+    conditions: a detector must not depend on the exposure or white balance of the sessions it
+    was trained on.
+
+    The operations are those of ``torchvision.transforms.v2.functional`` (``adjust_brightness``,
+    ``adjust_contrast``, ``adjust_saturation``, ``adjust_gamma``, ``gaussian_noise``), written
+    as broadcasts so that one call serves a whole batch with a factor per image; per image
+    they cost ~2 ms of a ~20 ms training step on one core.
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        p: float = 0.8,
+        gain: tuple[float, float] = (0.5, 1.5),
+        contrast: tuple[float, float] = (0.7, 1.3),
+        saturation: tuple[float, float] = (0.6, 1.4),
+        tint: tuple[float, float] = (-0.25, 0.25),
+        ramp: tuple[float, float] = (0.0, 0.6),
+        gamma: tuple[float, float] = (0.7, 1.45),
+        noise: tuple[float, float] = (0.0, 0.03),
+        noise_p: float = 0.3,
+    ):
+        self.rng, self.p, self.noise_p = rng, p, noise_p
+        self.gain, self.contrast, self.saturation = gain, contrast, saturation
+        self.tint, self.ramp, self.gamma, self.noise = tint, ramp, gamma, noise
+
+    def _factor(self, n: int, rng_: tuple[float, float], neutral: float, p: float) -> torch.Tensor:
+        """(n, 1, 1, 1) factors: drawn from ``rng_`` with probability p, else ``neutral``."""
+        f = np.where(self.rng.random(n) < p, self.rng.uniform(*rng_, size=n), neutral)
+        return torch.from_numpy(f.astype(np.float32)).view(n, 1, 1, 1)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise ValueError(f"Photometric: expected (B, 3, H, W), got {tuple(x.shape)}")
+        n, _, h, w = x.shape
+        x = x * self._factor(n, self.gain, 1.0, self.p)
+        c = self._factor(n, self.contrast, 1.0, self.p)
+        mean = TF.rgb_to_grayscale(x).mean(dim=(1, 2, 3), keepdim=True)
+        x = (c * x + (1 - c) * mean).clamp_(0.0, 1.0)
+        s = self._factor(n, self.saturation, 1.0, self.p)
+        x = (s * x + (1 - s) * TF.rgb_to_grayscale(x)).clamp_(0.0, 1.0)
+        k = self._factor(n, self.tint, 0.0, self.p)
+        x = x * torch.cat([1.0 - k, torch.ones_like(k), 1.0 + k], dim=1)
+        amp = self._factor(n, self.ramp, 0.0, self.p)
+        ang = torch.from_numpy(self.rng.uniform(0, 2 * math.pi, n).astype(np.float32))
+        xs = torch.linspace(-0.5, 0.5, w).view(1, 1, 1, w) * ang.cos().view(n, 1, 1, 1)
+        ys = torch.linspace(-0.5, 0.5, h).view(1, 1, h, 1) * ang.sin().view(n, 1, 1, 1)
+        x = (x * (1.0 + 2.0 * amp * (xs + ys))).clamp_(0.0, 1.0)
+        # pow and randn are the costly ones: only on the images that draw them.
+        g = self._factor(n, self.gamma, 1.0, self.p)
+        on = (g != 1.0).view(n)
+        x[on] = x[on].pow(g[on])
+        sigma = self._factor(n, self.noise, 0.0, self.noise_p)
+        on = (sigma > 0).view(n)
+        if bool(on.any()):
+            # Seeded from the numpy generator, so one seed reproduces the whole augmentation.
+            g = torch.Generator().manual_seed(int(self.rng.integers(2**62)))
+            z = torch.randn(x[on].shape, generator=g)
+            x[on] = (x[on] + z * sigma[on]).clamp_(0.0, 1.0)
+        return x
+
+
+class _Augment:
+    """Training augmentation: photometric, and flip-with-class-swap where that is correct."""
+
+    def __init__(
+        self,
+        classes: Sequence[str],
+        flip_prob: float,
+        rng: np.random.Generator,
+        photometric: bool = True,
+    ):
         self.classes = classes
         self.flip_prob = flip_prob
         self.rng = rng
-        self.jitter = v2.ColorJitter(brightness=0.3, contrast=0.3, saturation=0.3, hue=0.03)
+        self.photometric = Photometric(rng) if photometric else None
 
-    def __call__(self, sample: BoxSample) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        rgb = _load_rgb(sample.image)
+    def batch(
+        self, samples: Sequence[BoxSample], images: Sequence[np.ndarray | None]
+    ) -> tuple[list[torch.Tensor], list[dict[str, torch.Tensor]]]:
+        """Augmented images (float CHW in [0, 1]) and targets; same-size images are photometric-
+        augmented together."""
+        pairs = [self.one(s, im) for s, im in zip(samples, images, strict=True)]
+        imgs, tgts = [p[0] for p in pairs], [p[1] for p in pairs]
+        if self.photometric is not None:
+            if len({tuple(t.shape) for t in imgs}) == 1:
+                imgs = list(self.photometric(torch.stack(imgs)).unbind(0))
+            else:
+                imgs = [self.photometric(t[None])[0] for t in imgs]
+        return imgs, tgts
+
+    def one(
+        self, sample: BoxSample, rgb: np.ndarray | None = None
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Flipped (or not) image and target, no photometric change; ``rgb``: the sample's
+        decoded HxWx3 uint8 image when cached (not modified)."""
+        if rgb is None:
+            rgb = _load_rgb(sample.image)
         flip = self.rng.random() < self.flip_prob and _flippable(sample, self.classes)
         if flip:
-            rgb = np.ascontiguousarray(rgb[:, ::-1])
-        t = torch.from_numpy(rgb).permute(2, 0, 1)  # uint8 CHW
-        t = self.jitter(t).float().div_(255.0)
-        return t, _to_target(sample, rgb.shape[1], flip)
+            rgb = rgb[:, ::-1]
+        return _as_input(np.ascontiguousarray(rgb)), _to_target(sample, rgb.shape[1], flip)
 
 
 def _as_input(rgb: np.ndarray) -> torch.Tensor:
@@ -196,20 +404,32 @@ def _gt_of(sample: BoxSample) -> ImageBoxes:
 
 @torch.no_grad()
 def predict_torch(
-    model: nn.Module, samples: Sequence[BoxSample], batch: int = 16
+    model: nn.Module,
+    samples: Sequence[BoxSample],
+    batch: int = 16,
+    counts: dict[str, int] | None = None,
 ) -> list[ImageBoxes]:
-    """Run the torch model over samples; boxes in image px, class ids 0-based."""
+    """Run the torch model over samples; boxes in image px, class ids 0-based.
+
+    FCOS and RetinaNet keep a logit for network label 0 (background, never a training target);
+    a detection with that label is not a sign: it is dropped and counted in
+    ``counts["background_label"]`` when ``counts`` is given.
+    """
     model.eval()
     dev = next(model.parameters()).device
     out: list[ImageBoxes] = []
     for i in range(0, len(samples), batch):
         imgs = [_as_input(_load_rgb(s.image)).to(dev) for s in samples[i : i + batch]]
         for d in model(imgs):
+            labels = d["labels"].cpu().numpy()
+            sign = labels >= 1
+            if counts is not None:
+                counts["background_label"] = counts.get("background_label", 0) + int((~sign).sum())
             out.append(
                 ImageBoxes.make(
-                    d["boxes"].cpu().numpy(),
-                    (d["labels"].cpu().numpy() - 1),
-                    d["scores"].cpu().numpy(),
+                    d["boxes"].cpu().numpy()[sign],
+                    labels[sign] - 1,
+                    d["scores"].cpu().numpy()[sign],
                 )
             )
     return out
@@ -250,15 +470,17 @@ def train_detector(
     epochs: int | None = None,
     time_budget_s: float | None = None,
     seed: int = 0,
-    arch: Arch = "ssdlite",
+    arch: Arch = DEFAULT_ARCH,
     batch_size: int = 16,
     lr: float = 3e-3,
     weight_decay: float = 1e-4,
     flip_prob: float = 0.5,
+    photometric: bool = True,
     conf: float = 0.6,
     threads: int | None = None,
     device: str | None = None,
     log_every: int = 20,
+    cache_images: bool = True,
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
 
@@ -266,6 +488,8 @@ def train_detector(
     (give at least one). The learning-rate schedule follows progress through whichever limit is
     set (the time budget when both are). Writes ``detector.pt`` (weights-only checkpoint),
     ``metrics.json`` and ``confusion_{val,test}.png``; returns the metrics dict.
+    ``cache_images`` decodes the training JPEGs once (about 135 kB each in memory) instead of
+    every epoch; the decode counts as training time.
     """
     if epochs is None and time_budget_s is None:
         raise ValueError("train_detector: give epochs or time_budget_s")
@@ -284,14 +508,16 @@ def train_detector(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
-    model = build_detector(arch, len(classes)).to(dev)
+    # channels_last: ~7% faster convolutions on this CPU (oneDNN), same numbers.
+    model = build_detector(arch, len(classes)).to(dev, memory_format=torch.channels_last)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
-    aug = _Augment(classes, flip_prob, rng)
+    aug = _Augment(classes, flip_prob, rng, photometric=photometric)
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    cache = [_load_rgb(s.image) for s in train] if cache_images else None
     steps_per_epoch = math.ceil(len(train) / batch_size)
     total_steps = epochs * steps_per_epoch if epochs is not None else None
     history: list[dict[str, float]] = []
-    t0 = time.perf_counter()
     step = 0
     epoch = 0
     seen = 0
@@ -311,9 +537,12 @@ def train_detector(
                 break
             for g in opt.param_groups:
                 g["lr"] = _lr_at(progress, lr)
-            batch = [aug(train[i]) for i in order[b * batch_size : (b + 1) * batch_size]]
-            imgs = [x.to(dev) for x, _ in batch]
-            tgts = [{k: v.to(dev) for k, v in t.items()} for _, t in batch]
+            idx = order[b * batch_size : (b + 1) * batch_size]
+            imgs, tgts = aug.batch(
+                [train[i] for i in idx], [cache[i] if cache is not None else None for i in idx]
+            )
+            imgs = [x.to(dev) for x in imgs]
+            tgts = [{k: v.to(dev) for k, v in t.items()} for t in tgts]
             losses = model(imgs, tgts)
             loss = sum(losses.values())
             if not torch.isfinite(loss):
@@ -323,7 +552,7 @@ def train_detector(
             torch.nn.utils.clip_grad_norm_(params, 10.0)
             opt.step()
             step += 1
-            seen += len(batch)
+            seen += len(imgs)
             if step % log_every == 0:
                 history.append(
                     {
@@ -339,11 +568,13 @@ def train_detector(
             if epochs is not None and epoch >= epochs:
                 stop = True
     train_s = time.perf_counter() - t0
+    # CPU seconds used: on a shared machine, wall time alone does not say how fast it trains.
+    train_cpu_s = time.process_time() - cpu0
 
     meta = {
         "arch": arch,
         "classes": list(classes),
-        "input_size": list(DEFAULT_INPUT_SIZE),
+        "input_size": list(INPUT_SIZES[arch]),
         "image_size": [IMAGE_WIDTH, IMAGE_HEIGHT],
         "label_offset": 1,
         "seed": seed,
@@ -352,6 +583,7 @@ def train_detector(
     metrics: dict[str, Any] = {
         "arch": arch,
         "train_s": round(train_s, 1),
+        "train_cpu_s": round(train_cpu_s, 1),
         "steps": step,
         "epochs_completed": epoch,
         "images_seen": seen,
@@ -364,10 +596,12 @@ def train_detector(
     model.eval()
     for split in ("val", "test"):
         if by_split[split]:
-            preds = predict_torch(model, by_split[split])
+            counts: dict[str, int] = {}
+            preds = predict_torch(model, by_split[split], counts=counts)
             metrics[split] = evaluate_split(
                 preds, by_split[split], classes, conf, png=out / f"confusion_{split}.png"
             )
+            metrics[split]["dropped_background_label"] = counts.get("background_label", 0)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     return metrics
 
@@ -392,16 +626,27 @@ def export_detector_onnx(
     onnx_path: str | Path,
     opset: int = DEFAULT_OPSET,
     score_thresh: float = 0.01,
+    nms_iou: float | None = None,
+    max_detections: int | None = None,
+    topk_candidates: int | None = None,
 ) -> Path:
     """Export a checkpoint to ONNX (TorchScript exporter) with decoding and NMS in the graph.
 
     ``score_thresh`` is the in-graph floor (the runtime applies its own, higher, confidence);
-    metadata (classes, sizes, label offset) is stored in the model's ``metadata_props``.
+    ``nms_iou`` (per-class NMS IoU), ``max_detections`` and ``topk_candidates`` (per FPN level)
+    override the model's in-graph limits when given. Metadata (classes, sizes, label offset) is
+    stored in the model's ``metadata_props``.
     """
     import onnx
 
     model, meta = load_detector_checkpoint(checkpoint)
     model.score_thresh = score_thresh
+    if nms_iou is not None:
+        model.nms_thresh = nms_iou
+    if max_detections is not None:
+        model.detections_per_img = max_detections
+    if topk_candidates is not None:
+        model.topk_candidates = topk_candidates
     w, h = meta["image_size"]
     dummy = torch.rand(1, 3, h, w)
     out = Path(onnx_path)

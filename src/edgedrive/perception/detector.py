@@ -82,7 +82,9 @@ class OnnxSignDetector:
         self.input_name = self.session.get_inputs()[0].name
         self.conf = conf
         self.agnostic_iou = agnostic_iou
-        self.dropped_bad_label = 0  # detections with a label outside the class list (counted)
+        # Detections with a label outside the class list, counted, not silently lost: FCOS keeps
+        # a logit for network label 0 (background), which an undertrained model can emit.
+        self.dropped_bad_label = 0
 
     def preprocess(self, bgr: np.ndarray) -> tuple[np.ndarray, float, float]:
         """BGR uint8 HxWx3 -> (1, 3, h, w) RGB float32 in [0, 1], and the x, y scale back."""
