@@ -327,7 +327,9 @@ class Renderer:
         if blur_px >= 2:
             cv2.blur(band, (blur_px, 1), dst=band)
         if self.blur_sigma >= 0.3:  # below that a 3x3 kernel changes almost nothing
-            cv2.GaussianBlur(band, (0, 0), self.blur_sigma, dst=band)
+            # OpenCV sizes the kernel at +-3 sigma; below 0.7 px a 3x3 kernel holds > 99% of it.
+            k = 3 if self.blur_sigma < 0.7 else 0
+            cv2.GaussianBlur(band, (k, k), self.blur_sigma, dst=band)
         if self.noise_pos is not None:
             dy, dx = (int(v) for v in self.rng.integers(0, self._pad, 2))
             cv2.add(band, self.noise_pos[dy + r0 : dy + r1, dx : dx + w], dst=band)

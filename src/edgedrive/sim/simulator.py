@@ -345,6 +345,9 @@ class Simulator:
     ) -> tuple[float, float, bool, bool]:
         """The line point in crop pixels (see the module docstring): x, y, visible, on_mid_row."""
         pts, _ = self.path.window(s0, _LOOK_BEHIND_M, self._look_ahead)
+        # Every 2nd point (1 cm): a line's image is smooth at that scale, and the crossing of the
+        # middle row is interpolated between neighbours anyway.
+        pts = pts[::2]
         uvz = self.camera.project(pose, np.column_stack([pts, np.zeros(len(pts))]))
         top, bottom = self.crop_rows
         w = self.camera.width
