@@ -16,9 +16,10 @@ import json
 import platform
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from edgedrive.parallel import process_pool
 
 TRAIN_WORLDS = ("oval", "figure8", "test_track")
 TRAIN_CONDITIONS = ("nominal", "warm", "cool", "textured", "noisy")
@@ -121,7 +122,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
                     seed=seed + 100 * i + j,
                 )
             )
-    with ProcessPoolExecutor(max_workers=max(jobs, 1)) as pool:
+    with process_pool(jobs) as pool:
         recordings = list(pool.map(_record_one, kws))
     dropped = sum(r["dropped"] for r in recordings)
     timings["record_s"] = time.perf_counter() - t

@@ -45,7 +45,6 @@ import math
 import time
 from collections import Counter
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -54,6 +53,7 @@ import numpy as np
 from pydantic import Field
 
 from edgedrive.config import StrictModel, load_model
+from edgedrive.parallel import process_pool
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.camera import load_camera
 from edgedrive.sim.objects import SignTruth
@@ -411,7 +411,7 @@ def build_sign_dataset(
     conditions: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     args = [(j, cfg) for j in plan]
     if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with process_pool(jobs) as pool:
             results = pool.map(_render_star, args, chunksize=2)
             done = _write_all(writer, results, counts, per_class, conditions, progress, len(plan))
     else:

@@ -19,7 +19,6 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import numpy as np
 from edgedrive import contract
 from edgedrive.control.line import load_line_controller
 from edgedrive.media import contact_sheet, write_gif, write_png
+from edgedrive.parallel import process_pool
 from edgedrive.perception.line import (
     LineEstimate,
     OnnxLineDetector,
@@ -256,7 +256,7 @@ def evaluate(
                     )
     results: list[RunResult] = []
     t0 = time.perf_counter()
-    pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 and len(jobs_kw) > 1 else None
+    pool = process_pool(jobs) if jobs > 1 and len(jobs_kw) > 1 else None
     try:
         for r in pool.map(_run_star, jobs_kw) if pool else map(_run_star, jobs_kw):
             results.append(r)
