@@ -283,8 +283,10 @@ Camera view (red cross: prediction, green circle: ground truth):
 
 ## Offline accuracy (validation sessions {", ".join(s["dataset"]["val_sessions"])})
 
-Line point error in 960-px frame pixels on the best epoch: mean {off.get("val_mean_px")}, P95
-{off.get("val_p95_px")} (target P95 <= 19.2 px, 2% of the frame width). Training curves:
+Line point error in 960-px frame pixels at the best epoch ({off["best_epoch"]}): mean
+{off["val_mean_px"]:.1f} px, P95 {off["val_p95_px"]:.1f} px (x alone: P95 {off["val_x_p95_px"]:.1f} px);
+the target is P95 <= 19.2 px, 2% of the frame width: {"met" if off["val_p95_px"] <= 19.2 else "NOT met"}.
+Training ran at {off["train_images_per_s"]:.0f} images/s.
 
 ![loss](model/loss.png)
 

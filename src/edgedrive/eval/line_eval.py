@@ -127,7 +127,7 @@ def run_line_eval(
     stall_timeout_s: float = 5.0,
     threshold: float | None = None,
     gif_path: str | None = None,
-    gif_seconds: float = 10.0,
+    gif_seconds: float = 6.0,
 ) -> RunResult:
     """Drive ``laps`` lap attempts of ``world`` under ``condition``; score against ground truth."""
     cv2.setNumThreads(1)
@@ -191,7 +191,7 @@ def run_line_eval(
         sim_time += obs.stamp - t0
     wall = time.perf_counter() - t_wall
     if gif_path and gif:
-        write_gif(gif_path, gif, fps=10, width=480)
+        write_gif(gif_path, gif, fps=10, width=400)
     return RunResult(
         world=sim.world.name,
         condition=condition,
