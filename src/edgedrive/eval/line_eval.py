@@ -154,6 +154,7 @@ def run_line_eval(
         if failed_last:  # back on the line at the start pose, with a fresh appearance sample
             obs = sim.reset()
             ctrl.reset()
+            traj.append([math.nan, math.nan])  # a break in the drawn path, not a drive
         failed_last = False
         p0, t0 = obs.truth.progress_m, obs.stamp
         best_p, best_t = p0, obs.stamp

@@ -38,10 +38,15 @@ def draw_topdown(
     """The floor with each (label, (N, 2) xy in m, BGR colour) track drawn on it, and a legend."""
     img = floor_image(world, px_per_m)
     for _, xy, color in tracks:
-        if len(xy) < 2:
-            continue
-        pts = np.round(world_to_px(world, xy, px_per_m) * 16).astype(np.int32)
-        cv2.polylines(img, [pts], False, color, 2, cv2.LINE_AA, 4)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        # A row of NaN separates pieces (e.g. a reset): each piece is drawn on its own.
+        breaks = np.flatnonzero(np.isnan(xy).any(axis=1))
+        for piece in np.split(xy, breaks):
+            piece = piece[~np.isnan(piece).any(axis=1)]
+            if len(piece) < 2:
+                continue
+            pts = np.round(world_to_px(world, piece, px_per_m) * 16).astype(np.int32)
+            cv2.polylines(img, [pts], False, color, 2, cv2.LINE_AA, 4)
     for xy, color in markers:
         c = world_to_px(world, np.asarray(xy).reshape(1, 2), px_per_m)[0]
         cv2.drawMarker(img, (int(c[0]), int(c[1])), color, cv2.MARKER_TILTED_CROSS, 14, 2)
