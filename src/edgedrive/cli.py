@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from edgedrive import __version__
 from edgedrive.config import ConfigError
-
-Handler = Callable[[argparse.Namespace], int]
 
 
 def _cmd_sim(a: argparse.Namespace) -> int:

@@ -25,7 +25,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edgedrive import contract
 from edgedrive.control.line import load_line_controller
 from edgedrive.media import contact_sheet, write_gif, write_png
 from edgedrive.parallel import process_pool
@@ -316,7 +315,3 @@ def write_trajectories(path: Path, results: Sequence[RunResult]) -> None:
         tiles.append((f"{r.condition} - {r.model} - {r.controller}", img))
     if tiles:
         write_png(path, contact_sheet(tiles, columns=min(len(tiles), 4), width=400))
-
-
-# The label crop the detector reads, for reports.
-CROP_ROWS = (contract.CROP_TOP, contract.CROP_BOTTOM)

@@ -40,7 +40,6 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from edgedrive import contract
 from edgedrive.sim.camera import Camera, CameraSpec, load_camera
 from edgedrive.sim.conditions import ConditionSpec, get_condition, sample
 from edgedrive.sim.lidar import Lidar, LidarSpec
@@ -367,7 +366,3 @@ class Simulator:
         idx = np.flatnonzero(inside)
         j = idx[np.argmin(np.abs(d[idx]))]  # argmin keeps the first along the path among equals
         return float(u[j]), float(v[j] - top), True, False
-
-
-# The label contract, named for users of the ground truth.
-LABEL_MID_ROW = contract.CROP_MID_ROW
