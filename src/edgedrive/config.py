@@ -9,6 +9,7 @@ allowed, for example::
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -16,6 +17,19 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 M = TypeVar("M", bound=BaseModel)
+E = TypeVar("E", bound=Enum)
+
+
+def parse_choice(cls: type[E], value: object, noun: str, fold_case: bool = False) -> E:
+    """``value`` as a member of the Enum ``cls``; an unknown one raises ValueError naming the
+    allowed values (a mistyped encoding is an error, never a silent default)."""
+    if isinstance(value, cls):
+        return value
+    try:
+        return cls(str(value).lower() if fold_case else value)
+    except ValueError:
+        allowed = ", ".join(str(m.value) for m in cls)
+        raise ValueError(f"unknown {noun} {value!r}; expected one of: {allowed}") from None
 
 
 class ConfigError(ValueError):

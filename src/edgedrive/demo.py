@@ -212,7 +212,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
     timings["total_s"] = time.perf_counter() - t_all
 
     summary = {
-        "runs": [{k: v for k, v in asdict(r).items() if k != "trajectory"} for r in results],
+        "runs": [r.to_dict() for r in results],
         "offline": {
             "val_mean_px": metrics["best"]["val_px_mean"],
             "val_p95_px": metrics["best"]["val_px_p95"],

@@ -35,7 +35,7 @@ from PIL import Image as PILImage
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from edgedrive import __version__
-from edgedrive.config import StrictModel, format_validation_error
+from edgedrive.config import StrictModel, format_validation_error, parse_choice
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH, crop_to_norm
 
 FORMAT_NAME = "edgedrive-dataset"
@@ -63,13 +63,7 @@ class Task(StrEnum):
     @classmethod
     def parse(cls, value: str | Task) -> Task:
         """Parse a task name; the error lists the allowed values."""
-        if isinstance(value, Task):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            allowed = ", ".join(t.value for t in cls)
-            raise ValueError(f"unknown task {value!r}; expected one of: {allowed}") from None
+        return parse_choice(cls, value, "task")
 
 
 class DatasetError(ValueError):

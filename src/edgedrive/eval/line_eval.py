@@ -65,6 +65,12 @@ class RunResult:
     threshold: float | None = None
     trajectory: list = field(default_factory=list, repr=False)  # [x, y] per 10th frame
 
+    def to_dict(self) -> dict:
+        """The results.json entry: every figure, without the trajectory."""
+        d = asdict(self)
+        d.pop("trajectory")
+        return d
+
 
 def train_conditions(model: str) -> list[str] | None:
     """The conditions a model was trained under, from its ONNX metadata (None if not recorded)."""
@@ -284,11 +290,7 @@ def _line(r: RunResult) -> str:
 
 
 def write_results(out: Path, results: Sequence[RunResult], meta: dict) -> Path:
-    runs = []
-    for r in results:
-        d = asdict(r)
-        d.pop("trajectory")
-        runs.append(d)
+    runs = [r.to_dict() for r in results]
     p = out / "results.json"
     p.write_text(json.dumps({"runs": runs, "meta": meta}, indent=2))
     return p

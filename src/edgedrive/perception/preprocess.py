@@ -28,6 +28,7 @@ from enum import StrEnum
 import cv2
 import numpy as np
 
+from edgedrive.config import parse_choice
 from edgedrive.contract import (
     CROP_BOTTOM,
     CROP_HEIGHT,
@@ -56,15 +57,7 @@ class Encoding(StrEnum):
     @classmethod
     def parse(cls, value: str | Encoding) -> Encoding:
         """Parse an encoding name; an unknown one raises ValueError listing the allowed names."""
-        if isinstance(value, Encoding):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            allowed = ", ".join(e.value for e in cls)
-            raise ValueError(
-                f"unknown image encoding {value!r}; expected one of: {allowed}"
-            ) from None
+        return parse_choice(cls, value, "image encoding", fold_case=True)
 
 
 @dataclass(frozen=True)
