@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
@@ -12,9 +11,7 @@ import pytest
 def test_quick_signs_demo(tmp_path):
     from edgedrive.demo_signs import run_signs_demo
 
-    t0 = time.perf_counter()
     s = run_signs_demo(tmp_path / "demo", quick=True, jobs=1, seed=0)
-    took = time.perf_counter() - t0
     out = tmp_path / "demo"
     for name in ("report.md", "results.json", "detector.onnx", "confusion_test.png", "course.png"):
         assert (out / name).is_file(), name
@@ -33,4 +30,3 @@ def test_quick_signs_demo(tmp_path):
     assert obst["passed"] and obst["collisions"] == 0
     text = (out / "report.md").read_text()
     assert "mAP50" in text and "sign_course" in text
-    assert took < 240

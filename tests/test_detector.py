@@ -315,7 +315,7 @@ def test_tiny_backbone_levels_and_builder_errors():
     assert bb.strides == (8, 16, 32)
     assert [tuple(f.shape[-2:]) for f in feats.values()] == [(20, 40), (10, 20), (5, 10)]
     assert all(f.shape[1] == bb.out_channels for f in feats.values())
-    assert DEFAULT_ARCH == "fcos_tiny" and set(ARCHS) >= {"fcos_tiny", "ssdlite"}
+    assert DEFAULT_ARCH == "fcos_cls" and set(ARCHS) >= {"fcos_cls", "fcos_tiny", "ssdlite"}
     with pytest.raises(ValueError, match="unknown detector arch"):
         build_detector("yolo")  # type: ignore[arg-type]
     n_params = sum(p.numel() for p in build_detector().parameters())
@@ -323,7 +323,8 @@ def test_tiny_backbone_levels_and_builder_errors():
 
 
 @pytest.mark.train
-def test_checkpoint_round_trip(tmp_path):
+@pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
+def test_checkpoint_round_trip(tmp_path, arch):
     from edgedrive.learn.detector import (
         build_detector,
         load_detector_checkpoint,
@@ -331,9 +332,9 @@ def test_checkpoint_round_trip(tmp_path):
     )
 
     torch.manual_seed(0)
-    m = build_detector().eval()
+    m = build_detector(arch).eval()
     meta = {
-        "arch": "fcos_tiny",
+        "arch": arch,
         "classes": list(SIGN_CLASSES),
         "input_size": [300, 150],
         "image_size": [300, 150],
@@ -350,8 +351,10 @@ def test_checkpoint_round_trip(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.train
-def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
+@pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
+def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path, arch):
     from edgedrive.learn.detector import (
+        box_stage,
         evaluate_onnx,
         export_detector_onnx,
         load_detector_checkpoint,
@@ -359,9 +362,11 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
     )
 
     torch.set_num_threads(1)
-    metrics = train_detector(tiny_dataset, tmp_path, epochs=1, seed=0, batch_size=6, threads=1)
+    metrics = train_detector(
+        tiny_dataset, tmp_path, epochs=1, seed=0, batch_size=6, threads=1, arch=arch
+    )
     assert metrics["steps"] == 1 and metrics["epochs_completed"] == 1
-    assert metrics["arch"] == "fcos_tiny" and metrics["images_seen"] == 6
+    assert metrics["arch"] == arch and metrics["images_seen"] == 6
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["test"]["n_images"] == 4
     assert (tmp_path / "confusion_test.png").is_file()
@@ -372,8 +377,11 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
         tmp_path / "detector.pt", tmp_path / "d.onnx", score_thresh=0.0, **limits
     )
     model, _ = load_detector_checkpoint(tmp_path / "detector.pt")
-    model.score_thresh, model.nms_thresh = 0.0, 1.0
-    model.detections_per_img = model.topk_candidates = 100_000
+    boxer = box_stage(model)
+    boxer.score_thresh, boxer.nms_thresh = 0.0, 1.0
+    boxer.detections_per_img = boxer.topk_candidates = 100_000
+    if arch == "fcos_cls":
+        model.max_crops = 100_000
     _, samples = read_boxes_dataset(tiny_dataset)
     bgr = cv2.imread(str(samples[0].image))
     x = torch.from_numpy(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)).permute(2, 0, 1).float() / 255
@@ -382,9 +390,11 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path):
     det = OnnxSignDetector(onnx_path, conf=0.0, agnostic_iou=None)
     out = det.detect(bgr)
     # FCOS keeps a logit for network label 0 (background): the runtime drops and counts those.
+    # The two-stage model's labels come from its classifier's sign classes: all >= 1.
     sign = ref["labels"] >= 1
     assert len(out) == int(sign.sum()) > 1000
-    assert det.dropped_bad_label == int((~sign).sum()) > 0
+    assert det.dropped_bad_label == int((~sign).sum())
+    assert (det.dropped_bad_label > 0) == (arch == "fcos_tiny")
     got = np.array(sorted(d.confidence for d in out))
     assert np.allclose(got, np.sort(ref["scores"][sign].numpy()), atol=1e-4)
     rep = evaluate_onnx(

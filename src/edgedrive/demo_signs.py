@@ -279,6 +279,21 @@ def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
     tr = s.get("training") or {}
     pics = s["pictures"]
     lat = s["detector_latency_ms"]
+    arch = tr.get("arch", "-")
+    cal = tr.get("calibration") or {}
+    if arch == "fcos_cls":
+        how = (
+            "`fcos_cls`: a one-class FCOS proposes sign boxes and a crop classifier names them "
+            f"(crop accuracy on val {_f((tr.get('classifier') or {}).get('val_crop_accuracy'))}); "
+        )
+        how += (
+            f"the confidence is calibrated on {cal['detections']} validation detections "
+            f"(a {cal['a']}, b {cal['b']}, k {cal['k']}), so conf 0.6 means right 60% of the time."
+            if cal.get("fitted")
+            else f"the confidence is NOT calibrated ({cal.get('reason', 'no calibration')})."
+        )
+    else:
+        how = f"`{arch}` (docs/detector.md)."
     text = f"""# edgedrive demo signs: seed 002 in the simulator{" (quick)" if s["quick"] else ""}
 
 Seed 002: a TurtleBot 4 detects ten road signs with a camera (300x150 px), acts on them (bump:
@@ -288,6 +303,8 @@ and evaluated on **held-out scenes under held-out lighting** ({", ".join(d.get("
 then drives the scenarios and the sign course in closed loop.
 
 ## Detection on the held-out test split
+
+Detector: {how}
 
 {test["n_images"]} images; conf {test["conf"]}. **mAP50 {_f(test["map50"])}** (target 0.95:
 {"met" if tgt["map50_met"] else "NOT met"}), mAP50-95 {_f(test["map50_95"])}, lowest class recall

@@ -33,6 +33,7 @@ import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal, get_args
 
@@ -49,16 +50,30 @@ from torchvision.models.detection.transform import GeneralizedRCNNTransform
 from torchvision.ops import FeaturePyramidNetwork
 from torchvision.transforms.v2 import functional as TF
 
-from edgedrive.eval.detection_metrics import ImageBoxes, evaluate_detections, save_confusion_png
+from edgedrive.eval.detection_metrics import (
+    ImageBoxes,
+    box_iou,
+    evaluate_detections,
+    save_confusion_png,
+)
+from edgedrive.learn.sign_classifier import (
+    MAX_CROPS,
+    SignClassifier,
+    TwoStageSignDetector,
+    crop,
+    fit_calibration,
+    square_rois,
+)
 from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH, BoxSample, read_boxes_dataset
 from edgedrive.signs import SIGN_CLASSES, flip_permutation
 from edgedrive.sim.sign_faces import MIRROR_SYMMETRIC
 
-Arch = Literal["fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
+Arch = Literal["fcos_cls", "fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
 ARCHS: Final[tuple[str, ...]] = get_args(Arch)
-DEFAULT_ARCH: Final = "fcos_tiny"
+DEFAULT_ARCH: Final = "fcos_cls"
 # Network input (width, height) px per arch; images of any size are resized to it in the model.
 INPUT_SIZES: Final[dict[str, tuple[int, int]]] = {
+    "fcos_cls": (IMAGE_WIDTH, IMAGE_HEIGHT),
     "fcos_tiny": (IMAGE_WIDTH, IMAGE_HEIGHT),
     "ssd_tiny": (IMAGE_WIDTH, IMAGE_HEIGHT),
     "ssdlite": (320, 160),
@@ -78,6 +93,7 @@ TINY_WIDTHS: Final = (16, 32, 64, 128, 128)
 TINY_DEPTHS: Final = (0, 0, 1, 1, 1)
 TINY_LEVELS: Final = (2, 3, 4)
 TINY_FPN_CHANNELS: Final = 32
+BOX_SCORE_FLOOR: Final = 0.15  # fcos_cls: first-stage boxes below this are not classified
 TINY_HEAD_CONVS: Final = 2
 # ssd_tiny: square anchor sides per FPN level, px (a sqrt(2) progression: every sign 8..70 px
 # overlaps one by IoU >= 0.5), and height/width ratios (yawed faces are taller than wide).
@@ -146,25 +162,14 @@ def build_detector(
         raise ValueError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
     w, h = input_size or INPUT_SIZES[arch]
     n = num_classes + 1
+    if arch == "fcos_cls":
+        # FCOS's sigmoid classification needs no background logit: one class, label 0.
+        # Boxes under BOX_SCORE_FLOOR end far below any useful confidence once calibrated
+        # (measured, docs/detector.md), and each kept box costs a classifier run.
+        box = _fcos_tiny(1, w, h, detections=MAX_CROPS, score_thresh=BOX_SCORE_FLOOR)
+        return TwoStageSignDetector(box, SignClassifier(num_classes))
     if arch == "fcos_tiny":
-        bb = TinyFPNBackbone()
-        # FCOS assigns a location to a box by the box's extent relative to the anchor size
-        # (4x..8x per level) and samples centres within 1.5x of it: anchor size = stride.
-        ag = AnchorGenerator(tuple((s,) for s in bb.strides), ((1.0,),) * len(bb.strides))
-        head = FCOSHead(bb.out_channels, 1, n, num_convs=TINY_HEAD_CONVS)
-        m = FCOS(
-            bb,
-            n,
-            min_size=h,
-            max_size=w,
-            anchor_generator=ag,
-            head=head,
-            score_thresh=0.05,
-            nms_thresh=0.5,
-            detections_per_img=50,
-            topk_candidates=200,
-        )
-        return m
+        return _fcos_tiny(n, w, h)
     if arch == "ssd_tiny":
         bb = TinyFPNBackbone(fpn_channels=SSD_TINY_FPN_CHANNELS)
         ag = AnchorGenerator(SSD_TINY_SIZES, (SSD_TINY_RATIOS,) * len(SSD_TINY_SIZES))
@@ -208,6 +213,32 @@ def build_detector(
     return m
 
 
+def _fcos_tiny(n: int, w: int, h: int, detections: int = 50, score_thresh: float = 0.05) -> FCOS:
+    """FCOS on :class:`TinyFPNBackbone` for ``n`` network classes and (w, h) px input."""
+    bb = TinyFPNBackbone()
+    # FCOS assigns a location to a box by the box's extent relative to the anchor size
+    # (4x..8x per level) and samples centres within 1.5x of it: anchor size = stride.
+    ag = AnchorGenerator(tuple((s,) for s in bb.strides), ((1.0,),) * len(bb.strides))
+    head = FCOSHead(bb.out_channels, 1, n, num_convs=TINY_HEAD_CONVS)
+    return FCOS(
+        bb,
+        n,
+        min_size=h,
+        max_size=w,
+        anchor_generator=ag,
+        head=head,
+        score_thresh=score_thresh,
+        nms_thresh=0.5,
+        detections_per_img=detections,
+        topk_candidates=200,
+    )
+
+
+def box_stage(model: nn.Module) -> nn.Module:
+    """The torchvision detector that proposes the boxes (the first stage of ``fcos_cls``)."""
+    return model.detector if isinstance(model, TwoStageSignDetector) else model
+
+
 # ---------------------------------------------------------------- data
 
 
@@ -227,16 +258,19 @@ def _flippable(sample: BoxSample, classes: Sequence[str]) -> bool:
     )
 
 
-def _to_target(sample: BoxSample, width: int, flip: bool) -> dict[str, torch.Tensor]:
+def _to_target(
+    sample: BoxSample, width: int, flip: bool, one_class: bool = False
+) -> dict[str, torch.Tensor]:
+    """torchvision targets: labels class_id + 1, or all 0 for a one-class (sigmoid) FCOS."""
     perm = flip_permutation()
     boxes, labels = [], []
     for b in sample.boxes:
         if flip:
             boxes.append([width - b.x2, b.y1, width - b.x1, b.y2])
-            labels.append(perm[b.class_id] + 1)
+            labels.append(0 if one_class else perm[b.class_id] + 1)
         else:
             boxes.append([b.x1, b.y1, b.x2, b.y2])
-            labels.append(b.class_id + 1)
+            labels.append(0 if one_class else b.class_id + 1)
     return {
         "boxes": torch.tensor(boxes, dtype=torch.float32).reshape(-1, 4),
         "labels": torch.tensor(labels, dtype=torch.int64),
@@ -322,11 +356,13 @@ class _Augment:
         flip_prob: float,
         rng: np.random.Generator,
         photometric: bool = True,
+        one_class: bool = False,
     ):
         self.classes = classes
         self.flip_prob = flip_prob
         self.rng = rng
         self.photometric = Photometric(rng) if photometric else None
+        self.one_class = one_class
 
     def batch(
         self, samples: Sequence[BoxSample], images: Sequence[np.ndarray | None]
@@ -352,7 +388,8 @@ class _Augment:
         flip = self.rng.random() < self.flip_prob and _flippable(sample, self.classes)
         if flip:
             rgb = rgb[:, ::-1]
-        return _as_input(np.ascontiguousarray(rgb)), _to_target(sample, rgb.shape[1], flip)
+        target = _to_target(sample, rgb.shape[1], flip, self.one_class)
+        return _as_input(np.ascontiguousarray(rgb)), target
 
 
 def _as_input(rgb: np.ndarray) -> torch.Tensor:
@@ -463,75 +500,48 @@ def _lr_at(progress: float, base_lr: float, warmup: float = 0.03) -> float:
     return base_lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(1.0, p))))
 
 
-def train_detector(
-    data_dir: str | Path,
-    out_dir: str | Path,
+@dataclass
+class _Limit:
+    """A stage's stopping rule: ``epochs`` or ``budget_s`` of wall time, whichever comes first."""
+
+    epochs: int | None
+    budget_s: float | None
+    t0: float = field(default_factory=time.perf_counter)
+
+    def progress(self, step: int, steps_per_epoch: int) -> float:
+        """Fraction of the stage done, from the time budget when set, else from the steps."""
+        if self.budget_s is not None:
+            return (time.perf_counter() - self.t0) / self.budget_s
+        assert self.epochs is not None
+        return step / (self.epochs * steps_per_epoch)
+
+
+def _fit_boxes(
+    model: nn.Module,
+    train: Sequence[BoxSample],
+    cache: Sequence[np.ndarray] | None,
+    aug: _Augment,
+    dev: torch.device,
+    limit: _Limit,
     *,
-    epochs: int | None = None,
-    time_budget_s: float | None = None,
-    seed: int = 0,
-    arch: Arch = DEFAULT_ARCH,
-    batch_size: int = 16,
-    lr: float = 3e-3,
-    weight_decay: float = 1e-4,
-    flip_prob: float = 0.5,
-    photometric: bool = True,
-    conf: float = 0.6,
-    threads: int | None = None,
-    device: str | None = None,
-    log_every: int = 20,
-    cache_images: bool = True,
+    batch_size: int,
+    lr: float,
+    weight_decay: float,
+    log_every: int,
 ) -> dict[str, Any]:
-    """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
-
-    Stops after ``epochs`` or after ``time_budget_s`` seconds of training, whichever comes first
-    (give at least one). The learning-rate schedule follows progress through whichever limit is
-    set (the time budget when both are). Writes ``detector.pt`` (weights-only checkpoint),
-    ``metrics.json`` and ``confusion_{val,test}.png``; returns the metrics dict.
-    ``cache_images`` decodes the training JPEGs once (about 135 kB each in memory) instead of
-    every epoch; the decode counts as training time.
-    """
-    if epochs is None and time_budget_s is None:
-        raise ValueError("train_detector: give epochs or time_budget_s")
-    if threads is not None:
-        torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
-    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    classes, samples = read_boxes_dataset(data_dir)
-    if tuple(classes) != SIGN_CLASSES:
-        raise ValueError(f"{data_dir}: classes: expected {list(SIGN_CLASSES)}, got {classes}")
-    by_split = {s: [x for x in samples if x.split == s] for s in ("train", "val", "test")}
-    train = by_split["train"]
-    if not train:
-        raise ValueError(f"{data_dir}: no samples with split 'train'")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-
-    # channels_last: ~7% faster convolutions on this CPU (oneDNN), same numbers.
-    model = build_detector(arch, len(classes)).to(dev, memory_format=torch.channels_last)
+    """Train a torchvision detector (AdamW, warm-up + cosine, clipping); returns its stats."""
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
-    aug = _Augment(classes, flip_prob, rng, photometric=photometric)
-    t0, cpu0 = time.perf_counter(), time.process_time()
-    cache = [_load_rgb(s.image) for s in train] if cache_images else None
+    rng = aug.rng
     steps_per_epoch = math.ceil(len(train) / batch_size)
-    total_steps = epochs * steps_per_epoch if epochs is not None else None
     history: list[dict[str, float]] = []
-    step = 0
-    epoch = 0
-    seen = 0
+    step = epoch = seen = 0
     stop = False
+    model.train()
     while not stop:
-        model.train()
         order = rng.permutation(len(train))
         for b in range(steps_per_epoch):
-            elapsed = time.perf_counter() - t0
-            if time_budget_s is not None:
-                progress = elapsed / time_budget_s
-            else:
-                assert total_steps is not None
-                progress = step / total_steps
+            progress = limit.progress(step, steps_per_epoch)
             if progress >= 1.0:
                 stop = True
                 break
@@ -557,7 +567,7 @@ def train_detector(
                 history.append(
                     {
                         "step": step,
-                        "t_s": round(time.perf_counter() - t0, 1),
+                        "t_s": round(time.perf_counter() - limit.t0, 1),
                         "loss": round(float(loss.item()), 4),
                         **{k: round(float(v.item()), 4) for k, v in losses.items()},
                     }
@@ -565,8 +575,267 @@ def train_detector(
                 print(json.dumps(history[-1]), flush=True)
         else:
             epoch += 1
-            if epochs is not None and epoch >= epochs:
+            if limit.epochs is not None and epoch >= limit.epochs:
                 stop = True
+    return {"steps": step, "epochs_completed": epoch, "images_seen": seen, "history": history}
+
+
+def _jittered_rois(
+    boxes: np.ndarray, rng: np.random.Generator, n: int, shift: float, scale: tuple[float, float]
+) -> np.ndarray:
+    """n copies of each xyxy box, centre moved by up to ``shift`` x its size, sides scaled."""
+    b = np.repeat(boxes, n, axis=0)
+    c = (b[:, :2] + b[:, 2:]) / 2
+    wh = b[:, 2:] - b[:, :2]
+    c = c + rng.uniform(-shift, shift, c.shape) * wh
+    wh = wh * rng.uniform(*scale, wh.shape)
+    return np.concatenate([c - wh / 2, c + wh / 2], axis=1)
+
+
+def _negative_rois(
+    boxes: np.ndarray, sides: np.ndarray, rng: np.random.Generator, n: int, w: int, h: int
+) -> np.ndarray:
+    """Up to n random boxes that cover at most 20% of any labelled box of the image."""
+    out = []
+    for _ in range(n * 4):
+        if len(out) == n:
+            break
+        side = float(rng.choice(sides)) * rng.uniform(0.7, 1.4)
+        x1, y1 = rng.uniform(-0.2 * side, w - 0.8 * side), rng.uniform(-0.2 * side, h - 0.8 * side)
+        cand = np.array([x1, y1, x1 + side, y1 + side])
+        if len(boxes):
+            lt = np.maximum(boxes[:, :2], cand[:2])
+            rb = np.minimum(boxes[:, 2:], cand[2:])
+            inter = np.prod(np.clip(rb - lt, 0, None), axis=1)
+            area = np.prod(boxes[:, 2:] - boxes[:, :2], axis=1)
+            if (inter > 0.2 * area).any():
+                continue
+        out.append(cand)
+    return np.array(out, dtype=np.float64).reshape(-1, 4)
+
+
+def _crop_set(
+    samples: Sequence[BoxSample],
+    cache: Sequence[np.ndarray] | None,
+    rng: np.random.Generator,
+    jitters: int,
+    negatives_per_image: float,
+    background: int,
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, int]]:
+    """uint8 crops (N, 3, 32, 32) and labels of ``samples``' boxes and of background patches.
+
+    Crops are cut with the same ``roi_align`` as at run time, around ``jitters`` perturbed
+    copies of each box (what an imperfect first stage proposes); ``jitters=1`` with no
+    perturbation is the clean set used for validation.
+    """
+    shift, scale = (0.12, (0.85, 1.2)) if jitters > 1 else (0.0, (1.0, 1.0))
+    all_boxes = [
+        np.array([[b.x1, b.y1, b.x2, b.y2] for b in s.boxes]).reshape(-1, 4) for s in samples
+    ]
+    sides = np.concatenate([b[:, 2:] - b[:, :2] for b in all_boxes]).max(axis=1)
+    if len(sides) == 0:
+        raise ValueError("train_detector: the training split has no boxes to classify")
+    crops, labels = [], []
+    n_neg = 0
+    for i, s in enumerate(samples):
+        rgb = cache[i] if cache is not None else _load_rgb(s.image)
+        img = _as_input(rgb)[None]
+        h, w = rgb.shape[:2]
+        rois = _jittered_rois(all_boxes[i], rng, jitters, shift, scale)
+        lab = np.repeat([b.class_id for b in s.boxes], jitters).astype(np.int64)
+        k = int(negatives_per_image) + int(rng.random() < negatives_per_image % 1)
+        neg = _negative_rois(all_boxes[i], sides, rng, k, w, h)
+        n_neg += len(neg)
+        rois = np.concatenate([rois, neg])
+        lab = np.concatenate([lab, np.full(len(neg), background, np.int64)])
+        if not len(rois):
+            continue
+        r = square_rois(torch.from_numpy(rois).float())
+        c = crop(img, r, torch.zeros(len(r), dtype=torch.int64))
+        crops.append((c * 255).round_().clamp_(0, 255).to(torch.uint8))
+        labels.append(torch.from_numpy(lab))
+    return (
+        torch.cat(crops),
+        torch.cat(labels),
+        {"positives": int(len(sides) * jitters), "negatives": n_neg},
+    )
+
+
+def _fit_classifier(
+    clf: SignClassifier,
+    train: Sequence[BoxSample],
+    val: Sequence[BoxSample],
+    cache: Sequence[np.ndarray] | None,
+    classes: Sequence[str],
+    rng: np.random.Generator,
+    dev: torch.device,
+    limit: _Limit,
+    *,
+    batch_size: int = 128,
+    lr: float = 3e-3,
+    weight_decay: float = 1e-4,
+    flip_prob: float = 0.5,
+    photometric: bool = True,
+) -> dict[str, Any]:
+    """Train the crop classifier on jittered box crops plus background crops."""
+    bg = len(classes)
+    x, y, counts = _crop_set(train, cache, rng, jitters=6, negatives_per_image=1.5, background=bg)
+    perm = torch.tensor([*flip_permutation(), bg])
+    can_flip = torch.tensor(
+        [perm[c] != c or classes[c] in MIRROR_SYMMETRIC for c in range(bg)] + [True]
+    )
+    photo = Photometric(rng) if photometric else None
+    opt = torch.optim.AdamW(clf.parameters(), lr=lr, weight_decay=weight_decay)
+    steps_per_epoch = math.ceil(len(y) / batch_size)
+    clf.train()
+    step = 0
+    while True:
+        progress = limit.progress(step, steps_per_epoch)
+        if progress >= 1.0:
+            break
+        for g in opt.param_groups:
+            g["lr"] = _lr_at(progress, lr)
+        idx = torch.from_numpy(rng.integers(0, len(y), batch_size))
+        xb, yb = x[idx].float().div_(255.0), y[idx].clone()
+        flip = torch.from_numpy(rng.random(len(idx)) < flip_prob) & can_flip[yb]
+        xb[flip] = xb[flip].flip(-1)
+        yb[flip] = perm[yb[flip]]
+        if photo is not None:
+            xb = photo(xb)
+        loss = nn.functional.cross_entropy(clf(xb.to(dev)), yb.to(dev))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        step += 1
+    clf.eval()
+    out: dict[str, Any] = {"steps": step, "crops_seen": step * batch_size, **counts}
+    if val:
+        xv, yv, _ = _crop_set(val, None, rng, jitters=1, negatives_per_image=0, background=bg)
+        with torch.no_grad():
+            pred = torch.cat(
+                [
+                    clf(xv[i : i + 256].float().div(255).to(dev)).argmax(1).cpu()
+                    for i in range(0, len(yv), 256)
+                ]
+            )
+        out["val_crop_accuracy"] = round(float((pred == yv).float().mean()), 4)
+    return out
+
+
+@torch.no_grad()
+def _calibrate(model: TwoStageSignDetector, val: Sequence[BoxSample]) -> dict[str, Any]:
+    """Fit the confidence on ``val``: a detection is right if it has the class of an unmatched
+    ground-truth box with IoU >= 0.5 (greedy, most confident first, as in the metrics)."""
+    dets, probs, right = [], [], []
+    for i in range(0, len(val), 16):
+        chunk = val[i : i + 16]
+        outs = model.stage_outputs([_as_input(_load_rgb(s.image)) for s in chunk])
+        for s, (boxes, score, cls, p) in zip(chunk, outs, strict=True):
+            gt = _gt_of(s)
+            used = np.zeros(len(gt.boxes), dtype=bool)
+            iou = box_iou(boxes.numpy(), gt.boxes)
+            for j in range(len(boxes)):
+                ok = False
+                if len(gt.boxes):
+                    cand = np.where(~used & (gt.classes == int(cls[j])), iou[j], -1.0)
+                    best = int(np.argmax(cand))
+                    if cand[best] >= 0.5:
+                        used[best] = ok = True
+                right.append(ok)
+            dets.append(score.numpy())
+            probs.append(p.numpy())
+    d, p, r = np.concatenate(dets), np.concatenate(probs), np.array(right)
+    counts = {"detections": len(r), "right": int(r.sum())}
+    try:
+        a, b, k = fit_calibration(d, p, r)
+    except ValueError as e:
+        # An untrained model has no right detections: keep the default, and say so.
+        return {"fitted": False, "reason": str(e), **counts}
+    model.calibration.copy_(torch.tensor([a, b, k]))
+    return {"fitted": True, "a": round(a, 4), "b": round(b, 4), "k": round(k, 4), **counts}
+
+
+def train_detector(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    epochs: int | None = None,
+    time_budget_s: float | None = None,
+    seed: int = 0,
+    arch: Arch = DEFAULT_ARCH,
+    batch_size: int = 16,
+    lr: float = 3e-3,
+    weight_decay: float = 1e-4,
+    flip_prob: float = 0.5,
+    photometric: bool = True,
+    conf: float = 0.6,
+    threads: int | None = None,
+    device: str | None = None,
+    log_every: int = 20,
+    cache_images: bool = True,
+    classifier_fraction: float = 0.25,
+) -> dict[str, Any]:
+    """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
+
+    Stops after ``epochs`` or after ``time_budget_s`` seconds of training, whichever comes first
+    (give at least one). The learning-rate schedule follows progress through whichever limit is
+    set (the time budget when both are). For ``fcos_cls`` the box stage gets
+    ``1 - classifier_fraction`` of the budget, the crop classifier the rest (with ``epochs``:
+    that many epochs each), then the confidence is calibrated on ``val``
+    (:mod:`edgedrive.learn.sign_classifier`); all of it counts as training time.
+    Writes ``detector.pt`` (weights-only checkpoint), ``metrics.json`` and
+    ``confusion_{val,test}.png``; returns the metrics dict. ``cache_images`` decodes the
+    training JPEGs once (about 135 kB each in memory) instead of every epoch.
+    """
+    if epochs is None and time_budget_s is None:
+        raise ValueError("train_detector: give epochs or time_budget_s")
+    if not 0.0 < classifier_fraction < 1.0:
+        raise ValueError(f"classifier_fraction: expected in (0, 1), got {classifier_fraction}")
+    if threads is not None:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    classes, samples = read_boxes_dataset(data_dir)
+    if tuple(classes) != SIGN_CLASSES:
+        raise ValueError(f"{data_dir}: classes: expected {list(SIGN_CLASSES)}, got {classes}")
+    by_split = {s: [x for x in samples if x.split == s] for s in ("train", "val", "test")}
+    train = by_split["train"]
+    if not train:
+        raise ValueError(f"{data_dir}: no samples with split 'train'")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    model = build_detector(arch, len(classes)).to(dev)
+    two_stage = isinstance(model, TwoStageSignDetector)
+    boxer = box_stage(model)
+    # channels_last: ~7% faster convolutions on this CPU (oneDNN), same numbers.
+    boxer.to(memory_format=torch.channels_last)
+    aug = _Augment(classes, flip_prob, rng, photometric=photometric, one_class=two_stage)
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    cache = [_load_rgb(s.image) for s in train] if cache_images else None
+    box_share = (1.0 - classifier_fraction) if two_stage else 1.0
+    box_budget = (
+        None if time_budget_s is None else time_budget_s * box_share - (time.perf_counter() - t0)
+    )
+    stats = _fit_boxes(
+        boxer, train, cache, aug, dev, _Limit(epochs, box_budget),
+        batch_size=batch_size, lr=lr, weight_decay=weight_decay, log_every=log_every,
+    )  # fmt: skip
+    extra: dict[str, Any] = {}
+    if two_stage:
+        assert isinstance(model, TwoStageSignDetector)
+        cls_budget = None if time_budget_s is None else time_budget_s - (time.perf_counter() - t0)
+        extra["classifier"] = _fit_classifier(
+            model.classifier, train, by_split["val"], cache, classes, rng, dev,
+            _Limit(epochs, cls_budget), photometric=photometric, flip_prob=flip_prob,
+        )  # fmt: skip
+        model.eval()
+        if by_split["val"]:
+            extra["calibration"] = _calibrate(model, by_split["val"])
+        else:
+            extra["calibration"] = {"fitted": False, "reason": "no val split"}
+        print(json.dumps(extra), flush=True)
     train_s = time.perf_counter() - t0
     # CPU seconds used: on a shared machine, wall time alone does not say how fast it trains.
     train_cpu_s = time.process_time() - cpu0
@@ -584,14 +853,15 @@ def train_detector(
         "arch": arch,
         "train_s": round(train_s, 1),
         "train_cpu_s": round(train_cpu_s, 1),
-        "steps": step,
-        "epochs_completed": epoch,
-        "images_seen": seen,
-        "train_images_per_s": round(seen / max(train_s, 1e-9), 2),
+        "steps": stats["steps"],
+        "epochs_completed": stats["epochs_completed"],
+        "images_seen": stats["images_seen"],
+        "train_images_per_s": round(stats["images_seen"] / max(train_s, 1e-9), 2),
         "threads": torch.get_num_threads(),
         "device": str(dev),
         "n_train": len(train),
-        "history": history,
+        **extra,
+        "history": stats["history"],
     }
     model.eval()
     for split in ("val", "test"):
@@ -625,28 +895,33 @@ def export_detector_onnx(
     checkpoint: str | Path,
     onnx_path: str | Path,
     opset: int = DEFAULT_OPSET,
-    score_thresh: float = 0.01,
+    score_thresh: float | None = None,
     nms_iou: float | None = None,
     max_detections: int | None = None,
     topk_candidates: int | None = None,
 ) -> Path:
     """Export a checkpoint to ONNX (TorchScript exporter) with decoding and NMS in the graph.
 
-    ``score_thresh`` is the in-graph floor (the runtime applies its own, higher, confidence);
-    ``nms_iou`` (per-class NMS IoU), ``max_detections`` and ``topk_candidates`` (per FPN level)
-    override the model's in-graph limits when given. Metadata (classes, sizes, label offset) is
+    ``score_thresh`` (the box stage's in-graph floor; the runtime applies its own, higher,
+    confidence), ``nms_iou`` (per-class NMS IoU), ``max_detections`` (for ``fcos_cls`` also the
+    number of boxes classified) and ``topk_candidates`` (per FPN level) override the model's
+    in-graph limits when given. Metadata (classes, sizes, label offset) is
     stored in the model's ``metadata_props``.
     """
     import onnx
 
     model, meta = load_detector_checkpoint(checkpoint)
-    model.score_thresh = score_thresh
+    boxer = box_stage(model)
+    if score_thresh is not None:
+        boxer.score_thresh = score_thresh
     if nms_iou is not None:
-        model.nms_thresh = nms_iou
+        boxer.nms_thresh = nms_iou
     if max_detections is not None:
-        model.detections_per_img = max_detections
+        boxer.detections_per_img = max_detections
+        if isinstance(model, TwoStageSignDetector):
+            model.max_crops = max_detections
     if topk_candidates is not None:
-        model.topk_candidates = topk_candidates
+        boxer.topk_candidates = topk_candidates
     w, h = meta["image_size"]
     dummy = torch.rand(1, 3, h, w)
     out = Path(onnx_path)
