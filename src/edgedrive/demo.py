@@ -42,6 +42,10 @@ class DemoPlan:
     eval_world: str = EVAL_WORLD
     model: str = "fast"
     augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.train_line.JITTERS
+    # The seed's MSE is pulled by the few ambiguous frames where the line leaves the image at
+    # its edge; smooth L1 (quadratic within 4.8 px) cut the val P95 from 15.9 to 5.2 px on the
+    # demo's dataset (docs/models.md). "mse" is the seed's.
+    loss: str = "smooth_l1"
 
 
 QUICK = DemoPlan(
@@ -160,6 +164,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
         hflip=True,
         lr_schedule="cosine",
         augment=plan.augment,
+        loss=plan.loss,
     )
     timings["train_s"] = time.perf_counter() - t
 
@@ -219,6 +224,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
             "val_x_p95_px": metrics["best"]["val_x_px_p95"],
             "best_epoch": metrics["best_epoch"],
             "train_images_per_s": metrics["best"]["train_images_per_s"],
+            "loss": metrics["loss"],
             "metrics_file": "model/metrics.json",
         },
         "int8": int8_report.to_dict(),
@@ -286,7 +292,7 @@ Camera view (red cross: prediction, green circle: ground truth):
 Line point error in 960-px frame pixels at the best epoch ({off["best_epoch"]}): mean
 {off["val_mean_px"]:.1f} px, P95 {off["val_p95_px"]:.1f} px (x alone: P95 {off["val_x_p95_px"]:.1f} px);
 the target is P95 <= 19.2 px, 2% of the frame width: {"met" if off["val_p95_px"] <= 19.2 else "NOT met"}.
-Training ran at {off["train_images_per_s"]:.0f} images/s.
+Trained with the {off.get("loss", "mse")} loss at {off["train_images_per_s"]:.0f} images/s.
 
 ![loss](model/loss.png)
 

@@ -6,9 +6,11 @@ Every model maps a normalized RGB image (N, 3, H, W) to the seed's normalized li
 checkpoint stores that spec, so export and runtime never guess the input size.
 
 * ``resnet18``: the seed's network: torchvision ResNet18, ``fc -> 2``, 224x224 input.
-* ``linecnn`` (alias ``fast``): a 5-layer CNN at 160x64 chosen by measurement (docs/models.md).
-  It flattens its last feature map instead of global pooling, because the answer *is* a
-  horizontal position and global pooling throws position away.
+* ``linecnn`` (alias ``fast``): a 5-layer CNN at 160x64 chosen by measurement (docs/models.md)
+  with a per-column heatmap head: the backbone keeps 40 columns (stride 4 across, 16 down), a
+  score per column, a soft-argmax over the columns for x and a small refinement (x offset, y)
+  read from the attended column. ``head="flat"`` is the first version (flatten + 2-layer MLP
+  on a 10-column map), kept so its checkpoints still load.
 
 Checkpoints are plain dicts of tensors and primitives, loadable with
 ``torch.load(path, weights_only=True)``.
@@ -41,16 +43,19 @@ def _conv_bn(cin: int, cout: int, stride: int) -> nn.Sequential:
     )
 
 
-class LineCNN(nn.Module):
-    """A small CNN: four stride-2 3x3 conv blocks, one stride-1 block, flatten, 2-layer head.
+class FlatLineCNN(nn.Module):
+    """The first fast model: four stride-2 3x3 conv blocks, one stride-1 block, flatten, MLP.
 
-    Input (N, 3, H, W) normalized RGB with H, W as in its InputSpec; output (N, 2) = (xn, yn).
+    Input (N, 3, H, W) normalized RGB; output (N, 2) = (xn, yn). It regresses x from a 10-column
+    map through a fully connected layer and stays at about 40 px P95 on the demo's data
+    (docs/models.md); kept for its checkpoints (``head="flat"``).
     """
 
     def __init__(self, spec: InputSpec, channels: tuple[int, ...] = (24, 32, 48, 64, 64)) -> None:
         super().__init__()
         c = (3, *channels)
         strides = (2, 2, 2, 2, 1)
+        self.arch: dict[str, Any] = {"head": "flat", "channels": list(channels)}
         self.features = nn.Sequential(*[_conv_bn(c[i], c[i + 1], strides[i]) for i in range(5)])
         with torch.no_grad():
             n_flat = self.features(torch.zeros(1, 3, spec.height, spec.width)).numel()
@@ -60,6 +65,69 @@ class LineCNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))
+
+
+class LineCNN(nn.Module):
+    """The fast model: a 5-block CNN that keeps columns, a per-column score and a soft-argmax.
+
+    Backbone: 3x3 conv+BN+ReLU blocks with strides 2, 2, (2, 1), (2, 1), 1, so a 160x64 input
+    becomes a C x 4 x 40 map: one column per 4 input columns (24 frame px). Head:
+
+    * a (4 x 1) conv scores each column; p = softmax over the columns;
+    * x_coarse = sum_j p_j * g_j, g_j the normalized x of column j's centre (the seed's xn);
+    * the map's column features pooled with p feed a linear layer giving (dx, yn): a sub-column
+      offset (and the image edges beyond the outer column centres) and the label's row.
+
+    Output (N, 2) = (x_coarse + dx, yn), the seed's normalized point.
+
+    The decode is written with ReduceMax, Sub, Exp, ReduceSum, Div, Max and Min only, no
+    Softmax, Mul, Add, Concat or Clip, because ONNX Runtime's static INT8 quantizer puts an 8-bit Q/DQ pair after
+    each of those: an 8-bit step over [-1, 1] is 3.8 frame px on the output alone (measured
+    drift of the plain formulation: mean 2.8 px, P95 6.3 px, over the gate). Here only the
+    convolutions, the pooling MatMul and the refinement Gemm are quantized; the refinement is
+    trained K times larger (``REFINE_SCALE``) so that its 8-bit step is K times finer in x.
+    """
+
+    #: The x offset is learned as -K*dx: its int8 step shares one scale with yn's range.
+    REFINE_SCALE = 16.0
+
+    def __init__(self, spec: InputSpec, channels: tuple[int, ...] = (16, 24, 32, 48, 48)) -> None:
+        super().__init__()
+        c = (3, *channels)
+        strides: tuple[int | tuple[int, int], ...] = (2, 2, (2, 1), (2, 1), 1)
+        self.arch: dict[str, Any] = {"head": "heatmap", "channels": list(channels)}
+        self.features = nn.Sequential(*[_conv_bn(c[i], c[i + 1], strides[i]) for i in range(5)])
+        with torch.no_grad():
+            _, ch, h, w = self.features(torch.zeros(1, 3, spec.height, spec.width)).shape
+        self.score = nn.Conv2d(ch, 1, (h, 1))  # one score per column, from all its rows
+        self.refine = nn.Linear(ch * h, 2)  # (-K dx, -yn) from the attended column
+        nn.init.zeros_(self.refine.weight)  # start from the plain soft-argmax, yn = 0
+        nn.init.zeros_(self.refine.bias)
+        # Column j's centre in the seed's xn: the input spans xn -1..1, so (j + 0.5) / w * 2 - 1.
+        g = (torch.arange(w, dtype=torch.float32) + 0.5) / w * 2 - 1
+        # Row 0 divides by 1/(g + 1) (a multiply by the positive g + 1, as a Div); row 1 by 1,
+        # giving sum(e)/sum(e) = 1, so subtracting (1, 1) yields (x_coarse, 0) with no Concat.
+        self.register_buffer("inv_weights", torch.stack([1 / (g + 1), torch.ones_like(g)])[:, None])
+        self.register_buffer("offset", torch.tensor([1.0, 1.0]))
+        self.register_buffer("refine_div", torch.tensor([self.REFINE_SCALE, 1.0]))
+        self.register_buffer("bound", torch.tensor([1.0, 1.0]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        f = self.features(x)
+        n, ch, h, w = f.shape
+        s = self.score(f)  # (N, 1, 1, W)
+        e = torch.exp(s - s.amax(dim=3, keepdim=True))
+        total = e.sum(dim=(2, 3))  # (N, 1)
+        coarse = (e / self.inv_weights).sum(dim=(2, 3)) / total - self.offset  # (N, 2)
+        p = e / total.view(n, 1, 1, 1)
+        pooled = torch.matmul(f.reshape(n, ch * h, w), p.reshape(n, w, 1)).reshape(n, ch * h)
+        out = coarse - self.refine(pooled) / self.refine_div
+        if not self.training:
+            # A label always lies inside the crop (xn, yn in [-1, 1]); near the image edge the
+            # offset can overshoot it. Max/Min, not Clip: the quantizer leaves them in float.
+            # Not while training, where a clamped output would have no gradient.
+            out = torch.minimum(torch.maximum(out, -self.bound), self.bound)
+        return out
 
 
 def _build_resnet18(spec: InputSpec, weights: str | Path | None = None) -> nn.Module:
@@ -90,10 +158,22 @@ def _build_resnet18(spec: InputSpec, weights: str | Path | None = None) -> nn.Mo
     return model
 
 
-def _build_linecnn(spec: InputSpec, weights: str | Path | None = None) -> nn.Module:
+#: linecnn heads by name: "heatmap" (the default) and "flat" (the first version).
+LINECNN_HEADS: dict[str, type[nn.Module]] = {"heatmap": LineCNN, "flat": FlatLineCNN}
+
+
+def _build_linecnn(
+    spec: InputSpec,
+    weights: str | Path | None = None,
+    head: str = "heatmap",
+    channels: list[int] | tuple[int, ...] | None = None,
+) -> nn.Module:
     if weights is not None:
         raise ValueError("linecnn has no pretrained weights; pass weights=None")
-    return LineCNN(spec)
+    if head not in LINECNN_HEADS:
+        raise ValueError(f"head: expected one of {', '.join(LINECNN_HEADS)}, got {head!r}")
+    cls = LINECNN_HEADS[head]
+    return cls(spec) if channels is None else cls(spec, tuple(int(c) for c in channels))
 
 
 @dataclass(frozen=True)
@@ -123,12 +203,15 @@ def model_info(name: str) -> ModelInfo:
 
 
 def build_model(
-    name: str, spec: InputSpec | None = None, weights: str | Path | None = None
+    name: str, spec: InputSpec | None = None, weights: str | Path | None = None, **arch: Any
 ) -> tuple[nn.Module, InputSpec]:
-    """Build a model by name (default spec unless ``spec`` is given); returns (model, spec)."""
+    """Build a model by name (default spec unless ``spec`` is given); returns (model, spec).
+
+    ``arch``: model options stored in checkpoints, e.g. ``head="flat"`` for ``linecnn``.
+    """
     info = model_info(name)
     spec = spec or info.spec
-    return info.build(spec, weights), spec
+    return info.build(spec, weights, **arch), spec
 
 
 def spec_to_dict(spec: InputSpec) -> dict[str, Any]:
@@ -161,6 +244,7 @@ def save_checkpoint(
         "input": spec_to_dict(spec),
         "label": LABEL_CONVENTION,
         "metrics": metrics or {},
+        "arch": dict(getattr(model, "arch", {})),
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
     }
     tmp = path.with_suffix(path.suffix + ".tmp")
@@ -182,7 +266,11 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, A
             f"{path}: label convention {ckpt.get('label')!r} is not {LABEL_CONVENTION!r}"
         )
     spec = spec_from_dict(ckpt["input"])
-    model, _ = build_model(ckpt["model"], spec)
+    arch = ckpt.get("arch")
+    if arch is None:
+        # Checkpoints written before "arch" existed: their linecnn was the flat head.
+        arch = {"head": "flat"} if model_info(ckpt["model"]).name == "linecnn" else {}
+    model, _ = build_model(ckpt["model"], spec, **arch)
     model.load_state_dict(ckpt["state_dict"])
     model.eval()
     return model, spec, ckpt

@@ -8,7 +8,8 @@ What it does, following seed 000 where the seed says something:
   0.25..1.9 and contrast to 0.5..1.5 (exposure changes of a real room go far beyond +-30%);
   an optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
   (``edgedrive.perception.preprocess``);
-* Adam and MSE; batch 24; the best-on-validation checkpoint is kept.
+* Adam and MSE (the seed's; ``loss=`` also offers L1 and smooth L1); batch 24; the
+  best-on-validation checkpoint (by val MSE) is kept.
 
 Unlike the seed, validation uses the dataset's own ``val`` split (assigned per session, so
 near-duplicate frames of one session never sit on both sides), never a random 10% of frames.
@@ -25,6 +26,7 @@ import random
 import re
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -231,7 +233,7 @@ def predict(model: torch.nn.Module, loader: DataLoader, device: torch.device) ->
     return torch.cat(out).numpy() if out else np.empty((0, 2), np.float32)
 
 
-def _plot(history: list[dict[str, Any]], path: Path, title: str) -> None:
+def _plot(history: list[dict[str, Any]], path: Path, title: str, loss: str = "mse") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -239,11 +241,11 @@ def _plot(history: list[dict[str, Any]], path: Path, title: str) -> None:
 
     ep = [h["epoch"] for h in history]
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    ax.plot(ep, [h["train_loss"] for h in history], "o-", label="train MSE")
+    ax.plot(ep, [h["train_loss"] for h in history], "o-", label=f"train {loss}")
     ax.plot(ep, [h["val_loss"] for h in history], "s-", label="val MSE")
     ax.set_yscale("log")
     ax.set_xlabel("epoch")
-    ax.set_ylabel("MSE on normalized (x, y)")
+    ax.set_ylabel("loss on normalized (x, y)")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
@@ -258,6 +260,15 @@ JITTERS: dict[str, dict[str, Any]] = {
     # No hue: it costs 2 of the 2.4 ms per image of the jitter, and colour casts come from the
     # simulated light (warm, cool) instead.
     "wide": {"brightness": (0.25, 1.9), "contrast": (0.5, 1.5), "saturation": 0.4, "hue": 0.0},
+}
+
+
+#: Training losses by name, on normalized (xn, yn); 1 normalized x unit is 480 frame px.
+LOSSES: dict[str, Callable[[], torch.nn.Module]] = {
+    "mse": torch.nn.MSELoss,
+    "l1": torch.nn.L1Loss,
+    # beta 0.01 normalized = 4.8 frame px: quadratic only within the accuracy target.
+    "smooth_l1": lambda: torch.nn.SmoothL1Loss(beta=0.01),
 }
 
 
@@ -277,6 +288,8 @@ def train_line(
     spec: InputSpec | None = None,
     lr_schedule: str = "constant",
     augment: str = "seed",
+    loss: str = "mse",
+    arch: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train ``model`` ("resnet18", "fast"/"linecnn") on the dataset; return the metrics dict.
 
@@ -285,7 +298,10 @@ def train_line(
     ``spec``: train at another input size than the model's registered one (stored in the
     checkpoint, so export and runtime follow it). ``lr_schedule``: "constant" (the seed's) or
     "cosine" (per-batch cosine decay from ``lr`` to 0 over the run). ``augment``: "seed"
-    (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (see :data:`JITTERS`).
+    (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (see :data:`JITTERS`). ``loss``: the training
+    loss on normalized (xn, yn), "mse" (the seed's), "l1" or "smooth_l1" (see :data:`LOSSES`);
+    validation loss and the best checkpoint are always by MSE. ``arch``: model options passed to
+    ``build_model`` and stored in the checkpoint (e.g. ``{"head": "flat"}`` for linecnn).
     """
     from tqdm import tqdm
 
@@ -295,6 +311,8 @@ def train_line(
         raise ValueError(f"epochs: expected >= 1, got {epochs}")
     if augment not in JITTERS:
         raise ValueError(f"augment: expected one of {', '.join(JITTERS)}, got {augment!r}")
+    if loss not in LOSSES:
+        raise ValueError(f"loss: expected one of {', '.join(LOSSES)}, got {loss!r}")
     if batch_size < 1:
         raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
     data_dir, out_dir = Path(data_dir), Path(out_dir)
@@ -339,7 +357,7 @@ def train_line(
     train_loader = DataLoader(train_ds, shuffle=True, generator=gen, **loader_kw)
     val_loader = DataLoader(val_ds, shuffle=False, **loader_kw)
 
-    net, _ = build_model(info.name, spec, weights)
+    net, _ = build_model(info.name, spec, weights, **(arch or {}))
     net.to(dev)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = (
@@ -347,7 +365,7 @@ def train_line(
         if lr_schedule == "cosine"
         else None
     )
-    loss_fn = torch.nn.MSELoss()
+    loss_fn = LOSSES[loss]()
     val_targets = val_ds.targets.numpy()
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -378,6 +396,8 @@ def train_line(
             "seed": seed,
             "hflip": hflip,
             "augment": jitter,
+            "loss": loss,
+            "arch": dict(getattr(net, "arch", {})),
             "device": str(dev),
             "frame_px": "960x544 frame pixels",
             "checkpoint": str(ckpt_path),
@@ -395,12 +415,12 @@ def train_line(
         for x, y in bar:
             x, y = x.to(dev, non_blocking=True), y.to(dev, non_blocking=True)
             opt.zero_grad(set_to_none=True)
-            loss = loss_fn(net(x), y)
-            loss.backward()
+            batch_loss = loss_fn(net(x), y)
+            batch_loss.backward()
             opt.step()
             if sched is not None:
                 sched.step()
-            total += loss.item() * len(x)
+            total += batch_loss.item() * len(x)
             n_seen += len(x)
             bar.set_postfix(loss=f"{total / n_seen:.4f}")
         train_s = time.perf_counter() - t0
@@ -433,7 +453,7 @@ def train_line(
 
     assert best is not None
     metrics = _write_metrics(history, best, complete=True)
-    _plot(history, out_dir / PLOT_NAME, f"{info.name} {spec.width}x{spec.height}")
+    _plot(history, out_dir / PLOT_NAME, f"{info.name} {spec.width}x{spec.height}", loss)
     return metrics
 
 

@@ -1,0 +1,68 @@
+"""train_line's loss and model-architecture options, on tiny synthetic data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from edgedrive.learn import models, train_line  # noqa: E402
+
+pytestmark = pytest.mark.train
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return train_line.write_synthetic_line_dataset(
+        tmp_path_factory.mktemp("data"), n=24, seed=2, val_fraction=0.3
+    )
+
+
+def test_losses_are_the_documented_ones() -> None:
+    assert set(train_line.LOSSES) == {"mse", "l1", "smooth_l1"}
+    a, b = torch.zeros(1, 2), torch.tensor([[0.5, 0.0]])
+    assert float(train_line.LOSSES["mse"]()(a, b)) == pytest.approx(0.125)
+    assert float(train_line.LOSSES["l1"]()(a, b)) == pytest.approx(0.25)
+    # Linear beyond beta = 0.01: 0.5 * (|d| - beta / 2) averaged over the two coordinates.
+    assert float(train_line.LOSSES["smooth_l1"]()(a, b)) == pytest.approx(0.5 * (0.5 - 0.005))
+
+
+@pytest.mark.parametrize("loss", ["smooth_l1", "mse"])
+def test_training_with_a_loss_records_it_and_keeps_mse_for_validation(
+    data_dir: Path, tmp_path: Path, loss: str
+) -> None:
+    m = train_line.train_line(
+        data_dir, "fast", 2, tmp_path, batch_size=8, progress=False, loss=loss
+    )
+    assert m["loss"] == loss and m["arch"]["head"] == "heatmap"
+    on_disk = json.loads(Path(m["metrics_path"]).read_text())
+    assert on_disk["loss"] == loss
+    net, spec, _ = models.load_checkpoint(m["checkpoint"])
+    ds = train_line.LineTorchDataset(
+        [s for s in train_line.read_line_samples(data_dir) if s.split == "val"], spec
+    )
+    pred = train_line.predict(
+        net, torch.utils.data.DataLoader(ds, batch_size=8), torch.device("cpu")
+    )
+    # val_loss (which picks the best checkpoint) is the MSE whatever the training loss.
+    val_mse = float(np.mean((pred - ds.targets.numpy()) ** 2))
+    assert val_mse == pytest.approx(m["best"]["val_loss"], rel=1e-4)
+
+
+def test_unknown_loss_is_an_error_that_lists_the_choices(data_dir: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="loss: expected one of mse, l1, smooth_l1"):
+        train_line.train_line(data_dir, "fast", 1, tmp_path, loss="huber")
+
+
+def test_arch_option_trains_and_reloads_the_flat_head(data_dir: Path, tmp_path: Path) -> None:
+    m = train_line.train_line(
+        data_dir, "fast", 1, tmp_path, batch_size=8, progress=False, arch={"head": "flat"}
+    )
+    assert m["arch"] == {"head": "flat", "channels": [24, 32, 48, 64, 64]}
+    net, _, ckpt = models.load_checkpoint(m["checkpoint"])
+    assert isinstance(net, models.FlatLineCNN) and ckpt["arch"]["head"] == "flat"
