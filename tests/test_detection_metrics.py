@@ -13,6 +13,7 @@ from edgedrive.eval.detection_metrics import (
     box_iou,
     confusion_matrix,
     evaluate_detections,
+    recall_by_height,
     save_confusion_png,
 )
 
@@ -116,3 +117,19 @@ def test_bad_input_is_an_error():
         evaluate_detections([gt([[0, 0, 1, 1]], [7])], [pr([], [], [])], NAMES)
     with pytest.raises(ValueError, match="2 boxes but 1 classes"):
         ImageBoxes.make([[0, 0, 1, 1], [0, 0, 2, 2]], [0])
+
+
+def test_recall_by_height_counts_each_box_in_its_bin():
+    # Boxes 10, 20 and 60 px tall; the 20 px one is found with the wrong class, the 60 px
+    # one below the confidence, so only the 10 px one is found at conf 0.5.
+    g = gt([[0, 0, 10, 10], [20, 0, 40, 20], [50, 0, 110, 60]], [0, 1, 2])
+    p = pr([[0, 0, 10, 10], [20, 0, 40, 20], [50, 0, 110, 60]], [0, 0, 2], [0.9, 0.9, 0.3])
+    rows = recall_by_height([g], [p], conf=0.5, bins=(0, 16, 32, float("inf")))
+    assert [(r["boxes"], r["recall"]) for r in rows] == [(1, 1.0), (1, 0.0), (1, 0.0)]
+    assert rows[-1]["max_px"] is None
+    rows = recall_by_height([g], [p], conf=0.2, bins=(0, 16, 32, float("inf")))
+    assert [r["recall"] for r in rows] == [1.0, 0.0, 1.0]
+    # One prediction finds one box only, even if it overlaps two.
+    two = gt([[0, 0, 10, 10], [0, 0, 10, 10]], [0, 0])
+    one = pr([[0, 0, 10, 10]], [0], [0.9])
+    assert recall_by_height([two], [one], bins=(0, 100))[0]["recall"] == 0.5

@@ -74,3 +74,18 @@ def test_calibrated_confidence_increases_with_both_scores():
     s = torch.linspace(0.05, 0.95, 7)
     assert bool((m.combine(s, torch.full_like(s, 0.7)).diff() > 0).all())
     assert bool((m.combine(torch.full_like(s, 0.7), s).diff() > 0).all())
+
+
+def test_fit_calibration_stays_finite_on_separable_data():
+    from edgedrive.learn.sign_classifier import fit_calibration
+
+    rng = np.random.default_rng(1)
+    s = rng.uniform(0.01, 0.99, 3000)
+    p = rng.uniform(0.01, 0.99, 3000)
+    y = s > 0.5  # perfectly separable by the detector score
+    a, b, k = fit_calibration(s, p, y)
+    assert all(np.isfinite([a, b, k]))
+    assert 1.0 < a < 100.0 and abs(k) < 100.0
+    # The fitted confidence still ranks right detections above wrong ones.
+    z = a * np.log(s / (1 - s)) + b * np.log(p / (1 - p)) + k
+    assert z[y].min() > np.median(z[~y])

@@ -248,6 +248,10 @@ def _f(x: float | None, nd: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
 
 
+def _height_range(lo: float, hi: float | None) -> str:
+    return f">= {lo:.0f}" if hi is None else f"{lo:.0f}-{hi:.0f}"
+
+
 def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
     """report.md: detection on held-out scenes, the closed-loop scenarios, pictures, timings."""
     test = s["detection_test"]
@@ -256,6 +260,10 @@ def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
         f"| {name} | {v['n_gt']} | {_f(v['ap50'])} | {_f(v['ap50_95'])} | {_f(v['precision'])} "
         f"| {_f(v['recall'])} |"
         for name, v in test["per_class"].items()
+    ]
+    height_rows = [
+        f"| {_height_range(r['min_px'], r['max_px'])} | {r['boxes']} | {_f(r['recall'])} |"
+        for r in test.get("recall_by_height", [])
     ]
     sc_rows = []
     for r, o in zip(s["scenarios"]["onnx"], s["scenarios"]["oracle"], strict=True):
@@ -313,6 +321,13 @@ Detector: {how}
 | class | boxes | AP50 | AP50-95 | precision | recall |
 |---|---|---|---|---|---|
 {chr(10).join(cls_rows)}
+
+Recall by box height (a sign 0.10 m tall is 19 px at 1 m and 45 px at 0.42 m, where the
+controller acts):
+
+| box height (px) | boxes | recall |
+|---|---|---|
+{chr(10).join(height_rows)}
 
 {"![confusion matrix](" + pics["confusion"] + ")" if "confusion" in pics else ""}
 

@@ -161,6 +161,52 @@ def confusion_matrix(
     return cm
 
 
+HEIGHT_BINS_PX: tuple[float, ...] = (0.0, 12.0, 16.0, 24.0, 32.0, 48.0, float("inf"))
+
+
+def recall_by_height(
+    gts: Sequence[ImageBoxes],
+    preds: Sequence[ImageBoxes],
+    conf: float = 0.6,
+    bins: Sequence[float] = HEIGHT_BINS_PX,
+    iou_thr: float = 0.5,
+) -> list[dict[str, float | int | None]]:
+    """Recall per ground-truth box height bin (px): found = a prediction of the same class with
+    score >= ``conf`` and IoU >= ``iou_thr`` (each prediction finds at most one box, best IoU
+    first). Says where in the distance range a detector stops seeing signs."""
+    edges = np.asarray(bins, dtype=np.float64)
+    n = np.zeros(len(edges) - 1, dtype=np.int64)
+    hit = np.zeros(len(edges) - 1, dtype=np.int64)
+    for g, p in zip(gts, preds, strict=True):
+        assert p.scores is not None
+        keep = p.scores >= conf
+        pb, pc = p.boxes[keep], p.classes[keep]
+        ious = box_iou(g.boxes, pb)
+        ious[g.classes[:, None] != pc[None, :]] = 0.0
+        found = np.zeros(len(g.boxes), dtype=bool)
+        used = np.zeros(len(pb), dtype=bool)
+        if ious.size:
+            for flat in np.argsort(-ious, axis=None, kind="stable"):
+                gi, pj = np.unravel_index(flat, ious.shape)
+                if ious[gi, pj] < iou_thr:
+                    break
+                if not (found[gi] or used[pj]):
+                    found[gi] = used[pj] = True
+        heights = g.boxes[:, 3] - g.boxes[:, 1]
+        which = np.clip(np.searchsorted(edges, heights, side="right") - 1, 0, len(n) - 1)
+        np.add.at(n, which, 1)
+        np.add.at(hit, which, found.astype(np.int64))
+    return [
+        {
+            "min_px": float(edges[i]),
+            "max_px": float(edges[i + 1]) if np.isfinite(edges[i + 1]) else None,
+            "boxes": int(n[i]),
+            "recall": round(float(hit[i] / n[i]), 4) if n[i] else None,
+        }
+        for i in range(len(n))
+    ]
+
+
 @dataclass
 class DetectionReport:
     """Results of :func:`evaluate_detections`. Per-class lists are indexed by class id."""

@@ -54,6 +54,7 @@ from edgedrive.eval.detection_metrics import (
     ImageBoxes,
     box_iou,
     evaluate_detections,
+    recall_by_height,
     save_confusion_png,
 )
 from edgedrive.learn.sign_classifier import (
@@ -480,10 +481,12 @@ def evaluate_split(
     png: Path | None = None,
 ) -> dict[str, Any]:
     """Metrics dict (see ``DetectionReport.to_dict``); optionally the confusion-matrix PNG."""
-    rep = evaluate_detections([_gt_of(s) for s in samples], preds, classes, conf=conf)
+    gts = [_gt_of(s) for s in samples]
+    rep = evaluate_detections(gts, preds, classes, conf=conf)
     if png is not None:
         save_confusion_png(rep.confusion, classes, png)
     d = rep.to_dict()
+    d["recall_by_height"] = recall_by_height(gts, preds, conf=conf)
     rec = [r for r in rep.recall if np.isfinite(r)]
     d["min_class_recall"] = round(float(min(rec)), 4) if rec else None
     return d

@@ -140,8 +140,9 @@ def fit_calibration(
 ) -> tuple[float, float, float]:
     """Logistic regression of ``correct`` on (logit det score, logit class prob): (a, b, k).
 
-    Newton's method with a small L2 penalty on (a, b) (so that separable data stays finite).
-    Coefficients are clamped at >= 0.05 so the confidence stays increasing in both scores.
+    Damped Newton's method on the log-likelihood with an L2 penalty ``l2`` x n on (a, b), so
+    that nearly separable data keeps finite, moderate coefficients. Coefficients are clamped at
+    >= 0.05 so the confidence stays increasing in both scores.
     """
     s = np.clip(np.asarray(det_scores, np.float64), _EPS, 1 - _EPS)
     p = np.clip(np.asarray(class_probs, np.float64), _EPS, 1 - _EPS)
@@ -152,16 +153,30 @@ def fit_calibration(
             f"{len(y)} ({int(y.sum())} right)"
         )
     x = np.stack([np.log(s / (1 - s)), np.log(p / (1 - p)), np.ones_like(s)], axis=1)
+    reg = np.array([l2, l2, 0.0]) * len(y)
+
+    def loss(w: np.ndarray) -> float:
+        z = x @ w
+        # -log-likelihood, written with logaddexp so that large |z| does not overflow.
+        return float(np.sum(np.logaddexp(0.0, z) - y * z) + 0.5 * np.sum(reg * w * w))
+
     w = np.array([1.0, 1.0, 0.0])
-    reg = np.diag([l2 * len(y), l2 * len(y), 0.0])
-    for _ in range(50):
-        z = np.clip(x @ w, -30, 30)
-        q = 1.0 / (1.0 + np.exp(-z))
-        grad = x.T @ (q - y) + reg @ w
-        hess = (x * (q * (1 - q))[:, None]).T @ x + reg + 1e-9 * np.eye(3)
+    f = loss(w)
+    for _ in range(100):
+        q = 0.5 * (1.0 + np.tanh(0.5 * (x @ w)))  # sigmoid, overflow-free
+        grad = x.T @ (q - y) + reg * w
+        hess = (x * (q * (1 - q))[:, None]).T @ x + np.diag(reg) + 1e-9 * np.eye(3)
         step = np.linalg.solve(hess, grad)
-        w -= step
-        if float(np.abs(step).max()) < 1e-8:
+        # Damped Newton: halve the step until the loss goes down (plain Newton overshoots
+        # on nearly separable data).
+        t = 1.0
+        while t > 1e-6 and loss(w - t * step) > f:
+            t *= 0.5
+        w_new = w - t * step
+        f_new = loss(w_new)
+        converged = abs(f - f_new) < 1e-9 * max(1.0, abs(f))
+        w, f = w_new, f_new
+        if converged:
             break
     a, b, k = (float(v) for v in w)
     if not all(math.isfinite(v) for v in (a, b, k)):
