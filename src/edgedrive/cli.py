@@ -176,6 +176,7 @@ def _cmd_train_line(a: argparse.Namespace) -> int:
         weights=a.weights,
         lr_schedule=a.lr_schedule,
         augment=a.augment,
+        loss=a.loss,
     )
     b = m["best"]
     print(
@@ -326,6 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="wide",
         choices=["seed", "wide"],
         help="seed: ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness 0.25-1.9, contrast 0.5-1.5",
+    )
+    s.add_argument(
+        "--loss",
+        default="smooth_l1",
+        choices=["mse", "l1", "smooth_l1"],
+        help="training loss on the normalized point (mse is the seed's; smooth_l1, the demo's, "
+        "is less pulled by the few frames whose line leaves at the image edge)",
     )
     s.add_argument(
         "--weights", default=None, help="local ResNet18 state-dict file (nothing is downloaded)"
