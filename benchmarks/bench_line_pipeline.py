@@ -72,7 +72,9 @@ def time_per_frame(step: Callable[[np.ndarray, float], object], frames, n: int, 
     return times
 
 
-def bench_onnx(path: Path, threads: int, frames, n: int, warmup: int, controller: str):
+def bench_onnx(
+    path: Path, threads: int, frames, n: int, warmup: int, controller: str, breakdown: bool = False
+):
     det = OnnxLineDetector(path, threads=threads)
     ctrl = load_line_controller(controller)
     lost = 0
@@ -84,7 +86,36 @@ def bench_onnx(path: Path, threads: int, frames, n: int, warmup: int, controller
         return ctrl.update(est, t)
 
     times = time_per_frame(step, frames, n, warmup)
-    return times, {"lost_frames": lost, "input": f"{det.spec.width}x{det.spec.height}"}
+    info = {"lost_frames": lost, "input": f"{det.spec.width}x{det.spec.height}"}
+    if breakdown:
+        info["stages_ms"] = stage_times(det, ctrl, frames, n, warmup)
+    return times, info
+
+
+def stage_times(det: OnnxLineDetector, ctrl, frames, n: int, warmup: int) -> dict[str, float]:
+    """Median ms of each stage of ``detect`` + ``update``, each timed on its own, same inputs."""
+    from edgedrive.perception import preprocess as pp
+
+    spec = det.spec
+    tensor = pp.preprocess(frames[0], "bgr8", spec)
+    out = det.infer(tensor)
+    size = (spec.width, spec.height)
+    small = cv2.resize(pp.crop(frames[0]), size, interpolation=pp.RESIZE_INTERPOLATION)
+    stages: dict[str, Callable[[np.ndarray, float], object]] = {
+        "resize (INTER_AREA)": lambda f, t: cv2.resize(
+            pp.crop(f), size, interpolation=pp.RESIZE_INTERPOLATION
+        ),
+        "normalize (lookup)": lambda f, t: pp.normalize(
+            cv2.cvtColor(small, cv2.COLOR_BGR2RGB), spec
+        ),
+        "preprocess (all)": lambda f, t: pp.preprocess(f, "bgr8", spec),
+        "session.run": lambda f, t: det.infer(tensor),
+        "confidence + controller": lambda f, t: ctrl.update(det.estimate_from_output(out), t),
+    }
+    return {
+        k: 1e3 * statistics.median(time_per_frame(fn, frames, n, warmup))
+        for k, fn in stages.items()
+    }
 
 
 def bench_seed_torch(threads: int, frames, n: int, warmup: int):
@@ -168,6 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default="pd", help="line controller profile or YAML")
     ap.add_argument("--no-baseline", action="store_true", help="skip the torch eager baseline")
     ap.add_argument("--json", type=Path, help="also write the results as JSON here")
+    ap.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also time each stage (resize, normalize, preprocess, session.run, controller)",
+    )
     args = ap.parse_args(argv)
 
     models: dict[str, Path | None] = {
@@ -181,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     frames = synthetic_frames()
     print(
         f"# cpu cores: {os.cpu_count()}, frames per row: {args.frames}, "
-        f"warmup: {args.warmup}, controller: {args.controller}"
+        f"warmup: {args.warmup}, controller: {args.controller}, "
+        f"load average at start: {os.getloadavg()[0]:.2f}"
     )
 
     rows = []
@@ -216,7 +253,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {path} not found: {MAKE_HINT}")
             continue
         for th in threads:
-            times, info = bench_onnx(path, th, frames, args.frames, args.warmup, args.controller)
+            times, info = bench_onnx(
+                path, th, frames, args.frames, args.warmup, args.controller, args.breakdown
+            )
             med = statistics.median(times)
             rows.append(
                 {
@@ -251,6 +290,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"  ({r['lost_frames']} of {args.frames + args.warmup} estimates lost: "
                 "random weights or a model that does not see the synthetic line)"
             )
+        for stage, ms in r.get("stages_ms", {}).items():
+            print(f"    {stage:34s} {ms:7.3f} ms (median)")
+    # Other jobs on the machine show up here: compare rows of a run with a low load only.
+    print(f"# load average at end: {os.getloadavg()[0]:.2f}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2), encoding="utf-8")
     return 0

@@ -179,3 +179,56 @@ def test_runtime_equals_training_for_every_encoding(tmp_path: Path, spec: pp.Inp
     got = rt(jpg, "jpeg")
     np.testing.assert_allclose(got, _training_input(jpg_file, spec), atol=exact)
     assert np.abs(got - ref).mean() < JPEG_MEAN_TOL
+
+
+def _normalize_arithmetic(rgb_u8: np.ndarray, spec: pp.InputSpec) -> np.ndarray:
+    """The formula the lookup table stands for, in float32 and in this order."""
+    mean = np.asarray(spec.mean, np.float32).reshape(3, 1, 1)
+    std = np.asarray(spec.std, np.float32).reshape(3, 1, 1)
+    return (rgb_u8.transpose(2, 0, 1).astype(np.float32) / np.float32(255.0) - mean) / std
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [pp.SEED_SPEC, pp.FAST_SPEC, pp.InputSpec(96, 48, [0.5, 0.4, 0.3], [0.2, 0.3, 0.25])],
+    ids=["seed", "fast", "custom-lists"],
+)
+def test_lookup_normalization_is_bit_identical(spec: pp.InputSpec) -> None:
+    # Every grey level in every channel, then real frames through the fused path.
+    levels = np.arange(256, dtype=np.uint8)
+    img = np.stack([levels, levels[::-1], np.roll(levels, 7)], axis=-1)
+    img = np.resize(img, (spec.height, spec.width, 3))
+    np.testing.assert_array_equal(pp.normalize(img, spec), _normalize_arithmetic(img, spec))
+    lut = pp.normalize_lut(spec)
+    assert lut.shape == (3, 256) and lut.dtype == np.float32 and not lut.flags.writeable
+    np.testing.assert_array_equal(
+        lut, _normalize_arithmetic(levels[:, None, None].repeat(3, 2), spec)[:, :, 0]
+    )
+    for seed in range(3):
+        frame = _frame(seed)
+        ref = _normalize_arithmetic(pp.frame_to_rgb(frame, "bgr8", spec), spec)[None]
+        np.testing.assert_array_equal(pp.preprocess(frame, "bgr8", spec), ref)
+        crop = pp.crop(frame)
+        np.testing.assert_array_equal(pp.preprocess(crop, "bgr8", spec), ref)
+        nv12 = pp.bgr_to_nv12(frame)
+        np.testing.assert_array_equal(
+            pp.preprocess(nv12, "nv12", spec),
+            _normalize_arithmetic(pp.frame_to_rgb(nv12, "nv12", spec), spec)[None],
+        )
+    batch = np.stack([pp.frame_to_rgb(_frame(s), "bgr8", spec) for s in range(2)])
+    np.testing.assert_array_equal(
+        pp.normalize_batch(batch, spec), np.stack([_normalize_arithmetic(b, spec) for b in batch])
+    )
+
+
+def test_lookup_normalization_matches_training_torch() -> None:
+    pytest.importorskip("torch")
+    import torch
+
+    from edgedrive.learn.train_line import normalize_torch
+
+    for spec in (pp.SEED_SPEC, pp.FAST_SPEC):
+        levels = torch.arange(256, dtype=torch.uint8).repeat(3, 1).view(3, 1, 256)
+        np.testing.assert_array_equal(
+            normalize_torch(levels, spec).numpy()[:, 0], pp.normalize_lut(spec)
+        )

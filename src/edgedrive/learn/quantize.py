@@ -9,6 +9,16 @@
   model quantizes, then ONNX Runtime refuses to load it). With ``per_channel=True`` an older
   graph is converted to opset 13 for quantization only; the FP32 opset-11 file for the board
   is left as it is.
+* Kernel choice (``gemm_conv=True``, the default): ONNX Runtime's CPU EP runs a quantized
+  convolution whose int8 weights have zero point 0 (the quantizer's symmetric weights) through
+  its direct symmetric-conv kernels, and any other through im2col and
+  its quantized GEMM, which uses AMX on CPUs that have it. The GEMM wins on the deep layers
+  (many output channels, long kernels) and loses on the wide early ones, where it also barely
+  gains from a second thread. :func:`rebase_conv_weights` moves the int8 weights of the convs
+  with >= 128 output channels and >= 512 weights per output channel to zero point -1
+  (``w_q - 1``: exactly the same dequantized weights), so those, and only those, take the
+  GEMM. docs/performance.md has the per-layer timings behind the thresholds. The fast model
+  (<= 64 channels) is left as it is. The gate below measures the file as written.
 * :func:`latency_table` measures median FP32 vs INT8 latency at 1 and 2 threads.
 * :func:`write_hb_mapper_files` writes the config and calibration folder the X3 board's
   toolchain (hb_mapper, not runnable here) expects.
@@ -48,6 +58,13 @@ DEFAULT_CALIBRATION = 100
 PER_CHANNEL_MIN_OPSET = 13
 
 
+#: Zero point given to symmetric int8 conv weights by :func:`rebase_conv_weights`.
+GEMM_WEIGHT_ZERO_POINT = -1
+#: Convs rebased by default: at least this many output channels and weights per output channel.
+GEMM_MIN_OUT_CHANNELS = 128
+GEMM_MIN_KERNEL_WEIGHTS = 512
+
+
 class Int8GateError(RuntimeError):
     """The INT8 model drifts too far from FP32; ``report`` has the figures and the paths."""
 
@@ -67,6 +84,7 @@ class Int8Report:
     n_gate: int
     n_calibration: int
     per_channel: bool
+    gemm_conv: bool
     source_opset: int
     quantized_opset: int
     path: str  # the deployable INT8 file, or the .rejected.onnx file when not passed
@@ -120,6 +138,53 @@ def drift_px(fp32_path: str | Path, int8_path: str | Path, images: np.ndarray) -
     return np.hypot(ax - bx, ay - by)
 
 
+def rebase_conv_weights(
+    model: onnx.ModelProto,
+    min_out_channels: int = GEMM_MIN_OUT_CHANNELS,
+    min_kernel_weights: int = GEMM_MIN_KERNEL_WEIGHTS,
+) -> int:
+    """Move symmetric int8 conv weights to zero point -1, in place; returns how many moved.
+
+    A weight qualifies when it is a 4-D (O, I, kh, kw) int8 initializer with
+    ``O >= min_out_channels`` and ``I * kh * kw >= min_kernel_weights``, read only by one
+    DequantizeLinear whose zero point (per tensor or per channel) is an all-zero int8
+    initializer read only there, and whose values are >= -127 (the quantizer's symmetric
+    range is [-127, 127]; 0 and 0 rebase every such conv). Its values become
+    ``w_q - 1`` and its zero point -1, so ``(w_q - zp) * scale`` is unchanged bit for bit; the
+    only effect is the kernel ONNX Runtime picks (module docstring). ONNX Runtime requires one
+    zero point across a per-channel filter, hence one value for all channels.
+    """
+    from onnx import numpy_helper
+
+    graph = model.graph
+    inits = {t.name: t for t in graph.initializer}
+    uses: dict[str, int] = {}
+    for node in graph.node:
+        for name in node.input:
+            uses[name] = uses.get(name, 0) + 1
+    moved = 0
+    for node in graph.node:
+        if node.op_type != "DequantizeLinear" or len(node.input) < 3:
+            continue
+        w, zp = inits.get(node.input[0]), inits.get(node.input[2])
+        if w is None or zp is None or w.data_type != onnx.TensorProto.INT8 or len(w.dims) != 4:
+            continue
+        out_ch, in_ch, kh, kw = w.dims
+        if out_ch < min_out_channels or in_ch * kh * kw < min_kernel_weights:
+            continue
+        if uses[node.input[0]] != 1 or uses[node.input[2]] != 1:
+            continue  # shared tensors: changing one would change another reader
+        wa, za = numpy_helper.to_array(w), numpy_helper.to_array(zp)
+        if za.dtype != np.int8 or np.any(za != 0) or wa.min() < -127:
+            continue
+        w.CopyFrom(numpy_helper.from_array((wa.astype(np.int16) - 1).astype(np.int8), w.name))
+        zp.CopyFrom(
+            numpy_helper.from_array(np.full(za.shape, GEMM_WEIGHT_ZERO_POINT, np.int8), zp.name)
+        )
+        moved += 1
+    return moved
+
+
 def quantize_int8(
     onnx_path: str | Path,
     out_path: str | Path,
@@ -130,12 +195,17 @@ def quantize_int8(
     max_mean_px: float = GATE_MAX_MEAN_PX,
     max_p95_px: float = GATE_MAX_P95_PX,
     raise_on_fail: bool = True,
+    gemm_conv: bool = True,
 ) -> Int8Report:
     """Quantize an FP32 line model to INT8 QDQ, verify it loads, and gate its drift.
 
     ``calibration_images`` and ``gate_images``: preprocessed float32 (N, 3, H, W) (or a stack of
     ``preprocess`` outputs). Gate on validation images; without ``gate_images`` the calibration
     images are used and the report says so. ``method``: "minmax", "entropy" or "percentile".
+    Activations are uint8 and weights int8 (U8S8): ONNX Runtime's x86 CPU EP fuses U8S8 QDQ
+    into QLinearConv, but left 11 of ResNet18's 20 convs in S8S8 as float Conv between DQ
+    and Q (about 3x slower here).
+    ``gemm_conv``: apply :func:`rebase_conv_weights` (module docstring).
     """
     from onnxruntime.quantization import (
         CalibrationMethod,
@@ -189,6 +259,14 @@ def quantize_int8(
             weight_type=QuantType.QInt8,
             calibrate_method=methods[method],
         )
+        if gemm_conv:
+            proto = onnx.load(str(tmp_out))
+            moved = rebase_conv_weights(proto)
+            onnx.save(proto, str(tmp_out))
+            notes.append(
+                f"{moved} int8 conv weights moved to zero point {GEMM_WEIGHT_ZERO_POINT} "
+                "(same dequantized values; ONNX Runtime's GEMM kernels)"
+            )
         # Verify it loads: ORT refuses some QDQ graphs (per-channel below opset 13) only here.
         try:
             ort_session(tmp_out)
@@ -214,6 +292,7 @@ def quantize_int8(
         n_gate=len(gate),
         n_calibration=len(calib),
         per_channel=per_channel,
+        gemm_conv=gemm_conv,
         source_opset=src_opset,
         quantized_opset=q_opset,
         path=str(final),
@@ -272,11 +351,20 @@ def quantize_from_dataset(
     n_calibration: int = DEFAULT_CALIBRATION,
     per_channel: bool = False,
     raise_on_fail: bool = True,
+    gemm_conv: bool = True,
 ) -> Int8Report:
     """Calibrate on ``n_calibration`` train images and gate on the whole val split."""
     _, calib = dataset_images(data_dir, spec, "train", n_calibration)
     _, gate = dataset_images(data_dir, spec, "val", None)
-    return quantize_int8(onnx_path, out_path, calib, per_channel, gate, raise_on_fail=raise_on_fail)
+    return quantize_int8(
+        onnx_path,
+        out_path,
+        calib,
+        per_channel,
+        gate,
+        raise_on_fail=raise_on_fail,
+        gemm_conv=gemm_conv,
+    )
 
 
 def latency_ms(path: str | Path, threads: int, runs: int = 100, warmup: int = 10) -> float:

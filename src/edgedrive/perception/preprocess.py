@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -216,32 +217,69 @@ def crop(bgr: np.ndarray) -> np.ndarray:
     )
 
 
-def resize_rgb(crop_bgr: np.ndarray, spec: InputSpec) -> np.ndarray:
-    """Resize a BGR crop to ``spec`` (cv2.INTER_AREA) and return HxWx3 uint8 RGB."""
+def _resize(crop_bgr: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """A BGR uint8 crop resized to ``spec`` with :data:`RESIZE_INTERPOLATION` (still BGR)."""
     _require_u8(crop_bgr, "resize_rgb")
     if crop_bgr.shape[1] == spec.width and crop_bgr.shape[0] == spec.height:
-        small = crop_bgr
-    else:
-        small = cv2.resize(crop_bgr, (spec.width, spec.height), interpolation=RESIZE_INTERPOLATION)
-    return cv2.cvtColor(small, cv2.COLOR_BGR2RGB)
+        return crop_bgr
+    return cv2.resize(crop_bgr, (spec.width, spec.height), interpolation=RESIZE_INTERPOLATION)
 
 
-def _mean_std(spec: InputSpec) -> tuple[np.ndarray, np.ndarray]:
-    mean = np.asarray(spec.mean, dtype=np.float32).reshape(3, 1, 1)
-    std = np.asarray(spec.std, dtype=np.float32).reshape(3, 1, 1)
-    return mean, std
+def resize_rgb(crop_bgr: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """Resize a BGR crop to ``spec`` (cv2.INTER_AREA) and return HxWx3 uint8 RGB."""
+    return cv2.cvtColor(_resize(crop_bgr, spec), cv2.COLOR_BGR2RGB)
+
+
+def normalize_lut(spec: InputSpec) -> np.ndarray:
+    """The per-channel table uint8 -> float32 that :func:`normalize` applies: (3, 256), RGB rows.
+
+    ``lut[c, v] = (float32(v) / 255 - mean[c]) / std[c]``, evaluated in float32 in that order,
+    so a lookup returns bit for bit what the arithmetic (and training's torch version of it)
+    gives; a lookup costs a memory read per pixel instead of a convert, a divide, a subtract
+    and a divide over full-image temporaries. Read-only: it is shared between callers.
+    """
+    return _normalize_lut(tuple(spec.mean), tuple(spec.std))
+
+
+@lru_cache(maxsize=16)
+def _normalize_lut(mean_rgb: tuple, std_rgb: tuple) -> np.ndarray:
+    # Keyed on plain tuples: an InputSpec built with lists is not hashable.
+    v = np.arange(256, dtype=np.float32)
+    mean = np.asarray(mean_rgb, dtype=np.float32).reshape(3, 1)
+    std = np.asarray(std_rgb, dtype=np.float32).reshape(3, 1)
+    lut = (v[None, :] / np.float32(255.0) - mean) / std
+    lut.setflags(write=False)
+    return lut
+
+
+def _lut_planes(img_u8: np.ndarray, lut: np.ndarray, out_chw: np.ndarray, order: tuple) -> None:
+    """Look up each channel of an HxWx3 uint8 image into the (3, H, W) float32 ``out_chw``.
+
+    ``order[c]``: the image channel that becomes output channel c (RGB); (2, 1, 0) reads a BGR
+    image, which saves the colour swap.
+    """
+    planes = cv2.split(img_u8)
+    for c in range(3):
+        dst = out_chw[c]
+        # cv2.LUT with a float32 table writes float32 straight into the output plane; OpenCV
+        # silently allocates a new array instead when dst does not fit, so check it was used.
+        if cv2.LUT(planes[order[c]], lut[c], dst=dst) is not dst:
+            raise RuntimeError("normalize: cv2.LUT did not write into the output plane")
 
 
 def normalize(rgb_u8: np.ndarray, spec: InputSpec) -> np.ndarray:
-    """HxWx3 uint8 RGB -> float32 (3, H, W): ``(v / 255 - mean) / std`` per channel."""
+    """HxWx3 uint8 RGB -> float32 (3, H, W): ``(v / 255 - mean) / std`` per channel.
+
+    Computed through :func:`normalize_lut`, which is bit-identical to the arithmetic.
+    """
     _require_u8(rgb_u8, "normalize")
     if rgb_u8.shape != (spec.height, spec.width, 3):
         raise ValueError(
             f"normalize: expected a {spec.height}x{spec.width}x3 RGB image, got {rgb_u8.shape}"
         )
-    mean, std = _mean_std(spec)
-    chw = rgb_u8.transpose(2, 0, 1).astype(np.float32) / np.float32(255.0)
-    return (chw - mean) / std
+    out = np.empty((3, spec.height, spec.width), dtype=np.float32)
+    _lut_planes(rgb_u8, normalize_lut(spec), out, (0, 1, 2))
+    return out
 
 
 def frame_to_rgb(
@@ -262,8 +300,17 @@ def preprocess(
     width: int | None = None,
     height: int | None = None,
 ) -> np.ndarray:
-    """One frame to the network input: float32 (1, 3, H, W)."""
-    return normalize(frame_to_rgb(data, encoding, spec, width, height), spec)[None]
+    """One frame to the network input: float32 (1, 3, H, W).
+
+    Equal, bit for bit, to ``normalize(frame_to_rgb(...), spec)[None]``, without its
+    intermediates: the BGR resize output is looked up channel by channel (B, G, R planes to
+    the R, G, B rows of :func:`normalize_lut`) straight into the result, so the colour swap
+    and the float temporaries disappear.
+    """
+    out = np.empty((1, 3, spec.height, spec.width), dtype=np.float32)
+    bgr = crop(to_bgr(data, encoding, width, height))
+    _lut_planes(_resize(bgr, spec), normalize_lut(spec), out[0], (2, 1, 0))
+    return out
 
 
 def preprocess_batch(
@@ -283,6 +330,8 @@ def normalize_batch(rgb_u8: np.ndarray, spec: InputSpec) -> np.ndarray:
         raise ValueError(
             f"normalize_batch: expected (N, {spec.height}, {spec.width}, 3), got {rgb_u8.shape}"
         )
-    mean, std = _mean_std(spec)
-    nchw = rgb_u8.transpose(0, 3, 1, 2).astype(np.float32) / np.float32(255.0)
-    return (nchw - mean[None]) / std[None]
+    out = np.empty((rgb_u8.shape[0], 3, spec.height, spec.width), dtype=np.float32)
+    lut = normalize_lut(spec)
+    for img, o in zip(rgb_u8, out, strict=True):
+        _lut_planes(img, lut, o, (0, 1, 2))
+    return out

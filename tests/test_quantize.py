@@ -1,0 +1,148 @@
+"""INT8 quantization: the conv weight rebasing that picks ONNX Runtime's GEMM kernels."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+onnx = pytest.importorskip("onnx")
+pytest.importorskip("onnxruntime.quantization")
+
+from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+
+from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME  # noqa: E402
+from edgedrive.learn import quantize  # noqa: E402
+from edgedrive.learn.export import ort_session, run_onnx  # noqa: E402
+
+
+def _tiny_model(path: Path, seed: int = 0) -> Path:
+    """Conv 3->32 (3x3), ReLU, Conv 32->128 (3x3, 288 weights/channel), Conv 128->128 (3x3,
+    1152), global pool, Gemm -> 2: one conv under, two over the channel threshold, one of
+    those under the kernel-size one."""
+    rng = np.random.default_rng(seed)
+
+    def init(name: str, shape: tuple[int, ...], scale: float) -> onnx.TensorProto:
+        return numpy_helper.from_array(
+            (rng.standard_normal(shape) * scale).astype(np.float32), name
+        )
+
+    inits = [
+        init("w1", (32, 3, 3, 3), 0.3),
+        init("b1", (32,), 0.1),
+        init("w2", (128, 32, 3, 3), 0.1),
+        init("b2", (128,), 0.1),
+        init("w3", (128, 128, 3, 3), 0.05),
+        init("b3", (128,), 0.1),
+        init("wf", (2, 128), 0.1),
+        init("bf", (2,), 0.0),
+    ]
+    pads = [1, 1, 1, 1]
+    nodes = [
+        helper.make_node("Conv", [ONNX_INPUT_NAME, "w1", "b1"], ["c1"], pads=pads),
+        helper.make_node("Relu", ["c1"], ["r1"]),
+        helper.make_node("Conv", ["r1", "w2", "b2"], ["c2"], pads=pads),
+        helper.make_node("Relu", ["c2"], ["r2"]),
+        helper.make_node("Conv", ["r2", "w3", "b3"], ["c3"], pads=pads),
+        helper.make_node("Relu", ["c3"], ["r3"]),
+        helper.make_node("GlobalAveragePool", ["r3"], ["p"]),
+        helper.make_node("Flatten", ["p"], ["f"]),
+        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "tiny",
+        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, 16, 16])],
+        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, str(path))
+    return path
+
+
+def _dequantized_weights(path: Path) -> dict[str, np.ndarray]:
+    """Every DequantizeLinear of a 4-D initializer, evaluated in numpy: name -> float weights."""
+    model = onnx.load(str(path))
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    out = {}
+    for node in model.graph.node:
+        if node.op_type == "DequantizeLinear" and node.input[0] in inits:
+            w = inits[node.input[0]]
+            if w.ndim != 4:
+                continue
+            scale, zp = inits[node.input[1]], inits[node.input[2]]
+            shape = (-1, 1, 1, 1) if scale.ndim == 1 else ()
+            deq = (w.astype(np.int32) - zp.astype(np.int32).reshape(shape)) * scale.reshape(shape)
+            out[node.input[0]] = deq.astype(np.float32)
+    return out
+
+
+def _zero_points(path: Path) -> dict[str, np.ndarray]:
+    model = onnx.load(str(path))
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    return {
+        n.input[0]: inits[n.input[2]]
+        for n in model.graph.node
+        if n.op_type == "DequantizeLinear" and n.input[0] in inits and inits[n.input[0]].ndim == 4
+    }
+
+
+@pytest.mark.parametrize("per_channel", [False, True], ids=["per-tensor", "per-channel"])
+def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool) -> None:
+    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    rng = np.random.default_rng(1)
+    calib = rng.standard_normal((8, 3, 16, 16)).astype(np.float32)
+    plain = quantize.quantize_int8(
+        fp32,
+        tmp_path / "plain.int8.onnx",
+        calib,
+        per_channel,
+        gemm_conv=False,
+        raise_on_fail=False,
+    )
+    gemm = quantize.quantize_int8(
+        fp32, tmp_path / "gemm.int8.onnx", calib, per_channel, raise_on_fail=False
+    )
+    assert gemm.gemm_conv and not plain.gemm_conv
+    assert any("1 int8 conv weights moved" in n for n in gemm.notes), gemm.notes
+    # Only the 128 -> 128 conv (1152 weights per channel) is rebased.
+    zps = _zero_points(Path(gemm.path))
+    assert set(zps) == set(_zero_points(Path(plain.path)))
+    moved = {k for k, z in zps.items() if np.all(z == quantize.GEMM_WEIGHT_ZERO_POINT)}
+    assert len(moved) == 1 and all(np.all(z == 0) for k, z in zps.items() if k not in moved)
+    # The dequantized weights are the same bit for bit, so the outputs agree (the kernels may
+    # round the requantized activations differently; allow one activation step's worth).
+    a, b = _dequantized_weights(Path(plain.path)), _dequantized_weights(Path(gemm.path))
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    x = rng.standard_normal((4, 3, 16, 16)).astype(np.float32)
+    ya = run_onnx(ort_session(plain.path), x)
+    yb = run_onnx(ort_session(gemm.path), x)
+    np.testing.assert_allclose(ya, yb, atol=2e-2)
+
+
+def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
+    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    calib = np.random.default_rng(2).standard_normal((4, 3, 16, 16)).astype(np.float32)
+    rep = quantize.quantize_int8(
+        fp32, tmp_path / "t.int8.onnx", calib, gemm_conv=False, raise_on_fail=False
+    )
+    model = onnx.load(rep.path)
+    # 0 and 0: every symmetric int8 conv weight; a second pass finds nothing left to move.
+    assert quantize.rebase_conv_weights(model, 0, 0) == 3
+    assert quantize.rebase_conv_weights(model, 0, 0) == 0
+    model = onnx.load(rep.path)
+    assert quantize.rebase_conv_weights(model, min_out_channels=129) == 0
+    # A weight holding -128 cannot move down by one: it is left alone.
+    model = onnx.load(rep.path)
+    w3 = next(
+        t for t in model.graph.initializer if numpy_helper.to_array(t).shape == (128, 128, 3, 3)
+    )
+    arr = numpy_helper.to_array(w3).copy()
+    arr.flat[0] = -128
+    w3.CopyFrom(numpy_helper.from_array(arr, w3.name))
+    assert quantize.rebase_conv_weights(model) == 0
