@@ -95,6 +95,10 @@ TINY_DEPTHS: Final = (0, 0, 1, 1, 1)
 TINY_LEVELS: Final = (2, 3, 4)
 TINY_FPN_CHANNELS: Final = 32
 BOX_SCORE_FLOOR: Final = 0.15  # fcos_cls: first-stage boxes below this are not classified
+# fcos_cls: backbone stages that feed the FPN, strides 4, 8, 16 px. A stride-4 level gives a
+# 10 px sign ~4 FCOS locations instead of ~1; it halves training images/s and still won at
+# equal time (docs/detector.md).
+BOX_LEVELS: tuple[int, ...] = (1, 2, 3)
 TINY_HEAD_CONVS: Final = 2
 # ssd_tiny: square anchor sides per FPN level, px (a sqrt(2) progression: every sign 8..70 px
 # overlaps one by IoU >= 0.5), and height/width ratios (yawed faces are taller than wide).
@@ -167,7 +171,9 @@ def build_detector(
         # FCOS's sigmoid classification needs no background logit: one class, label 0.
         # Boxes under BOX_SCORE_FLOOR end far below any useful confidence once calibrated
         # (measured, docs/detector.md), and each kept box costs a classifier run.
-        box = _fcos_tiny(1, w, h, detections=MAX_CROPS, score_thresh=BOX_SCORE_FLOOR)
+        box = _fcos_tiny(
+            1, w, h, detections=MAX_CROPS, score_thresh=BOX_SCORE_FLOOR, levels=BOX_LEVELS
+        )
         return TwoStageSignDetector(box, SignClassifier(num_classes))
     if arch == "fcos_tiny":
         return _fcos_tiny(n, w, h)
@@ -214,9 +220,17 @@ def build_detector(
     return m
 
 
-def _fcos_tiny(n: int, w: int, h: int, detections: int = 50, score_thresh: float = 0.05) -> FCOS:
-    """FCOS on :class:`TinyFPNBackbone` for ``n`` network classes and (w, h) px input."""
-    bb = TinyFPNBackbone()
+def _fcos_tiny(
+    n: int,
+    w: int,
+    h: int,
+    detections: int = 50,
+    score_thresh: float = 0.05,
+    levels: Sequence[int] = TINY_LEVELS,
+) -> FCOS:
+    """FCOS on :class:`TinyFPNBackbone` (FPN on stages ``levels``) for ``n`` network classes
+    and (w, h) px input."""
+    bb = TinyFPNBackbone(levels=levels)
     # FCOS assigns a location to a box by the box's extent relative to the anchor size
     # (4x..8x per level) and samples centres within 1.5x of it: anchor size = stride.
     ag = AnchorGenerator(tuple((s,) for s in bb.strides), ((1.0,),) * len(bb.strides))
