@@ -416,3 +416,29 @@ def test_training_reduces_the_loss(tiny_dataset, tmp_path):
     losses = [h["loss"] for h in m["history"]]
     assert len(losses) == 12
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
+
+
+@pytest.mark.train
+def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
+    from edgedrive.learn.detector import (
+        BOX_LEVELS,
+        build_detector,
+        load_detector_checkpoint,
+        save_detector_checkpoint,
+    )
+
+    meta = {
+        "arch": "fcos_cls",
+        "classes": list(SIGN_CLASSES),
+        "input_size": [300, 150],
+        "image_size": [300, 150],
+        "label_offset": 1,
+    }
+    other = (2, 3, 4)
+    assert tuple(BOX_LEVELS) != other
+    m = build_detector("fcos_cls", box_levels=other)
+    # Stored in the metadata, and inferred from the weights when a checkpoint lacks it.
+    for name, extra in (("with.pt", {"box_levels": list(other)}), ("without.pt", {})):
+        save_detector_checkpoint(tmp_path / name, m, {**meta, **extra})
+        m2, _ = load_detector_checkpoint(tmp_path / name)
+        assert m2.detector.backbone.levels == other

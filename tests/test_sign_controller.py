@@ -140,6 +140,26 @@ def test_speed_signs_set_cruise_speed(seed, name, speed):
     assert [e.sign for e in seed.events] == [name]
 
 
+def test_confirm_frames_ignores_a_single_misread_frame():
+    cfg = load_sign_config("camera")
+    assert cfg.confirm_frames == 2
+    ctrl = SignController(cfg)
+    r = Robot(ctrl)
+    r.run(0.5)
+    # One detector result reads speed_10, the next ones see nothing: no action.
+    r.step([det("speed_10")])
+    r.run(1.0)
+    assert r.cmd == Twist(0.2, 0.0) and ctrl.events == []
+    # A break in the sightings restarts the count; two results in a row act (no new result
+    # in between, None, keeps the count).
+    r.step([det("speed_30")])
+    r.step(None)
+    assert r.cmd.linear_x == pytest.approx(0.2)
+    r.step([det("speed_30")])
+    assert r.cmd.linear_x == pytest.approx(0.35)
+    assert [e.sign for e in ctrl.events] == ["speed_30"]
+
+
 def test_bump_slows_then_restores(seed):
     r = Robot(seed)
     r.step([det("speed_30")])
@@ -324,6 +344,7 @@ def test_pinhole_distance_profile():
     assert ctrl.estimate_distance_m(det("left_turn", 10, height=38)) == pytest.approx(0.5)
     r = Robot(ctrl)
     r.step([det("left_turn", 60, height=38)])  # wide but far: width does not matter
+    r.step([det("left_turn", 60, height=38)])  # (the profile confirms over 2 results)
     assert ctrl.state == SignState.APPROACH
     r.step([det("left_turn", 20, height=46)])  # 0.413 m <= 0.42 m
     assert ctrl.state == SignState.TURNING

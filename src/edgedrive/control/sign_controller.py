@@ -7,8 +7,10 @@ Per tick the caller passes the time (s), the detector's latest result (a list of
 straight at the cruise speed; with one it keeps the base command's arc and sets its speed
 (``base_speed_mode``), and turns replace it while they run.
 
-Sign selection: only detections with confidence >= ``min_confidence`` count; among those whose
-class is not latched (below), the largest box (by area) wins.
+Sign selection: only detections with confidence >= ``min_confidence`` count; a class counts
+once it has been detected in ``confirm_frames`` consecutive detector results (1, the seed's
+behaviour: at once; 2 keeps a single-frame misreading from acting); among the confirmed
+classes that are not latched (below), the largest box (by area) wins.
 
 What each action does (the seed's table is ``configs/signs_seed.yaml``):
 
@@ -169,6 +171,7 @@ class SignControllerConfig(StrictModel):
 
     profile: str = "custom"
     min_confidence: Annotated[float, Field(ge=0, le=1)]
+    confirm_frames: Annotated[int, Field(ge=1, le=30)] = 1
     default_speed_mps: Speed
     base_speed_mode: Literal["replace", "scale"] = "replace"
     rearm_after_s: Seconds
@@ -286,6 +289,7 @@ class SignController:
         self._dets: list[Detection] = []
         self._det_time: float | None = None
         self._last_seen: dict[int, float] = {}
+        self._streak: Counter[int] = Counter()  # consecutive detector results with the class
         self._latched: set[int] = set()
         self.transitions: list[Transition] = []
         self.events: list[SignEvent] = []
@@ -390,6 +394,8 @@ class SignController:
             else:
                 self._dets = self._accept(detections, stamp)
                 self._det_time = stamp
+                seen = {d.class_id for d in self._dets}
+                self._streak = Counter({c: self._streak[c] + 1 for c in seen})
         if base is not None and not base.is_finite():
             self.stats["base_nonfinite"] += 1
             fault = "non-finite base command"
@@ -434,7 +440,12 @@ class SignController:
                 log.debug("t=%.3f s: sign %s re-armed", now, SIGN_CLASSES[c])
 
     def _select(self) -> Detection | None:
-        cands = [d for d in self._dets if d.class_id not in self._latched]
+        need = self.config.confirm_frames
+        cands = [
+            d
+            for d in self._dets
+            if d.class_id not in self._latched and self._streak[d.class_id] >= need
+        ]
         return max(cands, key=lambda d: d.area) if cands else None
 
     def _drive(self, speed: float, base: Twist | None) -> Twist:

@@ -22,9 +22,11 @@ per-action checks measured on the ground truth:
 
 * ``turn``: the yaw change over the TURNING state, from the simulator's pose, within
   ``turn_tolerance_deg`` of the sign's angle;
-* ``speed``: the commanded speed equals the sign's speed and the measured ground speed, once
-  settled, is within 0.02 m/s of it (capped at the robot's top speed; the TurtleBot 4 tops out at
-  0.306 m/s, below speed_30's 0.35);
+* ``speed``: the commanded speed until the next sign event equals the sign's speed, and the
+  measured ground speed, once settled (1.5-2.5 s after the sign, cut at the next sign event,
+  in CRUISE or APPROACH), is within 0.02 m/s of it (capped at the robot's top speed; the
+  TurtleBot 4 tops out at 0.306 m/s, below speed_30's 0.35); when the next sign comes before
+  the speed settles, only the command is checked, and the check says so;
 * ``slow`` (bump): the ground speed while slowed is the bump speed;
 * ``stop``: the robot stands still for the hold time within ``stop_near_m`` of the sign's post,
   then drives on;
@@ -70,6 +72,7 @@ CAMERA = "seed002"
 COURSE_WORLD = "signs_route"
 SIGN_LATERAL_M = -0.3  # signs stand 0.3 m to the right of the robot's path
 SPEED_TOL_MPS = 0.02
+SPEED_SETTLE_S = 1.5  # s after a speed sign before its ground speed is measured
 _DRIVING = (SignState.CRUISE, SignState.SLOW, SignState.OBSTACLE_HOLD)
 
 
@@ -515,19 +518,27 @@ def _checks(sc, sim, ctrl, tr, turn_tol_deg: float, stop_near_m: float) -> list[
             )
         elif a.type == "speed":
             target = min(a.speed_mps, v_max)
-            # Settled: 1.5 s after the sign, over 1 s (or until something else happens).
-            j0, j1 = _after(tr, ev.time + 1.5), _after(tr, ev.time + 2.5)
-            seg = slice(j0, max(j1, j0 + 1))
-            cruise = states[seg] == SignState.CRUISE.value
-            v = float(np.mean(tr["v"][seg][cruise])) if cruise.any() else float("nan")
-            c = float(np.max(tr["cmd_v"][seg])) if j0 < len(tr["cmd_v"]) else float("nan")
-            ok = abs(v - target) <= SPEED_TOL_MPS and abs(c - a.speed_mps) < 1e-6
+            # The command right after the sign, until the next sign event.
+            t_next = next((e.time for e in ctrl.events if e.time > ev.time), math.inf)
+            k0, k1 = _after(tr, ev.time + 0.05), _after(tr, t_next)
+            c = float(np.max(tr["cmd_v"][k0:k1])) if k1 > k0 else float("nan")
+            # Ground speed once settled: 1.5 s after the sign, over 1 s, cut at the next sign
+            # event; APPROACH (towards a turn or stop sign) drives at the cruise speed too.
+            j0, j1 = _after(tr, ev.time + SPEED_SETTLE_S), _after(tr, min(ev.time + 2.5, t_next))
+            seg = slice(j0, max(j1, j0))
+            cruise = np.isin(states[seg], [SignState.CRUISE.value, SignState.APPROACH.value])
+            cmd_ok = abs(c - a.speed_mps) < 1e-6
+            if cruise.any():
+                v = float(np.mean(tr["v"][seg][cruise]))
+                ok = cmd_ok and abs(v - target) <= SPEED_TOL_MPS
+                got = f"cmd {c:.2f}, ground {v:.3f} m/s"
+            else:
+                # The next sign came before the speed settled: only the command is checked.
+                ok = cmd_ok
+                got = f"cmd {c:.2f}; next sign after {t_next - ev.time:.1f} s, before settling"
             checks.append(
                 Check(
-                    f"{ev.sign} speed",
-                    ok,
-                    f"cmd {a.speed_mps:.2f}, ground {target:.3f} m/s",
-                    f"cmd {c:.2f}, ground {v:.3f} m/s",
+                    f"{ev.sign} speed", ok, f"cmd {a.speed_mps:.2f}, ground {target:.3f} m/s", got
                 )
             )
         elif a.type == "slow":

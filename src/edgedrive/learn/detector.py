@@ -157,11 +157,13 @@ def build_detector(
     arch: Arch = DEFAULT_ARCH,
     num_classes: int = len(SIGN_CLASSES),
     input_size: tuple[int, int] | None = None,
+    box_levels: Sequence[int] | None = None,
 ) -> nn.Module:
     """A randomly initialised torchvision detector for ``num_classes`` classes (+ background).
 
     ``input_size`` is (width, height) in px (default: ``INPUT_SIZES[arch]``); images of any size
-    are resized to it in the model.
+    are resized to it in the model. ``box_levels``: the backbone stages feeding the FPN of
+    ``fcos_cls``'s box stage (default ``BOX_LEVELS``; checkpoints store theirs).
     """
     if arch not in ARCHS:
         raise ValueError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
@@ -172,7 +174,12 @@ def build_detector(
         # Boxes under BOX_SCORE_FLOOR end far below any useful confidence once calibrated
         # (measured, docs/detector.md), and each kept box costs a classifier run.
         box = _fcos_tiny(
-            1, w, h, detections=MAX_CROPS, score_thresh=BOX_SCORE_FLOOR, levels=BOX_LEVELS
+            1,
+            w,
+            h,
+            detections=MAX_CROPS,
+            score_thresh=BOX_SCORE_FLOOR,
+            levels=tuple(box_levels or BOX_LEVELS),
         )
         return TwoStageSignDetector(box, SignClassifier(num_classes))
     if arch == "fcos_tiny":
@@ -430,6 +437,18 @@ def save_detector_checkpoint(path: str | Path, model: nn.Module, meta: dict[str,
     return p
 
 
+def _levels_from_state(state: dict[str, torch.Tensor]) -> tuple[int, ...]:
+    """The FPN's backbone stages, from its lateral convs' input channels (checkpoints written
+    before ``box_levels`` was stored)."""
+    ins = []
+    while (k := f"detector.backbone.fpn.inner_blocks.{len(ins)}.0.weight") in state:
+        ins.append(int(state[k].shape[1]))
+    first = TINY_WIDTHS.index(ins[0]) if ins and ins[0] in TINY_WIDTHS else None
+    if first is None:
+        raise ValueError(f"checkpoint: cannot tell the FPN levels from input channels {ins}")
+    return tuple(range(first, first + len(ins)))
+
+
 def load_detector_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     """Load a checkpoint with ``weights_only=True``; returns (model in eval mode, meta)."""
     p = Path(path)
@@ -439,7 +458,10 @@ def load_detector_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{p}: format: expected {CHECKPOINT_FORMAT!r}")
     meta = ckpt["meta"]
-    model = build_detector(meta["arch"], len(meta["classes"]), tuple(meta["input_size"]))
+    levels = None
+    if meta["arch"] == "fcos_cls":
+        levels = meta.get("box_levels") or _levels_from_state(ckpt["state_dict"])
+    model = build_detector(meta["arch"], len(meta["classes"]), tuple(meta["input_size"]), levels)
     model.load_state_dict(ckpt["state_dict"])
     model.eval()
     return model, meta
@@ -865,6 +887,8 @@ def train_detector(
         "label_offset": 1,
         "seed": seed,
     }
+    if two_stage:
+        meta["box_levels"] = list(box_stage(model).backbone.levels)
     save_detector_checkpoint(out / "detector.pt", model, meta)
     metrics: dict[str, Any] = {
         "arch": arch,

@@ -4,6 +4,7 @@
 # at 0.42 m a sign's box is about 45 px high, where the seed's width rule fires.
 profile: camera
 min_confidence: 0.6
+confirm_frames: 2           # act on a class seen in 2 consecutive detector results (one misread frame does nothing)
 default_speed_mps: 0.2
 base_speed_mode: replace
 rearm_after_s: 2.0

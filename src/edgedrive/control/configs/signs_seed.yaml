@@ -2,6 +2,7 @@
 # positive), pixels of the detector's input image.
 profile: seed
 min_confidence: 0.6          # detections below this are ignored (counted in stats)
+confirm_frames: 1            # the seed acts on the first frame a sign is seen in
 default_speed_mps: 0.2       # cruise speed at start and after "straight"
 base_speed_mode: replace     # with a line follower: its arc, at the sign speed
 rearm_after_s: 2.0           # a sign acted on is ignored until out of view this long
