@@ -146,3 +146,98 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
     arr.flat[0] = -128
     w3.CopyFrom(numpy_helper.from_array(arr, w3.name))
     assert quantize.rebase_conv_weights(model) == 0
+
+
+def _stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) -> Path:
+    """Conv 3->16 (kernel x kernel, stride, pad) on a 1x3x32x32 input, ReLU, Conv 16->16,
+    global pool, Gemm -> 2: a ResNet-like stem at a small size."""
+    rng = np.random.default_rng(3)
+
+    def init(name: str, shape: tuple[int, ...], scale: float) -> onnx.TensorProto:
+        return numpy_helper.from_array(
+            (rng.standard_normal(shape) * scale).astype(np.float32), name
+        )
+
+    inits = [
+        init("w1", (16, 3, kernel, kernel), 0.2),
+        init("b1", (16,), 0.1),
+        init("w2", (16, 16, 3, 3), 0.1),
+        init("b2", (16,), 0.1),
+        init("wf", (2, 16), 0.1),
+        init("bf", (2,), 0.0),
+    ]
+    nodes = [
+        helper.make_node(
+            "Conv",
+            [ONNX_INPUT_NAME, "w1", "b1"],
+            ["c1"],
+            kernel_shape=[kernel, kernel],
+            strides=[stride, stride],
+            pads=[pad] * 4,
+        ),
+        helper.make_node("Relu", ["c1"], ["r1"]),
+        helper.make_node("Conv", ["r1", "w2", "b2"], ["c2"], pads=[1, 1, 1, 1]),
+        helper.make_node("Relu", ["c2"], ["r2"]),
+        helper.make_node("GlobalAveragePool", ["r2"], ["p"]),
+        helper.make_node("Flatten", ["p"], ["f"]),
+        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "stem",
+        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, 32, 32])],
+        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
+    model.ir_version = 7
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("kernel", "pad", "opset", "per_channel"),
+    [(7, 3, 13, True), (7, 3, 11, False), (3, 1, 13, False), (5, 2, 13, True), (4, 0, 11, False)],
+)
+def test_space_to_depth_stem_is_exact(
+    tmp_path: Path, kernel: int, pad: int, opset: int, per_channel: bool
+) -> None:
+    fp32 = _stem_model(tmp_path / "stem.onnx", kernel, pad, opset)
+    rng = np.random.default_rng(4)
+    calib = rng.standard_normal((8, 3, 32, 32)).astype(np.float32)
+    kw = {"per_channel": per_channel, "raise_on_fail": False}
+    plain = quantize.quantize_int8(fp32, tmp_path / "p.int8.onnx", calib, s2d_stem=False, **kw)
+    s2d = quantize.quantize_int8(fp32, tmp_path / "s.int8.onnx", calib, **kw)
+    assert s2d.s2d_stem and not plain.s2d_stem
+    assert any("1 stem conv rewritten" in n for n in s2d.notes), s2d.notes
+    model = onnx.load(s2d.path)
+    ops = [n.op_type for n in model.graph.node]
+    assert ops.count("SpaceToDepth") == 1
+    stem = next(t for t in model.graph.initializer if t.name.startswith("w1") and len(t.dims) == 4)
+    taps = (kernel + pad % 2 + 1) // 2  # ceil((k + pad_begin % 2) / 2)
+    assert list(stem.dims) == [16, 12, taps, taps]
+    # The same integer sums: the outputs agree bit for bit, and so does the contract.
+    x = rng.standard_normal((5, 3, 32, 32)).astype(np.float32)
+    np.testing.assert_array_equal(
+        run_onnx(ort_session(plain.path), x), run_onnx(ort_session(s2d.path), x)
+    )
+    sess = ort_session(s2d.path)
+    assert [i.name for i in sess.get_inputs()] == [ONNX_INPUT_NAME]
+    assert [o.name for o in sess.get_outputs()] == [ONNX_OUTPUT_NAME]
+
+
+def test_space_to_depth_stem_skips(tmp_path: Path) -> None:
+    calib = np.random.default_rng(5).standard_normal((4, 3, 32, 32)).astype(np.float32)
+    # Stride 1: nothing to gain, left alone.
+    fp32 = _stem_model(tmp_path / "s1.onnx", 3, 1, 13, stride=1)
+    rep = quantize.quantize_int8(fp32, tmp_path / "s1.int8.onnx", calib, raise_on_fail=False)
+    assert any("0 stem conv rewritten" in n for n in rep.notes), rep.notes
+    # Too many input channels for the limit; and a second pass finds nothing left.
+    fp32 = _stem_model(tmp_path / "s2.onnx", 7, 3, 13)
+    rep = quantize.quantize_int8(
+        fp32, tmp_path / "s2.int8.onnx", calib, s2d_stem=False, raise_on_fail=False
+    )
+    model = onnx.load(rep.path)
+    assert quantize.space_to_depth_stem(model, max_in_channels=2) == 0
+    assert quantize.space_to_depth_stem(model) == 1
+    assert quantize.space_to_depth_stem(model) == 0

@@ -19,6 +19,12 @@
   (``w_q - 1``: exactly the same dequantized weights), so those, and only those, take the
   GEMM. docs/performance.md has the per-layer timings behind the thresholds. The fast model
   (<= 64 channels) is left as it is. The gate below measures the file as written.
+* Stem (``s2d_stem=True``, the default): the direct kernels are slow on a stride-2 conv with
+  3 input channels (ResNet18's 7x7 conv1: about 3x fewer MAC/s than layer1).
+  :func:`space_to_depth_stem` rewrites it as a ``SpaceToDepth`` (blocksize 2) of the float
+  input, ahead of its QuantizeLinear, and a stride-1 conv on 12 channels with the int8 weights
+  rearranged and zero-filled (7x7 -> 4x4). The integer sums are the same products, so the
+  output is bit for bit the same; only the kernel's shape changes. docs/performance.md.
 * :func:`latency_table` measures median FP32 vs INT8 latency at 1 and 2 threads.
 * :func:`write_hb_mapper_files` writes the config and calibration folder the X3 board's
   toolchain (hb_mapper, not runnable here) expects.
@@ -65,6 +71,10 @@ GEMM_MIN_OUT_CHANNELS = 128
 GEMM_MIN_KERNEL_WEIGHTS = 512
 
 
+#: Stems rewritten by :func:`space_to_depth_stem`: at most this many input channels.
+S2D_MAX_IN_CHANNELS = 4
+
+
 class Int8GateError(RuntimeError):
     """The INT8 model drifts too far from FP32; ``report`` has the figures and the paths."""
 
@@ -85,6 +95,7 @@ class Int8Report:
     n_calibration: int
     per_channel: bool
     gemm_conv: bool
+    s2d_stem: bool
     source_opset: int
     quantized_opset: int
     path: str  # the deployable INT8 file, or the .rejected.onnx file when not passed
@@ -185,6 +196,129 @@ def rebase_conv_weights(
     return moved
 
 
+def _attr(node: onnx.NodeProto, name: str, default: Any) -> Any:
+    for a in node.attribute:
+        if a.name == name:
+            return onnx.helper.get_attribute_value(a)
+    return default
+
+
+def space_to_depth_stem(model: onnx.ModelProto, max_in_channels: int = S2D_MAX_IN_CHANNELS) -> int:
+    """Rewrite the QDQ stem conv as SpaceToDepth + stride-1 conv, in place; returns 0 or 1.
+
+    The stem qualifies when the graph input (static even H, W; read only by its
+    QuantizeLinear) goes Q -> DQ -> Conv, each read only by the next, and the conv has
+    stride 2, no dilation, one group, explicit pads, <= ``max_in_channels`` input channels
+    and a 4-D int8 weight initializer read only by its DequantizeLinear.
+
+    Why it is exact: with ``s = pad_begin % 2`` zero taps put in front, the conv reads
+    ``x[2 (y - P) + m]`` at tap ``m = 2 i + b``, ``P = (pad_begin + s) / 2``, which is
+    element ``(y - P + i, b)`` of the blocksize-2 SpaceToDepth. So the new conv has
+    ``4 C`` channels, ``ceil((k + s) / 2)`` taps, pads ``P`` before and what keeps the output
+    size after, and weights ``W'[o, (bh 2 + bw) C + c, i, j] = W[o, c, 2 i + bh - s,
+    2 j + bw - s]`` (0 outside ``W``). Padding reads the input zero point, as QuantizeLinear
+    turns 0.0 into, and zero weights add nothing, so every integer sum is unchanged.
+    QuantizeLinear is elementwise with one scale, so quantizing after the rearrangement gives
+    the same uint8 values. The float SpaceToDepth runs on every opset ONNX Runtime loads.
+    """
+    from onnx import helper, numpy_helper
+
+    graph = model.graph
+    inits = {t.name: t for t in graph.initializer}
+    uses: dict[str, int] = {}
+    for node in graph.node:
+        for name in node.input:
+            uses[name] = uses.get(name, 0) + 1
+    by_input: dict[str, list[onnx.NodeProto]] = {}
+    for node in graph.node:
+        if node.input:
+            by_input.setdefault(node.input[0], []).append(node)
+    for gin in graph.input:
+        if gin.name in inits or uses.get(gin.name) != 1 or len(by_input.get(gin.name, [])) != 1:
+            continue
+        dims = gin.type.tensor_type.shape.dim
+        if len(dims) != 4 or not all(d.HasField("dim_value") for d in dims[1:]):
+            continue
+        c_in, h, w = (d.dim_value for d in dims[1:])
+        q = by_input[gin.name][0]
+        if q.op_type != "QuantizeLinear" or uses.get(q.output[0]) != 1:
+            continue
+        dq = by_input.get(q.output[0], [None])[0]
+        if dq is None or dq.op_type != "DequantizeLinear" or uses.get(dq.output[0]) != 1:
+            continue
+        conv = by_input.get(dq.output[0], [None])[0]
+        if conv is None or conv.op_type != "Conv" or len(conv.input) < 2:
+            continue
+        wdq = next((n for n in graph.node if n.output and n.output[0] == conv.input[1]), None)
+        if wdq is None or wdq.op_type != "DequantizeLinear" or uses.get(wdq.input[0]) != 1:
+            continue
+        w_init = inits.get(wdq.input[0])
+        if w_init is None or w_init.data_type != onnx.TensorProto.INT8 or len(w_init.dims) != 4:
+            continue
+        out_ch, w_in, kh, kw = w_init.dims
+        pads = list(_attr(conv, "pads", [0, 0, 0, 0]))
+        if (
+            c_in > max_in_channels
+            or w_in != c_in
+            or h % 2
+            or w % 2
+            or list(_attr(conv, "strides", [1, 1])) != [2, 2]
+            or list(_attr(conv, "dilations", [1, 1])) != [1, 1]
+            or _attr(conv, "group", 1) != 1
+            or _attr(conv, "auto_pad", b"NOTSET") not in (b"NOTSET", "NOTSET")
+            or len(pads) != 4
+        ):
+            continue
+        new_k, new_pads, shift = [], [0, 0, 0, 0], []
+        for axis, (size, k) in enumerate(((h, kh), (w, kw))):
+            pb, pe = pads[axis], pads[axis + 2]
+            s = pb % 2
+            p_new = (pb + s) // 2
+            k_new = -(-(k + s) // 2)
+            out = (size + pb + pe - k) // 2 + 1
+            pe_new = out - 1 - size // 2 - p_new + k_new  # keeps the output size
+            if pe_new < 0:
+                break
+            new_k.append(k_new)
+            shift.append(s)
+            new_pads[axis], new_pads[axis + 2] = p_new, pe_new
+        if len(new_k) != 2:
+            continue
+        wa = numpy_helper.to_array(w_init)
+        # Zero-filled weights must dequantize to 0: one zero point per filter (all ORT takes).
+        zp = numpy_helper.to_array(inits[wdq.input[2]]) if len(wdq.input) > 2 else np.zeros(1)
+        zp_o = np.broadcast_to(np.asarray(zp, np.int8).reshape(-1, 1, 1, 1), (out_ch, 1, 1, 1))
+        big = np.empty((out_ch, c_in, 2 * new_k[0], 2 * new_k[1]), np.int8)
+        big[:] = zp_o
+        big[:, :, shift[0] : shift[0] + kh, shift[1] : shift[1] + kw] = wa
+        w_new = big.reshape(out_ch, c_in, new_k[0], 2, new_k[1], 2).transpose(0, 3, 5, 1, 2, 4)
+        w_new = np.ascontiguousarray(w_new.reshape(out_ch, 4 * c_in, new_k[0], new_k[1]))
+        w_init.CopyFrom(numpy_helper.from_array(w_new, w_init.name))
+        s2d_out = gin.name + "_space_to_depth"
+        graph.node.insert(
+            list(graph.node).index(q),
+            helper.make_node("SpaceToDepth", [gin.name], [s2d_out], blocksize=2, name=s2d_out),
+        )
+        q.input[0] = s2d_out
+        # Shapes recorded for the stem's input tensors are now 12-channel: drop them.
+        stale = {q.output[0], dq.output[0]}
+        kept_info = [v for v in graph.value_info if v.name not in stale]
+        del graph.value_info[:]
+        graph.value_info.extend(kept_info)
+        kept = [a for a in conv.attribute if a.name not in ("kernel_shape", "strides", "pads")]
+        del conv.attribute[:]
+        conv.attribute.extend(kept)
+        conv.attribute.extend(
+            [
+                helper.make_attribute("kernel_shape", new_k),
+                helper.make_attribute("strides", [1, 1]),
+                helper.make_attribute("pads", new_pads),
+            ]
+        )
+        return 1
+    return 0
+
+
 def quantize_int8(
     onnx_path: str | Path,
     out_path: str | Path,
@@ -196,6 +330,7 @@ def quantize_int8(
     max_p95_px: float = GATE_MAX_P95_PX,
     raise_on_fail: bool = True,
     gemm_conv: bool = True,
+    s2d_stem: bool = True,
 ) -> Int8Report:
     """Quantize an FP32 line model to INT8 QDQ, verify it loads, and gate its drift.
 
@@ -205,7 +340,8 @@ def quantize_int8(
     Activations are uint8 and weights int8 (U8S8): ONNX Runtime's x86 CPU EP fuses U8S8 QDQ
     into QLinearConv, but left 11 of ResNet18's 20 convs in S8S8 as float Conv between DQ
     and Q (about 3x slower here).
-    ``gemm_conv``: apply :func:`rebase_conv_weights` (module docstring).
+    ``gemm_conv``: apply :func:`rebase_conv_weights`; ``s2d_stem``: apply
+    :func:`space_to_depth_stem` (module docstring).
     """
     from onnxruntime.quantization import (
         CalibrationMethod,
@@ -259,14 +395,21 @@ def quantize_int8(
             weight_type=QuantType.QInt8,
             calibrate_method=methods[method],
         )
-        if gemm_conv:
+        if gemm_conv or s2d_stem:
             proto = onnx.load(str(tmp_out))
-            moved = rebase_conv_weights(proto)
+            if s2d_stem:
+                rewritten = space_to_depth_stem(proto)
+                notes.append(
+                    f"{rewritten} stem conv rewritten as SpaceToDepth + stride-1 conv "
+                    "(same integer sums; faster ONNX Runtime kernel)"
+                )
+            if gemm_conv:
+                moved = rebase_conv_weights(proto)
+                notes.append(
+                    f"{moved} int8 conv weights moved to zero point {GEMM_WEIGHT_ZERO_POINT} "
+                    "(same dequantized values; ONNX Runtime's GEMM kernels)"
+                )
             onnx.save(proto, str(tmp_out))
-            notes.append(
-                f"{moved} int8 conv weights moved to zero point {GEMM_WEIGHT_ZERO_POINT} "
-                "(same dequantized values; ONNX Runtime's GEMM kernels)"
-            )
         # Verify it loads: ORT refuses some QDQ graphs (per-channel below opset 13) only here.
         try:
             ort_session(tmp_out)
@@ -293,6 +436,7 @@ def quantize_int8(
         n_calibration=len(calib),
         per_channel=per_channel,
         gemm_conv=gemm_conv,
+        s2d_stem=s2d_stem,
         source_opset=src_opset,
         quantized_opset=q_opset,
         path=str(final),
@@ -352,6 +496,7 @@ def quantize_from_dataset(
     per_channel: bool = False,
     raise_on_fail: bool = True,
     gemm_conv: bool = True,
+    s2d_stem: bool = True,
 ) -> Int8Report:
     """Calibrate on ``n_calibration`` train images and gate on the whole val split."""
     _, calib = dataset_images(data_dir, spec, "train", n_calibration)
@@ -364,6 +509,7 @@ def quantize_from_dataset(
         gate,
         raise_on_fail=raise_on_fail,
         gemm_conv=gemm_conv,
+        s2d_stem=s2d_stem,
     )
 
 
