@@ -127,6 +127,10 @@ def run_signs_demo(
         data_dir, onnx_path = Path(data), Path(model)
         stats_p = data_dir / "sign_data_stats.json"
         stats = json.loads(stats_p.read_text()) if stats_p.is_file() else {}
+        # A model from an earlier demo run has its training metrics beside it.
+        metrics_p = onnx_path.parent / "train" / "metrics.json"
+        if metrics_p.is_file():
+            metrics = json.loads(metrics_p.read_text())
         print(f"[1-2/4] reusing {onnx_path} and {data_dir}", flush=True)
 
     t = time.perf_counter()
