@@ -61,6 +61,7 @@ from edgedrive.learn.sign_classifier import (
     MAX_CROPS,
     SignClassifier,
     TwoStageSignDetector,
+    conv_bn_relu,
     crop,
     fit_calibration,
     square_rois,
@@ -107,14 +108,6 @@ SSD_TINY_SIZES: Final = ((10, 14), (20, 28), (40, 56))
 SSD_TINY_RATIOS: Final = (1.0, 1.4)
 
 
-def _conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
-    return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
-        nn.BatchNorm2d(c_out),
-        nn.ReLU(inplace=True),
-    )
-
-
 class TinyFPNBackbone(nn.Module):
     """Conv-BN-ReLU stages (each halving the resolution) and a torchvision FPN.
 
@@ -135,7 +128,7 @@ class TinyFPNBackbone(nn.Module):
         stages, c = [], 3
         for w, d in zip(widths, depths, strict=True):
             stages.append(
-                nn.Sequential(_conv_bn_relu(c, w, 2), *[_conv_bn_relu(w, w) for _ in range(d)])
+                nn.Sequential(conv_bn_relu(c, w, 2), *[conv_bn_relu(w, w) for _ in range(d)])
             )
             c = w
         self.stages = nn.ModuleList(stages)

@@ -149,6 +149,18 @@ def drift_px(fp32_path: str | Path, int8_path: str | Path, images: np.ndarray) -
     return np.hypot(ax - bx, ay - by)
 
 
+def _initializers_and_uses(
+    graph: onnx.GraphProto,
+) -> tuple[dict[str, onnx.TensorProto], dict[str, int]]:
+    """The graph's initializers by name, and how many node inputs read each tensor name."""
+    inits = {t.name: t for t in graph.initializer}
+    uses: dict[str, int] = {}
+    for node in graph.node:
+        for name in node.input:
+            uses[name] = uses.get(name, 0) + 1
+    return inits, uses
+
+
 def rebase_conv_weights(
     model: onnx.ModelProto,
     min_out_channels: int = GEMM_MIN_OUT_CHANNELS,
@@ -168,11 +180,7 @@ def rebase_conv_weights(
     from onnx import numpy_helper
 
     graph = model.graph
-    inits = {t.name: t for t in graph.initializer}
-    uses: dict[str, int] = {}
-    for node in graph.node:
-        for name in node.input:
-            uses[name] = uses.get(name, 0) + 1
+    inits, uses = _initializers_and_uses(graph)
     moved = 0
     for node in graph.node:
         if node.op_type != "DequantizeLinear" or len(node.input) < 3:
@@ -224,11 +232,7 @@ def space_to_depth_stem(model: onnx.ModelProto, max_in_channels: int = S2D_MAX_I
     from onnx import helper, numpy_helper
 
     graph = model.graph
-    inits = {t.name: t for t in graph.initializer}
-    uses: dict[str, int] = {}
-    for node in graph.node:
-        for name in node.input:
-            uses[name] = uses.get(name, 0) + 1
+    inits, uses = _initializers_and_uses(graph)
     by_input: dict[str, list[onnx.NodeProto]] = {}
     for node in graph.node:
         if node.input:

@@ -35,7 +35,8 @@ MAX_CROPS: Final = 10  # boxes classified per image (the detector's most confide
 _EPS: Final = 1e-4
 
 
-def _conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+def conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
+    """3x3 conv (padding 1, no bias), BatchNorm, ReLU."""
     return nn.Sequential(
         nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False),
         nn.BatchNorm2d(c_out),
@@ -54,12 +55,12 @@ class SignClassifier(nn.Module):
         super().__init__()
         w0, w1, w2, w3 = widths
         self.features = nn.Sequential(
-            _conv_bn_relu(3, w0),
-            _conv_bn_relu(w0, w1, 2),
-            _conv_bn_relu(w1, w1),
-            _conv_bn_relu(w1, w2, 2),
-            _conv_bn_relu(w2, w2),
-            _conv_bn_relu(w2, w3, 2),
+            conv_bn_relu(3, w0),
+            conv_bn_relu(w0, w1, 2),
+            conv_bn_relu(w1, w1),
+            conv_bn_relu(w1, w2, 2),
+            conv_bn_relu(w2, w2),
+            conv_bn_relu(w2, w3, 2),
             nn.AdaptiveAvgPool2d(1),
             nn.Flatten(),
         )
