@@ -300,7 +300,8 @@ def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
         )
         how += (
             f"the confidence is calibrated on {cal['detections']} validation detections "
-            f"(a {cal['a']}, b {cal['b']}, k {cal['k']}), so conf 0.6 means right 60% of the time."
+            f"(a {cal['a']}, b {cal['b']}, k {cal['k']}), so a confidence of 0.6 estimates a "
+            "60% chance that the detection is right."
             if cal.get("fitted")
             else f"the confidence is NOT calibrated ({cal.get('reason', 'no calibration')})."
         )
