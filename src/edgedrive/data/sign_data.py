@@ -80,7 +80,7 @@ class SignDataConfig(StrictModel):
 
     camera: str = "seed002"
     robot: str = "turtlebot4"
-    train_episodes: Annotated[int, Field(ge=1)] = 160
+    train_episodes: Annotated[int, Field(ge=1)] = 320
     val_episodes: Annotated[int, Field(ge=0)] = 10
     test_episodes: Annotated[int, Field(ge=0)] = 24
     frames_per_episode: Annotated[int, Field(ge=1, le=1000)] = 20
