@@ -127,6 +127,23 @@ def average_precision(tp: np.ndarray, n_gt: int) -> float:
     return float(np.mean(sampled))
 
 
+def _match_one_to_one(ious: np.ndarray, iou_thr: float) -> list[tuple[int, int]]:
+    """(ground truth, prediction) index pairs, highest IoU first, each used once, IoU >= iou_thr."""
+    pairs: list[tuple[int, int]] = []
+    if not ious.size:
+        return pairs
+    gt_used = np.zeros(ious.shape[0], dtype=bool)
+    pr_used = np.zeros(ious.shape[1], dtype=bool)
+    for flat in np.argsort(-ious, axis=None, kind="stable"):
+        gi, pj = (int(v) for v in np.unravel_index(flat, ious.shape))
+        if ious[gi, pj] < iou_thr:
+            break
+        if not (gt_used[gi] or pr_used[pj]):
+            gt_used[gi] = pr_used[pj] = True
+            pairs.append((gi, pj))
+    return pairs
+
+
 def confusion_matrix(
     gts: Sequence[ImageBoxes],
     preds: Sequence[ImageBoxes],
@@ -141,19 +158,11 @@ def confusion_matrix(
         assert p.scores is not None
         keep = p.scores >= conf
         pb, pc = p.boxes[keep], p.classes[keep]
-        ious = box_iou(g.boxes, pb)
         gt_used = np.zeros(len(g.boxes), dtype=bool)
         pr_used = np.zeros(len(pb), dtype=bool)
-        if ious.size:
-            order = np.argsort(-ious, axis=None, kind="stable")
-            for flat in order:
-                gi, pj = np.unravel_index(flat, ious.shape)
-                if ious[gi, pj] < iou_thr:
-                    break
-                if gt_used[gi] or pr_used[pj]:
-                    continue
-                gt_used[gi] = pr_used[pj] = True
-                cm[g.classes[gi], pc[pj]] += 1
+        for gi, pj in _match_one_to_one(box_iou(g.boxes, pb), iou_thr):
+            gt_used[gi] = pr_used[pj] = True
+            cm[g.classes[gi], pc[pj]] += 1
         for gi in np.flatnonzero(~gt_used):
             cm[g.classes[gi], bg] += 1
         for pj in np.flatnonzero(~pr_used):
@@ -184,14 +193,8 @@ def recall_by_height(
         ious = box_iou(g.boxes, pb)
         ious[g.classes[:, None] != pc[None, :]] = 0.0
         found = np.zeros(len(g.boxes), dtype=bool)
-        used = np.zeros(len(pb), dtype=bool)
-        if ious.size:
-            for flat in np.argsort(-ious, axis=None, kind="stable"):
-                gi, pj = np.unravel_index(flat, ious.shape)
-                if ious[gi, pj] < iou_thr:
-                    break
-                if not (found[gi] or used[pj]):
-                    found[gi] = used[pj] = True
+        for gi, _ in _match_one_to_one(ious, iou_thr):
+            found[gi] = True
         heights = g.boxes[:, 3] - g.boxes[:, 1]
         which = np.clip(np.searchsorted(edges, heights, side="right") - 1, 0, len(n) - 1)
         np.add.at(n, which, 1)
