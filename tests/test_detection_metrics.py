@@ -13,6 +13,7 @@ from edgedrive.eval.detection_metrics import (
     box_iou,
     confusion_matrix,
     evaluate_detections,
+    ignored_predictions,
     recall_by_height,
     save_confusion_png,
 )
@@ -133,3 +134,30 @@ def test_recall_by_height_counts_each_box_in_its_bin():
     two = gt([[0, 0, 10, 10], [0, 0, 10, 10]], [0, 0])
     one = pr([[0, 0, 10, 10]], [0], [0.9])
     assert recall_by_height([two], [one], bins=(0, 100))[0]["recall"] == 0.5
+
+
+def test_predictions_on_ignore_regions_count_nowhere():
+    # One labelled box and one "don't care" region (a sign too small to label).
+    g = ImageBoxes.make([[10, 10, 40, 40]], [0], ignore=[[100, 10, 108, 18]])
+    hit, on_ignored, false_alarm = [10, 10, 40, 40], [100, 10, 108, 18], [200, 50, 230, 80]
+    p = pr([hit, on_ignored, false_alarm], [0, 1, 0], [0.9, 0.95, 0.3])
+    assert ignored_predictions(g, p.boxes).tolist() == [False, True, False]
+    rep = evaluate_detections([g], [p], NAMES, conf=0.6)
+    assert rep.n_ignored == 1
+    assert rep.precision[0] == 1.0 and np.isnan(rep.precision[1])  # class 1: nothing left
+    assert rep.ap50[0] == pytest.approx(1.0)  # the false alarm ranks below the hit
+    assert rep.confusion[-1].sum() == 0  # no false alarm at conf 0.6
+    # Without the region, the same prediction is a false alarm of class 1.
+    plain = evaluate_detections([gt(g.boxes, g.classes)], [p], NAMES, conf=0.6)
+    assert plain.n_ignored == 0 and plain.confusion[-1, 1] == 1
+    assert rep.to_dict()["ignored_predictions"] == 1
+
+
+def test_a_prediction_closer_to_a_label_than_to_an_ignore_region_is_kept():
+    # An ignore region overlapping a labelled box: the better overlap decides.
+    g = ImageBoxes.make([[10, 10, 30, 30]], [0], ignore=[[12, 10, 32, 30]])
+    assert ignored_predictions(g, np.array([[10, 10, 30, 30]])).tolist() == [False]
+    assert ignored_predictions(g, np.array([[12, 10, 32, 30]])).tolist() == [True]
+    assert ignored_predictions(g, np.array([[12, 10, 32, 30]]), iou_thr=1.01).tolist() == [False]
+    with pytest.raises(ValueError, match="expected \\(N, 4\\)"):
+        ImageBoxes.make([[1, 2, 3, 4]], [0], ignore=[1, 2, 3, 4])

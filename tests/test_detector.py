@@ -136,6 +136,25 @@ def test_read_errors_name_file_line_and_field(tiny_dataset, tmp_path):
         read_boxes_dataset(bad)
 
 
+def test_ignored_boxes_are_read_and_checked(tiny_dataset, tmp_path):
+    bad = tmp_path / "ign"
+    bad.mkdir()
+    (bad / "dataset.json").write_text((tiny_dataset / "dataset.json").read_text())
+    d = json.loads((tiny_dataset / "samples.jsonl").read_text().splitlines()[0])
+    ok = {"class_id": 3, "x1": 5, "y1": 6, "x2": 9, "y2": 14, "reason": "tiny"}
+    # A sign clipped to nothing by the border keeps a zero-width box: allowed here.
+    empty = {"class_id": 3, "x1": 0, "y1": 6, "x2": 0, "y2": 14, "reason": "tiny"}
+    d["provenance"]["ignored"] = [ok, empty]
+    (bad / "samples.jsonl").write_text(json.dumps(d) + "\n")
+    _, (s,) = read_boxes_dataset(bad)
+    assert [g.reason for g in s.ignored] == ["tiny", "tiny"]
+    assert (s.ignored[0].box.x1, s.ignored[0].box.y2) == (5.0, 14.0)
+    d["provenance"]["ignored"] = [{**ok, "reason": None}]
+    (bad / "samples.jsonl").write_text(json.dumps(d) + "\n")
+    with pytest.raises(ValueError, match=r"samples.jsonl:1: provenance.ignored\[0\].reason"):
+        read_boxes_dataset(bad)
+
+
 # ---------------------------------------------------------------- ONNX Runtime detector
 
 
@@ -257,6 +276,27 @@ def test_flip_swaps_direction_classes(tiny_dataset):
         "y", Path("y.jpg"), "train", "s", (SignBox(sign_index("speed_10"), 1, 1, 9, 9),)
     )
     assert not _flippable(text, SIGN_CLASSES)
+
+
+@pytest.mark.train
+def test_one_class_targets_count_tiny_ignored_signs():
+    from edgedrive.learn.detector import _to_target
+    from edgedrive.learn.sign_synth import BoxSample, IgnoredBox, SignBox
+
+    s = BoxSample(
+        "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("stop"), 10, 5, 30, 25),),
+        (
+            IgnoredBox(SignBox(0, 100, 40, 104, 48), "tiny"),
+            IgnoredBox(SignBox(0, 0, 40, 0, 48), "tiny"),  # no area: not a target
+            IgnoredBox(SignBox(1, 200, 40, 220, 60), "hidden"),
+        ),
+    )  # fmt: skip
+    t = _to_target(s, 300, flip=True, one_class=True, sign_reasons=("tiny",))
+    assert t["labels"].tolist() == [0, 0]
+    assert t["boxes"].tolist() == [[270.0, 5.0, 290.0, 25.0], [196.0, 40.0, 200.0, 48.0]]
+    # Ten-class targets and an empty reason list use the labels only.
+    assert len(_to_target(s, 300, flip=False, sign_reasons=("tiny",))["labels"]) == 1
+    assert len(_to_target(s, 300, flip=False, one_class=True)["labels"]) == 1
 
 
 @pytest.mark.train

@@ -322,6 +322,9 @@ Detector: {how}
 {test["n_images"]} images; conf {test["conf"]}. **mAP50 {_f(test["map50"])}** (target 0.95:
 {"met" if tgt["map50_met"] else "NOT met"}), mAP50-95 {_f(test["map50_95"])}, lowest class recall
 {_f(test.get("min_class_recall"))} (target 0.95 for every class: {"met" if tgt["recall_met"] else "NOT met"}).
+Labels are the signs at least {_f((d.get("config") or {}).get("min_height_px"), 0)} px tall (the box rule, docs/signs.md);
+{test.get("ignored_predictions", 0)} detections of smaller or mostly hidden signs fell on their
+ignore regions and count neither as hits nor as false alarms.
 
 | class | boxes | AP50 | AP50-95 | precision | recall |
 |---|---|---|---|---|---|

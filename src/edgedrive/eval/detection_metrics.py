@@ -15,6 +15,9 @@ Boxes are xyxy in image pixels (x right, y down). Conventions:
   truth of any class at IoU >= 0.5, highest IoU first: a pair counts at [true, predicted]; an
   unmatched ground-truth box counts at [true, background] (a miss); an unmatched prediction at
   [background, predicted] (a false alarm).
+* **Ignore regions** (``ImageBoxes.ignore``): objects in view that the dataset's rules do not
+  label (too small, mostly hidden). A prediction on one is left out of every figure, neither hit
+  nor false alarm (:func:`ignored_predictions`).
 
 numpy only; matplotlib is imported only by :func:`save_confusion_png`.
 """
@@ -41,15 +44,21 @@ class ImageBoxes:
     boxes: np.ndarray
     classes: np.ndarray
     scores: np.ndarray | None = None
+    ignore: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @staticmethod
     def make(
         boxes: Sequence[Sequence[float]] | np.ndarray,
         classes: Sequence[int] | np.ndarray,
         scores: Sequence[float] | np.ndarray | None = None,
+        ignore: Sequence[Sequence[float]] | np.ndarray = (),
     ) -> ImageBoxes:
-        """Build from lists, checking shapes (a wrong shape is an error, not a silent reshape)."""
-        b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4) if len(boxes) else np.zeros((0, 4))
+        """Build from lists, checking shapes (a wrong shape is an error, not a silent reshape).
+
+        ``ignore`` (ground truth only): xyxy *don't care* regions, objects in view that are not
+        labels (too small, mostly hidden); see :func:`ignored_predictions`.
+        """
+        b = _as_boxes(boxes)
         c = np.asarray(classes, dtype=np.int64).reshape(-1)
         if len(b) != len(c):
             raise ValueError(f"ImageBoxes: {len(b)} boxes but {len(c)} classes")
@@ -58,7 +67,16 @@ class ImageBoxes:
             s = np.asarray(scores, dtype=np.float64).reshape(-1)
             if len(s) != len(b):
                 raise ValueError(f"ImageBoxes: {len(b)} boxes but {len(s)} scores")
-        return ImageBoxes(b, c, s)
+        return ImageBoxes(b, c, s, _as_boxes(ignore))
+
+
+def _as_boxes(boxes: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    if not len(boxes):
+        return np.zeros((0, 4))
+    b = np.asarray(boxes, dtype=np.float64)
+    if b.ndim != 2 or b.shape[1] != 4:
+        raise ValueError(f"ImageBoxes: expected (N, 4) xyxy boxes, got shape {b.shape}")
+    return b
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -75,6 +93,39 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         iou = np.where(union > 0, inter / union, 0.0)
     return iou
+
+
+def ignored_predictions(gt: ImageBoxes, pred_boxes: np.ndarray, iou_thr: float = 0.5) -> np.ndarray:
+    """Mask of predictions that fall on a *don't care* region of ``gt`` (``gt.ignore``).
+
+    A prediction is ignored when its IoU with some ignore region is >= ``iou_thr`` and larger
+    than its IoU with every labelled box, class regardless: a detection that would be right if
+    that sign were labelled. The evaluation then neither counts it as a false alarm nor as a
+    hit (the rule of PASCAL VOC's *difficult* objects and KITTI's *DontCare* regions).
+    """
+    pred_boxes = np.asarray(pred_boxes, dtype=np.float64).reshape(-1, 4)
+    if not len(gt.ignore) or not len(pred_boxes):
+        return np.zeros(len(pred_boxes), dtype=bool)
+    to_ignore = box_iou(pred_boxes, gt.ignore).max(axis=1)
+    to_label = box_iou(pred_boxes, gt.boxes).max(axis=1) if len(gt.boxes) else 0.0
+    return (to_ignore >= iou_thr) & (to_ignore > to_label)
+
+
+def drop_ignored(
+    gts: Sequence[ImageBoxes], preds: Sequence[ImageBoxes], iou_thr: float = 0.5
+) -> tuple[list[ImageBoxes], int]:
+    """``preds`` without the predictions on ignore regions, and how many were removed."""
+    out: list[ImageBoxes] = []
+    n = 0
+    for g, p in zip(gts, preds, strict=True):
+        m = ignored_predictions(g, p.boxes, iou_thr)
+        n += int(m.sum())
+        out.append(
+            p
+            if not m.any()
+            else ImageBoxes(p.boxes[~m], p.classes[~m], None if p.scores is None else p.scores[~m])
+        )
+    return out, n
 
 
 def _match_class(
@@ -183,6 +234,7 @@ def recall_by_height(
     """Recall per ground-truth box height bin (px): found = a prediction of the same class with
     score >= ``conf`` and IoU >= ``iou_thr`` (each prediction finds at most one box, best IoU
     first). Says where in the distance range a detector stops seeing signs."""
+    preds, _ = drop_ignored(gts, preds, iou_thr)
     edges = np.asarray(bins, dtype=np.float64)
     n = np.zeros(len(edges) - 1, dtype=np.int64)
     hit = np.zeros(len(edges) - 1, dtype=np.int64)
@@ -223,6 +275,7 @@ class DetectionReport:
     n_gt: list[int]
     n_images: int
     confusion: np.ndarray = field(repr=False)
+    n_ignored: int = 0  # predictions on ignore regions, left out of every figure
 
     @property
     def map50(self) -> float:
@@ -258,6 +311,7 @@ class DetectionReport:
             "map50_95": None if not np.isfinite(m5095) else round(m5095, 4),
             "conf": self.conf,
             "n_images": self.n_images,
+            "ignored_predictions": self.n_ignored,
             "per_class": per_class,
             "confusion": {
                 "rows": "true class (last = background)",
@@ -278,6 +332,8 @@ def evaluate_detections(
 
     AP uses every prediction (confidence from 0), as COCO does; precision, recall and the
     confusion matrix use only predictions with score >= ``conf`` (the operating point).
+    Predictions on the ground truth's ignore regions are removed first
+    (:func:`ignored_predictions`) and counted in ``n_ignored``.
     """
     if len(gts) != len(preds):
         raise ValueError(
@@ -286,6 +342,7 @@ def evaluate_detections(
     for k, p in enumerate(preds):
         if p.scores is None:
             raise ValueError(f"evaluate_detections: prediction for image {k} has no scores")
+    preds, n_ignored = drop_ignored(gts, preds)
     n_cls = len(class_names)
     for k, item in enumerate([*gts, *preds]):
         if len(item.classes) and (item.classes.min() < 0 or item.classes.max() >= n_cls):
@@ -320,6 +377,7 @@ def evaluate_detections(
         n_gt=n_gts,
         n_images=len(gts),
         confusion=cm,
+        n_ignored=n_ignored,
     )
 
 

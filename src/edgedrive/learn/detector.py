@@ -54,6 +54,7 @@ from edgedrive.eval.detection_metrics import (
     ImageBoxes,
     box_iou,
     evaluate_detections,
+    ignored_predictions,
     recall_by_height,
     save_confusion_png,
 )
@@ -66,7 +67,13 @@ from edgedrive.learn.sign_classifier import (
     fit_calibration,
     square_rois,
 )
-from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH, BoxSample, read_boxes_dataset
+from edgedrive.learn.sign_synth import (
+    IMAGE_HEIGHT,
+    IMAGE_WIDTH,
+    BoxSample,
+    SignBox,
+    read_boxes_dataset,
+)
 from edgedrive.signs import SIGN_CLASSES, flip_permutation
 from edgedrive.sim.sign_faces import MIRROR_SYMMETRIC
 
@@ -274,12 +281,25 @@ def _flippable(sample: BoxSample, classes: Sequence[str]) -> bool:
 
 
 def _to_target(
-    sample: BoxSample, width: int, flip: bool, one_class: bool = False
+    sample: BoxSample,
+    width: int,
+    flip: bool,
+    one_class: bool = False,
+    sign_reasons: Sequence[str] = (),
 ) -> dict[str, torch.Tensor]:
-    """torchvision targets: labels class_id + 1, or all 0 for a one-class (sigmoid) FCOS."""
+    """torchvision targets: labels class_id + 1, or all 0 for a one-class (sigmoid) FCOS.
+
+    A one-class target also counts as a sign each ignored box whose reason is in
+    ``sign_reasons`` (and that has an area).
+    """
     perm = flip_permutation()
     boxes, labels = [], []
-    for b in sample.boxes:
+    extra = [
+        g.box
+        for g in sample.ignored
+        if one_class and g.reason in sign_reasons and g.box.x2 > g.box.x1 and g.box.y2 > g.box.y1
+    ]
+    for b in (*sample.boxes, *extra):
         if flip:
             boxes.append([width - b.x2, b.y1, width - b.x1, b.y2])
             labels.append(0 if one_class else perm[b.class_id] + 1)
@@ -372,12 +392,14 @@ class _Augment:
         rng: np.random.Generator,
         photometric: bool = True,
         one_class: bool = False,
+        sign_reasons: Sequence[str] = (),
     ):
         self.classes = classes
         self.flip_prob = flip_prob
         self.rng = rng
         self.photometric = Photometric(rng) if photometric else None
         self.one_class = one_class
+        self.sign_reasons = tuple(sign_reasons)
 
     def batch(
         self, samples: Sequence[BoxSample], images: Sequence[np.ndarray | None]
@@ -403,7 +425,7 @@ class _Augment:
         flip = self.rng.random() < self.flip_prob and _flippable(sample, self.classes)
         if flip:
             rgb = rgb[:, ::-1]
-        target = _to_target(sample, rgb.shape[1], flip, self.one_class)
+        target = _to_target(sample, rgb.shape[1], flip, self.one_class, self.sign_reasons)
         return _as_input(np.ascontiguousarray(rgb)), target
 
 
@@ -463,9 +485,19 @@ def load_detector_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any
 # ---------------------------------------------------------------- evaluation
 
 
+def _xyxy(boxes: Sequence[SignBox]) -> np.ndarray:
+    return np.array([[b.x1, b.y1, b.x2, b.y2] for b in boxes], dtype=np.float64).reshape(-1, 4)
+
+
+def _ignored_xyxy(sample: BoxSample) -> np.ndarray:
+    return _xyxy([g.box for g in sample.ignored])
+
+
 def _gt_of(sample: BoxSample) -> ImageBoxes:
     return ImageBoxes.make(
-        [[b.x1, b.y1, b.x2, b.y2] for b in sample.boxes], [b.class_id for b in sample.boxes]
+        _xyxy(sample.boxes),
+        [b.class_id for b in sample.boxes],
+        ignore=_ignored_xyxy(sample),
     )
 
 
@@ -661,9 +693,7 @@ def _crop_set(
     perturbation is the clean set used for validation.
     """
     shift, scale = (0.12, (0.85, 1.2)) if jitters > 1 else (0.0, (1.0, 1.0))
-    all_boxes = [
-        np.array([[b.x1, b.y1, b.x2, b.y2] for b in s.boxes]).reshape(-1, 4) for s in samples
-    ]
+    all_boxes = [_xyxy(s.boxes) for s in samples]
     sides = np.concatenate([b[:, 2:] - b[:, :2] for b in all_boxes]).max(axis=1)
     if len(sides) == 0:
         raise ValueError("train_detector: the training split has no boxes to classify")
@@ -676,7 +706,9 @@ def _crop_set(
         rois = _jittered_rois(all_boxes[i], rng, jitters, shift, scale)
         lab = np.repeat([b.class_id for b in s.boxes], jitters).astype(np.int64)
         k = int(negatives_per_image) + int(rng.random() < negatives_per_image % 1)
-        neg = _negative_rois(all_boxes[i], sides, rng, k, w, h)
+        # A background crop must not show a sign, labelled or not.
+        avoid = np.concatenate([all_boxes[i], _ignored_xyxy(s)])
+        neg = _negative_rois(avoid, sides, rng, k, w, h)
         n_neg += len(neg)
         rois = np.concatenate([rois, neg])
         lab = np.concatenate([lab, np.full(len(neg), background, np.int64)])
@@ -757,8 +789,10 @@ def _fit_classifier(
 @torch.no_grad()
 def _calibrate(model: TwoStageSignDetector, val: Sequence[BoxSample]) -> dict[str, Any]:
     """Fit the confidence on ``val``: a detection is right if it has the class of an unmatched
-    ground-truth box with IoU >= 0.5 (greedy, most confident first, as in the metrics)."""
+    ground-truth box with IoU >= 0.5 (greedy, most confident first, as in the metrics).
+    Detections on ignore regions are left out, as the metrics leave them out."""
     dets, probs, right = [], [], []
+    n_ignored = 0
     for i in range(0, len(val), 16):
         chunk = val[i : i + 16]
         outs = model.stage_outputs([_as_input(_load_rgb(s.image)) for s in chunk])
@@ -766,7 +800,9 @@ def _calibrate(model: TwoStageSignDetector, val: Sequence[BoxSample]) -> dict[st
             gt = _gt_of(s)
             used = np.zeros(len(gt.boxes), dtype=bool)
             iou = box_iou(boxes.numpy(), gt.boxes)
-            for j in range(len(boxes)):
+            keep = ~ignored_predictions(gt, boxes.numpy())
+            n_ignored += int((~keep).sum())
+            for j in np.flatnonzero(keep):
                 ok = False
                 if len(gt.boxes):
                     cand = np.where(~used & (gt.classes == int(cls[j])), iou[j], -1.0)
@@ -774,10 +810,10 @@ def _calibrate(model: TwoStageSignDetector, val: Sequence[BoxSample]) -> dict[st
                     if cand[best] >= 0.5:
                         used[best] = ok = True
                 right.append(ok)
-            dets.append(score.numpy())
-            probs.append(p.numpy())
-    d, p, r = np.concatenate(dets), np.concatenate(probs), np.array(right)
-    counts = {"detections": len(r), "right": int(r.sum())}
+            dets.append(score.numpy()[keep])
+            probs.append(p.numpy()[keep])
+    d, p, r = np.concatenate(dets), np.concatenate(probs), np.array(right, dtype=bool)
+    counts = {"detections": len(r), "right": int(r.sum()), "ignored": n_ignored}
     try:
         a, b, k = fit_calibration(d, p, r)
     except ValueError as e:
@@ -806,6 +842,7 @@ def train_detector(
     log_every: int = 20,
     cache_images: bool = True,
     classifier_fraction: float = 0.25,
+    box_sign_reasons: Sequence[str] = ("tiny",),
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
 
@@ -818,6 +855,10 @@ def train_detector(
     Writes ``detector.pt`` (weights-only checkpoint), ``metrics.json`` and
     ``confusion_{val,test}.png``; returns the metrics dict. ``cache_images`` decodes the
     training JPEGs once (about 135 kB each in memory) instead of every epoch.
+    ``box_sign_reasons``: ignored boxes (``provenance.ignored``) with these reasons are signs to
+    the one-class box stage (a sign too small to read is still a sign; teaching the box stage
+    that it is background would fight the smallest labelled signs); the classifier never
+    trains on them, and the metrics ignore detections on them.
     """
     if epochs is None and time_budget_s is None:
         raise ValueError("train_detector: give epochs or time_budget_s")
@@ -843,7 +884,10 @@ def train_detector(
     boxer = box_stage(model)
     # channels_last: ~7% faster convolutions on this CPU (oneDNN), same numbers.
     boxer.to(memory_format=torch.channels_last)
-    aug = _Augment(classes, flip_prob, rng, photometric=photometric, one_class=two_stage)
+    aug = _Augment(
+        classes, flip_prob, rng, photometric=photometric, one_class=two_stage,
+        sign_reasons=box_sign_reasons,
+    )  # fmt: skip
     t0, cpu0 = time.perf_counter(), time.process_time()
     cache = [_load_rgb(s.image) for s in train] if cache_images else None
     box_share = (1.0 - classifier_fraction) if two_stage else 1.0
@@ -894,6 +938,7 @@ def train_detector(
         "threads": torch.get_num_threads(),
         "device": str(dev),
         "n_train": len(train),
+        "box_sign_reasons": list(box_sign_reasons) if two_stage else [],
         **extra,
         "history": stats["history"],
     }

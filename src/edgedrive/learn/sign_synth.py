@@ -36,7 +36,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import cv2
 import numpy as np
@@ -125,6 +125,19 @@ class SignBox:
     y1: float
     x2: float
     y2: float
+
+
+@dataclass(frozen=True)
+class IgnoredBox:
+    """A sign in view that is not a label (``provenance.ignored``): a *don't care* region.
+
+    ``reason`` is the dataset's rule that made it so (``tiny``, ``hidden``, ``ignore_occluded``,
+    ...; see :mod:`edgedrive.data.sign_data`). Evaluation neither asks for it nor counts a
+    detection on it as a false alarm.
+    """
+
+    box: SignBox
+    reason: str
 
 
 # ---------------------------------------------------------------- scene
@@ -417,6 +430,21 @@ class BoxSample:
     split: str
     session: str
     boxes: tuple[SignBox, ...]
+    ignored: tuple[IgnoredBox, ...] = ()
+
+
+def _sign_box(b: dict[str, Any], n_classes: int, name: str, empty_ok: bool = False) -> SignBox:
+    """A :class:`SignBox` from a JSON box; errors name the field ``name``. ``empty_ok``
+    accepts a zero-area box (an ignored sign clipped to nothing by the image border)."""
+    cid = int(b["class_id"])
+    if not 0 <= cid < n_classes:
+        raise ValueError(f"{name}.class_id: expected 0..{n_classes - 1}, got {cid}")
+    x1, y1, x2, y2 = (float(b[key]) for key in ("x1", "y1", "x2", "y2"))
+    if empty_ok and not (x2 >= x1 and y2 >= y1):
+        raise ValueError(f"{name}: expected x2 >= x1 and y2 >= y1, got {b}")
+    if not empty_ok and not (x2 > x1 and y2 > y1):
+        raise ValueError(f"{name}: expected x2 > x1 and y2 > y1, got {b}")
+    return SignBox(cid, x1, y1, x2, y2)
 
 
 def read_boxes_dataset(data_dir: str | Path) -> tuple[list[str], list[BoxSample]]:
@@ -442,22 +470,24 @@ def read_boxes_dataset(data_dir: str | Path) -> tuple[list[str], list[BoxSample]
         where = f"{idx_p}:{n}"
         try:
             d = json.loads(line)
-            raw = d["label"]["boxes"]
-            boxes = []
-            for k, b in enumerate(raw):
-                cid = int(b["class_id"])
-                if not 0 <= cid < len(classes):
-                    raise ValueError(
-                        f"label.boxes[{k}].class_id: expected 0..{len(classes) - 1}, got {cid}"
-                    )
-                x1, y1, x2, y2 = (float(b[key]) for key in ("x1", "y1", "x2", "y2"))
-                if not (x2 > x1 and y2 > y1):
-                    raise ValueError(f"label.boxes[{k}]: expected x2 > x1 and y2 > y1, got {b}")
-                boxes.append(SignBox(cid, x1, y1, x2, y2))
+            boxes = [
+                _sign_box(b, len(classes), f"label.boxes[{k}]")
+                for k, b in enumerate(d["label"]["boxes"])
+            ]
+            ignored = []
+            for k, b in enumerate((d.get("provenance") or {}).get("ignored") or []):
+                name = f"provenance.ignored[{k}]"
+                if not isinstance(b.get("reason"), str):
+                    raise ValueError(f"{name}.reason: expected a string, got {b.get('reason')!r}")
+                ignored.append(IgnoredBox(_sign_box(b, len(classes), name, True), b["reason"]))
             split = d["split"]
             if split not in ("train", "val", "test"):
                 raise ValueError(f"split: expected train|val|test, got {split!r}")
-            samples.append(BoxSample(d["id"], root / d["image"], split, d["session"], tuple(boxes)))
+            samples.append(
+                BoxSample(
+                    d["id"], root / d["image"], split, d["session"], tuple(boxes), tuple(ignored)
+                )
+            )
         except KeyError as e:
             raise ValueError(f"{where}: missing field {e}") from None
         except (ValueError, TypeError, json.JSONDecodeError) as e:
