@@ -12,6 +12,7 @@ from edgedrive.sim.sign_faces import (
     SIGN_POST_HEIGHT_M,
     SIGN_SIZE_M,
     draw_sign_face,
+    face_size_sheet,
 )
 
 N = 128
@@ -96,3 +97,18 @@ def test_physical_constants():
     assert 0.03 <= SIGN_SIZE_M <= 0.5
     assert SIGN_POST_HEIGHT_M >= 0
     assert pytest.approx(SIGN_POST_HEIGHT_M + SIGN_SIZE_M / 2) == SIGN_CENTER_HEIGHT_M
+
+
+def test_face_size_sheet_shows_each_class_at_each_size():
+    sheet = face_size_sheet(sizes_px=(8, 16, 32), cell_px=32)
+    gap = 2  # max(2, 32 // 16)
+    header = 14
+    assert sheet.shape == (header + 10 * 32 + 9 * gap, 3 * 32 + 2 * gap, 3)
+    assert sheet.dtype == np.uint8
+    # Each 8 px face is drawn as 8x8 blocks of 4x4 equal pixels (nearest-neighbour zoom).
+    cell = sheet[header : header + 32, :32].astype(int)
+    assert (cell[::4, ::4] == cell[3::4, 3::4]).all()
+    # A face at 8 px differs from the same face at 32 px (the sizes are really applied).
+    assert np.abs(cell - sheet[header : header + 32, -32:].astype(int)).mean() > 5
+    with pytest.raises(ValueError, match="sizes_px"):
+        face_size_sheet(sizes_px=(8, 99), cell_px=64)

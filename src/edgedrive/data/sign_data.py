@@ -15,16 +15,19 @@ sessions are scenes from a separate random stream under *held-out* conditions (s
 The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth` in view:
 
 1. the back of a sign (``facing`` false) shows no symbol: it is background (counted ``back``);
-2. a box under ``min_height_px`` tall or ``min_width_px`` wide is *tiny*: not a label and, as
-   nothing recognisable is there, not a reason to drop the frame (counted ``tiny``, its box
-   listed in the sample's ``provenance.ignored``);
+2. a box under ``min_height_px`` (default :data:`MIN_LABEL_HEIGHT_PX`, 16 px) tall or
+   ``min_width_px`` wide is *tiny*: too small for its class to be read (below 16 px the speed
+   digits blur together even in an ideal rendering), so not a label and not a reason to drop
+   the frame (counted ``tiny``, its box listed in the sample's ``provenance.ignored``: an
+   ignore region, where the metrics count a detection neither way and the one-class box stage
+   of the detector may still learn "a sign is here");
 3. ``is_label`` true (the simulator's rule: front seen within 75 deg, >= 50 % visible after
    occlusion and truncation, >= 8 px tall): a label box (the full, amodal box clipped to the
    image);
 4. otherwise (occluded, truncated or oblique): if less than ``hidden_below_fraction`` of the
    shape is visible it is background too (counted ``hidden``, listed as ignored); else the sign is
-   recognisable but not a label. The detector's trainer has no "ignore" regions (a frame's
-   unlabeled pixels are all background to it), so keeping such a frame would teach it that a
+   recognisable but not a label. The detector's losses have no "ignore" regions (a frame's
+   unlabeled pixels are all background to them), so keeping such a frame would teach it that a
    half-visible stop sign is background: **the frame is dropped** and counted by its reason
    (``ignore_occluded``, ``ignore_truncated``, ``ignore_oblique``). ``ignore_policy="keep"``
    keeps the frame instead and lists the boxes in ``provenance.ignored`` (for a trainer that
@@ -70,6 +73,9 @@ from edgedrive.sim.world import (
 TRAIN_CONDITIONS: tuple[str, ...] = ("nominal", "warm", "cool", "textured", "noisy", "mixed")
 HELD_OUT_CONDITIONS: tuple[str, ...] = ("dim", "bright", "shadows", "spotlight")
 STATS_FILE = "sign_data_stats.json"
+# A sign smaller than this (px tall) is not a label but an ignore region: below it the digits
+# of the speed signs cannot be told apart even in an ideal rendering (docs/signs.md).
+MIN_LABEL_HEIGHT_PX = 16.0
 
 _FLOOR_SIZE_M = 4.0
 _SIGN_AREA_M = 1.5  # signs stand within +-this of the origin, m
@@ -81,8 +87,8 @@ class SignDataConfig(StrictModel):
     camera: str = "seed002"
     robot: str = "turtlebot4"
     train_episodes: Annotated[int, Field(ge=1)] = 320
-    val_episodes: Annotated[int, Field(ge=0)] = 10
-    test_episodes: Annotated[int, Field(ge=0)] = 24
+    val_episodes: Annotated[int, Field(ge=0)] = 20
+    test_episodes: Annotated[int, Field(ge=0)] = 48
     frames_per_episode: Annotated[int, Field(ge=1, le=1000)] = 20
     train_conditions: list[str] = Field(default_factory=lambda: list(TRAIN_CONDITIONS))
     test_conditions: list[str] = Field(default_factory=lambda: list(HELD_OUT_CONDITIONS))
@@ -94,7 +100,8 @@ class SignDataConfig(StrictModel):
     )
     max_approach_deg: Annotated[float, Field(ge=0, le=85)] = 60.0
     negative_fraction: Annotated[float, Field(ge=0, le=1)] = 0.08
-    min_height_px: Annotated[float, Field(ge=1)] = 10.0
+    # The smallest face whose class the pixels still show (speed digits; docs/img/sign_sizes.png).
+    min_height_px: Annotated[float, Field(ge=1)] = MIN_LABEL_HEIGHT_PX
     min_width_px: Annotated[float, Field(ge=1)] = 5.0
     hidden_below_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
     ignore_policy: Literal["drop", "keep"] = "drop"
@@ -132,7 +139,7 @@ def _box_dict(t: SignTruth) -> dict[str, float | int]:
 
 def label_signs(
     signs: Sequence[SignTruth],
-    min_height_px: float = 10.0,
+    min_height_px: float = MIN_LABEL_HEIGHT_PX,
     min_width_px: float = 5.0,
     hidden_below_fraction: float = 0.2,
     ignore_policy: Literal["drop", "keep"] = "drop",

@@ -841,7 +841,7 @@ def train_detector(
     device: str | None = None,
     log_every: int = 20,
     cache_images: bool = True,
-    classifier_fraction: float = 0.25,
+    classifier_fraction: float = 0.15,
     box_sign_reasons: Sequence[str] = ("tiny",),
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.

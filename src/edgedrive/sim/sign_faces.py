@@ -207,3 +207,41 @@ def draw_sign_face(class_name: str, size_px: int = 128) -> np.ndarray:
     if not isinstance(size_px, int) or size_px < 16:
         raise ValueError(f"size_px must be an int >= 16, got {size_px!r}")
     return _draw_cached(class_name, size_px).copy()
+
+
+def face_size_sheet(
+    sizes_px: tuple[int, ...] = (8, 10, 12, 14, 16, 20, 24, 32),
+    cell_px: int = 64,
+    background: tuple[int, int, int] = (200, 200, 200),
+) -> np.ndarray:
+    """Every face at every height in ``sizes_px`` (px), as an ideal camera would see it, as BGR.
+
+    One row per class (seed order), one column per size: the face is area-averaged down to that
+    many pixels (each camera pixel integrates the face) over a grey ``background``, then shown
+    enlarged to ``cell_px`` with nearest-neighbour pixels. It answers "from how many pixels
+    can a detector tell this sign?", the question behind a dataset's minimum box height
+    (``edgedrive.data.sign_data.SignDataConfig.min_height_px``).
+    """
+    if not sizes_px or min(sizes_px) < 2 or max(sizes_px) > cell_px:
+        raise ValueError(f"sizes_px: expected sizes in 2..{cell_px}, got {sizes_px}")
+    gap = max(2, cell_px // 16)
+    rows = []
+    for name in SIGN_CLASSES:
+        face = draw_sign_face(name, 128).astype(np.float32)
+        alpha = face[..., 3:] / 255.0
+        rgb = face[..., :3] * alpha + np.float32(background) * (1.0 - alpha)
+        cells = []
+        for px in sizes_px:
+            small = cv2.resize(rgb, (px, px), interpolation=cv2.INTER_AREA)
+            big = cv2.resize(small, (cell_px, cell_px), interpolation=cv2.INTER_NEAREST)
+            cells += [big, np.full((cell_px, gap, 3), 255.0, np.float32)]
+        rows += [np.hstack(cells[:-1]), None]
+    width = rows[0].shape[1]
+    sheet = [r if r is not None else np.full((gap, width, 3), 255.0, np.float32) for r in rows]
+    body = np.clip(np.vstack(sheet[:-1]) + 0.5, 0, 255).astype(np.uint8)
+    header = np.full((max(14, cell_px // 3), width, 3), 255, np.uint8)
+    for k, px in enumerate(sizes_px):
+        x = k * (cell_px + gap) + 2
+        cv2.putText(header, f"{px} px", (x, header.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, _BLACK, 1, cv2.LINE_AA)  # fmt: skip
+    return np.vstack([header, body])
