@@ -173,6 +173,18 @@ def test_bump_slows_then_restores(seed):
     assert seed.transitions[-1].reason == "bump passed"
 
 
+def test_a_turn_sign_seen_over_a_bump_keeps_the_slow_speed(seed):
+    r = Robot(seed)
+    assert r.step([det("bump", 40)]) == Twist(0.05, 0.0)
+    # A far left turn beyond the bump (bigger box than the bump's: it would win): still slow.
+    assert r.run(1.0, [det("bump", 30), det("left_turn", 35)]) == Twist(0.05, 0.0)
+    assert seed.state == SignState.SLOW and seed.target is None
+    # Once close, the turn starts from SLOW, as it would from APPROACH.
+    r.step([det("left_turn", 46)])
+    assert seed.state == SignState.TURNING and seed.target == "left_turn"
+    assert [e.sign for e in seed.events] == ["bump", "left_turn"]
+
+
 def test_straight_resumes_default_speed(seed):
     r = Robot(seed)
     r.step([det("speed_10")])
@@ -276,7 +288,10 @@ def test_largest_box_wins_and_confidence_threshold(seed):
 def test_latched_sign_is_not_reacted_until_out_of_view(seed):
     r = Robot(seed)
     r.step([det("speed_10")])
-    r.run(1.0, [det("speed_10"), det("speed_30", 10)])  # speed_30 is not latched: acted on
+    # A smaller sign behind the latched one waits: the nearest sign's action stands.
+    assert r.run(1.0, [det("speed_10"), det("speed_30", 10)]) == Twist(0.1, 0.0)
+    # Once it is the largest box, it is acted on.
+    r.run(1.0, [det("speed_10"), det("speed_30", 40)])
     assert r.cmd == Twist(0.35, 0.0)
     # speed_10 has stayed in view the whole time: still ignored.
     assert r.run(1.0, [det("speed_10")]) == Twist(0.35, 0.0)

@@ -10,13 +10,14 @@ straight at the cruise speed; with one it keeps the base command's arc and sets 
 Sign selection: only detections with confidence >= ``min_confidence`` count; a class counts
 once it has been detected in ``confirm_frames`` consecutive detector results (1, the seed's
 behaviour: at once; 2 keeps a single-frame misreading from acting); among the confirmed
-classes that are not latched (below), the largest box (by area) wins.
+classes the largest box (by area) wins, and nothing happens while it is latched (below).
 
 What each action does (the seed's table is ``configs/signs_seed.yaml``):
 
 * ``speed``: the cruise speed becomes ``speed_mps`` as soon as the sign is seen (speed_10/20/30).
 * ``slow``: the speed is capped at ``speed_mps`` from the sighting until the sign has been out of
-  view for ``hold_after_lost_s`` (bump), then the cruise speed returns.
+  view for ``hold_after_lost_s`` (bump), then the cruise speed returns. A turn or stop sign
+  seen meanwhile does not end it: the robot stays SLOW and acts on that sign once it is close.
 * ``go``: the cruise speed returns to ``default_speed_mps`` and any slow cap ends (straight).
 * ``turn``: the robot keeps driving towards the sign (APPROACH) until it is close, then rotates
   in place by ``angle_deg`` (left positive) on odometry feedback, like the Create 3 RotateAngle
@@ -441,12 +442,14 @@ class SignController:
 
     def _select(self) -> Detection | None:
         need = self.config.confirm_frames
-        cands = [
-            d
-            for d in self._dets
-            if d.class_id not in self._latched and self._streak[d.class_id] >= need
-        ]
-        return max(cands, key=lambda d: d.area) if cands else None
+        cands = [d for d in self._dets if self._streak[d.class_id] >= need]
+        if not cands:
+            return None
+        # The largest box wins (the seed's rule), latched or not: while the nearest sign is one
+        # already acted on, a farther one waits, so that it cannot undo the nearer one's action
+        # a tick later (a straight sign behind a speed sign resetting the speed).
+        best = max(cands, key=lambda d: d.area)
+        return None if best.class_id in self._latched else best
 
     def _drive(self, speed: float, base: Twist | None) -> Twist:
         if base is None:
@@ -522,6 +525,13 @@ class SignController:
                     self._slow_cap, self._slow_class = a.speed_mps, cls
                     self._event(now, cls, f"slow to {a.speed_mps:.2f} m/s")
                     self._set(now, SignState.SLOW, f"{name} seen")
+                elif self._mode == SignState.SLOW:
+                    # Slowed for a bump: a turn or stop sign ahead does not end the slow speed
+                    # (an early sighting would speed the robot over the bump). Act when close.
+                    if self.is_close(det):
+                        self._target = cls
+                        self._slow_cap = None
+                        self._start_close_action(now, det)
                 else:
                     self._target = cls
                     self._slow_cap = None
