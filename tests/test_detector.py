@@ -24,7 +24,7 @@ from edgedrive.learn.sign_synth import (
     render_scene,
 )
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
-from edgedrive.signs import SIGN_CLASSES, sign_index
+from edgedrive.signs import MIN_SIGN_HEIGHT_PX, SIGN_CLASSES, sign_index
 from edgedrive.types import Detection
 
 # ---------------------------------------------------------------- compositor
@@ -232,6 +232,25 @@ def test_onnx_detector_postprocessing(tmp_path):
     # A frame of another size: boxes come back in that frame's pixels.
     big = det.detect(np.zeros((300, 600, 3), np.uint8))
     assert (big[0].x1, big[0].y1, big[0].x2, big[0].y2) == (200.0, 40.0, 260.0, 120.0)
+
+
+def test_onnx_detector_reports_no_sign_below_the_label_height(tmp_path):
+    model = _const_model(
+        tmp_path / "m.onnx",
+        boxes=[[10, 10, 30, 26], [100, 10, 112, 25.9], [200, 10, 208, 18]],  # 16, 15.9, 8 px
+        scores=[0.9, 0.9, 0.3],
+        labels=[1, 2, 3],
+    )
+    assert OnnxSignDetector(model).min_height_px == 0.0  # off unless asked
+    det = OnnxSignDetector(model, conf=0.6, min_height_px=MIN_SIGN_HEIGHT_PX)
+    frame = np.zeros((150, 300, 3), np.uint8)
+    assert [d.x1 for d in det.detect(frame)] == [10.0]
+    assert det.dropped_small == 1  # counted; the 8 px one fell under conf first
+    # In the model's pixels: a frame twice as tall has the same boxes, scaled after the check.
+    assert [d.y2 for d in det.detect(np.zeros((300, 600, 3), np.uint8))] == [52.0]
+    assert len(OnnxSignDetector(model, conf=0.6, min_height_px=0).detect(frame)) == 2
+    with pytest.raises(ValueError, match="min_height_px"):
+        OnnxSignDetector(model, min_height_px=-1)
 
 
 def test_onnx_detector_errors(tmp_path):

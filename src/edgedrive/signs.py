@@ -29,6 +29,11 @@ SIGN_CLASSES: Final[tuple[str, ...]] = (
 )
 NUM_SIGN_CLASSES: Final = len(SIGN_CLASSES)
 
+# The smallest sign (px tall, in seed 002's 300x150 image) whose class its pixels show: below it
+# the speed digits blur together even in an ideal rendering (docs/img/sign_sizes.png). The
+# datasets label signs from this height up; smaller ones are ignore regions.
+MIN_SIGN_HEIGHT_PX: Final = 16.0
+
 # Left/right partners under a horizontal flip; every other class is its own mirror image.
 _MIRROR_PAIRS: Final = (("left_turn", "right_turn"), ("left_Uturn", "right_Uturn"))
 MIRROR: Final[dict[str, str]] = {

@@ -15,7 +15,7 @@ sessions are scenes from a separate random stream under *held-out* conditions (s
 The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth` in view:
 
 1. the back of a sign (``facing`` false) shows no symbol: it is background (counted ``back``);
-2. a box under ``min_height_px`` (default :data:`MIN_LABEL_HEIGHT_PX`, 16 px) tall or
+2. a box under ``min_height_px`` (default :data:`MIN_SIGN_HEIGHT_PX`, 16 px) tall or
    ``min_width_px`` wide is *tiny*: too small for its class to be read (below 16 px the speed
    digits blur together even in an ideal rendering), so not a label and not a reason to drop
    the frame (counted ``tiny``, its box listed in the sample's ``provenance.ignored``: an
@@ -57,7 +57,7 @@ from pydantic import Field
 
 from edgedrive.config import StrictModel, load_model
 from edgedrive.parallel import process_pool
-from edgedrive.signs import SIGN_CLASSES
+from edgedrive.signs import MIN_SIGN_HEIGHT_PX, SIGN_CLASSES
 from edgedrive.sim.camera import load_camera
 from edgedrive.sim.objects import SignTruth
 from edgedrive.sim.textures import FloorTexture
@@ -73,9 +73,6 @@ from edgedrive.sim.world import (
 TRAIN_CONDITIONS: tuple[str, ...] = ("nominal", "warm", "cool", "textured", "noisy", "mixed")
 HELD_OUT_CONDITIONS: tuple[str, ...] = ("dim", "bright", "shadows", "spotlight")
 STATS_FILE = "sign_data_stats.json"
-# A sign smaller than this (px tall) is not a label but an ignore region: below it the digits
-# of the speed signs cannot be told apart even in an ideal rendering (docs/signs.md).
-MIN_LABEL_HEIGHT_PX = 16.0
 
 _FLOOR_SIZE_M = 4.0
 _SIGN_AREA_M = 1.5  # signs stand within +-this of the origin, m
@@ -100,8 +97,7 @@ class SignDataConfig(StrictModel):
     )
     max_approach_deg: Annotated[float, Field(ge=0, le=85)] = 60.0
     negative_fraction: Annotated[float, Field(ge=0, le=1)] = 0.08
-    # The smallest face whose class the pixels still show (speed digits; docs/img/sign_sizes.png).
-    min_height_px: Annotated[float, Field(ge=1)] = MIN_LABEL_HEIGHT_PX
+    min_height_px: Annotated[float, Field(ge=1)] = MIN_SIGN_HEIGHT_PX
     min_width_px: Annotated[float, Field(ge=1)] = 5.0
     hidden_below_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
     ignore_policy: Literal["drop", "keep"] = "drop"
@@ -139,7 +135,7 @@ def _box_dict(t: SignTruth) -> dict[str, float | int]:
 
 def label_signs(
     signs: Sequence[SignTruth],
-    min_height_px: float = MIN_LABEL_HEIGHT_PX,
+    min_height_px: float = MIN_SIGN_HEIGHT_PX,
     min_width_px: float = 5.0,
     hidden_below_fraction: float = 0.2,
     ignore_policy: Literal["drop", "keep"] = "drop",

@@ -6,7 +6,11 @@ normalization, box decoding and per-class NMS in the graph. Here we:
 
 1. convert BGR to RGB and resize to the model's size when the frame differs (boxes are scaled
    back, so they are always in the caller's image pixels, x right, y down);
-2. keep detections with confidence >= ``conf`` (seed 002 uses 0.6);
+2. keep detections with confidence >= ``conf`` (seed 002 uses 0.6) and, if asked, at least
+   ``min_height_px`` tall in the model's image (e.g. :data:`~edgedrive.signs.MIN_SIGN_HEIGHT_PX`,
+   the datasets' label rule); the rest is counted in ``dropped_small``. Off by default: at
+   16 px it also drops boxes drawn a little short around 16-17 px signs (the demo model's
+   test mAP50 fell from 0.980 to 0.948);
 3. run a class-agnostic NMS in numpy (IoU >= ``agnostic_iou``): the graph's NMS is per class,
    and one sign must not come out as both ``left_Uturn`` and ``right_Uturn``; the most
    confident class wins.
@@ -50,7 +54,8 @@ class OnnxSignDetector:
     """Detect road signs in BGR frames with an exported ONNX model.
 
     ``threads`` sets ONNX Runtime's intra-op threads (1 = one core); ``conf`` is the operating
-    confidence; ``agnostic_iou`` the class-agnostic NMS IoU (None disables it).
+    confidence; ``agnostic_iou`` the class-agnostic NMS IoU (None disables it);
+    ``min_height_px`` the smallest box reported, in the model's image px (0 reports all).
     """
 
     def __init__(
@@ -59,12 +64,15 @@ class OnnxSignDetector:
         threads: int = 1,
         conf: float = 0.6,
         agnostic_iou: float | None = 0.7,
+        min_height_px: float = 0.0,
     ):
         p = Path(model_path)
         if not p.is_file():
             raise FileNotFoundError(f"{p}: ONNX model not found")
         if not 0.0 <= conf <= 1.0:
             raise ValueError(f"conf must be in [0, 1], got {conf}")
+        if not min_height_px >= 0.0:
+            raise ValueError(f"min_height_px must be >= 0, got {min_height_px}")
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
@@ -85,6 +93,8 @@ class OnnxSignDetector:
         # Detections with a label outside the class list, counted, not silently lost: FCOS keeps
         # a logit for network label 0 (background), which an undertrained model can emit.
         self.dropped_bad_label = 0
+        self.min_height_px = float(min_height_px)
+        self.dropped_small = 0  # confident detections under min_height_px
 
     def preprocess(self, bgr: np.ndarray) -> tuple[np.ndarray, float, float]:
         """BGR uint8 HxWx3 -> (1, 3, h, w) RGB float32 in [0, 1], and the x, y scale back."""
@@ -102,6 +112,9 @@ class OnnxSignDetector:
         x, sx, sy = self.preprocess(bgr)
         boxes, scores, labels = self.session.run(None, {self.input_name: x})
         keep = scores >= self.conf
+        small = keep & (boxes[:, 3] - boxes[:, 1] < self.min_height_px)
+        self.dropped_small += int(small.sum())
+        keep &= ~small
         boxes, scores, labels = boxes[keep], scores[keep], labels[keep].astype(np.int64)
         if self.agnostic_iou is not None and len(boxes) > 1:
             k = nms_numpy(boxes, scores, self.agnostic_iou)
