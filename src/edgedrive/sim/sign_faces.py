@@ -235,10 +235,11 @@ def face_size_sheet(
             small = cv2.resize(rgb, (px, px), interpolation=cv2.INTER_AREA)
             big = cv2.resize(small, (cell_px, cell_px), interpolation=cv2.INTER_NEAREST)
             cells += [big, np.full((cell_px, gap, 3), 255.0, np.float32)]
-        rows += [np.hstack(cells[:-1]), None]
+        rows.append(np.hstack(cells[:-1]))
     width = rows[0].shape[1]
-    sheet = [r if r is not None else np.full((gap, width, 3), 255.0, np.float32) for r in rows]
-    body = np.clip(np.vstack(sheet[:-1]) + 0.5, 0, 255).astype(np.uint8)
+    spacer = np.full((gap, width, 3), 255.0, np.float32)
+    body = np.vstack([part for row in rows for part in (row, spacer)][:-1])
+    body = np.clip(body + 0.5, 0, 255).astype(np.uint8)
     header = np.full((max(14, cell_px // 3), width, 3), 255, np.uint8)
     for k, px in enumerate(sizes_px):
         x = k * (cell_px + gap) + 2
