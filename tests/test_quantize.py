@@ -17,17 +17,46 @@ from edgedrive.learn import quantize  # noqa: E402
 from edgedrive.learn.export import ort_session, run_onnx  # noqa: E402
 
 
-def _tiny_model(path: Path, seed: int = 0) -> Path:
-    """Conv 3->32 (3x3), ReLU, Conv 32->128 (3x3, 288 weights/channel), Conv 128->128 (3x3,
-    1152), global pool, Gemm -> 2: one conv under, two over the channel threshold, one of
-    those under the kernel-size one."""
-    rng = np.random.default_rng(seed)
+def _random_init(rng: np.random.Generator):
+    """init(name, shape, scale): a float32 initializer of normal noise times ``scale``."""
 
     def init(name: str, shape: tuple[int, ...], scale: float) -> onnx.TensorProto:
         return numpy_helper.from_array(
             (rng.standard_normal(shape) * scale).astype(np.float32), name
         )
 
+    return init
+
+
+def _save_pooled_classifier(
+    path: Path, name: str, body: list, last: str, inits: list, size: int, opset: int, ir: int
+) -> Path:
+    """``body`` (input -> ``last``), then global pool, Flatten, Gemm ``wf``/``bf`` -> 2 outputs;
+    a (1, 3, size, size) input; saved to ``path``."""
+    nodes = [
+        *body,
+        helper.make_node("GlobalAveragePool", [last], ["p"]),
+        helper.make_node("Flatten", ["p"], ["f"]),
+        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        name,
+        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, size, size])],
+        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
+    model.ir_version = ir
+    onnx.save(model, str(path))
+    return path
+
+
+def _tiny_model(path: Path, seed: int = 0) -> Path:
+    """Conv 3->32 (3x3), ReLU, Conv 32->128 (3x3, 288 weights/channel), Conv 128->128 (3x3,
+    1152), global pool, Gemm -> 2: one conv under, two over the channel threshold, one of
+    those under the kernel-size one."""
+    init = _random_init(np.random.default_rng(seed))
     inits = [
         init("w1", (32, 3, 3, 3), 0.3),
         init("b1", (32,), 0.1),
@@ -46,21 +75,8 @@ def _tiny_model(path: Path, seed: int = 0) -> Path:
         helper.make_node("Relu", ["c2"], ["r2"]),
         helper.make_node("Conv", ["r2", "w3", "b3"], ["c3"], pads=pads),
         helper.make_node("Relu", ["c3"], ["r3"]),
-        helper.make_node("GlobalAveragePool", ["r3"], ["p"]),
-        helper.make_node("Flatten", ["p"], ["f"]),
-        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "tiny",
-        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, 16, 16])],
-        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
-        inits,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
-    model.ir_version = 8
-    onnx.save(model, str(path))
-    return path
+    return _save_pooled_classifier(path, "tiny", nodes, "r3", inits, 16, opset=13, ir=8)
 
 
 def _dequantized_weights(path: Path) -> dict[str, np.ndarray]:
@@ -151,13 +167,7 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
 def _stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) -> Path:
     """Conv 3->16 (kernel x kernel, stride, pad) on a 1x3x32x32 input, ReLU, Conv 16->16,
     global pool, Gemm -> 2: a ResNet-like stem at a small size."""
-    rng = np.random.default_rng(3)
-
-    def init(name: str, shape: tuple[int, ...], scale: float) -> onnx.TensorProto:
-        return numpy_helper.from_array(
-            (rng.standard_normal(shape) * scale).astype(np.float32), name
-        )
-
+    init = _random_init(np.random.default_rng(3))
     inits = [
         init("w1", (16, 3, kernel, kernel), 0.2),
         init("b1", (16,), 0.1),
@@ -178,21 +188,8 @@ def _stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) 
         helper.make_node("Relu", ["c1"], ["r1"]),
         helper.make_node("Conv", ["r1", "w2", "b2"], ["c2"], pads=[1, 1, 1, 1]),
         helper.make_node("Relu", ["c2"], ["r2"]),
-        helper.make_node("GlobalAveragePool", ["r2"], ["p"]),
-        helper.make_node("Flatten", ["p"], ["f"]),
-        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
     ]
-    graph = helper.make_graph(
-        nodes,
-        "stem",
-        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, 32, 32])],
-        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
-        inits,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
-    model.ir_version = 7
-    onnx.save(model, str(path))
-    return path
+    return _save_pooled_classifier(path, "stem", nodes, "r2", inits, 32, opset=opset, ir=7)
 
 
 @pytest.mark.parametrize(
