@@ -367,6 +367,25 @@ def test_pinhole_distance_profile():
     assert SignController(load_sign_config("seed")).estimate_distance_m(det("stop")) is None
 
 
+@pytest.mark.parametrize(("height_px", "acts"), [(38.0, True), (20.0, False)])
+def test_pinhole_approach_dead_reckons_a_sign_that_leaves_the_image(height_px, acts):
+    ctrl = SignController(load_sign_config("camera"))
+    r = Robot(ctrl)
+    r.run(2 * DT, [det("left_turn", 20, height=height_px)])
+    assert ctrl.state == SignState.APPROACH
+    # Out of view from here (drifted out at the side). At 0.5 m it is 0.08 m from the 0.42 m
+    # trigger, 0.4 s at 0.2 m/s; at 0.95 m the 1 s lost timeout comes first.
+    t_lost = r.t
+    while ctrl.state == SignState.APPROACH:
+        r.step([])
+    if acts:
+        assert ctrl.state == SignState.TURNING
+        assert "by odometry, out of view" in ctrl.transitions[-1].reason
+        assert r.t - t_lost == pytest.approx(0.08 / 0.2 + DT, abs=DT)
+    else:
+        assert ctrl.state == SignState.CRUISE and "lost" in ctrl.transitions[-1].reason
+
+
 # ---------------------------------------------------------------- safety
 
 

@@ -41,7 +41,11 @@ the default speed from the start (or follows the base command).
 
 De-duplication: a sign class that was acted on is latched and ignored until no detection of
 that class has been seen for ``rearm_after_s``. An APPROACH whose sign has not been seen for
-``lost_timeout_s`` gives up and returns to CRUISE.
+``lost_timeout_s`` gives up and returns to CRUISE. Under the pinhole profile a sign that leaves
+the image while nearly close (at the side, as the robot drifts past a sign beside the path) is
+still acted on: from its last distance estimate, the odometry says when the robot has driven
+the rest of the way to the trigger distance (a sign lost farther off than the robot drives in
+``lost_timeout_s`` is given up as before).
 
 Safety: the optional :class:`~edgedrive.control.collision.CollisionMonitor` filters every
 command. A stop verdict (obstacle or stale scan) moves the machine to OBSTACLE_HOLD; once the
@@ -71,7 +75,7 @@ from pydantic import Field, field_validator, model_validator
 from edgedrive.config import StrictModel, load_model
 from edgedrive.control.collision import CollisionMonitor, Verdict
 from edgedrive.signs import NUM_SIGN_CLASSES, SIGN_CLASSES
-from edgedrive.types import STOP, Detection, Odometry, Twist
+from edgedrive.types import STOP, Detection, Odometry, Pose2D, Twist
 
 log = logging.getLogger(__name__)
 
@@ -282,6 +286,8 @@ class SignController:
         self._slow_cap: float | None = None
         self._slow_class: int | None = None
         self._target: int | None = None
+        # APPROACH: the target's last distance estimate (m) and the pose it was seen from.
+        self._fix: tuple[float, Pose2D] | None = None
         self._turn_goal = 0.0
         self._turn_done = 0.0
         self._turn_prev_yaw = 0.0
@@ -324,16 +330,29 @@ class SignController:
             return None
         return p.fy_px * p.sign_height_m / det.height
 
+    def _trigger_m(self, cls: int) -> float:
+        """The pinhole profile's trigger distance for a class, m."""
+        p = self.config.proximity
+        assert isinstance(p, PinholeProximity)
+        return getattr(self._actions[cls], "trigger_distance_m", None) or p.trigger_distance_m
+
     def is_close(self, det: Detection) -> bool:
         """Whether the sign is close enough for its turn/stop to start."""
-        a = self._actions[det.class_id]
         p = self.config.proximity
         if isinstance(p, BoxWidthProximity):
-            limit = getattr(a, "close_width_px", None) or p.close_width_px
-            return det.width >= limit
-        trigger = getattr(a, "trigger_distance_m", None) or p.trigger_distance_m
+            limit = getattr(self._actions[det.class_id], "close_width_px", None)
+            return det.width >= (limit or p.close_width_px)
         dist = self.estimate_distance_m(det)
-        return dist is not None and dist <= trigger
+        return dist is not None and dist <= self._trigger_m(det.class_id)
+
+    def _left_to_go_m(self) -> float | None:
+        """APPROACH with the target out of view: its distance now (m), dead-reckoned from the
+        last estimate along the heading it was seen from; None without an estimate."""
+        if self._fix is None or self._odom is None:
+            return None
+        dist, seen_from = self._fix
+        dx, dy = self._odom.pose.x - seen_from.x, self._odom.pose.y - seen_from.y
+        return dist - (dx * math.cos(seen_from.yaw) + dy * math.sin(seen_from.yaw))
 
     # -- transitions
 
@@ -472,14 +491,14 @@ class SignController:
             rate = max(t.min_angular_speed_radps, rate * abs(rem) / slow)
         return Twist(0.0, math.copysign(rate, rem))
 
-    def _start_close_action(self, now: float, det: Detection) -> None:
-        cls = det.class_id
+    def _how_close(self, det: Detection) -> str:
+        dist = self.estimate_distance_m(det)
+        return f"width {det.width:.0f} px" if dist is None else f"distance {dist:.2f} m"
+
+    def _start_close_action(self, now: float, cls: int, how: str) -> None:
         a = self._actions[cls]
         self._latched.add(cls)
-        how = f"width {det.width:.0f} px"
-        dist = self.estimate_distance_m(det)
-        if dist is not None:
-            how = f"distance {dist:.2f} m"
+        self._fix = None
         if isinstance(a, TurnAction):
             self._turn_goal = math.radians(a.angle_deg)
             self._turn_done = 0.0
@@ -531,22 +550,30 @@ class SignController:
                     if self.is_close(det):
                         self._target = cls
                         self._slow_cap = None
-                        self._start_close_action(now, det)
+                        self._start_close_action(now, cls, self._how_close(det))
                 else:
-                    self._target = cls
+                    self._target, self._fix = cls, None
                     self._slow_cap = None
                     self._set(now, SignState.APPROACH, f"{name} seen")
 
         if self._mode == SignState.APPROACH:
-            assert self._target is not None
-            seen = [d for d in self._dets if d.class_id == self._target]
+            tgt = self._target
+            assert tgt is not None
+            seen = [d for d in self._dets if d.class_id == tgt]
             if seen:
                 det = max(seen, key=lambda d: d.area)
                 if self.is_close(det):
-                    self._start_close_action(now, det)
-            elif now - self._last_seen.get(self._target, -math.inf) > cfg.lost_timeout_s:
-                self._set(now, SignState.CRUISE, f"{SIGN_CLASSES[self._target]} lost")
-                self._target = None
+                    self._start_close_action(now, det.class_id, self._how_close(det))
+                elif (dist := self.estimate_distance_m(det)) is not None:
+                    assert self._odom is not None  # _ingest guarantees fresh odometry
+                    self._fix = (dist, self._odom.pose)
+            elif (left := self._left_to_go_m()) is not None and left <= self._trigger_m(tgt):
+                self._start_close_action(
+                    now, tgt, f"distance {left:.2f} m by odometry, out of view"
+                )
+            elif now - self._last_seen.get(tgt, -math.inf) > cfg.lost_timeout_s:
+                self._set(now, SignState.CRUISE, f"{SIGN_CLASSES[tgt]} lost")
+                self._target, self._fix = None, None
 
         if self._mode == SignState.TURNING:
             rem = self._turn_goal - self._turn_done
