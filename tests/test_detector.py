@@ -501,3 +501,77 @@ def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
         save_detector_checkpoint(tmp_path / name, m, {**meta, **extra})
         m2, _ = load_detector_checkpoint(tmp_path / name)
         assert m2.detector.backbone.levels == other
+
+
+def _assigned_strides(model, box: list[float]) -> set[int]:
+    """The strides (px) of the FCOS levels whose locations train on ``box`` (xyxy px)."""
+    fcos = model.detector
+    seen: dict[str, torch.Tensor] = {}
+    real = fcos.head.compute_loss
+
+    def spy(targets, head_outputs, anchors, matched_idxs):
+        seen["anchors"], seen["matched"] = anchors[0], matched_idxs[0]
+        return real(targets, head_outputs, anchors, matched_idxs)
+
+    fcos.head.compute_loss = spy
+    fcos.train()
+    fcos([torch.rand(3, 150, 300)], [{"boxes": torch.tensor([box]), "labels": torch.tensor([0])}])
+    a = seen["anchors"][seen["matched"] >= 0]
+    sizes = (a[:, 2] - a[:, 0]).tolist()
+    scale = fcos.anchor_generator.sizes[0][0] / fcos.backbone.strides[0]
+    return {round(s / scale) for s in sizes}
+
+
+@pytest.mark.parametrize(
+    ("scale", "expected"),
+    [(1.0, [{4}, {4}, {8}]), (0.5, [{4}, {8}, {16}])],
+)
+def test_box_anchor_scale_spreads_signs_over_the_fpn_levels(scale, expected):
+    from edgedrive.learn.detector import build_detector
+
+    torch.manual_seed(0)
+    m = build_detector("fcos_cls", box_anchor_scale=scale)
+    # Square signs 16, 30 and 60 px tall, centred on a grid point of every level.
+    got = [
+        _assigned_strides(m, [150 - h / 2, 64 - h / 2, 150 + h / 2, 64 + h / 2])
+        for h in (16, 30, 60)
+    ]
+    assert got == expected
+
+
+def test_box_anchor_scale_must_give_even_anchor_sizes():
+    from edgedrive.learn.detector import build_detector
+
+    with pytest.raises(ValueError, match="even integer"):
+        build_detector("fcos_cls", box_anchor_scale=0.3)
+
+
+@pytest.mark.train
+def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_path):
+    from edgedrive.learn.detector import (
+        BOX_ANCHOR_SCALE,
+        build_detector,
+        load_detector_checkpoint,
+        save_detector_checkpoint,
+    )
+
+    meta = {
+        "arch": "fcos_cls",
+        "classes": list(SIGN_CLASSES),
+        "input_size": [300, 150],
+        "image_size": [300, 150],
+        "label_offset": 1,
+    }
+    assert BOX_ANCHOR_SCALE != 1.0
+    m = build_detector("fcos_cls")
+    # A checkpoint without the keys predates them: anchors were the strides, scaling fixed.
+    for name, extra, scale, norm in (
+        ("with.pt", {"box_anchor_scale": BOX_ANCHOR_SCALE, "classifier_norm": "crop"},
+         BOX_ANCHOR_SCALE, "crop"),
+        ("without.pt", {}, 1.0, "fixed"),
+    ):  # fmt: skip
+        save_detector_checkpoint(tmp_path / name, m, {**meta, **extra})
+        m2, _ = load_detector_checkpoint(tmp_path / name)
+        fcos = m2.detector
+        assert fcos.anchor_generator.sizes[0][0] == fcos.backbone.strides[0] * scale
+        assert m2.classifier.norm == norm

@@ -44,6 +44,25 @@ def test_classifier_outputs_one_logit_per_class_plus_background():
     assert y.shape == (5, 11)
 
 
+def test_crop_norm_takes_brightness_and_contrast_out():
+    from edgedrive.learn.sign_classifier import CROP_PX, SignClassifier
+
+    torch.manual_seed(0)
+    x = 0.2 + 0.6 * torch.rand(4, 3, CROP_PX, CROP_PX)  # std ~0.17, far above the floor
+    darker = 0.5 * x + 0.05  # half the contrast, another exposure
+    crop_norm, fixed = SignClassifier(10).eval(), SignClassifier(10, norm="fixed").eval()
+    fixed.load_state_dict(crop_norm.state_dict())  # same weights: only the scaling differs
+    with torch.no_grad():
+        assert torch.allclose(crop_norm(x + 0.1), crop_norm(x), atol=1e-4)
+        # Gain is taken out up to the std floor: 0.17 + 0.02 vs 0.085 + 0.02 in the divisor.
+        drift = (crop_norm(darker) - crop_norm(x)).abs().max()
+        assert drift < 0.3 * (fixed(darker) - fixed(x)).abs().max()
+        assert torch.isfinite(crop_norm(torch.zeros(2, 3, CROP_PX, CROP_PX))).all()
+        assert crop_norm(torch.zeros(0, 3, CROP_PX, CROP_PX)).shape == (0, 11)
+    with pytest.raises(ValueError, match="classifier norm"):
+        SignClassifier(10, norm="imagenet")  # type: ignore[arg-type]
+
+
 def test_fit_calibration_recovers_a_known_logistic_model():
     from edgedrive.learn.sign_classifier import fit_calibration
 

@@ -59,7 +59,9 @@ from edgedrive.eval.detection_metrics import (
     save_confusion_png,
 )
 from edgedrive.learn.sign_classifier import (
+    DEFAULT_CLASSIFIER_NORM,
     MAX_CROPS,
+    ClassifierNorm,
     SignClassifier,
     TwoStageSignDetector,
     conv_bn_relu,
@@ -107,6 +109,13 @@ BOX_SCORE_FLOOR: Final = 0.15  # fcos_cls: first-stage boxes below this are not 
 # 10 px sign ~4 FCOS locations instead of ~1; it halves training images/s and still won at
 # equal time (docs/detector.md).
 BOX_LEVELS: tuple[int, ...] = (1, 2, 3)
+# fcos_cls: FCOS anchor size / stride. FCOS trains a location on the boxes whose largest
+# centre-to-side distance lies in 4x..8x its anchor size. With anchor = stride, signs up to
+# ~48 px tall fell to the stride-4 level, whose features see little more than 20 px; at 0.5
+# that level takes signs up to ~24 px, stride 8 ~24-40 px and stride 16 the larger ones
+# (docs/detector.md). torchvision rounds anchor corners to whole px: stride x scale must be
+# an even integer.
+BOX_ANCHOR_SCALE: float = 0.5
 TINY_HEAD_CONVS: Final = 2
 # ssd_tiny: square anchor sides per FPN level, px (a sqrt(2) progression: every sign 8..70 px
 # overlaps one by IoU >= 0.5), and height/width ratios (yawed faces are taller than wide).
@@ -158,12 +167,16 @@ def build_detector(
     num_classes: int = len(SIGN_CLASSES),
     input_size: tuple[int, int] | None = None,
     box_levels: Sequence[int] | None = None,
+    box_anchor_scale: float | None = None,
+    classifier_norm: ClassifierNorm = DEFAULT_CLASSIFIER_NORM,
 ) -> nn.Module:
     """A randomly initialised torchvision detector for ``num_classes`` classes (+ background).
 
     ``input_size`` is (width, height) in px (default: ``INPUT_SIZES[arch]``); images of any size
     are resized to it in the model. ``box_levels``: the backbone stages feeding the FPN of
-    ``fcos_cls``'s box stage (default ``BOX_LEVELS``; checkpoints store theirs).
+    ``fcos_cls``'s box stage (default ``BOX_LEVELS``), ``box_anchor_scale`` its anchor size /
+    stride (default ``BOX_ANCHOR_SCALE``), ``classifier_norm`` its classifier's input scaling;
+    checkpoints store all three.
     """
     if arch not in ARCHS:
         raise ValueError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
@@ -180,8 +193,9 @@ def build_detector(
             detections=MAX_CROPS,
             score_thresh=BOX_SCORE_FLOOR,
             levels=tuple(box_levels or BOX_LEVELS),
+            anchor_scale=BOX_ANCHOR_SCALE if box_anchor_scale is None else box_anchor_scale,
         )
-        return TwoStageSignDetector(box, SignClassifier(num_classes))
+        return TwoStageSignDetector(box, SignClassifier(num_classes, norm=classifier_norm))
     if arch == "fcos_tiny":
         return _fcos_tiny(n, w, h)
     if arch == "ssd_tiny":
@@ -234,13 +248,18 @@ def _fcos_tiny(
     detections: int = 50,
     score_thresh: float = 0.05,
     levels: Sequence[int] = TINY_LEVELS,
+    anchor_scale: float = 1.0,
 ) -> FCOS:
     """FCOS on :class:`TinyFPNBackbone` (FPN on stages ``levels``) for ``n`` network classes
-    and (w, h) px input."""
+    and (w, h) px input, with anchor size = ``anchor_scale`` x stride."""
     bb = TinyFPNBackbone(levels=levels)
+    sizes = [s * anchor_scale for s in bb.strides]
+    if any(a < 2 or a % 2 for a in sizes):
+        raise ValueError(f"FCOS anchor sizes {sizes} px: each must be an even integer >= 2")
     # FCOS assigns a location to a box by the box's extent relative to the anchor size
-    # (4x..8x per level) and samples centres within 1.5x of it: anchor size = stride.
-    ag = AnchorGenerator(tuple((s,) for s in bb.strides), ((1.0,),) * len(bb.strides))
+    # (4x..8x per level) and samples centres within ``center_sampling_radius`` anchor sizes:
+    # scaled so that the radius stays 1.5 strides.
+    ag = AnchorGenerator(tuple((int(a),) for a in sizes), ((1.0,),) * len(sizes))
     head = FCOSHead(bb.out_channels, 1, n, num_convs=TINY_HEAD_CONVS)
     return FCOS(
         bb,
@@ -249,6 +268,7 @@ def _fcos_tiny(
         max_size=w,
         anchor_generator=ag,
         head=head,
+        center_sampling_radius=1.5 / anchor_scale,
         score_thresh=score_thresh,
         nms_thresh=0.5,
         detections_per_img=detections,
@@ -473,10 +493,15 @@ def load_detector_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{p}: format: expected {CHECKPOINT_FORMAT!r}")
     meta = ckpt["meta"]
-    levels = None
+    levels, scale, norm = None, None, DEFAULT_CLASSIFIER_NORM
     if meta["arch"] == "fcos_cls":
         levels = meta.get("box_levels") or _levels_from_state(ckpt["state_dict"])
-    model = build_detector(meta["arch"], len(meta["classes"]), tuple(meta["input_size"]), levels)
+        # Checkpoints written before these were stored used anchor = stride and fixed scaling.
+        scale = float(meta.get("box_anchor_scale", 1.0))
+        norm = meta.get("classifier_norm", "fixed")
+    model = build_detector(
+        meta["arch"], len(meta["classes"]), tuple(meta["input_size"]), levels, scale, norm
+    )
     model.load_state_dict(ckpt["state_dict"])
     model.eval()
     return model, meta
@@ -841,7 +866,7 @@ def train_detector(
     device: str | None = None,
     log_every: int = 20,
     cache_images: bool = True,
-    classifier_fraction: float = 0.15,
+    classifier_fraction: float = 0.3,
     box_sign_reasons: Sequence[str] = ("tiny",),
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
@@ -925,7 +950,10 @@ def train_detector(
         "seed": seed,
     }
     if two_stage:
-        meta["box_levels"] = list(box_stage(model).backbone.levels)
+        boxer = box_stage(model)
+        meta["box_levels"] = list(boxer.backbone.levels)
+        meta["box_anchor_scale"] = boxer.anchor_generator.sizes[0][0] / boxer.backbone.strides[0]
+        meta["classifier_norm"] = model.classifier.norm
     save_detector_checkpoint(out / "detector.pt", model, meta)
     metrics: dict[str, Any] = {
         "arch": arch,

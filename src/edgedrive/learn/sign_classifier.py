@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Final
+from typing import Final, Literal, get_args
 
 import numpy as np
 import torch
@@ -31,6 +31,12 @@ from torchvision.ops import roi_align
 
 CROP_PX: Final = 32  # classifier input, px (square)
 CROP_MARGIN: Final = 1.25  # crop side = CROP_MARGIN x the box's longer side
+CROP_STD_FLOOR: Final = 0.02  # added to a crop's std (in [0, 1] units) before dividing by it
+# How a crop is scaled for the network: "crop" standardizes each crop by its own mean and std
+# over all pixels and channels (brightness and contrast drop out, colour ratios stay; measured
+# against "fixed", (x - 0.5) / 0.25, in docs/detector.md), "fixed" is the session-3 model's.
+ClassifierNorm = Literal["crop", "fixed"]
+DEFAULT_CLASSIFIER_NORM: Final = "crop"
 MAX_CROPS: Final = 10  # boxes classified per image (the detector's most confident ones)
 _EPS: Final = 1e-4
 
@@ -47,12 +53,22 @@ def conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
 class SignClassifier(nn.Module):
     """(N, 3, 32, 32) RGB crops in [0, 1] -> (N, num_classes + 1) logits (last: background).
 
-    Six conv-BN-ReLU layers (three with stride 2), global average pooling, a linear layer:
-    about 9 M multiply-adds per crop.
+    Input scaling ``norm`` (see ``ClassifierNorm``), then six conv-BN-ReLU layers (three with
+    stride 2), global average pooling, a linear layer: about 9 M multiply-adds per crop.
     """
 
-    def __init__(self, num_classes: int, widths: Sequence[int] = (16, 32, 64, 128)):
+    def __init__(
+        self,
+        num_classes: int,
+        widths: Sequence[int] = (16, 32, 64, 128),
+        norm: ClassifierNorm = DEFAULT_CLASSIFIER_NORM,
+    ):
         super().__init__()
+        if norm not in get_args(ClassifierNorm):
+            raise ValueError(
+                f"classifier norm {norm!r}: expected one of {get_args(ClassifierNorm)}"
+            )
+        self.norm = norm
         w0, w1, w2, w3 = widths
         self.features = nn.Sequential(
             conv_bn_relu(3, w0),
@@ -68,7 +84,13 @@ class SignClassifier(nn.Module):
         self.num_classes = num_classes
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.fc(self.features((x - 0.5) / 0.25))
+        if self.norm == "fixed":
+            return self.fc(self.features((x - 0.5) / 0.25))
+        # Written with mean and sqrt (not std) so that an empty batch and the ONNX export
+        # need nothing special.
+        mean = x.mean(dim=(1, 2, 3), keepdim=True)
+        std = ((x - mean) ** 2).mean(dim=(1, 2, 3), keepdim=True).sqrt()
+        return self.fc(self.features((x - mean) / (std + CROP_STD_FLOOR)))
 
 
 def square_rois(boxes: torch.Tensor, margin: float = CROP_MARGIN) -> torch.Tensor:
