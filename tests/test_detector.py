@@ -477,6 +477,16 @@ def test_training_reduces_the_loss(tiny_dataset, tmp_path):
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
 
 
+# Checkpoint metadata of a two-stage model, as train_detector writes it (less the stored options).
+TWO_STAGE_META = {
+    "arch": "fcos_cls",
+    "classes": list(SIGN_CLASSES),
+    "input_size": [300, 150],
+    "image_size": [300, 150],
+    "label_offset": 1,
+}
+
+
 @pytest.mark.train
 def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
     from edgedrive.learn.detector import (
@@ -486,19 +496,12 @@ def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
         save_detector_checkpoint,
     )
 
-    meta = {
-        "arch": "fcos_cls",
-        "classes": list(SIGN_CLASSES),
-        "input_size": [300, 150],
-        "image_size": [300, 150],
-        "label_offset": 1,
-    }
     other = (2, 3, 4)
     assert tuple(BOX_LEVELS) != other
     m = build_detector("fcos_cls", box_levels=other)
     # Stored in the metadata, and inferred from the weights when a checkpoint lacks it.
     for name, extra in (("with.pt", {"box_levels": list(other)}), ("without.pt", {})):
-        save_detector_checkpoint(tmp_path / name, m, {**meta, **extra})
+        save_detector_checkpoint(tmp_path / name, m, {**TWO_STAGE_META, **extra})
         m2, _ = load_detector_checkpoint(tmp_path / name)
         assert m2.detector.backbone.levels == other
 
@@ -555,13 +558,6 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
         save_detector_checkpoint,
     )
 
-    meta = {
-        "arch": "fcos_cls",
-        "classes": list(SIGN_CLASSES),
-        "input_size": [300, 150],
-        "image_size": [300, 150],
-        "label_offset": 1,
-    }
     assert BOX_ANCHOR_SCALE != 1.0
     m = build_detector("fcos_cls")
     # A checkpoint without the keys predates them: anchors were the strides, scaling fixed.
@@ -570,7 +566,7 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
          BOX_ANCHOR_SCALE, "crop"),
         ("without.pt", {}, 1.0, "fixed"),
     ):  # fmt: skip
-        save_detector_checkpoint(tmp_path / name, m, {**meta, **extra})
+        save_detector_checkpoint(tmp_path / name, m, {**TWO_STAGE_META, **extra})
         m2, _ = load_detector_checkpoint(tmp_path / name)
         fcos = m2.detector
         assert fcos.anchor_generator.sizes[0][0] == fcos.backbone.strides[0] * scale
