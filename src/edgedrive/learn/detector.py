@@ -950,7 +950,6 @@ def train_detector(
         "seed": seed,
     }
     if two_stage:
-        boxer = box_stage(model)
         meta["box_levels"] = list(boxer.backbone.levels)
         meta["box_anchor_scale"] = boxer.anchor_generator.sizes[0][0] / boxer.backbone.strides[0]
         meta["classifier_norm"] = model.classifier.norm

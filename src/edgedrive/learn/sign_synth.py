@@ -440,10 +440,10 @@ def _sign_box(b: dict[str, Any], n_classes: int, name: str, empty_ok: bool = Fal
     if not 0 <= cid < n_classes:
         raise ValueError(f"{name}.class_id: expected 0..{n_classes - 1}, got {cid}")
     x1, y1, x2, y2 = (float(b[key]) for key in ("x1", "y1", "x2", "y2"))
-    if empty_ok and not (x2 >= x1 and y2 >= y1):
-        raise ValueError(f"{name}: expected x2 >= x1 and y2 >= y1, got {b}")
-    if not empty_ok and not (x2 > x1 and y2 > y1):
-        raise ValueError(f"{name}: expected x2 > x1 and y2 > y1, got {b}")
+    ok = (x2 >= x1 and y2 >= y1) if empty_ok else (x2 > x1 and y2 > y1)
+    if not ok:
+        op = ">=" if empty_ok else ">"
+        raise ValueError(f"{name}: expected x2 {op} x1 and y2 {op} y1, got {b}")
     return SignBox(cid, x1, y1, x2, y2)
 
 
