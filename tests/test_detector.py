@@ -571,3 +571,34 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
         fcos = m2.detector
         assert fcos.anchor_generator.sizes[0][0] == fcos.backbone.strides[0] * scale
         assert m2.classifier.norm == norm
+
+
+@pytest.mark.train
+@pytest.mark.parametrize("bf16", [False, True])
+def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_dataset, bf16):
+    from edgedrive.learn.detector import _fit_classifier, _Limit, classifier_bf16_default
+    from edgedrive.learn.sign_classifier import SignClassifier
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    _, samples = read_boxes_dataset(tiny_dataset)
+    train = [s for s in samples if s.split == "train"]
+    clf = SignClassifier(len(SIGN_CLASSES))
+    conv = clf.features[0][0]
+    dtypes: set[torch.dtype] = set()
+    conv.register_forward_hook(lambda _m, _i, out: dtypes.add(out.dtype))
+    before = clf.fc.weight.detach().clone()
+    stats = _fit_classifier(
+        clf, train, [], None, SIGN_CLASSES, np.random.default_rng(0), torch.device("cpu"),
+        _Limit(epochs=1, budget_s=None), batch_size=16, bf16=bf16,
+    )  # fmt: skip
+    assert stats["steps"] >= 1 and stats["bf16"] is bf16
+    # Autocast ran the convolutions in bf16; the weights the checkpoint gets stay float32,
+    # in the default memory layout, and were trained.
+    assert dtypes == {torch.bfloat16 if bf16 else torch.float32}
+    assert conv.weight.dtype == clf.fc.weight.dtype == torch.float32
+    assert conv.weight.is_contiguous()
+    assert not torch.equal(before, clf.fc.weight)
+    assert not clf.training
+    # GPUs train the classifier in float32 by default (the bf16 speed-up is measured on CPU).
+    assert classifier_bf16_default(torch.device("cuda")) is False

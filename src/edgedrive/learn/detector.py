@@ -765,8 +765,13 @@ def _fit_classifier(
     weight_decay: float = 1e-4,
     flip_prob: float = 0.5,
     photometric: bool = True,
+    bf16: bool = False,
 ) -> dict[str, Any]:
-    """Train the crop classifier on jittered box crops plus background crops."""
+    """Train the crop classifier on jittered box crops plus background crops.
+
+    ``bf16``: run the forward pass under bfloat16 autocast, channels-last (weights, optimizer
+    and BatchNorm statistics stay float32); see :func:`classifier_bf16_default`.
+    """
     bg = len(classes)
     x, y, counts = _crop_set(train, cache, rng, jitters=6, negatives_per_image=1.5, background=bg)
     perm = torch.tensor([*flip_permutation(), bg])
@@ -776,6 +781,8 @@ def _fit_classifier(
     photo = Photometric(rng) if photometric else None
     opt = torch.optim.AdamW(clf.parameters(), lr=lr, weight_decay=weight_decay)
     steps_per_epoch = math.ceil(len(y) / batch_size)
+    fmt = torch.channels_last if bf16 else torch.contiguous_format
+    clf.to(memory_format=fmt)
     clf.train()
     step = 0
     while True:
@@ -791,13 +798,18 @@ def _fit_classifier(
         yb[flip] = perm[yb[flip]]
         if photo is not None:
             xb = photo(xb)
-        loss = nn.functional.cross_entropy(clf(xb.to(dev)), yb.to(dev))
+        with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+            logits = clf(xb.to(dev).contiguous(memory_format=fmt))
+        loss = nn.functional.cross_entropy(logits.float(), yb.to(dev))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         step += 1
+    clf.to(memory_format=torch.contiguous_format)
     clf.eval()
-    out: dict[str, Any] = {"steps": step, "crops_seen": step * batch_size, **counts}
+    out: dict[str, Any] = {
+        "steps": step, "crops_seen": step * batch_size, "bf16": bf16, **counts
+    }  # fmt: skip
     if val:
         xv, yv, _ = _crop_set(val, None, rng, jitters=1, negatives_per_image=0, background=bg)
         with torch.no_grad():
@@ -809,6 +821,14 @@ def _fit_classifier(
             )
         out["val_crop_accuracy"] = round(float((pred == yv).float().mean()), 4)
     return out
+
+
+def classifier_bf16_default(dev: torch.device) -> bool:
+    """Whether the crop classifier trains under bfloat16 autocast by default: on CPUs with AMX
+    tiles (Intel Sapphire Rapids and later), where oneDNN runs its convolutions in bf16 at
+    ~1.8x the float32 step rate (measured, docs/detector.md). Elsewhere (GPUs, older CPUs,
+    which emulate bf16 slowly) it trains in float32."""
+    return dev.type == "cpu" and bool(torch.cpu._is_amx_tile_supported())
 
 
 @torch.no_grad()
@@ -868,6 +888,7 @@ def train_detector(
     cache_images: bool = True,
     classifier_fraction: float = 0.3,
     box_sign_reasons: Sequence[str] = ("tiny",),
+    classifier_bf16: bool | None = None,
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
 
@@ -884,6 +905,8 @@ def train_detector(
     the one-class box stage (a sign too small to read is still a sign; teaching the box stage
     that it is background would fight the smallest labelled signs); the classifier never
     trains on them, and the metrics ignore detections on them.
+    ``classifier_bf16``: train the crop classifier under bfloat16 autocast (None: where it is
+    faster, :func:`classifier_bf16_default`).
     """
     if epochs is None and time_budget_s is None:
         raise ValueError("train_detector: give epochs or time_budget_s")
@@ -930,6 +953,7 @@ def train_detector(
         extra["classifier"] = _fit_classifier(
             model.classifier, train, by_split["val"], cache, classes, rng, dev,
             _Limit(epochs, cls_budget), photometric=photometric, flip_prob=flip_prob,
+            bf16=classifier_bf16_default(dev) if classifier_bf16 is None else classifier_bf16,
         )  # fmt: skip
         model.eval()
         if by_split["val"]:
