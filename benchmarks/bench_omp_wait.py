@@ -86,9 +86,7 @@ def _run(policy: str, jobs: int, seconds: float) -> list[dict[str, float]]:
     env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
     env.update(POLICIES[policy])
     cmd = [sys.executable, __file__, "--worker", "--seconds", str(seconds)]
-    procs = [
-        subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True) for _ in range(jobs)
-    ]
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True) for _ in range(jobs)]
     out = []
     for p in procs:
         stdout, _ = p.communicate()
