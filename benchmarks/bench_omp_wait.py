@@ -50,7 +50,9 @@ def _worker(seconds: float) -> None:
         for _ in imgs:
             xy = torch.rand(2, 2, generator=g) * torch.tensor([250.0, 110.0])
             wh = 12 + torch.rand(2, 1, generator=g) * 30
-            tgts.append({"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.ones(2).long()})
+            tgts.append(
+                {"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.zeros(2, dtype=torch.int64)}
+            )
         return imgs, tgts
 
     def rate(step) -> float:
