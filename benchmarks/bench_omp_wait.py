@@ -35,6 +35,7 @@ POLICIES = {
 def _worker(seconds: float) -> None:
     import torch
 
+    from bench_train_step import random_box_batch  # this folder is on sys.path
     from edgedrive.learn.detector import box_stage, build_detector
 
     torch.set_num_threads(os.cpu_count() or 1)
@@ -43,17 +44,6 @@ def _worker(seconds: float) -> None:
     boxer = box_stage(model).train().to(memory_format=torch.channels_last)
     clf = model.classifier.train()
     g = torch.Generator().manual_seed(0)
-
-    def box_batch() -> tuple[list[torch.Tensor], list[dict[str, torch.Tensor]]]:
-        imgs = [torch.rand(3, 150, 300, generator=g) for _ in range(16)]
-        tgts = []
-        for _ in imgs:
-            xy = torch.rand(2, 2, generator=g) * torch.tensor([250.0, 110.0])
-            wh = 12 + torch.rand(2, 1, generator=g) * 30
-            tgts.append(
-                {"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.zeros(2, dtype=torch.int64)}
-            )
-        return imgs, tgts
 
     def rate(step) -> float:
         for _ in range(3):  # warm-up: oneDNN picks its kernels on the first calls
@@ -68,7 +58,7 @@ def _worker(seconds: float) -> None:
     opt_c = torch.optim.AdamW(clf.parameters(), lr=1e-3)
 
     def box_step() -> None:
-        loss = sum(boxer(*box_batch()).values())
+        loss = sum(boxer(*random_box_batch(g)).values())
         opt_b.zero_grad()
         loss.backward()
         opt_b.step()

@@ -26,6 +26,21 @@ import torch
 from edgedrive.learn.detector import box_stage, build_detector, classifier_bf16_default
 
 
+def random_box_batch(
+    g: torch.Generator, n: int = 16
+) -> tuple[list[torch.Tensor], list[dict[str, torch.Tensor]]]:
+    """n random 300x150 px RGB images, each with two 12-42 px boxes of the one class (label 0)."""
+    imgs = [torch.rand(3, 150, 300, generator=g) for _ in range(n)]
+    tgts = []
+    for _ in imgs:
+        xy = torch.rand(2, 2, generator=g) * torch.tensor([250.0, 110.0])
+        wh = 12 + torch.rand(2, 1, generator=g) * 30
+        tgts.append(
+            {"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.zeros(2, dtype=torch.int64)}
+        )
+    return imgs, tgts
+
+
 def _median_ms(step: Callable[[], None], steps: int, repeats: int) -> float:
     for _ in range(3):  # warm-up: oneDNN picks its kernels on the first calls
         step()
@@ -51,14 +66,7 @@ def main() -> None:
     clf = model.classifier.train().to(memory_format=torch.channels_last)
     opt_b = torch.optim.AdamW(boxer.parameters(), lr=1e-3)
     opt_c = torch.optim.AdamW(clf.parameters(), lr=1e-3)
-    imgs = [torch.rand(3, 150, 300, generator=g) for _ in range(16)]
-    tgts = []
-    for _ in imgs:
-        xy = torch.rand(2, 2, generator=g) * torch.tensor([250.0, 110.0])
-        wh = 12 + torch.rand(2, 1, generator=g) * 30
-        tgts.append(
-            {"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.zeros(2, dtype=torch.int64)}
-        )
+    imgs, tgts = random_box_batch(g)
     crops = torch.rand(128, 3, 32, 32, generator=g).contiguous(memory_format=torch.channels_last)
     labels = torch.randint(0, 11, (128,), generator=g)
 

@@ -828,7 +828,9 @@ def classifier_bf16_default(dev: torch.device) -> bool:
     tiles (Intel Sapphire Rapids and later), where oneDNN runs its convolutions in bf16 at
     ~1.8x the float32 step rate (measured, docs/detector.md). Elsewhere (GPUs, older CPUs,
     which emulate bf16 slowly) it trains in float32."""
-    return dev.type == "cpu" and bool(torch.cpu._is_amx_tile_supported())
+    # A private torch helper (x86 builds have it); absent means no AMX known.
+    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    return dev.type == "cpu" and bool(amx())
 
 
 @torch.no_grad()
