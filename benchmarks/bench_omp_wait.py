@@ -35,41 +35,19 @@ POLICIES = {
 def _worker(seconds: float) -> None:
     import torch
 
-    from bench_train_step import random_box_batch  # this folder is on sys.path
-    from edgedrive.learn.detector import box_stage, build_detector
+    from bench_train_step import training_steps  # this folder is on sys.path
 
     torch.set_num_threads(os.cpu_count() or 1)
-    torch.manual_seed(0)
-    model = build_detector("fcos_cls")
-    boxer = box_stage(model).train().to(memory_format=torch.channels_last)
-    clf = model.classifier.train()
-    g = torch.Generator().manual_seed(0)
+    box_step, clf_step = training_steps()
 
     def rate(step) -> float:
         for _ in range(3):  # warm-up: oneDNN picks its kernels on the first calls
-            step()
+            step(False)
         n, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
-            step()
+            step(False)  # float32: the policies are compared on the same work
             n += 1
         return n / (time.perf_counter() - t0)
-
-    opt_b = torch.optim.AdamW(boxer.parameters(), lr=1e-3)
-    opt_c = torch.optim.AdamW(clf.parameters(), lr=1e-3)
-
-    def box_step() -> None:
-        loss = sum(boxer(*random_box_batch(g)).values())
-        opt_b.zero_grad()
-        loss.backward()
-        opt_b.step()
-
-    def clf_step() -> None:
-        x = torch.rand(128, 3, 32, 32, generator=g)
-        y = torch.randint(0, 11, (128,), generator=g)
-        loss = torch.nn.functional.cross_entropy(clf(x), y)
-        opt_c.zero_grad()
-        loss.backward()
-        opt_c.step()
 
     print(json.dumps({"box": rate(box_step), "classifier": rate(clf_step)}), flush=True)
 

@@ -26,11 +26,19 @@ import torch
 from edgedrive.learn.detector import box_stage, build_detector, classifier_bf16_default
 
 
-def random_box_batch(
-    g: torch.Generator, n: int = 16
-) -> tuple[list[torch.Tensor], list[dict[str, torch.Tensor]]]:
-    """n random 300x150 px RGB images, each with two 12-42 px boxes of the one class (label 0)."""
-    imgs = [torch.rand(3, 150, 300, generator=g) for _ in range(n)]
+def training_steps() -> tuple[Callable[[bool], None], Callable[[bool], None]]:
+    """``(box_step, classifier_step)``: one AdamW training step each of a fresh ``fcos_cls``
+    model's two stages on fixed random data of the real shapes (16 images of 300x150 px with
+    two 12-42 px one-class boxes each; 128 crops of 32x32 px), both channels-last. Each takes
+    ``bf16``: run the forward pass under bfloat16 autocast."""
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    model = build_detector("fcos_cls")
+    boxer = box_stage(model).train().to(memory_format=torch.channels_last)
+    clf = model.classifier.train().to(memory_format=torch.channels_last)
+    opt_b = torch.optim.AdamW(boxer.parameters(), lr=1e-3)
+    opt_c = torch.optim.AdamW(clf.parameters(), lr=1e-3)
+    imgs = [torch.rand(3, 150, 300, generator=g) for _ in range(16)]
     tgts = []
     for _ in imgs:
         xy = torch.rand(2, 2, generator=g) * torch.tensor([250.0, 110.0])
@@ -38,7 +46,26 @@ def random_box_batch(
         tgts.append(
             {"boxes": torch.cat([xy, xy + wh], 1), "labels": torch.zeros(2, dtype=torch.int64)}
         )
-    return imgs, tgts
+    crops = torch.rand(128, 3, 32, 32, generator=g).contiguous(memory_format=torch.channels_last)
+    labels = torch.randint(0, 11, (128,), generator=g)
+
+    def box_step(bf16: bool) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            losses = boxer(imgs, tgts)
+        loss = sum(v.float() for v in losses.values())
+        opt_b.zero_grad()
+        loss.backward()
+        opt_b.step()
+
+    def clf_step(bf16: bool) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            logits = clf(crops)
+        loss = torch.nn.functional.cross_entropy(logits.float(), labels)
+        opt_c.zero_grad()
+        loss.backward()
+        opt_c.step()
+
+    return box_step, clf_step
 
 
 def _median_ms(step: Callable[[], None], steps: int, repeats: int) -> float:
@@ -59,33 +86,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     torch.set_num_threads(os.cpu_count() or 1)
-    torch.manual_seed(0)
-    g = torch.Generator().manual_seed(0)
-    model = build_detector("fcos_cls")
-    boxer = box_stage(model).train().to(memory_format=torch.channels_last)
-    clf = model.classifier.train().to(memory_format=torch.channels_last)
-    opt_b = torch.optim.AdamW(boxer.parameters(), lr=1e-3)
-    opt_c = torch.optim.AdamW(clf.parameters(), lr=1e-3)
-    imgs, tgts = random_box_batch(g)
-    crops = torch.rand(128, 3, 32, 32, generator=g).contiguous(memory_format=torch.channels_last)
-    labels = torch.randint(0, 11, (128,), generator=g)
-
-    def box_step(bf16: bool) -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            losses = boxer(imgs, tgts)
-        loss = sum(v.float() for v in losses.values())
-        opt_b.zero_grad()
-        loss.backward()
-        opt_b.step()
-
-    def clf_step(bf16: bool) -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            logits = clf(crops)
-        loss = torch.nn.functional.cross_entropy(logits.float(), labels)
-        opt_c.zero_grad()
-        loss.backward()
-        opt_c.step()
-
+    box_step, clf_step = training_steps()
     res: dict[str, float] = {}
     for name, fn, n in (
         ("box stage", box_step, max(a.steps // 6, 5)),
