@@ -13,6 +13,8 @@ from edgedrive.sim.sign_faces import (
     SIGN_SIZE_M,
     draw_sign_face,
     face_size_sheet,
+    legend_box,
+    speed_legibility_sheet,
 )
 
 N = 128
@@ -112,3 +114,30 @@ def test_face_size_sheet_shows_each_class_at_each_size():
     assert np.abs(cell - sheet[header : header + 32, -32:].astype(int)).mean() > 5
     with pytest.raises(ValueError, match="sizes_px"):
         face_size_sheet(sizes_px=(8, 99), cell_px=64)
+
+
+def test_legend_box_is_the_leading_digits_ink():
+    for name in ("speed_10", "speed_20", "speed_30"):
+        a0, b0, a1, b1 = legend_box(name)
+        assert 0.2 < a0 < a1 < 0.5 < b1 < 0.75 and 0.25 < b0 < 0.5  # left of the centre
+        face = draw_sign_face(name, 256)
+        dark = (face[..., :3].max(axis=2) < 100) & (face[..., 3] > 127)  # ink; the ring is red
+        box = dark[int(b0 * 256) : int(np.ceil(b1 * 256)), int(a0 * 256) : int(np.ceil(a1 * 256))]
+        # The digit fills its box, and the ink left of the box is nil (it is the leading one).
+        assert box.mean() > 0.2 and not dark[:, : int(a0 * 256) - 1].any()
+    assert all(legend_box(n) is None for n in SIGN_CLASSES if not n.startswith("speed_"))
+    with pytest.raises(ValueError, match="unknown sign class"):
+        legend_box("speed_40")
+
+
+def test_speed_legibility_sheet_cuts_and_squeezes_the_speed_faces():
+    sheet = speed_legibility_sheet(height_px=16, shares=(1.0, 0.0), widths_px=(16, 4), cell_px=32)
+    gap, header = 2, 14
+    assert sheet.shape == (header + 3 * 32 + 2 * gap, 4 * 32 + 3 * gap, 3)
+    cells = [sheet[header : header + 32, k * (32 + gap) : k * (32 + gap) + 32].astype(int)
+             for k in range(4)]  # fmt: skip
+    # The cut face shows more white (beyond the border); the squeezed one more grey.
+    assert (cells[1] == 255).all(axis=2).sum() > (cells[0] == 255).all(axis=2).sum()
+    assert (cells[3] == 200).all(axis=2).sum() > (cells[2] == 200).all(axis=2).sum()
+    with pytest.raises(ValueError, match="widths"):
+        speed_legibility_sheet(height_px=16, widths_px=(20,))

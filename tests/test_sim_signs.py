@@ -128,6 +128,31 @@ def test_truncated_sign_at_the_image_border():
     assert 0.3 < st.visible_fraction < 0.7
 
 
+def test_a_speed_signs_leading_digit_is_accounted_for_apart():
+    # Level with the sign, 1 m away; the image border crosses the face 40% from its left
+    # edge: the leading digit (on the face's left, the viewer's left) is mostly outside.
+    edge = math.tan(math.atan2(CAM.width / 2, CAM.fx))
+    left = {"class_name": "speed_30", "x": 1.0, "y": edge - 0.1 * SIGN_SIZE_M, "yaw_deg": 180}
+    st = _sim(_world([left])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
+    assert st.truncated and st.is_label and st.visible_fraction > 0.55
+    assert st.legend_visible_fraction is not None and st.legend_visible_fraction < 0.5
+    # The mirror placement cuts the face's right side: the digit is all there.
+    right = {**left, "y": -left["y"]}
+    st = _sim(_world([right])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
+    assert st.truncated and st.legend_visible_fraction == pytest.approx(1.0, abs=1e-6)
+    # A thin post in front of the digit's middle hides part of it, and less of the face.
+    centred = {**left, "y": 0.0}
+    digit_y = (0.5 - 0.37) * SIGN_SIZE_M  # the leading digit's centre, left of the face's
+    post = {"type": "cylinder", "center": [0.8, digit_y * 0.8], "radius": 0.006, "height": 0.4}
+    clear = _sim(_world([centred])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
+    st = _sim(_world([centred], [post])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
+    assert clear.legend_visible_fraction == pytest.approx(1.0, abs=1e-6)
+    assert st.legend_visible_fraction < st.visible_fraction < 1.0
+    # Faces named by their shape and whole symbol have no legend.
+    stop = _sim(_world([{**centred, "class_name": "stop"}])).reset(pose=(0.0, 0.0, 0.0))
+    assert stop.signs[0].legend_visible_fraction is None
+
+
 def test_label_rule_flags_small_and_back_facing_signs():
     far = {"class_name": "bump", "x": 2.8, "y": 0.0, "yaw_deg": 180}
     back = {"class_name": "bump", "x": 0.8, "y": 0.3, "yaw_deg": 0}

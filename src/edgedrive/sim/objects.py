@@ -25,6 +25,9 @@ back) lies at least partly inside the image and in front of the near plane:
 * ``visible_fraction``: the fraction of the shape's area that the camera sees: pixels of the
   shape left after nearer objects are drawn over it, times the fraction of the projected face
   that lies inside the image (truncation by the border).
+* ``legend_visible_fraction``: the same for the face's *legend*, the part that alone names its
+  class (:func:`~edgedrive.sim.sign_faces.legend_box`: a speed sign's leading digit), or None
+  for faces without one. A dataset builder may require it (``edgedrive.data.sign_data``).
 * **The label rule**: ``is_label`` is true when the front of the face is seen at a view angle
   of at most :data:`LABEL_MAX_VIEW_ANGLE_DEG`, ``visible_fraction >=``
   :data:`LABEL_MIN_VISIBLE_FRACTION` and the box is at least :data:`LABEL_MIN_HEIGHT_PX` px
@@ -49,7 +52,7 @@ import numpy as np
 
 from edgedrive.signs import sign_index
 from edgedrive.sim.camera import Camera
-from edgedrive.sim.sign_faces import draw_sign_face
+from edgedrive.sim.sign_faces import draw_sign_face, legend_box
 from edgedrive.sim.world import (
     BoxObstacleSpec,
     CylinderObstacleSpec,
@@ -105,6 +108,9 @@ class SignTruth:
     view_angle_deg: float  # between the face normal and the direction to the camera
     truncated: bool  # part of the face lies outside the image
     is_label: bool
+    # 0..1, the same for the face's legend (sign_faces.legend_box: the speed signs' leading
+    # digit); None for faces without one, or when it was not computed.
+    legend_visible_fraction: float | None = None
 
     @property
     def width_px(self) -> float:
@@ -394,6 +400,7 @@ class ObjectLayer:
         self._frustum = self._frustum_planes()
         self.bodies: list[_Body] = []
         self._sign_hull: dict[str, np.ndarray] = {}
+        self._legend: dict[str, np.ndarray | None] = {}
         for s in objects.signs:
             self.bodies.append(self._sign_body(s))
         for o in objects.obstacles:
@@ -439,6 +446,12 @@ class ObjectLayer:
             a = draw_sign_face(name, 256)[..., 3]
             hull = cv2.convexHull(cv2.findNonZero((a > 127).astype(np.uint8))).reshape(-1, 2)
             self._sign_hull[name] = (hull.astype(np.float64) + 0.5) / 256.0  # face fractions
+            box = legend_box(name)
+            if box is None:
+                self._legend[name] = None
+            else:
+                a0, b0, a1, b1 = box
+                self._legend[name] = np.array([[a0, b0], [a1, b0], [a1, b1], [a0, b1]])
         # The post stands just behind the face, up to its centre.
         post_axis = np.array([s.x, s.y, 0.0]) - n * (sp.post_radius + 0.002)
         post = _Face(
@@ -721,6 +734,12 @@ class ObjectLayer:
             inter, _ = cv2.intersectConvexConvex(uv.astype(np.float32), image_rect)
             in_image = min(inter / quad_area, 1.0) if quad_area > 0 else 0.0
             frac = visible / rec["alone"] * in_image if rec["alone"] > 0 else 0.0
+            legend = self._legend[ps.spec.class_name]
+            legend_frac = (
+                None
+                if legend is None or rec["clipped"] or not f.front
+                else _region_visible(legend, rec["h_face"], ids, idx, image_rect)
+            )
             centre = f.corners.mean(axis=0) + rec["sh"]
             to_cam = cam_w - centre
             dist = float(np.linalg.norm(to_cam))
@@ -748,9 +767,39 @@ class ObjectLayer:
                     view_angle_deg=view if facing else 180.0 - view,
                     truncated=in_image < 1.0 - 1e-6,
                     is_label=bool(label),
+                    legend_visible_fraction=legend_frac,
                 )
             )
         return out
+
+
+def _region_visible(
+    quad: np.ndarray, h_face: np.ndarray, ids: np.ndarray, idx: int, image_rect: np.ndarray
+) -> float:
+    """Visible share (0..1) of a face region: ``quad`` (4, 2) in face fractions, ``h_face`` the
+    face-fraction-to-image homography, ``ids`` the frame's sign-id buffer, ``idx`` the sign.
+
+    The part inside the image (exact polygon clipping) times the share of its pixels inside
+    the image that show this sign (nothing nearer drawn over them)."""
+    q = np.column_stack([quad, np.ones(4)]) @ h_face.T
+    poly = (q[:, :2] / q[:, 2:3]).astype(np.float32)
+    area = abs(cv2.contourArea(poly))
+    inter, _ = cv2.intersectConvexConvex(poly, image_rect)
+    if area <= 0 or inter <= 0:
+        return 0.0
+    in_image = min(inter / area, 1.0)
+    h, w = ids.shape
+    x0, y0 = max(int(math.floor(poly[:, 0].min())), 0), max(int(math.floor(poly[:, 1].min())), 0)
+    x1 = min(int(math.ceil(poly[:, 0].max())) + 1, w)
+    y1 = min(int(math.ceil(poly[:, 1].max())) + 1, h)
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillConvexPoly(mask, np.round((poly - (x0, y0)) * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+    inside = mask.astype(bool)
+    n_in = int(np.count_nonzero(inside))
+    if n_in == 0:  # thinner than a pixel row or column: no pixel centre to test
+        return in_image
+    seen = int(np.count_nonzero(ids[y0:y1, x0:x1][inside] == idx))
+    return in_image * seen / n_in
 
 
 def _clip_near(pc: np.ndarray) -> tuple[np.ndarray, bool] | None:

@@ -120,14 +120,23 @@ def _left_uturn(n: int):
     return img, mask
 
 
+_SPEED_FONT: Final = cv2.FONT_HERSHEY_DUPLEX
+
+
+def _speed_layout(n: int, text: str) -> tuple[tuple[int, int], float, int]:
+    """Where a speed face's number goes on an n-px face: baseline origin (px), font scale and
+    stroke thickness (px)."""
+    thick = max(1, int(0.05 * n))
+    (w, _), _ = cv2.getTextSize(text, _SPEED_FONT, 1.0, thick)
+    scale = 0.52 * n / w
+    (w, h), _ = cv2.getTextSize(text, _SPEED_FONT, scale, thick)
+    return ((n - w) // 2, (n + h) // 2), scale, thick
+
+
 def _speed(n: int, text: str):
     img, mask = _circle_base(n, _WHITE, _RED)
-    font = cv2.FONT_HERSHEY_DUPLEX
-    thick = max(1, int(0.05 * n))
-    (w, h), _ = cv2.getTextSize(text, font, 1.0, thick)
-    scale = 0.52 * n / w
-    (w, h), _ = cv2.getTextSize(text, font, scale, thick)
-    cv2.putText(img, text, ((n - w) // 2, (n + h) // 2), font, scale, _BLACK, thick, cv2.LINE_AA)
+    org, scale, thick = _speed_layout(n, text)
+    cv2.putText(img, text, org, _SPEED_FONT, scale, _BLACK, thick, cv2.LINE_AA)
     return img, mask
 
 
@@ -170,15 +179,15 @@ def _mirror(face: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray
     return cv2.flip(face[0], 1), cv2.flip(face[1], 1)
 
 
+_SPEED_TEXT: Final = {"speed_10": "10", "speed_20": "20", "speed_30": "30"}
+
 _DRAWERS = {
     "bump": _bump,
     "left_turn": _left_turn,
     "left_Uturn": _left_uturn,
     "right_turn": lambda n: _mirror(_left_turn(n)),
     "right_Uturn": lambda n: _mirror(_left_uturn(n)),
-    "speed_10": lambda n: _speed(n, "10"),
-    "speed_20": lambda n: _speed(n, "20"),
-    "speed_30": lambda n: _speed(n, "30"),
+    **{name: (lambda n, t=text: _speed(n, t)) for name, text in _SPEED_TEXT.items()},
     "stop": _stop,
     "straight": _straight,
 }
@@ -209,6 +218,59 @@ def draw_sign_face(class_name: str, size_px: int = 128) -> np.ndarray:
     return _draw_cached(class_name, size_px).copy()
 
 
+def legend_box(class_name: str) -> tuple[float, float, float, float] | None:
+    """The part of a face that alone tells its class from the faces most like it, as face
+    fractions (a0, b0, a1, b1): a from the face's left edge to its right, b from top to bottom.
+
+    The three speed faces differ only in their leading digit (the second is "0" on all of
+    them), so for them it is that digit's box, stroke included; a speed sign cut by the border
+    or an occluder through that digit cannot be named by anyone. Every other face is told by
+    its shape and its whole symbol: ``None``.
+    """
+    if class_name not in SIGN_CLASSES:
+        raise ValueError(f"unknown sign class {class_name!r}; expected one of {list(SIGN_CLASSES)}")
+    text = _SPEED_TEXT.get(class_name)
+    if text is None:
+        return None
+    # The ink of the leading digit alone, drawn as the face draws it.
+    n = 128 * _SS
+    org, scale, thick = _speed_layout(n, text)
+    ink = np.zeros((n, n), np.uint8)
+    cv2.putText(ink, text[0], org, _SPEED_FONT, scale, 255, thick, cv2.LINE_AA)
+    x, y, w, h = cv2.boundingRect(cv2.findNonZero(ink))
+    return (x / n, y / n, (x + w) / n, (y + h) / n)
+
+
+def _on_grey(name: str, background: tuple[int, int, int], size_px: int) -> np.ndarray:
+    """A face of ``size_px`` over ``background``, float32 BGR (what a camera integrates)."""
+    face = draw_sign_face(name, size_px).astype(np.float32)
+    alpha = face[..., 3:] / 255.0
+    return face[..., :3] * alpha + np.float32(background) * (1.0 - alpha)
+
+
+def _sheet(rows: list[list[np.ndarray]], headers: list[str], cell_px: int) -> np.ndarray:
+    """A grid of small float BGR images, each shown at ``cell_px`` with nearest-neighbour
+    pixels, white gaps, and a header line of ``headers`` (one per column) as uint8 BGR."""
+    gap = max(2, cell_px // 16)
+    lines = []
+    for row in rows:
+        cells = []
+        for small in row:
+            big = cv2.resize(small, (cell_px, cell_px), interpolation=cv2.INTER_NEAREST)
+            cells += [big, np.full((cell_px, gap, 3), 255.0, np.float32)]
+        lines.append(np.hstack(cells[:-1]))
+    width = lines[0].shape[1]
+    spacer = np.full((gap, width, 3), 255.0, np.float32)
+    body = np.vstack([part for line in lines for part in (line, spacer)][:-1])
+    body = np.clip(body + 0.5, 0, 255).astype(np.uint8)
+    header = np.full((max(14, cell_px // 3), width, 3), 255, np.uint8)
+    for k, text in enumerate(headers):
+        x = k * (cell_px + gap) + 2
+        cv2.putText(header, text, (x, header.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, _BLACK, 1, cv2.LINE_AA)  # fmt: skip
+    return np.vstack([header, body])
+
+
 def face_size_sheet(
     sizes_px: tuple[int, ...] = (8, 10, 12, 14, 16, 20, 24, 32),
     cell_px: int = 64,
@@ -224,25 +286,45 @@ def face_size_sheet(
     """
     if not sizes_px or min(sizes_px) < 2 or max(sizes_px) > cell_px:
         raise ValueError(f"sizes_px: expected sizes in 2..{cell_px}, got {sizes_px}")
-    gap = max(2, cell_px // 16)
     rows = []
     for name in SIGN_CLASSES:
-        face = draw_sign_face(name, 128).astype(np.float32)
-        alpha = face[..., 3:] / 255.0
-        rgb = face[..., :3] * alpha + np.float32(background) * (1.0 - alpha)
-        cells = []
-        for px in sizes_px:
-            small = cv2.resize(rgb, (px, px), interpolation=cv2.INTER_AREA)
-            big = cv2.resize(small, (cell_px, cell_px), interpolation=cv2.INTER_NEAREST)
-            cells += [big, np.full((cell_px, gap, 3), 255.0, np.float32)]
-        rows.append(np.hstack(cells[:-1]))
-    width = rows[0].shape[1]
-    spacer = np.full((gap, width, 3), 255.0, np.float32)
-    body = np.vstack([part for row in rows for part in (row, spacer)][:-1])
-    body = np.clip(body + 0.5, 0, 255).astype(np.uint8)
-    header = np.full((max(14, cell_px // 3), width, 3), 255, np.uint8)
-    for k, px in enumerate(sizes_px):
-        x = k * (cell_px + gap) + 2
-        cv2.putText(header, f"{px} px", (x, header.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4, _BLACK, 1, cv2.LINE_AA)  # fmt: skip
-    return np.vstack([header, body])
+        rgb = _on_grey(name, background, 128)
+        rows.append([cv2.resize(rgb, (px, px), interpolation=cv2.INTER_AREA) for px in sizes_px])
+    return _sheet(rows, [f"{px} px" for px in sizes_px], cell_px)
+
+
+def speed_legibility_sheet(
+    height_px: int = 20,
+    shares: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25, 0.0),
+    widths_px: tuple[int, ...] = (20, 16, 14, 12, 10, 8, 6),
+    cell_px: int = 64,
+    background: tuple[int, int, int] = (200, 200, 200),
+) -> np.ndarray:
+    """The three speed faces, ``height_px`` tall, as an ideal camera sees them, as BGR: first
+    cut by the image border (white) so that each of ``shares`` of the leading digit
+    (:func:`legend_box`) is left, then squeezed to each of ``widths_px`` (an oblique view).
+    It answers "when can the number still be read?", the question behind the dataset's
+    legend rules (``edgedrive.data.sign_data``)."""
+    if not 2 <= height_px <= cell_px or any(not 1 <= w <= height_px for w in widths_px):
+        raise ValueError(
+            f"speed_legibility_sheet: expected 2 <= height_px <= {cell_px} and widths in "
+            f"1..height_px, got {height_px} and {widths_px}"
+        )
+    rows = []
+    for name in _SPEED_TEXT:
+        rgb = _on_grey(name, background, 240)  # fine enough to cut at 1% of the face
+        n = rgb.shape[1]
+        a0, _, a1, _ = legend_box(name)  # type: ignore[misc]
+        row = []
+        for share in shares:
+            cut = rgb.copy()
+            cut[:, : int(round((a1 - share * (a1 - a0)) * n))] = 255.0
+            row.append(cv2.resize(cut, (height_px, height_px), interpolation=cv2.INTER_AREA))
+        for w in widths_px:
+            cell = np.full((height_px, height_px, 3), background, np.float32)
+            x0 = (height_px - w) // 2
+            cell[:, x0 : x0 + w] = cv2.resize(rgb, (w, height_px), interpolation=cv2.INTER_AREA)
+            row.append(cell)
+        rows.append(row)
+    headers = [f"{share:.0%}" for share in shares] + [f"{w} px" for w in widths_px]
+    return _sheet(rows, headers, cell_px)
