@@ -26,11 +26,12 @@ from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.objects import SignTruth
 
 
-def _t(h=20.0, w=20.0, label=True, facing=True, vis=1.0, view=10.0, trunc=False, cls=3):
+def _t(h=20.0, w=20.0, label=True, facing=True, vis=1.0, view=10.0, trunc=False, cls=3,
+       legend=None):  # fmt: skip
     return SignTruth(
         index=0, class_id=cls, class_name=SIGN_CLASSES[cls], box_xyxy=(5.0, 6.0, 5.0 + w, 6.0 + h),
         visible_fraction=vis, distance_m=1.0, depth_m=1.0, facing=facing, view_angle_deg=view,
-        truncated=trunc, is_label=label,
+        truncated=trunc, is_label=label, legend_visible_fraction=legend,
     )  # fmt: skip
 
 
@@ -40,6 +41,26 @@ def test_label_rule_keeps_labels_and_counts_the_rest():
     assert fl.counts == {"label": 1, "back": 1, "tiny": 2}
     assert [i["reason"] for i in fl.ignored] == ["tiny", "tiny"]
     assert fl.drop_reason is None
+
+
+def test_a_speed_sign_whose_number_cannot_be_read_is_an_ignore_region():
+    speed = SIGN_CLASSES.index("speed_30")
+    cut = _t(cls=speed, vis=0.6, trunc=True, legend=0.4)
+    fl = label_signs([cut, _t(cls=speed, legend=0.9), _t()])
+    assert [b["class_id"] for b in fl.boxes] == [speed, 3]
+    assert fl.counts == {"illegible": 1, "label": 2}
+    assert fl.ignored == [{"class_id": speed, "x1": 5.0, "y1": 6.0, "x2": 25.0, "y2": 26.0,
+                           "reason": "illegible"}]  # fmt: skip
+    assert fl.drop_reason is None  # the frame is kept
+    assert label_signs([cut], min_legend_fraction=0.3).counts == {"label": 1}
+    # Squeezed by an oblique view under 12 px wide, the digits merge; other faces stay labels.
+    narrow = [_t(cls=speed, w=10.0, legend=1.0), _t(w=10.0)]
+    assert label_signs(narrow).counts == {"illegible": 1, "label": 1}
+    assert label_signs(narrow, min_legend_width_px=8.0).counts == {"label": 2}
+    # Only labels are tested: a non-label keeps its own reason.
+    assert label_signs([_t(label=False, vis=0.4, trunc=True, legend=0.0)]).drop_reason == (
+        "ignore_truncated"
+    )
 
 
 def test_recognisable_non_labels_drop_the_frame_unless_kept():

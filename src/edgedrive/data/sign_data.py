@@ -23,7 +23,14 @@ The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth
    of the detector may still learn "a sign is here");
 3. ``is_label`` true (the simulator's rule: front seen within 75 deg, >= 50 % visible after
    occlusion and truncation, >= 8 px tall): a label box (the full, amodal box clipped to the
-   image);
+   image), unless its *legend* (``sign_faces.legend_box``: the speed signs' leading digit,
+   the only part in which the three differ) cannot be read: less than ``min_legend_fraction``
+   (default :data:`MIN_LEGEND_VISIBLE_FRACTION`, 0.75) of it is visible (cut by the border or
+   hidden by an occluder, the sign shows "0" or less, which is every speed class), or the
+   box is narrower than ``min_legend_width_px`` (default :data:`MIN_LEGEND_WIDTH_PX`, 12 px:
+   seen obliquely, the digits merge; ``sign_faces.speed_legibility_sheet``). Such a sign is an
+   ignore region like a tiny one (counted ``illegible``, the frame kept, the box stage may
+   learn it as a sign);
 4. otherwise (occluded, truncated or oblique): if less than ``hidden_below_fraction`` of the
    shape is visible it is background too (counted ``hidden``, listed as ignored); else the sign is
    recognisable but not a label. The detector's losses have no "ignore" regions (a frame's
@@ -73,6 +80,10 @@ from edgedrive.sim.world import (
 TRAIN_CONDITIONS: tuple[str, ...] = ("nominal", "warm", "cool", "textured", "noisy", "mixed")
 HELD_OUT_CONDITIONS: tuple[str, ...] = ("dim", "bright", "shadows", "spotlight")
 STATS_FILE = "sign_data_stats.json"
+# A face with a legend is a label only with this share of the legend visible and a box at
+# least this wide (px) (the box rule, point 3; docs/signs.md).
+MIN_LEGEND_VISIBLE_FRACTION = 0.75
+MIN_LEGEND_WIDTH_PX = 12.0
 
 _FLOOR_SIZE_M = 4.0
 _SIGN_AREA_M = 1.5  # signs stand within +-this of the origin, m
@@ -100,6 +111,8 @@ class SignDataConfig(StrictModel):
     min_height_px: Annotated[float, Field(ge=1)] = MIN_SIGN_HEIGHT_PX
     min_width_px: Annotated[float, Field(ge=1)] = 5.0
     hidden_below_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
+    min_legend_fraction: Annotated[float, Field(ge=0, le=1)] = MIN_LEGEND_VISIBLE_FRACTION
+    min_legend_width_px: Annotated[float, Field(ge=0)] = MIN_LEGEND_WIDTH_PX
     ignore_policy: Literal["drop", "keep"] = "drop"
     texture_resolution_m: Annotated[float, Field(gt=0.0005, le=0.02)] = 0.004
     jpeg_quality: Annotated[int, Field(ge=50, le=100)] = 95
@@ -139,6 +152,8 @@ def label_signs(
     min_width_px: float = 5.0,
     hidden_below_fraction: float = 0.2,
     ignore_policy: Literal["drop", "keep"] = "drop",
+    min_legend_fraction: float = MIN_LEGEND_VISIBLE_FRACTION,
+    min_legend_width_px: float = MIN_LEGEND_WIDTH_PX,
 ) -> FrameLabel:
     """Apply the box rule of the module docstring to one frame's sign ground truth."""
     out = FrameLabel([], [])
@@ -151,6 +166,13 @@ def label_signs(
             out.ignored.append({**_box_dict(t), "reason": "tiny"})
             continue
         if t.is_label:
+            legend = t.legend_visible_fraction
+            if legend is not None and (
+                legend < min_legend_fraction or t.width_px < min_legend_width_px
+            ):
+                out.counts["illegible"] += 1
+                out.ignored.append({**_box_dict(t), "reason": "illegible"})
+                continue
             out.counts["label"] += 1
             out.boxes.append(_box_dict(t))
             continue
@@ -330,6 +352,8 @@ def render_episode(job: EpisodeJob, cfg: SignDataConfig) -> dict[str, Any]:
             cfg.min_width_px,
             cfg.hidden_below_fraction,
             cfg.ignore_policy,
+            cfg.min_legend_fraction,
+            cfg.min_legend_width_px,
         )
         counts.update({f"sign_{k}": v for k, v in fl.counts.items()})
         if fl.drop_reason is not None:
@@ -434,6 +458,8 @@ def build_sign_dataset(
             "min_height_px": cfg.min_height_px,
             "min_width_px": cfg.min_width_px,
             "hidden_below_fraction": cfg.hidden_below_fraction,
+            "min_legend_fraction": cfg.min_legend_fraction,
+            "min_legend_width_px": cfg.min_legend_width_px,
             "ignore_policy": cfg.ignore_policy,
         },
         "config": cfg.model_dump(mode="json"),

@@ -889,7 +889,7 @@ def train_detector(
     log_every: int = 20,
     cache_images: bool = True,
     classifier_fraction: float = 0.3,
-    box_sign_reasons: Sequence[str] = ("tiny",),
+    box_sign_reasons: Sequence[str] = ("tiny", "illegible"),
     classifier_bf16: bool | None = None,
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
