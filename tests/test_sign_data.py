@@ -58,9 +58,8 @@ def test_a_speed_sign_whose_number_cannot_be_read_is_an_ignore_region():
     assert label_signs(narrow).counts == {"illegible": 1, "label": 1}
     assert label_signs(narrow, min_legend_width_px=8.0).counts == {"label": 2}
     # Only labels are tested: a non-label keeps its own reason.
-    assert label_signs([_t(label=False, vis=0.4, trunc=True, legend=0.0)]).drop_reason == (
-        "ignore_truncated"
-    )
+    other = label_signs([_t(label=False, vis=0.4, trunc=True, legend=0.0)])
+    assert other.counts == {"ignore_truncated": 1}
 
 
 def test_recognisable_non_labels_drop_the_frame_unless_kept():
@@ -68,12 +67,13 @@ def test_recognisable_non_labels_drop_the_frame_unless_kept():
     truncated = _t(label=False, vis=0.4, trunc=True)
     oblique = _t(label=False, vis=0.9, view=80.0)
     hidden = _t(label=False, vis=0.1)
-    assert label_signs([hidden]).drop_reason is None
-    assert label_signs([hidden]).counts["hidden"] == 1
-    assert label_signs([_t(), occluded]).drop_reason == "ignore_occluded"
-    assert label_signs([truncated]).drop_reason == "ignore_truncated"
-    assert label_signs([oblique]).drop_reason == "ignore_oblique"
-    kept = label_signs([_t(), occluded], ignore_policy="keep")
+    drop = {"ignore_policy": "drop"}
+    assert label_signs([hidden], **drop).drop_reason is None
+    assert label_signs([hidden], **drop).counts["hidden"] == 1
+    assert label_signs([_t(), occluded], **drop).drop_reason == "ignore_occluded"
+    assert label_signs([truncated], **drop).drop_reason == "ignore_truncated"
+    assert label_signs([oblique], **drop).drop_reason == "ignore_oblique"
+    kept = label_signs([_t(), occluded])  # the default: keep
     assert kept.drop_reason is None and len(kept.boxes) == 1
     assert kept.ignored[0]["reason"] == "ignore_occluded"
 

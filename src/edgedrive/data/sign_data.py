@@ -33,12 +33,13 @@ The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth
    learn it as a sign);
 4. otherwise (occluded, truncated or oblique): if less than ``hidden_below_fraction`` of the
    shape is visible it is background too (counted ``hidden``, listed as ignored); else the sign is
-   recognisable but not a label. The detector's losses have no "ignore" regions (a frame's
-   unlabeled pixels are all background to them), so keeping such a frame would teach it that a
-   half-visible stop sign is background: **the frame is dropped** and counted by its reason
-   (``ignore_occluded``, ``ignore_truncated``, ``ignore_oblique``). ``ignore_policy="keep"``
-   keeps the frame instead and lists the boxes in ``provenance.ignored`` (for a trainer that
-   honours ignore regions).
+   recognisable but not a label: an ignore region counted and listed by its reason
+   (``ignore_occluded``, ``ignore_truncated``, ``ignore_oblique``), the frame kept
+   (``ignore_policy="keep"``, the default). ``edgedrive.learn.detector`` teaches its box stage
+   that these are signs, so the frame teaches nothing wrong. For a trainer whose losses have
+   no ignore regions (a frame's unlabeled pixels are all background to them, and it would
+   learn that a half-visible stop sign is background), ``ignore_policy="drop"`` drops such
+   frames instead, counted by reason (``frame_dropped_ignore_*``).
 
 Frames whose pose would put the robot inside an obstacle or post are not rendered (counted
 ``pose_in_collision``). Nothing is dropped silently: :func:`build_sign_dataset` returns (and
@@ -113,7 +114,7 @@ class SignDataConfig(StrictModel):
     hidden_below_fraction: Annotated[float, Field(ge=0, le=1)] = 0.2
     min_legend_fraction: Annotated[float, Field(ge=0, le=1)] = MIN_LEGEND_VISIBLE_FRACTION
     min_legend_width_px: Annotated[float, Field(ge=0)] = MIN_LEGEND_WIDTH_PX
-    ignore_policy: Literal["drop", "keep"] = "drop"
+    ignore_policy: Literal["drop", "keep"] = "keep"
     texture_resolution_m: Annotated[float, Field(gt=0.0005, le=0.02)] = 0.004
     jpeg_quality: Annotated[int, Field(ge=50, le=100)] = 95
 
@@ -151,7 +152,7 @@ def label_signs(
     min_height_px: float = MIN_SIGN_HEIGHT_PX,
     min_width_px: float = 5.0,
     hidden_below_fraction: float = 0.2,
-    ignore_policy: Literal["drop", "keep"] = "drop",
+    ignore_policy: Literal["drop", "keep"] = "keep",
     min_legend_fraction: float = MIN_LEGEND_VISIBLE_FRACTION,
     min_legend_width_px: float = MIN_LEGEND_WIDTH_PX,
 ) -> FrameLabel:

@@ -889,7 +889,13 @@ def train_detector(
     log_every: int = 20,
     cache_images: bool = True,
     classifier_fraction: float = 0.3,
-    box_sign_reasons: Sequence[str] = ("tiny", "illegible"),
+    box_sign_reasons: Sequence[str] = (
+        "tiny",
+        "illegible",
+        "ignore_truncated",
+        "ignore_occluded",
+        "ignore_oblique",
+    ),
     classifier_bf16: bool | None = None,
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
@@ -904,9 +910,10 @@ def train_detector(
     ``confusion_{val,test}.png``; returns the metrics dict. ``cache_images`` decodes the
     training JPEGs once (about 135 kB each in memory) instead of every epoch.
     ``box_sign_reasons``: ignored boxes (``provenance.ignored``) with these reasons are signs to
-    the one-class box stage (a sign too small to read is still a sign; teaching the box stage
-    that it is background would fight the smallest labelled signs); the classifier never
-    trains on them, and the metrics ignore detections on them.
+    the one-class box stage (a sign too small or too cut to read is still a sign; teaching the
+    box stage that it is background would fight the labelled signs most like it); the
+    classifier never trains on them, and the metrics ignore detections on them. The default
+    takes every reason of ``edgedrive.data.sign_data`` but ``hidden`` (under 20 % visible).
     ``classifier_bf16``: train the crop classifier under bfloat16 autocast (None: where it is
     faster, :func:`classifier_bf16_default`).
     """

@@ -22,7 +22,7 @@ speed and stop faces carry text and are not (see :data:`MIRROR_SYMMETRIC`).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Final
 
 import cv2
@@ -218,12 +218,13 @@ def draw_sign_face(class_name: str, size_px: int = 128) -> np.ndarray:
     return _draw_cached(class_name, size_px).copy()
 
 
+@cache
 def legend_box(class_name: str) -> tuple[float, float, float, float] | None:
     """The part of a face that alone tells its class from the faces most like it, as face
     fractions (a0, b0, a1, b1): a from the face's left edge to its right, b from top to bottom.
 
     The three speed faces differ only in their leading digit (the second is "0" on all of
-    them), so for them it is that digit's box, stroke included; a speed sign cut by the border
+    them), so for them it is the box of that digit's ink; a speed sign cut by the border
     or an occluder through that digit cannot be named by anyone. Every other face is told by
     its shape and its whole symbol: ``None``.
     """
