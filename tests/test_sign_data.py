@@ -22,7 +22,7 @@ from edgedrive.data.sign_data import (
     plan_episodes,
     random_sign_world,
 )
-from edgedrive.signs import SIGN_CLASSES
+from edgedrive.signs import SIGN_CLASSES, SIGN_IGNORE_REASONS
 from edgedrive.sim.objects import SignTruth
 
 
@@ -60,6 +60,14 @@ def test_a_speed_sign_whose_number_cannot_be_read_is_an_ignore_region():
     # Only labels are tested: a non-label keeps its own reason.
     other = label_signs([_t(label=False, vis=0.4, trunc=True, legend=0.0)])
     assert other.counts == {"ignore_truncated": 1}
+
+
+def test_every_ignore_reason_but_hidden_is_a_sign_reason():
+    signs = [_t(h=6, label=False), _t(cls=SIGN_CLASSES.index("speed_10"), legend=0.1),
+             _t(label=False, vis=0.4, trunc=True), _t(label=False, vis=0.35),
+             _t(label=False, vis=0.9, view=80.0), _t(label=False, vis=0.1)]  # fmt: skip
+    reasons = {i["reason"] for i in label_signs(signs).ignored}
+    assert reasons == {*SIGN_IGNORE_REASONS, "hidden"}
 
 
 def test_recognisable_non_labels_drop_the_frame_unless_kept():

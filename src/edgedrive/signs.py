@@ -34,6 +34,18 @@ NUM_SIGN_CLASSES: Final = len(SIGN_CLASSES)
 # datasets label signs from this height up; smaller ones are ignore regions.
 MIN_SIGN_HEIGHT_PX: Final = 16.0
 
+# Reasons (edgedrive.data.sign_data's box rule) for an ignore region that is a sign in view
+# whose class is not a label: too small, number unreadable, or cut, covered or oblique past
+# the label rule. Only "hidden" (under 20 % visible) is missing. A detector's box stage may
+# learn these as signs.
+SIGN_IGNORE_REASONS: Final = (
+    "tiny",
+    "illegible",
+    "ignore_truncated",
+    "ignore_occluded",
+    "ignore_oblique",
+)
+
 # Left/right partners under a horizontal flip; every other class is its own mirror image.
 _MIRROR_PAIRS: Final = (("left_turn", "right_turn"), ("left_Uturn", "right_Uturn"))
 MIRROR: Final[dict[str, str]] = {

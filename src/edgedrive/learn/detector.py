@@ -76,7 +76,7 @@ from edgedrive.learn.sign_synth import (
     SignBox,
     read_boxes_dataset,
 )
-from edgedrive.signs import SIGN_CLASSES, flip_permutation
+from edgedrive.signs import SIGN_CLASSES, SIGN_IGNORE_REASONS, flip_permutation
 from edgedrive.sim.sign_faces import MIRROR_SYMMETRIC
 
 Arch = Literal["fcos_cls", "fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
@@ -889,13 +889,7 @@ def train_detector(
     log_every: int = 20,
     cache_images: bool = True,
     classifier_fraction: float = 0.3,
-    box_sign_reasons: Sequence[str] = (
-        "tiny",
-        "illegible",
-        "ignore_truncated",
-        "ignore_occluded",
-        "ignore_oblique",
-    ),
+    box_sign_reasons: Sequence[str] = SIGN_IGNORE_REASONS,
     classifier_bf16: bool | None = None,
 ) -> dict[str, Any]:
     """Train on split ``train``, evaluate on ``val`` and ``test``; write the run to ``out_dir``.
@@ -912,8 +906,8 @@ def train_detector(
     ``box_sign_reasons``: ignored boxes (``provenance.ignored``) with these reasons are signs to
     the one-class box stage (a sign too small or too cut to read is still a sign; teaching the
     box stage that it is background would fight the labelled signs most like it); the
-    classifier never trains on them, and the metrics ignore detections on them. The default
-    takes every reason of ``edgedrive.data.sign_data`` but ``hidden`` (under 20 % visible).
+    classifier never trains on them, and the metrics ignore detections on them. The default,
+    ``edgedrive.signs.SIGN_IGNORE_REASONS``, is every reason but ``hidden`` (under 20 % visible).
     ``classifier_bf16``: train the crop classifier under bfloat16 autocast (None: where it is
     faster, :func:`classifier_bf16_default`).
     """
