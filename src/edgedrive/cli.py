@@ -374,7 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Record camera, scan, command, odometry and ground truth from the simulator "
         "into a rosbag2 directory (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open.",
     )
-    s.add_argument("--world", default="oval")
+    s.add_argument(
+        "--world", default="oval", help="built-in world name or world YAML (default: oval)"
+    )
     s.add_argument(
         "--driver",
         default="expert",

@@ -18,6 +18,7 @@ from tqdm import tqdm
 from edgedrive.data.bag import BagRecorder, RecordSummary
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import GroundTruth, Simulator
+from edgedrive.sim.world import WorldSpec
 from edgedrive.types import CarCommand, Twist
 
 DRIVERS = ("expert", "wander")
@@ -85,7 +86,7 @@ def make_driver(name: str, sim: Simulator, seed: int = 0, speed: float | None = 
 
 def record_sim(
     out: str | Path,
-    world: str = "oval",
+    world: WorldSpec | str | Path = "oval",
     driver: str = "expert",
     duration_s: float = 60.0,
     condition: str = "nominal",
@@ -100,7 +101,8 @@ def record_sim(
 ) -> tuple[RecordSummary, dict]:
     """Drive the simulator for ``duration_s`` simulated seconds and record every message.
 
-    Returns the recorder's summary and run facts (wall time, real-time factor, laps).
+    ``world`` is a built-in name, a YAML path or a spec. Returns the recorder's summary and run
+    facts (wall time, real-time factor, laps).
     """
     sim = Simulator(world, robot=robot, camera=camera, condition=condition, seed=seed)
     drv = make_driver(driver, sim, seed, speed)

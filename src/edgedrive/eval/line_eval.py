@@ -19,7 +19,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import cv2
@@ -34,8 +34,10 @@ from edgedrive.perception.line import (
     ThresholdLineDetector,
     tune_threshold,
 )
+from edgedrive.sim.conditions import get_condition
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.topdown import draw_topdown
+from edgedrive.sim.world import WorldSpec, load_world
 
 THRESHOLD = "threshold"
 TRAIN_CONDITIONS_KEY = "edgedrive.train_conditions"  # ONNX metadata: comma-separated names
@@ -64,12 +66,14 @@ class RunResult:
     wall_time_s: float
     threshold: float | None = None
     trajectory: list = field(default_factory=list, repr=False)  # [x, y] per 10th frame
+    # The world that was driven, kept so the plots need not look it up again: ``world`` is only
+    # its name, and a user's world file is not findable by name.
+    world_spec: WorldSpec | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        """The results.json entry: every figure, without the trajectory."""
-        d = asdict(self)
-        d.pop("trajectory")
-        return d
+        """The results.json entry: every figure, without the trajectory and the world."""
+        skip = ("trajectory", "world_spec")
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
 
 
 def train_conditions(model: str) -> list[str] | None:
@@ -83,7 +87,7 @@ def train_conditions(model: str) -> list[str] | None:
     return [c for c in value.split(",") if c] if value else None
 
 
-def tuned_threshold(world: str, seed: int = 0, frames: int = 60) -> float:
+def tuned_threshold(world: WorldSpec | str | Path, seed: int = 0, frames: int = 60) -> float:
     """The baseline's threshold, tuned once on nominal-light frames of ``world`` with labels."""
     from edgedrive.sim.expert import PurePursuitExpert
 
@@ -122,7 +126,7 @@ def _draw(frame: np.ndarray, est: LineEstimate, truth, crop_rows: tuple[int, int
 
 
 def run_line_eval(
-    world: str,
+    world: WorldSpec | str | Path,
     model: str,
     condition: str,
     controller: str = "pd",
@@ -218,6 +222,7 @@ def run_line_eval(
         wall_time_s=wall,
         threshold=threshold,
         trajectory=traj,
+        world_spec=sim.world,
     )
 
 
@@ -225,8 +230,13 @@ def _run_star(kw: dict) -> RunResult:
     return run_line_eval(**kw)
 
 
+def _world_label(source: WorldSpec | str | Path, spec: WorldSpec) -> str:
+    """A short name for file names: a YAML file's stem, else the world's name."""
+    return spec.name if isinstance(source, WorldSpec) else Path(source).stem
+
+
 def evaluate(
-    worlds: Sequence[str],
+    worlds: Sequence[WorldSpec | str | Path],
     models: Sequence[str],
     conditions: Sequence[str],
     controllers: Sequence[str],
@@ -238,25 +248,35 @@ def evaluate(
     progress: bool = True,
 ) -> list[RunResult]:
     """Every combination; writes ``results.json``, ``trajectories.png`` and one camera GIF per
-    (world, model) under ``out``."""
+    (world, model) under ``out``.
+
+    ``worlds`` are built-in names, YAML paths or loaded specs. Every world, condition and
+    controller is loaded here, before anything is driven, so a typo fails in a second rather
+    than after the other runs; the loaded worlds are what the runs drive and the plots draw.
+    """
+    specs = [w if isinstance(w, WorldSpec) else load_world(w) for w in worlds]
+    for c in conditions:
+        get_condition(c)
+    for ctrl in controllers:
+        load_line_controller(ctrl)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    thresholds = {w: tuned_threshold(w, seed) for w in worlds} if THRESHOLD in models else {}
+    thresholds = [tuned_threshold(w, seed) if THRESHOLD in models else None for w in specs]
     jobs_kw = []
-    for w in worlds:
+    for w, spec, thr in zip(worlds, specs, thresholds, strict=True):
         for m in models:
             for i, c in enumerate(conditions):
                 for k, ctrl in enumerate(controllers):
-                    name = f"camera_{Path(w).stem}_{Path(m).stem}_{c}.gif"
+                    name = f"camera_{_world_label(w, spec)}_{Path(m).stem}_{c}.gif"
                     jobs_kw.append(
                         dict(
-                            world=w,
+                            world=spec,
                             model=m,
                             condition=c,
                             controller=ctrl,
                             laps=laps,
                             seed=seed,
-                            threshold=thresholds.get(w),
+                            threshold=thr,
                             gif_path=str(out / name) if gif and k == 0 and i == 0 else None,
                         )
                     )
@@ -297,11 +317,13 @@ def write_results(out: Path, results: Sequence[RunResult], meta: dict) -> Path:
 
 
 def write_trajectories(path: Path, results: Sequence[RunResult]) -> None:
-    from edgedrive.sim.world import load_world
-
+    """A contact sheet of every run's driven path on its world's top-down map."""
     tiles = []
     for r in results:
-        w = load_world(r.world)
+        # The world the run drove, not a look-up of r.world: that is only a name.
+        w = r.world_spec
+        if w is None:
+            raise ValueError(f"run {r.world}/{r.model}/{r.condition}: no world_spec to draw")
         color = (0, 160, 0) if r.laps_completed == r.laps_attempted else (0, 0, 255)
         img = draw_topdown(
             w,

@@ -19,6 +19,7 @@ from edgedrive.media import contact_sheet, write_gif, write_png
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.topdown import draw_topdown
+from edgedrive.sim.world import WorldSpec
 
 DEMO_CONDITIONS = ("nominal", "dim", "bright", "shadows", "spotlight", "warm", "textured", "noisy")
 
@@ -36,16 +37,19 @@ def annotate(frame: np.ndarray, truth, crop_rows: tuple[int, int]) -> np.ndarray
 
 def run_sim_demo(
     out: str | Path,
-    world: str = "oval",
+    world: WorldSpec | str | Path = "oval",
     laps: int = 3,
     condition: str = "nominal",
     seed: int = 0,
     gif_seconds: float = 8.0,
     progress: bool = True,
 ) -> dict:
+    """The expert drives ``world`` (a built-in name, a YAML path or a spec) for ``laps`` laps;
+    writes the pictures and ``summary.json`` under ``out`` and returns the summary."""
+    # The world and the condition are loaded (and checked) before anything is written.
+    sim = Simulator(world, condition=condition, seed=seed)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sim = Simulator(world, condition=condition, seed=seed)
     expert = PurePursuitExpert(sim.path, sim.robot_spec)
     obs = sim.reset()
     xy, cte, gif = [], [], []

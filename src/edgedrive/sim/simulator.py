@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class Simulator:
 
     def __init__(
         self,
-        world: WorldSpec | str = "oval",
+        world: WorldSpec | str | Path = "oval",
         robot: RobotSpec | str = "originbot",
         camera: CameraSpec | str = "seed000",
         lidar: LidarSpec | None = None,
@@ -119,7 +120,7 @@ class Simulator:
         stop_on_collision: bool = False,
         sign_truth: bool = True,
     ):
-        self.world = load_world(world) if isinstance(world, str) else world
+        self.world = load_world(world) if isinstance(world, str | Path) else world
         self.robot_spec = load_robot(robot) if isinstance(robot, str) else robot
         self.camera = Camera(load_camera(camera) if isinstance(camera, str) else camera)
         self.lidar_spec = lidar if lidar is not None else LidarSpec()
