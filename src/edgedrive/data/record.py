@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from edgedrive.data.bag import BagRecorder, RecordSummary
+from edgedrive.progress import progress_bar
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import GroundTruth, Simulator
 from edgedrive.sim.world import WorldSpec
@@ -113,7 +113,7 @@ def record_sim(
     with BagRecorder(
         out, compression=compression, image_format=image_format, jpeg_quality=jpeg_quality
     ) as rec:
-        bar = tqdm(
+        bar = progress_bar(
             total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress
         )
         for _ in range(steps):

@@ -170,13 +170,13 @@ def _decode_all(
     samples: list[LineSample], spec: InputSpec, progress: bool
 ) -> tuple[list[LineSample], np.ndarray | None, Counter]:
     """Check every image is readable; decode into one uint8 cache if it fits CACHE_LIMIT_BYTES."""
-    from tqdm import tqdm
+    from edgedrive.progress import progress_bar
 
     skipped: Counter = Counter()
     fits = len(samples) * spec.width * spec.height * 3 <= CACHE_LIMIT_BYTES
     kept: list[LineSample] = []
     cache: list[np.ndarray] = []
-    for s in tqdm(samples, desc="decode", disable=not progress, leave=False):
+    for s in progress_bar(samples, desc="decode", disable=not progress, leave=False):
         if not s.image.is_file():
             skipped["missing image file"] += 1
             log.warning("%s: image file missing; sample %s skipped", s.image, s.id)
@@ -303,7 +303,7 @@ def train_line(
     validation loss and the best checkpoint are always by MSE. ``arch``: model options passed to
     ``build_model`` and stored in the checkpoint (e.g. ``{"head": "flat"}`` for linecnn).
     """
-    from tqdm import tqdm
+    from edgedrive.progress import progress_bar
 
     if lr_schedule not in ("constant", "cosine"):
         raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {lr_schedule!r}")
@@ -411,7 +411,9 @@ def train_line(
         net.train()
         t0 = time.perf_counter()
         total, n_seen = 0.0, 0
-        bar = tqdm(train_loader, desc=f"epoch {epoch}/{epochs}", disable=not progress, leave=False)
+        bar = progress_bar(
+            train_loader, desc=f"epoch {epoch}/{epochs}", disable=not progress, leave=False
+        )
         for x, y in bar:
             x, y = x.to(dev, non_blocking=True), y.to(dev, non_blocking=True)
             opt.zero_grad(set_to_none=True)
@@ -445,7 +447,8 @@ def train_line(
             save_checkpoint(ckpt_path, net, info.name, spec, metrics=best)
         _write_metrics(history, best, complete=epoch == epochs)
         if progress:
-            tqdm.write(
+            # The epoch's bar is closed (and cleared on a terminal): a plain print is safe.
+            print(
                 f"epoch {epoch}: train {row['train_loss']:.5f} val {val_loss:.5f} "
                 f"val px mean {errs['px_mean']:.1f} p95 {errs['px_p95']:.1f} "
                 f"({row['train_images_per_s']:.0f} img/s){' *' if improved else ''}"

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
 
 from edgedrive.media import contact_sheet, write_gif, write_png
+from edgedrive.progress import progress_bar
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.topdown import draw_topdown
@@ -56,7 +56,9 @@ def run_sim_demo(
     gif_every = 3
     max_steps = int(laps * sim.path.length / 0.05 / sim.dt)  # generous: 5 cm/s minimum
     t0 = time.perf_counter()
-    bar = tqdm(total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress)
+    bar = progress_bar(
+        total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress
+    )
     while obs.truth.laps < laps and obs.step < max_steps:
         obs = sim.step(expert.act(obs))
         xy.append((obs.truth.pose.x, obs.truth.pose.y))
