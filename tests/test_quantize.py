@@ -96,6 +96,20 @@ def _dequantized_weights(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def _raw_weights_of(model: onnx.ModelProto) -> dict[str, np.ndarray]:
+    """The int8 4-D initializers read by a DequantizeLinear: name -> values."""
+    inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    return {
+        n.input[0]: inits[n.input[0]]
+        for n in model.graph.node
+        if n.op_type == "DequantizeLinear" and n.input[0] in inits and inits[n.input[0]].ndim == 4
+    }
+
+
+def _raw_weights(path: Path) -> dict[str, np.ndarray]:
+    return _raw_weights_of(onnx.load(str(path)))
+
+
 def _zero_points(path: Path) -> dict[str, np.ndarray]:
     model = onnx.load(str(path))
     inits = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
@@ -106,29 +120,31 @@ def _zero_points(path: Path) -> dict[str, np.ndarray]:
     }
 
 
-@pytest.mark.parametrize("per_channel", [False, True], ids=["per-tensor", "per-channel"])
-def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool) -> None:
+@pytest.mark.parametrize(
+    ("per_channel", "bits"),
+    [(False, 7), (False, 8), (True, 8)],
+    ids=["tensor-7", "tensor-8", "channel-8"],
+)
+def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool, bits: int) -> None:
     fp32 = _tiny_model(tmp_path / "tiny.onnx")
     rng = np.random.default_rng(1)
     calib = rng.standard_normal((8, 3, 16, 16)).astype(np.float32)
-    plain = quantize.quantize_int8(
-        fp32,
-        tmp_path / "plain.int8.onnx",
-        calib,
-        per_channel,
-        gemm_conv=False,
-        raise_on_fail=False,
-    )
-    gemm = quantize.quantize_int8(
-        fp32, tmp_path / "gemm.int8.onnx", calib, per_channel, raise_on_fail=False
-    )
+    kw = {"per_channel": per_channel, "raise_on_fail": False, "weight_bits": bits}
+    plain = quantize.quantize_int8(fp32, tmp_path / "plain.int8.onnx", calib, gemm_conv=False, **kw)
+    gemm = quantize.quantize_int8(fp32, tmp_path / "gemm.int8.onnx", calib, **kw)
     assert gemm.gemm_conv and not plain.gemm_conv
     assert any("1 int8 conv weights moved" in n for n in gemm.notes), gemm.notes
     # Only the 128 -> 128 conv (1152 weights per channel) is rebased.
     zps = _zero_points(Path(gemm.path))
     assert set(zps) == set(_zero_points(Path(plain.path)))
-    moved = {k for k, z in zps.items() if np.all(z == quantize.GEMM_WEIGHT_ZERO_POINT)}
+    moved = {k for k, z in zps.items() if np.any(z != 0)}
     assert len(moved) == 1 and all(np.all(z == 0) for k, z in zps.items() if k not in moved)
+    (zp,) = {int(v) for v in np.unique(zps[next(iter(moved))])}
+    assert zp in quantize.GEMM_WEIGHT_ZERO_POINTS
+    # The moved weights stay within the 7-bit range, where no kernel saturates.
+    lo, hi = quantize.WEIGHT_RANGE[bits]
+    w = _raw_weights(Path(gemm.path))[next(iter(moved))]
+    assert lo <= w.min() and w.max() <= hi
     # The dequantized weights are the same bit for bit, so the outputs agree (the kernels may
     # round the requantized activations differently; allow one activation step's worth).
     a, b = _dequantized_weights(Path(plain.path)), _dequantized_weights(Path(gemm.path))
@@ -139,6 +155,16 @@ def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool) -> 
     ya = run_onnx(ort_session(plain.path), x)
     yb = run_onnx(ort_session(gemm.path), x)
     np.testing.assert_allclose(ya, yb, atol=2e-2)
+
+
+def test_rebase_leaves_per_channel_7_bit_weights(tmp_path: Path) -> None:
+    # Each 7-bit filter reaches -64 or +64, so no single zero point of -1 or +1 fits them all.
+    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    calib = np.random.default_rng(1).standard_normal((8, 3, 16, 16)).astype(np.float32)
+    rep = quantize.quantize_int8(fp32, tmp_path / "t.int8.onnx", calib, True, raise_on_fail=False)
+    assert rep.weight_bits == 7
+    assert any("0 int8 conv weights moved" in n for n in rep.notes), rep.notes
+    assert all(np.all(z == 0) for z in _zero_points(Path(rep.path)).values())
 
 
 def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
@@ -153,14 +179,27 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
     assert quantize.rebase_conv_weights(model, 0, 0) == 0
     model = onnx.load(rep.path)
     assert quantize.rebase_conv_weights(model, min_out_channels=129) == 0
-    # A weight holding -128 cannot move down by one: it is left alone.
-    model = onnx.load(rep.path)
-    w3 = next(
-        t for t in model.graph.initializer if numpy_helper.to_array(t).shape == (128, 128, 3, 3)
-    )
-    arr = numpy_helper.to_array(w3).copy()
-    arr.flat[0] = -128
-    w3.CopyFrom(numpy_helper.from_array(arr, w3.name))
+    lo, hi = quantize.WEIGHT_RANGE[rep.weight_bits]
+
+    def w3_with(values: dict[int, int]) -> tuple[onnx.ModelProto, str]:
+        model = onnx.load(rep.path)
+        w3 = next(
+            t for t in model.graph.initializer if numpy_helper.to_array(t).shape == (128, 128, 3, 3)
+        )
+        arr = numpy_helper.to_array(w3).copy()
+        arr.flat[0], arr.flat[1] = 0, 0
+        for i, v in values.items():
+            arr.flat[i] = v
+        w3.CopyFrom(numpy_helper.from_array(arr, w3.name))
+        return model, w3.name
+
+    # At the bottom of the range, the weight moves up by one instead of down.
+    model, name = w3_with({0: lo, 1: hi - 1})
+    assert quantize.rebase_conv_weights(model) == 1
+    moved = _raw_weights_of(model)[name]
+    assert moved.min() == lo + 1 and moved.max() == hi
+    # Holding both ends of the range, it can move neither way: it is left alone.
+    model, _ = w3_with({0: lo, 1: hi})
     assert quantize.rebase_conv_weights(model) == 0
 
 

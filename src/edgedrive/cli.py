@@ -209,7 +209,14 @@ def _cmd_export_line(a: argparse.Namespace) -> int:
         _, spec, _ = load_checkpoint(a.checkpoint)
         int8_path = out.with_name(out.stem + ".int8.onnx")
         try:
-            r = quantize_from_dataset(fp32, int8_path, a.data, spec, per_channel=a.per_channel)
+            r = quantize_from_dataset(
+                fp32,
+                int8_path,
+                a.data,
+                spec,
+                per_channel=a.per_channel,
+                weight_bits=a.weight_bits,
+            )
             print(
                 f"wrote {r.path}: drift mean {r.mean_px:.2f} px, P95 {r.p95_px:.2f} px over {r.n_gate} val images"
             )
@@ -354,6 +361,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
     s.add_argument(
         "--per-channel", action="store_true", help="per-channel INT8 (quantizes an opset-13 copy)"
+    )
+    s.add_argument(
+        "--weight-bits",
+        type=int,
+        choices=(7, 8),
+        default=7,
+        help="INT8 weight range: 7 (default) gives the same integer sums on every CPU's kernels; "
+        "8 saturates on x86 CPUs without VNNI (docs/models.md)",
     )
     s.add_argument(
         "--data", default=None, help="dataset for calibration (train) and the gate (val)"

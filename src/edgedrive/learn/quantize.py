@@ -25,6 +25,12 @@
   input, ahead of its QuantizeLinear, and a stride-1 conv on 12 channels with the int8 weights
   rearranged and zero-filled (7x7 -> 4x4). The integer sums are the same products, so the
   output is bit for bit the same; only the kernel's shape changes. docs/performance.md.
+* Weights (``weight_bits=7``, the default): ONNX Runtime's x86 kernels without VNNI add
+  products in int16 pairs that saturate with 8-bit weights (:data:`WEIGHT_RANGE`), so an
+  8-bit model computes other sums there than on VNNI, AMX or ARM, and the two rewrites above,
+  which regroup the products, stop being exact. 7-bit weights keep every kernel exact, so
+  both rewrites, and the whole file, give the same output on every CPU. docs/models.md has
+  what each choice costs.
 * :func:`latency_table` measures median FP32 vs INT8 latency at 1 and 2 threads.
 * :func:`write_hb_mapper_files` writes the config and calibration folder the X3 board's
   toolchain (hb_mapper, not runnable here) expects.
@@ -64,8 +70,17 @@ DEFAULT_CALIBRATION = 100
 PER_CHANNEL_MIN_OPSET = 13
 
 
-#: Zero point given to symmetric int8 conv weights by :func:`rebase_conv_weights`.
-GEMM_WEIGHT_ZERO_POINT = -1
+#: Zero points given to symmetric int8 conv weights by :func:`rebase_conv_weights`: -1 where
+#: the weights can move down by one within the range, else +1.
+GEMM_WEIGHT_ZERO_POINTS = (-1, 1)
+
+#: The int8 weight values each weight width uses. ONNX Runtime's u8 x s8 kernels for x86 CPUs
+#: without VNNI (AVX2, AVX-512 BW) multiply with VPMADDUBSW, which adds each pair of products
+#: into an int16 with saturation; VNNI, AMX and ARM accumulate in int32. With 7-bit weights
+#: a pair is at most 2 * 255 * 64 = 32640 <= 32767, so every kernel computes the same integer
+#: sums; with 8 bits a pair can reach 2 * 255 * 128 and saturate on those CPUs only.
+WEIGHT_RANGE: dict[int, tuple[int, int]] = {7: (-64, 64), 8: (-128, 127)}
+DEFAULT_WEIGHT_BITS = 7
 #: Convs rebased by default: at least this many output channels and weights per output channel.
 GEMM_MIN_OUT_CHANNELS = 128
 GEMM_MIN_KERNEL_WEIGHTS = 512
@@ -96,6 +111,7 @@ class Int8Report:
     per_channel: bool
     gemm_conv: bool
     s2d_stem: bool
+    weight_bits: int
     source_opset: int
     quantized_opset: int
     path: str  # the deployable INT8 file, or the .rejected.onnx file when not passed
@@ -165,20 +181,24 @@ def rebase_conv_weights(
     model: onnx.ModelProto,
     min_out_channels: int = GEMM_MIN_OUT_CHANNELS,
     min_kernel_weights: int = GEMM_MIN_KERNEL_WEIGHTS,
+    weight_range: tuple[int, int] = WEIGHT_RANGE[DEFAULT_WEIGHT_BITS],
 ) -> int:
-    """Move symmetric int8 conv weights to zero point -1, in place; returns how many moved.
+    """Move symmetric int8 conv weights to zero point -1 or +1, in place; returns how many moved.
 
     A weight qualifies when it is a 4-D (O, I, kh, kw) int8 initializer with
     ``O >= min_out_channels`` and ``I * kh * kw >= min_kernel_weights``, read only by one
     DequantizeLinear whose zero point (per tensor or per channel) is an all-zero int8
-    initializer read only there, and whose values are >= -127 (the quantizer's symmetric
-    range is [-127, 127]; 0 and 0 rebase every such conv). Its values become
-    ``w_q - 1`` and its zero point -1, so ``(w_q - zp) * scale`` is unchanged bit for bit; the
-    only effect is the kernel ONNX Runtime picks (module docstring). ONNX Runtime requires one
-    zero point across a per-channel filter, hence one value for all channels.
+    initializer read only there (0 and 0 rebase every such conv). Its values become
+    ``w_q - 1`` with zero point -1 when that stays within ``weight_range``, else ``w_q + 1``
+    with zero point +1; a weight that fits neither is left alone. ``(w_q - zp) * scale`` is
+    unchanged bit for bit, and the values stay within the range the quantizer used, so the
+    integer sums are the same on every kernel (see :data:`WEIGHT_RANGE`); the only effect is
+    the kernel ONNX Runtime picks (module docstring). ONNX Runtime requires one zero point
+    across a per-channel filter, hence one value for all channels.
     """
     from onnx import numpy_helper
 
+    lo, hi = weight_range
     graph = model.graph
     inits, uses = _initializers_and_uses(graph)
     moved = 0
@@ -194,12 +214,16 @@ def rebase_conv_weights(
         if uses[node.input[0]] != 1 or uses[node.input[2]] != 1:
             continue  # shared tensors: changing one would change another reader
         wa, za = numpy_helper.to_array(w), numpy_helper.to_array(zp)
-        if za.dtype != np.int8 or np.any(za != 0) or wa.min() < -127:
+        if za.dtype != np.int8 or np.any(za != 0):
             continue
-        w.CopyFrom(numpy_helper.from_array((wa.astype(np.int16) - 1).astype(np.int8), w.name))
-        zp.CopyFrom(
-            numpy_helper.from_array(np.full(za.shape, GEMM_WEIGHT_ZERO_POINT, np.int8), zp.name)
-        )
+        if int(wa.min()) - 1 >= lo:
+            shift = -1
+        elif int(wa.max()) + 1 <= hi:
+            shift = 1
+        else:
+            continue
+        w.CopyFrom(numpy_helper.from_array((wa.astype(np.int16) + shift).astype(np.int8), w.name))
+        zp.CopyFrom(numpy_helper.from_array(np.full(za.shape, shift, np.int8), zp.name))
         moved += 1
     return moved
 
@@ -335,6 +359,7 @@ def quantize_int8(
     raise_on_fail: bool = True,
     gemm_conv: bool = True,
     s2d_stem: bool = True,
+    weight_bits: int = DEFAULT_WEIGHT_BITS,
 ) -> Int8Report:
     """Quantize an FP32 line model to INT8 QDQ, verify it loads, and gate its drift.
 
@@ -345,7 +370,9 @@ def quantize_int8(
     into QLinearConv, but left 11 of ResNet18's 20 convs in S8S8 as float Conv between DQ
     and Q (about 3x slower here).
     ``gemm_conv``: apply :func:`rebase_conv_weights`; ``s2d_stem``: apply
-    :func:`space_to_depth_stem` (module docstring).
+    :func:`space_to_depth_stem` (module docstring). ``weight_bits``: 7 (the default: the same
+    integer sums on every CPU kernel, :data:`WEIGHT_RANGE`) or 8 (saturates on x86 CPUs
+    without VNNI).
     """
     from onnxruntime.quantization import (
         CalibrationMethod,
@@ -362,6 +389,10 @@ def quantize_int8(
     }
     if method not in methods:
         raise ValueError(f"method: expected one of {', '.join(methods)}, got {method!r}")
+    if weight_bits not in WEIGHT_RANGE:
+        raise ValueError(
+            f"weight_bits: expected one of {sorted(WEIGHT_RANGE)}, got {weight_bits!r}"
+        )
     onnx_path, out_path = Path(onnx_path), Path(out_path)
     calib = _as_nchw(calibration_images, "calibration_images")
     notes: list[str] = []
@@ -398,6 +429,7 @@ def quantize_int8(
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
             calibrate_method=methods[method],
+            reduce_range=weight_bits == 7,
         )
         if gemm_conv or s2d_stem:
             proto = onnx.load(str(tmp_out))
@@ -408,9 +440,9 @@ def quantize_int8(
                     "(same integer sums; faster ONNX Runtime kernel)"
                 )
             if gemm_conv:
-                moved = rebase_conv_weights(proto)
+                moved = rebase_conv_weights(proto, weight_range=WEIGHT_RANGE[weight_bits])
                 notes.append(
-                    f"{moved} int8 conv weights moved to zero point {GEMM_WEIGHT_ZERO_POINT} "
+                    f"{moved} int8 conv weights moved to zero point -1 or +1 "
                     "(same dequantized values; ONNX Runtime's GEMM kernels)"
                 )
             onnx.save(proto, str(tmp_out))
@@ -441,6 +473,7 @@ def quantize_int8(
         per_channel=per_channel,
         gemm_conv=gemm_conv,
         s2d_stem=s2d_stem,
+        weight_bits=weight_bits,
         source_opset=src_opset,
         quantized_opset=q_opset,
         path=str(final),
@@ -501,6 +534,7 @@ def quantize_from_dataset(
     raise_on_fail: bool = True,
     gemm_conv: bool = True,
     s2d_stem: bool = True,
+    weight_bits: int = DEFAULT_WEIGHT_BITS,
 ) -> Int8Report:
     """Calibrate on ``n_calibration`` train images and gate on the whole val split."""
     _, calib = dataset_images(data_dir, spec, "train", n_calibration)
@@ -514,6 +548,7 @@ def quantize_from_dataset(
         raise_on_fail=raise_on_fail,
         gemm_conv=gemm_conv,
         s2d_stem=s2d_stem,
+        weight_bits=weight_bits,
     )
 
 
