@@ -10,73 +10,12 @@ import pytest
 onnx = pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime.quantization")
 
-from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+from onnx import numpy_helper  # noqa: E402
 
 from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME  # noqa: E402
 from edgedrive.learn import quantize  # noqa: E402
 from edgedrive.learn.export import ort_session, run_onnx  # noqa: E402
-
-
-def _random_init(rng: np.random.Generator):
-    """init(name, shape, scale): a float32 initializer of normal noise times ``scale``."""
-
-    def init(name: str, shape: tuple[int, ...], scale: float) -> onnx.TensorProto:
-        return numpy_helper.from_array(
-            (rng.standard_normal(shape) * scale).astype(np.float32), name
-        )
-
-    return init
-
-
-def _save_pooled_classifier(
-    path: Path, name: str, body: list, last: str, inits: list, size: int, opset: int, ir: int
-) -> Path:
-    """``body`` (input -> ``last``), then global pool, Flatten, Gemm ``wf``/``bf`` -> 2 outputs;
-    a (1, 3, size, size) input; saved to ``path``."""
-    nodes = [
-        *body,
-        helper.make_node("GlobalAveragePool", [last], ["p"]),
-        helper.make_node("Flatten", ["p"], ["f"]),
-        helper.make_node("Gemm", ["f", "wf", "bf"], [ONNX_OUTPUT_NAME], transB=1),
-    ]
-    graph = helper.make_graph(
-        nodes,
-        name,
-        [helper.make_tensor_value_info(ONNX_INPUT_NAME, TensorProto.FLOAT, [1, 3, size, size])],
-        [helper.make_tensor_value_info(ONNX_OUTPUT_NAME, TensorProto.FLOAT, [1, 2])],
-        inits,
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
-    model.ir_version = ir
-    onnx.save(model, str(path))
-    return path
-
-
-def _tiny_model(path: Path, seed: int = 0) -> Path:
-    """Conv 3->32 (3x3), ReLU, Conv 32->128 (3x3, 288 weights/channel), Conv 128->128 (3x3,
-    1152), global pool, Gemm -> 2: one conv under, two over the channel threshold, one of
-    those under the kernel-size one."""
-    init = _random_init(np.random.default_rng(seed))
-    inits = [
-        init("w1", (32, 3, 3, 3), 0.3),
-        init("b1", (32,), 0.1),
-        init("w2", (128, 32, 3, 3), 0.1),
-        init("b2", (128,), 0.1),
-        init("w3", (128, 128, 3, 3), 0.05),
-        init("b3", (128,), 0.1),
-        init("wf", (2, 128), 0.1),
-        init("bf", (2,), 0.0),
-    ]
-    pads = [1, 1, 1, 1]
-    nodes = [
-        helper.make_node("Conv", [ONNX_INPUT_NAME, "w1", "b1"], ["c1"], pads=pads),
-        helper.make_node("Relu", ["c1"], ["r1"]),
-        helper.make_node("Conv", ["r1", "w2", "b2"], ["c2"], pads=pads),
-        helper.make_node("Relu", ["c2"], ["r2"]),
-        helper.make_node("Conv", ["r2", "w3", "b3"], ["c3"], pads=pads),
-        helper.make_node("Relu", ["c3"], ["r3"]),
-    ]
-    return _save_pooled_classifier(path, "tiny", nodes, "r3", inits, 16, opset=13, ir=8)
+from onnx_models import stem_model, tiny_model  # noqa: E402
 
 
 def _dequantized_weights(path: Path) -> dict[str, np.ndarray]:
@@ -126,7 +65,7 @@ def _zero_points(path: Path) -> dict[str, np.ndarray]:
     ids=["tensor-7", "tensor-8", "channel-8"],
 )
 def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool, bits: int) -> None:
-    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    fp32 = tiny_model(tmp_path / "tiny.onnx")
     rng = np.random.default_rng(1)
     calib = rng.standard_normal((8, 3, 16, 16)).astype(np.float32)
     kw = {"per_channel": per_channel, "raise_on_fail": False, "weight_bits": bits}
@@ -159,7 +98,7 @@ def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool, bit
 
 def test_rebase_leaves_per_channel_7_bit_weights(tmp_path: Path) -> None:
     # Each 7-bit filter reaches -64 or +64, so no single zero point of -1 or +1 fits them all.
-    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    fp32 = tiny_model(tmp_path / "tiny.onnx")
     calib = np.random.default_rng(1).standard_normal((8, 3, 16, 16)).astype(np.float32)
     rep = quantize.quantize_int8(fp32, tmp_path / "t.int8.onnx", calib, True, raise_on_fail=False)
     assert rep.weight_bits == 7
@@ -168,7 +107,7 @@ def test_rebase_leaves_per_channel_7_bit_weights(tmp_path: Path) -> None:
 
 
 def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
-    fp32 = _tiny_model(tmp_path / "tiny.onnx")
+    fp32 = tiny_model(tmp_path / "tiny.onnx")
     calib = np.random.default_rng(2).standard_normal((4, 3, 16, 16)).astype(np.float32)
     rep = quantize.quantize_int8(
         fp32, tmp_path / "t.int8.onnx", calib, gemm_conv=False, raise_on_fail=False
@@ -203,34 +142,6 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
     assert quantize.rebase_conv_weights(model) == 0
 
 
-def _stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) -> Path:
-    """Conv 3->16 (kernel x kernel, stride, pad) on a 1x3x32x32 input, ReLU, Conv 16->16,
-    global pool, Gemm -> 2: a ResNet-like stem at a small size."""
-    init = _random_init(np.random.default_rng(3))
-    inits = [
-        init("w1", (16, 3, kernel, kernel), 0.2),
-        init("b1", (16,), 0.1),
-        init("w2", (16, 16, 3, 3), 0.1),
-        init("b2", (16,), 0.1),
-        init("wf", (2, 16), 0.1),
-        init("bf", (2,), 0.0),
-    ]
-    nodes = [
-        helper.make_node(
-            "Conv",
-            [ONNX_INPUT_NAME, "w1", "b1"],
-            ["c1"],
-            kernel_shape=[kernel, kernel],
-            strides=[stride, stride],
-            pads=[pad] * 4,
-        ),
-        helper.make_node("Relu", ["c1"], ["r1"]),
-        helper.make_node("Conv", ["r1", "w2", "b2"], ["c2"], pads=[1, 1, 1, 1]),
-        helper.make_node("Relu", ["c2"], ["r2"]),
-    ]
-    return _save_pooled_classifier(path, "stem", nodes, "r2", inits, 32, opset=opset, ir=7)
-
-
 @pytest.mark.parametrize(
     ("kernel", "pad", "opset", "per_channel"),
     [(7, 3, 13, True), (7, 3, 11, False), (3, 1, 13, False), (5, 2, 13, True), (4, 0, 11, False)],
@@ -238,7 +149,7 @@ def _stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) 
 def test_space_to_depth_stem_is_exact(
     tmp_path: Path, kernel: int, pad: int, opset: int, per_channel: bool
 ) -> None:
-    fp32 = _stem_model(tmp_path / "stem.onnx", kernel, pad, opset)
+    fp32 = stem_model(tmp_path / "stem.onnx", kernel, pad, opset)
     rng = np.random.default_rng(4)
     calib = rng.standard_normal((8, 3, 32, 32)).astype(np.float32)
     kw = {"per_channel": per_channel, "raise_on_fail": False}
@@ -265,11 +176,11 @@ def test_space_to_depth_stem_is_exact(
 def test_space_to_depth_stem_skips(tmp_path: Path) -> None:
     calib = np.random.default_rng(5).standard_normal((4, 3, 32, 32)).astype(np.float32)
     # Stride 1: nothing to gain, left alone.
-    fp32 = _stem_model(tmp_path / "s1.onnx", 3, 1, 13, stride=1)
+    fp32 = stem_model(tmp_path / "s1.onnx", 3, 1, 13, stride=1)
     rep = quantize.quantize_int8(fp32, tmp_path / "s1.int8.onnx", calib, raise_on_fail=False)
     assert any("0 stem conv rewritten" in n for n in rep.notes), rep.notes
     # Too many input channels for the limit; and a second pass finds nothing left.
-    fp32 = _stem_model(tmp_path / "s2.onnx", 7, 3, 13)
+    fp32 = stem_model(tmp_path / "s2.onnx", 7, 3, 13)
     rep = quantize.quantize_int8(
         fp32, tmp_path / "s2.int8.onnx", calib, s2d_stem=False, raise_on_fail=False
     )

@@ -57,16 +57,30 @@ from edgedrive.contract import (
     ONNX_INPUT_NAME,
     VENDOR_MEAN_255,
     VENDOR_SCALE_255,
-    norm_to_frame,
 )
-from edgedrive.learn.export import onnx_opset, ort_session, run_onnx
+from edgedrive.learn.export import onnx_opset, ort_session
 from edgedrive.perception.preprocess import InputSpec, normalize_batch
+from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_METADATA_KEY
+from edgedrive.perception.selfcheck import (
+    Reference,
+    cpu_description,
+    encode_reference,
+    line_px_distance,
+    run_frames,
+)
 
 #: The accuracy gate (960x544 frame px).
 GATE_MAX_MEAN_PX = 2.0
 GATE_MAX_P95_PX = 5.0
 #: Calibration images to use by default (the seed's toolchain asks for 20..100).
 DEFAULT_CALIBRATION = 100
+#: Reference frames stored for the runtime's self-check (perception.selfcheck): the gate frames
+#: that drifted most from FP32 (the most sensitive to other arithmetic) and evenly spread ones.
+SELFCHECK_WORST_FRAMES = 2
+SELFCHECK_SPREAD_FRAMES = 2
+#: The self-check's tolerance, frame px: another CPU may move a reference frame's line point
+#: from the exporting machine's by at most the gate's mean drift.
+SELFCHECK_TOLERANCE_PX = GATE_MAX_MEAN_PX
 PER_CHANNEL_MIN_OPSET = 13
 
 
@@ -158,11 +172,45 @@ def _as_nchw(images: np.ndarray | Sequence[np.ndarray], what: str) -> np.ndarray
 def drift_px(fp32_path: str | Path, int8_path: str | Path, images: np.ndarray) -> np.ndarray:
     """Per-image distance between FP32 and INT8 line points, in 960x544 frame px."""
     images = _as_nchw(images, "drift images")
-    a = run_onnx(ort_session(fp32_path), images).astype(np.float64)
-    b = run_onnx(ort_session(int8_path), images).astype(np.float64)
-    ax, ay = norm_to_frame(a[:, 0], a[:, 1])
-    bx, by = norm_to_frame(b[:, 0], b[:, 1])
-    return np.hypot(ax - bx, ay - by)
+    return line_px_distance(
+        run_frames(ort_session(fp32_path), images), run_frames(ort_session(int8_path), images)
+    )
+
+
+def selfcheck_frames(drift: np.ndarray) -> np.ndarray:
+    """Indices of the reference frames for the self-check, given each gate frame's drift."""
+    worst = np.argsort(-drift, kind="stable")[:SELFCHECK_WORST_FRAMES]
+    rest = np.setdiff1d(np.arange(len(drift)), worst)
+    spread = rest[
+        np.linspace(0, len(rest) - 1, min(SELFCHECK_SPREAD_FRAMES, len(rest))).astype(int)
+    ]
+    return np.sort(np.concatenate([worst, spread])) if len(rest) else np.sort(worst)
+
+
+def embed_selfcheck(
+    path: str | Path,
+    images: np.ndarray,
+    fp32_path: str | Path | None = None,
+    tolerance_px: float = SELFCHECK_TOLERANCE_PX,
+) -> None:
+    """Store ``images`` and this machine's outputs for them in the model's metadata, in place.
+
+    The runtime (:func:`edgedrive.perception.selfcheck.check_session`) reruns them when it
+    loads the model. With ``fp32_path``, the FP32 model's outputs are stored too.
+    """
+    images = _as_nchw(images, "self-check images")
+    ref = Reference(
+        inputs=images,
+        outputs=run_frames(ort_session(path), images),
+        fp32_outputs=None if fp32_path is None else run_frames(ort_session(fp32_path), images),
+        tolerance_px=tolerance_px,
+        exported_cpu=cpu_description(),
+    )
+    proto = onnx.load(str(path))
+    props = {p.key: p.value for p in proto.metadata_props}
+    props[SELFCHECK_METADATA_KEY] = encode_reference(ref)
+    onnx.helper.set_model_props(proto, props)
+    onnx.save(proto, str(path))
 
 
 def _initializers_and_uses(
@@ -457,6 +505,12 @@ def quantize_int8(
         d = drift_px(onnx_path, tmp_out, gate)
         mean, p95 = float(d.mean()), float(np.percentile(d, 95))
         passed = bool(mean <= max_mean_px and p95 <= max_p95_px)
+        if passed:
+            embed_selfcheck(tmp_out, gate[selfcheck_frames(d)], onnx_path)
+            notes.append(
+                f"self-check: {SELFCHECK_WORST_FRAMES + SELFCHECK_SPREAD_FRAMES} reference "
+                f"frames stored (tolerance {SELFCHECK_TOLERANCE_PX} px)"
+            )
         final = out_path if passed else rejected_path(out_path)
         if not passed and out_path.exists():
             # A stale accepted model beside a new FP32 one would be deployed by mistake.

@@ -30,6 +30,7 @@ import numpy as np
 
 from edgedrive import contract
 from edgedrive.perception import preprocess as pp
+from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.types import Image
 
 #: ONNX metadata_props key under which the exporter stores the InputSpec name.
@@ -130,8 +131,14 @@ class OnnxLineDetector:
         x_margin: float = 0.25,
         y_tolerance: float = 1.0,
         min_confidence: float = 0.0,
+        selfcheck: OnFail = "raise",
     ) -> None:
-        """threads: ONNX Runtime intra-op threads. spec: an InputSpec overriding the model's."""
+        """threads: ONNX Runtime intra-op threads. spec: an InputSpec overriding the model's.
+
+        selfcheck: what to do when the model's stored reference frames (``perception.selfcheck``)
+        come out differently on this CPU: "raise" (:class:`SelfCheckError`), "warn" or "off".
+        ``self.selfcheck`` holds the result (None for a model without references).
+        """
         import onnxruntime as ort  # robot-side dependency; imported here to keep import cheap
 
         if threads < 1:
@@ -195,6 +202,7 @@ class OnnxLineDetector:
                 f"graph's input {graph_hw[1]}x{graph_hw[0]} (W x H)"
             )
         self.metadata_spec_name = self._metadata_spec_name()
+        self.selfcheck = check_session(self.session, str(path), selfcheck)
         self._input_name = contract.ONNX_INPUT_NAME
         self._output_names = [contract.ONNX_OUTPUT_NAME]
 

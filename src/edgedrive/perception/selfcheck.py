@@ -1,0 +1,258 @@
+"""Deployment self-check: a model file carries a few reference inputs and the outputs the
+exporting machine computed for them, and the runtime reruns them when it loads the model.
+
+An INT8 model can compute differently on another CPU (ONNX Runtime picks its integer kernels by
+CPU features), and then the robot's predictions look plausible while it drives wrong. The
+exporter (``edgedrive.learn.quantize``) stores a :class:`Reference` under the ONNX metadata key
+:data:`METADATA_KEY`; :func:`check_session` reruns it on this CPU and compares the line points,
+in 960x544 frame px, with the tolerance stored beside them.
+
+Robot-side: numpy, ONNX Runtime and ``edgedrive.contract`` only, so it also runs where nothing
+else of the project is installed (the emulated ARM64 checks in the tests).
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import platform
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from edgedrive import contract
+
+#: ONNX metadata_props key holding the JSON-encoded reference.
+METADATA_KEY = "edgedrive.selfcheck"
+FORMAT_VERSION = 1
+#: CPU features that decide which integer kernels ONNX Runtime runs (named in messages).
+KERNEL_FEATURES = (
+    "avx2",
+    "avx512bw",
+    "avx512_vnni",
+    "avx_vnni",
+    "amx_int8",
+    "asimd",
+    "asimddp",
+    "i8mm",
+    "sve",
+)
+#: A channel with at most this many distinct values is stored as uint8 indices into them.
+_MAX_TABLE = 256
+
+OnFail = Literal["raise", "warn", "off"]
+
+
+class SelfCheckError(RuntimeError):
+    """The model computes differently on this CPU than on the machine that exported it."""
+
+    def __init__(self, message: str, result: SelfCheckResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def cpu_description() -> str:
+    """``machine: features`` with the kernel-relevant CPU features, e.g. ``x86_64: avx2 amx_int8``."""
+    flags: set[str] = set()
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            flags.update(value.split())
+    found = [f for f in KERNEL_FEATURES if f in flags]
+    return f"{platform.machine()}: {' '.join(found) if found else 'no listed kernel features'}"
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference frames for one model file.
+
+    inputs: (N, 3, H, W) float32 model inputs. outputs: (N, K) float32, this file's outputs on
+    the exporting machine. fp32_outputs: the FP32 model's outputs for an INT8 file, else None.
+    tolerance_px: the largest line-point difference from ``outputs`` accepted on another CPU,
+    in 960x544 frame px. exported_cpu: :func:`cpu_description` of the exporting machine.
+    """
+
+    inputs: np.ndarray
+    outputs: np.ndarray
+    fp32_outputs: np.ndarray | None
+    tolerance_px: float
+    exported_cpu: str
+
+
+def _pack_inputs(x: np.ndarray) -> dict[str, np.ndarray]:
+    # Normalized frames come from a 256-entry table per channel: store indices, exactly.
+    arrays: dict[str, np.ndarray] = {}
+    for c in range(x.shape[1]):
+        values, idx = np.unique(x[:, c], return_inverse=True)
+        if len(values) <= _MAX_TABLE:
+            arrays[f"table{c}"] = values.astype(np.float32)
+            arrays[f"index{c}"] = idx.reshape(x[:, c].shape).astype(np.uint8)
+        else:
+            arrays[f"plane{c}"] = x[:, c]
+    return arrays
+
+
+def _unpack_inputs(z: Any, channels: int) -> np.ndarray:
+    planes = []
+    for c in range(channels):
+        if f"table{c}" in z:
+            planes.append(z[f"table{c}"][z[f"index{c}"]])
+        else:
+            planes.append(z[f"plane{c}"])
+    return np.ascontiguousarray(np.stack(planes, axis=1), dtype=np.float32)
+
+
+def encode_reference(ref: Reference) -> str:
+    """The metadata value for ``ref``: JSON with the arrays as a base64 npz."""
+    x = np.asarray(ref.inputs, np.float32)
+    if x.ndim != 4:
+        raise ValueError(f"reference inputs: expected (N, C, H, W), got {x.shape}")
+    arrays = _pack_inputs(x)
+    arrays["outputs"] = np.asarray(ref.outputs, np.float32)
+    if ref.fp32_outputs is not None:
+        arrays["fp32_outputs"] = np.asarray(ref.fp32_outputs, np.float32)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return json.dumps(
+        {
+            "version": FORMAT_VERSION,
+            "channels": int(x.shape[1]),
+            "tolerance_px": float(ref.tolerance_px),
+            "exported_cpu": ref.exported_cpu,
+            "npz": base64.b64encode(buf.getvalue()).decode("ascii"),
+        }
+    )
+
+
+def decode_reference(text: str, where: str = "model") -> Reference:
+    """Parse a metadata value written by :func:`encode_reference`; errors name ``where``."""
+    try:
+        doc = json.loads(text)
+        if doc.get("version") != FORMAT_VERSION:
+            raise ValueError(f"version {doc.get('version')!r}, expected {FORMAT_VERSION}")
+        raw = base64.b64decode(doc["npz"], validate=True)
+        with np.load(io.BytesIO(raw), allow_pickle=False) as z:
+            inputs = _unpack_inputs(z, int(doc["channels"]))
+            outputs = z["outputs"]
+            fp32 = z.get("fp32_outputs")
+        tolerance = float(doc["tolerance_px"])
+        exported_cpu = str(doc["exported_cpu"])
+    except (ValueError, KeyError, TypeError, OSError) as err:
+        raise ValueError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
+    if len(outputs) != len(inputs) or not np.isfinite(tolerance) or tolerance < 0:
+        raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
+    return Reference(inputs, outputs, fp32, tolerance, exported_cpu)
+
+
+def line_px_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-row distance between the line points of two (N, >=2) normalized outputs, frame px."""
+    ax, ay = contract.norm_to_frame(a[:, 0].astype(np.float64), a[:, 1].astype(np.float64))
+    bx, by = contract.norm_to_frame(b[:, 0].astype(np.float64), b[:, 1].astype(np.float64))
+    return np.hypot(ax - bx, ay - by)
+
+
+@dataclass(frozen=True)
+class SelfCheckResult:
+    """How this CPU's outputs compare with the exporting machine's (frame px)."""
+
+    passed: bool
+    identical: bool
+    max_px: float
+    max_px_from_fp32: float | None
+    frames: int
+    tolerance_px: float
+    cpu: str
+    exported_cpu: str
+
+    def describe(self, what: str) -> str:
+        fp32 = (
+            ""
+            if self.max_px_from_fp32 is None
+            else f"; from the FP32 model up to {self.max_px_from_fp32:.2f} px"
+        )
+        if self.identical:
+            head = f"{what}: self-check passed, bit-identical to the exporting machine"
+        elif self.passed:
+            head = (
+                f"{what}: self-check passed, the line point differs from the exporting machine's "
+                f"by up to {self.max_px:.2f} px (tolerance {self.tolerance_px:.2f} px)"
+            )
+        else:
+            head = (
+                f"{what}: self-check FAILED: on this CPU the line point differs from the "
+                f"exporting machine's by up to {self.max_px:.2f} px (tolerance "
+                f"{self.tolerance_px:.2f} px); ONNX Runtime's kernels here compute it "
+                "differently. Re-export the INT8 model with 7-bit weights "
+                "(`edgedrive export line --int8 --weight-bits 7`) or deploy the FP32 model"
+            )
+        return (
+            f"{head}{fp32}, over {self.frames} reference frames. This CPU: {self.cpu}; "
+            f"exported on: {self.exported_cpu}"
+        )
+
+
+def run_frames(session: Any, inputs: np.ndarray) -> np.ndarray:
+    """(N, K) float32 first outputs of an ONNX Runtime ``session``, one batch-1 run per frame
+    (the way the runtime calls it, so the exporter's reference and the check run alike)."""
+    name = session.get_inputs()[0].name
+    out_name = session.get_outputs()[0].name
+    return np.concatenate(
+        [np.asarray(session.run([out_name], {name: x[None]})[0], np.float32) for x in inputs]
+    ).reshape(len(inputs), -1)
+
+
+def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
+    """Run ``ref``'s inputs through an ONNX Runtime ``session`` and compare, frame by frame."""
+    got = run_frames(session, ref.inputs)
+    want = np.asarray(ref.outputs, np.float32).reshape(len(ref.inputs), -1)
+    if got.shape != want.shape:
+        raise ValueError(
+            f"self-check: the model outputs {got.shape[1:]}, reference {want.shape[1:]}"
+        )
+    d = line_px_distance(got, want)
+    # NaN anywhere is a failure, never a pass by comparison rules.
+    max_px = float(np.max(d)) if np.all(np.isfinite(d)) else float("inf")
+    fp32 = None
+    if ref.fp32_outputs is not None:
+        df = line_px_distance(got, np.asarray(ref.fp32_outputs, np.float32).reshape(got.shape))
+        fp32 = float(np.max(df)) if np.all(np.isfinite(df)) else float("inf")
+    return SelfCheckResult(
+        passed=max_px <= ref.tolerance_px,
+        identical=bool(np.array_equal(got, want)),
+        max_px=max_px,
+        max_px_from_fp32=fp32,
+        frames=len(ref.inputs),
+        tolerance_px=ref.tolerance_px,
+        cpu=cpu_description(),
+        exported_cpu=ref.exported_cpu,
+    )
+
+
+def check_session(session: Any, where: str, on_fail: OnFail = "raise") -> SelfCheckResult | None:
+    """Run the model's stored self-check, if it has one (None if not, or ``on_fail="off"``).
+
+    On failure: ``"raise"`` raises :class:`SelfCheckError`, ``"warn"`` issues a RuntimeWarning
+    and returns the result.
+    """
+    if on_fail not in ("raise", "warn", "off"):
+        raise ValueError(f"selfcheck: expected 'raise', 'warn' or 'off', got {on_fail!r}")
+    if on_fail == "off":
+        return None
+    text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+    if text is None:
+        return None
+    result = run_reference(session, decode_reference(text, where))
+    if not result.passed:
+        message = result.describe(where)
+        if on_fail == "raise":
+            raise SelfCheckError(message, result)
+        warnings.warn(message, RuntimeWarning, stacklevel=2)
+    return result
