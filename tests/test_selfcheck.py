@@ -1,0 +1,122 @@
+"""The deployment self-check: reference frames stored by the exporter, rerun by the runtime."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+onnx = pytest.importorskip("onnx")
+pytest.importorskip("onnxruntime.quantization")
+
+from edgedrive.learn import quantize  # noqa: E402
+from edgedrive.perception import selfcheck  # noqa: E402
+from edgedrive.perception.line import OnnxLineDetector  # noqa: E402
+from onnx_models import residual_model  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def int8_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("selfcheck")
+    x = np.random.default_rng(3).standard_normal((24, 3, 32, 64)).astype(np.float32)
+    rep = quantize.quantize_int8(
+        residual_model(d / "m.onnx"), d / "m.int8.onnx", x[:12], gate_images=x[12:]
+    )
+    assert rep.passed
+    return Path(rep.path)
+
+
+def _with_reference(src: Path, dst: Path, edit) -> Path:
+    """A copy of ``src`` whose stored reference went through ``edit(Reference) -> Reference``."""
+    proto = onnx.load(str(src))
+    prop = next(p for p in proto.metadata_props if p.key == selfcheck.METADATA_KEY)
+    prop.value = edit(selfcheck.decode_reference(prop.value))
+    onnx.save(proto, str(dst))
+    return dst
+
+
+def test_exported_int8_carries_a_reference_that_passes(int8_model: Path) -> None:
+    det = OnnxLineDetector(int8_model)
+    r = det.selfcheck
+    assert r is not None and r.passed and r.identical and r.max_px == 0.0
+    assert r.frames == quantize.SELFCHECK_WORST_FRAMES + quantize.SELFCHECK_SPREAD_FRAMES
+    assert r.tolerance_px == quantize.SELFCHECK_TOLERANCE_PX
+    assert r.max_px_from_fp32 is not None and 0.0 < r.max_px_from_fp32 < quantize.GATE_MAX_P95_PX
+    assert r.cpu == r.exported_cpu == selfcheck.cpu_description()
+    assert "bit-identical" in r.describe("m")
+
+
+def _shifted(ref: selfcheck.Reference, dx: float) -> str:
+    out = ref.outputs.copy()
+    out[1, 0] += dx
+    return selfcheck.encode_reference(
+        selfcheck.Reference(ref.inputs, out, ref.fp32_outputs, ref.tolerance_px, "elsewhere: x")
+    )
+
+
+def test_a_drifting_model_is_refused_with_the_cpu_and_the_drift(
+    int8_model: Path, tmp_path: Path
+) -> None:
+    # 0.01 normalized is 0.01 * 112 * 960 / 224 = 4.8 px in the frame: over the 2 px tolerance.
+    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01))
+    with pytest.raises(selfcheck.SelfCheckError) as err:
+        OnnxLineDetector(bad)
+    msg = str(err.value)
+    assert "self-check FAILED" in msg and "4.80 px" in msg and "tolerance 2.00 px" in msg
+    assert selfcheck.cpu_description() in msg and "exported on: elsewhere: x" in msg
+    assert "--weight-bits 7" in msg
+    assert not err.value.result.passed
+    with pytest.warns(RuntimeWarning, match="self-check FAILED"):
+        det = OnnxLineDetector(bad, selfcheck="warn")
+    assert det.selfcheck is not None and not det.selfcheck.passed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert OnnxLineDetector(bad, selfcheck="off").selfcheck is None
+    with pytest.raises(ValueError, match="selfcheck"):
+        OnnxLineDetector(bad, selfcheck="maybe")  # type: ignore[arg-type]
+
+
+def test_a_small_drift_passes_and_is_reported(int8_model: Path, tmp_path: Path) -> None:
+    ok = _with_reference(int8_model, tmp_path / "ok.onnx", lambda r: _shifted(r, 0.002))
+    r = OnnxLineDetector(ok).selfcheck
+    assert r is not None and r.passed and not r.identical
+    assert r.max_px == pytest.approx(0.96, abs=0.01)
+    assert "differs from the exporting machine's by up to 0.96 px" in r.describe("ok")
+
+
+def test_nan_outputs_fail(int8_model: Path, tmp_path: Path) -> None:
+    bad = _with_reference(int8_model, tmp_path / "nan.onnx", lambda r: _shifted(r, np.nan))
+    with pytest.raises(selfcheck.SelfCheckError, match="up to inf px"):
+        OnnxLineDetector(bad)
+
+
+def test_models_without_a_reference_load(tmp_path: Path) -> None:
+    assert OnnxLineDetector(residual_model(tmp_path / "fp32.onnx")).selfcheck is None
+
+
+@pytest.mark.parametrize("levels", [7, 256, 300], ids=["table-7", "table-256", "plane"])
+def test_reference_round_trip_is_exact(levels: int) -> None:
+    rng = np.random.default_rng(levels)
+    table = rng.standard_normal(levels).astype(np.float32)
+    x = table[rng.integers(0, levels, (3, 3, 8, 10))]
+    ref = selfcheck.Reference(x, rng.standard_normal((3, 2)).astype(np.float32), None, 1.5, "c")
+    back = selfcheck.decode_reference(selfcheck.encode_reference(ref))
+    np.testing.assert_array_equal(back.inputs, x)
+    np.testing.assert_array_equal(back.outputs, ref.outputs)
+    assert back.fp32_outputs is None and back.tolerance_px == 1.5 and back.exported_cpu == "c"
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "not json",
+        '{"version": 99}',
+        '{"version": 1, "channels": 3, "tolerance_px": 1, "exported_cpu": "c", "npz": "!!"}',
+        '{"version": 1, "channels": 3, "tolerance_px": 1, "exported_cpu": "c", "npz": "AAAA"}',
+    ],
+)
+def test_a_broken_reference_is_an_error_naming_the_file(text: str) -> None:
+    with pytest.raises(ValueError, match=r"m\.onnx: metadata 'edgedrive\.selfcheck'"):
+        selfcheck.decode_reference(text, "m.onnx")
