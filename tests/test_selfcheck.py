@@ -120,3 +120,17 @@ def test_reference_round_trip_is_exact(levels: int) -> None:
 def test_a_broken_reference_is_an_error_naming_the_file(text: str) -> None:
     with pytest.raises(ValueError, match=r"m\.onnx: metadata 'edgedrive\.selfcheck'"):
         selfcheck.decode_reference(text, "m.onnx")
+
+
+def test_check_model_command(
+    int8_model: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from edgedrive.cli import main
+
+    assert main(["check", "model", str(int8_model)]) == 0
+    assert "self-check passed, bit-identical" in capsys.readouterr().out
+    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01))
+    assert main(["check", "model", str(bad)]) == 1
+    assert "self-check FAILED" in capsys.readouterr().out
+    assert main(["check", "model", str(residual_model(tmp_path / "fp32.onnx"))]) == 0
+    assert "no self-check reference stored" in capsys.readouterr().out

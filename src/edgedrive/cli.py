@@ -250,6 +250,23 @@ def _cmd_demo(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check_model(a: argparse.Namespace) -> int:
+    from edgedrive.perception.line import OnnxLineDetector
+    from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
+
+    det = OnnxLineDetector(a.model, threads=a.threads, selfcheck="off")
+    ref = stored_reference(det.session, str(a.model))
+    if ref is None:
+        print(
+            f"{a.model}: no self-check reference stored (exported before the self-check, or not "
+            f"by edgedrive), so nothing to compare on this CPU ({cpu_description()})"
+        )
+        return 0
+    result = run_reference(det.session, ref)
+    print(result.describe(str(a.model)))
+    return 0 if result.passed else 1
+
+
 def _cmd_worlds(a: argparse.Namespace) -> int:
     from edgedrive.sim.conditions import load_conditions
     from edgedrive.sim.world import BUILTIN_WORLDS, load_world
@@ -379,6 +396,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write the X3 board's hb_mapper config and calibration",
     )
     s.set_defaults(func=_cmd_export_line)
+
+    check = sub.add_parser(
+        "check", help="check a deployed model on this machine (no torch needed)"
+    ).add_subparsers(dest="check_verb", metavar="WHAT", required=True)
+    s = check.add_parser(
+        "model",
+        help="rerun a line model's stored reference frames on this CPU (the load-time self-check)",
+        description="Rerun the reference frames that `edgedrive export line` stored in the model, "
+        "on this machine's CPU kernels, and compare the line points with the exporting "
+        "machine's. Exit 1 when they differ by more than the stored tolerance.",
+        epilog="example: edgedrive check model runs/line/model.int8.onnx",
+    )
+    s.add_argument("model", help="an ONNX line model (FP32 or INT8)")
+    s.add_argument(
+        "--threads", type=int, default=1, help="ONNX Runtime intra-op threads (default: 1)"
+    )
+    s.set_defaults(func=_cmd_check_model)
 
     s = sub.add_parser("worlds", help="list the built-in worlds and appearance conditions")
     s.set_defaults(func=_cmd_worlds)

@@ -236,6 +236,12 @@ def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
     )
 
 
+def stored_reference(session: Any, where: str) -> Reference | None:
+    """The reference stored in an ONNX Runtime session's model, or None if it has none."""
+    text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+    return None if text is None else decode_reference(text, where)
+
+
 def check_session(session: Any, where: str, on_fail: OnFail = "raise") -> SelfCheckResult | None:
     """Run the model's stored self-check, if it has one (None if not, or ``on_fail="off"``).
 
@@ -246,10 +252,10 @@ def check_session(session: Any, where: str, on_fail: OnFail = "raise") -> SelfCh
         raise ValueError(f"selfcheck: expected 'raise', 'warn' or 'off', got {on_fail!r}")
     if on_fail == "off":
         return None
-    text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
-    if text is None:
+    ref = stored_reference(session, where)
+    if ref is None:
         return None
-    result = run_reference(session, decode_reference(text, where))
+    result = run_reference(session, ref)
     if not result.passed:
         message = result.describe(where)
         if on_fail == "raise":
