@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -456,12 +457,30 @@ def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path, arch):
     assert (det.dropped_bad_label > 0) == (arch == "fcos_tiny")
     got = np.array(sorted(d.confidence for d in out))
     assert np.allclose(got, np.sort(ref["scores"][sign].numpy()), atol=1e-4)
-    rep = evaluate_onnx(
-        export_detector_onnx(tmp_path / "detector.pt", tmp_path / "e.onnx"),
-        tiny_dataset,
-        split="test",
-    )
+    exported = export_detector_onnx(tmp_path / "detector.pt", tmp_path / "e.onnx")
+    rep = evaluate_onnx(exported, tiny_dataset, split="test")
     assert rep["n_images"] == 4
+    _check_detector_selfcheck(exported, tiny_dataset, tmp_path)
+
+
+def _check_detector_selfcheck(onnx_path: Path, data: Path, tmp_path: Path) -> None:
+    """The stored reference passes here; one confident detection the model does not make fails."""
+    from edgedrive.learn.export import DETECTOR_SELFCHECK_FLOOR, embed_detector_selfcheck
+    from edgedrive.perception import selfcheck
+
+    assert embed_detector_selfcheck(onnx_path, data, split="test") == 4
+    r = OnnxSignDetector(onnx_path).selfcheck
+    assert r is not None and r.passed and r.identical and r.kind == "detections"
+    proto = onnx.load(str(onnx_path))
+    prop = next(p for p in proto.metadata_props if p.key == selfcheck.METADATA_KEY)
+    ref = selfcheck.decode_reference(prop.value)
+    extra = np.array([[0, 10, 10, 40, 40, DETECTOR_SELFCHECK_FLOOR + 0.5, 99]], np.float32)
+    prop.value = selfcheck.encode_reference(
+        dataclasses.replace(ref, outputs=np.concatenate([ref.outputs, extra]))
+    )
+    onnx.save(proto, str(tmp_path / "bad.onnx"))
+    with pytest.raises(selfcheck.SelfCheckError, match="1 confident detections unmatched"):
+        OnnxSignDetector(tmp_path / "bad.onnx")
 
 
 @pytest.mark.slow

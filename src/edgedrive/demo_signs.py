@@ -75,6 +75,7 @@ def run_signs_demo(
     from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.eval import sign_scenarios as ss
     from edgedrive.learn.detector import evaluate_onnx, export_detector_onnx, train_detector
+    from edgedrive.learn.export import embed_detector_selfcheck
     from edgedrive.perception.detector import OnnxSignDetector
 
     out = Path(out)
@@ -114,6 +115,7 @@ def run_signs_demo(
             log_every=10 if quick else 50,
         )  # fmt: skip
         onnx_path = export_detector_onnx(out / "train" / "detector.pt", out / "detector.onnx")
+        embed_detector_selfcheck(onnx_path, data_dir)
         timings["train_s"] = time.perf_counter() - t
         print(
             f"      {metrics['steps']} steps, {metrics['images_seen']} images "

@@ -23,6 +23,8 @@ import torch
 from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME, SEED_ONNX_OPSET
 from edgedrive.learn.models import LABEL_CONVENTION, load_checkpoint
 from edgedrive.perception.preprocess import InputSpec
+from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_METADATA_KEY
+from edgedrive.perception.selfcheck import Reference, encode_reference
 
 #: Largest |torch - ONNX Runtime| difference accepted on the normalized output.
 EXPORT_ATOL = 1e-4
@@ -46,6 +48,64 @@ def run_onnx(session: ort.InferenceSession, images: np.ndarray) -> np.ndarray:
     """Run a batch-1 line model on (N, 3, H, W) float32 images one by one; (N, 2) outputs."""
     out = [session.run([ONNX_OUTPUT_NAME], {ONNX_INPUT_NAME: x[None]})[0][0] for x in images]
     return np.asarray(out, dtype=np.float32).reshape(-1, 2)
+
+
+def store_reference(path: str | Path, ref: Reference) -> None:
+    """Write a self-check reference into the model's metadata, in place
+    (``edgedrive.perception.selfcheck``; the graph is not touched)."""
+    proto = onnx.load(str(path))
+    props = {p.key: p.value for p in proto.metadata_props}
+    props[SELFCHECK_METADATA_KEY] = encode_reference(ref)
+    onnx.helper.set_model_props(proto, props)
+    onnx.save(proto, str(path))
+
+
+#: The sign detector's self-check: how many reference frames (the val frames with the most
+#: signs), the lowest score stored, and the box-corner tolerance in the model's image px.
+DETECTOR_SELFCHECK_FRAMES = 4
+DETECTOR_SELFCHECK_FLOOR = 0.3
+DETECTOR_SELFCHECK_TOLERANCE_PX = 1.0
+
+
+def embed_detector_selfcheck(
+    onnx_path: str | Path, data_dir: str | Path, split: str = "val"
+) -> int:
+    """Store a sign detector's reference frames and this machine's detections in the model.
+
+    The frames are the ``split`` images of the boxes dataset ``data_dir`` with the most
+    labelled signs; returns how many were stored. ``OnnxSignDetector`` reruns them on load.
+    """
+    import cv2
+
+    from edgedrive.learn.sign_synth import read_boxes_dataset
+    from edgedrive.perception.detector import OnnxSignDetector
+    from edgedrive.perception.selfcheck import cpu_description, run_detections
+
+    _, samples = read_boxes_dataset(data_dir)
+    chosen = sorted(
+        (s for s in samples if s.split == split and s.boxes), key=lambda s: (-len(s.boxes), s.id)
+    )[:DETECTOR_SELFCHECK_FRAMES]
+    if not chosen:
+        raise ValueError(f"{data_dir}: no {split!r} images with signs for the self-check")
+    det = OnnxSignDetector(onnx_path, selfcheck="off")
+    frames = []
+    for s in chosen:
+        bgr = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise FileNotFoundError(f"{s.image}: image missing or unreadable (sample {s.id})")
+        frames.append(det.preprocess(bgr)[0])
+    x = np.concatenate(frames)
+    ref = Reference(
+        inputs=x,
+        outputs=run_detections(det.session, x, DETECTOR_SELFCHECK_FLOOR),
+        fp32_outputs=None,
+        tolerance_px=DETECTOR_SELFCHECK_TOLERANCE_PX,
+        exported_cpu=cpu_description(),
+        kind="detections",
+        score_floor=DETECTOR_SELFCHECK_FLOOR,
+    )
+    store_reference(onnx_path, ref)
+    return len(chosen)
 
 
 def onnx_opset(path: str | Path) -> int:

@@ -58,13 +58,11 @@ from edgedrive.contract import (
     VENDOR_MEAN_255,
     VENDOR_SCALE_255,
 )
-from edgedrive.learn.export import onnx_opset, ort_session
+from edgedrive.learn.export import onnx_opset, ort_session, store_reference
 from edgedrive.perception.preprocess import InputSpec, normalize_batch
-from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_METADATA_KEY
 from edgedrive.perception.selfcheck import (
     Reference,
     cpu_description,
-    encode_reference,
     line_px_distance,
     run_frames,
 )
@@ -206,11 +204,7 @@ def embed_selfcheck(
         tolerance_px=tolerance_px,
         exported_cpu=cpu_description(),
     )
-    proto = onnx.load(str(path))
-    props = {p.key: p.value for p in proto.metadata_props}
-    props[SELFCHECK_METADATA_KEY] = encode_reference(ref)
-    onnx.helper.set_model_props(proto, props)
-    onnx.save(proto, str(path))
+    store_reference(path, ref)
 
 
 def _initializers_and_uses(

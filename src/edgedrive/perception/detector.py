@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 
+from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.types import Detection
 
 
@@ -56,6 +57,9 @@ class OnnxSignDetector:
     ``threads`` sets ONNX Runtime's intra-op threads (1 = one core); ``conf`` is the operating
     confidence; ``agnostic_iou`` the class-agnostic NMS IoU (None disables it);
     ``min_height_px`` the smallest box reported, in the model's image px (0 reports all).
+    ``selfcheck``: what to do when the model's stored reference frames
+    (``perception.selfcheck``) come out differently on this CPU: "raise", "warn" or "off";
+    ``self.selfcheck`` holds the result (None for a model without references).
     """
 
     def __init__(
@@ -65,6 +69,7 @@ class OnnxSignDetector:
         conf: float = 0.6,
         agnostic_iou: float | None = 0.7,
         min_height_px: float = 0.0,
+        selfcheck: OnFail = "raise",
     ):
         p = Path(model_path)
         if not p.is_file():
@@ -95,6 +100,7 @@ class OnnxSignDetector:
         self.dropped_bad_label = 0
         self.min_height_px = float(min_height_px)
         self.dropped_small = 0  # confident detections under min_height_px
+        self.selfcheck = check_session(self.session, str(p), selfcheck)
 
     def preprocess(self, bgr: np.ndarray) -> tuple[np.ndarray, float, float]:
         """BGR uint8 HxWx3 -> (1, 3, h, w) RGB float32 in [0, 1], and the x, y scale back."""

@@ -3,9 +3,12 @@ exporting machine computed for them, and the runtime reruns them when it loads t
 
 An INT8 model can compute differently on another CPU (ONNX Runtime picks its integer kernels by
 CPU features), and then the robot's predictions look plausible while it drives wrong. The
-exporter (``edgedrive.learn.quantize``) stores a :class:`Reference` under the ONNX metadata key
-:data:`METADATA_KEY`; :func:`check_session` reruns it on this CPU and compares the line points,
-in 960x544 frame px, with the tolerance stored beside them.
+exporter stores a :class:`Reference` under the ONNX metadata key :data:`METADATA_KEY`;
+:func:`check_session` reruns it on this CPU and compares, with the tolerance stored beside them:
+
+* ``kind="line"`` (``edgedrive.learn.quantize``): the line points, in 960x544 frame px;
+* ``kind="detections"`` (``edgedrive.learn.detector``): the sign detections, matched by class,
+  their box corners in the model's image px and their scores.
 
 Robot-side: numpy, ONNX Runtime and ``edgedrive.contract`` only, so it also runs where nothing
 else of the project is installed (the emulated ARM64 checks in the tests).
@@ -45,6 +48,11 @@ KERNEL_FEATURES = (
 _MAX_TABLE = 256
 
 OnFail = Literal["raise", "warn", "off"]
+Kind = Literal["line", "detections"]
+#: Detections: the largest score difference accepted, and the band above the stored score
+#: floor inside which a detection may appear or vanish on another CPU without failing.
+SCORE_TOLERANCE = 0.02
+SCORE_MARGIN = 0.05
 
 
 class SelfCheckError(RuntimeError):
@@ -74,10 +82,13 @@ def cpu_description() -> str:
 class Reference:
     """Reference frames for one model file.
 
-    inputs: (N, 3, H, W) float32 model inputs. outputs: (N, K) float32, this file's outputs on
-    the exporting machine. fp32_outputs: the FP32 model's outputs for an INT8 file, else None.
-    tolerance_px: the largest line-point difference from ``outputs`` accepted on another CPU,
-    in 960x544 frame px. exported_cpu: :func:`cpu_description` of the exporting machine.
+    inputs: (N, 3, H, W) float32 model inputs. outputs: this file's outputs on the exporting
+    machine: for ``kind="line"`` (N, K) float32; for ``"detections"`` (M, 7) rows of frame
+    index, x1, y1, x2, y2 (model image px), score, label, for every detection scoring at least
+    ``score_floor``. fp32_outputs: the FP32 model's outputs for an INT8 file, else None.
+    tolerance_px: the largest difference from ``outputs`` accepted on another CPU: line points
+    in 960x544 frame px, or box corners in image px. exported_cpu: :func:`cpu_description` of
+    the exporting machine.
     """
 
     inputs: np.ndarray
@@ -85,6 +96,8 @@ class Reference:
     fp32_outputs: np.ndarray | None
     tolerance_px: float
     exported_cpu: str
+    kind: Kind = "line"
+    score_floor: float = 0.0
 
 
 def _pack_inputs(x: np.ndarray) -> dict[str, np.ndarray]:
@@ -127,6 +140,8 @@ def encode_reference(ref: Reference) -> str:
             "channels": int(x.shape[1]),
             "tolerance_px": float(ref.tolerance_px),
             "exported_cpu": ref.exported_cpu,
+            "kind": ref.kind,
+            "score_floor": float(ref.score_floor),
             "npz": base64.b64encode(buf.getvalue()).decode("ascii"),
         }
     )
@@ -145,11 +160,18 @@ def decode_reference(text: str, where: str = "model") -> Reference:
             fp32 = z.get("fp32_outputs")
         tolerance = float(doc["tolerance_px"])
         exported_cpu = str(doc["exported_cpu"])
+        kind = doc.get("kind", "line")
+        floor = float(doc.get("score_floor", 0.0))
     except (ValueError, KeyError, TypeError, OSError) as err:
         raise ValueError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
-    if len(outputs) != len(inputs) or not np.isfinite(tolerance) or tolerance < 0:
+    shape_ok = (
+        len(outputs) == len(inputs)
+        if kind == "line"
+        else kind == "detections" and outputs.ndim == 2 and outputs.shape[1] == 7
+    )
+    if not shape_ok or not np.isfinite(tolerance) or tolerance < 0:
         raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
-    return Reference(inputs, outputs, fp32, tolerance, exported_cpu)
+    return Reference(inputs, outputs, fp32, tolerance, exported_cpu, kind, floor)
 
 
 def line_px_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -161,7 +183,12 @@ def line_px_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SelfCheckResult:
-    """How this CPU's outputs compare with the exporting machine's (frame px)."""
+    """How this CPU's outputs compare with the exporting machine's.
+
+    max_px: the largest difference (line point in frame px, or box corner in image px).
+    For detections, also the largest score difference and how many confident detections
+    found no partner of the same class on the other side.
+    """
 
     passed: bool
     identical: bool
@@ -171,6 +198,9 @@ class SelfCheckResult:
     tolerance_px: float
     cpu: str
     exported_cpu: str
+    kind: Kind = "line"
+    max_score_diff: float = 0.0
+    unmatched: int = 0
 
     def describe(self, what: str) -> str:
         fp32 = (
@@ -178,20 +208,30 @@ class SelfCheckResult:
             if self.max_px_from_fp32 is None
             else f"; from the FP32 model up to {self.max_px_from_fp32:.2f} px"
         )
+        if self.kind == "line":
+            diff = (
+                f"the line point differs from the exporting machine's by up to {self.max_px:.2f} px"
+            )
+            fix = (
+                "Re-export the INT8 model with 7-bit weights "
+                "(`edgedrive export line --int8 --weight-bits 7`) or deploy the FP32 model"
+            )
+        else:
+            diff = (
+                f"the detections differ from the exporting machine's by up to {self.max_px:.2f} px "
+                f"in a box corner and {self.max_score_diff:.3f} in score, with {self.unmatched} "
+                "confident detections unmatched"
+            )
+            fix = "Check the ONNX Runtime version and the model file"
+        tol = f"(tolerance {self.tolerance_px:.2f} px)"
         if self.identical:
             head = f"{what}: self-check passed, bit-identical to the exporting machine"
         elif self.passed:
-            head = (
-                f"{what}: self-check passed, the line point differs from the exporting machine's "
-                f"by up to {self.max_px:.2f} px (tolerance {self.tolerance_px:.2f} px)"
-            )
+            head = f"{what}: self-check passed, {diff} {tol}"
         else:
             head = (
-                f"{what}: self-check FAILED: on this CPU the line point differs from the "
-                f"exporting machine's by up to {self.max_px:.2f} px (tolerance "
-                f"{self.tolerance_px:.2f} px); ONNX Runtime's kernels here compute it "
-                "differently. Re-export the INT8 model with 7-bit weights "
-                "(`edgedrive export line --int8 --weight-bits 7`) or deploy the FP32 model"
+                f"{what}: self-check FAILED: on this CPU {diff} {tol}; ONNX Runtime's kernels "
+                f"here compute it differently. {fix}"
             )
         return (
             f"{head}{fp32}, over {self.frames} reference frames. This CPU: {self.cpu}; "
@@ -209,30 +249,96 @@ def run_frames(session: Any, inputs: np.ndarray) -> np.ndarray:
     ).reshape(len(inputs), -1)
 
 
+def run_detections(session: Any, inputs: np.ndarray, score_floor: float) -> np.ndarray:
+    """(M, 7) rows (frame, x1, y1, x2, y2, score, label) of a sign detector's outputs
+    (boxes, scores, labels) scoring at least ``score_floor``, one batch-1 run per frame."""
+    name = session.get_inputs()[0].name
+    rows = []
+    for i, x in enumerate(inputs):
+        boxes, scores, labels = session.run(None, {name: x[None]})[:3]
+        keep = np.asarray(scores) >= score_floor
+        n = int(keep.sum())
+        rows.append(
+            np.column_stack(
+                [
+                    np.full(n, i, np.float32),
+                    np.asarray(boxes, np.float32).reshape(-1, 4)[keep],
+                    np.asarray(scores, np.float32)[keep],
+                    np.asarray(labels, np.float32)[keep],
+                ]
+            )
+        )
+    return np.concatenate(rows).astype(np.float32) if rows else np.zeros((0, 7), np.float32)
+
+
+def _match_detections(got: np.ndarray, want: np.ndarray, floor: float) -> tuple[float, float, int]:
+    """(largest corner difference, largest score difference, unmatched confident detections).
+
+    Each detection is paired with the closest same-class, same-frame box of the other side;
+    one scoring under ``floor + SCORE_MARGIN`` may lack a partner (it can fall under the floor
+    on another CPU)."""
+    max_px = max_score = 0.0
+    unmatched = 0
+    for a, b in ((want, got), (got, want)):
+        for row in a:
+            same = b[(b[:, 0] == row[0]) & (b[:, 6] == row[6])]
+            if len(same) == 0:
+                unmatched += int(row[5] >= floor + SCORE_MARGIN)
+                continue
+            d = np.abs(same[:, 1:5] - row[1:5]).max(axis=1)
+            k = int(np.argmin(d))
+            max_px = max(max_px, float(d[k]))
+            max_score = max(max_score, float(abs(same[k, 5] - row[5])))
+    return max_px, max_score, unmatched
+
+
+def _max_or_inf(d: np.ndarray) -> float:
+    # NaN anywhere is a failure, never a pass by comparison rules.
+    return float(np.max(d, initial=0.0)) if np.all(np.isfinite(d)) else float("inf")
+
+
 def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
     """Run ``ref``'s inputs through an ONNX Runtime ``session`` and compare, frame by frame."""
+    common = {
+        "frames": len(ref.inputs),
+        "tolerance_px": ref.tolerance_px,
+        "cpu": cpu_description(),
+        "exported_cpu": ref.exported_cpu,
+        "kind": ref.kind,
+    }
+    if ref.kind == "detections":
+        got = run_detections(session, ref.inputs, ref.score_floor)
+        want = np.asarray(ref.outputs, np.float32)
+        if not (np.all(np.isfinite(got)) and np.all(np.isfinite(want))):
+            max_px, max_score, unmatched = float("inf"), float("inf"), 0
+        else:
+            max_px, max_score, unmatched = _match_detections(got, want, ref.score_floor)
+        return SelfCheckResult(
+            passed=max_px <= ref.tolerance_px and max_score <= SCORE_TOLERANCE and not unmatched,
+            identical=got.shape == want.shape and bool(np.array_equal(got, want)),
+            max_px=max_px,
+            max_px_from_fp32=None,
+            max_score_diff=max_score,
+            unmatched=unmatched,
+            **common,
+        )
     got = run_frames(session, ref.inputs)
     want = np.asarray(ref.outputs, np.float32).reshape(len(ref.inputs), -1)
     if got.shape != want.shape:
         raise ValueError(
             f"self-check: the model outputs {got.shape[1:]}, reference {want.shape[1:]}"
         )
-    d = line_px_distance(got, want)
-    # NaN anywhere is a failure, never a pass by comparison rules.
-    max_px = float(np.max(d)) if np.all(np.isfinite(d)) else float("inf")
+    max_px = _max_or_inf(line_px_distance(got, want))
     fp32 = None
     if ref.fp32_outputs is not None:
-        df = line_px_distance(got, np.asarray(ref.fp32_outputs, np.float32).reshape(got.shape))
-        fp32 = float(np.max(df)) if np.all(np.isfinite(df)) else float("inf")
+        fp32_out = np.asarray(ref.fp32_outputs, np.float32).reshape(got.shape)
+        fp32 = _max_or_inf(line_px_distance(got, fp32_out))
     return SelfCheckResult(
         passed=max_px <= ref.tolerance_px,
         identical=bool(np.array_equal(got, want)),
         max_px=max_px,
         max_px_from_fp32=fp32,
-        frames=len(ref.inputs),
-        tolerance_px=ref.tolerance_px,
-        cpu=cpu_description(),
-        exported_cpu=ref.exported_cpu,
+        **common,
     )
 
 
