@@ -139,13 +139,49 @@ def test_writer_refuses_wrong_sizes_duplicates_and_existing_datasets(tmp_path: P
         DatasetWriter(tmp_path / "x", "lines")
 
 
-def test_a_crash_leaves_no_header(tmp_path: Path) -> None:
+def test_a_crash_leaves_nothing_and_the_rerun_is_not_blocked(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError), DatasetWriter(tmp_path / "ds", "line") as w:
         w.add(crop_image(), {"x": 1, "y": 1}, "s")
         raise RuntimeError("builder crashed")
-    assert not (tmp_path / "ds" / "dataset.json").exists()
-    with pytest.raises(DatasetError, match="dataset.json"):
+    # The run wrote into a hidden sibling, which the failure removed: no ds, no leftovers.
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    with pytest.raises(DatasetError, match="not a directory"):
         Dataset.open(tmp_path / "ds")
+    with DatasetWriter(tmp_path / "ds", "line") as w:  # the corrected rerun, no --overwrite
+        w.add(crop_image(), {"x": 1, "y": 1}, "s")
+    assert len(Dataset.open(tmp_path / "ds")) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+
+
+def test_an_existing_dataset_names_the_flag_and_overwrite_keeps_other_files(
+    tmp_path: Path,
+) -> None:
+    root = tmp_path / "ds"
+    with DatasetWriter(root, "line") as w:
+        w.add(crop_image(), {"x": 1, "y": 1}, "old")
+    (root / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match=r"already holds a dataset .*--overwrite"):
+        DatasetWriter(root, "line")
+    with DatasetWriter(root, "line", overwrite=True) as w:
+        assert len(Dataset.open(root)) == 1  # the old dataset stays readable until close()
+        w.add(crop_image(), {"x": 2, "y": 2}, "new")
+        w.add(crop_image(), {"x": 3, "y": 3}, "new")
+    ds = Dataset.open(root)
+    assert {s.session for s in ds} == {"new"} and len(ds) == 2
+    assert not (root / "images" / "old").exists()
+    assert (root / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+
+
+def test_the_remains_of_an_old_unfinished_dataset_are_named_as_such(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    (root / "images").mkdir(parents=True)
+    (root / "samples.jsonl.partial").write_text("")
+    with pytest.raises(FileExistsError, match=r"unfinished dataset .*--overwrite"):
+        DatasetWriter(root, "line")
+    with DatasetWriter(root, "line", overwrite=True) as w:
+        w.add(crop_image(), {"x": 1, "y": 1}, "s")
+    assert not (root / "samples.jsonl.partial").exists() and len(Dataset.open(root)) == 1
 
 
 # ---- splits -------------------------------------------------------------------------------

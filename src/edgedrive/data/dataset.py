@@ -21,6 +21,7 @@ import hashlib
 import json
 import os
 import re
+import secrets
 import shutil
 from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
@@ -49,6 +50,14 @@ SPLITS: tuple[str, ...] = ("train", "val", "test")
 IMAGE_EXTENSIONS: tuple[str, ...] = (".jpg", ".jpeg", ".png")
 DEFAULT_JPEG_QUALITY = 95
 DEFAULT_SALT = "edgedrive"
+# What a dataset folder is made of, including the leftovers of an unfinished one.
+_DATASET_ENTRIES: tuple[str, ...] = (
+    HEADER_FILE,
+    SAMPLES_FILE,
+    IMAGES_DIR,
+    SAMPLES_FILE + ".partial",
+    HEADER_FILE + ".partial",
+)
 # The size every line-task image has: the image *is* the seed's crop.
 LINE_IMAGE_SIZE: tuple[int, int] = (CROP_WIDTH, CROP_HEIGHT)
 
@@ -390,7 +399,9 @@ class DatasetWriter:
     ``split_overrides``). ``image_size`` (width, height px), if given, is enforced for every
     image; the line task always requires the 960x224 crop. Nothing is dropped: a bad label or
     image raises (:class:`LabelError`, :class:`DuplicateIdError`, ``ValueError``) and the caller
-    counts it. ``close()`` writes dataset.json; until then the index is ``samples.jsonl.partial``.
+    counts it. Everything is written into a hidden sibling folder of ``out_dir``; ``close()``
+    writes dataset.json and moves the dataset in, ``abort()`` (or an exception inside a ``with``
+    block) deletes it, leaving ``out_dir`` as it was.
     """
 
     def __init__(
@@ -449,7 +460,7 @@ class DatasetWriter:
                 raise ValueError(f"split_overrides[{s!r}]: expected one of {SPLITS}, got {sp!r}")
             self._overrides[s] = sp
         self._prepare_dir(overwrite)
-        self._index = (self.root / (SAMPLES_FILE + ".partial")).open("w", encoding="utf-8")
+        self._index = (self._work / (SAMPLES_FILE + ".partial")).open("w", encoding="utf-8")
         self._ids: set[str] = set()
         self._session_split: dict[str, str] = {}
         self._slugs: dict[str, str] = {}
@@ -458,18 +469,62 @@ class DatasetWriter:
         self._closed = False
 
     def _prepare_dir(self, overwrite: bool) -> None:
-        ours = [self.root / HEADER_FILE, self.root / SAMPLES_FILE, self.root / IMAGES_DIR]
-        existing = [p for p in ours if p.exists()]
-        if existing and not overwrite:
+        """Check ``root`` and make the work folder the dataset is written into.
+
+        The work folder is a hidden sibling of ``root`` (same file system, so ``close()`` moves
+        it in with a rename): a run that fails leaves ``root`` as it was, and the corrected
+        rerun is not blocked by the failed run's half-written files.
+        """
+        if self.root.exists() and not self.root.is_dir():
             raise FileExistsError(
-                f"{self.root}: already holds a dataset ({existing[0].name}); pass overwrite=True"
+                f"{self.root}: exists and is not a folder; --out must name a folder"
             )
-        for p in existing:
-            if p.is_dir():
-                shutil.rmtree(p)
+        existing = self._existing_entries()
+        if existing and not overwrite:
+            what = (
+                "a dataset"
+                if (self.root / HEADER_FILE).is_file()
+                else "the remains of an unfinished dataset (no dataset.json)"
+            )
+            raise FileExistsError(
+                f"{self.root}: already holds {what} ({', '.join(existing)}); "
+                "pass --overwrite to replace it, or choose another --out"
+            )
+        self.root.parent.mkdir(parents=True, exist_ok=True)
+        # Not tempfile.mkdtemp: its folder is private (0700), and it becomes the dataset's.
+        self._work = self.root.parent / f".{self.root.name}.partial-{secrets.token_hex(4)}"
+        (self._work / IMAGES_DIR).mkdir(parents=True)
+
+    def _existing_entries(self) -> list[str]:
+        """The names in ``root`` that a dataset (or an unfinished one) is made of."""
+        return [n for n in _DATASET_ENTRIES if (self.root / n).exists()]
+
+    def _move_into_place(self) -> None:
+        """Move the finished dataset from the work folder to ``root``, dataset.json last."""
+        if not self.root.exists() or not any(self.root.iterdir()):
+            if self.root.exists():
+                self.root.rmdir()
+            os.rename(self._work, self.root)
+            return
+        # ``root`` holds other files too (e.g. a run's stats beside its data): replace only the
+        # dataset's own entries, and keep the rest.
+        for name in self._existing_entries():
+            old = self.root / name
+            if old.is_dir():
+                shutil.rmtree(old)
             else:
-                p.unlink()
-        (self.root / IMAGES_DIR).mkdir(parents=True, exist_ok=True)
+                old.unlink()
+        for name in (IMAGES_DIR, SAMPLES_FILE, HEADER_FILE):
+            os.replace(self._work / name, self.root / name)
+        self._work.rmdir()
+
+    def abort(self) -> None:
+        """Give up: close the index and delete the work folder; ``root`` is left as it was."""
+        if self._closed:
+            return
+        self._index.close()
+        shutil.rmtree(self._work, ignore_errors=True)
+        self._closed = True
 
     # -- public -------------------------------------------------------------------------------
 
@@ -498,8 +553,8 @@ class DatasetWriter:
         if not ok:
             raise ValueError(f"OpenCV could not encode the image of sample {sid} as {ext}")
         rel = self._image_rel(session, sid, ext)
-        (self.root / rel).parent.mkdir(parents=True, exist_ok=True)
-        (self.root / rel).write_bytes(buf.tobytes())
+        (self._work / rel).parent.mkdir(parents=True, exist_ok=True)
+        (self._work / rel).write_bytes(buf.tobytes())
         self._commit(sid, rel, session, norm_label, prov, size)
         return sid
 
@@ -526,8 +581,8 @@ class DatasetWriter:
             size = probe_image(src)
         sid, norm_label, prov = self._prepare(label, session, provenance, sample_id, size)
         rel = self._image_rel(session, sid, ".jpg" if ext == ".jpeg" else ext)
-        (self.root / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, self.root / rel)
+        (self._work / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, self._work / rel)
         self._commit(sid, rel, session, norm_label, prov, size)
         return sid
 
@@ -550,7 +605,7 @@ class DatasetWriter:
         if self._closed:
             return self.root
         self._index.close()
-        os.replace(self.root / (SAMPLES_FILE + ".partial"), self.root / SAMPLES_FILE)
+        os.replace(self._work / (SAMPLES_FILE + ".partial"), self._work / SAMPLES_FILE)
         size = next(iter(self._sizes)) if len(self._sizes) == 1 else None
         if self._fixed_size is not None:
             size = self._fixed_size
@@ -576,9 +631,8 @@ class DatasetWriter:
             },
             "jpeg_quality": self.jpeg_quality,
         }
-        tmp = self.root / (HEADER_FILE + ".partial")
-        tmp.write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, self.root / HEADER_FILE)
+        (self._work / HEADER_FILE).write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
+        self._move_into_place()
         self._closed = True
         return self.root
 
@@ -589,8 +643,8 @@ class DatasetWriter:
         if exc_type is None:
             self.close()
         else:
-            # Leave samples.jsonl.partial and no dataset.json: visibly incomplete, never half-valid.
-            self._index.close()
+            # Nothing of a failed run is left behind: root is as it was before.
+            self.abort()
 
     # -- internals ----------------------------------------------------------------------------
 

@@ -438,14 +438,16 @@ def build_sign_dataset(
     per_class: dict[str, Counter[str]] = {s: Counter() for s in ("train", "val", "test")}
     conditions: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     args = [(j, cfg) for j in plan]
-    if jobs > 1:
-        with process_pool(jobs) as pool:
-            results = pool.map(_render_star, args, chunksize=2)
+    with writer:  # a failure deletes the half-written dataset; out_dir stays as it was
+        if jobs > 1:
+            with process_pool(jobs) as pool:
+                results = pool.map(_render_star, args, chunksize=2)
+                done = _write_all(
+                    writer, results, counts, per_class, conditions, progress, len(plan)
+                )
+        else:
+            results = map(_render_star, args)
             done = _write_all(writer, results, counts, per_class, conditions, progress, len(plan))
-    else:
-        results = map(_render_star, args)
-        done = _write_all(writer, results, counts, per_class, conditions, progress, len(plan))
-    writer.close()
     stats: dict[str, Any] = {
         "episodes": done,
         "samples": writer.split_counts,
