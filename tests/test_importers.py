@@ -397,3 +397,36 @@ def test_import_dataset_merges_several_folders(tmp_path: Path) -> None:
     assert report.imported == 3 and set(report.sessions) == {"a", "b", "c"}
     with pytest.raises(ValueError, match="expected one of"):
         import_dataset("coco", [tmp_path], tmp_path / "x")
+
+
+# ---- the command line -----------------------------------------------------------------------
+
+
+def test_cli_imports_a_jetbot_folder_with_rescale(tmp_path: Path, capsys) -> None:
+    from edgedrive.cli import main
+
+    src = tmp_path / "jetbot"
+    for x, y in [(112, 56), (30, 200)]:
+        write_jpg(src / f"xy_{x:03d}_{y:03d}_{uuid.uuid1()}.jpg", 224, 224)
+    out = tmp_path / "ds"
+    assert main(["dataset", "import", "xy", str(src), "--out", str(out)]) == 0
+    assert "skipped wrong_size: 2" in capsys.readouterr().out  # 224x224 without --rescale
+    args = ["dataset", "import", "xy", str(src), "--out", str(out), "--overwrite", "--rescale"]
+    assert main(args) == 0
+    ds = Dataset.open(out)
+    assert sorted(s.point() for s in ds) == [(480.0 * 30 / 112, 200.0), (480.0, 56.0)]
+    assert main(["dataset", "import", "yolo", str(src), "--out", str(tmp_path / "y"), "--rescale"])
+    assert "--rescale is for xy folders" in capsys.readouterr().err
+
+
+def test_cli_imports_a_yolo_folder_with_missing_labels_as_negatives(tmp_path: Path, capsys) -> None:
+    from edgedrive.cli import main
+
+    src = tmp_path / "y"
+    make_yolo(src, {"a": "1 0.5 0.5 0.1 0.1\n", "b": None})
+    (src / "classes.txt").write_text("cone\nduck\n")
+    assert main(["dataset", "import", "yolo", str(src), "--out", str(tmp_path / "d1")]) == 0
+    assert "skipped missing_label: 1" in capsys.readouterr().out
+    args = ["dataset", "import", "yolo", str(src), "--out", str(tmp_path / "d2")]
+    assert main([*args, "--missing-label", "empty"]) == 0
+    assert len(Dataset.open(tmp_path / "d2")) == 2

@@ -66,3 +66,14 @@ def test_arch_option_trains_and_reloads_the_flat_head(data_dir: Path, tmp_path: 
     assert m["arch"] == {"head": "flat", "channels": [24, 32, 48, 64, 64]}
     net, _, ckpt = models.load_checkpoint(m["checkpoint"])
     assert isinstance(net, models.FlatLineCNN) and ckpt["arch"]["head"] == "flat"
+
+
+def test_no_val_split_says_what_to_do(tmp_path: Path) -> None:
+    from edgedrive.data.dataset import DatasetWriter
+
+    with DatasetWriter(tmp_path / "ds", "line", val_fraction=0.0) as w:
+        for i in range(2):
+            w.add(np.zeros((224, 960, 3), np.uint8), {"x": 480, "y": 112}, "only", sample_id=f"{i}")
+    with pytest.raises(ValueError, match=r"no val split .*Record a second session") as err:
+        train_line.train_line(tmp_path / "ds", "fast", 1, tmp_path / "run")
+    assert "--val-session" in str(err.value) and "edgedrive dataset build" in str(err.value)

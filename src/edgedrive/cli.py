@@ -38,9 +38,22 @@ def _cmd_record(a: argparse.Namespace) -> int:
         compression=a.compression,
         image_format=a.image_format,
         jpeg_quality=a.jpeg_quality,
+        topics=_record_topics(a),
     )
     print(format_summary(summary, facts))
     return 0 if summary.dropped == 0 else 1
+
+
+def _record_topics(a: argparse.Namespace) -> dict[str, str]:
+    """The topic names given on the command line, by the recorder's message kind."""
+    image_kind = "image_jpeg" if a.image_format == "jpeg" else "image"
+    given = {
+        image_kind: a.image_topic,
+        "car" if a.robot == "donkey" else "cmd_vel": a.cmd_topic,
+        "scan": a.scan_topic,
+        "odom": a.odom_topic,
+    }
+    return {k: v for k, v in given.items() if v}
 
 
 def _cmd_bag_info(a: argparse.Namespace) -> int:
@@ -81,6 +94,8 @@ def _cmd_dataset_build(a: argparse.Namespace) -> int:
         split_overrides=overrides or None,
         strict=a.strict,
         overwrite=a.overwrite,
+        image_topic=a.image_topic,
+        cmd_topic=a.cmd_topic,
     )
     print(r.summary())
     return 0
@@ -107,6 +122,15 @@ def _cmd_dataset_validate(a: argparse.Namespace) -> int:
 def _cmd_dataset_import(a: argparse.Namespace) -> int:
     from edgedrive.data.importers import ImportSkipError, import_dataset
 
+    options: dict = {}
+    if a.rescale:
+        if a.format != "xy":
+            raise ValueError(f"--rescale is for xy folders, not {a.format}")
+        options["rescale"] = True
+    if a.missing_label is not None:
+        if a.format != "yolo":
+            raise ValueError(f"--missing-label is for YOLO folders, not {a.format}")
+        options["missing_label"] = a.missing_label
     try:
         # A pickle index is read with an unpickler that refuses every Python object.
         r = import_dataset(
@@ -116,6 +140,7 @@ def _cmd_dataset_import(a: argparse.Namespace) -> int:
             val_fraction=a.val_fraction,
             strict=a.strict,
             overwrite=a.overwrite,
+            **options,
         )
     except ImportSkipError as err:
         print(f"edgedrive dataset import: --strict: {err}", file=sys.stderr)
@@ -444,6 +469,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
     )
     s.add_argument("--jpeg-quality", type=int, default=90)
+    s.add_argument("--image-topic", default=None)
+    s.add_argument("--cmd-topic", default=None)
+    s.add_argument("--scan-topic", default=None)
+    s.add_argument("--odom-topic", default=None)
     s.add_argument("--out", required=True, help="bag directory to create")
     s.set_defaults(func=_cmd_record)
 
@@ -498,6 +527,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--strict", action="store_true", help="a skipped frame is an error")
     s.add_argument("--overwrite", action="store_true")
+    s.add_argument("--image-topic", default=None)
+    s.add_argument("--cmd-topic", default=None)
     s.set_defaults(func=_cmd_dataset_build)
     s = ds.add_parser(
         "import", help="import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle"
@@ -508,6 +539,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--val-fraction", type=float, default=0.1)
     s.add_argument("--strict", action="store_true")
     s.add_argument("--overwrite", action="store_true")
+    s.add_argument("--rescale", action="store_true")
+    s.add_argument("--missing-label", choices=["skip", "empty"], default=None)
     s.set_defaults(func=_cmd_dataset_import)
     s = ds.add_parser("export", help="export to xy_ folders or YOLO format")
     s.add_argument("format", choices=["xy", "yolo"])

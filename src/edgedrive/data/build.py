@@ -6,33 +6,189 @@
   10, slop 0.2 s); the label is the Twist (linear_x, angular_z) or the car's steering/throttle.
 
 Every frame is accounted for. Frames are skipped only with a reason that is counted and reported
-(line not visible, unmatched by the synchronizer, subsampled with ``every``), and ``strict=True``
-turns a skip into an error (except subsampling, which the user asked for).
+(line not visible, unmatched by the synchronizer, subsampled with ``every``, left out as the gap
+of a time split), and ``strict=True`` turns a skip into an error (except subsampling and the
+gap, which are the user's or the split's choice).
+
+Splits are per session (one bag is one session, named by its folder). When no session lands in
+val by its name's hash (always the case with one bag), the longest session is split by time
+instead: its last ``val_fraction`` becomes a session of its own, ``<name>-tail``, in val, after
+a gap of :data:`VAL_GAP_S` left out so that the frames on both sides of the cut are not
+near-duplicates. The report says so: such a val is weaker than a separate recording.
+
+Every bag and topic is checked before anything is written.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
-from edgedrive.data.bag import read_bag
-from edgedrive.data.bag_messages import DEFAULT_TOPICS
-from edgedrive.data.dataset import DatasetWriter, LabelError, Problem, Task
+from edgedrive.data.bag import bag_info, read_bag
+from edgedrive.data.bag_messages import (
+    CAR_COMMAND,
+    COMPRESSED_IMAGE,
+    DEFAULT_TOPICS,
+    IMAGE,
+    TWIST,
+    TWIST_STAMPED,
+)
+from edgedrive.data.dataset import DatasetWriter, LabelError, Problem, Task, split_for_session
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.sync import ApproximateTimeSync, sync_messages
 from edgedrive.perception.preprocess import crop
+from edgedrive.progress import progress_bar
 from edgedrive.types import CarCommand, Image, Twist
 
 IMAGE_TOPICS = (DEFAULT_TOPICS["image"], DEFAULT_TOPICS["image_jpeg"])
 TRUTH_TOPIC = DEFAULT_TOPICS["truth"]
 COMMAND_TOPICS = (DEFAULT_TOPICS["cmd_vel"], DEFAULT_TOPICS["car"])
+IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
+COMMAND_TYPES = (TWIST, TWIST_STAMPED, CAR_COMMAND)
+VAL_GAP_S = 2.0  # s left out between the train and val parts of a session split by time
+TAIL_SUFFIX = "-tail"  # the val part of a session split by time is session "<name>-tail"
 
 
-def _topics_in(bag: Path) -> set[str]:
-    from edgedrive.data.bag import bag_info
+@dataclass(frozen=True)
+class _BagPlan:
+    """One bag as checked before the build: its session, topics and time span (s, log time)."""
 
-    return set(bag_info(bag)["topics"])
+    path: Path
+    session: str
+    image_topic: str
+    partner: str
+    frames: int
+    start_s: float
+    duration_s: float
+
+
+def _topic_list(topics: dict[str, dict], types: Sequence[str] | None = None) -> str:
+    """``/a (type), /b (type)`` for the topics of a bag, only those of ``types`` if given."""
+    shown = [
+        f"{name} ({t['type'].replace('/msg/', '/')})"
+        for name, t in sorted(topics.items())
+        if types is None or t["type"] in types
+    ]
+    return ", ".join(shown) or "none"
+
+
+def _pick_topic(
+    bag: Path,
+    topics: dict[str, dict],
+    given: str | None,
+    defaults: Sequence[str],
+    types: Sequence[str],
+    what: str,
+    flag: str,
+) -> str:
+    """The topic to read: ``given`` (checked), else the first of ``defaults`` in the bag.
+
+    A missing topic is an error listing the bag's topics of the right types, and the flag.
+    """
+    if given is not None:
+        if given not in topics:
+            raise ValueError(
+                f"{bag}: no topic {given} ({flag}); the bag's topics: {_topic_list(topics)}"
+            )
+        if topics[given]["type"] not in types:
+            raise ValueError(
+                f"{bag}: {flag} {given} is a {topics[given]['type']}; a {what} topic is one of "
+                f"{', '.join(types)}"
+            )
+        return given
+    found = next((t for t in defaults if t in topics), None)
+    if found is not None:
+        return found
+    candidates = _topic_list(topics, types)
+    raise ValueError(
+        f"{bag}: no {what} topic: looked for {', '.join(defaults)}; the bag's {what} topics: "
+        f"{candidates}. Name yours with {flag} TOPIC"
+        + ("" if candidates != "none" else f" (all its topics: {_topic_list(topics)})")
+    )
+
+
+def plan_bags(
+    bags: Sequence[str | Path],
+    task: Task,
+    image_topic: str | None = None,
+    cmd_topic: str | None = None,
+) -> list[_BagPlan]:
+    """Open every bag and resolve its topics, so a bad bag fails before anything is written."""
+    if not bags:
+        raise ValueError("no bags given")
+    plans = []
+    for bag in map(Path, bags):
+        info = bag_info(bag)  # BagError names the path when it is not a bag
+        topics = info["topics"]
+        img = _pick_topic(
+            bag, topics, image_topic, IMAGE_TOPICS, IMAGE_TYPES, "camera", "--image-topic"
+        )
+        if task is Task.LINE:
+            if TRUTH_TOPIC not in topics:
+                raise ValueError(
+                    f"{bag}: no {TRUTH_TOPIC} topic, so no line labels: `--task line` labels "
+                    "frames from the simulator's ground truth, and edgedrive has no labelling "
+                    "tool for robot frames yet. What works on a robot's bag today: `--task "
+                    "drive` (labels from the recorded commands, --cmd-topic); or label the "
+                    "frames with seed 000's click tool, which writes xy_<x>_<y>_<uuid>.jpg "
+                    "folders, and `edgedrive dataset import xy FOLDER`"
+                )
+            partner = TRUTH_TOPIC
+        else:
+            partner = _pick_topic(
+                bag, topics, cmd_topic, COMMAND_TOPICS, COMMAND_TYPES, "command", "--cmd-topic"
+            )
+        plans.append(
+            _BagPlan(
+                bag,
+                bag.name,
+                img,
+                partner,
+                int(topics[img]["count"]),
+                float(info["start_s"]),
+                float(info["duration_s"]),
+            )
+        )
+    return plans
+
+
+def _time_split(
+    plans: list[_BagPlan],
+    val_fraction: float,
+    overrides: dict[str, str],
+    gap_s: float,
+) -> tuple[_BagPlan, float, float, str] | None:
+    """(bag, gap start, val start in s, note) of the session to split by time, or None.
+
+    None when some session is in val already (by hash or override), when no val is wanted, or
+    when the longest session is too short to split.
+    """
+    if val_fraction <= 0 or any(v == "val" for v in overrides.values()):
+        return None
+    splits = {
+        p.session: overrides.get(p.session) or split_for_session(p.session, val_fraction)
+        for p in plans
+    }
+    if "val" in splits.values():
+        return None
+    longest = max(plans, key=lambda p: (p.duration_s, p.frames))
+    if longest.session in overrides:
+        return None  # the user placed it; not ours to cut
+    t_val = longest.start_s + (1.0 - val_fraction) * longest.duration_s
+    # At most a quarter of the train part goes to the gap, so a short recording keeps some.
+    gap = min(gap_s, 0.25 * (1.0 - val_fraction) * longest.duration_s)
+    n = len(plans)
+    note = (
+        f"no session fell in val ({n} session{'s' if n > 1 else ''}, val sessions are picked "
+        f"by name at --val-fraction {val_fraction:g}), so {longest.session} is split by time: "
+        f"its last {val_fraction:.0%} (from {t_val - longest.start_s:.1f} s) is val session "
+        f"{longest.session}{TAIL_SUFFIX}, after a {gap:.1f} s gap left out. Both parts are one "
+        "recording, so this val flatters the model: record a second session, or put one in "
+        "val with --val-session NAME"
+    )
+    return longest, t_val - gap, t_val, note
 
 
 def build_from_bags(
@@ -47,97 +203,131 @@ def build_from_bags(
     strict: bool = False,
     overwrite: bool = False,
     jpeg_quality: int = 95,
+    image_topic: str | None = None,
+    cmd_topic: str | None = None,
+    val_gap_s: float = VAL_GAP_S,
+    progress: bool = True,
 ) -> ImportReport:
-    """Write a dataset of ``task`` from ``bags``; one session per bag (its directory name)."""
+    """Write a dataset of ``task`` from ``bags``; one session per bag (its directory name).
+
+    ``image_topic`` / ``cmd_topic`` name the camera and (drive task) command topics when they
+    are not the defaults (:data:`IMAGE_TOPICS`, :data:`COMMAND_TOPICS`); ``val_gap_s`` is the
+    gap of a time split (see the module docstring).
+    """
     t = Task.parse(task)
     if t is Task.BOXES:
         raise ValueError("the boxes task is built from the simulator's sign truth, not from a bag")
     if every < 1:
-        raise ValueError(f"every must be >= 1 (got {every})")
+        raise ValueError(f"--every must be >= 1 (got {every})")
+    plans = plan_bags(bags, t, image_topic, cmd_topic)
+    overrides = dict(split_overrides or {})
+    unknown = sorted(set(overrides) - {p.session for p in plans})
+    if unknown:
+        raise ValueError(
+            f"--val-session {', '.join(unknown)}: no such session; the sessions are the bags' "
+            f"folder names: {', '.join(p.session for p in plans)}"
+        )
     report = ImportReport(source=", ".join(str(b) for b in bags), fmt="bag")
+    cut = _time_split(plans, val_fraction, overrides, val_gap_s)
+    if cut is not None:
+        overrides[cut[0].session] = "train"
+        overrides[cut[0].session + TAIL_SUFFIX] = "val"
+        report.notes.append(cut[3])
     writer = DatasetWriter(
         out,
         t,
         val_fraction=val_fraction,
-        split_overrides=split_overrides,
+        split_overrides=overrides or None,
         overwrite=overwrite,
         jpeg_quality=jpeg_quality,
         created_by="edgedrive dataset build",
     )
+    bar = progress_bar(
+        total=sum(p.frames for p in plans), desc="dataset build", unit="frame", disable=not progress
+    )
     with writer:
-        for bag in bags:
-            bag = Path(bag)
-            session = bag.name
-            present = _topics_in(bag)
-            image_topic = next((x for x in IMAGE_TOPICS if x in present), None)
-            if image_topic is None:
-                raise ValueError(
-                    f"{bag}: no camera topic (expected one of {', '.join(IMAGE_TOPICS)})"
-                )
-            if t is Task.LINE:
-                if TRUTH_TOPIC not in present:
-                    raise ValueError(
-                        f"{bag}: no {TRUTH_TOPIC} topic: the line task needs the simulator's ground "
-                        "truth (for robot recordings, label them with the labeling tool)"
-                    )
-                partner = TRUTH_TOPIC
-                # Simulator messages of one step share one stamp: an exact match, tiny slop.
-                sync = ApproximateTimeSync([image_topic, partner], queue_size, 1e-6)
-            else:
-                partner = next((x for x in COMMAND_TOPICS if x in present), None)
-                if partner is None:
-                    raise ValueError(
-                        f"{bag}: no command topic (expected one of {', '.join(COMMAND_TOPICS)})"
-                    )
-                sync = ApproximateTimeSync([image_topic, partner], queue_size, slop_s)
-            for k, pair in enumerate(
-                sync_messages(
-                    read_bag(bag, [image_topic, partner]), sync.topics, sync=sync, stamp="log"
-                )
-            ):
-                img: Image = pair[image_topic]
-                other = pair[partner]
-                where = f"{bag}@{pair.stamp:.3f}s"
-                if k % every:
-                    report.excluded["subsampled"] += 1
-                    continue
-                prov = {"bag": str(bag), "stamp": pair.stamp}
-                try:
-                    if t is Task.LINE:
-                        prov.update(
-                            world=other.get("world") or None,
-                            condition=other.get("condition") or None,
-                        )
-                        if not other["line_visible"] or not math.isfinite(other["line_x_px"]):
-                            report.add_problem(
-                                Problem(where, "line_not_visible", "no line in the crop"), strict
-                            )
-                            continue
-                        label = {"x": float(other["line_x_px"]), "y": float(other["line_y_px"])}
-                        image = crop(img.data)
-                    else:
-                        if isinstance(other, CarCommand):
-                            label = {"steering": other.steering, "throttle": other.throttle}
-                        elif isinstance(other, Twist):
-                            label = {"linear_x": other.linear_x, "angular_z": other.angular_z}
-                        else:
-                            raise LabelError(f"unexpected command type {type(other).__name__}")
-                        image = img.data
-                    writer.add(image, label, session, prov, sample_id=f"{session}-{k:06d}")
-                    report.imported += 1
-                    report.sessions[session] += 1
-                except (LabelError, ValueError) as err:
-                    report.add_problem(Problem(where, "bad_label", str(err)), strict)
-            # Frames the synchronizer could not pair are skips too, counted by its reason.
-            for reason, n in sync.stats()["dropped"].get(image_topic, {}).items():
-                if n:
-                    p = Problem(
-                        str(bag),
-                        f"unsynced_{reason}",
-                        f"{n} frames of {image_topic} had no partner",
-                    )
-                    if strict:
-                        report.add_problem(p, strict)
-                    report.skipped[p.reason] += n
-                    report.problems.append(p)
+        for plan in plans:
+            _build_one(plan, t, writer, report, every, queue_size, slop_s, strict, cut, bar)
+    bar.close()
+    report.splits = writer.split_counts
     return report
+
+
+def _build_one(
+    plan: _BagPlan,
+    t: Task,
+    writer: DatasetWriter,
+    report: ImportReport,
+    every: int,
+    queue_size: int,
+    slop_s: float,
+    strict: bool,
+    cut: tuple[_BagPlan, float, float, str] | None,
+    bar,
+) -> None:
+    """Pair and write the frames of one bag."""
+    bag, image_topic, partner = plan.path, plan.image_topic, plan.partner
+    # Simulator messages of one step share one stamp: an exact match, tiny slop.
+    slop = 1e-6 if t is Task.LINE else slop_s
+    sync = ApproximateTimeSync([image_topic, partner], queue_size, slop)
+    split_here = cut is not None and cut[0] is plan
+    paired = 0
+    for k, pair in enumerate(
+        sync_messages(read_bag(bag, [image_topic, partner]), sync.topics, sync=sync, stamp="log")
+    ):
+        bar.update(1)
+        paired += 1
+        img: Image = pair[image_topic]
+        other = pair[partner]
+        where = f"{bag}@{pair.stamp:.3f}s"
+        if k % every:
+            report.excluded["subsampled"] += 1
+            continue
+        session = plan.session
+        if split_here:
+            if cut[1] <= pair.stamp < cut[2]:
+                report.excluded["val_gap"] += 1
+                continue
+            if pair.stamp >= cut[2]:
+                session = plan.session + TAIL_SUFFIX
+        prov = {"bag": str(bag), "stamp": pair.stamp}
+        try:
+            if t is Task.LINE:
+                prov.update(
+                    world=other.get("world") or None,
+                    condition=other.get("condition") or None,
+                )
+                if not other["line_visible"] or not math.isfinite(other["line_x_px"]):
+                    report.add_problem(
+                        Problem(where, "line_not_visible", "no line in the crop"), strict
+                    )
+                    continue
+                label = {"x": float(other["line_x_px"]), "y": float(other["line_y_px"])}
+                image = crop(img.data)
+            else:
+                if isinstance(other, CarCommand):
+                    label = {"steering": other.steering, "throttle": other.throttle}
+                elif isinstance(other, Twist):
+                    label = {"linear_x": other.linear_x, "angular_z": other.angular_z}
+                else:
+                    raise LabelError(f"unexpected command type {type(other).__name__}")
+                image = img.data
+            writer.add(image, label, session, prov, sample_id=f"{plan.session}-{k:06d}")
+            report.imported += 1
+            report.sessions[session] += 1
+        except (LabelError, ValueError) as err:
+            report.add_problem(Problem(where, "bad_label", str(err)), strict)
+    # The bar counts camera frames: add those the synchronizer could not pair.
+    bar.update(max(plan.frames - paired, 0))
+    # Frames the synchronizer could not pair are skips too, counted by its reason.
+    for reason, n in sync.stats()["dropped"].get(image_topic, {}).items():
+        if n:
+            p = Problem(
+                str(bag),
+                f"unsynced_{reason}",
+                f"{n} frames of {image_topic} had no partner",
+            )
+            if strict:
+                report.add_problem(p, strict)
+            report.skipped[p.reason] += n
+            report.problems.append(p)

@@ -75,6 +75,8 @@ class ImportReport:
     excluded: Counter[str] = field(default_factory=Counter)
     problems: list[Problem] = field(default_factory=list)
     sessions: Counter[str] = field(default_factory=Counter)
+    notes: list[str] = field(default_factory=list)  # decisions the user should know about
+    splits: dict[str, int] = field(default_factory=dict)  # samples per split, once written
 
     @property
     def num_skipped(self) -> int:
@@ -93,14 +95,19 @@ class ImportReport:
         self.excluded.update(other.excluded)
         self.problems.extend(other.problems)
         self.sessions.update(other.sessions)
+        self.notes.extend(other.notes)
 
     def summary(self, max_files: int = 20) -> str:
         """A human summary: counts, reasons, and the first ``max_files`` offending files."""
         lines = [
-            f"{self.fmt} import from {self.source}: {self.imported} samples in "
+            # Bags are built (labelled from their topics), the other formats imported.
+            f"{'dataset build' if self.fmt == 'bag' else self.fmt + ' import'} from "
+            f"{self.source}: {self.imported} samples in "
             f"{len(self.sessions)} sessions, {self.num_skipped} skipped"
             + (f", {sum(self.excluded.values())} excluded" if self.excluded else "")
         ]
+        if self.splits:
+            lines.append("  splits: " + ", ".join(f"{k} {v}" for k, v in self.splits.items()))
         for reason, n in sorted(self.skipped.items()):
             lines.append(f"  skipped {reason}: {n}")
         for reason, n in sorted(self.excluded.items()):
@@ -109,6 +116,7 @@ class ImportReport:
             lines.append(f"    {p}")
         if len(self.problems) > max_files:
             lines.append(f"    ... and {len(self.problems) - max_files} more")
+        lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
 
@@ -885,4 +893,5 @@ def import_dataset(
                     src, writer, session=session, condition=condition, strict=strict, **options
                 )
             )
+    total.splits = writer.split_counts
     return total

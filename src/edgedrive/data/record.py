@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,11 +99,14 @@ def record_sim(
     jpeg_quality: int = 90,
     speed: float | None = None,
     progress: bool = True,
+    topics: Mapping[str, str] | None = None,
 ) -> tuple[RecordSummary, dict]:
     """Drive the simulator for ``duration_s`` simulated seconds and record every message.
 
-    ``world`` is a built-in name, a YAML path or a spec. Returns the recorder's summary and run
-    facts (wall time, real-time factor, laps).
+    ``world`` is a built-in name, a YAML path or a spec. ``topics`` renames topics by message
+    kind (``{"image_jpeg": "/oakd/rgb/preview/image_raw/compressed"}``, keys of
+    ``bag_messages.DEFAULT_TOPICS``), to record under a robot's names. Returns the recorder's
+    summary and run facts (wall time, real-time factor, laps).
     """
     sim = Simulator(world, robot=robot, camera=camera, condition=condition, seed=seed)
     drv = make_driver(driver, sim, seed, speed)
@@ -111,7 +115,11 @@ def record_sim(
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     with BagRecorder(
-        out, compression=compression, image_format=image_format, jpeg_quality=jpeg_quality
+        out,
+        topics=topics,
+        compression=compression,
+        image_format=image_format,
+        jpeg_quality=jpeg_quality,
     ) as rec:
         bar = progress_bar(
             total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress

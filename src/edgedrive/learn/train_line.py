@@ -324,8 +324,12 @@ def train_line(
     split_counts = Counter(s.split for s in samples)
     if split_counts["val"] == 0:
         raise ValueError(
-            f"{data_dir}: the dataset has no val split (splits: {dict(split_counts)}); "
-            "validation needs samples with split 'val' (splits are assigned per session)"
+            f"{data_dir}: the dataset has no val split (splits: {dict(split_counts)}): "
+            "validation needs frames of a session it was not trained on. Record a second "
+            "session (`edgedrive record ... --out runs/bags/NAME2`), then rebuild with both "
+            "bags, naming one for val: `edgedrive dataset build BAG1 BAG2 --out DATASET "
+            "--val-session NAME2 --overwrite`. With one bag, `dataset build` at "
+            "--val-fraction above 0 splits it by time"
         )
     if split_counts["train"] == 0:
         raise ValueError(
