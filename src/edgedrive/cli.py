@@ -158,17 +158,47 @@ def _cmd_dataset_export(a: argparse.Namespace) -> int:
     return 0
 
 
+def _number(kind: type, lo: float | None = None, hi: float | None = None, *, above: bool = False):
+    """An argparse ``type`` for an int or float in a range, checked as the command line is read.
+
+    ``lo`` is inclusive unless ``above`` (then the value must exceed it); ``hi`` is inclusive.
+    The message names the range, e.g. ``must be an integer >= 1 (got 0)``.
+    """
+    name = "an integer" if kind is int else "a number"
+    parts = []
+    if lo is not None:
+        parts.append(f"> {lo:g}" if above else f">= {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    want = f"{name} {' and '.join(parts)}".strip()
+
+    def parse(text: str) -> int | float:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {want} (got {text!r})") from None
+        low_bad = lo is not None and (v <= lo if above else v < lo)
+        if low_bad or (hi is not None and v > hi) or v != v:  # v != v: NaN
+            raise argparse.ArgumentTypeError(f"must be {want} (got {text})")
+        return v
+
+    parse.__name__ = kind.__name__  # argparse names the type in its own messages
+    return parse
+
+
+POSITIVE_INT = _number(int, 1)
+COUNT = _number(int, 0)
+FRACTION = _number(float, 0.0, 1.0)
+
+
 def _split_list(text: str) -> list[str]:
     return [x.strip() for x in text.split(",") if x.strip()]
 
 
 def _cmd_eval(a: argparse.Namespace) -> int:
-    from edgedrive.eval.line_eval import THRESHOLD, evaluate
+    from edgedrive.eval.line_eval import evaluate
 
     models = _split_list(a.model)
-    for m in models:
-        if m != THRESHOLD and not Path(m).is_file():
-            raise FileNotFoundError(f"--model: {m}: no such ONNX file (or use 'threshold')")
     results = evaluate(
         _split_list(a.world),
         models,
@@ -276,9 +306,11 @@ def _cmd_demo(a: argparse.Namespace) -> int:
 
 
 def _cmd_check_model(a: argparse.Namespace) -> int:
+    from edgedrive.eval.line_eval import check_model_file
     from edgedrive.perception.line import OnnxLineDetector
     from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
 
+    check_model_file(str(a.model), flag="model")
     det = OnnxLineDetector(a.model, threads=a.threads, selfcheck="off")
     ref = stored_reference(det.session, str(a.model))
     if ref is None:
@@ -321,11 +353,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--world", default="oval", help="built-in world name or world YAML (default: oval)"
     )
-    s.add_argument("--laps", type=int, default=3)
+    s.add_argument("--laps", type=POSITIVE_INT, default=3)
     s.add_argument(
         "--condition", default="nominal", help="appearance condition (see `edgedrive worlds`)"
     )
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=COUNT, default=0)
     s.add_argument("--out", default="runs/sim", help="output directory (default: runs/sim)")
     s.set_defaults(func=_cmd_sim)
 
@@ -351,10 +383,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--quick", action="store_true", help="a small version (a minute or two)")
     s.add_argument(
-        "--laps", type=int, default=None, help="line: laps per closed-loop run (default 10)"
+        "--laps",
+        type=POSITIVE_INT,
+        default=None,
+        help="line: laps per closed-loop run (default 10)",
     )
-    s.add_argument("--jobs", type=int, default=2, help="processes for recording and closed loop")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument(
+        "--jobs", type=POSITIVE_INT, default=2, help="processes for recording and closed loop"
+    )
+    s.add_argument("--seed", type=COUNT, default=0)
     s.set_defaults(func=_cmd_demo)
 
     train = sub.add_parser("train", help="train a model (needs the train extra)").add_subparsers(
@@ -365,10 +402,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--model", default="fast", help="fast (linecnn 160x64, default) or resnet18 (the seed's)"
     )
-    s.add_argument("--epochs", type=int, default=15)
+    s.add_argument("--epochs", type=POSITIVE_INT, default=15)
     s.add_argument("--out", required=True)
-    s.add_argument("--batch-size", type=int, default=24)
-    s.add_argument("--lr", type=float, default=1e-3)
+    s.add_argument("--batch-size", type=POSITIVE_INT, default=24)
+    s.add_argument("--lr", type=_number(float, 0.0, above=True), default=1e-3)
     s.add_argument("--lr-schedule", default="cosine", choices=["constant", "cosine"])
     s.add_argument("--hflip", action="store_true", help="random horizontal flip with x -> -x")
     s.add_argument(
@@ -387,8 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--weights", default=None, help="local ResNet18 state-dict file (nothing is downloaded)"
     )
-    s.add_argument("--workers", type=int, default=0)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--workers", type=COUNT, default=0)
+    s.add_argument("--seed", type=COUNT, default=0)
     s.set_defaults(func=_cmd_train_line)
 
     export = sub.add_parser(
@@ -399,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--out", required=True, help="model.onnx path; INT8 goes beside it as .int8.onnx"
     )
-    s.add_argument("--opset", type=int, default=11)
+    s.add_argument("--opset", type=_number(int, 7), default=11)
     s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
     s.add_argument(
         "--per-channel", action="store_true", help="per-channel INT8 (quantizes an opset-13 copy)"
@@ -435,7 +472,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("model", help="an ONNX line model (FP32 or INT8)")
     s.add_argument(
-        "--threads", type=int, default=1, help="ONNX Runtime intra-op threads (default: 1)"
+        "--threads", type=POSITIVE_INT, default=1, help="ONNX Runtime intra-op threads (default: 1)"
     )
     s.set_defaults(func=_cmd_check_model)
 
@@ -457,10 +494,15 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["expert", "wander"],
         help="expert: pure pursuit; wander: expert plus a random weave (varied labels)",
     )
-    s.add_argument("--duration", type=float, default=60.0, help="simulated seconds (default 60)")
+    s.add_argument(
+        "--duration",
+        type=_number(float, 0.0, 86400.0, above=True),
+        default=60.0,
+        help="simulated seconds (default 60)",
+    )
     s.add_argument("--condition", default="nominal")
     s.add_argument("--robot", default="originbot")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=COUNT, default=0)
     s.add_argument("--compression", default="zstd", choices=["none", "lz4", "zstd"])
     s.add_argument(
         "--image-format",
@@ -468,7 +510,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["raw", "jpeg"],
         help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
     )
-    s.add_argument("--jpeg-quality", type=int, default=90)
+    s.add_argument("--jpeg-quality", type=_number(int, 0, 100), default=90)
     s.add_argument("--image-topic", default=None)
     s.add_argument("--cmd-topic", default=None)
     s.add_argument("--scan-topic", default=None)
@@ -490,13 +532,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--model", required=True, help="ONNX model path(s), or 'threshold' for the baseline"
     )
-    s.add_argument("--laps", type=int, default=10)
+    s.add_argument("--laps", type=POSITIVE_INT, default=10)
     s.add_argument("--conditions", default="nominal", help="comma-separated conditions")
     s.add_argument(
         "--controller", default="pursuit", help="seed, pd, pursuit or a YAML path (comma-separated)"
     )
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--jobs", type=int, default=2, help="runs in parallel (processes)")
+    s.add_argument("--seed", type=COUNT, default=0)
+    s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")
     s.add_argument("--out", default="runs/eval")
     s.set_defaults(func=_cmd_eval)
 
@@ -520,8 +562,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("bags", nargs="+")
     s.add_argument("--task", default="line", choices=["line", "drive"])
     s.add_argument("--out", required=True)
-    s.add_argument("--every", type=int, default=1, help="keep every Nth synchronized frame")
-    s.add_argument("--val-fraction", type=float, default=0.2)
+    s.add_argument(
+        "--every", type=POSITIVE_INT, default=1, help="keep every Nth synchronized frame"
+    )
+    s.add_argument("--val-fraction", type=FRACTION, default=0.2)
     s.add_argument(
         "--val-session", action="append", default=[], help="put this session (bag name) in val"
     )
@@ -536,7 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("format", choices=["xy", "yolo", "donkey", "pickle"])
     s.add_argument("sources", nargs="+")
     s.add_argument("--out", required=True)
-    s.add_argument("--val-fraction", type=float, default=0.1)
+    s.add_argument("--val-fraction", type=FRACTION, default=0.1)
     s.add_argument("--strict", action="store_true")
     s.add_argument("--overwrite", action="store_true")
     s.add_argument("--rescale", action="store_true")
@@ -557,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = ds.add_parser("preview", help="a contact-sheet PNG with the labels drawn")
     s.add_argument("path")
     s.add_argument("--out", default="preview.png")
-    s.add_argument("-n", type=int, default=16)
+    s.add_argument("-n", type=POSITIVE_INT, default=16)
     s.add_argument("--split", default=None)
     s.set_defaults(func=_cmd_dataset_preview)
     s = ds.add_parser("validate", help="check every image and label; non-zero exit on any problem")

@@ -43,6 +43,7 @@ from edgedrive.data.importers import (
     iter_yolo_folder,
     read_yolo_classes,
 )
+from edgedrive.progress import progress_bar
 
 # --------------------------------------------------------------------------------------------
 # Text histograms
@@ -189,14 +190,21 @@ def format_info(inf: DatasetInfo) -> str:
     return "\n".join(out)
 
 
-def main_info(path: str | Path, out: TextIO | None = None) -> int:
-    """Print :func:`format_info` of ``path``; returns 0, or 1 when the dataset cannot be read."""
+def _error(verb: str, err: Exception, stream: TextIO | None) -> int:
+    """Print ``edgedrive dataset VERB: error: ...`` on ``stream`` (default: stderr); returns 1."""
+    print(f"edgedrive dataset {verb}: error: {err}", file=stream or sys.stderr)
+    return 1
+
+
+def main_info(path: str | Path, out: TextIO | None = None, err: TextIO | None = None) -> int:
+    """Print :func:`format_info` of ``path`` on ``out``; returns 0, or 1 (the error on ``err``,
+    default stderr) when the dataset cannot be read."""
     out = out or sys.stdout
     try:
-        print(format_info(info(path)), file=out)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=out)
-        return 1
+        text = format_info(info(path))
+    except (ValueError, FileNotFoundError) as e:
+        return _error("info", e, err)
+    print(text, file=out)
     return 0
 
 
@@ -321,14 +329,15 @@ def main_preview(
     n: int = 16,
     split: str | None = None,
     out: TextIO | None = None,
+    err: TextIO | None = None,
 ) -> int:
-    """Write the contact sheet and print where; returns 0, or 1 on error."""
+    """Write the contact sheet and print where; returns 0, or 1 on error (printed on ``err``,
+    default stderr)."""
     out = out or sys.stdout
     try:
         p = preview(path, out_png, n, split=split)
-    except (ValueError, OSError) as err:
-        print(f"error: {err}", file=out)
-        return 1
+    except (ValueError, OSError) as e:
+        return _error("preview", e, err)
     print(f"wrote {p}", file=out)
     return 0
 
@@ -387,7 +396,9 @@ def detect_format(path: str | Path) -> str:
     )
 
 
-def _validate_edgedrive(root: Path, report: ValidationReport, decode: bool) -> None:
+def _validate_edgedrive(
+    root: Path, report: ValidationReport, decode: bool, progress: bool = False
+) -> None:
     header = _parse_header(root / HEADER_FILE, report.problems)
     if header is None:
         return
@@ -396,7 +407,8 @@ def _validate_edgedrive(root: Path, report: ValidationReport, decode: bool) -> N
     task = Task.parse(header.task)
     fixed = tuple(header.image_size) if header.image_size else None
     indexed: set[Path] = set()
-    for s in samples:
+    bar = progress_bar(samples, desc="dataset validate", unit="image", disable=not progress)
+    for s in bar:
         img = root / s.image
         indexed.add(img.resolve())
         where = str(root / SAMPLES_FILE)
@@ -453,6 +465,7 @@ def validate(
     *,
     classes: Sequence[str] | None = None,
     decode: bool = True,
+    progress: bool = False,
 ) -> ValidationReport:
     """Check a dataset and list every offending file with its reason.
 
@@ -460,14 +473,19 @@ def validate(
     is fully decoded unless ``decode=False``), missing files, xy_ names that do not parse, labels
     outside the image, duplicate ids, unknown classes, a bad dataset.json format/version and
     malformed samples.jsonl lines (by line number), and sessions split across splits.
+    ``progress`` shows a bar on stderr (images checked).
     """
     p = Path(path)
     fmt = detect_format(p) if fmt == "auto" else fmt
     report = ValidationReport(str(p), fmt)
+
+    def bar(items: Iterable[Any]) -> Iterable[Any]:
+        return progress_bar(items, desc="dataset validate", unit="file", disable=not progress)
+
     if fmt == "edgedrive":
-        _validate_edgedrive(p, report, decode)
+        _validate_edgedrive(p, report, decode, progress)
     elif fmt == "xy":
-        good = _collect(iter_xy_folder(p), report)
+        good = _collect(bar(iter_xy_folder(p)), report)
         uids: dict[str, Item] = {}
         for it in good:
             uid = it.provenance["uuid"]
@@ -485,7 +503,7 @@ def validate(
             if classes is not None
             else (read_yolo_classes(p) or default_sign_classes())
         )
-        good = _collect(iter_yolo_folder(p, names), report)
+        good = _collect(bar(iter_yolo_folder(p, names)), report)
         report.checked = len(good)
     else:
         raise ValueError(f"unknown format {fmt!r}; expected auto, edgedrive, xy or yolo")
@@ -493,14 +511,21 @@ def validate(
 
 
 def main_validate(
-    path: str | Path, fmt: str = "auto", out: TextIO | None = None, decode: bool = True
+    path: str | Path,
+    fmt: str = "auto",
+    out: TextIO | None = None,
+    decode: bool = True,
+    err: TextIO | None = None,
+    progress: bool = False,
 ) -> int:
-    """Print the validation summary with every offending file; returns 0 when valid, else 1."""
+    """Print the validation summary with every offending file; returns 0 when valid, else 1.
+
+    A folder that cannot be validated at all is an error on ``err`` (default stderr).
+    """
     out = out or sys.stdout
     try:
-        report = validate(path, fmt, decode=decode)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"error: {err}", file=out)
-        return 1
+        report = validate(path, fmt, decode=decode, progress=progress)
+    except (ValueError, FileNotFoundError) as e:
+        return _error("validate", e, err)
     print(report.summary(), file=out)
     return 0 if report.ok else 1

@@ -108,6 +108,8 @@ def record_sim(
     ``bag_messages.DEFAULT_TOPICS``), to record under a robot's names. Returns the recorder's
     summary and run facts (wall time, real-time factor, laps).
     """
+    if not duration_s > 0:  # also refuses NaN
+        raise ValueError(f"duration must be > 0 s (got {duration_s})")
     sim = Simulator(world, robot=robot, camera=camera, condition=condition, seed=seed)
     drv = make_driver(driver, sim, seed, speed)
     steps = int(round(duration_s / sim.dt))

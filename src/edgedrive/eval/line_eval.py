@@ -87,6 +87,41 @@ def train_conditions(model: str) -> list[str] | None:
     return [c for c in value.split(",") if c] if value else None
 
 
+_ZIP_MAGIC = b"PK\x03\x04"  # torch.save writes a zip archive
+_CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
+
+
+def check_model_file(model: str, flag: str = "--model") -> None:
+    """Refuse what is not an ONNX model before any driving starts.
+
+    A missing file, a PyTorch checkpoint (with the export command to run) and a file that
+    ONNX Runtime cannot load are each a ``ValueError`` naming ``flag`` and the file.
+    """
+    if model == THRESHOLD:
+        return
+    p = Path(model)
+    if not p.is_file():
+        raise FileNotFoundError(f"{flag} {model}: no such ONNX file (or use 'threshold')")
+    with p.open("rb") as f:
+        head = f.read(4)
+    if head == _ZIP_MAGIC or p.suffix.lower() in _CHECKPOINT_SUFFIXES:
+        onnx_path = p.with_suffix(".onnx")
+        raise ValueError(
+            f"{flag} {model}: this is a PyTorch checkpoint, not an ONNX model; export it "
+            f"first: `edgedrive export line --checkpoint {model} --out {onnx_path}` (add "
+            "`--int8 --data DATASET` for the INT8 model), then pass the .onnx file"
+        )
+    import onnxruntime as ort
+
+    try:
+        ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
+    except Exception as err:  # ONNX Runtime raises its own types for every kind of bad file
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ValueError(
+            f"{flag} {model}: not an ONNX model that ONNX Runtime can load ({first})"
+        ) from None
+
+
 def tuned_threshold(world: WorldSpec | str | Path, seed: int = 0, frames: int = 60) -> float:
     """The baseline's threshold, tuned once on nominal-light frames of ``world`` with labels."""
     from edgedrive.sim.expert import PurePursuitExpert
@@ -250,11 +285,15 @@ def evaluate(
     """Every combination; writes ``results.json``, ``trajectories.png`` and one camera GIF per
     (world, model) under ``out``.
 
-    ``worlds`` are built-in names, YAML paths or loaded specs. Every world, condition and
+    ``worlds`` are built-in names, YAML paths or loaded specs. Every world, model, condition and
     controller is loaded here, before anything is driven, so a typo fails in a second rather
     than after the other runs; the loaded worlds are what the runs drive and the plots draw.
     """
+    if laps < 1:
+        raise ValueError(f"laps must be >= 1 (got {laps})")
     specs = [w if isinstance(w, WorldSpec) else load_world(w) for w in worlds]
+    for m in models:
+        check_model_file(m)
     for c in conditions:
         get_condition(c)
     for ctrl in controllers:

@@ -46,6 +46,8 @@ def run_sim_demo(
 ) -> dict:
     """The expert drives ``world`` (a built-in name, a YAML path or a spec) for ``laps`` laps;
     writes the pictures and ``summary.json`` under ``out`` and returns the summary."""
+    if laps < 1:
+        raise ValueError(f"laps must be >= 1 (got {laps})")
     # The world and the condition are loaded (and checked) before anything is written.
     sim = Simulator(world, condition=condition, seed=seed)
     out = Path(out)
