@@ -35,4 +35,7 @@ def test_quick_demo_runs_the_whole_pipeline(tmp_path):
     ):
         assert (out / f).is_file(), f
     assert data["int8"]["passed"] == (out / "model" / "model.int8.onnx").is_file()
-    assert "Closed loop" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "Closed loop" in report
+    # The quick run says at the top that it is a smoke run, before any figure.
+    assert report.index("Smoke run") < report.index("Closed loop")

@@ -116,7 +116,7 @@ def _cmd_dataset_preview(a: argparse.Namespace) -> int:
 def _cmd_dataset_validate(a: argparse.Namespace) -> int:
     from edgedrive.data.inspect import main_validate
 
-    return main_validate(a.path, fmt=a.format)
+    return main_validate(a.path, fmt=a.format, progress=True)
 
 
 def _cmd_dataset_import(a: argparse.Namespace) -> int:
@@ -324,46 +324,140 @@ def _cmd_check_model(a: argparse.Namespace) -> int:
     return 0 if result.passed else 1
 
 
+def _first_comment(path: Path) -> str:
+    """The first sentence of a YAML file's leading ``#`` comment (its description)."""
+    lines = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("# ").strip())
+    text = " ".join(lines)
+    end = text.find(". ")
+    return text if end < 0 else text[: end + 1]
+
+
 def _cmd_worlds(a: argparse.Namespace) -> int:
+    from importlib import resources
+
+    from edgedrive.control.line import PROFILES
     from edgedrive.sim.conditions import load_conditions
+    from edgedrive.sim.robots import ROBOT_PROFILES, CarSpec, load_robot
     from edgedrive.sim.world import BUILTIN_WORLDS, load_world
 
-    print("worlds:")
+    print("worlds (--world):")
     for name in BUILTIN_WORLDS:
         w = load_world(name)
         print(f"  {name:12s} {w.path.length:5.1f} m a lap  {' '.join(w.description.split())}")
-    print("conditions:")
+    print("robots (record --robot):")
+    for name in ROBOT_PROFILES:
+        r = load_robot(name)
+        if isinstance(r, CarSpec):
+            kind = f"car, steering and throttle, up to {r.max_speed:g} m/s"
+        else:
+            kind = f"differential drive (Twist), wheels up to {r.max_wheel_speed:g} m/s"
+        text = _first_comment(
+            Path(str(resources.files("edgedrive.sim") / "robots" / f"{name}.yaml"))
+        )
+        print(f"  {name:12s} {kind}; {text}")
+    print("conditions (--condition, --conditions):")
     for name, c in load_conditions().items():
         print(f"  {name:12s} {c.description}")
+    print("controllers (eval --controller):")
+    for name in PROFILES:
+        text = _first_comment(
+            Path(str(resources.files("edgedrive.control") / "configs" / f"line_{name}.yaml"))
+        )
+        print(f"  {name:12s} {text}")
     return 0
 
 
 DEFAULT_DEMO_OUT = "runs/demo"
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Keeps the epilog's example lines as written, and ends each flag's help with its default.
+
+    A switch (``store_true``) says "default: off", a required flag "required"; a flag whose
+    default is None states its default in its own help text, since "None" would say nothing.
+    """
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example"):  # command lines: one per line, never re-wrapped
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "(default" in text or action.default is argparse.SUPPRESS:
+            return text
+        if not action.option_strings and action.nargs != "?":
+            return text  # a required positional has no default
+        if action.required:
+            return text + " (required)"
+        if action.nargs == 0 and action.const is True:
+            return text + " (default: off)"
+        if action.default is None or action.default == []:
+            return text
+        return text + " (default: %(default)s)"
+
+
+def _verb(sub, name: str, help: str, example: str, description: str | None = None):
+    """A verb's parser: its one-line help, a description, and an example in the epilog."""
+    return sub.add_parser(
+        name,
+        help=help,
+        description=description or help[0].upper() + help[1:] + ".",
+        epilog="example:\n" + "\n".join(f"  {line}" for line in example.strip().splitlines()),
+        formatter_class=_HelpFormatter,
+    )
+
+
+def _group(sub, name: str, help: str, dest: str, metavar: str, example: str):
+    """A verb with verbs of its own (``dataset``, ``bag``, ...)."""
+    p = _verb(sub, name, help, example)
+    return p.add_subparsers(dest=dest, metavar=metavar, required=True)
+
+
+WORLD_HELP = "built-in world name (see `edgedrive worlds`) or a world YAML file"
+CONDITION_HELP = "appearance condition: lighting, texture, noise (see `edgedrive worlds`)"
+SEED_HELP = "random seed (integer >= 0) of the simulator's appearance, noise and driver"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="edgedrive",
         description="From camera frames to autonomous driving for small wheeled robots.",
+        epilog="example:\n  edgedrive demo --quick\n  edgedrive VERB --help",
+        formatter_class=_HelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"edgedrive {__version__}")
     sub = p.add_subparsers(dest="verb", metavar="VERB")
 
-    s = sub.add_parser("sim", help="the expert drives a world in the simulator; writes pictures")
-    s.add_argument(
-        "--world", default="oval", help="built-in world name or world YAML (default: oval)"
+    # -- sim ---------------------------------------------------------------------------------
+    s = _verb(
+        sub,
+        "sim",
+        "the expert drives a world in the simulator; writes pictures",
+        "edgedrive sim --world figure8 --laps 2 --condition dim --out runs/sim",
+        description="The expert (pure pursuit on the ground truth) drives a world for --laps laps. "
+        "Writes topdown.png (the driven path), conditions.png (the camera under each condition), "
+        "camera.gif and summary.json under --out.",
     )
-    s.add_argument("--laps", type=POSITIVE_INT, default=3)
-    s.add_argument(
-        "--condition", default="nominal", help="appearance condition (see `edgedrive worlds`)"
-    )
-    s.add_argument("--seed", type=COUNT, default=0)
-    s.add_argument("--out", default="runs/sim", help="output directory (default: runs/sim)")
+    s.add_argument("--world", default="oval", help=WORLD_HELP)
+    s.add_argument("--laps", type=POSITIVE_INT, default=3, help="laps to drive (integer >= 1)")
+    s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.add_argument("--out", default="runs/sim", help="output folder")
     s.set_defaults(func=_cmd_sim)
 
-    s = sub.add_parser(
+    # -- demo --------------------------------------------------------------------------------
+    s = _verb(
+        sub,
         "demo",
-        help="the main job: record, train, export (ONNX, INT8), drive held-out conditions, compare",
+        "the main job: record, train, export (ONNX, INT8), drive held-out conditions, compare",
+        "edgedrive demo --quick          # a one-minute smoke run of every stage\n"
+        "edgedrive demo                  # the measured run (about 10 minutes on 2 cores)\n"
+        "edgedrive demo signs --quick",
         description="Record simulator data under training conditions, train the fast default line "
         "model, export ONNX and INT8, drive the test track in closed loop under held-out "
         "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
@@ -376,38 +470,73 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         default="line",
         choices=["line", "signs"],
-        help="line (default): seed 000's CNN line follower against a threshold; signs: seed 002",
+        help="line: seed 000's CNN line follower against a threshold; signs: seed 002's "
+        "sign detector and controller",
     )
     s.add_argument(
-        "--out", default=DEFAULT_DEMO_OUT, help="default runs/demo (runs/demo_signs for signs)"
+        "--out",
+        default=DEFAULT_DEMO_OUT,
+        help="output folder, replaced if it exists (default: runs/demo; runs/demo_signs for signs)",
     )
-    s.add_argument("--quick", action="store_true", help="a small version (a minute or two)")
+    s.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run (a minute or two): every stage on tiny data; its figures are not "
+        "the claim's",
+    )
     s.add_argument(
         "--laps",
         type=POSITIVE_INT,
         default=None,
-        help="line: laps per closed-loop run (default 10)",
+        help="line: laps per closed-loop run (default: 10; 1 with --quick)",
     )
     s.add_argument(
         "--jobs", type=POSITIVE_INT, default=2, help="processes for recording and closed loop"
     )
-    s.add_argument("--seed", type=COUNT, default=0)
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.set_defaults(func=_cmd_demo)
 
-    train = sub.add_parser("train", help="train a model (needs the train extra)").add_subparsers(
-        dest="train_verb", metavar="TASK", required=True
+    # -- train -------------------------------------------------------------------------------
+    train = _group(
+        sub,
+        "train",
+        "train a model (needs the train extra)",
+        "train_verb",
+        "TASK",
+        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
     )
-    s = train.add_parser("line", help="the line-point regressor (seed 000)")
-    s.add_argument("--data", required=True, help="a line dataset (edgedrive dataset build/import)")
+    s = _verb(
+        train,
+        "line",
+        "train the line-point regressor (seed 000)",
+        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
+        description="Train a line-point model on a line dataset's train split, validating on "
+        "its val split after every epoch. Writes the best epoch's model.pt, metrics.json and "
+        "loss.png under --out.",
+    )
     s.add_argument(
-        "--model", default="fast", help="fast (linecnn 160x64, default) or resnet18 (the seed's)"
+        "--data", required=True, help="a line dataset (`edgedrive dataset build` or `import`)"
     )
-    s.add_argument("--epochs", type=POSITIVE_INT, default=15)
-    s.add_argument("--out", required=True)
-    s.add_argument("--batch-size", type=POSITIVE_INT, default=24)
-    s.add_argument("--lr", type=_number(float, 0.0, above=True), default=1e-3)
-    s.add_argument("--lr-schedule", default="cosine", choices=["constant", "cosine"])
-    s.add_argument("--hflip", action="store_true", help="random horizontal flip with x -> -x")
+    s.add_argument(
+        "--model",
+        default="fast",
+        help="fast (linecnn at 160x64, the demo's) or resnet18 (the seed's, 224x224)",
+    )
+    s.add_argument("--epochs", type=POSITIVE_INT, default=15, help="passes over the train split")
+    s.add_argument("--out", required=True, help="output folder for model.pt, metrics.json")
+    s.add_argument("--batch-size", type=POSITIVE_INT, default=24, help="images per step")
+    s.add_argument(
+        "--lr", type=_number(float, 0.0, above=True), default=1e-3, help="Adam learning rate"
+    )
+    s.add_argument(
+        "--lr-schedule",
+        default="cosine",
+        choices=["constant", "cosine"],
+        help="constant (the seed's) or a cosine decay to 0 over the run",
+    )
+    s.add_argument(
+        "--hflip", action="store_true", help="random horizontal flip, the label x mirrored"
+    )
     s.add_argument(
         "--augment",
         default="wide",
@@ -422,21 +551,46 @@ def build_parser() -> argparse.ArgumentParser:
         "is less pulled by the few frames whose line leaves at the image edge)",
     )
     s.add_argument(
-        "--weights", default=None, help="local ResNet18 state-dict file (nothing is downloaded)"
+        "--weights",
+        default=None,
+        help="local ResNet18 state-dict file to start from; nothing is downloaded "
+        "(default: random initialization)",
     )
-    s.add_argument("--workers", type=COUNT, default=0)
-    s.add_argument("--seed", type=COUNT, default=0)
+    s.add_argument(
+        "--workers",
+        type=COUNT,
+        default=0,
+        help="DataLoader worker processes (0: load in the training process)",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help="random seed of initialization and order")
     s.set_defaults(func=_cmd_train_line)
 
-    export = sub.add_parser(
-        "export", help="export to ONNX and INT8 (needs the train extra)"
-    ).add_subparsers(dest="export_verb", metavar="TASK", required=True)
-    s = export.add_parser("line", help="ONNX (opset 11 by default), INT8 through the accuracy gate")
+    # -- export ------------------------------------------------------------------------------
+    export = _group(
+        sub,
+        "export",
+        "export to ONNX and INT8 (needs the train extra)",
+        "export_verb",
+        "TASK",
+        "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx",
+    )
+    s = _verb(
+        export,
+        "line",
+        "export a line checkpoint to ONNX (opset 11 by default), INT8 through the accuracy gate",
+        "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx "
+        "--int8 --data runs/ds",
+    )
     s.add_argument("--checkpoint", required=True, help="model.pt from `edgedrive train line`")
     s.add_argument(
         "--out", required=True, help="model.onnx path; INT8 goes beside it as .int8.onnx"
     )
-    s.add_argument("--opset", type=_number(int, 7), default=11)
+    s.add_argument(
+        "--opset",
+        type=_number(int, 7),
+        default=11,
+        help="ONNX opset (11 is what the X3 board's toolchain reads)",
+    )
     s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
     s.add_argument(
         "--per-channel", action="store_true", help="per-channel INT8 (quantizes an opset-13 copy)"
@@ -446,11 +600,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         choices=(7, 8),
         default=7,
-        help="INT8 weight range: 7 (default) gives the same integer sums on every CPU's kernels; "
+        help="INT8 weight range: 7 gives the same integer sums on every CPU's kernels; "
         "8 saturates on x86 CPUs without VNNI (docs/models.md)",
     )
     s.add_argument(
-        "--data", default=None, help="dataset for calibration (train) and the gate (val)"
+        "--data",
+        default=None,
+        help="dataset for calibration (train split) and the gate (val split); needed by --int8 "
+        "and --x3 (default: none)",
     )
     s.add_argument(
         "--x3",
@@ -459,35 +616,50 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=_cmd_export_line)
 
-    check = sub.add_parser(
-        "check", help="check a deployed model on this machine (no torch needed)"
-    ).add_subparsers(dest="check_verb", metavar="WHAT", required=True)
-    s = check.add_parser(
+    # -- check -------------------------------------------------------------------------------
+    check = _group(
+        sub,
+        "check",
+        "check a deployed model on this machine (no torch needed)",
+        "check_verb",
+        "WHAT",
+        "edgedrive check model runs/line/model.int8.onnx",
+    )
+    s = _verb(
+        check,
         "model",
-        help="rerun a line model's stored reference frames on this CPU (the load-time self-check)",
+        "rerun a line model's stored reference frames on this CPU (the load-time self-check)",
+        "edgedrive check model runs/line/model.int8.onnx",
         description="Rerun the reference frames that `edgedrive export line` stored in the model, "
         "on this machine's CPU kernels, and compare the line points with the exporting "
         "machine's. Exit 1 when they differ by more than the stored tolerance.",
-        epilog="example: edgedrive check model runs/line/model.int8.onnx",
     )
     s.add_argument("model", help="an ONNX line model (FP32 or INT8)")
-    s.add_argument(
-        "--threads", type=POSITIVE_INT, default=1, help="ONNX Runtime intra-op threads (default: 1)"
-    )
+    s.add_argument("--threads", type=POSITIVE_INT, default=1, help="ONNX Runtime intra-op threads")
     s.set_defaults(func=_cmd_check_model)
 
-    s = sub.add_parser("worlds", help="list the built-in worlds and appearance conditions")
+    # -- worlds ------------------------------------------------------------------------------
+    s = _verb(
+        sub,
+        "worlds",
+        "list the built-in worlds, robots, appearance conditions and controllers",
+        "edgedrive worlds",
+    )
     s.set_defaults(func=_cmd_worlds)
 
-    s = sub.add_parser(
+    # -- record ------------------------------------------------------------------------------
+    s = _verb(
+        sub,
         "record",
-        help="drive the simulator and record a rosbag2/MCAP bag",
+        "drive the simulator and record a rosbag2/MCAP bag",
+        "edgedrive record --world oval --driver wander --duration 60 --out runs/bags/oval1\n"
+        "edgedrive record --robot turtlebot4 --image-topic /oakd/rgb/preview/image_raw "
+        "--out runs/bags/tb4",
         description="Record camera, scan, command, odometry and ground truth from the simulator "
-        "into a rosbag2 directory (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open.",
+        "into a rosbag2 folder (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open. "
+        "Ctrl-C or SIGTERM stops it and closes the bag cleanly.",
     )
-    s.add_argument(
-        "--world", default="oval", help="built-in world name or world YAML (default: oval)"
-    )
+    s.add_argument("--world", default="oval", help=WORLD_HELP)
     s.add_argument(
         "--driver",
         default="expert",
@@ -498,115 +670,256 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration",
         type=_number(float, 0.0, 86400.0, above=True),
         default=60.0,
-        help="simulated seconds (default 60)",
+        help="simulated seconds to record (> 0, at most a day)",
     )
-    s.add_argument("--condition", default="nominal")
-    s.add_argument("--robot", default="originbot")
-    s.add_argument("--seed", type=COUNT, default=0)
-    s.add_argument("--compression", default="zstd", choices=["none", "lz4", "zstd"])
+    s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
+    s.add_argument(
+        "--robot",
+        default="originbot",
+        help="built-in robot (originbot, turtlebot4, donkey; see `edgedrive worlds`) or a "
+        "robot YAML file",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.add_argument(
+        "--compression",
+        default="zstd",
+        choices=["none", "lz4", "zstd"],
+        help="MCAP chunk compression",
+    )
     s.add_argument(
         "--image-format",
         default="jpeg",
         choices=["raw", "jpeg"],
         help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
     )
-    s.add_argument("--jpeg-quality", type=_number(int, 0, 100), default=90)
-    s.add_argument("--image-topic", default=None)
-    s.add_argument("--cmd-topic", default=None)
-    s.add_argument("--scan-topic", default=None)
-    s.add_argument("--odom-topic", default=None)
-    s.add_argument("--out", required=True, help="bag directory to create")
+    s.add_argument(
+        "--jpeg-quality",
+        type=_number(int, 0, 100),
+        default=90,
+        help="JPEG quality 0-100 of the camera frames (--image-format jpeg)",
+    )
+    s.add_argument(
+        "--image-topic",
+        default=None,
+        help="camera topic name, to record under a robot's names (default: /image_raw, or "
+        "/image_raw/compressed with --image-format jpeg)",
+    )
+    s.add_argument(
+        "--cmd-topic",
+        default=None,
+        help="command topic name (default: /cmd_vel, or /cmd_car for the donkey)",
+    )
+    s.add_argument("--scan-topic", default=None, help="lidar topic name (default: /scan)")
+    s.add_argument("--odom-topic", default=None, help="odometry topic name (default: /odom)")
+    s.add_argument(
+        "--out", required=True, help="bag folder to create (must not exist, or be empty)"
+    )
     s.set_defaults(func=_cmd_record)
 
-    s = sub.add_parser(
+    # -- eval --------------------------------------------------------------------------------
+    s = _verb(
+        sub,
         "eval",
-        help="closed-loop line following in the simulator, scored against ground truth",
+        "closed-loop line following in the simulator, scored against ground truth",
+        "edgedrive eval --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
+        "--laps 3 --out runs/eval",
         description="Drive every (world, model, condition, controller) combination for --laps laps "
         "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "
         "true (green) line points. A lap fails beyond 0.15 m from the line or after 5 s without "
-        "progress; the next lap then starts from a reset pose.",
+        "progress; the next lap then starts from a reset pose. Every name and file is checked "
+        "before the first run.",
     )
     s.add_argument(
-        "--world", default="test_track", help="world name(s) or YAML path(s), comma-separated"
+        "--world",
+        default="test_track",
+        help="world name(s) or YAML file(s), comma-separated (see `edgedrive worlds`)",
     )
     s.add_argument(
-        "--model", required=True, help="ONNX model path(s), or 'threshold' for the baseline"
+        "--model",
+        required=True,
+        help="ONNX model file(s) from `edgedrive export line`, or 'threshold' for the tuned "
+        "baseline; comma-separated",
     )
-    s.add_argument("--laps", type=POSITIVE_INT, default=10)
-    s.add_argument("--conditions", default="nominal", help="comma-separated conditions")
     s.add_argument(
-        "--controller", default="pursuit", help="seed, pd, pursuit or a YAML path (comma-separated)"
+        "--laps", type=POSITIVE_INT, default=10, help="lap attempts per run (integer >= 1)"
     )
-    s.add_argument("--seed", type=COUNT, default=0)
+    s.add_argument(
+        "--conditions",
+        default="nominal",
+        help="comma-separated conditions (see `edgedrive worlds`)",
+    )
+    s.add_argument(
+        "--controller",
+        default="pursuit",
+        help="seed, pd, pursuit or a controller YAML file; comma-separated",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")
-    s.add_argument("--out", default="runs/eval")
+    s.add_argument("--out", default="runs/eval", help="output folder")
     s.set_defaults(func=_cmd_eval)
 
-    bag = sub.add_parser("bag", help="inspect and recover bags").add_subparsers(
-        dest="bag_verb", metavar="VERB", required=True
+    # -- bag ---------------------------------------------------------------------------------
+    bag = _group(
+        sub,
+        "bag",
+        "inspect and recover bags",
+        "bag_verb",
+        "VERB",
+        "edgedrive bag info runs/bags/oval1",
     )
-    s = bag.add_parser("info", help="topics, types and message counts")
-    s.add_argument("bag")
+    s = _verb(bag, "info", "topics, types and message counts", "edgedrive bag info runs/bags/oval1")
+    s.add_argument("bag", help="a bag folder (metadata.yaml + MCAP) or an .mcap file")
     s.set_defaults(func=_cmd_bag_info)
-    s = bag.add_parser(
-        "recover", help="recover a recording killed mid-write, up to its last complete chunk"
+    s = _verb(
+        bag,
+        "recover",
+        "recover a recording killed mid-write, up to its last complete chunk",
+        "edgedrive bag recover runs/bags/crashed --out runs/bags/crashed_ok",
     )
-    s.add_argument("bag")
+    s.add_argument("bag", help="the bag folder or .mcap file to read")
     s.add_argument("--out", default=None, help="output bag (default: <bag>_recovered)")
     s.set_defaults(func=_cmd_bag_recover)
 
-    ds = sub.add_parser(
-        "dataset", help="build, import, export and inspect datasets"
-    ).add_subparsers(dest="dataset_verb", metavar="VERB", required=True)
-    s = ds.add_parser("build", help="build a dataset from simulator bags (auto-labelled)")
-    s.add_argument("bags", nargs="+")
-    s.add_argument("--task", default="line", choices=["line", "drive"])
-    s.add_argument("--out", required=True)
+    # -- dataset -----------------------------------------------------------------------------
+    ds = _group(
+        sub,
+        "dataset",
+        "build, import, export and inspect datasets",
+        "dataset_verb",
+        "VERB",
+        "edgedrive dataset build runs/bags/* --out runs/ds --every 2\n"
+        "edgedrive dataset validate runs/ds",
+    )
+    s = _verb(
+        ds,
+        "build",
+        "build a dataset from bags (line: auto-labelled from the simulator's ground truth)",
+        "edgedrive dataset build runs/bags/* --out runs/ds --every 2 --val-session oval2\n"
+        "edgedrive dataset build runs/bags/tb4 --task drive --image-topic "
+        "/oakd/rgb/preview/image_raw --out runs/drive",
+        description="Build a dataset from bags, one session per bag (its folder name). line: "
+        "each camera frame labelled from /sim/ground_truth; drive: each frame paired with the "
+        "command (ApproximateTime, queue 10, slop 0.2 s). Sessions go to val by a hash of their "
+        "name (or --val-session); when none does, the longest session is split by time, its "
+        "last --val-fraction in val after a 2 s gap, and the summary says so.",
+    )
+    s.add_argument("bags", nargs="+", help="bag folders (or .mcap files), one session each")
+    s.add_argument(
+        "--task",
+        default="line",
+        choices=["line", "drive"],
+        help="line: the line point from the ground truth; drive: the recorded command",
+    )
+    s.add_argument("--out", required=True, help="dataset folder to write")
     s.add_argument(
         "--every", type=POSITIVE_INT, default=1, help="keep every Nth synchronized frame"
     )
-    s.add_argument("--val-fraction", type=FRACTION, default=0.2)
     s.add_argument(
-        "--val-session", action="append", default=[], help="put this session (bag name) in val"
+        "--val-fraction",
+        type=FRACTION,
+        default=0.2,
+        help="share of sessions (0-1) put in val by name; the time split's share of its session",
+    )
+    s.add_argument(
+        "--val-session",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="put this session (a bag's folder name) in val; repeat for more (default: by hash)",
     )
     s.add_argument("--strict", action="store_true", help="a skipped frame is an error")
-    s.add_argument("--overwrite", action="store_true")
-    s.add_argument("--image-topic", default=None)
-    s.add_argument("--cmd-topic", default=None)
+    s.add_argument("--overwrite", action="store_true", help="replace the dataset already in --out")
+    s.add_argument(
+        "--image-topic",
+        default=None,
+        help="camera topic, sensor_msgs/Image or CompressedImage (default: /image_raw or "
+        "/image_raw/compressed)",
+    )
+    s.add_argument(
+        "--cmd-topic",
+        default=None,
+        help="drive task: command topic, Twist, TwistStamped or CarCommand (default: /cmd_vel "
+        "or /cmd_car)",
+    )
     s.set_defaults(func=_cmd_dataset_build)
-    s = ds.add_parser(
-        "import", help="import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle"
+    s = _verb(
+        ds,
+        "import",
+        "import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle",
+        "edgedrive dataset import xy ~/jetbot/dataset_xy --rescale --out runs/jetbot\n"
+        "edgedrive dataset import yolo ~/signs_yolo --missing-label empty --out runs/signs",
     )
-    s.add_argument("format", choices=["xy", "yolo", "donkey", "pickle"])
-    s.add_argument("sources", nargs="+")
-    s.add_argument("--out", required=True)
-    s.add_argument("--val-fraction", type=FRACTION, default=0.1)
-    s.add_argument("--strict", action="store_true")
-    s.add_argument("--overwrite", action="store_true")
-    s.add_argument("--rescale", action="store_true")
-    s.add_argument("--missing-label", choices=["skip", "empty"], default=None)
+    s.add_argument(
+        "format",
+        choices=["xy", "yolo", "donkey", "pickle"],
+        help="xy: xy_XXX_YYY_<uuid>.jpg folders; yolo: images/ + labels/; donkey: tub v2; "
+        "pickle: seed 001's index",
+    )
+    s.add_argument("sources", nargs="+", help="folders (or the pickle file) to import")
+    s.add_argument("--out", required=True, help="dataset folder to write")
+    s.add_argument(
+        "--val-fraction", type=FRACTION, default=0.1, help="share of sessions (0-1) put in val"
+    )
+    s.add_argument("--strict", action="store_true", help="a skipped file is an error")
+    s.add_argument("--overwrite", action="store_true", help="replace the dataset already in --out")
+    s.add_argument(
+        "--rescale",
+        action="store_true",
+        help="xy: resize images of another size (JetBot's 224x224) to the 960x224 crop, "
+        "scaling the labels",
+    )
+    s.add_argument(
+        "--missing-label",
+        choices=["skip", "empty"],
+        default=None,
+        help="yolo: an image without a label file is skipped, or imported as an image with no "
+        "boxes (default: skip)",
+    )
     s.set_defaults(func=_cmd_dataset_import)
-    s = ds.add_parser("export", help="export to xy_ folders or YOLO format")
-    s.add_argument("format", choices=["xy", "yolo"])
-    s.add_argument("path")
-    s.add_argument("--out", required=True)
-    s.add_argument("--split", default=None)
-    s.add_argument("--overwrite", action="store_true")
-    s.set_defaults(func=_cmd_dataset_export)
-    s = ds.add_parser(
-        "info", help="counts per split, task, condition and session; label histograms"
+    s = _verb(
+        ds,
+        "export",
+        "export to xy_ folders or YOLO format",
+        "edgedrive dataset export xy runs/ds --split val --out runs/ds_xy",
     )
-    s.add_argument("path")
+    s.add_argument("format", choices=["xy", "yolo"], help="xy (line task) or yolo (boxes task)")
+    s.add_argument("path", help="an edgedrive dataset folder")
+    s.add_argument("--out", required=True, help="folder to write")
+    s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
+    s.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
+    s.set_defaults(func=_cmd_dataset_export)
+    s = _verb(
+        ds,
+        "info",
+        "counts per split, task, condition and session; label histograms",
+        "edgedrive dataset info runs/ds",
+    )
+    s.add_argument("path", help="an edgedrive dataset folder")
     s.set_defaults(func=_cmd_dataset_info)
-    s = ds.add_parser("preview", help="a contact-sheet PNG with the labels drawn")
-    s.add_argument("path")
-    s.add_argument("--out", default="preview.png")
-    s.add_argument("-n", type=POSITIVE_INT, default=16)
-    s.add_argument("--split", default=None)
+    s = _verb(
+        ds,
+        "preview",
+        "a contact-sheet PNG with the labels drawn",
+        "edgedrive dataset preview runs/ds --out runs/ds.png -n 24",
+    )
+    s.add_argument("path", help="an edgedrive dataset, an xy_ folder or a YOLO folder")
+    s.add_argument("--out", default="preview.png", help="PNG file to write")
+    s.add_argument("-n", type=POSITIVE_INT, default=16, help="samples to show, spread evenly")
+    s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
     s.set_defaults(func=_cmd_dataset_preview)
-    s = ds.add_parser("validate", help="check every image and label; non-zero exit on any problem")
-    s.add_argument("path")
-    s.add_argument("--format", default="auto", choices=["auto", "edgedrive", "xy", "yolo"])
+    s = _verb(
+        ds,
+        "validate",
+        "check every image and label; non-zero exit on any problem",
+        "edgedrive dataset validate runs/ds",
+    )
+    s.add_argument("path", help="an edgedrive dataset, an xy_ folder or a YOLO folder")
+    s.add_argument(
+        "--format",
+        default="auto",
+        choices=["auto", "edgedrive", "xy", "yolo"],
+        help="the folder's format; auto tells them apart",
+    )
     s.set_defaults(func=_cmd_dataset_validate)
     return p
 

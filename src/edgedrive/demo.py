@@ -46,9 +46,13 @@ class DemoPlan:
     # its edge; smooth L1 (quadratic within 4.8 px) cut the val P95 from 15.9 to 5.2 px on the
     # demo's dataset (docs/models.md). "mse" is the seed's.
     loss: str = "smooth_l1"
+    # A smoke run checks that every stage runs; its data are too small for its figures to test
+    # the claim, and its report says so at the top.
+    smoke: bool = False
 
 
 QUICK = DemoPlan(
+    smoke=True,
     record_seconds=4.0,
     every=2,
     epochs=2,
@@ -243,7 +247,8 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
     (out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     write_report(out, summary, metrics, format_latency_table(latency))
     print(
-        f"[6/6] report: {out / 'report.md'}; the whole demo took {timings['total_s']:.0f} s",
+        f"[6/6] report: {out / 'report.md'}; the whole demo took {timings['total_s']:.0f} s"
+        + (" (a smoke run: its figures do not test the claim)" if plan.smoke else ""),
         flush=True,
     )
     return summary
@@ -268,9 +273,20 @@ def write_report(out: Path, s: dict, metrics: dict, latency_md: str) -> Path:
     t = s["timings_s"]
     off = s["offline"]
     gifs = sorted(p.name for p in (out / "eval").glob("camera_*.gif"))
+    plan = s["plan"]
+    smoke = (
+        f"""> **Smoke run (`edgedrive demo --quick`)**: every stage ran, on {plan["record_seconds"]:g} s
+> recordings, {plan["epochs"]} epochs and {plan["laps"]} lap(s) a run. That checks the pipeline, not
+> the claim: the model is barely trained, so its figures below (and "NOT met") say nothing
+> about it. `edgedrive demo` without `--quick` is the measured run.
+
+"""
+        if plan.get("smoke")
+        else ""
+    )
     text = f"""# edgedrive demo: does a CNN follow the line where a tuned threshold fails?
 
-Seed 000 claims that a CNN that regresses the line's position follows the line under lighting
+{smoke}Seed 000 claims that a CNN that regresses the line's position follows the line under lighting
 changes that break a threshold. Here both drive the same track in closed loop, in the simulator,
 under lighting conditions the CNN never saw in training ({", ".join(s["plan"]["eval_conditions"])}).
 The baseline's threshold was tuned once on nominal light, as a user would. Both use the same

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
@@ -34,6 +35,7 @@ from edgedrive.perception.line import (
     ThresholdLineDetector,
     tune_threshold,
 )
+from edgedrive.progress import progress_bar
 from edgedrive.sim.conditions import get_condition
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.topdown import draw_topdown
@@ -322,12 +324,23 @@ def evaluate(
     results: list[RunResult] = []
     t0 = time.perf_counter()
     pool = process_pool(jobs) if jobs > 1 and len(jobs_kw) > 1 else None
+    # Runs finish one by one (minutes each at 10 laps): the bar shows how many are left, and
+    # each run's figures are printed as it ends.
+    bar = progress_bar(
+        total=len(jobs_kw),
+        desc=f"eval ({laps} lap{'s' if laps != 1 else ''} a run)",
+        unit="run",
+        disable=not progress,
+    )
     try:
         for r in pool.map(_run_star, jobs_kw) if pool else map(_run_star, jobs_kw):
             results.append(r)
             if progress:
-                print(_line(r), flush=True)
+                bar.write(_line(r), file=sys.stdout)
+                sys.stdout.flush()
+            bar.update(1)
     finally:
+        bar.close()
         if pool:
             pool.shutdown()
     write_results(
