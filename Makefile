@@ -1,14 +1,34 @@
 # Two commands set everything up on a fresh machine: `make demo` and `make test`.
-PYTHON ?= python3.11
+#
+# The venv's Python: PYTHON=... when given, else the first of PYTHON_CANDIDATES on PATH that is
+# 3.11, 3.12 or 3.13 (requires-python in pyproject.toml; ROS 2 Jazzy's is 3.12).
+PYTHON_CANDIDATES := python3.11 python3.12 python3.13 python3
+PYTHON_OK := import sys; sys.exit(not (3, 11) <= sys.version_info[:2] < (3, 14))
+ifeq ($(origin PYTHON), undefined)
+PYTHON := $(shell for p in $(PYTHON_CANDIDATES); do \
+  command -v $$p >/dev/null 2>&1 && $$p -c '$(PYTHON_OK)' >/dev/null 2>&1 && { echo $$p; break; }; \
+  done)
+endif
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test lint format bench clean kernel-tools
+.PHONY: demo test lint format bench clean kernel-tools python-info
+
+# Fails with what to do when no suitable Python was found, or the one named is unsuitable.
+define need_python
+	test -n "$(PYTHON)" || { echo "make: no Python 3.11, 3.12 or 3.13 on PATH (tried: $(PYTHON_CANDIDATES)). Install one (Debian 12: apt install python3.11-venv; Ubuntu 24.04: apt install python3.12-venv) or name it: make PYTHON=/path/to/python3.12" >&2; exit 1; }; \
+	command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: PYTHON=$(PYTHON): no such command" >&2; exit 1; }; \
+	$(PYTHON) -c '$(PYTHON_OK)' 2>/dev/null || { echo "make: PYTHON=$(PYTHON) is '$$($(PYTHON) --version 2>&1 | head -n 1)'; edgedrive needs Python 3.11, 3.12 or 3.13" >&2; exit 1; }
+endef
 
 $(STAMP): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@if [ ! -x $(PY) ]; then \
+	  $(need_python); \
+	  echo "creating $(VENV) with $(PYTHON): $$($(PYTHON) --version 2>&1) at $$(command -v $(PYTHON))"; \
+	  $(PYTHON) -m venv $(VENV) || exit 1; \
+	fi
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[train,dev]'
 	@touch $(STAMP)
@@ -38,6 +58,10 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
+
+# Which Python a new venv would be made with (and why not, when none fits).
+python-info:
+	@$(need_python); echo "$(PYTHON): $$($(PYTHON) --version 2>&1) at $$(command -v $(PYTHON))"
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info
