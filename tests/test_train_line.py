@@ -49,7 +49,7 @@ def test_training_with_a_loss_records_it_and_keeps_mse_for_validation(
     pred = train_line.predict(
         net, torch.utils.data.DataLoader(ds, batch_size=8), torch.device("cpu")
     )
-    # val_loss (which picks the best checkpoint) is the MSE whatever the training loss.
+    # val_loss is the MSE whatever the training loss (the best checkpoint is by val P95).
     val_mse = float(np.mean((pred - ds.targets.numpy()) ** 2))
     assert val_mse == pytest.approx(m["best"]["val_loss"], rel=1e-4)
 
@@ -77,3 +77,21 @@ def test_no_val_split_says_what_to_do(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"no val split .*Record a second session") as err:
         train_line.train_line(tmp_path / "ds", "fast", 1, tmp_path / "run")
     assert "--val-session" in str(err.value) and "edgedrive dataset build" in str(err.value)
+
+
+def test_the_best_epoch_is_chosen_on_the_reported_p95_not_on_mse() -> None:
+    # The case: epoch 2 has the lower MSE but the far worse P95.
+    e1 = {"epoch": 1, "val_loss": 0.010, "val_px_p95": 10.9, "val_px_mean": 3.0}
+    e2 = {"epoch": 2, "val_loss": 0.008, "val_px_p95": 22.3, "val_px_mean": 2.9}
+    assert train_line.is_better(e1, None)
+    assert not train_line.is_better(e2, e1)
+    assert train_line.is_better(e1, e2)
+    tie = {**e1, "epoch": 3, "val_px_mean": 2.5}
+    assert train_line.is_better(tie, e1)  # equal P95: the lower mean wins
+
+
+def test_metrics_say_what_the_best_epoch_is_chosen_on(data_dir: Path, tmp_path: Path) -> None:
+    m = train_line.train_line(data_dir, "fast", 3, tmp_path, batch_size=8, progress=False)
+    assert m["best_on"] == "val_px_p95"
+    best_p95 = min(e["val_px_p95"] for e in m["epochs"])
+    assert m["best"]["val_px_p95"] == best_p95

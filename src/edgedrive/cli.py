@@ -235,7 +235,7 @@ def _cmd_train_line(a: argparse.Namespace) -> int:
     )
     b = m["best"]
     print(
-        f"best epoch {m['best_epoch']}: val error mean {b['val_px_mean']:.1f} px, P95 "
+        f"best epoch {m['best_epoch']} (lowest val P95): val error mean {b['val_px_mean']:.1f} px, P95 "
         f"{b['val_px_p95']:.1f} px (960-px frame); wrote {a.out}/model.pt, metrics.json, loss.png"
     )
     return 0
@@ -510,9 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
         "line",
         "train the line-point regressor (seed 000)",
         "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
-        description="Train a line-point model on a line dataset's train split, validating on "
-        "its val split after every epoch. Writes the best epoch's model.pt, metrics.json and "
-        "loss.png under --out.",
+        description="Train a line-point model on a line dataset's train split and keep the "
+        "epoch with the lowest val P95 error (px in the 960-px frame, the figure reported). "
+        "Writes model.pt, metrics.json and loss.png under --out.",
     )
     s.add_argument(
         "--data", required=True, help="a line dataset (`edgedrive dataset build` or `import`)"

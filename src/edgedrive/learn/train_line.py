@@ -9,7 +9,8 @@ What it does, following seed 000 where the seed says something:
   an optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
   (``edgedrive.perception.preprocess``);
 * Adam and MSE (the seed's; ``loss=`` also offers L1 and smooth L1); batch 24; the
-  best-on-validation checkpoint (by val MSE) is kept.
+  best-on-validation checkpoint is kept, chosen on the figure that is reported and gated on:
+  the val P95 line-point error in frame px (:data:`BEST_ON`; ties by the mean).
 
 Unlike the seed, validation uses the dataset's own ``val`` split (assigned per session, so
 near-duplicate frames of one session never sit on both sides), never a random 10% of frames.
@@ -272,6 +273,19 @@ LOSSES: dict[str, Callable[[], torch.nn.Module]] = {
 }
 
 
+# The best epoch is the one with the lowest val P95 line-point error (frame px): the figure the
+# demo reports and the target is set on. Val MSE, the seed's choice, weighs the few frames with
+# the largest errors most, and picked an epoch of P95 22.3 px over one of 10.9 px.
+BEST_ON = "val_px_p95"
+
+
+def is_better(row: dict[str, Any], best: dict[str, Any] | None) -> bool:
+    """Whether epoch ``row`` beats ``best``: lower val P95 px, ties broken by the lower mean."""
+    if best is None:
+        return True
+    return (row[BEST_ON], row["val_px_mean"]) < (best[BEST_ON], best["val_px_mean"])
+
+
 def train_line(
     data_dir: str | Path,
     model: str,
@@ -300,7 +314,8 @@ def train_line(
     "cosine" (per-batch cosine decay from ``lr`` to 0 over the run). ``augment``: "seed"
     (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (see :data:`JITTERS`). ``loss``: the training
     loss on normalized (xn, yn), "mse" (the seed's), "l1" or "smooth_l1" (see :data:`LOSSES`);
-    validation loss and the best checkpoint are always by MSE. ``arch``: model options passed to
+    the validation loss is always the MSE; the best checkpoint is the lowest val P95 px
+    (:func:`is_better`). ``arch``: model options passed to
     ``build_model`` and stored in the checkpoint (e.g. ``{"head": "flat"}`` for linecnn).
     """
     from edgedrive.progress import progress_bar
@@ -393,6 +408,7 @@ def train_line(
             "complete": complete,
             "epochs": history,
             "best_epoch": best["epoch"],
+            "best_on": BEST_ON,
             "best": best,
             "batch_size": batch_size,
             "lr": lr,
@@ -445,7 +461,7 @@ def train_line(
             "seconds": time.perf_counter() - t0,
         }
         history.append(row)
-        improved = best is None or val_loss < best["val_loss"]
+        improved = is_better(row, best)
         if improved:
             best = dict(row)
             save_checkpoint(ckpt_path, net, info.name, spec, metrics=best)
@@ -455,7 +471,8 @@ def train_line(
             print(
                 f"epoch {epoch}: train {row['train_loss']:.5f} val {val_loss:.5f} "
                 f"val px mean {errs['px_mean']:.1f} p95 {errs['px_p95']:.1f} "
-                f"({row['train_images_per_s']:.0f} img/s){' *' if improved else ''}"
+                f"({row['train_images_per_s']:.0f} img/s)"
+                f"{' * (best val P95 so far)' if improved else ''}"
             )
 
     assert best is not None
