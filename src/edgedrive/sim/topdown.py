@@ -50,18 +50,47 @@ def draw_topdown(
     for xy, color in markers:
         c = world_to_px(world, np.asarray(xy).reshape(1, 2), px_per_m)[0]
         cv2.drawMarker(img, (int(c[0]), int(c[1])), color, cv2.MARKER_TILTED_CROSS, 14, 2)
-    # A legend and a 1 m scale bar on a strip below the floor.
-    strip = np.full((34 + 22 * len(tracks), img.shape[1], 3), 255, np.uint8)
-    y = 24
-    if title:
-        cv2.putText(strip, title, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
-        y += 22
-    for label, _, color in tracks:
-        cv2.line(strip, (10, y - 5), (40, y - 5), color, 3)
-        cv2.putText(strip, label, (48, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-        y += 22
-    x1 = img.shape[1] - 10
+    # Below the floor: a row with the 1 m scale bar at the right, then the title and one row
+    # per track. The scale bar has a row of its own, so no label, however long, runs into it.
+    rows = [("title", title, None)] if title else []
+    rows += [("track", label, color) for label, _, color in tracks]
+    width = img.shape[1]
+    strip = np.full((SCALE_ROW_PX + ROW_PX * len(rows) + 6, width, 3), 255, np.uint8)
+    x1 = width - 10
     x0 = int(x1 - px_per_m)
     cv2.line(strip, (x0, 12), (x1, 12), (0, 0, 0), 2)
     cv2.putText(strip, "1 m", (x0, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    return np.vstack([img, strip[: max(y, 34)]])
+    y = SCALE_ROW_PX + ROW_PX - 6
+    for kind, text, color in rows:
+        left = 8 if kind == "title" else 48
+        if color is not None:
+            cv2.line(strip, (10, y - 5), (40, y - 5), color, 3)
+        text, scale = _fit(text, 0.6 if kind == "title" else 0.5, width - left - 6)
+        cv2.putText(
+            strip, text, (left, y), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA
+        )
+        y += ROW_PX
+    return np.vstack([img, strip])
+
+
+SCALE_ROW_PX = 34  # height of the scale bar's row under the floor, px
+ROW_PX = 22  # height of a title or legend row, px
+
+
+MIN_FONT_SCALE = 0.35  # smaller than this is unreadable: the text is cut short instead
+
+
+def _fit(text: str, scale: float, max_width_px: int) -> tuple[str, float]:
+    """``text`` and a font scale (at most ``scale``) at which it fits in ``max_width_px``:
+    first shrunk down to MIN_FONT_SCALE, then cut short with '...'."""
+
+    def width(t: str, sc: float) -> int:
+        return cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, sc, 1)[0][0]
+
+    w = width(text, scale)
+    if w <= max_width_px:
+        return text, scale
+    scale = max(MIN_FONT_SCALE, scale * max_width_px / w)
+    while len(text) > 1 and width(text, scale) > max_width_px:
+        text = text[:-4] + "..." if len(text) > 4 else text[:-1]
+    return text, scale
