@@ -237,3 +237,34 @@ def test_preview_draws_the_point_and_boxes(line_ds: Path, tmp_path: Path) -> Non
     b, g, r = (int(v) for v in bs[36, 10])  # left edge of the stop box (x1=10, y mid)
     assert g > 150 and r < 80
     assert main_preview(line_ds, tmp_path / "p.png", 2, out=io.StringIO()) == 0
+
+
+@pytest.mark.parametrize("size", [(CROP_WIDTH, CROP_HEIGHT), (224, 224)])
+def test_preview_takes_an_xy_folder_that_validate_takes(tmp_path: Path, size) -> None:
+    w, h = size
+    src = tmp_path / "xy"
+    src.mkdir()
+    img = np.full((h, w, 3), 120, np.uint8)
+    x, y = w // 4, h // 2  # a quarter in from the left: (240, 112) on the 960x224 crop
+    assert cv2.imwrite(str(src / f"xy_{x:03d}_{y:03d}_{uuid.uuid1()}.jpg"), img)
+    if size == (CROP_WIDTH, CROP_HEIGHT):
+        assert validate(src).ok  # JetBot's 224x224 needs --rescale to import; preview shows it
+    out = preview(src, tmp_path / "sheet.png", n=4, thumb_width=480)
+    sheet = cv2.imread(str(out))
+    assert sheet.shape == (112 + 16, 480, 3)
+    b, g, r = (int(v) for v in sheet[56, 120])  # the label, at half the crop's scale
+    assert r > 200 and b < 60 and g < 60
+    with pytest.raises(ValueError, match="--split is for edgedrive datasets"):
+        preview(src, tmp_path / "s2.png", split="val")
+
+
+def test_preview_takes_a_yolo_folder(tmp_path: Path) -> None:
+    src = tmp_path / "yolo"
+    (src / "images").mkdir(parents=True)
+    (src / "labels").mkdir()
+    assert cv2.imwrite(str(src / "images" / "a.jpg"), np.full((150, 300, 3), 80, np.uint8))
+    (src / "labels" / "a.txt").write_text("8 0.5 0.5 0.2 0.4\n")
+    out = preview(src, tmp_path / "sheet.png", n=1, thumb_width=300)
+    sheet = cv2.imread(str(out))
+    b, g, r = (int(v) for v in sheet[75, 120])  # the box's left edge: x1 = 0.4 * 300
+    assert g > 150 and r < 80

@@ -34,6 +34,7 @@ from edgedrive.data.dataset import (
     default_sign_classes,
     is_dataset_dir,
     probe_image,
+    read_image_bgr,
 )
 from edgedrive.data.importers import (
     XY_NAME,
@@ -265,6 +266,31 @@ def draw_label(image: np.ndarray, sample: Sample, task: Task, classes: Sequence[
     return img
 
 
+def _folder_samples(
+    p: Path, fmt: str
+) -> tuple[list[Sample], Task, list[str], dict[str, np.ndarray]]:
+    """The samples of an xy_ or YOLO folder as preview draws them: (samples, task, classes,
+    pixels of the images that had to be resized). Files that validate would report are left
+    out; an xy_ folder of another size than the crop (JetBot's 224x224) is shown rescaled."""
+    if fmt == "xy":
+        task, classes = Task.LINE, []
+        items = iter_xy_folder(p, rescale=True)
+    else:
+        task = Task.BOXES
+        classes = read_yolo_classes(p) or default_sign_classes()
+        items = iter_yolo_folder(p, classes, missing_label="empty")
+    samples, pixels = [], {}
+    for it in items:
+        if not isinstance(it, Item):
+            continue
+        sid = it.sample_id or it.path.stem
+        w, h = it.size if it.image is None else (it.image.shape[1], it.image.shape[0])
+        samples.append(Sample(sid, str(it.path), it.session, "-", it.label, it.provenance, w, h))
+        if it.image is not None:
+            pixels[sid] = it.image
+    return samples, task, classes, pixels
+
+
 def preview(
     path: str | Path,
     out_png: str | Path,
@@ -276,24 +302,40 @@ def preview(
 ) -> Path:
     """Write a contact sheet PNG of ``n`` evenly spread samples with labels drawn; returns it.
 
-    Each tile is captioned with id, split and session. A sample whose image cannot be read gets
-    a red tile saying so (it is shown, not dropped).
+    ``path`` is an edgedrive dataset, an xy_ folder or a YOLO folder (what ``validate``
+    accepts). Each tile is captioned with id, split and session. A sample whose image cannot
+    be read gets a red tile saying so (it is shown, not dropped).
     """
-    ds = Dataset.open(path)
-    pool = ds.samples if split is None else ds.split(split)
+    p = Path(path)
+    fmt = detect_format(p)
+    if fmt == "edgedrive":
+        ds = Dataset.open(p)
+        pool = ds.samples if split is None else ds.split(split)
+        task, classes, size = ds.task, ds.classes, ds.image_size
+        pixels: dict[str, np.ndarray] = {}
+
+        def load(s: Sample) -> np.ndarray:
+            return ds.load_image(s)
+    else:
+        if split is not None:
+            raise ValueError(f"{p}: --split is for edgedrive datasets; a {fmt} folder has none")
+        pool, task, classes, pixels = _folder_samples(p, fmt)
+        size = None
+
+        def load(s: Sample) -> np.ndarray:
+            return pixels[s.id] if s.id in pixels else read_image_bgr(s.image)
+
     chosen = pick_evenly(pool, n)
     if not chosen:
-        raise ValueError(
-            f"{ds.root}: no samples to preview" + (f" in split {split!r}" if split else "")
-        )
-    size = ds.image_size or (chosen[0].width or 320, chosen[0].height or 240)
+        raise ValueError(f"{p}: no samples to preview" + (f" in split {split!r}" if split else ""))
+    size = size or (chosen[0].width or 320, chosen[0].height or 240)
     tw = thumb_width
     th = max(1, round(tw * size[1] / size[0]))
     cap = 16
     tiles = []
     for s in chosen:
         try:
-            img = draw_label(ds.load_image(s), s, ds.task, ds.classes)
+            img = draw_label(load(s), s, task, classes)
             tile = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
         except ImageFileError as err:
             tile = np.full((th, tw, 3), (0, 0, 160), np.uint8)
