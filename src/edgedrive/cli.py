@@ -25,21 +25,32 @@ def _cmd_sim(a: argparse.Namespace) -> int:
 
 
 def _cmd_record(a: argparse.Namespace) -> int:
-    from edgedrive.data.record import format_summary, record_sim
+    from edgedrive.data.record import Terminated, format_summary, record_sim
 
-    summary, facts = record_sim(
-        a.out,
-        world=a.world,
-        driver=a.driver,
-        duration_s=a.duration,
-        condition=a.condition,
-        robot=a.robot,
-        seed=a.seed,
-        compression=a.compression,
-        image_format=a.image_format,
-        jpeg_quality=a.jpeg_quality,
-        topics=_record_topics(a),
-    )
+    try:
+        summary, facts = record_sim(
+            a.out,
+            world=a.world,
+            driver=a.driver,
+            duration_s=a.duration,
+            condition=a.condition,
+            robot=a.robot,
+            seed=a.seed,
+            compression=a.compression,
+            image_format=a.image_format,
+            jpeg_quality=a.jpeg_quality,
+            topics=_record_topics(a),
+        )
+    except KeyboardInterrupt as err:
+        # record_sim closed the bag on the way out: say so, with the usual exit codes.
+        how, code = ("SIGTERM", 143) if isinstance(err, Terminated) else ("Ctrl-C", 130)
+        if (Path(a.out) / "metadata.yaml").is_file():
+            print(
+                f"edgedrive record: stopped by {how}; {a.out} is closed and complete up to "
+                f"there (`edgedrive bag info {a.out}`)",
+                file=sys.stderr,
+            )
+        return code
     print(format_summary(summary, facts))
     return 0 if summary.dropped == 0 else 1
 
@@ -289,6 +300,12 @@ def _cmd_export_line(a: argparse.Namespace) -> int:
     return status
 
 
+def _export_outputs(a: argparse.Namespace) -> list[Path]:
+    """What `export line` writes: the ONNX file, the INT8 one beside it, the X3 folder."""
+    out = Path(a.out)
+    return [out, out.with_name(out.stem + ".int8.onnx"), out.parent / "x3"]
+
+
 def _cmd_demo(a: argparse.Namespace) -> int:
     if a.scenario == "signs":
         from edgedrive.demo_signs import run_signs_demo
@@ -448,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--out", default="runs/sim", help="output folder")
-    s.set_defaults(func=_cmd_sim)
+    s.set_defaults(func=_cmd_sim, outputs=lambda a: [a.out])
 
     # -- demo --------------------------------------------------------------------------------
     s = _verb(
@@ -614,7 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also write the X3 board's hb_mapper config and calibration",
     )
-    s.set_defaults(func=_cmd_export_line)
+    s.set_defaults(func=_cmd_export_line, outputs=_export_outputs)
 
     # -- check -------------------------------------------------------------------------------
     check = _group(
@@ -756,7 +773,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")
     s.add_argument("--out", default="runs/eval", help="output folder")
-    s.set_defaults(func=_cmd_eval)
+    s.set_defaults(func=_cmd_eval, outputs=lambda a: [a.out])
 
     # -- bag ---------------------------------------------------------------------------------
     bag = _group(
@@ -841,7 +858,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="drive task: command topic, Twist, TwistStamped or CarCommand (default: /cmd_vel "
         "or /cmd_car)",
     )
-    s.set_defaults(func=_cmd_dataset_build)
+    s.set_defaults(func=_cmd_dataset_build, outputs=lambda a: [a.out])
     s = _verb(
         ds,
         "import",
@@ -875,7 +892,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="yolo: an image without a label file is skipped, or imported as an image with no "
         "boxes (default: skip)",
     )
-    s.set_defaults(func=_cmd_dataset_import)
+    s.set_defaults(func=_cmd_dataset_import, outputs=lambda a: [a.out])
     s = _verb(
         ds,
         "export",
@@ -887,7 +904,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="folder to write")
     s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
     s.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
-    s.set_defaults(func=_cmd_dataset_export)
+    s.set_defaults(func=_cmd_dataset_export, outputs=lambda a: [a.out])
     s = _verb(
         ds,
         "info",
@@ -933,8 +950,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    from edgedrive.outputs import removed_on_failure
+
+    outputs = getattr(args, "outputs", None)
     try:
-        return int(args.func(args))
+        # A run that fails leaves no empty or half-written output behind (what was there stays).
+        with removed_on_failure(*(outputs(args) if outputs else [])):
+            return int(args.func(args))
     except ConfigError as err:
         print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
         return 2

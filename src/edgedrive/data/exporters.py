@@ -68,7 +68,7 @@ def _open(dataset: Dataset | str | Path) -> Dataset:
 def _prepare_out(out_dir: Path, overwrite: bool) -> None:
     if out_dir.exists() and any(out_dir.iterdir()):
         if not overwrite:
-            raise FileExistsError(f"{out_dir}: not empty; pass overwrite=True")
+            raise FileExistsError(f"{out_dir}: not empty; pass --overwrite to write into it")
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
 

@@ -8,8 +8,11 @@ time, so image, command and ground truth of one step share one stamp.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,6 +77,34 @@ class WanderingExpert:
         return Twist(cmd.linear_x, cmd.angular_z + w)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a recording, raised like Ctrl-C's KeyboardInterrupt so the bag is closed
+    (MCAP footer, metadata.yaml) on the way out. systemd and process launchers send SIGTERM."""
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises :class:`Terminated` (once; a second one is ignored, so
+    it cannot cut the bag's closing short). Only in the main thread, where Python runs signal
+    handlers; elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    raised = False
+
+    def handler(signum: int, frame: object) -> None:
+        nonlocal raised
+        if not raised:
+            raised = True
+            raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def make_driver(name: str, sim: Simulator, seed: int = 0, speed: float | None = None):
     """A driver by name: ``expert`` (pure pursuit) or ``wander`` (expert plus a random weave)."""
     kw = {"speed": speed} if speed is not None else {}
@@ -106,7 +137,8 @@ def record_sim(
     ``world`` is a built-in name, a YAML path or a spec. ``topics`` renames topics by message
     kind (``{"image_jpeg": "/oakd/rgb/preview/image_raw/compressed"}``, keys of
     ``bag_messages.DEFAULT_TOPICS``), to record under a robot's names. Returns the recorder's
-    summary and run facts (wall time, real-time factor, laps).
+    summary and run facts (wall time, real-time factor, laps). Ctrl-C or SIGTERM stops the
+    recording with the bag closed (KeyboardInterrupt, :class:`Terminated` for SIGTERM).
     """
     if not duration_s > 0:  # also refuses NaN
         raise ValueError(f"duration must be > 0 s (got {duration_s})")
@@ -116,13 +148,16 @@ def record_sim(
     obs = sim.reset()
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    with BagRecorder(
-        out,
-        topics=topics,
-        compression=compression,
-        image_format=image_format,
-        jpeg_quality=jpeg_quality,
-    ) as rec:
+    with (
+        sigterm_as_interrupt(),
+        BagRecorder(
+            out,
+            topics=topics,
+            compression=compression,
+            image_format=image_format,
+            jpeg_quality=jpeg_quality,
+        ) as rec,
+    ):
         bar = progress_bar(
             total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress
         )

@@ -258,7 +258,19 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, A
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises pickle, zip and runtime errors for a bad file
+        hint = (
+            " (it is an ONNX model: one already exported, for `edgedrive eval --model`)"
+            if path.suffix == ".onnx"
+            else ""
+        )
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise ValueError(
+            f"{path}: not a checkpoint of `edgedrive train line`{hint}: torch cannot read it "
+            f"({first[:200]})"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an edgedrive line checkpoint (format {CHECKPOINT_FORMAT!r})")
     if ckpt.get("label") != LABEL_CONVENTION:
