@@ -21,7 +21,10 @@ pytest.importorskip("torch")
 
 pytestmark = [pytest.mark.slow, pytest.mark.train]
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+# EDGEDRIVE_README names another file, to try an edit of the README before making it.
+README = Path(
+    os.environ.get("EDGEDRIVE_README") or Path(__file__).resolve().parents[1] / "README.md"
+)
 SECTION = "A typical session by hand"
 # The shortened amounts: about 1 minute for the whole session on two cores.
 SHORTER = {"--duration": "6", "--epochs": "2", "--laps": "1"}
