@@ -2,8 +2,8 @@
 
 The models are quantized here, on this machine's kernels, and run again on emulated AVX2 (no
 VNNI) and ARM64 (NEON, dot product, i8mm) kernels. With 7-bit weights every kernel computes the
-same integer sums, so the two rewrites stay exact and the outputs match this machine's bit for
-bit; 8-bit weights saturate on AVX2, which also shows that the emulated path is really another
+same integer sums, so the two rewrites stay exact and the outputs match this machine's (up to
+the last-place rounding of the float ops around them); 8-bit weights saturate on AVX2, which also shows that the emulated path is really another
 kernel. A path that cannot run here is skipped with its reason.
 """
 
@@ -21,11 +21,15 @@ pytest.importorskip("onnxruntime.quantization")
 import kernel_paths  # noqa: E402
 from edgedrive.learn import quantize  # noqa: E402
 from edgedrive.learn.export import ort_session  # noqa: E402
-from edgedrive.perception.selfcheck import run_frames  # noqa: E402
+from edgedrive.perception.selfcheck import line_px_distance, run_frames  # noqa: E402
 from onnx_models import residual_model, stem_model, tiny_model  # noqa: E402
 
 # One worker runs them all: the models and each emulated run are built once (make test:
 # --dist loadgroup).
+#: Line-point difference (frame px) allowed between two kernel paths that compute the same
+#: integer sums: float rounding only, 500 times under the self-check's tolerance.
+SAME_SUMS_PX = quantize.SELFCHECK_TOLERANCE_PX / 500
+
 pytestmark = [pytest.mark.kernels, pytest.mark.xdist_group("kernel_paths")]
 
 # (name, builder, input shape, per_channel)
@@ -100,22 +104,22 @@ def test_rewrites_are_exact_on_every_path(emulated: dict, native: dict) -> None:
         np.testing.assert_array_equal(native[rw], native[plain], err_msg=f"native: {rw}")
 
 
-def test_7_bit_models_match_this_machine_bit_for_bit(emulated: dict, native: dict) -> None:
+def test_7_bit_models_match_this_machine(emulated: dict, native: dict) -> None:
+    # The integer sums are the same on every kernel; the float ops around them (the input's
+    # quantization, the final dequantization) may round differently in the last place.
     int8 = [n for n in native if ".int8." in n and "_b8_" not in n]
     assert len(int8) == 2 * len(_STEMS) + 3
     for n in int8:
-        np.testing.assert_array_equal(
-            emulated["out"][n], native[n], err_msg=f"{emulated['path']}: {n}"
-        )
+        d = line_px_distance(emulated["out"][n], native[n])
+        assert d.max() <= SAME_SUMS_PX, f"{emulated['path']}: {n}: up to {d.max():.4f} px"
     # FP32 sums run in another order on each path: close, not equal.
     np.testing.assert_allclose(emulated["out"]["residual.onnx"], native["residual.onnx"], atol=1e-5)
 
 
 def test_selfcheck_passes_on_every_path(emulated: dict) -> None:
     result = json.loads(str(emulated["out"]["residual.int8.onnx.selfcheck"]))
-    assert result["passed"] and result["identical"], result
+    assert result["passed"] and result["max_px"] <= SAME_SUMS_PX, result
     assert result["frames"] == quantize.SELFCHECK_WORST_FRAMES + quantize.SELFCHECK_SPREAD_FRAMES
-    assert result["max_px"] == 0.0
     # The emulated CPU is the one described, not this machine's.
     arch = "x86_64" if emulated["path"].startswith("x86") else "aarch64"
     assert result["cpu"].startswith(arch), result["cpu"]
@@ -127,4 +131,4 @@ def test_8_bit_weights_saturate_on_avx2(emulated: dict) -> None:
         pytest.skip("saturation is an x86-without-VNNI effect")
     out = emulated["out"]
     rw, plain = "sat_b8_rw.int8.onnx", "sat_b8_plain.int8.onnx"
-    assert not np.array_equal(out[rw], out[plain])
+    assert line_px_distance(out[rw], out[plain]).max() > 10 * SAME_SUMS_PX
