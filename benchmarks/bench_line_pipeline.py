@@ -164,17 +164,15 @@ def make_random_models(out_dir: Path) -> dict[str, Path]:
         model, spec = build_model(name)
         model.eval()
         ckpt = save_checkpoint(out_dir / f"{name}.pt", model, name, spec)
-        # Opset 13 so that the per-channel INT8 model loads (see learn/quantize.py).
+        # Opset 13, so that a per-channel INT8 model of it loads too (see learn/quantize.py).
         paths[name] = export_onnx(ckpt, out_dir / f"{name}.onnx", opset=13)
         print(f"wrote {paths[name]}")
     spec = build_model("resnet18")[1]
     calib = preprocess_batch(synthetic_frames(20, seed=1), "bgr8", spec)
+    # The quantizer's defaults, as `edgedrive export line --int8` writes them (7-bit weights per
+    # tensor, both rewrites); bench_int8_choices.py times the other choices.
     report = quantize_int8(
-        paths["resnet18"],
-        out_dir / "resnet18.int8.onnx",
-        calib,
-        per_channel=True,
-        raise_on_fail=False,
+        paths["resnet18"], out_dir / "resnet18.int8.onnx", calib, raise_on_fail=False
     )
     # Random weights may fail the accuracy gate; the file still times the INT8 graph.
     paths["resnet18-int8"] = Path(report.path)
