@@ -5,16 +5,33 @@ Every config file is parsed into a pydantic model that forbids unknown keys. A b
 allowed, for example::
 
     worlds/oval.yaml: line.width: Input should be less than or equal to 0.1 (got 0.5)
+
+Every number in a config model must be finite (NaN and infinities are refused by
+:class:`StrictModel` for all its subclasses).
+
+:func:`load_yaml` is the project's one YAML loader. It bounds what a hostile file can cost
+before any of it is validated: at most :data:`MAX_YAML_BYTES` bytes, nesting at most
+:data:`MAX_YAML_DEPTH` deep, and at most :data:`MAX_YAML_VALUES` values once anchors and
+aliases (``&a`` / ``*a``) are expanded, so a "billion laughs" file is refused at once; a
+structure that contains itself through an alias is refused too.
 """
 
 from __future__ import annotations
 
+import reprlib
 from enum import Enum
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Final, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
+
+#: Limits of :func:`load_yaml` (every config file edgedrive ships is under 4 KB).
+MAX_YAML_BYTES: Final = 256 << 10
+MAX_YAML_DEPTH: Final = 64
+MAX_YAML_VALUES: Final = 100_000
+#: Longest repr of an offending value quoted in an error message.
+MAX_GOT_CHARS: Final = 120
 
 M = TypeVar("M", bound=BaseModel)
 E = TypeVar("E", bound=Enum)
@@ -39,7 +56,9 @@ class ConfigError(ValueError):
 class StrictModel(BaseModel):
     """Base for all config models: unknown keys are errors, and values are not coerced silently."""
 
-    model_config = ConfigDict(extra="forbid", strict=False, frozen=True)
+    # allow_inf_nan=False: every float of every config model must be finite; a NaN passes
+    # every range check (all comparisons are false) and an infinity breaks the geometry.
+    model_config = ConfigDict(extra="forbid", strict=False, frozen=True, allow_inf_nan=False)
 
 
 def _format_loc(loc: tuple[Any, ...]) -> str:
@@ -56,18 +75,43 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return "".join(parts) or "<top level>"
 
 
+def _bounded_repr_maker() -> reprlib.Repr:
+    r = reprlib.Repr()
+    # A few items per level and a few levels: the cost is bounded whatever the value's size
+    # (a value built from aliases can stand for billions of items).
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxset = 3, 6, 6, 4, 6
+    r.maxstring = r.maxother = r.maxlong = MAX_GOT_CHARS
+    return r
+
+
+_REPR = _bounded_repr_maker()
+
+
+def bounded_repr(value: object, limit: int = MAX_GOT_CHARS) -> str:
+    """``repr(value)`` in bounded time and memory, cut to ``limit`` characters."""
+    text = _REPR.repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def format_validation_error(source: str, err: ValidationError) -> str:
+    """One line per error: ``source: field.path: what is wrong (got <bounded repr>)``."""
     lines = []
-    for e in err.errors():
+    # pydantic's own str(err) would repr the whole input: the value is quoted only through
+    # bounded_repr, whose cost does not grow with the value.
+    for e in err.errors(include_url=False):
         loc = _format_loc(tuple(e["loc"]))
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
+        # A model's own check already says what is wrong, naming the fields itself.
+        msg = msg.removeprefix("Value error, ")
         got = e.get("input")
-        got_s = "" if e["type"] in ("missing", "extra_forbidden") else f" (got {got!r})"
-        if len(got_s) > 120:
-            got_s = got_s[:117] + "...)"
-        lines.append(f"{source}: {loc}: {msg}{got_s}")
+        got_s = ""
+        # A whole section (a mapping) quoted back says nothing the field path does not.
+        if e["type"] not in ("missing", "extra_forbidden") and not isinstance(got, dict):
+            got_s = f" (got {bounded_repr(got)})"
+        where = "" if loc == "<top level>" and e["type"] == "value_error" else f"{loc}: "
+        lines.append(f"{source}: {where}{msg}{got_s}")
     return "\n".join(lines)
 
 
@@ -85,15 +129,115 @@ def validate(model: type[M], data: Any, source: str = "<config>") -> M:
         raise ConfigError(format_validation_error(source, err)) from None
 
 
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with the composer's nesting depth bounded (it recurses per level)."""
+
+    def __init__(self, stream: str, source: str) -> None:
+        super().__init__(stream)
+        self._source = source
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > MAX_YAML_DEPTH:
+                mark = self.peek_event().start_mark
+                raise ConfigError(
+                    f"{self._source}: nested more than {MAX_YAML_DEPTH} levels deep (at line "
+                    f"{mark.line + 1}, column {mark.column + 1}); a config file needs a few levels"
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def _check_expansion(node: yaml.Node, source: str) -> None:
+    """Refuse a document that, with its aliases expanded, exceeds the limits or contains itself.
+
+    Each distinct node is visited once (iteratively, so a deep alias chain cannot exhaust the
+    stack); its expanded size and depth are computed from its children's.
+    """
+    size: dict[int, int] = {}
+    depth: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(node, False)]
+    while stack:
+        n, done = stack.pop()
+        key = id(n)
+        if isinstance(n, yaml.SequenceNode):
+            kids = list(n.value)
+        elif isinstance(n, yaml.MappingNode):
+            kids = [c for pair in n.value for c in pair]
+        else:
+            kids = []
+        if done:
+            on_path.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in kids)
+            depth[key] = 1 + max((depth[id(c)] for c in kids), default=0)
+            if size[key] > MAX_YAML_VALUES or depth[key] > MAX_YAML_DEPTH:
+                line = n.start_mark.line + 1
+                what = (
+                    f"more than {MAX_YAML_VALUES} values"
+                    if size[key] > MAX_YAML_VALUES
+                    else f"more than {MAX_YAML_DEPTH} levels of nesting"
+                )
+                raise ConfigError(
+                    f"{source}: the value at line {line} expands to {what} once its aliases "
+                    "(*name) are expanded; a config file needs far fewer"
+                )
+            continue
+        if key in size:
+            continue
+        if key in on_path:
+            raise ConfigError(
+                f"{source}: the value at line {n.start_mark.line + 1} contains itself through "
+                "an alias (*name); a config value must be a finite tree"
+            )
+        on_path.add(key)
+        stack.append((n, True))
+        stack.extend((c, False) for c in kids if id(c) not in size)
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Read a YAML file safely (no arbitrary object construction)."""
+    """Read a YAML file safely (no arbitrary object construction) within the module's limits.
+
+    A missing file, a file over :data:`MAX_YAML_BYTES`, bad YAML or UTF-8, nesting past
+    :data:`MAX_YAML_DEPTH` or more than :data:`MAX_YAML_VALUES` values after alias expansion
+    raise :class:`ConfigError` naming the file.
+    """
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: file not found")
+    with open(p, "rb") as fh:
+        raw = fh.read(MAX_YAML_BYTES + 1)
+    if len(raw) > MAX_YAML_BYTES:
+        raise ConfigError(
+            f"{p}: larger than {MAX_YAML_BYTES // 1024} KiB; a config file needs a few KB "
+            "(see the limits of the file's format in its documentation)"
+        )
     try:
-        return yaml.safe_load(p.read_text(encoding="utf-8"))
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{p}: not UTF-8 text ({err.reason} at byte {err.start})") from None
+    loader = _BoundedLoader(text, str(p))
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node, str(p))
+        return loader.construct_document(node)
     except yaml.YAMLError as err:
-        raise ConfigError(f"{p}: not valid YAML: {err}") from None
+        raise ConfigError(f"{p}: not valid YAML: {bounded_err(err)}") from None
+    except RecursionError:  # a safety net: the limits above keep the loader shallow
+        raise ConfigError(f"{p}: nested too deeply to read") from None
+    finally:
+        loader.dispose()
+
+
+def bounded_err(err: BaseException, limit: int = 400) -> str:
+    """``str(err)`` cut to ``limit`` characters (a YAML error quotes the offending text)."""
+    text = str(err)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def load_model(model: type[M], path: str | Path) -> M:

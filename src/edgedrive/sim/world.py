@@ -26,6 +26,14 @@ A world file looks like::
         motion: {waypoints: [[0.0, 0.4]], speed: 0.1}   # back and forth across the line
       - {type: cylinder, center: [-1.0, 0.3], radius: 0.05, height: 0.2}
       - {type: wall, start: [-1.5, -1.0], end: [-0.5, -1.0], height: 0.3}
+
+Every number must be finite, and a world is bounded so that loading and simulating it stays
+quick: at most :data:`MAX_WAYPOINTS` waypoints per line, :data:`MAX_ITEMS` distractors, signs
+and obstacles each, a line at most :data:`MAX_LINE_LENGTH_M` long (through its waypoints) and
+at least :data:`MIN_LINE_LENGTH_M`, consecutive waypoints at least :data:`MIN_WAYPOINT_GAP_M`
+apart, sizes at most :data:`MAX_SIZE_M`, angles within +-:data:`MAX_ANGLE_DEG`, arc lengths
+at most :data:`MAX_ARC_M` and times at most :data:`MAX_TIME_S`. (The YAML file itself is
+bounded by :func:`edgedrive.config.load_yaml`.)
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ import math
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Final, Literal
 
 from pydantic import Field, model_validator
 
@@ -44,10 +52,48 @@ from edgedrive.sim.path import Path as LinePath
 from edgedrive.sim.sign_faces import SIGN_POST_HEIGHT_M, SIGN_SIZE_M
 from edgedrive.sim.textures import FloorTexture
 
+MAX_WAYPOINTS: Final = 5000  # per line (guide line, crossing line, motion route)
+MAX_ITEMS: Final = 200  # distractors, signs, obstacles: each list
+MAX_LINE_LENGTH_M: Final = 1000.0  # through the waypoints; the path is sampled every 5 mm
+MIN_LINE_LENGTH_M: Final = 0.1
+MIN_WAYPOINT_GAP_M: Final = 0.001  # consecutive waypoints closer than this make no direction
+MAX_SIZE_M: Final = 50.0  # the largest floor side; no object or offset needs more
+MAX_ANGLE_DEG: Final = 360.0
+MAX_ARC_M: Final = 1.0e5  # arc lengths along the line (s, phase); closed lines wrap
+MAX_TIME_S: Final = 86400.0  # a day, as `record --duration`
+
 Channel = Annotated[int, Field(ge=0, le=255)]
 RGB = tuple[Channel, Channel, Channel]
 XY = tuple[float, float]
-Positive = Annotated[float, Field(gt=0)]
+Positive = Annotated[float, Field(gt=0, le=MAX_SIZE_M)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
+Offset = Annotated[float, Field(ge=-MAX_SIZE_M, le=MAX_SIZE_M)]
+Arc = Annotated[float, Field(ge=0, le=MAX_ARC_M)]
+Waypoints = Annotated[list[XY], Field(min_length=2, max_length=MAX_WAYPOINTS)]
+
+
+def check_polyline(where: str, pts: list[XY], closed: bool, min_length: float) -> None:
+    """Raise ValueError unless consecutive points are apart and the total length is in range.
+
+    Checked before the line is smoothed and sampled, which would divide by a zero length or
+    allocate one sample per 5 mm of an absurd length.
+    """
+    seq = [*pts, pts[0]] if closed else list(pts)
+    total = 0.0
+    for k in range(len(seq) - 1):
+        gap = math.dist(seq[k], seq[k + 1])
+        if gap < MIN_WAYPOINT_GAP_M:
+            j = (k + 1) % len(pts)
+            raise ValueError(
+                f"{where}[{k}] and [{j}] are {gap:.4g} m apart; consecutive waypoints must be at "
+                f"least {MIN_WAYPOINT_GAP_M} m apart"
+            )
+        total += gap
+    if not min_length <= total <= MAX_LINE_LENGTH_M:
+        raise ValueError(
+            f"{where}: the line through the waypoints is {total:.4g} m long; expected "
+            f"{min_length:g} to {MAX_LINE_LENGTH_M:g} m"
+        )
 
 
 class FloorSpec(StrictModel):
@@ -64,7 +110,7 @@ class FloorSpec(StrictModel):
 class LineSpec(StrictModel):
     """The guide line: a centreline through waypoints (m), smoothed, with a tape width (m)."""
 
-    waypoints: list[XY] = Field(min_length=2)
+    waypoints: Waypoints
     closed: bool = True
     width: Annotated[float, Field(ge=0.005, le=0.1)] = 0.02
     color: RGB = (22, 22, 22)
@@ -76,7 +122,7 @@ class PatchSpec(StrictModel):
     type: Literal["patch"]
     center: XY
     size: tuple[Positive, Positive]
-    yaw_deg: float = 0.0
+    yaw_deg: Angle = 0.0
     color: RGB = (30, 30, 30)
 
 
@@ -94,7 +140,7 @@ class CrossingLineSpec(StrictModel):
     """A second tape line, e.g. one that crosses the guide line."""
 
     type: Literal["crossing_line"]
-    waypoints: list[XY] = Field(min_length=2)
+    waypoints: Waypoints
     width: Annotated[float, Field(ge=0.005, le=0.1)] = 0.02
     color: RGB = (22, 22, 22)
 
@@ -103,7 +149,7 @@ class BorderSpec(StrictModel):
     """A lane border drawn parallel to the guide line at a lateral offset (m, > 0 = left)."""
 
     type: Literal["border"]
-    offset: float
+    offset: Offset
     width: Annotated[float, Field(ge=0.005, le=0.1)] = 0.02
     color: RGB = (230, 230, 230)
 
@@ -117,7 +163,7 @@ class StartSpec(StrictModel):
     """Where an episode starts: arc length along the line (m), a lateral offset (m, > 0 left)
     and a heading offset from the line's tangent (deg)."""
 
-    s: Annotated[float, Field(ge=0)] = 0.0
+    s: Arc = 0.0
     lateral_offset: Annotated[float, Field(ge=-0.5, le=0.5)] = 0.0
     yaw_offset_deg: Annotated[float, Field(ge=-90, le=90)] = 0.0
 
@@ -136,12 +182,12 @@ class SignSpec(StrictModel):
     """
 
     class_name: SignClass
-    s: Annotated[float, Field(ge=0)] | None = None
-    offset: float = 0.3
+    s: Arc | None = None
+    offset: Offset = 0.3
     x: float | None = None
     y: float | None = None
-    yaw_deg: float | None = None
-    yaw_offset_deg: float = 0.0
+    yaw_deg: Angle | None = None
+    yaw_offset_deg: Angle = 0.0
     size: Annotated[float, Field(gt=0.02, le=1.0)] = SIGN_SIZE_M
     post_height: Annotated[float, Field(ge=0, le=2.0)] = SIGN_POST_HEIGHT_M
     post_radius: Annotated[float, Field(gt=0.002, le=0.1)] = 0.008
@@ -164,11 +210,11 @@ class MotionSpec(StrictModel):
     to the start and repeats, ``once`` stops at the last waypoint. ``phase`` (m) is how far
     along that route it already is at t = 0; ``start_time`` (s) delays the start."""
 
-    waypoints: list[XY] = Field(min_length=1)
+    waypoints: list[XY] = Field(min_length=1, max_length=MAX_WAYPOINTS)
     speed: Annotated[float, Field(gt=0, le=5.0)]
     mode: Literal["ping_pong", "loop", "once"] = "ping_pong"
-    phase: Annotated[float, Field(ge=0)] = 0.0
-    start_time: Annotated[float, Field(ge=0)] = 0.0
+    phase: Arc = 0.0
+    start_time: Annotated[float, Field(ge=0, le=MAX_TIME_S)] = 0.0
 
 
 class BoxObstacleSpec(StrictModel):
@@ -178,7 +224,7 @@ class BoxObstacleSpec(StrictModel):
     type: Literal["box"]
     center: XY
     size: tuple[Positive, Positive, Positive]
-    yaw_deg: float = 0.0
+    yaw_deg: Angle = 0.0
     color: RGB = (176, 134, 86)  # cardboard
     motion: MotionSpec | None = None
 
@@ -229,17 +275,21 @@ class WorldSpec(StrictModel):
     description: str = ""
     floor: FloorSpec
     line: LineSpec
-    distractors: list[Distractor] = Field(default_factory=list)
+    distractors: list[Distractor] = Field(default_factory=list, max_length=MAX_ITEMS)
     walls: bool = True  # arena walls along the floor's edge, seen by the lidar
     start: StartSpec = StartSpec()
-    signs: list[SignSpec] = Field(default_factory=list)
-    obstacles: list[Obstacle] = Field(default_factory=list)
+    signs: list[SignSpec] = Field(default_factory=list, max_length=MAX_ITEMS)
+    obstacles: list[Obstacle] = Field(default_factory=list, max_length=MAX_ITEMS)
 
     @model_validator(mode="after")
     def _check_geometry(self) -> WorldSpec:
         hx, hy = self.floor.size[0] / 2, self.floor.size[1] / 2
         if self.line.closed and len(self.line.waypoints) < 3:
             raise ValueError("line.waypoints: a closed line needs at least 3 waypoints")
+        check_polyline("line.waypoints", self.line.waypoints, self.line.closed, MIN_LINE_LENGTH_M)
+        for j, d in enumerate(self.distractors):
+            if isinstance(d, CrossingLineSpec):
+                check_polyline(f"distractors[{j}].waypoints", d.waypoints, False, 0.0)
         for i, (x, y) in enumerate(self.line.waypoints):
             if not (-hx <= x <= hx and -hy <= y <= hy):
                 raise ValueError(
