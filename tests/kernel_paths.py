@@ -47,6 +47,7 @@ _ARM_FEATURES = {
         "dcpop asimddp sve i8mm",
     ),
 }
+_X86_FLAGS = "fpu sse sse2 ssse3 sse4_1 sse4_2 popcnt avx f16c fma bmi1 bmi2 avx2 movbe"
 SETUP_TIMEOUT_S = 900
 RUN_TIMEOUT_S = 600
 
@@ -86,10 +87,22 @@ def unavailable(path: str) -> str | None:
 
 def _command(path: str, args: list[str], work: Path) -> tuple[list[str], dict[str, str]]:
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
-    if path == "x86-avx2":
-        return [_qemu_x86() or "qemu-x86_64", "-cpu", "Haswell-noTSX", sys.executable, *args], env
-    part, features = _ARM_FEATURES[path]
     cpuinfo = work / "cpuinfo"
+    if path == "x86-avx2":
+        qemu = [_qemu_x86() or "qemu-x86_64", "-cpu", "Haswell-noTSX", sys.executable, *args]
+        if os.geteuid() != 0:
+            return qemu, env
+        # qemu-user passes the host's /proc/cpuinfo through: describe the emulated CPU there,
+        # so that the self-check names the CPU it ran on.
+        cpuinfo.write_text(
+            "".join(
+                f"processor\t: {i}\nmodel name\t: Haswell (emulated)\nflags\t\t: {_X86_FLAGS}\n\n"
+                for i in range(2)
+            )
+        )
+        script = 'mount --bind "$0" /proc/cpuinfo && exec "$@"'
+        return ["unshare", "-m", "bash", "-c", script, str(cpuinfo), *qemu], env
+    part, features = _ARM_FEATURES[path]
     cpuinfo.write_text(
         "".join(
             f"processor\t: {i}\nBogoMIPS\t: 108.00\nFeatures\t: {features}\n"

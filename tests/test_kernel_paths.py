@@ -10,6 +10,7 @@ kernel. A path that cannot run here is skipped with its reason.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,14 @@ from onnx_models import residual_model, stem_model, tiny_model  # noqa: E402
 #: Line-point difference (frame px) allowed between two kernel paths that compute the same
 #: integer sums: float rounding only, 500 times under the self-check's tolerance.
 SAME_SUMS_PX = quantize.SELFCHECK_TOLERANCE_PX / 500
+
+#: What the self-check says of each emulated CPU (its /proc/cpuinfo is bound over the host's).
+_DESCRIBED = {
+    "x86-avx2": "x86_64: avx2",
+    "arm64-neon": "aarch64: asimd",
+    "arm64-dotprod": "aarch64: asimd asimddp",
+    "arm64-i8mm": "aarch64: asimd asimddp i8mm sve",
+}
 
 pytestmark = [pytest.mark.kernels, pytest.mark.xdist_group("kernel_paths")]
 
@@ -123,6 +132,8 @@ def test_selfcheck_passes_on_every_path(emulated: dict) -> None:
     # The emulated CPU is the one described, not this machine's.
     arch = "x86_64" if emulated["path"].startswith("x86") else "aarch64"
     assert result["cpu"].startswith(arch), result["cpu"]
+    if os.geteuid() == 0:  # the emulated CPU's /proc/cpuinfo is bound over the host's
+        assert result["cpu"] == _DESCRIBED[emulated["path"]]
 
 
 def test_8_bit_weights_saturate_on_avx2(emulated: dict) -> None:
