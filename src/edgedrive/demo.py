@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import json
 import platform
-import shutil
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from edgedrive.outputs import relocated, replaced_output
 from edgedrive.parallel import process_pool
 
 TRAIN_WORLDS = ("oval", "figure8", "test_track")
@@ -90,7 +90,22 @@ def _stamp_metadata(path: Path, train_conditions: tuple[str, ...], dataset: Path
 
 
 def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: int = 0) -> dict:
-    """Run the whole pipeline into ``out``; returns the summary written to results.json."""
+    """Run the whole pipeline into ``out``; returns the summary written to results.json.
+
+    The run writes into a hidden temporary sibling of ``out`` and replaces ``out`` only when it
+    has finished (:func:`edgedrive.outputs.replaced_output`): a failed or killed run leaves the
+    previous demo in place. ``out`` is refused before anything runs when it holds anything
+    that an earlier demo did not write, or is the home folder or a repository root.
+    """
+    final = Path(out)
+    with replaced_output(final, "edgedrive demo", overwrite=True, relocate=True) as work:
+        summary = _run_demo(work, final, plan, jobs, seed)
+    return relocated(summary, work, final)
+
+
+def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> dict:
+    """The pipeline, writing into ``out`` (the temporary folder); ``final`` is where its
+    results will be, for the paths the run records."""
     from edgedrive.data.build import build_from_bags
     from edgedrive.eval.line_eval import THRESHOLD, evaluate
     from edgedrive.learn.export import export_onnx
@@ -103,10 +118,6 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
     )
     from edgedrive.learn.train_line import train_line
 
-    out = Path(out)
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -187,7 +198,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
         int8_report, int8 = err.report, None
     for p in (fp32, int8):
         if p is not None:
-            _stamp_metadata(p, plan.train_conditions, out / "dataset")
+            _stamp_metadata(p, plan.train_conditions, final / "dataset")
     latency = latency_table(
         {"fp32": fp32, **({"int8": int8} if int8 else {})}, threads=(1, 2), runs=50
     )
@@ -247,7 +258,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
     (out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     write_report(out, summary, metrics, format_latency_table(latency))
     print(
-        f"[6/6] report: {out / 'report.md'}; the whole demo took {timings['total_s']:.0f} s"
+        f"[6/6] report: {final / 'report.md'}; the whole demo took {timings['total_s']:.0f} s"
         + (" (a smoke run: its figures do not test the claim)" if plan.smoke else ""),
         flush=True,
     )

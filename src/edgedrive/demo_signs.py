@@ -19,12 +19,13 @@ import json
 import math
 import os
 import platform
-import shutil
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from edgedrive.outputs import relocated, replaced_output
 
 QUICK_TRAIN_S = 45.0
 FULL_TRAIN_S = 900.0
@@ -70,18 +71,38 @@ def run_signs_demo(
     """Run the seed-002 pipeline into ``out``; returns the summary written to results.json.
 
     ``model`` and ``data`` (an ONNX detector and the sign dataset it was trained on) skip
-    steps 1-2 and reuse them, e.g. to re-drive the scenarios after a long training run.
+    steps 1-2 and reuse them, e.g. to re-drive the scenarios after a long training run; they
+    must lie outside ``out``, which is replaced. The run writes into a hidden temporary sibling
+    of ``out`` and replaces ``out`` only when it has finished
+    (:func:`edgedrive.outputs.replaced_output`); ``out`` is refused before anything runs when
+    it holds anything that an earlier signs demo did not write.
     """
+    final = Path(out)
+    sources = [p for p in (model, data) if p is not None]
+    with replaced_output(
+        final, "edgedrive demo signs", sources=sources, overwrite=True, relocate=True
+    ) as work:
+        summary = _run_signs_demo(work, final, quick, jobs, seed, model, data)
+    return relocated(summary, work, final)
+
+
+def _run_signs_demo(
+    out: Path,
+    final: Path,
+    quick: bool,
+    jobs: int,
+    seed: int,
+    model: str | Path | None,
+    data: str | Path | None,
+) -> dict[str, Any]:
+    """The pipeline, writing into ``out`` (the temporary folder); ``final`` is where its
+    results will be."""
     from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.eval import sign_scenarios as ss
     from edgedrive.learn.detector import evaluate_onnx, export_detector_onnx, train_detector
     from edgedrive.learn.export import embed_detector_selfcheck
     from edgedrive.perception.detector import OnnxSignDetector
 
-    out = Path(out)
-    if out.exists():
-        shutil.rmtree(out)
-    out.mkdir(parents=True)
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
     cfg = SignDataConfig.quick() if quick else SignDataConfig()
@@ -206,7 +227,7 @@ def run_signs_demo(
     (out / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     write_signs_report(out, summary)
     print(
-        f"      report: {out / 'report.md'}; the whole demo took {timings['total_s']:.0f} s",
+        f"      report: {final / 'report.md'}; the whole demo took {timings['total_s']:.0f} s",
         flush=True,
     )
     return summary
