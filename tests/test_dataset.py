@@ -153,14 +153,13 @@ def test_a_crash_leaves_nothing_and_the_rerun_is_not_blocked(tmp_path: Path) -> 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
 
 
-def test_an_existing_dataset_names_the_flag_and_overwrite_keeps_other_files(
+def test_an_existing_dataset_names_the_flag_and_overwrite_refuses_foreign_files(
     tmp_path: Path,
 ) -> None:
     root = tmp_path / "ds"
     with DatasetWriter(root, "line") as w:
         w.add(crop_image(), {"x": 1, "y": 1}, "old")
-    (root / "notes.txt").write_text("mine")
-    with pytest.raises(FileExistsError, match=r"already holds a dataset .*--overwrite"):
+    with pytest.raises(FileExistsError, match=r"already holds a dataset; pass --overwrite"):
         DatasetWriter(root, "line")
     with DatasetWriter(root, "line", overwrite=True) as w:
         assert len(Dataset.open(root)) == 1  # the old dataset stays readable until close()
@@ -169,7 +168,12 @@ def test_an_existing_dataset_names_the_flag_and_overwrite_keeps_other_files(
     ds = Dataset.open(root)
     assert {s.session for s in ds} == {"new"} and len(ds) == 2
     assert not (root / "images" / "old").exists()
-    assert (root / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+    # A file the writer did not write is never replaced: --overwrite is refused, naming it.
+    (root / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match=r"ds: holds files .*\(notes.txt\).*--out"):
+        DatasetWriter(root, "line", overwrite=True)
+    assert (root / "notes.txt").read_text() == "mine" and len(Dataset.open(root)) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
 
 

@@ -18,16 +18,18 @@ Pixel coordinates are image pixels, x right, y down, continuous (a label may lie
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
-import secrets
 import shutil
+import stat
+import warnings
 from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, Literal
 
 import cv2
@@ -38,6 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from edgedrive import __version__
 from edgedrive.config import StrictModel, format_validation_error, parse_choice
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH, crop_to_norm
+from edgedrive.outputs import ExistingOutput, OutputSwap
 
 FORMAT_NAME = "edgedrive-dataset"
 FORMAT_VERSION = 1
@@ -58,6 +61,7 @@ _DATASET_ENTRIES: tuple[str, ...] = (
     SAMPLES_FILE + ".partial",
     HEADER_FILE + ".partial",
 )
+_MAX_HEADER_BYTES = 16 * 1024 * 1024  # dataset.json is a few hundred bytes
 # The size every line-task image has: the image *is* the seed's crop.
 LINE_IMAGE_SIZE: tuple[int, int] = (CROP_WIDTH, CROP_HEIGHT)
 
@@ -111,6 +115,21 @@ class Problem:
         return (
             f"{where}: {self.reason}: {self.detail}" if self.detail else f"{where}: {self.reason}"
         )
+
+
+class JSONNestingError(ValueError):
+    """JSON nested deeper than Python's parser can follow (it raises RecursionError)."""
+
+
+def load_json(text: str | bytes) -> Any:
+    """``json.loads``, with nesting too deep for Python (``[`` 100,000 times) raised as
+    :class:`JSONNestingError`, a ``ValueError`` like every other malformed JSON."""
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise JSONNestingError(
+            "not valid JSON: arrays or objects nested too deeply to read"
+        ) from None
 
 
 def default_sign_classes() -> list[str]:
@@ -339,20 +358,109 @@ def safe_name(name: str) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def probe_image(path: str | Path) -> tuple[int, int]:
-    """Fully decode an image file and return its (width, height) in px.
+class UnsafePathError(ImageFileError):
+    """A path leaves its root (``outside_root``) or goes through a symbolic link
+    (``symlink``). An :class:`ImageFileError`, so every reader that counts bad image files with
+    their reason counts these too."""
 
-    Raises :class:`ImageFileError` with reason ``missing_image``, ``corrupt_image`` or
-    ``truncated_image``. PIL is used because it refuses truncated JPEGs (OpenCV decodes them
-    with a grey tail and only a warning).
+
+def safe_path(root: str | Path, rel: str | Path, *, follow_symlinks: bool = False) -> Path:
+    """``root / rel`` normalized, checked to stay inside ``root``; raises
+    :class:`UnsafePathError`. Open the path it returns, not your own join.
+
+    ``rel`` is relative to ``root`` (an absolute path is accepted only when it lies under
+    ``root``, e.g. from a directory listing). A path that climbs out of ``root`` (``..``, an
+    absolute path elsewhere) is ``outside_root``; a name the OS cannot use (a NUL byte) is
+    ``bad_path``. A symbolic link below ``root`` is refused as ``symlink`` (it may point
+    anywhere: a dataset's "image" could be /etc/passwd); with ``follow_symlinks`` it is
+    followed only while the resolved path stays inside the resolved ``root``. ``root`` itself
+    may be a link: it is what the user named. Every reader of source files goes through here.
+    """
+    base = Path(root)
+    path = base / rel
+    abs_base, abs_path = Path(os.path.abspath(base)), Path(os.path.abspath(path))
+    if abs_path != abs_base and abs_base not in abs_path.parents:
+        raise UnsafePathError(path, "outside_root", f"{str(rel)!r} leaves {base}")
+    cur = abs_base
+    for part in abs_path.relative_to(abs_base).parts:
+        cur = cur / part
+        try:
+            st = os.lstat(cur)
+        except (FileNotFoundError, NotADirectoryError):
+            break  # nothing below exists: the caller reports the missing file
+        except (OSError, ValueError) as err:  # a NUL byte, a name too long, ...
+            raise UnsafePathError(path, "bad_path", f"not a usable path: {err}") from None
+        if not stat.S_ISLNK(st.st_mode):
+            continue
+        if not follow_symlinks:
+            raise UnsafePathError(
+                path, "symlink", f"{cur} is a symbolic link to {os.readlink(cur)}"
+            )
+        real, real_base = Path(os.path.realpath(path)), Path(os.path.realpath(base))
+        if real != real_base and real_base not in real.parents:
+            raise UnsafePathError(path, "outside_root", f"{cur} links outside {base}")
+        break
+    return Path(os.path.normpath(path))
+
+
+# The most pixels an image may declare: 8K video is 33 MP; a 200-byte PNG can declare 900 MP
+# (a decompression bomb: gigabytes when decoded), so the header is checked before decoding.
+MAX_IMAGE_PIXELS = 50_000_000
+
+
+def _check_pixels(p: Path, width: int, height: int) -> None:
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ImageFileError(
+            p,
+            "image_too_large",
+            f"declares {width}x{height} px, more than the {MAX_IMAGE_PIXELS} px edgedrive "
+            "decodes (a decompression bomb, or not a camera frame)",
+        )
+
+
+def _open_pil(p: Path | io.BytesIO, name: Path) -> PILImage.Image:
+    """PIL's ``Image.open`` (reads the header only), with the pixel limit checked."""
+    try:
+        with warnings.catch_warnings():
+            # Our own, lower limit applies below; PIL's warning would only be noise.
+            warnings.simplefilter("ignore", PILImage.DecompressionBombWarning)
+            im = PILImage.open(p)
+    except PILImage.DecompressionBombError as err:
+        raise ImageFileError(name, "image_too_large", str(err)) from None
+    except (OSError, SyntaxError, ValueError) as err:  # header unreadable: not an image
+        raise ImageFileError(name, "corrupt_image", str(err) or type(err).__name__) from None
+    try:
+        _check_pixels(name, int(im.width), int(im.height))
+    except ImageFileError:
+        im.close()
+        raise
+    return im
+
+
+def image_header_size(path: str | Path) -> tuple[int, int]:
+    """The (width, height) px an image file's header declares, without decoding the pixels.
+
+    Raises :class:`ImageFileError` (``missing_image``, ``corrupt_image``, ``image_too_large``).
     """
     p = Path(path)
     if not p.is_file():
         raise ImageFileError(p, "missing_image", "file not found")
-    try:
-        im = PILImage.open(p)
-    except (OSError, SyntaxError, ValueError) as err:  # header unreadable: not an image
-        raise ImageFileError(p, "corrupt_image", str(err) or type(err).__name__) from None
+    with _open_pil(p, p) as im:
+        return int(im.width), int(im.height)
+
+
+def probe_image(path: str | Path) -> tuple[int, int]:
+    """Fully decode an image file and return its (width, height) in px.
+
+    Raises :class:`ImageFileError` with reason ``missing_image``, ``corrupt_image``,
+    ``truncated_image`` or ``image_too_large`` (over :data:`MAX_IMAGE_PIXELS`, checked from the
+    header before decoding). PIL is used because it refuses truncated JPEGs (OpenCV decodes
+    them with a grey tail and only a warning).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ImageFileError(p, "missing_image", "file not found")
+    im = _open_pil(p, p)
     try:
         with im:
             im.load()
@@ -366,11 +474,17 @@ def probe_image(path: str | Path) -> tuple[int, int]:
 
 
 def read_image_bgr(path: str | Path) -> np.ndarray:
-    """Read an image as BGR uint8 HxWx3 with OpenCV; raises :class:`ImageFileError`."""
+    """Read an image as BGR uint8 HxWx3 with OpenCV; raises :class:`ImageFileError`.
+
+    The header's size is checked against :data:`MAX_IMAGE_PIXELS` before decoding (OpenCV's
+    own limit is 2^30 px, gigabytes of memory).
+    """
     p = Path(path)
     if not p.is_file():
         raise ImageFileError(p, "missing_image", "file not found")
     data = np.fromfile(p, dtype=np.uint8)
+    if data.size:
+        _open_pil(io.BytesIO(data.tobytes()), p).close()
     img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if img is None:
         raise ImageFileError(p, "corrupt_image", "OpenCV could not decode it")
@@ -387,6 +501,34 @@ def _as_bgr(image: np.ndarray) -> np.ndarray:
     raise ValueError(f"image must be HxW or HxWx3 (BGR), got shape {image.shape}")
 
 
+def dataset_listing(root: str | Path) -> tuple[set[str], set[str]] | None:
+    """(files, folders) of a dataset written before output markers existed, from its own
+    index: dataset.json, samples.jsonl (or the .partial of an unfinished one) and the images
+    they name; None when ``root`` holds no dataset. Anything else in ``root`` is foreign."""
+    base = Path(root)
+    files = {n for n in _DATASET_ENTRIES if n != IMAGES_DIR and (base / n).is_file()}
+    if not files:
+        return None
+    dirs = {IMAGES_DIR}
+    for index in (SAMPLES_FILE, SAMPLES_FILE + ".partial"):
+        if index not in files:
+            continue
+        with (base / index).open(encoding="utf-8", errors="replace") as f:
+            for line in f:
+                try:
+                    rel = load_json(line).get("image")
+                except (ValueError, AttributeError):
+                    continue  # an unreadable line names no file
+                if not isinstance(rel, str):
+                    continue
+                pp = PurePosixPath(rel)
+                if pp.is_absolute() or ".." in pp.parts or len(pp.parts) < 2:
+                    continue
+                files.add(pp.as_posix())
+                dirs.update(p.as_posix() for p in pp.parents if p.parts)
+    return files, dirs
+
+
 # --------------------------------------------------------------------------------------------
 # Writer
 # --------------------------------------------------------------------------------------------
@@ -401,7 +543,9 @@ class DatasetWriter:
     image raises (:class:`LabelError`, :class:`DuplicateIdError`, ``ValueError``) and the caller
     counts it. Everything is written into a hidden sibling folder of ``out_dir``; ``close()``
     writes dataset.json and moves the dataset in, ``abort()`` (or an exception inside a ``with``
-    block) deletes it, leaving ``out_dir`` as it was.
+    block) deletes it, leaving ``out_dir`` as it was. ``sources`` (the folders or files read)
+    may not overlap ``out_dir``; ``overwrite`` replaces only an earlier dataset, never
+    foreign files (:func:`edgedrive.outputs.check_output_dir`).
     """
 
     def __init__(
@@ -420,6 +564,7 @@ class DatasetWriter:
         overwrite: bool = False,
         created_by: str | None = None,
         notes: str = "",
+        sources: Sequence[str | Path] = (),
     ) -> None:
         self.task = Task.parse(task)
         _check_fractions(val_fraction, test_fraction)
@@ -459,7 +604,7 @@ class DatasetWriter:
             if sp not in SPLITS:
                 raise ValueError(f"split_overrides[{s!r}]: expected one of {SPLITS}, got {sp!r}")
             self._overrides[s] = sp
-        self._prepare_dir(overwrite)
+        self._prepare_dir(overwrite, sources)
         self._index = (self._work / (SAMPLES_FILE + ".partial")).open("w", encoding="utf-8")
         self._ids: set[str] = set()
         self._session_split: dict[str, str] = {}
@@ -468,62 +613,38 @@ class DatasetWriter:
         self._split_count: Counter[str] = Counter()
         self._closed = False
 
-    def _prepare_dir(self, overwrite: bool) -> None:
+    def _prepare_dir(self, overwrite: bool, sources: Sequence[str | Path]) -> None:
         """Check ``root`` and make the work folder the dataset is written into.
 
-        The work folder is a hidden sibling of ``root`` (same file system, so ``close()`` moves
-        it in with a rename): a run that fails leaves ``root`` as it was, and the corrected
-        rerun is not blocked by the failed run's half-written files.
+        The work folder is a hidden sibling of ``root`` (:class:`~edgedrive.outputs.OutputSwap`,
+        same file system, so ``close()`` moves it in with a rename): a run that fails leaves
+        ``root`` as it was, and the corrected rerun is not blocked by the failed run's
+        half-written files. An existing ``root`` is replaced (with ``overwrite``) only when
+        everything in it is an edgedrive dataset's: its marker file or its index lists it.
         """
-        if self.root.exists() and not self.root.is_dir():
-            raise FileExistsError(
-                f"{self.root}: exists and is not a folder; --out must name a folder"
-            )
-        existing = self._existing_entries()
-        if existing and not overwrite:
-            what = (
-                "a dataset"
-                if (self.root / HEADER_FILE).is_file()
-                else "the remains of an unfinished dataset (no dataset.json)"
-            )
-            raise FileExistsError(
-                f"{self.root}: already holds {what} ({', '.join(existing)}); "
-                "pass --overwrite to replace it, or choose another --out"
-            )
-        self.root.parent.mkdir(parents=True, exist_ok=True)
-        # Not tempfile.mkdtemp: its folder is private (0700), and it becomes the dataset's.
-        self._work = self.root.parent / f".{self.root.name}.partial-{secrets.token_hex(4)}"
-        (self._work / IMAGES_DIR).mkdir(parents=True)
 
-    def _existing_entries(self) -> list[str]:
-        """The names in ``root`` that a dataset (or an unfinished one) is made of."""
-        return [n for n in _DATASET_ENTRIES if (self.root / n).exists()]
+        def what(existing: ExistingOutput) -> str:
+            if HEADER_FILE in existing.files:
+                return "a dataset"
+            return "the remains of an unfinished dataset (no dataset.json)"
 
-    def _move_into_place(self) -> None:
-        """Move the finished dataset from the work folder to ``root``, dataset.json last."""
-        if not self.root.exists() or not any(self.root.iterdir()):
-            if self.root.exists():
-                self.root.rmdir()
-            os.rename(self._work, self.root)
-            return
-        # ``root`` holds other files too (e.g. a run's stats beside its data): replace only the
-        # dataset's own entries, and keep the rest.
-        for name in self._existing_entries():
-            old = self.root / name
-            if old.is_dir():
-                shutil.rmtree(old)
-            else:
-                old.unlink()
-        for name in (IMAGES_DIR, SAMPLES_FILE, HEADER_FILE):
-            os.replace(self._work / name, self.root / name)
-        self._work.rmdir()
+        self._swap = OutputSwap(
+            self.root,
+            self.created_by,
+            sources=sources,
+            overwrite=overwrite,
+            listing=dataset_listing,
+            what=what,
+        )
+        self._work = self._swap.work
+        (self._work / IMAGES_DIR).mkdir()
 
     def abort(self) -> None:
         """Give up: close the index and delete the work folder; ``root`` is left as it was."""
         if self._closed:
             return
         self._index.close()
-        shutil.rmtree(self._work, ignore_errors=True)
+        self._swap.abort()
         self._closed = True
 
     # -- public -------------------------------------------------------------------------------
@@ -574,6 +695,8 @@ class DatasetWriter:
         here (:func:`probe_image`, raising :class:`ImageFileError`).
         """
         src = Path(src)
+        if src.is_symlink():  # the caller checked its root; a link could still point anywhere
+            raise UnsafePathError(src, "symlink", f"a symbolic link to {os.readlink(src)}")
         ext = src.suffix.lower()
         if ext not in IMAGE_EXTENSIONS:
             raise ValueError(f"{src}: expected one of {IMAGE_EXTENSIONS}, got {ext!r}")
@@ -632,8 +755,8 @@ class DatasetWriter:
             "jpeg_quality": self.jpeg_quality,
         }
         (self._work / HEADER_FILE).write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
-        self._move_into_place()
         self._closed = True
+        self._swap.commit()
         return self.root
 
     def __enter__(self) -> DatasetWriter:
@@ -764,12 +887,23 @@ def _parse_header(path: Path, problems: list[Problem] | None) -> Header | None:
             raise DatasetError(f"{path}: {detail}")
         problems.append(Problem(str(path), reason, detail))
 
+    try:
+        safe_path(path.parent, path.name)
+    except UnsafePathError as err:
+        fail(err.reason, err.detail)
+        return None
     if not path.is_file():
         fail("missing_file", "file not found")
         return None
+    if path.stat().st_size > _MAX_HEADER_BYTES:
+        fail("bad_header", f"larger than {_MAX_HEADER_BYTES} bytes; not a dataset header")
+        return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        data = load_json(path.read_text(encoding="utf-8"))
+    except JSONNestingError as err:
+        fail("bad_header", str(err))
+        return None
+    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError
         fail("bad_header", f"not valid JSON: {err}")
         return None
     if not isinstance(data, dict):
@@ -807,6 +941,11 @@ def _parse_samples(root: Path, header: Header, problems: list[Problem] | None) -
             raise DatasetError(str(prob))
         problems.append(prob)
 
+    try:
+        safe_path(root, SAMPLES_FILE)
+    except UnsafePathError as err:
+        fail(err.reason, err.detail, None)
+        return []
     if not path.is_file():
         fail("missing_file", "file not found", None)
         return []
@@ -822,7 +961,10 @@ def _parse_samples(root: Path, header: Header, problems: list[Problem] | None) -
                 fail("bad_line", "empty line", lineno)
                 continue
             try:
-                data = json.loads(text)
+                data = load_json(text)
+            except JSONNestingError as err:
+                fail("bad_line", str(err), lineno)
+                continue
             except json.JSONDecodeError as err:
                 fail("bad_line", f"not valid JSON: {err}", lineno)
                 continue
@@ -957,11 +1099,43 @@ class Dataset:
         return {s.session: s.split for s in self.samples}
 
     def image_path(self, sample: Sample) -> Path:
-        return self.root / sample.image
+        """The sample's image file, checked by :func:`safe_path` to lie inside the dataset
+        and not through a symbolic link (raises :class:`UnsafePathError`)."""
+        return safe_path(self.root, sample.image)
+
+    def expected_size(self, sample: Sample) -> tuple[int, int] | None:
+        """The (width, height) px the index states for ``sample`` (its own or the header's)."""
+        if sample.width and sample.height:
+            return sample.width, sample.height
+        return self.image_size
+
+    def check_size(self, sample: Sample, size: tuple[int, int], path: Path | None = None) -> None:
+        """Raise :class:`ImageFileError` ``wrong_size`` when an image's actual ``size`` is not
+        what the index states (a lying header would misplace every label)."""
+        stated = self.expected_size(sample)
+        if stated is not None and tuple(size) != tuple(stated):
+            raise ImageFileError(
+                path or self.root / sample.image,
+                "wrong_size",
+                f"image is {size[0]}x{size[1]} px but {SAMPLES_FILE} line {sample.line} (or "
+                f"{HEADER_FILE}) says {stated[0]}x{stated[1]} (sample {sample.id})",
+            )
+
+    def header_size(self, sample: Sample) -> tuple[int, int]:
+        """The image's size from its file header (no decoding), checked against the index;
+        raises :class:`ImageFileError`."""
+        path = self.image_path(sample)
+        size = image_header_size(path)
+        self.check_size(sample, size, path)
+        return size
 
     def load_image(self, sample: Sample) -> np.ndarray:
-        """The sample's image as BGR uint8 HxWx3 (OpenCV); raises :class:`ImageFileError`."""
-        return read_image_bgr(self.image_path(sample))
+        """The sample's image as BGR uint8 HxWx3 (OpenCV), checked against the index's size;
+        raises :class:`ImageFileError` (``wrong_size``, ``symlink``, ``outside_root``, ...)."""
+        path = self.image_path(sample)
+        img = read_image_bgr(path)
+        self.check_size(sample, (int(img.shape[1]), int(img.shape[0])), path)
+        return img
 
 
 def is_dataset_dir(path: str | Path) -> bool:
