@@ -409,9 +409,12 @@ def test_cli_imports_a_jetbot_folder_with_rescale(tmp_path: Path, capsys) -> Non
     for x, y in [(112, 56), (30, 200)]:
         write_jpg(src / f"xy_{x:03d}_{y:03d}_{uuid.uuid1()}.jpg", 224, 224)
     out = tmp_path / "ds"
-    assert main(["dataset", "import", "xy", str(src), "--out", str(out)]) == 0
-    assert "skipped wrong_size: 2" in capsys.readouterr().out  # 224x224 without --rescale
-    args = ["dataset", "import", "xy", str(src), "--out", str(out), "--overwrite", "--rescale"]
+    # 224x224 without --rescale: nothing usable, so no dataset and a non-zero exit.
+    assert main(["dataset", "import", "xy", str(src), "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "nothing usable to import" in err and "skipped wrong_size: 2" in err
+    assert "--rescale" in err and not out.exists()
+    args = ["dataset", "import", "xy", str(src), "--out", str(out), "--rescale"]
     assert main(args) == 0
     ds = Dataset.open(out)
     assert sorted(s.point() for s in ds) == [(480.0 * 30 / 112, 200.0), (480.0, 56.0)]

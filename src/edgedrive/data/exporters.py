@@ -8,8 +8,13 @@
   with ``class cx cy w h`` normalized to 6 decimals (< 0.001 px at 960 px), and ``data.yaml``
   with the class names, which Ultralytics and the YOLO importer both read.
 
-Images are copied byte for byte. Exporters never drop a sample silently: a sample they cannot
-write is listed in the report with its reason.
+Images are copied byte for byte, each checked first: its path must stay inside the dataset
+(no symbolic link, :func:`~edgedrive.data.dataset.safe_path`) and its header must declare the
+size the index states (no decoding). Exporters never drop a sample silently: a sample they
+cannot write is listed in the report with its reason. The folder is written into a temporary
+sibling and swapped in at the end (:func:`edgedrive.outputs.replaced_output`): ``overwrite``
+replaces only an earlier export, never the source or foreign files, and an export that
+writes nothing raises :class:`EmptyExportError` and leaves ``out_dir`` as it was.
 """
 
 from __future__ import annotations
@@ -29,10 +34,10 @@ from edgedrive.data.dataset import (
     Problem,
     Sample,
     Task,
-    probe_image,
     safe_name,
 )
 from edgedrive.data.importers import round_half_up, xy_name
+from edgedrive.outputs import replaced_output
 
 # Export-made UUIDs are name-based (uuid5) so the same dataset always exports the same names.
 _XY_NAMESPACE = uuid.UUID("6f1c7c59-3d0c-4c56-9a3e-0e5d2b1e7a10")
@@ -65,12 +70,22 @@ def _open(dataset: Dataset | str | Path) -> Dataset:
     return dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
 
 
-def _prepare_out(out_dir: Path, overwrite: bool) -> None:
-    if out_dir.exists() and any(out_dir.iterdir()):
-        if not overwrite:
-            raise FileExistsError(f"{out_dir}: not empty; pass --overwrite to write into it")
-        shutil.rmtree(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+class EmptyExportError(ValueError):
+    """An export wrote no sample; the message is the report, with every skip's reason."""
+
+    def __init__(self, report: ExportReport, selected: int) -> None:
+        what = f"all {selected} samples were skipped" if selected else "no samples selected"
+        super().__init__(f"nothing exported ({what}); no folder written\n{report.summary()}")
+        self.report = report
+
+
+def _checked_source(ds: Dataset, s: Sample) -> tuple[Path, tuple[int, int]] | Problem:
+    """The sample's image path and size once the path is safe and the header's size is the
+    index's, else the problem."""
+    try:
+        return ds.image_path(s), ds.header_size(s)
+    except ImageFileError as err:
+        return Problem(err.path, err.reason, f"{err.detail} (sample {s.id})")
 
 
 def _selected(ds: Dataset, split: str | None) -> list[Sample]:
@@ -94,34 +109,42 @@ def export_xy(
     if ds.task is not Task.LINE:
         raise ValueError(f"xy_ export needs a line dataset; {ds.root} is {ds.task.value}")
     out = Path(out_dir)
-    _prepare_out(out, overwrite)
     report = ExportReport(str(out), "xy")
-    written: dict[Path, str] = {}
-    for s in _selected(ds, split):
-        src = ds.image_path(s)
-        if not src.is_file():
-            report.problems.append(Problem(str(src), "missing_image", f"sample {s.id}"))
-            continue
-        uid = s.provenance.get("uuid") or str(uuid.uuid5(_XY_NAMESPACE, s.id))
-        x, y = s.point()
-        dest_dir = out / safe_name(s.session) if by_session else out
-        dest = dest_dir / xy_name(x, y, safe_name(str(uid)), src.suffix.lower())
-        if dest in written:
-            report.problems.append(
-                Problem(
-                    str(dest), "duplicate_id", f"samples {written[dest]} and {s.id} share a name"
+    selected = _selected(ds, split)
+    with replaced_output(
+        out, "edgedrive dataset export xy", sources=[ds.root], overwrite=overwrite
+    ) as work:
+        written: dict[Path, str] = {}
+        for s in selected:
+            checked = _checked_source(ds, s)
+            if isinstance(checked, Problem):
+                report.problems.append(checked)
+                continue
+            src = checked[0]
+            uid = s.provenance.get("uuid") or str(uuid.uuid5(_XY_NAMESPACE, s.id))
+            x, y = s.point()
+            rel_dir = Path(safe_name(s.session)) if by_session else Path()
+            rel = rel_dir / xy_name(x, y, safe_name(str(uid)), src.suffix.lower())
+            if rel in written:
+                report.problems.append(
+                    Problem(
+                        str(out / rel),
+                        "duplicate_id",
+                        f"samples {written[rel]} and {s.id} share a name",
+                    )
                 )
-            )
-            continue
-        dest_dir.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, dest)
-        written[dest] = s.id
-        move = max(abs(round_half_up(x) - x), abs(round_half_up(y) - y))
-        if move > 0:
-            report.rounded += 1
-            report.max_rounding_px = max(report.max_rounding_px, move)
-        report.exported += 1
-        report.per_split[s.split] += 1
+                continue
+            (work / rel_dir).mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, work / rel)
+            written[rel] = s.id
+            move = max(abs(round_half_up(x) - x), abs(round_half_up(y) - y))
+            if move > 0:
+                report.rounded += 1
+                report.max_rounding_px = max(report.max_rounding_px, move)
+            report.exported += 1
+            report.per_split[s.split] += 1
+        if report.exported == 0:
+            raise EmptyExportError(report, len(selected))
     return report
 
 
@@ -137,42 +160,42 @@ def export_yolo(
     if ds.task is not Task.BOXES:
         raise ValueError(f"YOLO export needs a boxes dataset; {ds.root} is {ds.task.value}")
     out = Path(out_dir)
-    _prepare_out(out, overwrite)
     report = ExportReport(str(out), "yolo")
-    for s in _selected(ds, split):
-        src = ds.image_path(s)
-        if s.width and s.height:
-            w, h = s.width, s.height
-        else:
-            try:
-                w, h = probe_image(src)
-            except ImageFileError as err:
-                report.problems.append(Problem(str(src), err.reason, f"sample {s.id}"))
+    selected = _selected(ds, split)
+    with replaced_output(
+        out, "edgedrive dataset export yolo", sources=[ds.root], overwrite=overwrite
+    ) as work:
+        for s in selected:
+            checked = _checked_source(ds, s)
+            if isinstance(checked, Problem):
+                report.problems.append(checked)
                 continue
-        if not src.is_file():
-            report.problems.append(Problem(str(src), "missing_image", f"sample {s.id}"))
-            continue
-        name = safe_name(s.id)
-        img_dest = out / "images" / s.split / (name + src.suffix.lower())
-        lbl_dest = out / "labels" / s.split / (name + ".txt")
-        if lbl_dest.exists():
-            report.problems.append(Problem(str(lbl_dest), "duplicate_id", f"sample {s.id}"))
-            continue
-        img_dest.parent.mkdir(parents=True, exist_ok=True)
-        lbl_dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, img_dest)
-        rows = [
-            f"{c} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} {(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}"
-            for c, x1, y1, x2, y2 in s.boxes()
-        ]
-        lbl_dest.write_text("".join(r + "\n" for r in rows), encoding="utf-8")
-        report.exported += 1
-        report.per_split[s.split] += 1
-    data = {
-        "path": ".",
-        **{sp: f"images/{sp}" for sp in SPLITS if report.per_split.get(sp)},
-        "nc": len(ds.classes),
-        "names": dict(enumerate(ds.classes)),
-    }
-    (out / "data.yaml").write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+            src, (w, h) = checked  # the header's size, which is the index's
+            name = safe_name(s.id)
+            img_rel = Path("images", s.split, name + src.suffix.lower())
+            lbl_rel = Path("labels", s.split, name + ".txt")
+            if (work / lbl_rel).exists():
+                report.problems.append(
+                    Problem(str(out / lbl_rel), "duplicate_id", f"sample {s.id}")
+                )
+                continue
+            (work / img_rel).parent.mkdir(parents=True, exist_ok=True)
+            (work / lbl_rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, work / img_rel)
+            rows = [
+                f"{c} {(x1 + x2) / 2 / w:.6f} {(y1 + y2) / 2 / h:.6f} {(x2 - x1) / w:.6f} {(y2 - y1) / h:.6f}"
+                for c, x1, y1, x2, y2 in s.boxes()
+            ]
+            (work / lbl_rel).write_text("".join(r + "\n" for r in rows), encoding="utf-8")
+            report.exported += 1
+            report.per_split[s.split] += 1
+        if report.exported == 0:
+            raise EmptyExportError(report, len(selected))
+        data = {
+            "path": ".",
+            **{sp: f"images/{sp}" for sp in SPLITS if report.per_split.get(sp)},
+            "nc": len(ds.classes),
+            "names": dict(enumerate(ds.classes)),
+        }
+        (work / "data.yaml").write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return report

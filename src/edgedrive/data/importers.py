@@ -15,6 +15,12 @@ importer and ``inspect.validate``; and an ``import_*`` function writing items th
 :class:`~edgedrive.data.dataset.DatasetWriter` and returning an :class:`ImportReport`. Nothing is
 dropped silently: every skip is counted by reason with its file, and ``strict=True`` raises on the
 first one. Images are copied byte for byte (never re-encoded) unless they must be resized.
+
+Nothing outside a source is read: every path a source names goes through
+:func:`~edgedrive.data.dataset.safe_path` (``outside_root``), symbolic links are counted as
+``symlink`` and not followed, and an image whose header declares more than
+:data:`~edgedrive.data.dataset.MAX_IMAGE_PIXELS` is ``image_too_large``. :func:`import_dataset`
+raises :class:`EmptyImportError` (writing nothing) when no sample is usable.
 """
 
 from __future__ import annotations
@@ -22,8 +28,10 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import pickle
 import re
+import reprlib
 import uuid
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -40,19 +48,33 @@ from edgedrive.data.dataset import (
     DatasetWriter,
     DuplicateIdError,
     ImageFileError,
+    JSONNestingError,
     LabelError,
     Problem,
     Task,
+    UnsafePathError,
     check_label,
     default_sign_classes,
+    load_json,
     probe_image,
     read_image_bgr,
     safe_name,
+    safe_path,
 )
 
 # ---------------------------------------------------------------------------------------------
 # Reports
 # ---------------------------------------------------------------------------------------------
+
+
+class EmptyImportError(ValueError):
+    """An import found nothing usable; the message is the report, with every skip's reason."""
+
+    def __init__(self, report: ImportReport) -> None:
+        super().__init__(
+            "nothing usable to import; no dataset written\n" + report.summary(max_files=10)
+        )
+        self.report = report
 
 
 class ImportSkipError(ValueError):
@@ -198,11 +220,50 @@ def _drain(
     return report
 
 
-def _image_files(root: Path, recursive: bool = True) -> list[Path]:
-    pattern = "**/*" if recursive else "*"
-    return sorted(
-        p for p in root.glob(pattern) if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS
-    )
+def _image_files(start: Path, base: Path | None = None) -> tuple[list[Path], list[Problem]]:
+    """The image files under ``start`` (sorted) and a ``symlink`` problem for every symbolic
+    link to an image or a folder: links are not followed (they may lead out of the source),
+    and counting them keeps them from vanishing silently. ``start`` must lie inside ``base``
+    (default: ``start`` itself, the folder the user named) without a link on the way."""
+    if base is not None:
+        safe_path(base, start.relative_to(base))
+    files: list[Path] = []
+    problems: list[Problem] = []
+    stack = [start]
+    while stack:
+        folder = stack.pop()
+        try:
+            with os.scandir(folder) as it:
+                entries = sorted(it, key=lambda e: e.name)
+        except OSError as err:
+            problems.append(Problem(str(folder), "unreadable", str(err)))
+            continue
+        for e in entries:
+            path = Path(e.path)
+            is_image = path.suffix.lower() in IMAGE_EXTENSIONS
+            if e.is_symlink():
+                if is_image or path.is_dir():
+                    problems.append(
+                        Problem(
+                            str(path),
+                            "symlink",
+                            f"a symbolic link to {os.readlink(path)}; links are not followed",
+                        )
+                    )
+            elif e.is_dir(follow_symlinks=False):
+                stack.append(path)
+            elif is_image and e.is_file(follow_symlinks=False):
+                files.append(path)
+    return sorted(files), problems
+
+
+def _short(value: Any) -> str:
+    """A repr bounded in length and depth (a hostile value may nest 100,000 lists)."""
+    return _REPR.repr(value)
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother = 3, 60, 60
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,7 +272,8 @@ def _image_files(root: Path, recursive: bool = True) -> list[Path]:
 
 # The seed writes 'xy_%03d_%03d_%s' % (x, y, uuid1()); a mouse click left of or above the window
 # gives a negative number, which we parse and then reject as outside the image.
-XY_NAME = re.compile(r"^xy_(-?\d+)_(-?\d+)_([^_/\\]+)\.(jpe?g|png)$", re.IGNORECASE)
+# ASCII digits only: \d would take Arabic-Indic and other digits, which int() then reads.
+XY_NAME = re.compile(r"^xy_(-?[0-9]+)_(-?[0-9]+)_([^_/\\]+)\.(jpe?g|png)$", re.IGNORECASE)
 _UUID_EPOCH_100NS = 0x01B21DD213814000  # 1582-10-15 to 1970-01-01 in 100 ns ticks
 
 
@@ -263,9 +325,11 @@ def iter_xy_folder(
     root = Path(src)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: not a directory")
-    files = _image_files(root)
+    files, unsafe = _image_files(root)
+    yield from unsafe
     if not files:
-        yield Problem(str(root), "no_images", "no .jpg/.png files found")
+        if not unsafe:
+            yield Problem(str(root), "no_images", "no .jpg/.png files found")
         return
     for p in files:
         try:
@@ -288,7 +352,8 @@ def iter_xy_folder(
                 yield Problem(
                     str(p),
                     "wrong_size",
-                    f"image is {w}x{h}, expected the {CROP_WIDTH}x{CROP_HEIGHT} crop",
+                    f"image is {w}x{h}, expected the {CROP_WIDTH}x{CROP_HEIGHT} crop "
+                    "(`dataset import --rescale` resizes it)",
                 )
                 continue
             if not (0 <= x <= w and 0 <= y <= h):
@@ -347,11 +412,16 @@ def read_yolo_classes(src: str | Path) -> list[str] | None:
     (one per line) in ``src``; None when there is none."""
     root = Path(src)
     for name in YOLO_CLASS_FILES:
-        p = root / name
+        p = safe_path(root, name)  # a linked data.yaml could be any file
         if not p.is_file():
             continue
+        if p.stat().st_size > _MAX_LABEL_BYTES:
+            raise ValueError(f"{p}: larger than {_MAX_LABEL_BYTES} bytes; not a class list")
         if p.suffix in (".yaml", ".yml"):
-            data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+            try:
+                data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+            except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
+                raise ValueError(f"{p}: not readable YAML: {_short(str(err))}") from None
             names = data.get("names") if isinstance(data, dict) else None
             if isinstance(names, dict):
                 try:
@@ -368,17 +438,22 @@ def read_yolo_classes(src: str | Path) -> list[str] | None:
     return None
 
 
-def _yolo_pairs(root: Path) -> tuple[list[tuple[Path, Path]], list[Path]]:
-    """(image, label path) pairs and label files with no image."""
+def _yolo_pairs(root: Path) -> tuple[list[tuple[Path, Path]], list[Path], list[Problem]]:
+    """(image, label path) pairs, label files with no image, and unsafe files (links)."""
     images_dir = root / "images"
     labels_dir = root / "labels"
     pairs: list[tuple[Path, Path]] = []
     if images_dir.is_dir():
-        for img in _image_files(images_dir):
+        try:
+            images, unsafe = _image_files(images_dir, base=root)
+        except UnsafePathError as err:
+            return [], [], [Problem(err.path, err.reason, err.detail)]
+        for img in images:
             rel = img.relative_to(images_dir).with_suffix(".txt")
             pairs.append((img, labels_dir / rel))
     else:
-        for img in _image_files(root):
+        images, unsafe = _image_files(root)
+        for img in images:
             if labels_dir in img.parents:
                 continue
             beside = img.with_suffix(".txt")
@@ -389,7 +464,7 @@ def _yolo_pairs(root: Path) -> tuple[list[tuple[Path, Path]], list[Path]]:
     orphans = sorted(
         p for p in candidates if p.resolve() not in used and p.name not in YOLO_CLASS_FILES
     )
-    return pairs, orphans
+    return pairs, orphans, unsafe
 
 
 def parse_yolo_lines(
@@ -408,14 +483,15 @@ def parse_yolo_lines(
             continue
         parts = line.split()
         if len(parts) != 5:
-            raise LabelError(f"{source}:{n}: expected 'class cx cy w h', got {line!r}")
-        try:
-            cls = int(parts[0])
-            cx, cy, bw, bh = (float(v) for v in parts[1:])
-        except ValueError:
+            raise LabelError(f"{source}:{n}: expected 'class cx cy w h', got {_short(line)}")
+        # ASCII only: int() and float() also read other scripts' digits and '1_000'.
+        if not (_ASCII_INT.fullmatch(parts[0]) and all(map(_ASCII_FLOAT.fullmatch, parts[1:]))):
             raise LabelError(
-                f"{source}:{n}: expected an integer class and 4 numbers, got {line!r}"
-            ) from None
+                f"{source}:{n}: expected an integer class and 4 numbers (ASCII digits), "
+                f"got {_short(line)}"
+            )
+        cls = int(parts[0])
+        cx, cy, bw, bh = (float(v) for v in parts[1:])
         if not all(math.isfinite(v) for v in (cx, cy, bw, bh)) or bw <= 0 or bh <= 0:
             raise LabelError(f"{source}:{n}: expected finite numbers and w, h > 0, got {line!r}")
         if not 0 <= cls < num_classes:
@@ -434,6 +510,12 @@ def parse_yolo_lines(
             }
         )
     return boxes
+
+
+_ASCII_INT = re.compile(r"-?[0-9]+")
+_MAX_MANIFEST_BYTES = 64 * 1024 * 1024
+_ASCII_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+_MAX_LABEL_BYTES = 1024 * 1024  # a YOLO label file is a few lines
 
 
 def _label_reason(msg: str) -> str:
@@ -461,8 +543,9 @@ def iter_yolo_folder(
     root = Path(src)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: not a directory")
-    pairs, orphans = _yolo_pairs(root)
-    if not pairs:
+    pairs, orphans, unsafe = _yolo_pairs(root)
+    yield from unsafe
+    if not pairs and not unsafe:
         yield Problem(str(root), "no_images", "no .jpg/.png files found (expected images/)")
     for lbl in orphans:
         yield Problem(str(lbl), "missing_image", "label file has no image of the same name")
@@ -480,7 +563,15 @@ def iter_yolo_folder(
         except ImageFileError as err:
             yield Problem(str(img), err.reason, err.detail)
             continue
+        try:
+            safe_path(root, lbl.relative_to(root))
+        except UnsafePathError as err:
+            yield Problem(str(lbl), err.reason, err.detail)
+            continue
         if lbl.is_file():
+            if lbl.stat().st_size > _MAX_LABEL_BYTES:
+                yield Problem(str(lbl), "bad_label_line", f"over {_MAX_LABEL_BYTES} bytes")
+                continue
             try:
                 boxes = parse_yolo_lines(
                     lbl.read_text(encoding="utf-8"), size, len(classes), str(lbl)
@@ -550,14 +641,18 @@ class TubManifest:
 def read_tub_manifest(tub: str | Path) -> TubManifest:
     """Parse ``manifest.json``: lines of JSON (inputs, types, metadata, manifest metadata,
     catalog metadata with ``paths`` and ``deleted_indexes``). Raises ``ValueError`` naming the line."""
-    p = Path(tub) / "manifest.json"
+    p = safe_path(tub, "manifest.json")
     if not p.is_file():
         raise FileNotFoundError(f"{p}: file not found (not a DonkeyCar tub v2)")
+    if p.stat().st_size > _MAX_MANIFEST_BYTES:
+        raise ValueError(f"{p}: larger than {_MAX_MANIFEST_BYTES} bytes; not a tub manifest")
     lines = [ln for ln in p.read_text(encoding="utf-8").splitlines() if ln.strip()]
     parsed: list[Any] = []
     for n, ln in enumerate(lines, start=1):
         try:
-            parsed.append(json.loads(ln))
+            parsed.append(load_json(ln))
+        except JSONNestingError as err:
+            raise ValueError(f"{p}:{n}: {err}") from None
         except json.JSONDecodeError as err:
             raise ValueError(f"{p}:{n}: not valid JSON: {err}") from None
     if len(parsed) < 5:
@@ -569,16 +664,27 @@ def read_tub_manifest(tub: str | Path) -> TubManifest:
         raise ValueError(f"{p}:1-2: expected JSON arrays of input names and types")
     if not isinstance(catalogs, dict) or "paths" not in catalogs:
         raise ValueError(f"{p}:5: expected the catalog metadata object with 'paths'")
+    paths = catalogs["paths"]
+    if not isinstance(paths, list) or not all(isinstance(c, str) for c in paths):
+        raise ValueError(
+            f"{p}:5: paths: expected a list of catalog file names, got {_short(paths)}"
+        )
     deleted = catalogs.get("deleted_indexes", [])
-    if not isinstance(deleted, list) or not all(isinstance(i, int) for i in deleted):
-        raise ValueError(f"{p}:5: deleted_indexes: expected a list of integers")
+    if not isinstance(deleted, list) or not all(_is_int(i) for i in deleted):
+        raise ValueError(
+            f"{p}:5: deleted_indexes: expected a list of integers, got {_short(deleted)}"
+        )
     return TubManifest(
         [str(i) for i in inputs],
         [str(t) for t in types],
         metadata if isinstance(metadata, dict) else {},
-        [str(c) for c in catalogs["paths"]],
+        list(paths),
         frozenset(deleted),
     )
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def iter_donkey_tub(
@@ -606,8 +712,17 @@ def iter_donkey_tub(
             "cam/image_array",
         )
     position = 0
+    try:
+        images_dir = safe_path(root, "images")
+    except UnsafePathError as err:
+        yield Problem(err.path, err.reason, err.detail)
+        return
     for cat in man.catalog_paths:
-        cpath = root / cat
+        try:
+            cpath = safe_path(root, cat)  # manifest.json's paths are the tub's own files
+        except UnsafePathError as err:
+            yield Problem(err.path, err.reason, f"{err.detail} (manifest.json: paths)")
+            continue
         if not cpath.is_file():
             yield Problem(str(cpath), "missing_file", "catalog listed in manifest.json is missing")
             continue
@@ -617,15 +732,20 @@ def iter_donkey_tub(
                     continue
                 where = f"{cpath}"
                 try:
-                    rec = json.loads(raw)
+                    rec = load_json(raw)
                     if not isinstance(rec, dict):
                         raise ValueError(f"expected a JSON object, got {type(rec).__name__}")
-                except ValueError as err:
+                except ValueError as err:  # bad JSON, too deeply nested, not an object
                     position += 1
                     yield Problem(where, "bad_record", str(err), n)
                     continue
                 index = rec.get("_index", position)
                 position += 1
+                if not _is_int(index):
+                    yield Problem(
+                        where, "bad_record", f"_index: expected an integer, got {_short(index)}", n
+                    )
+                    continue
                 if index in man.deleted_indexes:
                     yield Excluded(f"{where}:{n}", "deleted")
                     continue
@@ -633,8 +753,9 @@ def iter_donkey_tub(
                 if not isinstance(img_name, str):
                     yield Problem(where, "missing_image", f"record has no {image_key!r}", n)
                     continue
-                img = root / "images" / img_name
                 try:
+                    # A name that is absolute or climbs with '..' would read outside the tub.
+                    img = safe_path(images_dir, img_name)
                     size = probe_image(img)
                 except ImageFileError as err:
                     yield Problem(str(img), err.reason, f"{err.detail} (record {cpath.name}:{n})")
@@ -661,7 +782,7 @@ def iter_donkey_tub(
                     "world": None,
                     "condition": condition,
                     "source": f"{cat}:{n}",
-                    "index": index if isinstance(index, int) else None,
+                    "index": index,
                 }
                 yield Item(img, label, sess, prov, size, f"{safe_name(sess)}-{index}")
 
@@ -723,16 +844,43 @@ class _DataOnlyUnpickler(pickle.Unpickler):
         )
 
 
+# Seed 001's index is ~100 bytes a frame: 256 MiB is two million frames.
+MAX_PICKLE_BYTES = 256 * 1024 * 1024
+
+
 def load_data_pickle(path: str | Path) -> Any:
-    """Load a pickle holding only plain data; raises :class:`UnsafePickleError` otherwise."""
+    """Load a pickle holding only plain data; raises :class:`UnsafePickleError` otherwise.
+
+    The file may be at most :data:`MAX_PICKLE_BYTES`; a string or list it declares larger than
+    memory (15 bytes can declare 2^40) is refused as unreadable instead of raising MemoryError.
+    """
     p = Path(path)
+    size = p.stat().st_size
+    if size > MAX_PICKLE_BYTES:
+        raise ValueError(
+            f"{p}: {size} bytes, more than the {MAX_PICKLE_BYTES} a pickle index may have"
+        )
     data = p.read_bytes()
     try:
         return _DataOnlyUnpickler(io.BytesIO(data), encoding="utf-8").load()
     except UnsafePickleError as err:
         raise UnsafePickleError(f"{p}: {err}") from None
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError) as err:
-        raise ValueError(f"{p}: not a readable pickle: {err}") from None
+    except MemoryError:
+        raise ValueError(
+            f"{p}: not a readable pickle: it declares an object larger than memory "
+            f"(the file has {size} bytes)"
+        ) from None
+    except (
+        pickle.UnpicklingError,
+        EOFError,
+        ValueError,
+        TypeError,
+        IndexError,
+        KeyError,
+        OverflowError,
+        RecursionError,
+    ) as err:
+        raise ValueError(f"{p}: not a readable pickle: {_short(str(err))}") from None
 
 
 def iter_pickle_index(
@@ -745,8 +893,9 @@ def iter_pickle_index(
     """Yield the samples of seed 001's index ``{"images": [paths], "control_commands":
     [[throttle, steer], ...]}`` as drive labels (steering, throttle in [-1, 1]).
 
-    A path is used as stored when it exists, else looked up by file name in ``images_root``
-    (default: the pickle's folder), as the seed's loader does. A file name that is an integer
+    A path is used as stored when it exists inside ``images_root`` (default: the pickle's
+    folder), else looked up there by file name, as the seed's loader does; nothing outside
+    that folder is read, and a symbolic link is refused. A file name that is an integer
     (the seed's ``{rostime}.png``, ns) gives the stamp.
     """
     p = Path(path)
@@ -757,6 +906,7 @@ def iter_pickle_index(
     if not isinstance(images, list | tuple) or not isinstance(commands, list | tuple):
         raise ValueError(f"{p}: 'images' and 'control_commands' must be lists")
     base = Path(images_root) if images_root is not None else p.parent
+    base_abs = Path(os.path.abspath(base))
     if len(images) != len(commands):
         yield Problem(
             str(p),
@@ -779,18 +929,22 @@ def iter_pickle_index(
                 f"images[{i}]: expected a path string, got {type(raw).__name__}",
             )
             continue
-        stored = Path(raw)
-        img = (
-            stored
-            if stored.is_absolute() and stored.is_file()
-            else base / Path(raw.replace("\\", "/")).name
-        )
+        if not raw or "\x00" in raw:
+            yield Problem(str(p), "bad_record", f"images[{i}]: not a file name: {_short(raw)}")
+            continue
+        # Seed 001 stored absolute paths of the recording machine: one under the images
+        # folder is used as stored when it exists, any other is looked up by its file name
+        # in the folder (as the seed's loader does), so nothing outside the folder is read.
+        stored = Path(os.path.normpath(raw)) if Path(raw).is_absolute() else None
+        rel: str | Path = Path(raw.replace("\\", "/")).name
+        if stored is not None and stored.is_relative_to(base_abs) and stored.is_file():
+            rel = stored.relative_to(base_abs)
         cmd = commands[i]
         if not (isinstance(cmd, list | tuple) and len(cmd) == 2):
             yield Problem(
                 str(p),
                 "bad_label",
-                f"control_commands[{i}]: expected [throttle, steer], got {cmd!r}",
+                f"control_commands[{i}]: expected [throttle, steer], got {_short(cmd)}",
             )
             continue
         try:
@@ -803,11 +957,13 @@ def iter_pickle_index(
             yield Problem(str(p), "bad_label", str(err))
             continue
         try:
+            img = safe_path(base, rel)
             size = probe_image(img)
         except ImageFileError as err:
-            yield Problem(str(img), err.reason, f"{err.detail} (images[{i}])")
+            yield Problem(err.path, err.reason, f"{err.detail} (images[{i}])")
             continue
-        stamp = int(img.stem) / 1e9 if img.stem.isdigit() and len(img.stem) > 12 else None
+        digits = _ASCII_INT.fullmatch(img.stem) and not img.stem.startswith("-")
+        stamp = int(img.stem) / 1e9 if digits and len(img.stem) > 12 else None
         sess = _session_of(session, img, p.parent.resolve().name)
         prov = {"bag": None, "stamp": stamp, "world": None, "condition": condition, "source": raw}
         yield Item(img, label, sess, prov, size, f"{safe_name(sess)}-{i:06d}")
@@ -876,6 +1032,9 @@ def import_dataset(
         "pickle": import_pickle_index,
     }[fmt]
     total = ImportReport(", ".join(str(s) for s in sources), fmt)
+    read: list[str | Path] = list(sources)
+    if fmt == "pickle":  # its images are read from a folder too
+        read += [options.get("images_root") or Path(s).parent for s in sources]
     with DatasetWriter(
         out_dir,
         task,
@@ -885,7 +1044,8 @@ def import_dataset(
         salt=salt,
         jpeg_quality=jpeg_quality,
         overwrite=overwrite,
-        created_by=f"edgedrive import {fmt}",
+        created_by=f"edgedrive dataset import {fmt}",
+        sources=read,
     ) as writer:
         for src in sources:
             total.merge(
@@ -893,5 +1053,8 @@ def import_dataset(
                     src, writer, session=session, condition=condition, strict=strict, **options
                 )
             )
+        if total.imported == 0:
+            # Raised inside the writer: nothing is written, and --out stays as it was.
+            raise EmptyImportError(total)
     total.splits = writer.split_counts
     return total

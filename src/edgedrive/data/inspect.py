@@ -32,9 +32,11 @@ from edgedrive.data.dataset import (
     _parse_samples,
     check_label,
     default_sign_classes,
+    image_header_size,
     is_dataset_dir,
     probe_image,
     read_image_bgr,
+    safe_path,
 )
 from edgedrive.data.importers import (
     XY_NAME,
@@ -100,6 +102,9 @@ class DatasetInfo:
     values: dict[str, list[float]] = field(default_factory=dict)
     class_counts: dict[str, int] = field(default_factory=dict)
     boxes_per_image: dict[int, int] = field(default_factory=dict)
+    # Images whose header disagrees with the index (or that cannot be read): every label of
+    # such a sample would be placed in the wrong pixels.
+    problems: list[Problem] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -115,12 +120,18 @@ class DatasetInfo:
             "per_condition": self.per_condition,
             "class_counts": self.class_counts,
             "boxes_per_image": self.boxes_per_image,
+            "problems": [str(p) for p in self.problems],
         }
 
 
-def info(path: str | Path) -> DatasetInfo:
-    """Summarize a dataset: counts per split, session and condition; label value lists."""
+def info(path: str | Path, check_images: bool = True) -> DatasetInfo:
+    """Summarize a dataset: counts per split, session and condition; label value lists.
+
+    ``check_images`` reads every image's header (not its pixels) and lists those whose size
+    is not the index's, or that are missing or unsafe, in ``problems``.
+    """
     ds = Dataset.open(path)
+    problems: list[Problem] = []
     per_split = {s: 0 for s in SPLITS}
     sess: dict[str, list[Any]] = {}
     cond: Counter[str] = Counter()
@@ -128,6 +139,11 @@ def info(path: str | Path) -> DatasetInfo:
     classes: Counter[int] = Counter()
     per_image: Counter[int] = Counter()
     for s in ds:
+        if check_images:
+            try:
+                ds.header_size(s)
+            except ImageFileError as err:
+                problems.append(Problem(err.path, err.reason, err.detail))
         per_split[s.split] += 1
         sess.setdefault(s.session, [s.split, 0])[1] += 1
         cond[str(s.provenance.get("condition") or "-")] += 1
@@ -157,6 +173,7 @@ def info(path: str | Path) -> DatasetInfo:
         values=values,
         class_counts={names[i]: classes.get(i, 0) for i in range(len(names))},
         boxes_per_image=dict(sorted(per_image.items())),
+        problems=problems,
     )
 
 
@@ -188,6 +205,16 @@ def format_info(inf: DatasetInfo) -> str:
         )
         out.append("box width (px):")
         out += text_histogram(inf.values.get("box_width", []), 8)
+    if inf.problems:
+        reasons = Counter(p.reason for p in inf.problems)
+        out.append(
+            f"PROBLEMS: {len(inf.problems)} images ("
+            + ", ".join(f"{r} {n}" for r, n in sorted(reasons.items()))
+            + "); `edgedrive dataset validate` checks everything:"
+        )
+        out += [f"  {p}" for p in inf.problems[:20]]
+        if len(inf.problems) > 20:
+            out.append(f"  ... and {len(inf.problems) - 20} more")
     return "\n".join(out)
 
 
@@ -198,15 +225,16 @@ def _error(verb: str, err: Exception, stream: TextIO | None) -> int:
 
 
 def main_info(path: str | Path, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    """Print :func:`format_info` of ``path`` on ``out``; returns 0, or 1 (the error on ``err``,
-    default stderr) when the dataset cannot be read."""
+    """Print :func:`format_info` of ``path`` on ``out``; returns 0, or 1 when the dataset
+    cannot be read (the error on ``err``, default stderr) or an image's header disagrees with
+    the index (listed under PROBLEMS)."""
     out = out or sys.stdout
     try:
-        text = format_info(info(path))
+        inf = info(path)
     except (ValueError, FileNotFoundError) as e:
         return _error("info", e, err)
-    print(text, file=out)
-    return 0
+    print(format_info(inf), file=out)
+    return 1 if inf.problems else 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -451,18 +479,15 @@ def _validate_edgedrive(
     indexed: set[Path] = set()
     bar = progress_bar(samples, desc="dataset validate", unit="image", disable=not progress)
     for s in bar:
-        img = root / s.image
-        indexed.add(img.resolve())
         where = str(root / SAMPLES_FILE)
-        if not decode:
-            if not img.is_file():
-                report.problems.append(Problem(str(img), "missing_image", f"sample {s.id}", None))
-            continue
         try:
-            size = probe_image(img)
+            img = safe_path(root, s.image)  # no link, nothing outside the dataset
+            indexed.add(img.resolve())
+            # The header alone gives the size; decoding also finds corrupt and truncated data.
+            size = probe_image(img) if decode else image_header_size(img)
         except ImageFileError as err:
             report.problems.append(
-                Problem(str(img), err.reason, f"{err.detail} (sample {s.id}, line {s.line})")
+                Problem(err.path, err.reason, f"{err.detail} (sample {s.id}, line {s.line})")
             )
             continue
         stated = (s.width, s.height) if s.width and s.height else fixed
@@ -512,7 +537,9 @@ def validate(
     """Check a dataset and list every offending file with its reason.
 
     ``fmt`` is 'auto', 'edgedrive', 'xy' or 'yolo'. Finds: corrupt/truncated images (each image
-    is fully decoded unless ``decode=False``), missing files, xy_ names that do not parse, labels
+    is fully decoded unless ``decode=False``; then its header is read), images declaring too
+    many pixels, symbolic links and paths leaving the folder (``symlink``, ``outside_root``),
+    images whose size is not the index's, missing files, xy_ names that do not parse, labels
     outside the image, duplicate ids, unknown classes, a bad dataset.json format/version and
     malformed samples.jsonl lines (by line number), and sessions split across splits.
     ``progress`` shows a bar on stderr (images checked).
