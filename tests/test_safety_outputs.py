@@ -273,7 +273,7 @@ def test_overwrite_never_deletes_an_images_folder_no_build_wrote(tmp_path: Path,
     (src / f"xy_100_100_{'a' * 8}.jpg").write_bytes(b"")
     args = ["dataset", "import", "xy", str(src), "--out", str(out), "--overwrite"]
     assert main(args) == 1
-    assert "holiday.jpg" in capsys.readouterr().err
+    assert "no edgedrive command wrote (images)" in capsys.readouterr().err
     assert (out / "images" / "holiday.jpg").read_bytes() == b"photo"
     no_leftovers(tmp_path)
 

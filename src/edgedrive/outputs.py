@@ -215,20 +215,22 @@ def check_output_dir(
         return None
     if not p.is_dir():
         raise OutputDirError(f"{flag} {p}: exists and is not a folder; {flag} must name a folder")
-    files, dirs, links = _walk(p)
-    if not (files or dirs or links):
+    with os.scandir(p) as it:
+        top = [e.name for e in it]
+    if not top:
         return None
     found = read_marker(p)
     if found is None and listing is not None:
         legacy = listing(p)
         if legacy is not None:
             found = ExistingOutput(frozenset(legacy[0]), frozenset(legacy[1]), "edgedrive")
-    if found is None:
+    if found is None:  # refused before walking it: it may be a whole home folder
         raise OutputDirError(
-            f"{flag} {p}: holds files that no edgedrive command wrote ({_names(files | dirs | links)}); "
+            f"{flag} {p}: holds files that no edgedrive command wrote ({_names(top)}); "
             f"edgedrive replaces only its own output (listed in {MARKER_FILE}). Move them "
             f"away or choose another {flag}"
         )
+    files, dirs, links = _walk(p)
     foreign = (files - found.files - {MARKER_FILE}) | (dirs - found.dirs) | links
     if foreign:
         raise OutputDirError(
