@@ -40,14 +40,16 @@ def _cmd_record(a: argparse.Namespace) -> int:
             image_format=a.image_format,
             jpeg_quality=a.jpeg_quality,
             topics=_record_topics(a),
+            chunk_seconds=a.chunk_seconds,
         )
     except KeyboardInterrupt as err:
         # record_sim closed the bag on the way out: say so, with the usual exit codes.
         how, code = ("SIGTERM", 143) if isinstance(err, Terminated) else ("Ctrl-C", 130)
         if (Path(a.out) / "metadata.yaml").is_file():
             print(
-                f"edgedrive record: stopped by {how}; {a.out} is closed and complete up to "
-                f"there (`edgedrive bag info {a.out}`)",
+                f"edgedrive record: stopped by {how}; {a.out} is closed and readable up to "
+                "there, and marked as an interrupted (incomplete) session in its metadata.yaml "
+                f"(`edgedrive bag info {a.out}`)",
                 file=sys.stderr,
             )
         return code
@@ -74,6 +76,16 @@ def _cmd_bag_info(a: argparse.Namespace) -> int:
     print(f"{a.bag}: {info.get('duration_s', 0):.1f} s")
     for topic, t in sorted(info["topics"].items()):
         print(f"  {topic:24s} {t['count']:7d}  {t['type']}")
+    if info["interrupted"]:
+        print(f"  INTERRUPTED: {info['interrupted']}; an incomplete session")
+    if info["recovered"]:
+        print(f"  recovered: {info['recovered']}")
+    if info["damaged"]:
+        print(f"  DAMAGED: {len(info['damage'])} span(s) fail their checks:")
+        for d in info["damage"]:
+            print(f"    {d}")
+        print(f"  `edgedrive bag recover {a.bag}` writes a copy with every intact chunk")
+        return 1
     return 0
 
 
@@ -85,10 +97,22 @@ def _cmd_bag_recover(a: argparse.Namespace) -> int:
     for topic, n in sorted(r.counts.items()):
         bad = r.undecodable.get(topic, 0)
         print(f"  {topic:24s} {n:7d} messages" + (f", {bad} undecodable" if bad else ""))
+    for topic, n in sorted(r.undecodable.items()):
+        if topic not in r.counts:
+            print(f"  {topic:24s} {0:7d} messages, {n} undecodable")
+    if r.damaged:
+        lost = "" if r.lost_in_damage is None else f", {r.lost_in_damage} messages lost"
+        print(f"  skipped {len(r.damaged)} damaged span(s){lost}:")
+        for d in r.damaged:
+            print(f"    {d.describe()}")
     if r.discarded_tail_bytes:
-        print(f"  discarded {r.discarded_tail_bytes} bytes of an unfinished chunk")
+        print(f"  discarded {r.discarded_tail_bytes} bytes of an unfinished record at the end")
+    for reason, n in sorted(r.lost.items()):
+        print(f"  lost {n} messages: {reason.replace('_', ' ')}")
     for topic, n in sorted(r.skipped_non_ros2.items()):
         print(f"  skipped {n} non-ROS 2 messages on {topic}")
+    if not r.counts:
+        print("  nothing could be salvaged", file=sys.stderr)
     return 0 if r.counts else 1
 
 
@@ -674,7 +698,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--out runs/bags/tb4",
         description="Record camera, scan, command, odometry and ground truth from the simulator "
         "into a rosbag2 folder (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open. "
-        "Ctrl-C or SIGTERM stops it and closes the bag cleanly.",
+        "Ctrl-C or SIGTERM stops it, closes the bag cleanly and marks it as interrupted; a "
+        "kill loses at most the last --chunk-seconds, which `edgedrive bag recover` shows.",
     )
     s.add_argument("--world", default="oval", help=WORLD_HELP)
     s.add_argument(
@@ -725,6 +750,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--cmd-topic",
         default=None,
         help="command topic name (default: /cmd_vel, or /cmd_car for the donkey)",
+    )
+    s.add_argument(
+        "--chunk-seconds",
+        type=_number(float, 0.0, 3600.0, above=True),
+        default=1.0,
+        help="finish an MCAP chunk once it spans this much recorded time: a kill (SIGKILL, a "
+        "crash) loses at most about this much (`bag recover` keeps the rest)",
     )
     s.add_argument("--scan-topic", default=None, help="lidar topic name (default: /scan)")
     s.add_argument("--odom-topic", default=None, help="odometry topic name (default: /odom)")
@@ -784,14 +816,26 @@ def build_parser() -> argparse.ArgumentParser:
         "VERB",
         "edgedrive bag info runs/bags/oval1",
     )
-    s = _verb(bag, "info", "topics, types and message counts", "edgedrive bag info runs/bags/oval1")
+    s = _verb(
+        bag,
+        "info",
+        "topics, types and message counts; whether the bag is damaged or was interrupted",
+        "edgedrive bag info runs/bags/oval1",
+        description="Topics, types and message counts of a bag. Every chunk's CRC is checked "
+        "(the whole file is read): exit 1 when any is damaged, with `edgedrive bag recover` to "
+        "salvage the rest. A recording stopped by Ctrl-C or SIGTERM is shown as interrupted.",
+    )
     s.add_argument("bag", help="a bag folder (metadata.yaml + MCAP) or an .mcap file")
     s.set_defaults(func=_cmd_bag_info)
     s = _verb(
         bag,
         "recover",
-        "recover a recording killed mid-write, up to its last complete chunk",
+        "recover a recording killed mid-write or damaged: every intact chunk is kept",
         "edgedrive bag recover runs/bags/crashed --out runs/bags/crashed_ok",
+        description="Copy every message of every intact chunk (its CRC checked) into a new, "
+        "complete bag. A damaged chunk is skipped and counted with its time span, and reading "
+        "resumes at the next intact chunk; the unfinished end of a killed recording is "
+        "discarded. Exit 1 when nothing could be salvaged.",
     )
     s.add_argument("bag", help="the bag folder or .mcap file to read")
     s.add_argument("--out", default=None, help="output bag (default: <bag>_recovered)")

@@ -219,17 +219,25 @@ def load_yaml(path: str | Path) -> Any:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise ConfigError(f"{p}: not UTF-8 text ({err.reason} at byte {err.start})") from None
-    loader = _BoundedLoader(text, str(p))
+    return load_yaml_text(text, str(p))
+
+
+def load_yaml_text(text: str, source: str) -> Any:
+    """Parse YAML text (e.g. a copy stored inside another file) within the limits of
+    :func:`load_yaml`; ``source`` names it in errors."""
+    if len(text) > MAX_YAML_BYTES:
+        raise ConfigError(f"{source}: larger than {MAX_YAML_BYTES // 1024} KiB of YAML")
+    loader = _BoundedLoader(text, source)
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        _check_expansion(node, str(p))
+        _check_expansion(node, source)
         return loader.construct_document(node)
     except yaml.YAMLError as err:
-        raise ConfigError(f"{p}: not valid YAML: {bounded_err(err)}") from None
+        raise ConfigError(f"{source}: not valid YAML: {bounded_err(err)}") from None
     except RecursionError:  # a safety net: the limits above keep the loader shallow
-        raise ConfigError(f"{p}: nested too deeply to read") from None
+        raise ConfigError(f"{source}: nested too deeply to read") from None
     finally:
         loader.dispose()
 

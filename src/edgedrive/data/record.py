@@ -81,6 +81,8 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM during a recording, raised like Ctrl-C's KeyboardInterrupt so the bag is closed
     (MCAP footer, metadata.yaml) on the way out. systemd and process launchers send SIGTERM."""
 
+    signal_name = "SIGTERM"  # what BagRecorder writes as the interruption
+
 
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
@@ -131,6 +133,7 @@ def record_sim(
     speed: float | None = None,
     progress: bool = True,
     topics: Mapping[str, str] | None = None,
+    chunk_seconds: float = 1.0,
 ) -> tuple[RecordSummary, dict]:
     """Drive the simulator for ``duration_s`` simulated seconds and record every message.
 
@@ -138,7 +141,10 @@ def record_sim(
     kind (``{"image_jpeg": "/oakd/rgb/preview/image_raw/compressed"}``, keys of
     ``bag_messages.DEFAULT_TOPICS``), to record under a robot's names. Returns the recorder's
     summary and run facts (wall time, real-time factor, laps). Ctrl-C or SIGTERM stops the
-    recording with the bag closed (KeyboardInterrupt, :class:`Terminated` for SIGTERM).
+    recording with the bag closed and marked as interrupted in its metadata.yaml, with the
+    simulated time reached (KeyboardInterrupt, :class:`Terminated` for SIGTERM).
+    ``chunk_seconds`` of log time at most go into one MCAP chunk: what a kill (SIGKILL, a
+    crash) can lose.
     """
     if not duration_s > 0:  # also refuses NaN
         raise ValueError(f"duration must be > 0 s (got {duration_s})")
@@ -156,26 +162,33 @@ def record_sim(
             compression=compression,
             image_format=image_format,
             jpeg_quality=jpeg_quality,
+            chunk_seconds=chunk_seconds,
         ) as rec,
     ):
         bar = progress_bar(
             total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress
         )
-        for _ in range(steps):
-            cmd = drv.act(obs)
-            # The command decided on this frame is stamped with the frame's time.
-            if isinstance(cmd, CarCommand):
-                rec.write_car(obs.stamp, cmd)
-            else:
-                rec.write_twist(obs.stamp, cmd)
-            obs = sim.step(cmd)
-            rec.write_image(obs.stamp, obs.image)
-            rec.write_odom(obs.stamp, obs.odom)
-            rec.write_truth(obs.stamp, truth_payload(obs.truth))
-            if obs.scan is not None:
-                rec.write_scan(obs.stamp, obs.scan)
-            bar.update(1)
-        bar.close()
+        try:
+            for _ in range(steps):
+                cmd = drv.act(obs)
+                # The command decided on this frame is stamped with the frame's time.
+                if isinstance(cmd, CarCommand):
+                    rec.write_car(obs.stamp, cmd)
+                else:
+                    rec.write_twist(obs.stamp, cmd)
+                obs = sim.step(cmd)
+                rec.write_image(obs.stamp, obs.image)
+                rec.write_odom(obs.stamp, obs.odom)
+                rec.write_truth(obs.stamp, truth_payload(obs.truth))
+                if obs.scan is not None:
+                    rec.write_scan(obs.stamp, obs.scan)
+                bar.update(1)
+        except KeyboardInterrupt as err:
+            how = getattr(err, "signal_name", "SIGINT")
+            rec.mark_interrupted(f"{how} at {obs.stamp:.2f} s of {duration_s:g} s simulated")
+            raise
+        finally:
+            bar.close()
     wall = time.perf_counter() - t0
     facts = {
         "world": sim.world.name,
