@@ -10,13 +10,18 @@ Every frame is accounted for. Frames are skipped only with a reason that is coun
 of a time split), and ``strict=True`` turns a skip into an error (except subsampling and the
 gap, which are the user's or the split's choice).
 
-Splits are per session (one bag is one session, named by its folder). When no session lands in
+Splits are per session (one bag is one session, named by its folder; bags whose folders share
+a name are told apart by their parent folders, ``day1_run`` and ``day2_run``, and the report
+says so). When no session lands in
 val by its name's hash (always the case with one bag), the longest session is split by time
 instead: its last ``val_fraction`` becomes a session of its own, ``<name>-tail``, in val, after
 a gap of :data:`VAL_GAP_S` left out so that the frames on both sides of the cut are not
 near-duplicates. The report says so: such a val is weaker than a separate recording.
 
-Every bag and topic is checked before anything is written.
+Every bag and topic is checked before anything is written: a topic found by its default name
+but of the wrong type is an error listing what the bag has, and a build that yields no sample
+at all is an error with the reasons, never an empty dataset. A bag marked as interrupted
+(``record`` stopped by Ctrl-C or SIGTERM) is built, with a note that its session is incomplete.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from edgedrive.data.bag_messages import (
     CAR_COMMAND,
     COMPRESSED_IMAGE,
     DEFAULT_TOPICS,
+    GROUND_TRUTH,
     IMAGE,
     TWIST,
     TWIST_STAMPED,
@@ -62,6 +68,7 @@ class _BagPlan:
     frames: int
     start_s: float
     duration_s: float
+    interrupted: str | None = None
 
 
 def _topic_list(topics: dict[str, dict], types: Sequence[str] | None = None) -> str:
@@ -98,13 +105,17 @@ def _pick_topic(
                 f"{', '.join(types)}"
             )
         return given
-    found = next((t for t in defaults if t in topics), None)
+    present = [t for t in defaults if t in topics]
+    found = next((t for t in present if topics[t]["type"] in types), None)
     if found is not None:
         return found
     candidates = _topic_list(topics, types)
+    # A default name with another type would read nothing at all: say so, with the types.
+    kinds = ", ".join(f"{t} is a {topics[t]['type']}" for t in present)
+    wrong = f" ({kinds}; a {what} topic is one of {', '.join(types)})" if present else ""
     raise ValueError(
-        f"{bag}: no {what} topic: looked for {', '.join(defaults)}; the bag's {what} topics: "
-        f"{candidates}. Name yours with {flag} TOPIC"
+        f"{bag}: no {what} topic: looked for {', '.join(defaults)}{wrong}; the bag's {what} "
+        f"topics: {candidates}. Name yours with {flag} TOPIC"
         + ("" if candidates != "none" else f" (all its topics: {_topic_list(topics)})")
     )
 
@@ -119,8 +130,11 @@ def plan_bags(
     if not bags:
         raise ValueError("no bags given")
     plans = []
-    for bag in map(Path, bags):
-        info = bag_info(bag)  # BagError names the path when it is not a bag
+    sessions = _session_names([Path(b) for b in bags])
+    for bag, session in zip(map(Path, bags), sessions, strict=True):
+        # No CRC pass here: reading the bag checks every chunk, and a damaged one is an error
+        # that names `bag recover`.
+        info = bag_info(bag, check=False)  # BagError names the path when it is not a bag
         topics = info["topics"]
         img = _pick_topic(
             bag, topics, image_topic, IMAGE_TOPICS, IMAGE_TYPES, "camera", "--image-topic"
@@ -135,6 +149,12 @@ def plan_bags(
                     "frames with seed 000's click tool, which writes xy_<x>_<y>_<uuid>.jpg "
                     "folders, and `edgedrive dataset import xy FOLDER`"
                 )
+            if topics[TRUTH_TOPIC]["type"] != GROUND_TRUTH:
+                raise ValueError(
+                    f"{bag}: {TRUTH_TOPIC} is a {topics[TRUTH_TOPIC]['type']}, not a "
+                    f"{GROUND_TRUTH}, so it holds no line labels (the bag's topics: "
+                    f"{_topic_list(topics)})"
+                )
             partner = TRUTH_TOPIC
         else:
             partner = _pick_topic(
@@ -143,15 +163,36 @@ def plan_bags(
         plans.append(
             _BagPlan(
                 bag,
-                bag.name,
+                session,
                 img,
                 partner,
                 int(topics[img]["count"]),
                 float(info["start_s"]),
                 float(info["duration_s"]),
+                info.get("interrupted"),
             )
         )
     return plans
+
+
+def _session_names(bags: Sequence[Path]) -> list[str]:
+    """One session name per bag, unique: the folder name, or with as many parent folders as
+    tell apart bags whose folders share a name (``day1_run``, ``day2_run``)."""
+    paths = [b.resolve() for b in bags]
+    dup = sorted({str(p) for p in paths if paths.count(p) > 1})
+    if dup:
+        raise ValueError(f"bag given twice: {', '.join(dup)}")
+    names = [p.name for p in paths]
+    depth = 1
+    while len(set(names)) < len(names):
+        clash = {n for n in names if names.count(n) > 1}
+        depth += 1
+        for i, p in enumerate(paths):
+            if names[i] in clash:
+                names[i] = "_".join(p.parts[-depth:]).lstrip("/_") or p.name
+        if depth > max(len(p.parts) for p in paths):
+            break
+    return names
 
 
 def _time_split(
@@ -228,6 +269,18 @@ def build_from_bags(
             f"folder names: {', '.join(p.session for p in plans)}"
         )
     report = ImportReport(source=", ".join(str(b) for b in bags), fmt="bag")
+    renamed = [p for p in plans if p.session != p.path.name]
+    if renamed:
+        report.notes.append(
+            "bags in folders of the same name are told apart by their parent folders: "
+            + ", ".join(f"{p.path} is session {p.session}" for p in renamed)
+            + " (use these names with --val-session)"
+        )
+    for p in plans:
+        if p.interrupted:
+            report.notes.append(
+                f"{p.path} was interrupted ({p.interrupted}): session {p.session} is incomplete"
+            )
     cut = _time_split(plans, val_fraction, overrides, val_gap_s)
     if cut is not None:
         overrides[cut[0].session] = "train"
@@ -248,9 +301,23 @@ def build_from_bags(
     with writer:
         for plan in plans:
             _build_one(plan, t, writer, report, every, queue_size, slop_s, strict, cut, bar)
+        if report.imported == 0:
+            # Raised inside the writer's block, so no empty dataset is left at --out.
+            bar.close()
+            raise ValueError(_nothing_usable(plans, report))
     bar.close()
     report.splits = writer.split_counts
     return report
+
+
+def _nothing_usable(plans: Sequence[_BagPlan], report: ImportReport) -> str:
+    """Why a build yielded no sample: the topics read and the skips by reason."""
+    used = ", ".join(f"{p.path}: {p.image_topic} with {p.partner}" for p in plans)
+    skips = ", ".join(f"{n} {r}" for r, n in sorted(report.skipped.items())) or "none"
+    excluded = ", ".join(f"{n} {r}" for r, n in sorted(report.excluded.items()))
+    return f"no sample could be built from {len(plans)} bag(s) (read {used}); skipped: {skips}" + (
+        f"; excluded: {excluded}" if excluded else ""
+    )
 
 
 def _build_one(
@@ -272,9 +339,15 @@ def _build_one(
     sync = ApproximateTimeSync([image_topic, partner], queue_size, slop)
     split_here = cut is not None and cut[0] is plan
     paired = 0
-    for k, pair in enumerate(
-        sync_messages(read_bag(bag, [image_topic, partner]), sync.topics, sync=sync, stamp="log")
-    ):
+    read = [0]  # camera frames read from the file
+
+    def counted():
+        for m in read_bag(bag, [image_topic, partner]):
+            if m.topic == image_topic:
+                read[0] += 1
+            yield m
+
+    for k, pair in enumerate(sync_messages(counted(), sync.topics, sync=sync, stamp="log")):
         bar.update(1)
         paired += 1
         img: Image = pair[image_topic]
@@ -312,6 +385,7 @@ def _build_one(
                 else:
                     raise LabelError(f"unexpected command type {type(other).__name__}")
                 image = img.data
+            # Unique per bag: plan.session is (see _session_names), so no sample id clashes.
             writer.add(image, label, session, prov, sample_id=f"{plan.session}-{k:06d}")
             report.imported += 1
             report.sessions[session] += 1
@@ -319,6 +393,19 @@ def _build_one(
             report.add_problem(Problem(where, "bad_label", str(err)), strict)
     # The bar counts camera frames: add those the synchronizer could not pair.
     bar.update(max(plan.frames - paired, 0))
+    if read[0] < plan.frames:
+        # Listed in metadata.yaml but not read back (a type that disagrees with the file's).
+        n = plan.frames - read[0]
+        p = Problem(
+            str(bag),
+            "unread",
+            f"{n} of {plan.frames} frames of {image_topic} listed in metadata.yaml were not "
+            "read from the bag's files",
+        )
+        if strict:
+            report.add_problem(p, strict)
+        report.skipped[p.reason] += n
+        report.problems.append(p)
     # Frames the synchronizer could not pair are skips too, counted by its reason.
     for reason, n in sync.stats()["dropped"].get(image_topic, {}).items():
         if n:
