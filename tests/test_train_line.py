@@ -95,3 +95,18 @@ def test_metrics_say_what_the_best_epoch_is_chosen_on(data_dir: Path, tmp_path: 
     assert m["best_on"] == "val_px_p95"
     best_p95 = min(e["val_px_p95"] for e in m["epochs"])
     assert m["best"]["val_px_p95"] == best_p95
+
+
+def test_a_lying_image_size_stops_training_before_it_starts(tmp_path: Path) -> None:
+    """An index stating another size than the images' headers would misplace every label."""
+    from edgedrive.data.dataset import SAMPLES_FILE, DatasetWriter, ImageFileError
+
+    img = np.full((224, 960, 3), 90, np.uint8)
+    with DatasetWriter(tmp_path / "ds", "line") as w:
+        w.add(img, {"x": 400, "y": 112}, "s")
+    path = tmp_path / "ds" / SAMPLES_FILE
+    rec = json.loads(path.read_text())
+    rec["width"], rec["height"] = 480, 112
+    path.write_text(json.dumps(rec) + "\n")
+    with pytest.raises(ImageFileError, match="wrong_size"):
+        train_line.read_line_samples(tmp_path / "ds")

@@ -64,6 +64,7 @@ import numpy as np
 from pydantic import Field
 
 from edgedrive.config import StrictModel, load_model
+from edgedrive.outputs import record_in_marker
 from edgedrive.parallel import process_pool
 from edgedrive.signs import MIN_SIGN_HEIGHT_PX, SIGN_CLASSES
 from edgedrive.sim.camera import load_camera
@@ -479,6 +480,7 @@ def build_sign_dataset(
             "problems": len(rep.problems),
         }
     Path(out_dir, STATS_FILE).write_text(json.dumps(stats, indent=2) + "\n", encoding="utf-8")
+    record_in_marker(out_dir, STATS_FILE)  # so that a rebuild may replace it
     return stats
 
 

@@ -77,13 +77,22 @@ def read_line_samples(data_dir: str | Path) -> list[LineSample]:
     """The samples of a ``line`` dataset, via ``edgedrive.data.dataset.Dataset``.
 
     A malformed index raises :class:`edgedrive.data.dataset.DatasetError` naming the file, the
-    line and the field; a dataset of another task raises ValueError.
+    line and the field; a dataset of another task raises ValueError. Every image's header is
+    read (no decoding): a link, a path outside the dataset or a size other than the index
+    states raises :class:`edgedrive.data.dataset.ImageFileError` naming the file. A missing
+    or unreadable image is left to the training loop, which counts and skips it.
     """
-    from edgedrive.data.dataset import Dataset, Task
+    from edgedrive.data.dataset import Dataset, ImageFileError, Task
 
     ds = Dataset.open(data_dir)
     if ds.task is not Task.LINE:
         raise ValueError(f"{ds.root}: task: expected 'line', got {ds.task.value!r}")
+    for s in ds:
+        try:
+            ds.header_size(s)
+        except ImageFileError as err:
+            if err.reason not in ("missing_image", "corrupt_image", "unreadable"):
+                raise
     return [
         LineSample(
             id=s.id,
@@ -98,9 +107,13 @@ def read_line_samples(data_dir: str | Path) -> list[LineSample]:
 
 
 def load_rgb(path: Path, spec: InputSpec) -> np.ndarray | None:
-    """Read an image file, crop and resize it as the runtime does: HxWx3 uint8 RGB, or None."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
+    """Read an image file, crop and resize it as the runtime does: HxWx3 uint8 RGB, or None
+    when it cannot be read (or declares more than the pixel limit)."""
+    from edgedrive.data.dataset import ImageFileError, read_image_bgr
+
+    try:
+        bgr = read_image_bgr(path)
+    except ImageFileError:
         return None
     return resize_rgb(crop(bgr), spec)
 
