@@ -103,7 +103,8 @@ def stem_model(path: Path, kernel: int, pad: int, opset: int, stride: int = 2) -
 
 def residual_model(path: Path, seed: int = 6) -> Path:
     """A ResNet-like line model on a 1x3x32x64 input: a 7x7 stride-2 stem, a residual block
-    (two 3x3 convs and an Add), a 3x3 128-channel conv (rebased onto the GEMM kernels), global
+    (two 3x3 convs and an Add), a 6x6 16 -> 128 conv (576 weights per filter: rebased onto the
+    GEMM kernels), global
     pool and Gemm -> 2 (xn, yn) with small outputs, so that the gate passes."""
     init = random_init(np.random.default_rng(seed))
     inits = [
