@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TextIO
 
 from edgedrive import __version__
 from edgedrive.config import ConfigError
@@ -145,6 +147,9 @@ def _cmd_dataset_info(a: argparse.Namespace) -> int:
 def _cmd_dataset_preview(a: argparse.Namespace) -> int:
     from edgedrive.data.inspect import main_preview
 
+    # OpenCV picks the image format by the file name and fails without one it knows.
+    if Path(a.out).suffix.lower() != ".png":
+        raise ValueError(f"--out {a.out}: the contact sheet is a PNG; give a file name ending .png")
     return main_preview(a.path, a.out, n=a.n, split=a.split)
 
 
@@ -985,7 +990,72 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _ClosedPipeGuard:
+    """A standard stream whose reader may go away (``edgedrive ... | head``).
+
+    A write to a closed pipe raises BrokenPipeError; here it points the stream's file
+    descriptor at /dev/null instead (the recipe of Python's signal documentation), so the
+    command finishes its work, keeps what it wrote and exits as it would have, and the
+    interpreter's final flush does not fail either. Everything else is the wrapped stream's.
+    """
+
+    def __init__(self, stream: TextIO) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def _silence(self) -> None:
+        self.broken = True
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, self._stream.fileno())
+        finally:
+            os.close(devnull)
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._silence()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._silence()
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._stream, name)
+
+
+def _guarded(stream: TextIO) -> TextIO:
+    """``stream`` guarded against a closed pipe when it is a real file (not a test capture)."""
+    try:
+        stream.fileno()
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError
+        return stream
+    return _ClosedPipeGuard(stream)  # type: ignore[return-value]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one verb; the exit code. stdout and stderr survive their reader going away."""
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _guarded(sys.stdout), _guarded(sys.stderr)
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # a pipe other than stdout and stderr: still no traceback
+        return 1
+    finally:
+        # Flushed while guarded: a pipe-buffered stdout meets a closed pipe only here.
+        for guard in (sys.stdout, sys.stderr):
+            if isinstance(guard, _ClosedPipeGuard):
+                guard.flush()
+        sys.stdout, sys.stderr = saved
+
+
+def _main(argv: Sequence[str] | None) -> int:
     from edgedrive.data.bag_messages import BagError
     from edgedrive.data.dataset import DatasetError
 

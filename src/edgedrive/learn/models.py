@@ -18,7 +18,10 @@ Checkpoints are plain dicts of tensors and primitives, loadable with
 
 from __future__ import annotations
 
+import math
+import pickle
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -253,23 +256,90 @@ def save_checkpoint(
     return path
 
 
+def _unreadable(path: Path, err: BaseException) -> str:
+    """Why torch could not read ``path``, in edgedrive's words.
+
+    torch's own messages are not passed on when they advise ``weights_only=False``: that would
+    run whatever code the file holds, and a checkpoint of ``edgedrive train line`` never needs
+    it.
+    """
+    text = str(err).strip()
+    if isinstance(err, EOFError) or path.stat().st_size == 0:
+        return "the file is empty or cut short"
+    if isinstance(err, pickle.UnpicklingError) or "weights_only" in text.lower():
+        # Only the safe loader's own finding is quoted (e.g. "Unsupported global: GLOBAL
+        # os.system"), never its advice.
+        lines = [x.strip() for x in text.split("WeightsUnpickler error:", 1)[-1].splitlines()]
+        found = next((x for x in lines if x), "")
+        found = "" if "weights_only" in found else f" ({found.split('. ')[0][:120]})"
+        return (
+            "torch's safe loader refuses it: it is not a file of tensors and plain values"
+            f"{found}, and edgedrive never runs code from a file; a checkpoint of `edgedrive "
+            "train line` is such a file"
+        )
+    if "zip archive" in text or "central directory" in text:
+        return "torch cannot read it as an archive (the file may be cut short)"
+    first = (text.splitlines() or [""])[0][:160]
+    return f"torch cannot read it ({type(err).__name__}" + (f": {first})" if first else ")")
+
+
+def _require(path: Path, ckpt: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
+    """``ckpt[key]`` checked to be of ``kind``; otherwise a ValueError naming file and key."""
+    if key not in ckpt:
+        raise ValueError(f"{path}: checkpoint has no {key!r} entry (written by another program?)")
+    value = ckpt[key]
+    if not isinstance(value, kind):
+        want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
+        raise ValueError(
+            f"{path}: checkpoint entry {key!r} is of type {type(value).__name__}; expected {want}"
+        )
+    return value
+
+
+def _spec_of(path: Path, d: dict[str, Any]) -> InputSpec:
+    """The checkpoint's input spec, every field checked."""
+    try:
+        width, height = d["width"], d["height"]
+        mean, std = tuple(d["mean"]), tuple(d["std"])
+        ok = (
+            all(isinstance(v, int) and 8 <= v <= 4096 for v in (width, height))
+            and len(mean) == len(std) == 3
+            and all(isinstance(v, int | float) and math.isfinite(v) for v in mean + std)
+            and all(v > 0 for v in std)
+        )
+    except (KeyError, TypeError):
+        ok = False
+    if not ok:
+        raise ValueError(
+            f"{path}: checkpoint entry 'input' is not an input spec (expected width and height "
+            "8-4096 px, and 3 finite mean and 3 positive std values)"
+        )
+    return spec_from_dict(d)
+
+
 def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, Any]]:
-    """Load a checkpoint (``weights_only=True``); returns (model in eval mode, spec, the dict)."""
+    """Load a checkpoint (``weights_only=True``); returns (model in eval mode, spec, the dict).
+
+    Anything that is not a checkpoint of ``edgedrive train line`` (an empty, cut or foreign
+    file, one holding Python objects, a dict with missing or mistyped entries, weights that do
+    not fit the model) raises ValueError naming the file and what is wrong.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
+    hint = (
+        " (it is an ONNX model: one already exported, for `edgedrive eval --model`)"
+        if path.suffix == ".onnx"
+        else ""
+    )
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises pickle, zip and runtime errors for a bad file
-        hint = (
-            " (it is an ONNX model: one already exported, for `edgedrive eval --model`)"
-            if path.suffix == ".onnx"
-            else ""
-        )
-        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        with warnings.catch_warnings():
+            # torch warns about pickle protocols of foreign files; the error below says more.
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises pickle, zip, key and runtime errors for a bad file
         raise ValueError(
-            f"{path}: not a checkpoint of `edgedrive train line`{hint}: torch cannot read it "
-            f"({first[:200]})"
+            f"{path}: not a checkpoint of `edgedrive train line`{hint}: {_unreadable(path, err)}"
         ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an edgedrive line checkpoint (format {CHECKPOINT_FORMAT!r})")
@@ -277,13 +347,51 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, A
         raise ValueError(
             f"{path}: label convention {ckpt.get('label')!r} is not {LABEL_CONVENTION!r}"
         )
-    spec = spec_from_dict(ckpt["input"])
+    name = _require(path, ckpt, "model", str)
+    try:
+        model_info(name)
+    except ValueError as err:
+        raise ValueError(f"{path}: checkpoint entry 'model': {err}") from None
+    spec = _spec_of(path, _require(path, ckpt, "input", dict))
+    state = _require(path, ckpt, "state_dict", dict)
+    if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
+        raise ValueError(f"{path}: checkpoint entry 'state_dict' is not a dict of named tensors")
     arch = ckpt.get("arch")
     if arch is None:
         # Checkpoints written before "arch" existed: their linecnn was the flat head.
-        arch = {"head": "flat"} if model_info(ckpt["model"]).name == "linecnn" else {}
-    model, _ = build_model(ckpt["model"], spec, **arch)
-    model.load_state_dict(ckpt["state_dict"])
+        arch = {"head": "flat"} if model_info(name).name == "linecnn" else {}
+    if not isinstance(arch, dict) or not all(isinstance(k, str) for k in arch):
+        raise ValueError(
+            f"{path}: checkpoint entry 'arch' is of type {type(arch).__name__}; expected a dict"
+        )
+    try:
+        model, _ = build_model(name, spec, **arch)
+    except (TypeError, ValueError) as err:
+        raise ValueError(
+            f"{path}: checkpoint's model {name!r} with arch {arch!r} cannot be built: "
+            f"{str(err)[:200]}"
+        ) from None
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        want = model.state_dict()
+        missing = sorted(set(want) - set(state))
+        extra = sorted(set(state) - set(want))
+        shape = sorted(k for k in set(want) & set(state) if want[k].shape != state[k].shape)
+        parts = [
+            f"{len(v)} {what} (first: {v[0]})"
+            for what, v in (
+                ("missing", missing),
+                ("unexpected", extra),
+                ("of another shape", shape),
+            )
+            if v
+        ]
+        detail = "; ".join(parts) or str(err).splitlines()[0][:200]
+        raise ValueError(
+            f"{path}: checkpoint's weights do not fit a {name} model at "
+            f"{spec.width}x{spec.height}: {detail}"
+        ) from None
     model.eval()
     return model, spec, ckpt
 
