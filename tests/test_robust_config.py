@@ -202,3 +202,43 @@ def test_three_identical_waypoints_through_sim_exit_2(tmp_path, capsys):
     assert main(["sim", "--world", str(p), "--laps", "1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert f"{p}: line.waypoints[0] and [1] are 0 m apart" in err
+
+
+@pytest.mark.parametrize(
+    ("model", "field", "base"),
+    [
+        (
+            "camera",
+            "fx",
+            {
+                "width": 300,
+                "height": 150,
+                "fx": 190.0,
+                "fy": 190.0,
+                "height_m": 0.1,
+                "pitch_deg": 10.0,
+            },
+        ),
+        (
+            "robot",
+            "max_wheel_speed",
+            {
+                "kind": "diff_drive",
+                "name": "r",
+                "wheel_separation": 0.1,
+                "max_wheel_speed": 0.5,
+                "max_linear_accel": 1.0,
+                "max_angular_accel": 5.0,
+            },
+        ),
+    ],
+)
+def test_huge_camera_and_robot_numbers_are_refused(model, field, base):
+    from edgedrive.sim.camera import CameraSpec
+    from edgedrive.sim.robots import DiffDriveSpec
+
+    cls = CameraSpec if model == "camera" else DiffDriveSpec
+    validate(cls, base, "c.yaml")  # the base is valid
+    for bad in (1e12, math.inf, math.nan):
+        with pytest.raises(ConfigError, match=f"c.yaml: {field}: "):
+            validate(cls, {**base, field: bad}, "c.yaml")

@@ -46,7 +46,9 @@ def parse_choice(cls: type[E], value: object, noun: str, fold_case: bool = False
         return cls(str(value).lower() if fold_case else value)
     except ValueError:
         allowed = ", ".join(str(m.value) for m in cls)
-        raise ValueError(f"unknown {noun} {value!r}; expected one of: {allowed}") from None
+        raise ValueError(
+            f"unknown {noun} {bounded_repr(value)}; expected one of: {allowed}"
+        ) from None
 
 
 class ConfigError(ValueError):

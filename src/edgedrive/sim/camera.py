@@ -27,15 +27,17 @@ class CameraSpec(StrictModel):
     name: str = "custom"
     width: Annotated[int, Field(ge=16, le=4096)]
     height: Annotated[int, Field(ge=16, le=4096)]
-    fx: Annotated[float, Field(gt=0)]
-    fy: Annotated[float, Field(gt=0)]
-    cx: float | None = None  # default: the image centre
-    cy: float | None = None
+    # Upper bounds keep the geometry's arrays and kernels a sane size (a focal length of 1e12
+    # px made OpenCV allocate without end).
+    fx: Annotated[float, Field(gt=0, le=1e5)]
+    fy: Annotated[float, Field(gt=0, le=1e5)]
+    cx: Annotated[float, Field(ge=-1e5, le=1e5)] | None = None  # default: the image centre
+    cy: Annotated[float, Field(ge=-1e5, le=1e5)] | None = None
     height_m: Annotated[float, Field(gt=0.01, le=2.0)]
     pitch_deg: Annotated[float, Field(ge=-10, le=89)]  # down positive
-    x_m: float = 0.0  # forward offset from the base frame origin
-    y_m: float = 0.0
-    yaw_deg: float = 0.0
+    x_m: Annotated[float, Field(ge=-2.0, le=2.0)] = 0.0  # forward offset from the base origin
+    y_m: Annotated[float, Field(ge=-2.0, le=2.0)] = 0.0
+    yaw_deg: Annotated[float, Field(ge=-360.0, le=360.0)] = 0.0
     rate_hz: Annotated[float, Field(gt=0, le=240)] = 30.0
     encoding: str = "bgr8"
     blur_sigma_px: Annotated[float, Field(ge=0, le=10)] = 0.0  # lens blur

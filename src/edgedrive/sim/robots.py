@@ -25,9 +25,10 @@ class DiffDriveSpec(StrictModel):
     kind: Literal["diff_drive"] = "diff_drive"
     name: str = "diff_drive"
     wheel_separation: Annotated[float, Field(gt=0.02, le=2.0)]
-    max_wheel_speed: Annotated[float, Field(gt=0)]  # each wheel's rim speed
-    max_linear_accel: Annotated[float, Field(gt=0)]
-    max_angular_accel: Annotated[float, Field(gt=0)]  # rad/s²
+    # Upper bounds: far beyond any small robot; a speed of 1e12 m/s broke the renderer.
+    max_wheel_speed: Annotated[float, Field(gt=0, le=20.0)]  # each wheel's rim speed
+    max_linear_accel: Annotated[float, Field(gt=0, le=1e6)]
+    max_angular_accel: Annotated[float, Field(gt=0, le=1e6)]  # rad/s²
     slip_std: Annotated[float, Field(ge=0, le=0.5)] = 0.0  # relative wheel-speed noise
     footprint_radius: Annotated[float, Field(gt=0, le=2.0)] = 0.1
 
@@ -39,9 +40,9 @@ class CarSpec(StrictModel):
     name: str = "car"
     wheelbase: Annotated[float, Field(gt=0.02, le=2.0)]
     max_steer_deg: Annotated[float, Field(gt=0, le=60)]
-    max_speed: Annotated[float, Field(gt=0)]  # m/s at full throttle
+    max_speed: Annotated[float, Field(gt=0, le=20.0)]  # m/s at full throttle
     throttle_time_constant: Annotated[float, Field(gt=0, le=5)] = 0.3  # s, first-order lag
-    steer_rate_deg_s: Annotated[float, Field(gt=0)] = 360.0
+    steer_rate_deg_s: Annotated[float, Field(gt=0, le=1e6)] = 360.0
     slip_std: Annotated[float, Field(ge=0, le=0.5)] = 0.0
     footprint_radius: Annotated[float, Field(gt=0, le=2.0)] = 0.12
 
