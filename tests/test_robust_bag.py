@@ -247,3 +247,15 @@ def test_sigint_during_record_marks_the_bag_and_bag_info_shows_it(tmp_path):
     )
     assert out.returncode == 0 and "INTERRUPTED: SIGINT at" in out.stdout
     assert f"{RECOVERED_KEY}" not in out.stdout
+
+
+def test_a_linked_metadata_file_is_never_read(tmp_path: Path) -> None:
+    from edgedrive.data.bag_messages import BagError
+
+    _record(tmp_path / "b", n=3)
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("rosbag2_bagfile_information: {not: yours}\n")
+    (tmp_path / "b" / "metadata.yaml").unlink()
+    (tmp_path / "b" / "metadata.yaml").symlink_to(secret)
+    with pytest.raises(BagError, match="metadata.yaml: symlink"):
+        bag_info(tmp_path / "b")

@@ -522,7 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--out",
         default=DEFAULT_DEMO_OUT,
-        help="output folder, replaced if it exists (default: runs/demo; runs/demo_signs for signs)",
+        help="output folder; an earlier demo's output there is replaced, anything else is refused "
+        "(default: runs/demo; runs/demo_signs for signs)",
     )
     s.add_argument(
         "--quick",
@@ -894,7 +895,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="put this session (a bag's folder name) in val; repeat for more (default: by hash)",
     )
     s.add_argument("--strict", action="store_true", help="a skipped frame is an error")
-    s.add_argument("--overwrite", action="store_true", help="replace the dataset already in --out")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset already in --out (only files a dataset build or import wrote; "
+        "refused if --out holds anything else)",
+    )
     s.add_argument(
         "--image-topic",
         default=None,
@@ -907,7 +913,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="drive task: command topic, Twist, TwistStamped or CarCommand (default: /cmd_vel "
         "or /cmd_car)",
     )
-    s.set_defaults(func=_cmd_dataset_build, outputs=lambda a: [a.out])
+    s.set_defaults(func=_cmd_dataset_build)
     s = _verb(
         ds,
         "import",
@@ -927,7 +933,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--val-fraction", type=FRACTION, default=0.1, help="share of sessions (0-1) put in val"
     )
     s.add_argument("--strict", action="store_true", help="a skipped file is an error")
-    s.add_argument("--overwrite", action="store_true", help="replace the dataset already in --out")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset already in --out (only files a dataset build or import wrote; "
+        "refused if --out holds anything else)",
+    )
     s.add_argument(
         "--rescale",
         action="store_true",
@@ -941,7 +952,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="yolo: an image without a label file is skipped, or imported as an image with no "
         "boxes (default: skip)",
     )
-    s.set_defaults(func=_cmd_dataset_import, outputs=lambda a: [a.out])
+    s.set_defaults(func=_cmd_dataset_import)
     s = _verb(
         ds,
         "export",
@@ -952,8 +963,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", help="an edgedrive dataset folder")
     s.add_argument("--out", required=True, help="folder to write")
     s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
-    s.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
-    s.set_defaults(func=_cmd_dataset_export, outputs=lambda a: [a.out])
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier export in --out (never the source or other files)",
+    )
+    s.set_defaults(func=_cmd_dataset_export)
     s = _verb(
         ds,
         "info",

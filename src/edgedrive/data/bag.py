@@ -521,8 +521,14 @@ def _locate(path: Path) -> Path:
             raise BagError(f"{path}: not a bag (expected a rosbag2 directory or an .mcap file)")
         _check_magic(path)
         return path
-    meta = path / METADATA_FILE
-    mcaps = sorted(path.glob("*.mcap"))
+    from edgedrive.data.dataset import UnsafePathError, safe_path
+
+    try:
+        # A metadata.yaml or .mcap that is a link may point anywhere: never read it.
+        meta = safe_path(path, METADATA_FILE)
+        mcaps = sorted(safe_path(path, f.name) for f in path.glob("*.mcap"))
+    except UnsafePathError as err:
+        raise BagError(f"{err.path}: {err.reason}: {err.detail}") from None
     if not meta.is_file():
         if mcaps:
             raise BagError(

@@ -294,6 +294,7 @@ def build_from_bags(
         overwrite=overwrite,
         jpeg_quality=jpeg_quality,
         created_by="edgedrive dataset build",
+        sources=list(bags),
     )
     bar = progress_bar(
         total=sum(p.frames for p in plans), desc="dataset build", unit="frame", disable=not progress

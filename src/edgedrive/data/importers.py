@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import yaml
 
+from edgedrive.config import load_yaml
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH
 from edgedrive.data.dataset import (
     IMAGE_EXTENSIONS,
@@ -418,10 +418,8 @@ def read_yolo_classes(src: str | Path) -> list[str] | None:
         if p.stat().st_size > _MAX_LABEL_BYTES:
             raise ValueError(f"{p}: larger than {_MAX_LABEL_BYTES} bytes; not a class list")
         if p.suffix in (".yaml", ".yml"):
-            try:
-                data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-            except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as err:
-                raise ValueError(f"{p}: not readable YAML: {_short(str(err))}") from None
+            # The project's bounded loader: an alias bomb is refused, not expanded.
+            data = load_yaml(p) or {}
             names = data.get("names") if isinstance(data, dict) else None
             if isinstance(names, dict):
                 try:
