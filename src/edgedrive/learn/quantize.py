@@ -258,10 +258,11 @@ def rebase_conv_weights(
         wa, za = numpy_helper.to_array(w), numpy_helper.to_array(zp)
         if za.dtype != np.int8 or np.any(za != 0):
             continue
-        if int(wa.min()) - 1 >= lo:
-            shift = -1
-        elif int(wa.max()) + 1 <= hi:
-            shift = 1
+        down, up = GEMM_WEIGHT_ZERO_POINTS
+        if int(wa.min()) + down >= lo:
+            shift = down
+        elif int(wa.max()) + up <= hi:
+            shift = up
         else:
             continue
         w.CopyFrom(numpy_helper.from_array((wa.astype(np.int16) + shift).astype(np.int8), w.name))
