@@ -35,6 +35,7 @@ from edgedrive.data.dataset import (
     JSONNestingError,
     LabelError,
 )
+from edgedrive.data.exporters import EmptyExportError
 from edgedrive.data.importers import EmptyImportError, ImportSkipError, UnsafePickleError
 
 # Every example of every fuzz test: at most this long (the hypothesis deadline is looser so a
@@ -49,6 +50,7 @@ PROJECT_ERRORS: tuple[type[BaseException], ...] = (
     ImageFileError,
     JSONNestingError,
     EmptyImportError,
+    EmptyExportError,
     ImportSkipError,
     UnsafePickleError,
     BagError,
