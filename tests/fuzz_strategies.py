@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import os
-import re
 import sys
 import time
 from collections.abc import Callable
@@ -175,25 +174,6 @@ def assert_sentinel_safe(*out_roots: Path, result: Any = None) -> None:
                 assert SENTINEL_BYTES not in p.read_bytes(), f"sentinel copied into {p}"
     if result is not None:
         assert SENTINEL_BYTES.decode() not in repr(result)
-
-
-# ---- a known bug, kept out of the properties (its xfail regression is in test_fuzz_config.py) ---
-
-# PyYAML's reader refuses these characters in its constructor, which load_yaml_text calls
-# outside its try: the result is a yaml.reader.ReaderError traceback, not a ConfigError.
-_YAML_UNPRINTABLE = re.compile(
-    r"[^\x09\x0a\x0d\x20-\x7e\x85\xa0-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]"
-)
-
-
-def hits_yaml_reader_bug(text: str | bytes) -> bool:
-    """True when ``text`` (or the UTF-8 it decodes to) holds a character PyYAML's reader refuses."""
-    if isinstance(text, bytes):
-        try:
-            text = text.decode("utf-8")
-        except UnicodeDecodeError:
-            return False
-    return bool(_YAML_UNPRINTABLE.search(text))
 
 
 # ---- strategies -------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from edgedrive.data.bag import BagRecorder, bag_info, read_bag, recover
@@ -25,7 +25,6 @@ from edgedrive.types import Image, Twist
 from fuzz_strategies import (
     bounded,
     fuzz_settings,
-    hits_yaml_reader_bug,
     mutated,
     mutated_tree,
     yaml_texts,
@@ -77,6 +76,5 @@ def test_fuzzed_metadata_yaml(base_bag: Path, data: st.DataObject) -> None:
             text = data.draw(mutated(meta.read_bytes())).decode("utf-8", "replace")
         else:
             text = data.draw(yaml_texts())
-        assume(not hits_yaml_reader_bug(text))  # the xfail regression in test_fuzz_config.py
         meta.write_text(text, "utf-8", "surrogatepass")
         exercise(bag, work)

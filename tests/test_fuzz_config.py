@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from edgedrive.config import MAX_YAML_BYTES, MAX_YAML_VALUES, load_yaml, load_yaml_text
@@ -28,7 +28,6 @@ from fuzz_strategies import (
     alias_bomb,
     bounded,
     fuzz_settings,
-    hits_yaml_reader_bug,
     mutated,
     mutated_tree,
     yaml_texts,
@@ -49,14 +48,12 @@ CASES = [(kind, i) for kind, (_, files) in LOADERS.items() for i in range(len(fi
 @fuzz_settings(150)
 @given(text=yaml_texts())
 def test_load_yaml_text_accepts_or_raises_config_error(text: str) -> None:
-    assume(not hits_yaml_reader_bug(text))  # the xfail regressions below
     bounded(lambda: load_yaml_text(text, "fuzz.yaml"))
 
 
 @fuzz_settings(60)
 @given(raw=st.binary(max_size=400))
 def test_load_yaml_on_random_bytes(raw: bytes) -> None:
-    assume(not hits_yaml_reader_bug(raw))
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "c.yaml"
         p.write_bytes(raw)
@@ -84,9 +81,6 @@ def test_an_oversized_text_is_refused_before_parsing() -> None:
 
 def _load_fuzzed(kind: str, text: str | bytes) -> tuple[str, object]:
     loader, _ = LOADERS[kind]
-    assume(not hits_yaml_reader_bug(text))
-    if kind == "line":
-        assume(not hits_line_kind_bug(text))
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / f"{kind}.yaml"
         p.write_bytes(text if isinstance(text, bytes) else text.encode("utf-8", "surrogatepass"))
@@ -116,23 +110,6 @@ def test_arbitrary_yaml_as_each_config(text: str, kind: str) -> None:
     _load_fuzzed(kind, text)
 
 
-def hits_line_kind_bug(text: str | bytes) -> bool:
-    """A line-controller file whose ``kind`` is a list or mapping (the xfail regression below)."""
-    try:
-        data = yaml.safe_load(text)
-    except Exception:  # noqa: BLE001 - not parseable: not this bug
-        return False
-    return isinstance(data, dict) and isinstance(data.get("kind"), (list, dict))
-
-
-LINE_KIND_BUG = (
-    "parse_line_config tests `kind not in _KINDS` (a dict) with the raw YAML value, so an "
-    "unhashable kind (a list or mapping) raises TypeError: unhashable type instead of a "
-    "ConfigError naming the file"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=LINE_KIND_BUG)
 @pytest.mark.parametrize("text", ["kind: []\n", "kind: {a: 1}\n"])
 def test_regression_an_unhashable_line_controller_kind(tmp_path: Path, text: str) -> None:
     p = tmp_path / "line.yaml"
@@ -141,20 +118,11 @@ def test_regression_an_unhashable_line_controller_kind(tmp_path: Path, text: str
     assert how == "error" and "kind" in msg
 
 
-YAML_READER_BUG = (
-    "load_yaml_text builds _BoundedLoader (PyYAML's Reader.check_printable) outside its try, "
-    "so a control character such as \\x1f, \\x00, \\x7f or \\ufffe escapes as "
-    "yaml.reader.ReaderError instead of a ConfigError naming the file"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=YAML_READER_BUG)
 @pytest.mark.parametrize("text", ["\x1f", "a: 1\x00", "name: \x7f", "\ufffe"])
 def test_regression_a_control_character_is_a_config_error(text: str) -> None:
     bounded(lambda: load_yaml_text(text, "fuzz.yaml"))
 
 
-@pytest.mark.xfail(strict=True, reason=YAML_READER_BUG)
 def test_regression_a_world_file_with_a_nul_byte_is_a_config_error(tmp_path: Path) -> None:
     p = tmp_path / "w.yaml"
     p.write_bytes(builtin_world_path("oval").read_bytes() + b"\x00")

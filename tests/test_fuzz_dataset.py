@@ -123,8 +123,7 @@ def index_lines(draw: st.DrawFn, base: list[dict]) -> bytes:
     raw = ("\n".join(out) + "\n").encode()
     if draw(st.integers(0, 5)) == 0:
         raw = draw(st.binary(max_size=200))
-    # Non-UTF-8 bytes hit the known bug below (xfail); keep the rest of the property running.
-    return raw.decode("utf-8", "replace").encode()
+    return raw
 
 
 @fuzz_settings(60)
@@ -161,14 +160,6 @@ def test_fuzzed_images(base_ds: Path, data: st.DataObject) -> None:
         exercise(root, work)
 
 
-INDEX_UTF8_BUG = (
-    "_parse_samples iterates samples.jsonl opened as UTF-8 text outside its per-line error "
-    "handling, so a byte that is not UTF-8 (b'\\x80') escapes Dataset.open and validate as "
-    "UnicodeDecodeError instead of a DatasetError / a bad_line problem naming the line"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=INDEX_UTF8_BUG)
 @pytest.mark.parametrize("reader", ["open", "validate"])
 def test_regression_an_index_line_that_is_not_utf8(base_ds: Path, tmp_path: Path, reader) -> None:
     root = _copy(base_ds, tmp_path)

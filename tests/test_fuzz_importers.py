@@ -19,7 +19,6 @@ import pickle
 import tempfile
 from pathlib import Path
 
-import pytest
 import yaml
 from hypothesis import given
 from hypothesis import strategies as st
@@ -129,8 +128,7 @@ def test_yolo_label_lines_and_data_yaml(data: st.DataObject) -> None:
             (src / "data.yaml").write_text(yaml.safe_dump(names))
         elif kind == 1:
             text = data.draw(fz.yaml_texts())
-            if not fz.hits_yaml_reader_bug(text):  # a known bug: test_fuzz_config.py
-                (src / "data.yaml").write_text(text, "utf-8", "surrogatepass")
+            (src / "data.yaml").write_text(text, "utf-8", "surrogatepass")
         elif kind == 2:
             (src / "classes.txt").write_text("\n".join(data.draw(st.lists(st.text(max_size=8)))))
         run_import("yolo", src, work, missing_label=data.draw(st.sampled_from(["skip", "empty"])))
@@ -172,8 +170,7 @@ def test_donkey_manifests_and_catalogs(data: st.DataObject) -> None:
                 "_timestamp_ms": 1000 + i,
                 "_session_id": "s",
             }
-            # record 0 stays valid: a first record leaving the tub is the xfail regression below
-            act = data.draw(st.integers(0, 3)) if i else 3
+            act = data.draw(st.integers(0, 3))
             if act == 0:
                 rec["cam/image_array"] = data.draw(hostile_paths)
             elif act == 1:
@@ -216,14 +213,6 @@ def test_pickle_index(payload: bytes) -> None:
         run_import("pickle", src / "index.pickle", work)
 
 
-DONKEY_IMG_BUG = (
-    "iter_donkey_tub's `except ImageFileError` yields Problem(str(img), ...) but `img` is "
-    "assigned by the safe_path call that raised: on a first record naming '../x.jpg' that is "
-    "UnboundLocalError; on a later record the problem names the previous record's image"
-)
-
-
-@pytest.mark.xfail(strict=True, reason=DONKEY_IMG_BUG)
 def test_regression_a_first_donkey_record_leaving_the_tub(tmp_path: Path) -> None:
     tub = tmp_path / "tub"
     (tub / "images").mkdir(parents=True)

@@ -229,7 +229,11 @@ def load_yaml_text(text: str, source: str) -> Any:
     :func:`load_yaml`; ``source`` names it in errors."""
     if len(text) > MAX_YAML_BYTES:
         raise ConfigError(f"{source}: larger than {MAX_YAML_BYTES // 1024} KiB of YAML")
-    loader = _BoundedLoader(text, source)
+    try:
+        # PyYAML refuses control characters when the loader is built: inside the try.
+        loader = _BoundedLoader(text, source)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{source}: not valid YAML: {bounded_err(err)}") from None
     try:
         node = loader.get_single_node()
         if node is None:

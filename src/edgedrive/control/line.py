@@ -351,7 +351,7 @@ def parse_line_config(data: Any, source: str = "<config>") -> LineControllerConf
             f"{source}: expected a mapping at the top level, got {type(data).__name__}"
         )
     kind = data.get("kind")
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         got = "missing" if "kind" not in data else f"got {kind!r}"
         raise ConfigError(f"{source}: kind: expected one of {sorted(_KINDS)} ({got})")
     return validate(_KINDS[kind], data, source)  # type: ignore[return-value]

@@ -955,8 +955,13 @@ def _parse_samples(root: Path, header: Header, problems: list[Problem] | None) -
     out: list[Sample] = []
     first_line: dict[str, int] = {}
     session_split: dict[str, tuple[str, int]] = {}
-    with path.open(encoding="utf-8") as f:
-        for lineno, text in enumerate(f, start=1):
+    with path.open("rb") as f:  # bytes: one line that is not UTF-8 is that line's problem
+        for lineno, raw in enumerate(f, start=1):
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as err:
+                fail("bad_line", f"not UTF-8 text ({err.reason} at byte {err.start})", lineno)
+                continue
             if not text.strip():
                 fail("bad_line", "empty line", lineno)
                 continue

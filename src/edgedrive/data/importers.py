@@ -756,7 +756,8 @@ def iter_donkey_tub(
                     img = safe_path(images_dir, img_name)
                     size = probe_image(img)
                 except ImageFileError as err:
-                    yield Problem(str(img), err.reason, f"{err.detail} (record {cpath.name}:{n})")
+                    # err.path: the offending path of this record (img may be unset or stale).
+                    yield Problem(err.path, err.reason, f"{err.detail} (record {cpath.name}:{n})")
                     continue
                 angle, throttle = rec.get(angle_key), rec.get(throttle_key)
                 try:
