@@ -28,8 +28,8 @@ from onnx_models import residual_model, stem_model, tiny_model  # noqa: E402
 # One worker runs them all: the models and each emulated run are built once (make test:
 # --dist loadgroup).
 #: Line-point difference (frame px) allowed between two kernel paths that compute the same
-#: integer sums: float rounding only, 500 times under the self-check's tolerance.
-SAME_SUMS_PX = quantize.SELFCHECK_TOLERANCE_PX / 500
+#: integer sums on these small models: rounding only, 500 times under the self-check's mean.
+SAME_SUMS_PX = quantize.SELFCHECK_TOLERANCE_MEAN_PX / 500
 
 #: What the self-check says of each emulated CPU (its /proc/cpuinfo is bound over the host's).
 _DESCRIBED = {

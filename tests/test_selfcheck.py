@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from edgedrive.learn import quantize  # noqa: E402
 from edgedrive.perception import selfcheck  # noqa: E402
 from edgedrive.perception.line import OnnxLineDetector  # noqa: E402
 from onnx_models import residual_model  # noqa: E402
+
+ALL = slice(None)
 
 
 @pytest.fixture(scope="module")
@@ -48,23 +51,25 @@ def test_exported_int8_carries_a_reference_that_passes(int8_model: Path) -> None
     assert "bit-identical" in r.describe("m")
 
 
-def _shifted(ref: selfcheck.Reference, dx: float) -> str:
+def _shifted(ref: selfcheck.Reference, dx: float, frames: slice = slice(1, 2)) -> str:
     out = ref.outputs.copy()
-    out[1, 0] += dx
+    out[frames, 0] += dx
     return selfcheck.encode_reference(
-        selfcheck.Reference(ref.inputs, out, ref.fp32_outputs, ref.tolerance_px, "elsewhere: x")
+        dataclasses.replace(ref, outputs=out, exported_cpu="elsewhere: x")
     )
 
 
 def test_a_drifting_model_is_refused_with_the_cpu_and_the_drift(
     int8_model: Path, tmp_path: Path
 ) -> None:
-    # 0.01 normalized is 0.01 * 112 * 960 / 224 = 4.8 px in the frame: over the 2 px tolerance.
-    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01))
+    # 0.01 normalized is 0.01 * 112 * 960 / 224 = 4.8 px in the frame; on every frame, the mean
+    # is over the 2 px tolerance.
+    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01, ALL))
     with pytest.raises(selfcheck.SelfCheckError) as err:
         OnnxLineDetector(bad)
     msg = str(err.value)
-    assert "self-check FAILED" in msg and "4.80 px" in msg and "tolerance 2.00 px" in msg
+    assert "self-check FAILED" in msg and "up to 4.80 px (mean 4.80 px)" in msg
+    assert "(tolerance 5.00 px on a frame, 2.00 px mean)" in msg
     assert selfcheck.cpu_description() in msg and "exported on: elsewhere: x" in msg
     assert "--weight-bits 7" in msg
     assert not err.value.result.passed
@@ -84,6 +89,13 @@ def test_a_small_drift_passes_and_is_reported(int8_model: Path, tmp_path: Path) 
     assert r is not None and r.passed and not r.identical
     assert r.max_px == pytest.approx(0.96, abs=0.01)
     assert "differs from the exporting machine's by up to 0.96 px" in r.describe("ok")
+
+
+def test_one_frame_past_the_gate_p95_fails(int8_model: Path, tmp_path: Path) -> None:
+    # 0.012 normalized = 5.76 px on one frame: the mean (1.44 px) passes, the frame does not.
+    bad = _with_reference(int8_model, tmp_path / "one.onnx", lambda r: _shifted(r, 0.012))
+    with pytest.raises(selfcheck.SelfCheckError, match=r"up to 5\.76 px \(mean 1\.44 px\)"):
+        OnnxLineDetector(bad)
 
 
 def test_nan_outputs_fail(int8_model: Path, tmp_path: Path) -> None:
@@ -129,7 +141,7 @@ def test_check_model_command(
 
     assert main(["check", "model", str(int8_model)]) == 0
     assert "self-check passed, bit-identical" in capsys.readouterr().out
-    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01))
+    bad = _with_reference(int8_model, tmp_path / "bad.onnx", lambda r: _shifted(r, 0.01, ALL))
     assert main(["check", "model", str(bad)]) == 1
     assert "self-check FAILED" in capsys.readouterr().out
     assert main(["check", "model", str(residual_model(tmp_path / "fp32.onnx"))]) == 0

@@ -76,9 +76,13 @@ DEFAULT_CALIBRATION = 100
 #: that drifted most from FP32 (the most sensitive to other arithmetic) and evenly spread ones.
 SELFCHECK_WORST_FRAMES = 2
 SELFCHECK_SPREAD_FRAMES = 2
-#: The self-check's tolerance, frame px: another CPU may move a reference frame's line point
-#: from the exporting machine's by at most the gate's mean drift.
-SELFCHECK_TOLERANCE_PX = GATE_MAX_MEAN_PX
+#: The self-check's tolerances, frame px, the gate's own: another CPU may move a reference
+#: frame's line point from the exporting machine's by at most the gate's P95, and the frames'
+#: mean by at most the gate's mean. (Same integer sums do not mean the same point: ARM's
+#: per-tensor requantization can round one step apart, which moved a per-tensor ResNet18's
+#: point by up to 4 px on 1 of 40 frames, docs/models.md.)
+SELFCHECK_TOLERANCE_PX = GATE_MAX_P95_PX
+SELFCHECK_TOLERANCE_MEAN_PX = GATE_MAX_MEAN_PX
 PER_CHANNEL_MIN_OPSET = 13
 
 
@@ -190,6 +194,7 @@ def embed_selfcheck(
     images: np.ndarray,
     fp32_path: str | Path | None = None,
     tolerance_px: float = SELFCHECK_TOLERANCE_PX,
+    tolerance_mean_px: float = SELFCHECK_TOLERANCE_MEAN_PX,
 ) -> None:
     """Store ``images`` and this machine's outputs for them in the model's metadata, in place.
 
@@ -203,6 +208,7 @@ def embed_selfcheck(
         fp32_outputs=None if fp32_path is None else run_frames(ort_session(fp32_path), images),
         tolerance_px=tolerance_px,
         exported_cpu=cpu_description(),
+        tolerance_mean_px=tolerance_mean_px,
     )
     store_reference(path, ref)
 
@@ -504,7 +510,8 @@ def quantize_int8(
             embed_selfcheck(tmp_out, gate[selfcheck_frames(d)], onnx_path)
             notes.append(
                 f"self-check: {SELFCHECK_WORST_FRAMES + SELFCHECK_SPREAD_FRAMES} reference "
-                f"frames stored (tolerance {SELFCHECK_TOLERANCE_PX} px)"
+                f"frames stored (tolerance {SELFCHECK_TOLERANCE_PX} px on a frame, "
+                f"{SELFCHECK_TOLERANCE_MEAN_PX} px mean)"
             )
         final = out_path if passed else rejected_path(out_path)
         if not passed and out_path.exists():

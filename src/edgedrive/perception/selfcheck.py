@@ -86,9 +86,10 @@ class Reference:
     machine: for ``kind="line"`` (N, K) float32; for ``"detections"`` (M, 7) rows of frame
     index, x1, y1, x2, y2 (model image px), score, label, for every detection scoring at least
     ``score_floor``. fp32_outputs: the FP32 model's outputs for an INT8 file, else None.
-    tolerance_px: the largest difference from ``outputs`` accepted on another CPU: line points
-    in 960x544 frame px, or box corners in image px. exported_cpu: :func:`cpu_description` of
-    the exporting machine.
+    tolerance_px: the largest difference from ``outputs`` accepted on another CPU on any one
+    frame: line points in 960x544 frame px, or box corners in image px. tolerance_mean_px: for
+    line points, the largest mean over the frames (None: ``tolerance_px``). exported_cpu:
+    :func:`cpu_description` of the exporting machine.
     """
 
     inputs: np.ndarray
@@ -98,6 +99,7 @@ class Reference:
     exported_cpu: str
     kind: Kind = "line"
     score_floor: float = 0.0
+    tolerance_mean_px: float | None = None
 
 
 def _pack_inputs(x: np.ndarray) -> dict[str, np.ndarray]:
@@ -139,6 +141,7 @@ def encode_reference(ref: Reference) -> str:
             "version": FORMAT_VERSION,
             "channels": int(x.shape[1]),
             "tolerance_px": float(ref.tolerance_px),
+            "tolerance_mean_px": ref.tolerance_mean_px,
             "exported_cpu": ref.exported_cpu,
             "kind": ref.kind,
             "score_floor": float(ref.score_floor),
@@ -162,6 +165,8 @@ def decode_reference(text: str, where: str = "model") -> Reference:
         exported_cpu = str(doc["exported_cpu"])
         kind = doc.get("kind", "line")
         floor = float(doc.get("score_floor", 0.0))
+        mean_tol = doc.get("tolerance_mean_px")
+        mean_tol = None if mean_tol is None else float(mean_tol)
     except (ValueError, KeyError, TypeError, OSError) as err:
         raise ValueError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
     shape_ok = (
@@ -171,7 +176,9 @@ def decode_reference(text: str, where: str = "model") -> Reference:
     )
     if not shape_ok or not np.isfinite(tolerance) or tolerance < 0:
         raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
-    return Reference(inputs, outputs, fp32, tolerance, exported_cpu, kind, floor)
+    if mean_tol is not None and not (np.isfinite(mean_tol) and mean_tol >= 0):
+        raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
+    return Reference(inputs, outputs, fp32, tolerance, exported_cpu, kind, floor, mean_tol)
 
 
 def line_px_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -185,7 +192,8 @@ def line_px_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class SelfCheckResult:
     """How this CPU's outputs compare with the exporting machine's.
 
-    max_px: the largest difference (line point in frame px, or box corner in image px).
+    max_px: the largest difference (line point in frame px, or box corner in image px);
+    mean_px: for line points, the mean over the frames.
     For detections, also the largest score difference and how many confident detections
     found no partner of the same class on the other side.
     """
@@ -201,6 +209,8 @@ class SelfCheckResult:
     kind: Kind = "line"
     max_score_diff: float = 0.0
     unmatched: int = 0
+    mean_px: float = 0.0
+    tolerance_mean_px: float | None = None
 
     def describe(self, what: str) -> str:
         fp32 = (
@@ -210,7 +220,8 @@ class SelfCheckResult:
         )
         if self.kind == "line":
             diff = (
-                f"the line point differs from the exporting machine's by up to {self.max_px:.2f} px"
+                f"the line point differs from the exporting machine's by up to {self.max_px:.2f} px "
+                f"(mean {self.mean_px:.2f} px)"
             )
             fix = (
                 "Re-export the INT8 model with 7-bit weights "
@@ -223,7 +234,10 @@ class SelfCheckResult:
                 "confident detections unmatched"
             )
             fix = "Check the ONNX Runtime version and the model file"
-        tol = f"(tolerance {self.tolerance_px:.2f} px)"
+        tol = f"(tolerance {self.tolerance_px:.2f} px"
+        if self.tolerance_mean_px is not None:
+            tol += f" on a frame, {self.tolerance_mean_px:.2f} px mean"
+        tol += ")"
         if self.identical:
             head = f"{what}: self-check passed, bit-identical to the exporting machine"
         elif self.passed:
@@ -328,14 +342,19 @@ def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
         raise ValueError(
             f"self-check: the model outputs {got.shape[1:]}, reference {want.shape[1:]}"
         )
-    max_px = _max_or_inf(line_px_distance(got, want))
+    d = line_px_distance(got, want)
+    max_px = _max_or_inf(d)
+    mean_px = float(np.mean(d)) if np.isfinite(max_px) else float("inf")
+    mean_tol = ref.tolerance_mean_px if ref.tolerance_mean_px is not None else ref.tolerance_px
     fp32 = None
     if ref.fp32_outputs is not None:
         fp32_out = np.asarray(ref.fp32_outputs, np.float32).reshape(got.shape)
         fp32 = _max_or_inf(line_px_distance(got, fp32_out))
     return SelfCheckResult(
-        passed=max_px <= ref.tolerance_px,
+        passed=max_px <= ref.tolerance_px and mean_px <= mean_tol,
         identical=bool(np.array_equal(got, want)),
+        mean_px=mean_px,
+        tolerance_mean_px=ref.tolerance_mean_px,
         max_px=max_px,
         max_px_from_fp32=fp32,
         **common,
