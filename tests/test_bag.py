@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -23,6 +20,7 @@ from edgedrive.data import bag_messages as bm
 from edgedrive.data.bag import BagError, BagRecorder, bag_info, read_bag, recover, recover_bag
 from edgedrive.data.sync import sync_messages
 from edgedrive.types import CarCommand, Image, LaserScan, Odometry, Pose2D, Twist
+from kill_helpers import kill_after
 
 H, W = 48, 64
 
@@ -336,27 +334,7 @@ _CHILD = textwrap.dedent(
 
 def test_sigkill_recording_is_recovered(tmp_path: Path) -> None:
     bag = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(bag)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    try:
-        written = 0
-        assert proc.stdout is not None
-        while written < 300:
-            line = proc.stdout.readline()
-            assert line, f"recorder exited early: {proc.stderr.read() if proc.stderr else ''}"
-            written = int(line)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    kill_after(_CHILD, str(bag), 300, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     assert not (bag / "metadata.yaml").exists()
     with pytest.raises(BagError, match="bag recover"):
         list(read_bag(bag))

@@ -28,6 +28,7 @@ from edgedrive.data.bag import (
     recover,
 )
 from edgedrive.types import Image, Twist
+from kill_helpers import kill_after
 
 H, W = 48, 64
 FPS = 30
@@ -190,25 +191,7 @@ _KILLED_CHILD = textwrap.dedent(
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 def test_a_kill_loses_at_most_about_one_second(tmp_path):
     bag = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _KILLED_CHILD, str(bag)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert proc.stdout is not None
-        written = 0
-        while written < 300:  # 10 s of recording
-            line = proc.stdout.readline()
-            assert line, proc.stderr.read() if proc.stderr else ""
-            written = int(line)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    written = kill_after(_KILLED_CHILD, str(bag), 300)  # 10 s of recording
     report = recover(bag)
     kept = report.counts["/image_raw"]
     # The child wrote at least `written` frames; the open chunk holds at most 1 s (30 frames)
