@@ -83,7 +83,7 @@ def test_dataset_errors_go_to_stderr(tmp_path, capsys, args):
 def test_the_python_api_refuses_the_same_numbers(tmp_path: Path) -> None:
     from edgedrive.data.record import record_sim
     from edgedrive.eval.line_eval import evaluate
-    from edgedrive.sim.demo import run_sim_demo
+    from edgedrive.pipelines.sim_drive import run_sim_demo
 
     with pytest.raises(ValueError, match="duration must be > 0"):
         record_sim(tmp_path / "b", duration_s=0)

@@ -9,7 +9,7 @@ pytest.importorskip("torch")
 
 @pytest.mark.slow
 def test_quick_demo_runs_the_whole_pipeline(tmp_path):
-    from edgedrive.demo import QUICK, run_demo
+    from edgedrive.pipelines.line_demo import QUICK, run_demo
 
     out = tmp_path / "demo"
     summary = run_demo(out, plan=QUICK, jobs=2)

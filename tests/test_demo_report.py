@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from edgedrive.demo import QUICK, DemoPlan, write_report
+from edgedrive.pipelines.line_demo import QUICK, DemoPlan, write_report
 
 
 def summary(plan: DemoPlan) -> dict:

@@ -9,7 +9,7 @@ import pytest
 
 @pytest.mark.slow
 def test_quick_signs_demo(tmp_path):
-    from edgedrive.demo_signs import run_signs_demo
+    from edgedrive.pipelines.signs_demo import run_signs_demo
 
     s = run_signs_demo(tmp_path / "demo", quick=True, jobs=1, seed=0)
     out = tmp_path / "demo"

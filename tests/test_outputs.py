@@ -34,7 +34,7 @@ def test_removed_on_failure_removes_only_what_the_run_made(tmp_path: Path) -> No
 
 
 def test_a_failed_sim_leaves_no_folder(tmp_path: Path, monkeypatch) -> None:
-    import edgedrive.sim.demo as demo
+    import edgedrive.pipelines.sim_drive as demo
 
     def broken(*a, **k):
         raise RuntimeError("disk full")

@@ -159,8 +159,8 @@ def test_root_home_repository_symlink_and_sources_are_refused(tmp_path: Path, mo
 def test_demo_refuses_a_folder_of_the_users_files_before_running(
     tmp_path: Path, monkeypatch, capsys
 ) -> None:
-    import edgedrive.demo as demo
-    import edgedrive.demo_signs as demo_signs
+    import edgedrive.pipelines.line_demo as demo
+    import edgedrive.pipelines.signs_demo as demo_signs
 
     def must_not_run(*a, **k):
         raise AssertionError("the demo ran")
@@ -181,7 +181,7 @@ def test_demo_refuses_a_folder_of_the_users_files_before_running(
 def test_demo_replaces_its_own_output_and_a_failed_run_keeps_the_old(
     tmp_path: Path, monkeypatch
 ) -> None:
-    import edgedrive.demo as demo
+    import edgedrive.pipelines.line_demo as demo
 
     def fake(out: Path, final: Path, plan, jobs, seed) -> dict:
         # A run records its own paths (bags, the dataset): they must name --out, not the
@@ -210,7 +210,7 @@ def test_demo_replaces_its_own_output_and_a_failed_run_keeps_the_old(
 
 
 def test_demo_signs_refuses_reusing_a_model_inside_its_out(tmp_path: Path) -> None:
-    from edgedrive.demo_signs import run_signs_demo
+    from edgedrive.pipelines.signs_demo import run_signs_demo
 
     out = tmp_path / "demo_signs"
     with replaced_output(out, "edgedrive demo signs") as work:

@@ -13,6 +13,7 @@ and write ``report.md`` with the plots and ``results.json`` (the ``edgedrive eva
 from __future__ import annotations
 
 import json
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -253,7 +254,7 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
         "recordings": recordings,
         "timings_s": timings,
         "plan": asdict(plan),
-        "machine": {"python": platform.python_version(), "cpu_count": __import__("os").cpu_count()},
+        "machine": {"python": platform.python_version(), "cpu_count": os.cpu_count()},
     }
     (out / "results.json").write_text(json.dumps(summary, indent=2, default=str))
     write_report(out, summary, metrics, format_latency_table(latency))

@@ -1,0 +1,73 @@
+"""The ``edgedrive`` command: one verb per job, one module per group of verbs."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from edgedrive import __version__
+from edgedrive.cli import data, demo, line, sim
+from edgedrive.cli.common import HelpFormatter
+from edgedrive.cli.streams import ClosedPipeGuard, guarded
+from edgedrive.config import ConfigError
+
+# In the order ``edgedrive --help`` lists them.
+VERB_MODULES = (demo, sim, data, line)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="edgedrive",
+        description="From camera frames to autonomous driving for small wheeled robots.",
+        epilog="example:\n  edgedrive demo --quick\n  edgedrive VERB --help",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"edgedrive {__version__}")
+    sub = p.add_subparsers(dest="verb", metavar="VERB")
+    for module in VERB_MODULES:
+        module.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one verb; the exit code. stdout and stderr survive their reader going away."""
+    saved = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = guarded(sys.stdout), guarded(sys.stderr)
+    try:
+        return _main(argv)
+    except BrokenPipeError:  # a pipe other than stdout and stderr: still no traceback
+        return 1
+    finally:
+        # Flushed while guarded: a pipe-buffered stdout meets a closed pipe only here.
+        for guard in (sys.stdout, sys.stderr):
+            if isinstance(guard, ClosedPipeGuard):
+                guard.flush()
+        sys.stdout, sys.stderr = saved
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from edgedrive.data.bag_messages import BagError
+    from edgedrive.data.dataset import DatasetError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    from edgedrive.outputs import removed_on_failure
+
+    outputs = getattr(args, "outputs", None)
+    try:
+        # A run that fails leaves no empty or half-written output behind (what was there stays).
+        with removed_on_failure(*(outputs(args) if outputs else [])):
+            return int(args.func(args))
+    except ConfigError as err:
+        print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
+        return 2
+    except (BagError, DatasetError, FileExistsError, FileNotFoundError, ValueError) as err:
+        print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

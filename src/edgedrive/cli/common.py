@@ -1,0 +1,127 @@
+"""What every verb's parser shares: the help format, verb groups and checked number types."""
+
+from __future__ import annotations
+
+import argparse
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Keeps the epilog's example lines as written, and ends each flag's help with its default.
+
+    A switch (``store_true``) says "default: off", a required flag "required"; a flag whose
+    default is None states its default in its own help text, since "None" would say nothing.
+    """
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example"):  # command lines: one per line, never re-wrapped
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "(default" in text or action.default is argparse.SUPPRESS:
+            return text
+        if not action.option_strings and action.nargs != "?":
+            return text  # a required positional has no default
+        if action.required:
+            return text + " (required)"
+        if action.nargs == 0 and action.const is True:
+            return text + " (default: off)"
+        if action.default is None or action.default == []:
+            return text
+        return text + " (default: %(default)s)"
+
+
+def verb(sub, name: str, help: str, example: str, description: str | None = None):
+    """A verb's parser: its one-line help, a description, and an example in the epilog."""
+    return sub.add_parser(
+        name,
+        help=help,
+        description=description or help[0].upper() + help[1:] + ".",
+        epilog="example:\n" + "\n".join(f"  {line}" for line in example.strip().splitlines()),
+        formatter_class=HelpFormatter,
+    )
+
+
+WORLD_HELP = "built-in world name (see `edgedrive worlds`) or a world YAML file"
+CONDITION_HELP = "appearance condition: lighting, texture, noise (see `edgedrive worlds`)"
+SEED_HELP = "random seed (integer >= 0) of the simulator's appearance, noise and driver"
+
+
+# The verbs that hold verbs of their own: (help, dest, metavar, example). A module adding a verb
+# to one gets the group with ``group(sub, name)``; the first call creates it.
+GROUPS: dict[str, tuple[str, str, str, str]] = {
+    "train": (
+        "train a model (needs the train extra)",
+        "train_verb",
+        "TASK",
+        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
+    ),
+    "export": (
+        "export to ONNX and INT8 (needs the train extra)",
+        "export_verb",
+        "TASK",
+        "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx",
+    ),
+    "check": (
+        "check a deployed model on this machine (no torch needed)",
+        "check_verb",
+        "WHAT",
+        "edgedrive check model runs/line/model.int8.onnx",
+    ),
+    "bag": ("inspect and recover bags", "bag_verb", "VERB", "edgedrive bag info runs/bags/oval1"),
+    "dataset": (
+        "build, import, export and inspect datasets",
+        "dataset_verb",
+        "VERB",
+        "edgedrive dataset build runs/bags/* --out runs/ds --every 2\n"
+        "edgedrive dataset validate runs/ds",
+    ),
+}
+
+
+def group(sub: argparse._SubParsersAction, name: str) -> argparse._SubParsersAction:
+    """The verbs of group ``name`` (in GROUPS), created on first use."""
+    parser = sub.choices.get(name)
+    if parser is None:
+        help, dest, metavar, example = GROUPS[name]
+        parser = verb(sub, name, help, example)
+        parser.edgedrive_verbs = parser.add_subparsers(dest=dest, metavar=metavar, required=True)
+    return parser.edgedrive_verbs
+
+
+def number(kind: type, lo: float | None = None, hi: float | None = None, *, above: bool = False):
+    """An argparse ``type`` for an int or float in a range, checked as the command line is read.
+
+    ``lo`` is inclusive unless ``above`` (then the value must exceed it); ``hi`` is inclusive.
+    The message names the range, e.g. ``must be an integer >= 1 (got 0)``.
+    """
+    name = "an integer" if kind is int else "a number"
+    parts = []
+    if lo is not None:
+        parts.append(f"> {lo:g}" if above else f">= {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    want = f"{name} {' and '.join(parts)}".strip()
+
+    def parse(text: str) -> int | float:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {want} (got {text!r})") from None
+        low_bad = lo is not None and (v <= lo if above else v < lo)
+        if low_bad or (hi is not None and v > hi) or v != v:  # v != v: NaN
+            raise argparse.ArgumentTypeError(f"must be {want} (got {text})")
+        return v
+
+    parse.__name__ = kind.__name__  # argparse names the type in its own messages
+    return parse
+
+
+POSITIVE_INT = number(int, 1)
+COUNT = number(int, 0)
+FRACTION = number(float, 0.0, 1.0)
+
+
+def split_list(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]

@@ -1,0 +1,314 @@
+"""Data verbs: ``bag info|recover`` and ``dataset build|import|export|info|preview|validate``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edgedrive.cli.common import FRACTION, POSITIVE_INT, group, verb
+
+
+def _cmd_bag_info(a: argparse.Namespace) -> int:
+    from edgedrive.data.bag import bag_info
+
+    info = bag_info(a.bag)
+    print(f"{a.bag}: {info.get('duration_s', 0):.1f} s")
+    for topic, t in sorted(info["topics"].items()):
+        print(f"  {topic:24s} {t['count']:7d}  {t['type']}")
+    if info["interrupted"]:
+        print(f"  INTERRUPTED: {info['interrupted']}; an incomplete session")
+    if info["recovered"]:
+        print(f"  recovered: {info['recovered']}")
+    if info["damaged"]:
+        print(f"  DAMAGED: {len(info['damage'])} span(s) fail their checks:")
+        for d in info["damage"]:
+            print(f"    {d}")
+        print(f"  `edgedrive bag recover {a.bag}` writes a copy with every intact chunk")
+        return 1
+    return 0
+
+
+def _cmd_bag_recover(a: argparse.Namespace) -> int:
+    from edgedrive.data.bag import recover
+
+    r = recover(a.bag, a.out)
+    print(f"recovered into {r.out_dir} ({r.stop_reason or 'read to the end'})")
+    for topic, n in sorted(r.counts.items()):
+        bad = r.undecodable.get(topic, 0)
+        print(f"  {topic:24s} {n:7d} messages" + (f", {bad} undecodable" if bad else ""))
+    for topic, n in sorted(r.undecodable.items()):
+        if topic not in r.counts:
+            print(f"  {topic:24s} {0:7d} messages, {n} undecodable")
+    if r.damaged:
+        lost = "" if r.lost_in_damage is None else f", {r.lost_in_damage} messages lost"
+        print(f"  skipped {len(r.damaged)} damaged span(s){lost}:")
+        for d in r.damaged:
+            print(f"    {d.describe()}")
+    if r.discarded_tail_bytes:
+        print(f"  discarded {r.discarded_tail_bytes} bytes of an unfinished record at the end")
+    for reason, n in sorted(r.lost.items()):
+        print(f"  lost {n} messages: {reason.replace('_', ' ')}")
+    for topic, n in sorted(r.skipped_non_ros2.items()):
+        print(f"  skipped {n} non-ROS 2 messages on {topic}")
+    if not r.counts:
+        print("  nothing could be salvaged", file=sys.stderr)
+    return 0 if r.counts else 1
+
+
+def _cmd_dataset_build(a: argparse.Namespace) -> int:
+    from edgedrive.data.build import build_from_bags
+
+    overrides = {v: "val" for v in a.val_session}
+    r = build_from_bags(
+        a.bags,
+        a.out,
+        task=a.task,
+        every=a.every,
+        val_fraction=a.val_fraction,
+        split_overrides=overrides or None,
+        strict=a.strict,
+        overwrite=a.overwrite,
+        image_topic=a.image_topic,
+        cmd_topic=a.cmd_topic,
+    )
+    print(r.summary())
+    return 0
+
+
+def _cmd_dataset_info(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_info
+
+    return main_info(a.path)
+
+
+def _cmd_dataset_preview(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_preview
+
+    # OpenCV picks the image format by the file name and fails without one it knows.
+    if Path(a.out).suffix.lower() != ".png":
+        raise ValueError(f"--out {a.out}: the contact sheet is a PNG; give a file name ending .png")
+    return main_preview(a.path, a.out, n=a.n, split=a.split)
+
+
+def _cmd_dataset_validate(a: argparse.Namespace) -> int:
+    from edgedrive.data.inspect import main_validate
+
+    return main_validate(a.path, fmt=a.format, progress=True)
+
+
+def _cmd_dataset_import(a: argparse.Namespace) -> int:
+    from edgedrive.data.importers import ImportSkipError, import_dataset
+
+    options: dict = {}
+    if a.rescale:
+        if a.format != "xy":
+            raise ValueError(f"--rescale is for xy folders, not {a.format}")
+        options["rescale"] = True
+    if a.missing_label is not None:
+        if a.format != "yolo":
+            raise ValueError(f"--missing-label is for YOLO folders, not {a.format}")
+        options["missing_label"] = a.missing_label
+    try:
+        # A pickle index is read with an unpickler that refuses every Python object.
+        r = import_dataset(
+            a.format,
+            a.sources,
+            a.out,
+            val_fraction=a.val_fraction,
+            strict=a.strict,
+            overwrite=a.overwrite,
+            **options,
+        )
+    except ImportSkipError as err:
+        print(f"edgedrive dataset import: --strict: {err}", file=sys.stderr)
+        return 1
+    print(r.summary())
+    return 0
+
+
+def _cmd_dataset_export(a: argparse.Namespace) -> int:
+    from edgedrive.data.exporters import export_xy, export_yolo
+
+    fn = export_xy if a.format == "xy" else export_yolo
+    r = fn(a.path, a.out, split=a.split, overwrite=a.overwrite)
+    print(r.summary())
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    # -- bag ---------------------------------------------------------------------------------
+    bag = group(sub, "bag")
+    s = verb(
+        bag,
+        "info",
+        "topics, types and message counts; whether the bag is damaged or was interrupted",
+        "edgedrive bag info runs/bags/oval1",
+        description="Topics, types and message counts of a bag. Every chunk's CRC is checked "
+        "(the whole file is read): exit 1 when any is damaged, with `edgedrive bag recover` to "
+        "salvage the rest. A recording stopped by Ctrl-C or SIGTERM is shown as interrupted.",
+    )
+    s.add_argument("bag", help="a bag folder (metadata.yaml + MCAP) or an .mcap file")
+    s.set_defaults(func=_cmd_bag_info)
+    s = verb(
+        bag,
+        "recover",
+        "recover a recording killed mid-write or damaged: every intact chunk is kept",
+        "edgedrive bag recover runs/bags/crashed --out runs/bags/crashed_ok",
+        description="Copy every message of every intact chunk (its CRC checked) into a new, "
+        "complete bag. A damaged chunk is skipped and counted with its time span, and reading "
+        "resumes at the next intact chunk; the unfinished end of a killed recording is "
+        "discarded. Exit 1 when nothing could be salvaged.",
+    )
+    s.add_argument("bag", help="the bag folder or .mcap file to read")
+    s.add_argument("--out", default=None, help="output bag (default: <bag>_recovered)")
+    s.set_defaults(func=_cmd_bag_recover)
+
+    # -- dataset -----------------------------------------------------------------------------
+    ds = group(sub, "dataset")
+    s = verb(
+        ds,
+        "build",
+        "build a dataset from bags (line: auto-labelled from the simulator's ground truth)",
+        "edgedrive dataset build runs/bags/* --out runs/ds --every 2 --val-session oval2\n"
+        "edgedrive dataset build runs/bags/tb4 --task drive --image-topic "
+        "/oakd/rgb/preview/image_raw --out runs/drive",
+        description="Build a dataset from bags, one session per bag (its folder name). line: "
+        "each camera frame labelled from /sim/ground_truth; drive: each frame paired with the "
+        "command (ApproximateTime, queue 10, slop 0.2 s). Sessions go to val by a hash of their "
+        "name (or --val-session); when none does, the longest session is split by time, its "
+        "last --val-fraction in val after a 2 s gap, and the summary says so.",
+    )
+    s.add_argument("bags", nargs="+", help="bag folders (or .mcap files), one session each")
+    s.add_argument(
+        "--task",
+        default="line",
+        choices=["line", "drive"],
+        help="line: the line point from the ground truth; drive: the recorded command",
+    )
+    s.add_argument("--out", required=True, help="dataset folder to write")
+    s.add_argument(
+        "--every", type=POSITIVE_INT, default=1, help="keep every Nth synchronized frame"
+    )
+    s.add_argument(
+        "--val-fraction",
+        type=FRACTION,
+        default=0.2,
+        help="share of sessions (0-1) put in val by name; the time split's share of its session",
+    )
+    s.add_argument(
+        "--val-session",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="put this session (a bag's folder name) in val; repeat for more (default: by hash)",
+    )
+    s.add_argument("--strict", action="store_true", help="a skipped frame is an error")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset already in --out (only files a dataset build or import wrote; "
+        "refused if --out holds anything else)",
+    )
+    s.add_argument(
+        "--image-topic",
+        default=None,
+        help="camera topic, sensor_msgs/Image or CompressedImage (default: /image_raw or "
+        "/image_raw/compressed)",
+    )
+    s.add_argument(
+        "--cmd-topic",
+        default=None,
+        help="drive task: command topic, Twist, TwistStamped or CarCommand (default: /cmd_vel "
+        "or /cmd_car)",
+    )
+    s.set_defaults(func=_cmd_dataset_build)
+    s = verb(
+        ds,
+        "import",
+        "import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle",
+        "edgedrive dataset import xy ~/jetbot/dataset_xy --rescale --out runs/jetbot\n"
+        "edgedrive dataset import yolo ~/signs_yolo --missing-label empty --out runs/signs",
+    )
+    s.add_argument(
+        "format",
+        choices=["xy", "yolo", "donkey", "pickle"],
+        help="xy: xy_XXX_YYY_<uuid>.jpg folders; yolo: images/ + labels/; donkey: tub v2; "
+        "pickle: seed 001's index",
+    )
+    s.add_argument("sources", nargs="+", help="folders (or the pickle file) to import")
+    s.add_argument("--out", required=True, help="dataset folder to write")
+    s.add_argument(
+        "--val-fraction", type=FRACTION, default=0.1, help="share of sessions (0-1) put in val"
+    )
+    s.add_argument("--strict", action="store_true", help="a skipped file is an error")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the dataset already in --out (only files a dataset build or import wrote; "
+        "refused if --out holds anything else)",
+    )
+    s.add_argument(
+        "--rescale",
+        action="store_true",
+        help="xy: resize images of another size (JetBot's 224x224) to the 960x224 crop, "
+        "scaling the labels",
+    )
+    s.add_argument(
+        "--missing-label",
+        choices=["skip", "empty"],
+        default=None,
+        help="yolo: an image without a label file is skipped, or imported as an image with no "
+        "boxes (default: skip)",
+    )
+    s.set_defaults(func=_cmd_dataset_import)
+    s = verb(
+        ds,
+        "export",
+        "export to xy_ folders or YOLO format",
+        "edgedrive dataset export xy runs/ds --split val --out runs/ds_xy",
+    )
+    s.add_argument("format", choices=["xy", "yolo"], help="xy (line task) or yolo (boxes task)")
+    s.add_argument("path", help="an edgedrive dataset folder")
+    s.add_argument("--out", required=True, help="folder to write")
+    s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
+    s.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier export in --out (never the source or other files)",
+    )
+    s.set_defaults(func=_cmd_dataset_export)
+    s = verb(
+        ds,
+        "info",
+        "counts per split, task, condition and session; label histograms",
+        "edgedrive dataset info runs/ds",
+    )
+    s.add_argument("path", help="an edgedrive dataset folder")
+    s.set_defaults(func=_cmd_dataset_info)
+    s = verb(
+        ds,
+        "preview",
+        "a contact-sheet PNG with the labels drawn",
+        "edgedrive dataset preview runs/ds --out runs/ds.png -n 24",
+    )
+    s.add_argument("path", help="an edgedrive dataset, an xy_ folder or a YOLO folder")
+    s.add_argument("--out", default="preview.png", help="PNG file to write")
+    s.add_argument("-n", type=POSITIVE_INT, default=16, help="samples to show, spread evenly")
+    s.add_argument("--split", default=None, help="train, val or test only (default: every split)")
+    s.set_defaults(func=_cmd_dataset_preview)
+    s = verb(
+        ds,
+        "validate",
+        "check every image and label; non-zero exit on any problem",
+        "edgedrive dataset validate runs/ds",
+    )
+    s.add_argument("path", help="an edgedrive dataset, an xy_ folder or a YOLO folder")
+    s.add_argument(
+        "--format",
+        default="auto",
+        choices=["auto", "edgedrive", "xy", "yolo"],
+        help="the folder's format; auto tells them apart",
+    )
+    s.set_defaults(func=_cmd_dataset_validate)

@@ -1,0 +1,76 @@
+"""``edgedrive demo``: the main jobs end to end (line following, signs)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from edgedrive.cli.common import COUNT, POSITIVE_INT, SEED_HELP, verb
+
+DEFAULT_DEMO_OUT = "runs/demo"
+
+
+def _cmd_demo(a: argparse.Namespace) -> int:
+    if a.scenario == "signs":
+        from edgedrive.pipelines.signs_demo import run_signs_demo
+
+        out = a.out if a.out != DEFAULT_DEMO_OUT else "runs/demo_signs"
+        run_signs_demo(out, quick=a.quick, jobs=a.jobs, seed=a.seed)
+        return 0
+    from edgedrive.pipelines.line_demo import QUICK, DemoPlan, run_demo
+
+    plan = QUICK if a.quick else DemoPlan()
+    if a.laps is not None:
+        plan = dataclasses.replace(plan, laps=a.laps)
+    run_demo(a.out, plan=plan, jobs=a.jobs, seed=a.seed)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    # -- demo --------------------------------------------------------------------------------
+    s = verb(
+        sub,
+        "demo",
+        "the main job: record, train, export (ONNX, INT8), drive held-out conditions, compare",
+        "edgedrive demo --quick          # a one-minute smoke run of every stage\n"
+        "edgedrive demo                  # the measured run (about 10 minutes on 2 cores)\n"
+        "edgedrive demo signs --quick",
+        description="Record simulator data under training conditions, train the fast default line "
+        "model, export ONNX and INT8, drive the test track in closed loop under held-out "
+        "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
+        "results.json and the models under --out. `edgedrive demo signs` is seed 002's "
+        "scenario: sign data from the simulator, the detector trained within 15 minutes, the "
+        "closed-loop sign scenarios and course.",
+    )
+    s.add_argument(
+        "scenario",
+        nargs="?",
+        default="line",
+        choices=["line", "signs"],
+        help="line: seed 000's CNN line follower against a threshold; signs: seed 002's "
+        "sign detector and controller",
+    )
+    s.add_argument(
+        "--out",
+        default=DEFAULT_DEMO_OUT,
+        help="output folder; an earlier demo's output there is replaced, anything else is refused "
+        "(default: runs/demo; runs/demo_signs for signs)",
+    )
+    s.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run (a minute or two): every stage on tiny data; its figures are not "
+        "the claim's",
+    )
+    s.add_argument(
+        "--laps",
+        type=POSITIVE_INT,
+        default=None,
+        help="line: laps per closed-loop run (default: 10; 1 with --quick)",
+    )
+    s.add_argument(
+        "--jobs", type=POSITIVE_INT, default=2, help="processes for recording and closed loop"
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.set_defaults(func=_cmd_demo)

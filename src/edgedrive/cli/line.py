@@ -1,0 +1,302 @@
+"""Line-following verbs: ``train line``, ``export line``, ``eval`` (closed loop) and ``check model``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edgedrive.cli.common import (
+    COUNT,
+    POSITIVE_INT,
+    SEED_HELP,
+    group,
+    number,
+    split_list,
+    verb,
+)
+
+
+def _cmd_train_line(a: argparse.Namespace) -> int:
+    from edgedrive.learn.train_line import train_line
+
+    m = train_line(
+        a.data,
+        a.model,
+        a.epochs,
+        a.out,
+        batch_size=a.batch_size,
+        lr=a.lr,
+        seed=a.seed,
+        hflip=a.hflip,
+        workers=a.workers,
+        weights=a.weights,
+        lr_schedule=a.lr_schedule,
+        augment=a.augment,
+        loss=a.loss,
+    )
+    b = m["best"]
+    print(
+        f"best epoch {m['best_epoch']} (lowest val P95): val error mean {b['val_px_mean']:.1f} px, P95 "
+        f"{b['val_px_p95']:.1f} px (960-px frame); wrote {a.out}/model.pt, metrics.json, loss.png"
+    )
+    return 0
+
+
+def _cmd_export_line(a: argparse.Namespace) -> int:
+    from edgedrive.learn.export import export_onnx
+    from edgedrive.learn.models import load_checkpoint
+    from edgedrive.learn.quantize import (
+        Int8GateError,
+        dataset_images,
+        format_latency_table,
+        latency_table,
+        quantize_from_dataset,
+        write_hb_mapper_files,
+    )
+
+    out = Path(a.out)
+    fp32 = export_onnx(a.checkpoint, out, opset=a.opset)
+    print(f"wrote {fp32} (opset {a.opset}, input 'input', output 'output')")
+    models = {"fp32": fp32}
+    status = 0
+    if a.int8:
+        if not a.data:
+            raise ValueError("--int8 needs --data DATASET (calibration and the accuracy gate)")
+        _, spec, _ = load_checkpoint(a.checkpoint)
+        int8_path = out.with_name(out.stem + ".int8.onnx")
+        try:
+            r = quantize_from_dataset(
+                fp32,
+                int8_path,
+                a.data,
+                spec,
+                per_channel=a.per_channel,
+                weight_bits=a.weight_bits,
+            )
+            print(
+                f"wrote {r.path}: drift mean {r.mean_px:.2f} px, P95 {r.p95_px:.2f} px over {r.n_gate} val images"
+            )
+            models["int8"] = Path(r.path)
+        except Int8GateError as err:
+            print(f"edgedrive export: {err}", file=sys.stderr)
+            status = 1
+        if a.x3:
+            rgb, _ = dataset_images(a.data, spec, "train", 100)
+            d = write_hb_mapper_files(fp32, out.parent / "x3", rgb, spec)
+            print(
+                f"wrote the X3 toolchain files under {d} (not runnable here: needs the vendor docker)"
+            )
+    print(format_latency_table(latency_table(models, threads=(1, 2), runs=50)))
+    return status
+
+
+def _export_outputs(a: argparse.Namespace) -> list[Path]:
+    """What `export line` writes: the ONNX file, the INT8 one beside it, the X3 folder."""
+    out = Path(a.out)
+    return [out, out.with_name(out.stem + ".int8.onnx"), out.parent / "x3"]
+
+
+def _cmd_eval(a: argparse.Namespace) -> int:
+    from edgedrive.eval.line_eval import evaluate
+
+    models = split_list(a.model)
+    results = evaluate(
+        split_list(a.world),
+        models,
+        split_list(a.conditions),
+        split_list(a.controller),
+        a.out,
+        laps=a.laps,
+        seed=a.seed,
+        jobs=a.jobs,
+    )
+    ok = sum(r.laps_completed for r in results)
+    total = sum(r.laps_attempted for r in results)
+    print(f"{ok}/{total} laps completed; wrote {a.out}/results.json and trajectories.png")
+    return 0
+
+
+def _cmd_check_model(a: argparse.Namespace) -> int:
+    from edgedrive.eval.line_eval import check_model_file
+    from edgedrive.perception.line import OnnxLineDetector
+    from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
+
+    check_model_file(str(a.model), flag="model")
+    det = OnnxLineDetector(a.model, threads=a.threads, selfcheck="off")
+    ref = stored_reference(det.session, str(a.model))
+    if ref is None:
+        print(
+            f"{a.model}: no self-check reference stored (exported before the self-check, or not "
+            f"by edgedrive), so nothing to compare on this CPU ({cpu_description()})"
+        )
+        return 0
+    result = run_reference(det.session, ref)
+    print(result.describe(str(a.model)))
+    return 0 if result.passed else 1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    # -- train -------------------------------------------------------------------------------
+    train = group(sub, "train")
+    s = verb(
+        train,
+        "line",
+        "train the line-point regressor (seed 000)",
+        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
+        description="Train a line-point model on a line dataset's train split and keep the "
+        "epoch with the lowest val P95 error (px in the 960-px frame, the figure reported). "
+        "Writes model.pt, metrics.json and loss.png under --out.",
+    )
+    s.add_argument(
+        "--data", required=True, help="a line dataset (`edgedrive dataset build` or `import`)"
+    )
+    s.add_argument(
+        "--model",
+        default="fast",
+        help="fast (linecnn at 160x64, the demo's) or resnet18 (the seed's, 224x224)",
+    )
+    s.add_argument("--epochs", type=POSITIVE_INT, default=15, help="passes over the train split")
+    s.add_argument("--out", required=True, help="output folder for model.pt, metrics.json")
+    s.add_argument("--batch-size", type=POSITIVE_INT, default=24, help="images per step")
+    s.add_argument(
+        "--lr", type=number(float, 0.0, above=True), default=1e-3, help="Adam learning rate"
+    )
+    s.add_argument(
+        "--lr-schedule",
+        default="cosine",
+        choices=["constant", "cosine"],
+        help="constant (the seed's) or a cosine decay to 0 over the run",
+    )
+    s.add_argument(
+        "--hflip", action="store_true", help="random horizontal flip, the label x mirrored"
+    )
+    s.add_argument(
+        "--augment",
+        default="wide",
+        choices=["seed", "wide"],
+        help="seed: ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness 0.25-1.9, contrast 0.5-1.5",
+    )
+    s.add_argument(
+        "--loss",
+        default="smooth_l1",
+        choices=["mse", "l1", "smooth_l1"],
+        help="training loss on the normalized point (mse is the seed's; smooth_l1, the demo's, "
+        "is less pulled by the few frames whose line leaves at the image edge)",
+    )
+    s.add_argument(
+        "--weights",
+        default=None,
+        help="local ResNet18 state-dict file to start from; nothing is downloaded "
+        "(default: random initialization)",
+    )
+    s.add_argument(
+        "--workers",
+        type=COUNT,
+        default=0,
+        help="DataLoader worker processes (0: load in the training process)",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help="random seed of initialization and order")
+    s.set_defaults(func=_cmd_train_line)
+
+    # -- export ------------------------------------------------------------------------------
+    export = group(sub, "export")
+    s = verb(
+        export,
+        "line",
+        "export a line checkpoint to ONNX (opset 11 by default), INT8 through the accuracy gate",
+        "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx "
+        "--int8 --data runs/ds",
+    )
+    s.add_argument("--checkpoint", required=True, help="model.pt from `edgedrive train line`")
+    s.add_argument(
+        "--out", required=True, help="model.onnx path; INT8 goes beside it as .int8.onnx"
+    )
+    s.add_argument(
+        "--opset",
+        type=number(int, 7),
+        default=11,
+        help="ONNX opset (11 is what the X3 board's toolchain reads)",
+    )
+    s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
+    s.add_argument(
+        "--per-channel", action="store_true", help="per-channel INT8 (quantizes an opset-13 copy)"
+    )
+    s.add_argument(
+        "--weight-bits",
+        type=int,
+        choices=(7, 8),
+        default=7,
+        help="INT8 weight range: 7 gives the same integer sums on every CPU's kernels; "
+        "8 saturates on x86 CPUs without VNNI (docs/models.md)",
+    )
+    s.add_argument(
+        "--data",
+        default=None,
+        help="dataset for calibration (train split) and the gate (val split); needed by --int8 "
+        "and --x3 (default: none)",
+    )
+    s.add_argument(
+        "--x3",
+        action="store_true",
+        help="also write the X3 board's hb_mapper config and calibration",
+    )
+    s.set_defaults(func=_cmd_export_line, outputs=_export_outputs)
+
+    # -- eval --------------------------------------------------------------------------------
+    s = verb(
+        sub,
+        "eval",
+        "closed-loop line following in the simulator, scored against ground truth",
+        "edgedrive eval --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
+        "--laps 3 --out runs/eval",
+        description="Drive every (world, model, condition, controller) combination for --laps laps "
+        "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "
+        "true (green) line points. A lap fails beyond 0.15 m from the line or after 5 s without "
+        "progress; the next lap then starts from a reset pose. Every name and file is checked "
+        "before the first run.",
+    )
+    s.add_argument(
+        "--world",
+        default="test_track",
+        help="world name(s) or YAML file(s), comma-separated (see `edgedrive worlds`)",
+    )
+    s.add_argument(
+        "--model",
+        required=True,
+        help="ONNX model file(s) from `edgedrive export line`, or 'threshold' for the tuned "
+        "baseline; comma-separated",
+    )
+    s.add_argument(
+        "--laps", type=POSITIVE_INT, default=10, help="lap attempts per run (integer >= 1)"
+    )
+    s.add_argument(
+        "--conditions",
+        default="nominal",
+        help="comma-separated conditions (see `edgedrive worlds`)",
+    )
+    s.add_argument(
+        "--controller",
+        default="pursuit",
+        help="seed, pd, pursuit or a controller YAML file; comma-separated",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")
+    s.add_argument("--out", default="runs/eval", help="output folder")
+    s.set_defaults(func=_cmd_eval, outputs=lambda a: [a.out])
+
+    # -- check -------------------------------------------------------------------------------
+    check = group(sub, "check")
+    s = verb(
+        check,
+        "model",
+        "rerun a line model's stored reference frames on this CPU (the load-time self-check)",
+        "edgedrive check model runs/line/model.int8.onnx",
+        description="Rerun the reference frames that `edgedrive export line` stored in the model, "
+        "on this machine's CPU kernels, and compare the line points with the exporting "
+        "machine's. Exit 1 when they differ by more than the stored tolerance.",
+    )
+    s.add_argument("model", help="an ONNX line model (FP32 or INT8)")
+    s.add_argument("--threads", type=POSITIVE_INT, default=1, help="ONNX Runtime intra-op threads")
+    s.set_defaults(func=_cmd_check_model)

@@ -1,0 +1,228 @@
+"""Simulator verbs: ``sim`` (the expert drives a world), ``worlds`` (what is built in), ``record`` (a bag)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edgedrive.cli.common import (
+    CONDITION_HELP,
+    COUNT,
+    POSITIVE_INT,
+    SEED_HELP,
+    WORLD_HELP,
+    number,
+    verb,
+)
+
+
+def _cmd_sim(a: argparse.Namespace) -> int:
+    from edgedrive.pipelines.sim_drive import run_sim_demo
+
+    s = run_sim_demo(a.out, world=a.world, laps=a.laps, condition=a.condition, seed=a.seed)
+    print(
+        f"{s['world']}: {s['laps_completed']} laps, {s['sim_time_s']:.1f} s simulated in "
+        f"{s['wall_time_s']:.1f} s ({s['steps_per_s']:.0f} steps/s); cross-track error "
+        f"mean {100 * s['mean_abs_cross_track_error_m']:.1f} cm, max {100 * s['max_abs_cross_track_error_m']:.1f} cm"
+    )
+    print(f"wrote {a.out}/topdown.png, conditions.png, camera.gif, summary.json")
+    return 0
+
+
+def _first_comment(path: Path) -> str:
+    """The first sentence of a YAML file's leading ``#`` comment (its description)."""
+    lines = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("# ").strip())
+    text = " ".join(lines)
+    end = text.find(". ")
+    return text if end < 0 else text[: end + 1]
+
+
+def _cmd_worlds(a: argparse.Namespace) -> int:
+    from importlib import resources
+
+    from edgedrive.control.line import PROFILES
+    from edgedrive.sim.conditions import load_conditions
+    from edgedrive.sim.robots import ROBOT_PROFILES, CarSpec, load_robot
+    from edgedrive.sim.world import BUILTIN_WORLDS, load_world
+
+    print("worlds (--world):")
+    for name in BUILTIN_WORLDS:
+        w = load_world(name)
+        print(f"  {name:12s} {w.path.length:5.1f} m a lap  {' '.join(w.description.split())}")
+    print("robots (record --robot):")
+    for name in ROBOT_PROFILES:
+        r = load_robot(name)
+        if isinstance(r, CarSpec):
+            kind = f"car, steering and throttle, up to {r.max_speed:g} m/s"
+        else:
+            kind = f"differential drive (Twist), wheels up to {r.max_wheel_speed:g} m/s"
+        text = _first_comment(
+            Path(str(resources.files("edgedrive.sim") / "robots" / f"{name}.yaml"))
+        )
+        print(f"  {name:12s} {kind}; {text}")
+    print("conditions (--condition, --conditions):")
+    for name, c in load_conditions().items():
+        print(f"  {name:12s} {c.description}")
+    print("controllers (eval --controller):")
+    for name in PROFILES:
+        text = _first_comment(
+            Path(str(resources.files("edgedrive.control") / "configs" / f"line_{name}.yaml"))
+        )
+        print(f"  {name:12s} {text}")
+    return 0
+
+
+def _cmd_record(a: argparse.Namespace) -> int:
+    from edgedrive.data.record import Terminated, format_summary, record_sim
+
+    try:
+        summary, facts = record_sim(
+            a.out,
+            world=a.world,
+            driver=a.driver,
+            duration_s=a.duration,
+            condition=a.condition,
+            robot=a.robot,
+            seed=a.seed,
+            compression=a.compression,
+            image_format=a.image_format,
+            jpeg_quality=a.jpeg_quality,
+            topics=_record_topics(a),
+            chunk_seconds=a.chunk_seconds,
+        )
+    except KeyboardInterrupt as err:
+        # record_sim closed the bag on the way out: say so, with the usual exit codes.
+        how, code = ("SIGTERM", 143) if isinstance(err, Terminated) else ("Ctrl-C", 130)
+        if (Path(a.out) / "metadata.yaml").is_file():
+            print(
+                f"edgedrive record: stopped by {how}; {a.out} is closed and readable up to "
+                "there, and marked as an interrupted (incomplete) session in its metadata.yaml "
+                f"(`edgedrive bag info {a.out}`)",
+                file=sys.stderr,
+            )
+        return code
+    print(format_summary(summary, facts))
+    return 0 if summary.dropped == 0 else 1
+
+
+def _record_topics(a: argparse.Namespace) -> dict[str, str]:
+    """The topic names given on the command line, by the recorder's message kind."""
+    image_kind = "image_jpeg" if a.image_format == "jpeg" else "image"
+    given = {
+        image_kind: a.image_topic,
+        "car" if a.robot == "donkey" else "cmd_vel": a.cmd_topic,
+        "scan": a.scan_topic,
+        "odom": a.odom_topic,
+    }
+    return {k: v for k, v in given.items() if v}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    # -- sim ---------------------------------------------------------------------------------
+    s = verb(
+        sub,
+        "sim",
+        "the expert drives a world in the simulator; writes pictures",
+        "edgedrive sim --world figure8 --laps 2 --condition dim --out runs/sim",
+        description="The expert (pure pursuit on the ground truth) drives a world for --laps laps. "
+        "Writes topdown.png (the driven path), conditions.png (the camera under each condition), "
+        "camera.gif and summary.json under --out.",
+    )
+    s.add_argument("--world", default="oval", help=WORLD_HELP)
+    s.add_argument("--laps", type=POSITIVE_INT, default=3, help="laps to drive (integer >= 1)")
+    s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.add_argument("--out", default="runs/sim", help="output folder")
+    s.set_defaults(func=_cmd_sim, outputs=lambda a: [a.out])
+
+    # -- worlds ------------------------------------------------------------------------------
+    s = verb(
+        sub,
+        "worlds",
+        "list the built-in worlds, robots, appearance conditions and controllers",
+        "edgedrive worlds",
+    )
+    s.set_defaults(func=_cmd_worlds)
+
+    # -- record ------------------------------------------------------------------------------
+    s = verb(
+        sub,
+        "record",
+        "drive the simulator and record a rosbag2/MCAP bag",
+        "edgedrive record --world oval --driver wander --duration 60 --out runs/bags/oval1\n"
+        "edgedrive record --robot turtlebot4 --image-topic /oakd/rgb/preview/image_raw "
+        "--out runs/bags/tb4",
+        description="Record camera, scan, command, odometry and ground truth from the simulator "
+        "into a rosbag2 folder (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open. "
+        "Ctrl-C or SIGTERM stops it, closes the bag cleanly and marks it as interrupted; a "
+        "kill loses at most the last --chunk-seconds, which `edgedrive bag recover` shows.",
+    )
+    s.add_argument("--world", default="oval", help=WORLD_HELP)
+    s.add_argument(
+        "--driver",
+        default="expert",
+        choices=["expert", "wander"],
+        help="expert: pure pursuit; wander: expert plus a random weave (varied labels)",
+    )
+    s.add_argument(
+        "--duration",
+        type=number(float, 0.0, 86400.0, above=True),
+        default=60.0,
+        help="simulated seconds to record (> 0, at most a day)",
+    )
+    s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
+    s.add_argument(
+        "--robot",
+        default="originbot",
+        help="built-in robot (originbot, turtlebot4, donkey; see `edgedrive worlds`) or a "
+        "robot YAML file",
+    )
+    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
+    s.add_argument(
+        "--compression",
+        default="zstd",
+        choices=["none", "lz4", "zstd"],
+        help="MCAP chunk compression",
+    )
+    s.add_argument(
+        "--image-format",
+        default="jpeg",
+        choices=["raw", "jpeg"],
+        help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
+    )
+    s.add_argument(
+        "--jpeg-quality",
+        type=number(int, 0, 100),
+        default=90,
+        help="JPEG quality 0-100 of the camera frames (--image-format jpeg)",
+    )
+    s.add_argument(
+        "--image-topic",
+        default=None,
+        help="camera topic name, to record under a robot's names (default: /image_raw, or "
+        "/image_raw/compressed with --image-format jpeg)",
+    )
+    s.add_argument(
+        "--cmd-topic",
+        default=None,
+        help="command topic name (default: /cmd_vel, or /cmd_car for the donkey)",
+    )
+    s.add_argument(
+        "--chunk-seconds",
+        type=number(float, 0.0, 3600.0, above=True),
+        default=1.0,
+        help="finish an MCAP chunk once it spans this much recorded time: a kill (SIGKILL, a "
+        "crash) loses at most about this much (`bag recover` keeps the rest)",
+    )
+    s.add_argument("--scan-topic", default=None, help="lidar topic name (default: /scan)")
+    s.add_argument("--odom-topic", default=None, help="odometry topic name (default: /odom)")
+    s.add_argument(
+        "--out", required=True, help="bag folder to create (must not exist, or be empty)"
+    )
+    s.set_defaults(func=_cmd_record)
