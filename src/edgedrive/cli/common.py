@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -125,3 +126,39 @@ FRACTION = number(float, 0.0, 1.0)
 
 def split_list(text: str) -> list[str]:
     return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def config_arg(
+    parser: argparse.ArgumentParser, cls: type, field: str, *flags: str, **kwargs: Any
+) -> argparse.Action:
+    """A flag for field ``field`` of config class ``cls``, whose default is the class's.
+
+    The flag's own default is None (absent), so a ``--config`` file's value is not overridden
+    by a flag nobody gave; its help ends with the class's default.
+    """
+    info = cls.model_fields[field]
+    default = info.get_default(call_default_factory=True)
+    shown = "off" if default is False else default
+    help = kwargs.pop("help", "")
+    return parser.add_argument(
+        *flags, dest=field, default=None, help=f"{help} (default: {shown})", **kwargs
+    )
+
+
+def add_config_file(parser: argparse.ArgumentParser, cls: type) -> None:
+    """``--config FILE``: a YAML file of ``cls``'s fields; flags given on top of it win."""
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help=f"YAML file of {cls.__name__} fields (a run's saved config.yaml works); flags "
+        "given as well override it (default: none)",
+    )
+
+
+def config_from_args(cls: type, args: argparse.Namespace) -> Any:
+    """``cls`` built from ``args.config`` (if any) and the flags given (see ``config_arg``)."""
+    from edgedrive.runconfig import build_config
+
+    given = {f: getattr(args, f) for f in cls.model_fields if getattr(args, f, None) is not None}
+    return build_config(cls, getattr(args, "config", None), given)
