@@ -16,8 +16,8 @@ from edgedrive.control.sign_controller import (
     SignControllerConfig,
     SignState,
     load_sign_config,
-    wrap_angle,
 )
+from edgedrive.geometry import wrap_angle
 from edgedrive.signs import (
     DIRECTION_BEARING,
     NUM_SIGN_CLASSES,

@@ -21,7 +21,7 @@ What each action does (the seed's table is ``configs/signs_seed.yaml``):
 * ``go``: the cruise speed returns to ``default_speed_mps`` and any slow cap ends (straight).
 * ``turn``: the robot keeps driving towards the sign (APPROACH) until it is close, then rotates
   in place by ``angle_deg`` (left positive) on odometry feedback, like the Create 3 RotateAngle
-  action: the yaw change is accumulated tick by tick (wrapped to (-pi, pi], so odometry must
+  action: the yaw change is accumulated tick by tick (wrapped to [-pi, pi), so odometry must
   come faster than half a turn per message), the rate slows linearly inside ``slow_zone_deg``
   of the target down to ``min_angular_speed_radps``, and the turn ends within
   ``tolerance_deg`` (or, as a fault, after ``timeout_s``).
@@ -74,6 +74,7 @@ from pydantic import Field, field_validator, model_validator
 
 from edgedrive.config import StrictModel, load_model
 from edgedrive.control.collision import CollisionMonitor, Verdict
+from edgedrive.geometry import wrap_angle
 from edgedrive.signs import NUM_SIGN_CLASSES, SIGN_CLASSES
 from edgedrive.types import STOP, Detection, Odometry, Pose2D, Twist
 
@@ -250,12 +251,6 @@ class SignEvent:
     sign: str
     action: str
     detail: str
-
-
-def wrap_angle(a: float) -> float:
-    """Angle in rad wrapped to (-pi, pi]."""
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def _odom_finite(o: Odometry) -> bool:

@@ -64,6 +64,7 @@ import numpy as np
 from pydantic import Field
 
 from edgedrive.config import StrictModel, load_model
+from edgedrive.geometry import wrap_angle
 from edgedrive.outputs import record_in_marker
 from edgedrive.parallel import process_pool
 from edgedrive.signs import MIN_SIGN_HEIGHT_PX, SIGN_CLASSES
@@ -304,7 +305,7 @@ def _random_pose(
     bearing = math.atan2(s.y - y, s.x - x)
     # The sign anywhere across the image, a little beyond its edges now and then.
     yaw = bearing + rng.uniform(-1.08, 1.08) * half_fov
-    return x, y, float((yaw + math.pi) % (2 * math.pi) - math.pi)
+    return x, y, float(wrap_angle(yaw))
 
 
 @dataclass(frozen=True)

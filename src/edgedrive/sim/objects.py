@@ -50,6 +50,7 @@ from typing import Final
 import cv2
 import numpy as np
 
+from edgedrive.geometry import wrap_angle
 from edgedrive.signs import sign_index
 from edgedrive.sim.camera import Camera
 from edgedrive.sim.sign_faces import draw_sign_face, legend_box
@@ -240,9 +241,7 @@ def resolve_sign(world: WorldSpec, i: int) -> PlacedSign:
         tangent = path.project((x, y)).tangent_yaw
     yaw = math.radians(sg.yaw_deg) if sg.yaw_deg is not None else tangent + math.pi
     yaw += math.radians(sg.yaw_offset_deg)
-    return PlacedSign(
-        i, sg, sign_index(sg.class_name), x, y, (yaw + math.pi) % (2 * math.pi) - math.pi
-    )
+    return PlacedSign(i, sg, sign_index(sg.class_name), x, y, wrap_angle(yaw))
 
 
 def _obstacle(i: int, spec) -> Obstacle:

@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import Field
 
 from edgedrive.config import ConfigError, StrictModel, load_model
+from edgedrive.geometry import wrap_angle
 from edgedrive.types import CarCommand, Twist
 
 
@@ -81,10 +82,6 @@ def _arc(pose: np.ndarray, v: float, w: float, dt: float) -> np.ndarray:
     )
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 class DiffDrive:
     """Twist-driven differential drive. ``step`` returns the pose after ``dt`` seconds."""
 
@@ -121,7 +118,7 @@ class DiffDrive:
             vr = (v + w * half) * (1 + s.slip_std * self.rng.standard_normal())
             v, w = (vl + vr) / 2, (vr - vl) / s.wheel_separation
         self.pose = _arc(self.pose, v, w, dt)
-        self.pose[2] = _wrap(self.pose[2])
+        self.pose[2] = wrap_angle(self.pose[2])
         self._actual = (v, w)
 
     @property
@@ -155,7 +152,7 @@ class Car:
         v = self.v * (1 + s.slip_std * self.rng.standard_normal()) if s.slip_std > 0 else self.v
         w = v * math.tan(self.steer) / s.wheelbase
         self.pose = _arc(self.pose, v, w, dt)
-        self.pose[2] = _wrap(self.pose[2])
+        self.pose[2] = wrap_angle(self.pose[2])
         self._actual = (v, w)
 
     @property

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from edgedrive.geometry import wrap_angle
 from edgedrive.sim.camera import Camera, CameraSpec, load_camera
 from edgedrive.sim.conditions import ConditionSpec, get_condition, sample
 from edgedrive.sim.lidar import Lidar, LidarSpec
@@ -96,10 +97,6 @@ class Observation:
     truth: GroundTruth
     signs: list[SignTruth] = field(default_factory=list)  # signs in view, by index
     obstacles: list[ObstacleState] = field(default_factory=list)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class Simulator:
@@ -185,7 +182,11 @@ class Simulator:
         yaw = self.path.yaw_at(s)
         n = np.array([-math.sin(yaw), math.cos(yaw)])
         xy = p + lateral * n
-        return float(xy[0]), float(xy[1]), _wrap(yaw + math.radians(st.yaw_offset_deg) + yaw_offset)
+        return (
+            float(xy[0]),
+            float(xy[1]),
+            wrap_angle(yaw + math.radians(st.yaw_offset_deg) + yaw_offset),
+        )
 
     def reset(
         self,
@@ -295,7 +296,7 @@ class Simulator:
             stamp=self.t,
             pose=Pose2D(*pose),
             cross_track_error_m=proj.signed_distance,
-            heading_error_rad=_wrap(pose[2] - proj.tangent_yaw),
+            heading_error_rad=wrap_angle(pose[2] - proj.tangent_yaw),
             s_m=proj.s,
             progress_m=self._progress,
             laps=max(laps, 0),
