@@ -30,16 +30,18 @@ $(STAMP): pyproject.toml
 	  $(PYTHON) -m venv $(VENV) || exit 1; \
 	fi
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[train,dev]'
+	$(PY) -m pip install --quiet -e '.[train,dev,ros]'
 	@touch $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/edgedrive demo --out $(DEMO_OUT)
 
+# The suite runs in a network namespace with only loopback (tools/loopback-only), so no DDS
+# discovery packet of the ROS tests can leave this machine; where none can be made, they skip.
 test: $(STAMP) kernel-tools
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(PY) -m pytest -n 2 --dist loadgroup -q
+	tools/loopback-only $(PY) -m pytest -n 2 --dist loadgroup -q
 
 # The kernel-path tests (tests/kernel_paths.py) emulate other CPUs with Debian's qemu-user-static:
 # installed here where root can; elsewhere those tests skip and say why.
@@ -47,6 +49,9 @@ kernel-tools:
 	@command -v qemu-x86_64-static >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
 	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-user-static >/dev/null; } \
 	  || echo "qemu-user-static is not installed: the kernel-path tests will be skipped"
+	@command -v ip >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
+	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq iproute2 >/dev/null; } \
+	  || echo "iproute2 (ip) is not installed: the tests run outside a network namespace and the ROS tests skip"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -18,3 +18,18 @@ try:
     cv2.setNumThreads(1)
 except ImportError:  # pragma: no cover
     pass
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip the ROS tests, with the reason, where they may not or cannot run."""
+    import pytest
+
+    ros_items = [item for item in items if item.get_closest_marker("ros")]
+    if not ros_items:
+        return
+    from ros_support import skip_reason
+
+    reason = skip_reason()
+    if reason:
+        for item in ros_items:
+            item.add_marker(pytest.mark.skip(reason=reason))
