@@ -16,7 +16,7 @@ import time
 
 import cv2
 
-from edgedrive.sim.camera import CameraSpec, load_camera
+from edgedrive.camera import CameraSpec, load_camera
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import Simulator
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from edgedrive import contract
-from edgedrive.sim.camera import Camera, CameraSpec, load_camera
+from edgedrive.camera import Camera, CameraSpec, load_camera
 
 
 def _cam(**kw) -> Camera:

@@ -17,11 +17,11 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
+from edgedrive.camera import CAMERA_DIR, load_camera
 from edgedrive.config import MAX_YAML_BYTES, MAX_YAML_VALUES, load_yaml, load_yaml_text
 from edgedrive.control.collision import COLLISION_PROFILES, load_collision_config
 from edgedrive.control.line import CONFIG_DIR, PROFILES, load_line_controller
 from edgedrive.control.sign_controller import SIGN_PROFILES, load_sign_config
-from edgedrive.sim.camera import load_camera
 from edgedrive.sim.robots import load_robot
 from edgedrive.sim.world import builtin_world_path, load_world
 from fuzz_strategies import (
@@ -36,7 +36,7 @@ from fuzz_strategies import (
 SIM = builtin_world_path("oval").parent.parent
 LOADERS = {
     "world": (load_world, [builtin_world_path(n) for n in ("oval", "signs_course")]),
-    "camera": (load_camera, [SIM / "cameras" / "seed000.yaml", SIM / "cameras" / "seed002.yaml"]),
+    "camera": (load_camera, [CAMERA_DIR / "seed000.yaml", CAMERA_DIR / "seed002.yaml"]),
     "robot": (load_robot, [SIM / "robots" / f"{n}.yaml" for n in ("originbot", "donkey")]),
     "line": (load_line_controller, [CONFIG_DIR / PROFILES[k] for k in sorted(PROFILES)]),
     "collision": (load_collision_config, [Path(p) for p in COLLISION_PROFILES.values()]),

@@ -234,7 +234,7 @@ def test_three_identical_waypoints_through_sim_exit_2(tmp_path, capsys):
     ],
 )
 def test_huge_camera_and_robot_numbers_are_refused(model, field, base):
-    from edgedrive.sim.camera import CameraSpec
+    from edgedrive.camera import CameraSpec
     from edgedrive.sim.robots import DiffDriveSpec
 
     cls = CameraSpec if model == "camera" else DiffDriveSpec

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from edgedrive.camera import CameraSpec
 from edgedrive.config import ConfigError, validate
 from edgedrive.signs import SIGN_CLASSES, sign_index
-from edgedrive.sim.camera import CameraSpec
 from edgedrive.sim.lidar import LidarSpec
 from edgedrive.sim.objects import (
     LABEL_MIN_HEIGHT_PX,

@@ -29,9 +29,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
+import numpy as np
 from pydantic import Field, model_validator
 
 from edgedrive import contract
+from edgedrive.camera import Camera, load_camera
 from edgedrive.config import ConfigError, StrictModel, load_yaml, validate
 from edgedrive.perception.line import LineEstimate
 from edgedrive.types import STOP, Twist
@@ -202,18 +204,14 @@ class PdLineController:
 
     def __init__(self, config: PdLineConfig) -> None:
         self.config = config
-        self._camera = None
+        self._camera: Camera | None = None
         if config.steering == "pursuit":
-            from edgedrive.sim.camera import Camera, load_camera  # the pinhole model only
-
             self._camera = Camera(load_camera(config.camera))
         self.reset()
 
     def floor_point(self, x_px: float, y_px: float) -> tuple[float, float] | None:
         """The floor point (m, robot base frame) seen at frame pixel (x, y); None above the horizon."""
         assert self._camera is not None
-        import numpy as np
-
         p = self._camera.pixel_to_floor((0.0, 0.0, 0.0), np.array([[x_px, y_px]]))[0]
         return (float(p[0]), float(p[1])) if np.isfinite(p).all() else None
 

@@ -63,12 +63,12 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field
 
+from edgedrive.camera import load_camera
 from edgedrive.config import StrictModel, load_model
 from edgedrive.geometry import wrap_angle
 from edgedrive.outputs import record_in_marker
 from edgedrive.parallel import process_pool
 from edgedrive.signs import MIN_SIGN_HEIGHT_PX, SIGN_CLASSES
-from edgedrive.sim.camera import load_camera
 from edgedrive.sim.objects import SignTruth
 from edgedrive.sim.textures import FloorTexture
 from edgedrive.sim.world import (

@@ -50,9 +50,9 @@ from typing import Final
 import cv2
 import numpy as np
 
+from edgedrive.camera import Camera
 from edgedrive.geometry import wrap_angle
 from edgedrive.signs import sign_index
-from edgedrive.sim.camera import Camera
 from edgedrive.sim.sign_faces import draw_sign_face, legend_box
 from edgedrive.sim.world import (
     BoxObstacleSpec,

@@ -20,7 +20,7 @@ import math
 import cv2
 import numpy as np
 
-from edgedrive.sim.camera import Camera
+from edgedrive.camera import Camera
 from edgedrive.sim.conditions import Appearance, white_balance_gains
 from edgedrive.sim.objects import ObjectLayer, WorldObjects
 from edgedrive.sim.textures import make_floor

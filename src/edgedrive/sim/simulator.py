@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from edgedrive.camera import Camera, CameraSpec, load_camera
 from edgedrive.geometry import wrap_angle
-from edgedrive.sim.camera import Camera, CameraSpec, load_camera
 from edgedrive.sim.conditions import ConditionSpec, get_condition, sample
 from edgedrive.sim.lidar import Lidar, LidarSpec
 from edgedrive.sim.objects import ObjectLayer, ObstacleState, SignTruth, WorldObjects

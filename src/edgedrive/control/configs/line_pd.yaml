@@ -3,7 +3,7 @@ kind: pd
 
 # Camera: bearing of the line point = -atan((x - principal_x_px) / focal_length_px), rad, left
 # positive (REP 103). 600 px is the horizontal focal length of the seed-000 camera as simulated
-# (sim/cameras/seed000.yaml); set your calibrated fx. null principal point = image centre (480 px).
+# (cameras/seed000.yaml); set your calibrated fx. null principal point = image centre (480 px).
 focal_length_px: 600.0
 principal_x_px: null
 

@@ -1,4 +1,8 @@
-"""A pinhole camera mounted on the robot, and the floor homography that renders it exactly.
+"""The camera model shared by the robot and the simulator: intrinsics, mounting, projection.
+
+:class:`CameraSpec` is a camera profile (YAML, validated); :class:`Camera` projects world points
+to pixels, back-projects pixels onto the floor (the line controller's pursuit steering) and
+gives the floor homography (the simulator's renderer). Robot-side: numpy and pydantic only.
 
 Frames: the robot base frame is REP 103 (x forward, y left, z up, origin on the floor below the
 axle centre). The camera's optical frame is x right, y down, z forward. The camera sits at
@@ -10,7 +14,6 @@ from __future__ import annotations
 
 import math
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import Annotated
 
@@ -56,6 +59,7 @@ class CameraSpec(StrictModel):
         return cx, cy
 
 
+CAMERA_DIR = Path(__file__).resolve().parent / "cameras"
 CAMERA_PROFILES = ("seed000", "seed002")
 
 
@@ -65,8 +69,7 @@ def load_camera(name_or_path: str | Path) -> CameraSpec:
     if p.suffix in (".yaml", ".yml") or p.exists():
         return load_model(CameraSpec, p)
     if str(name_or_path) in CAMERA_PROFILES:
-        f = resources.files("edgedrive.sim") / "cameras" / f"{name_or_path}.yaml"
-        return load_model(CameraSpec, Path(str(f)))
+        return load_model(CameraSpec, CAMERA_DIR / f"{name_or_path}.yaml")
     raise ConfigError(
         f"unknown camera {str(name_or_path)!r}: give a YAML path or one of {', '.join(CAMERA_PROFILES)}"
     )
