@@ -7,13 +7,13 @@ import sys
 from collections.abc import Sequence
 
 from edgedrive import __version__
-from edgedrive.cli import data, demo, line, sim
+from edgedrive.cli import data, demo, line, ros, sim
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
 from edgedrive.config import ConfigError
 
 # In the order ``edgedrive --help`` lists them.
-VERB_MODULES = (demo, sim, data, line)
+VERB_MODULES = (demo, sim, data, line, ros)
 
 
 def build_parser() -> argparse.ArgumentParser:

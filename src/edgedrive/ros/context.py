@@ -51,12 +51,15 @@ def import_rclpy() -> Any:
 def ros_context(
     args: Sequence[str] | None = None,
     domain_id: int | None = None,
+    own_signals: bool = False,
 ) -> Iterator[Any]:
     """An initialized ``rclpy.context.Context`` of its own, shut down on exit.
 
     ``args``: ROS command-line arguments (``--ros-args -r old:=new -p name:=value
     --params-file f.yaml``). ``domain_id``: the DDS domain (default: ``ROS_DOMAIN_ID`` or 0).
     A context per caller lets tests and tools run several ROS sessions in one process.
+    ``own_signals``: the caller handles SIGINT and SIGTERM itself (a node that must publish a
+    stop before the context goes down); otherwise rclpy's handlers shut the context down.
     """
     discovery_environment()
     rclpy = import_rclpy()
@@ -66,6 +69,10 @@ def ros_context(
     kwargs: dict[str, Any] = {"context": ctx, "args": list(args) if args is not None else None}
     if domain_id is not None:
         kwargs["domain_id"] = domain_id
+    if own_signals:
+        from rclpy.signals import SignalHandlerOptions
+
+        kwargs["signal_handler_options"] = SignalHandlerOptions.NO
     rclpy.init(**kwargs)
     try:
         yield ctx

@@ -1,0 +1,62 @@
+"""ROS 2 verbs (the ``ros`` extra): ``node`` runs one node, ``up`` runs a launch profile."""
+
+from __future__ import annotations
+
+import argparse
+
+from edgedrive.cli.common import verb
+
+
+def _cmd_node(a: argparse.Namespace) -> int:
+    from edgedrive.ros.nodes import NODES, resolve
+    from edgedrive.ros.runner import run_node
+
+    if a.list:
+        for name, target in sorted(NODES.items()):
+            print(f"  {name:18s} {target}")
+        return 0
+    if not a.name:
+        raise ValueError("give a node name (see `edgedrive node --list`) or module:Class")
+    cls = resolve(a.name)
+    return run_node(cls, a.ros_args)
+
+
+def _cmd_up(a: argparse.Namespace) -> int:
+    from edgedrive.ros.launch import describe, up
+
+    if a.list or not a.profile:
+        for name, text in describe():
+            print(f"  {name:14s} {text}")
+        return 0 if a.list else 2
+    return up(a.profile)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    s = verb(
+        sub,
+        "node",
+        "run one edgedrive ROS 2 node (needs the ros extra)",
+        "edgedrive node line_follower --ros-args -p model:=runs/demo/models/line.int8.onnx\n"
+        "edgedrive node --list",
+        description="Run one node until Ctrl-C or SIGTERM; it then publishes its safe state (a "
+        "zero Twist for nodes that command the robot) and exits 0. Everything after the node "
+        "name is ROS arguments: -r from:=to remaps, -p name:=value, --params-file FILE.",
+    )
+    s.add_argument("name", nargs="?", help="an edgedrive node (see --list) or module:Class")
+    s.add_argument("ros_args", nargs=argparse.REMAINDER, help="ROS arguments (--ros-args ...)")
+    s.add_argument("--list", action="store_true", help="list the edgedrive nodes")
+    s.set_defaults(func=_cmd_node)
+    s = verb(
+        sub,
+        "up",
+        "start a set of ROS 2 nodes from a launch profile, watch them, stop them together",
+        "edgedrive up line\nedgedrive up my_robot.yaml\nedgedrive up --list",
+        description="Start the nodes of a launch profile (built in, or a YAML file) as processes "
+        "with their parameters and remaps, and print their output prefixed by name. Ctrl-C "
+        "stops them all (each publishes its stop). A node that dies is reported, a zero Twist "
+        "is published and the others are stopped (exit 1).",
+    )
+    s.add_argument("profile", nargs="?", help="a built-in profile (see --list) or a YAML file")
+    s.add_argument("--list", action="store_true", help="list the built-in profiles")
+    s.set_defaults(func=_cmd_up)

@@ -1,0 +1,25 @@
+"""The edgedrive nodes, by the name ``edgedrive node NAME`` and launch profiles use."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from edgedrive.config import ConfigError
+
+# name -> "module:Class" (a NodeAdapter subclass); imported only when run.
+NODES: dict[str, str] = {}
+
+
+def resolve(name: str) -> Any:
+    """The NodeAdapter class of an edgedrive node name, or of ``module:Class``."""
+    target = NODES.get(name, name)
+    if ":" not in target:
+        known = ", ".join(sorted(NODES)) or "none yet"
+        raise ConfigError(f"node {name!r}: not an edgedrive node ({known}) nor module:Class")
+    module, _, cls = target.partition(":")
+    try:
+        obj = getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError) as err:
+        raise ConfigError(f"node {name!r}: cannot load {target} ({err})") from None
+    return obj
