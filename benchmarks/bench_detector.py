@@ -31,13 +31,13 @@ from edgedrive.perception.detector import OnnxSignDetector
 def _untrained_model(tmp: Path) -> Path:
     import torch
 
-    from edgedrive.learn.detector import (
+    from edgedrive.learn.detector.model import (
         DEFAULT_ARCH,
         INPUT_SIZES,
         build_detector,
-        export_detector_onnx,
         save_detector_checkpoint,
     )
+    from edgedrive.learn.detector.onnx_export import export_detector_onnx
     from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH
     from edgedrive.signs import SIGN_CLASSES
 

@@ -23,7 +23,8 @@ from collections.abc import Callable
 
 import torch
 
-from edgedrive.learn.detector import box_stage, build_detector, classifier_bf16_default
+from edgedrive.learn.detector.model import box_stage, build_detector
+from edgedrive.learn.detector.train_classifier import classifier_bf16_default
 
 
 def training_steps() -> tuple[Callable[[bool], None], Callable[[bool], None]]:

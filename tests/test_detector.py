@@ -279,28 +279,35 @@ def test_nms_numpy():
 torch = pytest.importorskip("torch")
 
 
+def _cfg(**kw):
+    """A detector training config for the tiny dataset: epochs only, one thread."""
+    from edgedrive.learn.configs import TrainDetectorConfig
+
+    return TrainDetectorConfig(**{"time_budget_s": None, "threads": 1, "seed": 0, **kw})
+
+
 @pytest.mark.train
 def test_flip_swaps_direction_classes(tiny_dataset):
-    from edgedrive.learn.detector import _flippable, _to_target
+    from edgedrive.learn.detector.augment import flippable, to_target
     from edgedrive.learn.sign_synth import BoxSample, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_turn"), 10, 5, 30, 25),)
     )
-    t = _to_target(s, 300, flip=True)
+    t = to_target(s, 300, flip=True)
     assert t["labels"].tolist() == [sign_index("right_turn") + 1]
     assert t["boxes"].tolist() == [[270.0, 5.0, 290.0, 25.0]]
-    assert _to_target(s, 300, flip=False)["labels"].tolist() == [sign_index("left_turn") + 1]
-    assert _flippable(s, SIGN_CLASSES)
+    assert to_target(s, 300, flip=False)["labels"].tolist() == [sign_index("left_turn") + 1]
+    assert flippable(s, SIGN_CLASSES)
     text = BoxSample(
         "y", Path("y.jpg"), "train", "s", (SignBox(sign_index("speed_10"), 1, 1, 9, 9),)
     )
-    assert not _flippable(text, SIGN_CLASSES)
+    assert not flippable(text, SIGN_CLASSES)
 
 
 @pytest.mark.train
 def test_one_class_targets_count_tiny_ignored_signs():
-    from edgedrive.learn.detector import _to_target
+    from edgedrive.learn.detector.augment import to_target
     from edgedrive.learn.sign_synth import BoxSample, IgnoredBox, SignBox
 
     s = BoxSample(
@@ -311,17 +318,17 @@ def test_one_class_targets_count_tiny_ignored_signs():
             IgnoredBox(SignBox(1, 200, 40, 220, 60), "hidden"),
         ),
     )  # fmt: skip
-    t = _to_target(s, 300, flip=True, one_class=True, sign_reasons=("tiny",))
+    t = to_target(s, 300, flip=True, one_class=True, sign_reasons=("tiny",))
     assert t["labels"].tolist() == [0, 0]
     assert t["boxes"].tolist() == [[270.0, 5.0, 290.0, 25.0], [196.0, 40.0, 200.0, 48.0]]
     # Ten-class targets and an empty reason list use the labels only.
-    assert len(_to_target(s, 300, flip=False, sign_reasons=("tiny",))["labels"]) == 1
-    assert len(_to_target(s, 300, flip=False, one_class=True)["labels"]) == 1
+    assert len(to_target(s, 300, flip=False, sign_reasons=("tiny",))["labels"]) == 1
+    assert len(to_target(s, 300, flip=False, one_class=True)["labels"]) == 1
 
 
 @pytest.mark.train
 def test_augment_batch_flips_image_and_swaps_class(tmp_path):
-    from edgedrive.learn.detector import _Augment
+    from edgedrive.learn.detector.augment import Augment
     from edgedrive.learn.sign_synth import BoxSample, SignBox
 
     rgb = np.zeros((150, 300, 3), np.uint8)
@@ -329,7 +336,7 @@ def test_augment_batch_flips_image_and_swaps_class(tmp_path):
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_Uturn"), 10, 5, 30, 25),)
     )
-    aug = _Augment(SIGN_CLASSES, flip_prob=1.0, rng=np.random.default_rng(0), photometric=False)
+    aug = Augment(SIGN_CLASSES, flip_prob=1.0, rng=np.random.default_rng(0), photometric=False)
     imgs, tgts = aug.batch([s, s], [rgb, rgb])
     assert imgs[0].shape == (3, 150, 300) and imgs[0].dtype == torch.float32
     assert float(imgs[0][:, :, -10:].mean()) == pytest.approx(200 / 255, abs=1e-5)  # now right
@@ -344,7 +351,7 @@ def test_augment_batch_flips_image_and_swaps_class(tmp_path):
 
 @pytest.mark.train
 def test_photometric_ranges_and_determinism():
-    from edgedrive.learn.detector import Photometric
+    from edgedrive.learn.detector.augment import Photometric
 
     x = torch.rand(8, 3, 30, 60, generator=torch.Generator().manual_seed(0))
     a = Photometric(np.random.default_rng(1))(x.clone())
@@ -367,7 +374,7 @@ def test_photometric_ranges_and_determinism():
 
 @pytest.mark.train
 def test_tiny_backbone_levels_and_builder_errors():
-    from edgedrive.learn.detector import ARCHS, DEFAULT_ARCH, TinyFPNBackbone, build_detector
+    from edgedrive.learn.detector.model import ARCHS, DEFAULT_ARCH, TinyFPNBackbone, build_detector
 
     bb = TinyFPNBackbone().eval()
     with torch.no_grad():
@@ -385,7 +392,7 @@ def test_tiny_backbone_levels_and_builder_errors():
 @pytest.mark.train
 @pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
 def test_checkpoint_round_trip(tmp_path, arch):
-    from edgedrive.learn.detector import (
+    from edgedrive.learn.detector.model import (
         build_detector,
         load_detector_checkpoint,
         save_detector_checkpoint,
@@ -413,18 +420,13 @@ def test_checkpoint_round_trip(tmp_path, arch):
 @pytest.mark.train
 @pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
 def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path, arch):
-    from edgedrive.learn.detector import (
-        box_stage,
-        evaluate_onnx,
-        export_detector_onnx,
-        load_detector_checkpoint,
-        train_detector,
-    )
+    from edgedrive.learn.detector.evaluate import evaluate_onnx
+    from edgedrive.learn.detector.model import box_stage, load_detector_checkpoint
+    from edgedrive.learn.detector.onnx_export import export_detector_onnx
+    from edgedrive.learn.detector.train import train_detector
 
     torch.set_num_threads(1)
-    metrics = train_detector(
-        tiny_dataset, tmp_path, epochs=1, seed=0, batch_size=6, threads=1, arch=arch
-    )
+    metrics = train_detector(tiny_dataset, tmp_path, _cfg(epochs=1, batch_size=6, arch=arch))
     assert metrics["steps"] == 1 and metrics["epochs_completed"] == 1
     assert metrics["arch"] == arch and metrics["images_seen"] == 6
     saved = json.loads((tmp_path / "metrics.json").read_text())
@@ -486,11 +488,9 @@ def _check_detector_selfcheck(onnx_path: Path, data: Path, tmp_path: Path) -> No
 @pytest.mark.slow
 @pytest.mark.train
 def test_training_reduces_the_loss(tiny_dataset, tmp_path):
-    from edgedrive.learn.detector import train_detector
+    from edgedrive.learn.detector.train import train_detector
 
-    m = train_detector(
-        tiny_dataset, tmp_path, epochs=12, seed=0, batch_size=6, threads=1, log_every=1, lr=2e-3
-    )
+    m = train_detector(tiny_dataset, tmp_path, _cfg(epochs=12, batch_size=6, log_every=1, lr=2e-3))
     losses = [h["loss"] for h in m["history"]]
     assert len(losses) == 12
     assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3])
@@ -508,7 +508,7 @@ TWO_STAGE_META = {
 
 @pytest.mark.train
 def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
-    from edgedrive.learn.detector import (
+    from edgedrive.learn.detector.model import (
         BOX_LEVELS,
         build_detector,
         load_detector_checkpoint,
@@ -549,7 +549,7 @@ def _assigned_strides(model, box: list[float]) -> set[int]:
     [(1.0, [{4}, {4}, {8}]), (0.5, [{4}, {8}, {16}])],
 )
 def test_box_anchor_scale_spreads_signs_over_the_fpn_levels(scale, expected):
-    from edgedrive.learn.detector import build_detector
+    from edgedrive.learn.detector.model import build_detector
 
     torch.manual_seed(0)
     m = build_detector("fcos_cls", box_anchor_scale=scale)
@@ -562,7 +562,7 @@ def test_box_anchor_scale_spreads_signs_over_the_fpn_levels(scale, expected):
 
 
 def test_box_anchor_scale_must_give_even_anchor_sizes():
-    from edgedrive.learn.detector import build_detector
+    from edgedrive.learn.detector.model import build_detector
 
     with pytest.raises(ValueError, match="even integer"):
         build_detector("fcos_cls", box_anchor_scale=0.3)
@@ -570,7 +570,7 @@ def test_box_anchor_scale_must_give_even_anchor_sizes():
 
 @pytest.mark.train
 def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_path):
-    from edgedrive.learn.detector import (
+    from edgedrive.learn.detector.model import (
         BOX_ANCHOR_SCALE,
         build_detector,
         load_detector_checkpoint,
@@ -595,7 +595,8 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
 @pytest.mark.train
 @pytest.mark.parametrize("bf16", [False, True])
 def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_dataset, bf16):
-    from edgedrive.learn.detector import _fit_classifier, _Limit, classifier_bf16_default
+    from edgedrive.learn.detector.schedule import Limit
+    from edgedrive.learn.detector.train_classifier import classifier_bf16_default, fit_classifier
     from edgedrive.learn.sign_classifier import SignClassifier
 
     torch.set_num_threads(1)
@@ -607,9 +608,9 @@ def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_da
     dtypes: set[torch.dtype] = set()
     conv.register_forward_hook(lambda _m, _i, out: dtypes.add(out.dtype))
     before = clf.fc.weight.detach().clone()
-    stats = _fit_classifier(
+    stats = fit_classifier(
         clf, train, [], None, SIGN_CLASSES, np.random.default_rng(0), torch.device("cpu"),
-        _Limit(epochs=1, budget_s=None), batch_size=16, bf16=bf16,
+        Limit(epochs=1, budget_s=None), batch_size=16, bf16=bf16,
     )  # fmt: skip
     assert stats["steps"] >= 1 and stats["bf16"] is bf16
     # Autocast ran the convolutions in bf16; the weights the checkpoint gets stay float32,
@@ -621,3 +622,18 @@ def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_da
     assert not clf.training
     # GPUs train the classifier in float32 by default (the bf16 speed-up is measured on CPU).
     assert classifier_bf16_default(torch.device("cuda")) is False
+
+
+@pytest.mark.train
+@pytest.mark.parametrize("arch", ["ssd_tiny", "ssdlite", "fcos", "retinanet"])
+def test_the_comparison_architectures_still_build_and_detect(arch):
+    """The alternatives docs/detector.md measures against: built, run, and give boxes."""
+    from edgedrive.learn.detector.alternatives import ALTERNATIVE_INPUT_SIZES
+    from edgedrive.learn.detector.model import INPUT_SIZES, build_detector
+
+    assert INPUT_SIZES[arch] == ALTERNATIVE_INPUT_SIZES[arch]
+    torch.manual_seed(0)
+    m = build_detector(arch).eval()
+    with torch.no_grad():
+        (d,) = m([torch.rand(3, 150, 300)])
+    assert d["boxes"].shape[1] == 4 and len(d["scores"]) == len(d["labels"])

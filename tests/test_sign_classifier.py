@@ -86,7 +86,7 @@ def test_fit_calibration_refuses_data_without_right_and_wrong_detections():
 
 
 def test_calibrated_confidence_increases_with_both_scores():
-    from edgedrive.learn.detector import build_detector
+    from edgedrive.learn.detector.model import build_detector
 
     m = build_detector("fcos_cls")
     m.calibration.copy_(torch.tensor([1.5, 0.8, -0.3]))

@@ -53,6 +53,9 @@ MIRROR: Final[dict[str, str]] = {
     **{b: a for a, b in _MIRROR_PAIRS},
 }
 DIRECTION_BEARING: Final[frozenset[str]] = frozenset(MIRROR)
+# Faces whose mirror image is the same face: a flip needs no class swap. The others that are
+# their own class under a flip (speed, stop) carry text, and a flipped image of one is no sign.
+MIRROR_SYMMETRIC: Final[frozenset[str]] = frozenset({"bump", "straight"})
 LEFT_SIGNS: Final[frozenset[str]] = frozenset(a for a, _ in _MIRROR_PAIRS)
 RIGHT_SIGNS: Final[frozenset[str]] = frozenset(b for _, b in _MIRROR_PAIRS)
 

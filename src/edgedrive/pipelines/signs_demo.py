@@ -3,7 +3,7 @@
 1. build the sign-detection data from simulator scenes (:mod:`edgedrive.data.sign_data`):
    train/val scenes under training conditions, test scenes under held-out conditions; export it
    to YOLO format too;
-2. train the detector (:func:`edgedrive.learn.detector.train_detector`) within a time budget
+2. train the detector (:func:`edgedrive.learn.detector.train.train_detector`) within a time budget
    (15 minutes; ``quick``: under a minute) and export it to ONNX;
 3. evaluate the ONNX model through the robot-side runtime on the held-out test split (mAP50,
    mAP50-95, per-class precision/recall at conf 0.6, confusion matrix);
@@ -99,7 +99,10 @@ def _run_signs_demo(
     results will be."""
     from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.eval import sign_scenarios as ss
-    from edgedrive.learn.detector import evaluate_onnx, export_detector_onnx, train_detector
+    from edgedrive.learn.configs import TrainDetectorConfig
+    from edgedrive.learn.detector.evaluate import evaluate_onnx
+    from edgedrive.learn.detector.onnx_export import export_detector_onnx
+    from edgedrive.learn.detector.train import train_detector
     from edgedrive.learn.export import embed_detector_selfcheck
     from edgedrive.perception.detector import OnnxSignDetector
 
@@ -131,10 +134,10 @@ def _run_signs_demo(
 
         t = time.perf_counter()
         print(f"[2/4] training the detector for {budget:.0f} s", flush=True)
-        metrics = train_detector(
-            data_dir, out / "train", time_budget_s=budget, seed=seed, threads=max(jobs, 1),
-            log_every=10 if quick else 50,
-        )  # fmt: skip
+        train_cfg = TrainDetectorConfig(
+            time_budget_s=budget, seed=seed, threads=max(jobs, 1), log_every=10 if quick else 50
+        )
+        metrics = train_detector(data_dir, out / "train", train_cfg)
         onnx_path = export_detector_onnx(out / "train" / "detector.pt", out / "detector.onnx")
         embed_detector_selfcheck(onnx_path, data_dir)
         timings["train_s"] = time.perf_counter() - t

@@ -28,16 +28,13 @@ from typing import Final
 import cv2
 import numpy as np
 
-from edgedrive.signs import SIGN_CLASSES
+from edgedrive.signs import MIRROR_SYMMETRIC, SIGN_CLASSES  # noqa: F401 - the faces' property
 
 # Physical size of every face (square plane, m) and the height of its bottom edge above the
 # floor (m). One place: simulator, compositor and any range estimate read these.
 SIGN_SIZE_M: Final = 0.10
 SIGN_POST_HEIGHT_M: Final = 0.10
 SIGN_CENTER_HEIGHT_M: Final = SIGN_POST_HEIGHT_M + SIGN_SIZE_M / 2.0
-
-# Faces whose mirror image is the same face (a flip needs no class swap).
-MIRROR_SYMMETRIC: Final = frozenset({"bump", "straight"})
 
 _SS: Final = 4  # supersampling factor for anti-aliased edges
 

@@ -1,0 +1,117 @@
+"""The training jobs' config objects (no torch needed to build, read or save them).
+
+:class:`TrainLineConfig` (``edgedrive train line``) and :class:`TrainDetectorConfig`
+(``edgedrive train signs``) hold every choice of a training run. Their field defaults are the
+only defaults: the CLI, the demos and the tests build the same objects (the demos with their
+own values), a YAML file can supply one (``--config FILE``, via
+:func:`edgedrive.runconfig.build_config`), and each run saves its config as ``config.yaml``
+next to its checkpoint.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from edgedrive.config import StrictModel
+from edgedrive.signs import SIGN_IGNORE_REASONS
+
+#: Training losses of the line model (``learn.train_line.LOSSES``), on the normalized point.
+LINE_LOSSES = ("mse", "l1", "smooth_l1")
+#: Photometric augmentations of the line model (``learn.train_line.JITTERS``).
+LINE_AUGMENTS = ("seed", "wide")
+
+DetectorArch = Literal["fcos_cls", "fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
+
+
+def _one_of(value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"expected one of {', '.join(allowed)}")
+    return value
+
+
+class TrainLineConfig(StrictModel):
+    """A line-point model's training run (``learn.train_line.train_line``)."""
+
+    #: "fast" (linecnn at 160x64) or "resnet18" (the seed's, 224x224); ``learn.models``.
+    model: str = "fast"
+    epochs: int = Field(15, ge=1)
+    batch_size: int = Field(24, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    #: "constant" (the seed's) or "cosine" (per-batch decay from ``lr`` to 0 over the run).
+    lr_schedule: Literal["constant", "cosine"] = "cosine"
+    #: Random horizontal flip, the label's x mirrored.
+    hflip: bool = False
+    #: "seed" (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (``learn.train_line.JITTERS``).
+    augment: str = "wide"
+    #: The training loss on the normalized point; validation always reports the MSE.
+    loss: str = "smooth_l1"
+    #: A local ResNet18 state-dict file to start from (fc excluded); None: random weights.
+    weights: str | None = None
+    #: DataLoader worker processes (0: load in the training process).
+    workers: int = Field(0, ge=0)
+    #: The RNG seed of initialization, order and augmentation.
+    seed: int = Field(0, ge=0)
+    #: torch device ("cpu", "cuda", ...); None: CUDA when present, else the CPU.
+    device: str | None = None
+    #: Train at another (width, height) px than the model's registered input; stored in the
+    #: checkpoint, so export and runtime follow it. None: the model's own.
+    input_size: tuple[int, int] | None = None
+    #: Model options passed to ``learn.models.build_model`` and stored in the checkpoint
+    #: (e.g. ``{"head": "flat"}`` for linecnn).
+    model_options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("loss")
+    @classmethod
+    def _loss(cls, v: str) -> str:
+        return _one_of(v, LINE_LOSSES)
+
+    @field_validator("augment")
+    @classmethod
+    def _augment(cls, v: str) -> str:
+        return _one_of(v, LINE_AUGMENTS)
+
+
+class TrainDetectorConfig(StrictModel):
+    """A sign detector's training run (``learn.detector.train.train_detector``).
+
+    Training stops after ``epochs`` or after ``time_budget_s`` seconds, whichever comes first
+    (give at least one); the learning-rate schedule follows the time budget when it is set.
+    """
+
+    epochs: int | None = Field(None, ge=1)
+    time_budget_s: float | None = Field(900.0, gt=0)
+    seed: int = Field(0, ge=0)
+    arch: DetectorArch = "fcos_cls"
+    batch_size: int = Field(16, ge=1)
+    lr: float = Field(3e-3, gt=0)
+    weight_decay: float = Field(1e-4, ge=0)
+    #: Probability of a horizontal flip (direction classes swapped; text signs never flipped).
+    flip_prob: float = Field(0.5, ge=0, le=1)
+    photometric: bool = True
+    #: The confidence the reported precision and recall are taken at.
+    conf: float = Field(0.6, ge=0, le=1)
+    #: torch intra-op threads; None: torch's default.
+    threads: int | None = Field(None, ge=1)
+    #: torch device; None: CUDA when present, else the CPU.
+    device: str | None = None
+    #: Box-stage steps between two loss lines in the log and metrics' history.
+    log_every: int = Field(20, ge=1)
+    #: Decode the training images once instead of every epoch (~135 kB each in memory).
+    cache_images: bool = True
+    #: ``fcos_cls``: the share of the budget the crop classifier gets (the box stage the rest).
+    classifier_fraction: float = Field(0.3, gt=0, lt=1)
+    #: Ignored boxes with these reasons are signs to the one-class box stage (a sign too small
+    #: or too cut to read is still a sign); the classifier never trains on them, and the
+    #: metrics ignore detections on them. The default is every reason but ``hidden``.
+    box_sign_reasons: tuple[str, ...] = SIGN_IGNORE_REASONS
+    #: Train the crop classifier under bfloat16 autocast; None: where it is faster
+    #: (``learn.detector.train_classifier.classifier_bf16_default``).
+    classifier_bf16: bool | None = None
+
+    @model_validator(mode="after")
+    def _some_limit(self) -> TrainDetectorConfig:
+        if self.epochs is None and self.time_budget_s is None:
+            raise ValueError("give epochs or time_budget_s (or both)")
+        return self

@@ -1,0 +1,261 @@
+"""Train the sign detector on a boxes dataset's train split; validate on its val split.
+
+:func:`train_detector` trains the box stage (AdamW, warm-up and cosine, gradient clipping),
+then for ``fcos_cls`` the crop classifier (:mod:`.train_classifier`), calibrates the
+confidence on val (:mod:`edgedrive.learn.sign_classifier`), and writes the checkpoint, the
+metrics on val and test, the confusion matrices and the config.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from edgedrive.eval.detection_metrics import box_iou, ignored_predictions
+from edgedrive.learn.configs import TrainDetectorConfig
+from edgedrive.learn.detector.augment import Augment
+from edgedrive.learn.detector.evaluate import evaluate_split, predict_torch
+from edgedrive.learn.detector.model import (
+    box_stage,
+    build_detector,
+    checkpoint_meta,
+    load_detector_checkpoint,
+    save_detector_checkpoint,
+)
+from edgedrive.learn.detector.samples import as_input, gt_of, load_rgb, read_training_samples
+from edgedrive.learn.detector.schedule import Limit, lr_at
+from edgedrive.learn.detector.train_classifier import classifier_bf16_default, fit_classifier
+from edgedrive.learn.sign_classifier import TwoStageSignDetector, fit_calibration
+from edgedrive.learn.sign_synth import BoxSample
+
+CHECKPOINT_NAME = "detector.pt"
+METRICS_NAME = "metrics.json"
+
+
+def _fit_boxes(
+    model: nn.Module,
+    train: Sequence[BoxSample],
+    cache: Sequence[np.ndarray] | None,
+    aug: Augment,
+    dev: torch.device,
+    limit: Limit,
+    *,
+    batch_size: int,
+    lr: float,
+    weight_decay: float,
+    log_every: int,
+) -> dict[str, Any]:
+    """Train a torchvision detector (AdamW, warm-up + cosine, clipping); returns its stats."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
+    rng = aug.rng
+    steps_per_epoch = math.ceil(len(train) / batch_size)
+    history: list[dict[str, float]] = []
+    step = epoch = seen = 0
+    stop = False
+    model.train()
+    while not stop:
+        order = rng.permutation(len(train))
+        for b in range(steps_per_epoch):
+            progress = limit.progress(step, steps_per_epoch)
+            if progress >= 1.0:
+                stop = True
+                break
+            for g in opt.param_groups:
+                g["lr"] = lr_at(progress, lr)
+            idx = order[b * batch_size : (b + 1) * batch_size]
+            imgs, tgts = aug.batch(
+                [train[i] for i in idx], [cache[i] if cache is not None else None for i in idx]
+            )
+            imgs = [x.to(dev) for x in imgs]
+            tgts = [{k: v.to(dev) for k, v in t.items()} for t in tgts]
+            losses = model(imgs, tgts)
+            loss = sum(losses.values())
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"train_detector: loss is {loss.item()} at step {step}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 10.0)
+            opt.step()
+            step += 1
+            seen += len(imgs)
+            if step % log_every == 0:
+                history.append(
+                    {
+                        "step": step,
+                        "t_s": round(time.perf_counter() - limit.t0, 1),
+                        "loss": round(float(loss.item()), 4),
+                        **{k: round(float(v.item()), 4) for k, v in losses.items()},
+                    }
+                )
+                print(json.dumps(history[-1]), flush=True)
+        else:
+            epoch += 1
+            if limit.epochs is not None and epoch >= limit.epochs:
+                stop = True
+    return {"steps": step, "epochs_completed": epoch, "images_seen": seen, "history": history}
+
+
+@torch.no_grad()
+def _calibrate(model: TwoStageSignDetector, val: Sequence[BoxSample]) -> dict[str, Any]:
+    """Fit the confidence on ``val``: a detection is right if it has the class of an unmatched
+    ground-truth box with IoU >= 0.5 (greedy, most confident first, as in the metrics).
+    Detections on ignore regions are left out, as the metrics leave them out."""
+    dets, probs, right = [], [], []
+    n_ignored = 0
+    for i in range(0, len(val), 16):
+        chunk = val[i : i + 16]
+        outs = model.stage_outputs([as_input(load_rgb(s.image)) for s in chunk])
+        for s, (boxes, score, cls, p) in zip(chunk, outs, strict=True):
+            gt = gt_of(s)
+            used = np.zeros(len(gt.boxes), dtype=bool)
+            iou = box_iou(boxes.numpy(), gt.boxes)
+            keep = ~ignored_predictions(gt, boxes.numpy())
+            n_ignored += int((~keep).sum())
+            for j in np.flatnonzero(keep):
+                ok = False
+                if len(gt.boxes):
+                    cand = np.where(~used & (gt.classes == int(cls[j])), iou[j], -1.0)
+                    best = int(np.argmax(cand))
+                    if cand[best] >= 0.5:
+                        used[best] = ok = True
+                right.append(ok)
+            dets.append(score.numpy()[keep])
+            probs.append(p.numpy()[keep])
+    d, p, r = np.concatenate(dets), np.concatenate(probs), np.array(right, dtype=bool)
+    counts = {"detections": len(r), "right": int(r.sum()), "ignored": n_ignored}
+    try:
+        a, b, k = fit_calibration(d, p, r)
+    except ValueError as e:
+        # An untrained model has no right detections: keep the default, and say so.
+        return {"fitted": False, "reason": str(e), **counts}
+    model.calibration.copy_(torch.tensor([a, b, k]))
+    return {"fitted": True, "a": round(a, 4), "b": round(b, 4), "k": round(k, 4), **counts}
+
+
+def _start_from(model: nn.Module, checkpoint: Path, arch: str) -> dict[str, Any]:
+    """Load ``checkpoint``'s weights into ``model`` (same arch and classes); what it was."""
+    old, meta = load_detector_checkpoint(checkpoint)
+    if meta["arch"] != arch:
+        raise ValueError(
+            f"{checkpoint}: cannot resume: its arch is {meta['arch']!r}, the config's {arch!r}"
+        )
+    model.load_state_dict(old.state_dict())
+    return {"checkpoint": str(checkpoint), "arch": meta["arch"], "seed": meta.get("seed")}
+
+
+def train_detector(
+    data: str | Path | Sequence[str | Path],
+    out_dir: str | Path,
+    cfg: TrainDetectorConfig | None = None,
+    *,
+    resume_from: str | Path | None = None,
+) -> dict[str, Any]:
+    """Train on split ``train`` of ``data`` (one boxes dataset or several, mixed), evaluate on
+    ``val`` and ``test``; write the run to ``out_dir``; returns the metrics dict.
+
+    ``cfg`` holds every choice (default: ``TrainDetectorConfig()``). For ``fcos_cls`` the box
+    stage gets ``1 - classifier_fraction`` of the budget, the crop classifier the rest (with
+    ``epochs``: that many epochs each), then the confidence is calibrated on ``val``; all of
+    it counts as training time. ``resume_from``: a checkpoint of the same arch whose weights
+    training starts from (instead of random ones), with a fresh schedule over the new budget.
+    Writes ``detector.pt`` (weights-only checkpoint), ``metrics.json``, ``config.yaml`` and
+    ``confusion_{val,test}.png``. Images of another size than the model's are resized to it
+    (:mod:`.samples`).
+    """
+    from edgedrive.runconfig import save_config
+
+    cfg = cfg or TrainDetectorConfig()
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    dev = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    classes, by_split = read_training_samples(data)
+    train = by_split["train"]
+    if not train:
+        raise ValueError(f"{data}: no samples with split 'train'")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out)
+
+    model = build_detector(cfg.arch, len(classes))
+    resumed = _start_from(model, Path(resume_from), cfg.arch) if resume_from else None
+    model.to(dev)
+    two_stage = isinstance(model, TwoStageSignDetector)
+    boxer = box_stage(model)
+    # channels_last: faster oneDNN convolutions, same numbers (docs/detector.md).
+    boxer.to(memory_format=torch.channels_last)
+    aug = Augment(
+        classes, cfg.flip_prob, rng, photometric=cfg.photometric, one_class=two_stage,
+        sign_reasons=cfg.box_sign_reasons,
+    )  # fmt: skip
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    cache = [load_rgb(s.image) for s in train] if cfg.cache_images else None
+    budget = cfg.time_budget_s
+    box_share = (1.0 - cfg.classifier_fraction) if two_stage else 1.0
+    box_budget = None if budget is None else budget * box_share - (time.perf_counter() - t0)
+    stats = _fit_boxes(
+        boxer, train, cache, aug, dev, Limit(cfg.epochs, box_budget),
+        batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay,
+        log_every=cfg.log_every,
+    )  # fmt: skip
+    extra: dict[str, Any] = {}
+    if two_stage:
+        assert isinstance(model, TwoStageSignDetector)
+        cls_budget = None if budget is None else budget - (time.perf_counter() - t0)
+        bf16 = classifier_bf16_default(dev) if cfg.classifier_bf16 is None else cfg.classifier_bf16
+        extra["classifier"] = fit_classifier(
+            model.classifier, train, by_split["val"], cache, classes, rng, dev,
+            Limit(cfg.epochs, cls_budget), photometric=cfg.photometric,
+            flip_prob=cfg.flip_prob, bf16=bf16,
+        )  # fmt: skip
+        model.eval()
+        if by_split["val"]:
+            extra["calibration"] = _calibrate(model, by_split["val"])
+        else:
+            extra["calibration"] = {"fitted": False, "reason": "no val split"}
+        print(json.dumps(extra), flush=True)
+    train_s = time.perf_counter() - t0
+    # CPU seconds used: on a shared machine, wall time alone does not say how fast it trains.
+    train_cpu_s = time.process_time() - cpu0
+
+    save_detector_checkpoint(
+        out / CHECKPOINT_NAME, model, checkpoint_meta(model, cfg.arch, classes, cfg.seed)
+    )
+    metrics: dict[str, Any] = {
+        "arch": cfg.arch,
+        "train_s": round(train_s, 1),
+        "train_cpu_s": round(train_cpu_s, 1),
+        "steps": stats["steps"],
+        "epochs_completed": stats["epochs_completed"],
+        "images_seen": stats["images_seen"],
+        "train_images_per_s": round(stats["images_seen"] / max(train_s, 1e-9), 2),
+        "threads": torch.get_num_threads(),
+        "device": str(dev),
+        "n_train": len(train),
+        "n_val": len(by_split["val"]),
+        "box_sign_reasons": list(cfg.box_sign_reasons) if two_stage else [],
+        **({"resumed_from": resumed} if resumed else {}),
+        **extra,
+        "history": stats["history"],
+    }
+    model.eval()
+    for split in ("val", "test"):
+        if by_split[split]:
+            counts: dict[str, int] = {}
+            preds = predict_torch(model, by_split[split], counts=counts)
+            metrics[split] = evaluate_split(
+                preds, by_split[split], classes, cfg.conf, png=out / f"confusion_{split}.png"
+            )
+            metrics[split]["dropped_background_label"] = counts.get("background_label", 0)
+    (out / METRICS_NAME).write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    return metrics
