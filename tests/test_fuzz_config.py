@@ -36,7 +36,7 @@ from fuzz_strategies import (
 SIM = builtin_world_path("oval").parent.parent
 LOADERS = {
     "world": (load_world, [builtin_world_path(n) for n in ("oval", "signs_course")]),
-    "camera": (load_camera, [CAMERA_DIR / "seed000.yaml", CAMERA_DIR / "seed002.yaml"]),
+    "camera": (load_camera, sorted(CAMERA_DIR.glob("*.yaml"))),
     "robot": (load_robot, [SIM / "robots" / f"{n}.yaml" for n in ("originbot", "donkey")]),
     "line": (load_line_controller, [CONFIG_DIR / PROFILES[k] for k in sorted(PROFILES)]),
     "collision": (load_collision_config, [Path(p) for p in COLLISION_PROFILES.values()]),

@@ -119,7 +119,7 @@ def test_resize_keeps_the_line_position() -> None:
 def test_spec_registry_and_metadata() -> None:
     assert pp.get_spec("seed") == pp.SEED_SPEC == pp.InputSpec(224, 224)
     assert pp.get_spec("fast") == pp.FAST_SPEC
-    with pytest.raises(ValueError, match="known: fast, seed"):
+    with pytest.raises(ValueError, match="known: fast, resnet18_224"):
         pp.get_spec("huge")
     assert pp.InputSpec.from_metadata(pp.FAST_SPEC.to_metadata()) == pp.FAST_SPEC
     with pytest.raises(ValueError, match="edgedrive.input_width"):

@@ -60,16 +60,23 @@ class CameraSpec(StrictModel):
 
 
 CAMERA_DIR = Path(__file__).resolve().parent / "cameras"
-CAMERA_PROFILES = ("seed000", "seed002")
+CAMERA_PROFILES = ("originbot_x3", "turtlebot4_yolo")
+#: Older profile names, still accepted.
+CAMERA_ALIASES: dict[str, str] = {"seed000": "originbot_x3", "seed002": "turtlebot4_yolo"}
 
 
 def load_camera(name_or_path: str | Path) -> CameraSpec:
-    """A camera profile by name (seed000: 960x544 line follower; seed002: 300x150 signs) or file."""
+    """A camera profile by name or a YAML file.
+
+    Profiles: ``originbot_x3`` (960x544, the line follower's camera) and ``turtlebot4_yolo``
+    (300x150, the sign detector's camera); the names in :data:`CAMERA_ALIASES` also work.
+    """
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         return load_model(CameraSpec, p)
-    if str(name_or_path) in CAMERA_PROFILES:
-        return load_model(CameraSpec, CAMERA_DIR / f"{name_or_path}.yaml")
+    name = CAMERA_ALIASES.get(str(name_or_path), str(name_or_path))
+    if name in CAMERA_PROFILES:
+        return load_model(CameraSpec, CAMERA_DIR / f"{name}.yaml")
     raise ConfigError(
         f"unknown camera {str(name_or_path)!r}: give a YAML path or one of {', '.join(CAMERA_PROFILES)}"
     )

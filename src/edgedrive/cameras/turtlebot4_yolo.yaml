@@ -1,6 +1,7 @@
-# Seed 002's camera: 300x150 frames for the sign detector, looking ahead (less pitch) so that signs
-# on posts beside the path are in view.
-name: seed002
+# The TurtleBot 4 sign follower's camera: 300x150 frames for the YOLO-style sign detector,
+# looking ahead (less pitch) so that signs on posts beside the path are in view. Also accepted
+# as "seed002".
+name: turtlebot4_yolo
 width: 300
 height: 150
 fx: 190.0

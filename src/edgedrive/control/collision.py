@@ -1,9 +1,9 @@
 """Lidar collision monitor: zones in the robot frame that stop, slow or cap a velocity command.
 
-The seed (002) looks at a front sector of +-45 deg, counts returns closer than 0.4 m, raises a
-Bool "obstacle" flag when more than 3 are found (debounced over consecutive scans) and stops the
-robot. The seed's profile (``configs/collision_seed.yaml``) is that rule written as one ``stop``
-zone. The general form follows the Nav2 collision monitor:
+The ``front_sector`` profile (``configs/collision_front_sector.yaml``, alias ``seed``) is the
+TurtleBot 4 sign follower's rule: more than 3 returns closer than 0.4 m in a front sector of
++-45 deg stop the robot; written as one ``stop`` zone. The general form follows the Nav2
+collision monitor:
 
 * ``stop``: any command becomes zero;
 * ``slowdown``: the command is multiplied by ``slowdown_ratio``;
@@ -53,9 +53,11 @@ log = logging.getLogger(__name__)
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 COLLISION_PROFILES: dict[str, Path] = {
-    "seed": CONFIG_DIR / "collision_seed.yaml",
+    "front_sector": CONFIG_DIR / "collision_front_sector.yaml",
     "zones": CONFIG_DIR / "collision_zones.yaml",
 }
+#: Older profile names, still accepted.
+COLLISION_PROFILE_ALIASES: dict[str, str] = {"seed": "front_sector"}
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 XY = tuple[FiniteFloat, FiniteFloat]
@@ -174,9 +176,11 @@ class CollisionConfig(StrictModel):
         return self
 
 
-def load_collision_config(source: str | Path = "seed") -> CollisionConfig:
-    """Load a profile by name (``seed``, ``zones``: the shipped YAML files) or from a YAML path."""
-    path = COLLISION_PROFILES.get(str(source), Path(source))
+def load_collision_config(source: str | Path = "front_sector") -> CollisionConfig:
+    """Load a profile by name (``front_sector``, ``zones``: the shipped YAML files; or an alias in
+    :data:`COLLISION_PROFILE_ALIASES`) or from a YAML path."""
+    key = COLLISION_PROFILE_ALIASES.get(str(source), str(source))
+    path = COLLISION_PROFILES.get(key, Path(source))
     return load_model(CollisionConfig, path)
 
 

@@ -2,9 +2,10 @@
 
 Two profiles, both ROS-free classes with ``update(estimate, t) -> Twist`` and ``reset()``:
 
-* ``"seed"`` (:class:`SeedLineController`): seed 000's law, ``angular.z = -(x - 480) / 300`` rad/s
-  at ``linear.x = 0.1`` m/s (constants in :mod:`edgedrive.contract`). The seed had no notion of
-  a lost line; here a lost or non-finite estimate stops the robot at once.
+* ``"originbot_x3"`` (alias ``"seed"``; :class:`SeedLineController`, config ``kind: seed``): the
+  OriginBot X3 line follower's fixed law, ``angular.z = -(x - 480) / 300`` rad/s at
+  ``linear.x = 0.1`` m/s (constants in :mod:`edgedrive.contract`); a lost or non-finite
+  estimate stops the robot at once.
 * ``"pd"`` (:class:`PdLineController`): PD on the bearing of the line point, speed lowered in
   curves and at low confidence, acceleration limits, and a bounded hold when the line is lost.
 * ``"pursuit"``: the same controller with ``steering: pursuit``: the line point is back-projected
@@ -18,7 +19,7 @@ Frames: REP 103 robot frame, x forward, y left, z up; angular.z > 0 turns left (
 the column, increasing to the right, so a line point at x > 480 px is right of centre and the
 robot must turn right (angular.z < 0).
 
-Gains and limits live in YAML (``control/configs/line_seed.yaml``, ``line_pd.yaml``), validated
+Gains and limits live in YAML (``control/configs/line_originbot_x3.yaml``, ``line_pd.yaml``), validated
 by :func:`load_line_controller`. Robot-side: no torch.
 """
 
@@ -41,10 +42,12 @@ from edgedrive.types import STOP, Twist
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 #: Built-in profile name -> its YAML file under CONFIG_DIR.
 PROFILES: dict[str, str] = {
-    "seed": "line_seed.yaml",
+    "originbot_x3": "line_originbot_x3.yaml",
     "pd": "line_pd.yaml",
     "pursuit": "line_pursuit.yaml",
 }
+#: Older profile names, still accepted.
+PROFILE_ALIASES: dict[str, str] = {"seed": "originbot_x3"}
 
 
 @runtime_checkable
@@ -117,7 +120,7 @@ class PdLineConfig(StrictModel):
     lost_frames_to_stop: int = Field(ge=0)
     hold_decay_per_frame: float = Field(ge=0, le=1)
     # Steering law: "bearing" (PD on the bearing) or "pursuit" (the arc through the floor point,
-    # which needs the camera model: a profile name such as seed000 or a camera YAML path).
+    # which needs the camera model: a profile name such as originbot_x3 or a camera YAML path).
     steering: Literal["bearing", "pursuit"] = "bearing"
     camera: str | None = None
     max_lateral_accel_m_s2: float = Field(0.4, gt=0)  # pursuit: speed limit on curves
@@ -363,8 +366,9 @@ def make_line_controller(config: LineControllerConfig) -> SeedLineController | P
 
 
 def load_line_controller(name_or_path: str | Path) -> SeedLineController | PdLineController:
-    """A controller from a built-in profile name ("seed", "pd", "pursuit") or a YAML file path."""
-    key = str(name_or_path)
+    """A controller from a built-in profile name (``originbot_x3``, ``pd``, ``pursuit``, or an
+    alias in :data:`PROFILE_ALIASES`) or a YAML file path."""
+    key = PROFILE_ALIASES.get(str(name_or_path), str(name_or_path))
     if key in PROFILES:
         path = CONFIG_DIR / PROFILES[key]
     else:

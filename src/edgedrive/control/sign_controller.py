@@ -12,7 +12,7 @@ once it has been detected in ``confirm_frames`` consecutive detector results (1,
 behaviour: at once; 2 keeps a single-frame misreading from acting); among the confirmed
 classes the largest box (by area) wins, and nothing happens while it is latched (below).
 
-What each action does (the seed's table is ``configs/signs_seed.yaml``):
+What each action does (the original table is ``configs/signs_turtlebot4_yolo.yaml``):
 
 * ``speed``: the cruise speed becomes ``speed_mps`` as soon as the sign is seen (speed_10/20/30).
 * ``slow``: the speed is capped at ``speed_mps`` from the sighting until the sign has been out of
@@ -82,9 +82,11 @@ log = logging.getLogger(__name__)
 
 CONFIG_DIR = Path(__file__).parent / "configs"
 SIGN_PROFILES: dict[str, Path] = {
-    "seed": CONFIG_DIR / "signs_seed.yaml",
+    "turtlebot4_yolo": CONFIG_DIR / "signs_turtlebot4_yolo.yaml",
     "camera": CONFIG_DIR / "signs_camera.yaml",
 }
+#: Older profile names, still accepted.
+SIGN_PROFILE_ALIASES: dict[str, str] = {"seed": "turtlebot4_yolo"}
 
 Speed = Annotated[float, Field(ge=0, le=2.0, allow_inf_nan=False)]  # m/s
 Seconds = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -211,9 +213,11 @@ class SignControllerConfig(StrictModel):
         return self
 
 
-def load_sign_config(source: str | Path = "seed") -> SignControllerConfig:
-    """Load a profile by name (``seed``, ``camera``: the shipped YAML files) or a YAML path."""
-    path = SIGN_PROFILES.get(str(source), Path(source))
+def load_sign_config(source: str | Path = "turtlebot4_yolo") -> SignControllerConfig:
+    """Load a profile by name (``turtlebot4_yolo``, ``camera``: the shipped YAML files; or an
+    alias in :data:`SIGN_PROFILE_ALIASES`) or a YAML path."""
+    key = SIGN_PROFILE_ALIASES.get(str(source), str(source))
+    path = SIGN_PROFILES.get(key, Path(source))
     return load_model(SignControllerConfig, path)
 
 

@@ -3,7 +3,7 @@
 Each *episode* is one random world built in code (:func:`random_sign_world`): a floor of a random
 texture and colour, a tape line, signs of every class at random positions, heights, sizes and
 yaws, and a few boxes and cylinders that occlude them. The robot (seed 002's TurtleBot 4 with
-the ``seed002`` camera, 300x150 px) is placed at random poses looking at one of the signs, from
+the ``turtlebot4_yolo`` camera, 300x150 px) is placed at random poses looking at one of the signs, from
 0.3..2.4 m and up to 60 deg off the sign's normal, with the sign anywhere across the image
 (sometimes cut by the border); a few frames look anywhere (negatives). One episode is one
 session, so frames of one scene never straddle train and validation/test.
@@ -95,7 +95,7 @@ _SIGN_AREA_M = 1.5  # signs stand within +-this of the origin, m
 class SignDataConfig(StrictModel):
     """How much sign data, from which conditions, and the box rules (px, m, deg)."""
 
-    camera: str = "seed002"
+    camera: str = "turtlebot4_yolo"
     robot: str = "turtlebot4"
     train_episodes: Annotated[int, Field(ge=1)] = 320
     val_episodes: Annotated[int, Field(ge=0)] = 20

@@ -68,7 +68,7 @@ from edgedrive.sim.world import (
 from edgedrive.types import Detection, Twist
 
 ROBOT = "turtlebot4"
-CAMERA = "seed002"
+CAMERA = "turtlebot4_yolo"
 COURSE_WORLD = "signs_route"
 SIGN_LATERAL_M = -0.3  # signs stand 0.3 m to the right of the robot's path
 SPEED_TOL_MPS = 0.02
@@ -85,7 +85,7 @@ class OracleDetector:
 
     Takes the simulator's :class:`SignTruth` list; keeps entries with ``is_label`` and a box at
     least ``min_height_px`` tall (a real detector does not fire on the 8 px specks the label
-    rule admits; 10 px is a sign about 1.9 m away with the seed002 camera).
+    rule admits; 10 px is a sign about 1.9 m away with the turtlebot4_yolo camera).
     """
 
     def __init__(self, min_height_px: float = 10.0):
@@ -345,7 +345,7 @@ def run_scenario(
     sc: Scenario,
     detector: Detector | None = None,
     sign_profile: str | Path = "camera",
-    collision_profile: str | Path = "seed",
+    collision_profile: str | Path = "front_sector",
     detect_every: int = 1,
     seed: int = 0,
     render: bool | None = None,

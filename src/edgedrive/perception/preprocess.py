@@ -112,19 +112,23 @@ class InputSpec:
             ) from None
 
 
-#: The seed's input: the 960x224 crop squashed to 224x224.
-SEED_SPEC = InputSpec(SEED_INPUT_SIZE, SEED_INPUT_SIZE)
+#: The ResNet18 line model's input: the 960x224 crop squashed to 224x224.
+RESNET18_224_SPEC = InputSpec(SEED_INPUT_SIZE, SEED_INPUT_SIZE)
+SEED_SPEC = RESNET18_224_SPEC  # the older name
 #: The fast default: 160x64 keeps 6 frame px per input column (the accuracy target is 19.2 px)
 #: at 1/5 of the seed's pixels; see docs/models.md for the measurements behind it.
 FAST_SPEC = InputSpec(160, 64)
 
-SPECS: dict[str, InputSpec] = {"seed": SEED_SPEC, "fast": FAST_SPEC}
+SPECS: dict[str, InputSpec] = {"resnet18_224": RESNET18_224_SPEC, "fast": FAST_SPEC}
+#: Older spec names, still accepted (models on disk may name their spec "seed").
+SPEC_ALIASES: dict[str, str] = {"seed": "resnet18_224"}
 
 
 def get_spec(name: str) -> InputSpec:
-    """Look up a named input spec ("seed", "fast"); an unknown name lists the known ones."""
+    """Look up a named input spec (``resnet18_224``, ``fast``, or an alias in
+    :data:`SPEC_ALIASES`); an unknown name lists the known ones."""
     try:
-        return SPECS[name]
+        return SPECS[SPEC_ALIASES.get(name, name)]
     except KeyError:
         raise ValueError(
             f"unknown input spec {name!r}; known: {', '.join(sorted(SPECS))}"

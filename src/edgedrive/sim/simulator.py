@@ -106,7 +106,7 @@ class Simulator:
         self,
         world: WorldSpec | str | Path = "oval",
         robot: RobotSpec | str = "originbot",
-        camera: CameraSpec | str = "seed000",
+        camera: CameraSpec | str = "originbot_x3",
         lidar: LidarSpec | None = None,
         condition: str = "nominal",
         seed: int = 0,

@@ -5,7 +5,7 @@ profile: zones
 lidar:
   x_m: 0.0
   y_m: 0.0
-  yaw_deg: -90.0          # the seed robot's lidar: its 0 deg points to the robot's right
+  yaw_deg: -90.0          # the TurtleBot 4 lidar: its 0 deg points to the robot's right
 source_timeout_s: 0.5     # s
 negative_inf_as_point: false
 zones:

@@ -2,12 +2,12 @@
 kind: pd
 
 # Camera: bearing of the line point = -atan((x - principal_x_px) / focal_length_px), rad, left
-# positive (REP 103). 600 px is the horizontal focal length of the seed-000 camera as simulated
-# (cameras/seed000.yaml); set your calibrated fx. null principal point = image centre (480 px).
+# positive (REP 103). 600 px is the horizontal focal length of the OriginBot camera as simulated
+# (cameras/originbot_x3.yaml); set your calibrated fx. null principal point = image centre (480 px).
 focal_length_px: 600.0
 principal_x_px: null
 
-# Turn rate w = kp * bearing + kd * d(bearing)/dt. kp = 2.0 equals the seed's law for small
+# Turn rate w = kp * bearing + kd * d(bearing)/dt. kp = 2.0 equals the original's law for small
 # offsets (1/300 rad/s per px = 2.0 rad/s per rad at 600 px focal length).
 kp_rad_s_per_rad: 2.0
 kd_rad_s_per_rad_s: 0.15

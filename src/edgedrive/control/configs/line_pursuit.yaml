@@ -4,7 +4,7 @@
 # the key names.
 kind: pd
 steering: pursuit
-camera: seed000                # camera profile name or YAML path (intrinsics and mounting)
+camera: originbot_x3           # camera profile name or YAML path (intrinsics and mounting)
 
 focal_length_px: 600.0         # used by the bearing-based speed factor only
 principal_x_px: null

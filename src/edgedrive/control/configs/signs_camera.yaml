@@ -1,7 +1,7 @@
 # Seed 002's behaviour with "close" decided by distance, not box width: the pinhole estimate
 # d = fy_px * sign_height_m / box_height_px carries over to any camera once fy is set.
-# Defaults: the simulator's seed002 camera (300x150 px, fy = 190 px) and its 0.10 m signs;
-# at 0.42 m a sign's box is about 45 px high, where the seed's width rule fires.
+# Defaults: the simulator's turtlebot4_yolo camera (300x150 px, fy = 190 px) and its 0.10 m signs;
+# at 0.42 m a sign's box is about 45 px high, where the original's width rule fires.
 profile: camera
 min_confidence: 0.6
 confirm_frames: 2           # act on a class seen in 2 consecutive detector results (one misread frame does nothing)
