@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 
 from edgedrive import contract  # noqa: E402
-from edgedrive.learn import export, models, quantize, train_line  # noqa: E402
+from edgedrive.learn import export, latency, models, quantize, train_line, x3_toolchain  # noqa: E402
 from edgedrive.perception import preprocess as pp  # noqa: E402
 
 pytestmark = pytest.mark.train
@@ -226,10 +226,10 @@ def test_int8_per_channel_on_opset11_loads(fp32_onnx: Path, data_dir: Path, tmp_
 
 
 def test_latency_table(fp32_onnx: Path, tmp_path: Path) -> None:
-    rows = quantize.latency_table({"fp32": fp32_onnx}, threads=(1, 2), runs=3)
+    rows = latency.latency_table({"fp32": fp32_onnx}, threads=(1, 2), runs=3)
     assert [(r["model"], r["threads"]) for r in rows] == [("fp32", 1), ("fp32", 2)]
     assert all(r["median_ms"] > 0 for r in rows)
-    table = quantize.format_latency_table(rows)
+    table = latency.format_latency_table(rows)
     assert table.splitlines()[0] == "| model | 1 thread (ms) | 2 threads (ms) |"
 
 
@@ -237,7 +237,7 @@ def test_hb_mapper_files(fp32_onnx: Path, data_dir: Path, tmp_path: Path) -> Non
     import yaml
 
     rgb, _ = quantize.dataset_images(data_dir, pp.FAST_SPEC, "train", 5)
-    cfg_path = quantize.write_hb_mapper_files(fp32_onnx, tmp_path, rgb, pp.FAST_SPEC)
+    cfg_path = x3_toolchain.write_hb_mapper_files(fp32_onnx, tmp_path, rgb, pp.FAST_SPEC)
     cfg = yaml.safe_load(cfg_path.read_text())
     inp = cfg["input_parameters"]
     assert inp["input_type_rt"] == "nv12" and inp["input_type_train"] == "rgb"

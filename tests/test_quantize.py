@@ -13,7 +13,7 @@ pytest.importorskip("onnxruntime.quantization")
 from onnx import numpy_helper  # noqa: E402
 
 from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME  # noqa: E402
-from edgedrive.learn import quantize  # noqa: E402
+from edgedrive.learn import int8_rewrites, quantize  # noqa: E402
 from edgedrive.learn.export import ort_session, run_onnx  # noqa: E402
 from onnx_models import stem_model, tiny_model  # noqa: E402
 
@@ -79,9 +79,9 @@ def test_rebase_keeps_weights_and_outputs(tmp_path: Path, per_channel: bool, bit
     moved = {k for k, z in zps.items() if np.any(z != 0)}
     assert len(moved) == 1 and all(np.all(z == 0) for k, z in zps.items() if k not in moved)
     (zp,) = {int(v) for v in np.unique(zps[next(iter(moved))])}
-    assert zp in quantize.GEMM_WEIGHT_ZERO_POINTS
+    assert zp in int8_rewrites.GEMM_WEIGHT_ZERO_POINTS
     # The moved weights stay within the 7-bit range, where no kernel saturates.
-    lo, hi = quantize.WEIGHT_RANGE[bits]
+    lo, hi = int8_rewrites.WEIGHT_RANGE[bits]
     w = _raw_weights(Path(gemm.path))[next(iter(moved))]
     assert lo <= w.min() and w.max() <= hi
     # The dequantized weights are the same bit for bit, so the outputs agree (the kernels may
@@ -114,11 +114,11 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
     )
     model = onnx.load(rep.path)
     # 0 and 0: every symmetric int8 conv weight; a second pass finds nothing left to move.
-    assert quantize.rebase_conv_weights(model, 0, 0) == 3
-    assert quantize.rebase_conv_weights(model, 0, 0) == 0
+    assert int8_rewrites.rebase_conv_weights(model, 0, 0) == 3
+    assert int8_rewrites.rebase_conv_weights(model, 0, 0) == 0
     model = onnx.load(rep.path)
-    assert quantize.rebase_conv_weights(model, min_out_channels=129) == 0
-    lo, hi = quantize.WEIGHT_RANGE[rep.weight_bits]
+    assert int8_rewrites.rebase_conv_weights(model, min_out_channels=129) == 0
+    lo, hi = int8_rewrites.WEIGHT_RANGE[rep.weight_bits]
 
     def w3_with(values: dict[int, int]) -> tuple[onnx.ModelProto, str]:
         model = onnx.load(rep.path)
@@ -134,12 +134,12 @@ def test_rebase_thresholds_and_skips(tmp_path: Path) -> None:
 
     # At the bottom of the range, the weight moves up by one instead of down.
     model, name = w3_with({0: lo, 1: hi - 1})
-    assert quantize.rebase_conv_weights(model) == 1
+    assert int8_rewrites.rebase_conv_weights(model) == 1
     moved = _raw_weights_of(model)[name]
     assert moved.min() == lo + 1 and moved.max() == hi
     # Holding both ends of the range, it can move neither way: it is left alone.
     model, _ = w3_with({0: lo, 1: hi})
-    assert quantize.rebase_conv_weights(model) == 0
+    assert int8_rewrites.rebase_conv_weights(model) == 0
 
 
 @pytest.mark.parametrize(
@@ -185,6 +185,6 @@ def test_space_to_depth_stem_skips(tmp_path: Path) -> None:
         fp32, tmp_path / "s2.int8.onnx", calib, s2d_stem=False, raise_on_fail=False
     )
     model = onnx.load(rep.path)
-    assert quantize.space_to_depth_stem(model, max_in_channels=2) == 0
-    assert quantize.space_to_depth_stem(model) == 1
-    assert quantize.space_to_depth_stem(model) == 0
+    assert int8_rewrites.space_to_depth_stem(model, max_in_channels=2) == 0
+    assert int8_rewrites.space_to_depth_stem(model) == 1
+    assert int8_rewrites.space_to_depth_stem(model) == 0

@@ -45,15 +45,10 @@ def _cmd_train_line(a: argparse.Namespace) -> int:
 
 def _cmd_export_line(a: argparse.Namespace) -> int:
     from edgedrive.learn.export import export_onnx
+    from edgedrive.learn.latency import format_latency_table, latency_table
     from edgedrive.learn.models import load_checkpoint
-    from edgedrive.learn.quantize import (
-        Int8GateError,
-        dataset_images,
-        format_latency_table,
-        latency_table,
-        quantize_from_dataset,
-        write_hb_mapper_files,
-    )
+    from edgedrive.learn.quantize import Int8GateError, dataset_images, quantize_from_dataset
+    from edgedrive.learn.x3_toolchain import write_hb_mapper_files
 
     out = Path(a.out)
     fp32 = export_onnx(a.checkpoint, out, opset=a.opset)
@@ -246,10 +241,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     # -- eval --------------------------------------------------------------------------------
     s = verb(
-        sub,
-        "eval",
+        group(sub, "eval"),
+        "line",
         "closed-loop line following in the simulator, scored against ground truth",
-        "edgedrive eval --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
+        "edgedrive eval line --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
         "--laps 3 --out runs/eval",
         description="Drive every (world, model, condition, controller) combination for --laps laps "
         "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "

@@ -110,11 +110,10 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     from edgedrive.data.build import build_from_bags
     from edgedrive.eval.line_eval import THRESHOLD, evaluate
     from edgedrive.learn.export import export_onnx
+    from edgedrive.learn.latency import format_latency_table, latency_table
     from edgedrive.learn.models import load_checkpoint
     from edgedrive.learn.quantize import (
         Int8GateError,
-        format_latency_table,
-        latency_table,
         quantize_from_dataset,
     )
     from edgedrive.learn.train_line import train_line
