@@ -382,7 +382,7 @@ def test_sync_over_a_bag(tmp_path: Path) -> None:
 
 
 def test_recover_counts_undecodable_messages(tmp_path: Path) -> None:
-    from edgedrive.data.bag import _BagWriter, _msgdef
+    from edgedrive.data.bag.writer import _BagWriter, _msgdef
 
     w = _BagWriter(tmp_path / "raw", "none", 4096)
     ch = w.add_channel("/cmd_vel", bm.TWIST, _msgdef(bm.TWIST), bm.TYPESTORE.hash_rihs01(bm.TWIST))

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
-import edgedrive.data.importers as importers
+import edgedrive.data.importers.pickle_index as importers
 from edgedrive.cli import main
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH
 from edgedrive.data.dataset import (

@@ -28,12 +28,12 @@ from edgedrive.data.dataset import (
     Problem,
     Sample,
     Task,
-    _parse_header,
-    _parse_samples,
     check_label,
     default_sign_classes,
     image_header_size,
     is_dataset_dir,
+    parse_header,
+    parse_samples,
     probe_image,
     read_image_bgr,
     safe_path,
@@ -469,10 +469,10 @@ def detect_format(path: str | Path) -> str:
 def _validate_edgedrive(
     root: Path, report: ValidationReport, decode: bool, progress: bool = False
 ) -> None:
-    header = _parse_header(root / HEADER_FILE, report.problems)
+    header = parse_header(root / HEADER_FILE, report.problems)
     if header is None:
         return
-    samples = _parse_samples(root, header, report.problems)
+    samples = parse_samples(root, header, report.problems)
     report.checked = len(samples)
     task = Task.parse(header.task)
     fixed = tuple(header.image_size) if header.image_size else None

@@ -1,0 +1,30 @@
+"""What a bag is made of: file names, format versions, metadata keys and the compression names."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Final, Literal
+
+from mcap.writer import CompressionType
+
+METADATA_FILE: Final = "metadata.yaml"
+ROSBAG2_VERSION: Final = 8
+_MCAP_PROFILE: Final = "ros2"
+_MAGIC: Final = b"\x89MCAP0\r\n"
+#: metadata.yaml ``custom_data`` keys: how a recording was stopped early, and what recovery did.
+INTERRUPTED_KEY: Final = "edgedrive.interrupted"
+RECOVERED_KEY: Final = "edgedrive.recovered"
+_CDR: Final = "cdr"
+_ROS2MSG: Final = "ros2msg"
+# mcap's own size trigger is disabled: this module finishes chunks itself so that each one is
+# flushed to the OS as soon as it is complete.
+_NEVER: Final = 2**62
+
+_COMPRESSION: Final[Mapping[str, CompressionType]] = {
+    "none": CompressionType.NONE,
+    "lz4": CompressionType.LZ4,
+    "zstd": CompressionType.ZSTD,
+}
+
+Compression = Literal["none", "lz4", "zstd"]
+ImageFormat = Literal["raw", "jpeg"]
