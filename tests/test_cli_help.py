@@ -28,7 +28,7 @@ LEAVES = leaf_parsers(build_parser())
 
 def test_every_verb_is_found() -> None:
     names = {" ".join(path) for path, _ in LEAVES}
-    assert {"sim", "record", "eval", "train line", "dataset build", "dataset import"} <= names
+    assert {"sim", "record", "eval line", "train line", "dataset build", "dataset import"} <= names
     assert len(names) >= 16
 
 

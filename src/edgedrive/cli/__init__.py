@@ -7,13 +7,13 @@ import sys
 from collections.abc import Sequence
 
 from edgedrive import __version__
-from edgedrive.cli import data, demo, line, ros, sim
+from edgedrive.cli import data, demo, line, ros, signs, sim
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
 from edgedrive.config import ConfigError
 
 # In the order ``edgedrive --help`` lists them.
-VERB_MODULES = (demo, sim, data, line, ros)
+VERB_MODULES = (demo, sim, data, line, signs, ros)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,12 +46,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout, sys.stderr = saved
 
 
+def _eval_line_alias(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> list[str]:
+    """``edgedrive eval --model ...``, the form from before ``eval`` had tasks, is ``eval line``:
+    README, docs and scripts use it. Any word after ``eval`` that is not a task or -h keeps it."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) > 1 and args[0] == "eval":
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        tasks = sub.choices["eval"].edgedrive_verbs.choices
+        if args[1] not in tasks and args[1] not in ("-h", "--help"):
+            return ["eval", "line", *args[1:]]
+    return args
+
+
 def _main(argv: Sequence[str] | None) -> int:
     from edgedrive.data.bag_messages import BagError
     from edgedrive.data.dataset import DatasetError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_eval_line_alias(parser, argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -64,6 +64,13 @@ GROUPS: dict[str, tuple[str, str, str, str]] = {
         "TASK",
         "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx",
     ),
+    "eval": (
+        "score a model: line following (`eval line`, also plain `eval`) or signs (`eval signs`)",
+        "eval_verb",
+        "TASK",
+        "edgedrive eval line --model runs/line/model.int8.onnx --out runs/eval\n"
+        "edgedrive eval signs --model runs/signs/model.onnx --data runs/signs_ds --out runs/es",
+    ),
     "check": (
         "check a deployed model on this machine (no torch needed)",
         "check_verb",
