@@ -13,17 +13,16 @@ import threading
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from edgedrive.data.bag import BagRecorder, RecordSummary
 from edgedrive.progress import progress_bar
-from edgedrive.sim.expert import PurePursuitExpert
+from edgedrive.sim.expert import PurePursuitExpert, WanderingExpert
 from edgedrive.sim.simulator import GroundTruth, Simulator
 from edgedrive.sim.world import WorldSpec
-from edgedrive.types import CarCommand, Twist
+from edgedrive.types import CarCommand
 
 DRIVERS = ("expert", "wander")
 
@@ -44,37 +43,6 @@ def truth_payload(t: GroundTruth) -> dict:
         "world": t.world,
         "condition": t.condition,
     }
-
-
-@dataclass
-class WanderingExpert:
-    """The expert with a slow random weave added (an Ornstein-Uhlenbeck process on the yaw
-    rate), so recordings show the line off-centre and at an angle, and the recovery from it.
-    The labels stay exact: they come from the ground truth, not from the driver.
-
-    sigma in rad/s, tau in s, max_offset_m: beyond this lateral error the weave is cut off.
-    """
-
-    expert: PurePursuitExpert
-    rng: np.random.Generator
-    dt: float
-    sigma: float = 0.8
-    tau: float = 0.8
-    max_offset_m: float = 0.08
-    _w: float = 0.0
-
-    def act(self, obs) -> Twist | CarCommand:
-        cmd = self.expert.act(obs)
-        a = math.exp(-self.dt / self.tau)
-        self._w = a * self._w + math.sqrt(1 - a * a) * self.sigma * float(
-            self.rng.standard_normal()
-        )
-        w = self._w
-        if abs(obs.truth.cross_track_error_m) > self.max_offset_m:
-            w = 0.0  # let the expert bring it back
-        if isinstance(cmd, CarCommand):
-            return CarCommand(float(np.clip(cmd.steering + 0.3 * w, -1, 1)), cmd.throttle)
-        return Twist(cmd.linear_x, cmd.angular_z + w)
 
 
 class Terminated(KeyboardInterrupt):

@@ -1,7 +1,9 @@
-"""An expert driver: pure pursuit on the simulator's ground-truth centreline.
+"""Expert drivers: pure pursuit on the simulator's ground-truth centreline, and a weaving variant.
 
-It is the reference driver for recording data and for checking that every world can be
-driven. It reads only the ground truth (pose and arc length), never the image.
+:class:`PurePursuitExpert` is the reference driver for recording data and for checking that
+every world can be driven; :class:`WanderingExpert` adds a slow random weave to it, for
+recordings with varied labels. Both read only the ground truth (pose and arc length), never
+the image.
 """
 
 from __future__ import annotations
@@ -49,3 +51,34 @@ class PurePursuitExpert:
             )
         w = float(np.clip(v * kappa, -self.max_angular, self.max_angular))
         return Twist(linear_x=v, angular_z=w)
+
+
+@dataclass
+class WanderingExpert:
+    """The expert with a slow random weave added (an Ornstein-Uhlenbeck process on the yaw
+    rate), so recordings show the line off-centre and at an angle, and the recovery from it.
+    The labels stay exact: they come from the ground truth, not from the driver.
+
+    sigma in rad/s, tau in s, max_offset_m: beyond this lateral error the weave is cut off.
+    """
+
+    expert: PurePursuitExpert
+    rng: np.random.Generator
+    dt: float
+    sigma: float = 0.8
+    tau: float = 0.8
+    max_offset_m: float = 0.08
+    _w: float = 0.0
+
+    def act(self, obs) -> Twist | CarCommand:
+        cmd = self.expert.act(obs)
+        a = math.exp(-self.dt / self.tau)
+        self._w = a * self._w + math.sqrt(1 - a * a) * self.sigma * float(
+            self.rng.standard_normal()
+        )
+        w = self._w
+        if abs(obs.truth.cross_track_error_m) > self.max_offset_m:
+            w = 0.0  # let the expert bring it back
+        if isinstance(cmd, CarCommand):
+            return CarCommand(float(np.clip(cmd.steering + 0.3 * w, -1, 1)), cmd.throttle)
+        return Twist(cmd.linear_x, cmd.angular_z + w)
