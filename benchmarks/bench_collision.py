@@ -120,7 +120,7 @@ def time_monitor(cfg: CollisionConfig, scans: list[LaserScan]) -> tuple[float, C
     for scan in scans:
         t0 = time.perf_counter()
         mon.update_scan(scan)
-        verdict = mon.filter(CMD, scan.stamp)
+        verdict = mon.step(CMD, scan.stamp)
         times.append(time.perf_counter() - t0)
         actions[verdict.action] += 1
     return statistics.median(times[5:] if len(times) > 10 else times), actions

@@ -83,7 +83,7 @@ def bench_onnx(
         nonlocal lost
         est = det.detect(frame, "bgr8")
         lost += est.lost
-        return ctrl.update(est, t)
+        return ctrl.step(est, t)
 
     times = time_per_frame(step, frames, n, warmup)
     info = {"lost_frames": lost, "input": f"{det.spec.width}x{det.spec.height}"}
@@ -110,7 +110,7 @@ def stage_times(det: OnnxLineDetector, ctrl, frames, n: int, warmup: int) -> dic
         ),
         "preprocess (all)": lambda f, t: pp.preprocess(f, "bgr8", spec),
         "session.run": lambda f, t: det.infer(tensor),
-        "confidence + controller": lambda f, t: ctrl.update(det.estimate_from_output(out), t),
+        "confidence + controller": lambda f, t: ctrl.step(det.estimate_from_output(out), t),
     }
     return {
         k: 1e3 * statistics.median(time_per_frame(fn, frames, n, warmup))

@@ -79,13 +79,13 @@ def test_seed_front_obstacle_stops_and_side_one_does_not():
     rep = mon.update_scan(make_scan({(85.0, 95.0): 0.3}))
     assert rep.zone_counts["front"] == 21
     assert mon.obstacle
-    v = mon.filter(Twist(0.2, 0.3), now=0.1)
+    v = mon.step(Twist(0.2, 0.3), now=0.1)
     assert v.stopped and v.action == "stop" and v.cmd == Twist(0.0, 0.0)
 
     mon = seed_monitor()
     mon.update_scan(make_scan({(0.0, 10.0): 0.3}))  # the robot's right side
     assert not mon.obstacle
-    assert mon.filter(Twist(0.2, 0.3), now=0.1).cmd == Twist(0.2, 0.3)
+    assert mon.step(Twist(0.2, 0.3), now=0.1).cmd == Twist(0.2, 0.3)
 
 
 def test_seed_sector_edges_and_distance():
@@ -234,32 +234,32 @@ def test_obstacle_stop_then_resume():
     mon = seed_monitor()
     cmd = Twist(0.2, 0.0)
     mon.update_scan(make_scan(stamp=0.0))
-    assert mon.filter(cmd, 0.05).cmd == cmd
+    assert mon.step(cmd, 0.05).cmd == cmd
     mon.update_scan(make_scan({(85.0, 95.0): 0.3}, stamp=0.1))
-    assert mon.filter(cmd, 0.15).stopped
+    assert mon.step(cmd, 0.15).stopped
     mon.update_scan(make_scan(stamp=0.2))
-    v = mon.filter(cmd, 0.25)
+    v = mon.step(cmd, 0.25)
     assert v.action == "none" and v.cmd == cmd
 
 
 def test_source_timeout_stops():
     mon = seed_monitor()
     cmd = Twist(0.2, 0.1)
-    v = mon.filter(cmd, 0.0)
+    v = mon.step(cmd, 0.0)
     assert v.stopped and v.action == "no_scan"
     mon.update_scan(make_scan(stamp=1.0))
-    assert mon.filter(cmd, 1.49).cmd == cmd
-    v = mon.filter(cmd, 1.51)
+    assert mon.step(cmd, 1.49).cmd == cmd
+    v = mon.step(cmd, 1.51)
     assert v.stopped and v.action == "timeout"
     assert mon.totals.timeouts == 2
     mon.update_scan(make_scan(stamp=1.6))
-    assert mon.filter(cmd, 1.6).cmd == cmd
+    assert mon.step(cmd, 1.6).cmd == cmd
 
 
 def test_non_finite_command_stops():
     mon = seed_monitor()
     mon.update_scan(make_scan())
-    assert mon.filter(Twist(math.nan, 0.0), 0.0).action == "invalid_cmd"
+    assert mon.step(Twist(math.nan, 0.0), 0.0).action == "invalid_cmd"
 
 
 # ---------------------------------------------------------------- zones
@@ -294,22 +294,22 @@ def test_slowdown_limit_and_most_restrictive_wins():
 
     mon = CollisionMonitor(zone_cfg(slow))
     mon.update_scan(make_scan({(-3.0, 3.0): 0.4}))
-    v = mon.filter(cmd, 0.0)
+    v = mon.step(cmd, 0.0)
     assert v.action == "slowdown" and v.cmd == pytest.approx(Twist(0.1, 0.2))
 
     mon = CollisionMonitor(zone_cfg(slow, limit))
     mon.update_scan(make_scan({(-3.0, 3.0): 0.4}))
-    v = mon.filter(cmd, 0.0)
+    v = mon.step(cmd, 0.0)
     # limit: 0.05 / 0.2 = 0.25 beats slowdown's 0.5; the arc (w / v) is kept.
     assert v.action == "limit" and v.zone == "limit"
     assert v.cmd.linear_x == pytest.approx(0.05) and v.cmd.angular_z == pytest.approx(0.1)
     # A command already under the caps passes the limit zone; slowdown still applies.
-    v = mon.filter(Twist(0.04, 0.0), 0.0)
+    v = mon.step(Twist(0.04, 0.0), 0.0)
     assert v.action == "slowdown" and v.cmd.linear_x == pytest.approx(0.02)
 
     mon = CollisionMonitor(zone_cfg(slow, limit, stop))
     mon.update_scan(make_scan({(-3.0, 3.0): 0.15}))
-    v = mon.filter(cmd, 0.0)
+    v = mon.step(cmd, 0.0)
     assert v.action == "stop" and v.cmd == Twist(0.0, 0.0)
 
 
@@ -335,7 +335,7 @@ APPROACH = {
 def test_approach_scales_by_time_to_collision():
     mon = CollisionMonitor(zone_cfg(APPROACH))
     mon.update_scan(make_scan({(-0.2, 0.2): 0.6}))  # a post 0.6 m ahead
-    v = mon.filter(Twist(0.5, 0.0), 0.0)
+    v = mon.step(Twist(0.5, 0.0), 0.0)
     # Contact after 0.6 - 0.18 = 0.42 m, i.e. 0.84 s at 0.5 m/s, found on the 0.05 s grid.
     assert v.action == "approach"
     assert 0.84 <= v.time_to_collision_s <= 0.84 + 0.05 + 1e-9
@@ -343,10 +343,10 @@ def test_approach_scales_by_time_to_collision():
     # At the scaled speed, time to collision equals the limit (d / v_out = 1.5 s), to a step.
     assert 0.42 / v.cmd.linear_x == pytest.approx(1.5, abs=0.1)
     # Slow commands see no collision within the horizon and pass.
-    assert mon.filter(Twist(0.1, 0.0), 0.0).action == "none"
+    assert mon.step(Twist(0.1, 0.0), 0.0).action == "none"
     # Inside the footprint now: ttc = 0, stop.
     mon.update_scan(make_scan({(-0.2, 0.2): 0.15}))
-    v = mon.filter(Twist(0.1, 0.0), 0.0)
+    v = mon.step(Twist(0.1, 0.0), 0.0)
     assert v.stopped and v.time_to_collision_s == 0.0
 
 
@@ -354,12 +354,12 @@ def test_approach_follows_the_arc_and_the_direction():
     mon = CollisionMonitor(zone_cfg(APPROACH))
     mon.update_scan(make_scan({(-0.2, 0.2): 0.6}))
     # A tight left arc (radius 0.2 m) never reaches a post 0.6 m straight ahead.
-    assert mon.filter(Twist(0.3, 1.5), 0.0).action == "none"
+    assert mon.step(Twist(0.3, 1.5), 0.0).action == "none"
     # Reversing away from it is free; an obstacle behind slows reversing.
-    assert mon.filter(Twist(-0.5, 0.0), 0.0).action == "none"
+    assert mon.step(Twist(-0.5, 0.0), 0.0).action == "none"
     mon.update_scan(make_scan({(179.8, 180.2): 0.6}))
-    assert mon.filter(Twist(0.5, 0.0), 0.0).action == "none"
-    v = mon.filter(Twist(-0.5, 0.0), 0.0)
+    assert mon.step(Twist(0.5, 0.0), 0.0).action == "none"
+    v = mon.step(Twist(-0.5, 0.0), 0.0)
     assert v.action == "approach" and -0.5 < v.cmd.linear_x < 0.0
 
 

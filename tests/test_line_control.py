@@ -40,7 +40,7 @@ def pd(**overrides) -> PdLineController:
 
 def run(ctrl, xs, t0: float = 0.0):
     return [
-        ctrl.update(seen(x) if isinstance(x, float) else x, t0 + i * DT) for i, x in enumerate(xs)
+        ctrl.step(seen(x) if isinstance(x, float) else x, t0 + i * DT) for i, x in enumerate(xs)
     ]
 
 
@@ -52,16 +52,16 @@ def run(ctrl, xs, t0: float = 0.0):
 )
 def test_seed_law_numbers(x, w):
     ctrl = load_line_controller("seed")
-    cmd = ctrl.update(seen(x), 0.0)
+    cmd = ctrl.step(seen(x), 0.0)
     assert cmd.angular_z == pytest.approx(w)
     assert cmd.linear_x == pytest.approx(0.1)
 
 
 def test_seed_stops_on_lost_and_nan():
     ctrl = load_line_controller("seed")
-    assert ctrl.update(LOST, 0.0) == STOP
-    assert ctrl.update(LineEstimate(float("nan"), MID_ROW, 1.0, False), 0.1) == STOP
-    assert ctrl.update(seen(500.0), 0.2).linear_x > 0
+    assert ctrl.step(LOST, 0.0) == STOP
+    assert ctrl.step(LineEstimate(float("nan"), MID_ROW, 1.0, False), 0.1) == STOP
+    assert ctrl.step(seen(500.0), 0.2).linear_x > 0
     assert (ctrl.stats.lost, ctrl.stats.non_finite, ctrl.stats.tracked) == (1, 1, 1)
 
 
@@ -133,16 +133,16 @@ def test_pd_lost_line_holds_decaying_then_stops():
     n = ctrl.config.lost_frames_to_stop
     assert n >= 2
     last = run(ctrl, [600.0] * 30)[-1]
-    held = [ctrl.update(LOST, 30 * DT + i * DT) for i in range(n)]
+    held = [ctrl.step(LOST, 30 * DT + i * DT) for i in range(n)]
     # Held commands keep the direction and decay in magnitude.
     assert all(h.linear_x > 0 and h.angular_z < 0 for h in held)
     mags = [abs(last.angular_z)] + [abs(h.angular_z) for h in held]
     assert all(b < a for a, b in zip(mags, mags[1:], strict=False))
-    assert ctrl.update(LOST, (30 + n) * DT) == STOP
-    assert ctrl.update(LOST, (31 + n) * DT) == STOP
+    assert ctrl.step(LOST, (30 + n) * DT) == STOP
+    assert ctrl.step(LOST, (31 + n) * DT) == STOP
     assert ctrl.stats.held == n and ctrl.stats.stopped_lost == 2
     # The line comes back: it drives off again, ramping from rest.
-    back = ctrl.update(seen(480.0), (32 + n) * DT)
+    back = ctrl.step(seen(480.0), (32 + n) * DT)
     assert 0 < back.linear_x <= ctrl.config.max_linear_accel_m_s2 * DT + 1e-9
 
 
@@ -157,7 +157,7 @@ def test_pd_low_confidence_counts_as_lost():
     ctrl = pd(lost_frames_to_stop=0)
     run(ctrl, [600.0] * 10)
     conf = ctrl.config.min_confidence / 2
-    assert ctrl.update(seen(600.0, conf=conf), 10 * DT) == STOP
+    assert ctrl.step(seen(600.0, conf=conf), 10 * DT) == STOP
     # Above the floor, lower confidence means slower.
     hi = run(pd(), [500.0] * 40)[-1]
     lo = run(pd(), [LineEstimate(500.0, MID_ROW, 0.5, False)] * 40)[-1]
@@ -175,28 +175,28 @@ def test_pd_low_confidence_counts_as_lost():
 def test_pd_nan_input_stops_at_once(bad):
     ctrl = pd()
     assert run(ctrl, [600.0] * 20)[-1].linear_x > 0
-    cmd = ctrl.update(bad, 20 * DT)
+    cmd = ctrl.step(bad, 20 * DT)
     assert cmd == STOP and cmd.is_finite()
 
 
 def test_pd_nan_time_stops_and_bad_time_is_counted():
     ctrl = pd()
     run(ctrl, [600.0] * 10)
-    assert ctrl.update(seen(600.0), float("nan")) == STOP
+    assert ctrl.step(seen(600.0), float("nan")) == STOP
     ctrl = pd()
     cmds = run(ctrl, [600.0] * 10)
-    again = ctrl.update(seen(900.0), 9 * DT)  # same stamp as the last frame
+    again = ctrl.step(seen(900.0), 9 * DT)  # same stamp as the last frame
     assert again == cmds[-1]
     assert ctrl.stats.bad_time == 1
     # A NaN point stops even on a repeated stamp.
-    assert ctrl.update(LineEstimate(float("nan"), MID_ROW, 1.0, False), 9 * DT) == STOP
+    assert ctrl.step(LineEstimate(float("nan"), MID_ROW, 1.0, False), 9 * DT) == STOP
 
 
 def test_pd_reset_forgets_state():
     ctrl = pd()
     run(ctrl, [700.0] * 30)
     ctrl.reset()
-    first = ctrl.update(seen(480.0), 100.0)
+    first = ctrl.step(seen(480.0), 100.0)
     assert first.linear_x == pytest.approx(
         ctrl.config.max_linear_accel_m_s2 * ctrl.config.nominal_dt_s
     )

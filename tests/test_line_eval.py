@@ -13,13 +13,13 @@ from edgedrive.perception.line import LineEstimate
 def test_pursuit_steers_towards_the_point_and_stops_when_lost():
     ctrl = load_line_controller("pursuit")
     # A point right of centre on the middle row: turn right (angular.z < 0).
-    right = ctrl.update(LineEstimate(700.0, 272.0, 1.0, False), 0.0)
+    right = ctrl.step(LineEstimate(700.0, 272.0, 1.0, False), 0.0)
     assert right.angular_z < 0 and right.linear_x > 0
     ctrl.reset()
-    left = ctrl.update(LineEstimate(260.0, 272.0, 1.0, False), 0.0)
+    left = ctrl.step(LineEstimate(260.0, 272.0, 1.0, False), 0.0)
     assert left.angular_z > 0
     for k in range(1, 8):
-        cmd = ctrl.update(LineEstimate.lost_estimate(), k / 30)
+        cmd = ctrl.step(LineEstimate.lost_estimate(), k / 30)
     assert (cmd.linear_x, cmd.angular_z) == (0.0, 0.0)
 
 
@@ -27,11 +27,11 @@ def test_pursuit_arc_passes_through_the_floor_point():
     ctrl = load_line_controller("pursuit")
     x, y = ctrl.floor_point(700.0, 272.0)
     assert x > 0.3 and y < 0
-    cmd = ctrl.update(LineEstimate(700.0, 272.0, 1.0, False), 0.0)
+    cmd = ctrl.step(LineEstimate(700.0, 272.0, 1.0, False), 0.0)
     # Once the rate limits have settled the arc's curvature w/v is 2y/d^2 (no damping term on a
     # steady point).
     for k in range(1, 60):
-        cmd = ctrl.update(LineEstimate(700.0, 272.0, 1.0, False), k / 30)
+        cmd = ctrl.step(LineEstimate(700.0, 272.0, 1.0, False), k / 30)
     assert cmd.angular_z / cmd.linear_x == pytest.approx(2 * y / (x * x + y * y), rel=1e-3)
 
 

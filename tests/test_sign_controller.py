@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from edgedrive.config import ConfigError, validate
-from edgedrive.control.collision import CollisionMonitor, load_collision_config
+from edgedrive.control.collision import CollisionMonitor, Verdict, load_collision_config
 from edgedrive.control.sign_controller import (
     SIGN_PROFILES,
     SignController,
@@ -42,13 +42,22 @@ def det(
 
 
 class Robot:
-    """A unicycle that integrates the controller's output and reports odometry every tick."""
+    """A unicycle that integrates the commands and reports odometry every step; with a
+    monitor, every command goes through it (the safety stage) and the controller is told its
+    verdict, as in the simulator's loops."""
 
-    def __init__(self, ctrl: SignController, yaw: float = 0.0, t: float = 0.0):
-        self.ctrl, self.t = ctrl, t
+    def __init__(
+        self,
+        ctrl: SignController,
+        yaw: float = 0.0,
+        t: float = 0.0,
+        monitor: CollisionMonitor | None = None,
+    ):
+        self.ctrl, self.t, self.monitor = ctrl, t, monitor
         self.x = self.y = 0.0
         self.yaw = yaw  # unwrapped truth, rad
         self.cmd = Twist()
+        self.verdict: Verdict | None = None
 
     def odom(self) -> Odometry:
         return Odometry(
@@ -60,7 +69,11 @@ class Robot:
 
     def step(self, dets=(), base: Twist | None = None, **kw) -> Twist:
         dets = None if dets is None else list(dets)
-        self.cmd = self.ctrl.tick(self.t, dets, kw.pop("odom", self.odom()), base, **kw)
+        self.cmd = self.ctrl.step(dets, kw.pop("odom", self.odom()), base, now=self.t, **kw)
+        if self.monitor is not None:
+            self.verdict = self.monitor.step(self.cmd, self.t)
+            self.ctrl.safety_feedback(self.verdict.stopped, self.t)
+            self.cmd = self.verdict.cmd
         self.x += self.cmd.linear_x * math.cos(self.yaw) * DT
         self.y += self.cmd.linear_x * math.sin(self.yaw) * DT
         self.yaw += self.cmd.angular_z * DT
@@ -398,18 +411,18 @@ def _scan(t: float, obstacle: bool) -> LaserScan:
 
 def test_obstacle_holds_and_resumes_the_interrupted_turn():
     mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"), monitor=mon)
-    r = Robot(ctrl)
+    ctrl = SignController(load_sign_config("seed"))
+    r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     assert r.step([]) == Twist(0.2, 0.0)
     mon.update_scan(_scan(r.t, True))
     assert r.step([]) == Twist(0.0, 0.0)
-    assert ctrl.state == SignState.OBSTACLE_HOLD and "front" in ctrl.transitions[-1].reason
+    assert ctrl.held and ctrl.state == SignState.CRUISE and "front" in r.verdict.reason
     mon.update_scan(_scan(r.t, True))
     assert r.step([]) == Twist(0.0, 0.0)
     mon.update_scan(_scan(r.t, False))
     assert r.step([]) == Twist(0.2, 0.0)
-    assert ctrl.state == SignState.CRUISE and ctrl.transitions[-1].reason == "obstacle cleared"
+    assert ctrl.state == SignState.CRUISE and not ctrl.held
 
     # During a turn: held, then the same turn finishes.
     r.step([det("left_turn", 50)])
@@ -420,27 +433,27 @@ def test_obstacle_holds_and_resumes_the_interrupted_turn():
     for _ in range(40):
         mon.update_scan(_scan(r.t, True))
         assert r.step([]) == Twist(0.0, 0.0)
-    assert r.yaw == yaw_before and ctrl.state == SignState.OBSTACLE_HOLD
+    # Held in the middle of the turn: the turn waits (its timer paused), no transition.
+    assert r.yaw == yaw_before and ctrl.held and ctrl.state == SignState.TURNING
+    assert ctrl.transitions[-1].to_state == SignState.TURNING
     for _ in range(300):
         mon.update_scan(_scan(r.t, False))
         r.step([])
         if ctrl.state == SignState.CRUISE:
             break
     assert math.degrees(r.yaw) == pytest.approx(90, abs=2.5)
-    held = [t for t in ctrl.transitions if t.to_state == SignState.OBSTACLE_HOLD]
-    assert held[-1].from_state == SignState.TURNING
 
 
 def test_stale_scan_stops_through_the_monitor():
     mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"), monitor=mon)
-    r = Robot(ctrl)
+    ctrl = SignController(load_sign_config("seed"))
+    r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     r.run(0.5)
     assert r.cmd == Twist(0.2, 0.0)
     r.run(0.1)  # last scan now > 0.5 s old
-    assert r.cmd == Twist(0.0, 0.0) and ctrl.state == SignState.OBSTACLE_HOLD
-    assert "source_timeout_s" in ctrl.transitions[-1].reason
+    assert r.cmd == Twist(0.0, 0.0) and ctrl.held
+    assert "source_timeout_s" in r.verdict.reason
     mon.update_scan(_scan(r.t, False))
     assert r.step([]) == Twist(0.2, 0.0)
 
@@ -471,9 +484,9 @@ def test_bad_or_stale_inputs_stop(seed, bad):
 
 
 def test_no_inputs_yet_is_a_safe_stop(seed):
-    assert seed.tick(0.0, None, None) == Twist(0.0, 0.0)
+    assert seed.step(None, None, now=0.0) == Twist(0.0, 0.0)
     assert seed.state == SignState.SAFE_STOP
-    assert seed.tick(math.nan, [], None) == Twist(0.0, 0.0)
+    assert seed.step([], None, now=math.nan) == Twist(0.0, 0.0)
     assert seed.stats["time_nonfinite"] == 1
 
 
@@ -489,3 +502,45 @@ def test_transitions_are_logged(seed, caplog):
         SignState.APPROACH,
         SignState.STOPPED_AT_SIGN,
     )
+
+
+def test_a_hold_longer_than_the_turn_timeout_does_not_end_the_turn():
+    mon = CollisionMonitor(load_collision_config("seed"))
+    ctrl = SignController(load_sign_config("seed"))
+    r = Robot(ctrl, monitor=mon)
+    mon.update_scan(_scan(0.0, False))
+    r.step([det("left_turn", 50)])
+    for _ in range(10):
+        mon.update_scan(_scan(r.t, False))
+        r.step([])
+    assert ctrl.state == SignState.TURNING
+    timeout = ctrl.config.turn.timeout_s
+    for _ in range(round((timeout + 5.0) / DT)):
+        mon.update_scan(_scan(r.t, True))
+        r.step([])
+    assert ctrl.held and ctrl.stats["turn_timeouts"] == 0
+    for _ in range(300):
+        mon.update_scan(_scan(r.t, False))
+        r.step([])
+        if ctrl.state == SignState.CRUISE:
+            break
+    assert ctrl.stats["turn_timeouts"] == 0
+    assert "turn done" in ctrl.transitions[-1].reason
+    assert math.degrees(r.yaw) == pytest.approx(90, abs=2.5)
+
+
+def test_a_safe_stop_during_a_hold_ends_the_hold():
+    mon = CollisionMonitor(load_collision_config("seed"))
+    ctrl = SignController(load_sign_config("seed"))
+    r = Robot(ctrl, monitor=mon)
+    mon.update_scan(_scan(0.0, False))
+    r.step([])
+    mon.update_scan(_scan(r.t, True))
+    r.step([])
+    assert ctrl.held
+    mon.update_scan(_scan(r.t, True))
+    r.step([], odom=Odometry(r.t, Pose2D(0.0, math.nan, 0.0), 0.0, 0.0))
+    assert ctrl.state == SignState.SAFE_STOP and not ctrl.held
+    mon.update_scan(_scan(r.t, False))
+    assert r.step([]) == Twist(0.2, 0.0)
+    assert ctrl.state == SignState.CRUISE and not ctrl.held

@@ -20,7 +20,7 @@ sectors in the robot base frame (REP 103: x forward, y left, m, angles counter-c
 
 Scan beams are placed by their angle (``angle_min + i * angle_increment``, lidar frame) and
 moved into the base frame with the lidar's mounting pose (x, y, yaw relative to base): the
-seed's lidar has 0 deg pointing to the robot's right, so its mounting yaw is -90 deg. No beam
+TurtleBot 4's lidar has 0 deg pointing to the robot's right, so its mounting yaw is -90 deg. No beam
 index is hard-coded anywhere.
 
 Range semantics follow sensor_msgs/LaserScan: a range r is a point only when
@@ -30,8 +30,14 @@ them is a point (unless ``negative_inf_as_point`` is set, which places -inf at r
 kind is counted in :class:`ScanReport` and in :attr:`CollisionMonitor.totals`.
 
 If no scan has arrived for longer than ``source_timeout_s`` (by the clock passed to
-:meth:`CollisionMonitor.filter`, compared with the scan's stamp), the command becomes zero.
-This module is robot-side: numpy only, no torch.
+:meth:`CollisionMonitor.step`, compared with the scan's stamp), the command becomes zero.
+
+The monitor is the last stage before the motors (``cmd_vel_in -> cmd_vel``, as in Nav2): every
+command goes through it once. Per scan the caller passes a :class:`~edgedrive.types.LaserScan`
+to :meth:`CollisionMonitor.update_scan` (gets a :class:`ScanReport`); per command it calls
+:meth:`CollisionMonitor.step` with the :class:`~edgedrive.types.Twist` (m/s, rad/s, base
+frame) and the time ``now`` (s, the scans' clock) and gets a :class:`Verdict`, whose ``cmd``
+is the command to send. Robot-side: numpy only, no torch.
 """
 
 from __future__ import annotations
@@ -121,7 +127,7 @@ class _ZoneBase(StrictModel):
 class _DebouncedZone(_ZoneBase):
     shape: Shape
     # Consecutive scans with >= min_points before the zone acts, and consecutive scans below
-    # min_points before it lets go (the seed's counter uses 1 and 1).
+    # min_points before it lets go (the front_sector profile uses 1 and 1).
     debounce_scans: Annotated[int, Field(ge=1)] = 1
     release_scans: Annotated[int, Field(ge=1)] = 1
 
@@ -309,7 +315,7 @@ class _Totals:
     below_min: int = 0
     above_max: int = 0
     angle_max_mismatch: int = 0  # scans whose angle_max disagrees with angle_min + (n-1)*inc
-    timeouts: int = 0  # filter calls answered with a timeout / no-scan stop
+    timeouts: int = 0  # step calls answered with a timeout / no-scan stop
     by_action: Counter[str] = field(default_factory=Counter)
 
 
@@ -319,7 +325,7 @@ class _Totals:
 class CollisionMonitor:
     """Filters velocity commands against the latest lidar scan (see the module docstring).
 
-    Call :meth:`update_scan` for every scan and :meth:`filter` for every command. The seed's
+    Call :meth:`update_scan` for every scan and :meth:`step` for every command. The original
     Bool flag is :attr:`obstacle` (some ``stop`` zone is active).
     """
 
@@ -444,7 +450,7 @@ class CollisionMonitor:
 
     @property
     def obstacle(self) -> bool:
-        """The seed's Bool flag: some stop zone is active (debounced)."""
+        """The original Bool "obstacle" flag: some stop zone is active (debounced)."""
         return any(self._states[z.name].active for z in self.config.zones if z.action == "stop")
 
     def scan_age(self, now: float) -> float:
@@ -485,7 +491,7 @@ class CollisionMonitor:
         hit = np.flatnonzero(counts >= zone.min_points)
         return float(t[hit[0]]) if hit.size else None
 
-    def filter(self, cmd: Twist, now: float) -> Verdict:
+    def step(self, cmd: Twist, now: float) -> Verdict:
         """The command made safe against the latest scan, at time ``now`` (s, same clock as the
         scan stamps)."""
         verdict = self._decide(cmd, now)

@@ -1,6 +1,10 @@
 """Line-following controllers: a :class:`~edgedrive.perception.line.LineEstimate` to a Twist.
 
-Two profiles, both ROS-free classes with ``update(estimate, t) -> Twist`` and ``reset()``:
+Per frame the caller passes ``step(estimate, now)``: the line estimate of one camera frame
+(the line point in full-frame px, 960x544, with its confidence and lost flag) and the frame's
+time ``now`` in s; it gets a :class:`~edgedrive.types.Twist` (m/s, rad/s; REP 103), the
+command for the safety stage. ``reset()`` forgets the history (a new run). The profiles, all
+ROS-free classes:
 
 * ``"originbot_x3"`` (alias ``"seed"``; :class:`SeedLineController`, config ``kind: seed``): the
   OriginBot X3 line follower's fixed law, ``angular.z = -(x - 480) / 300`` rad/s at
@@ -52,9 +56,9 @@ PROFILE_ALIASES: dict[str, str] = {"seed": "originbot_x3"}
 
 @runtime_checkable
 class LineController(Protocol):
-    """A line controller: one command per estimate; t is the estimate's time in s."""
+    """A line controller: one command per estimate; ``now`` is the estimate's time in s."""
 
-    def update(self, estimate: LineEstimate, t: float) -> Twist: ...
+    def step(self, estimate: LineEstimate, now: float) -> Twist: ...
 
     def reset(self) -> None: ...
 
@@ -82,8 +86,9 @@ def _estimate_is_finite(est: LineEstimate) -> bool:
 
 
 class SeedLineConfig(StrictModel):
-    """The seed's law. The defaults are seed 000's constants (from contract.py); override only
-    to experiment: angular.z = -(x - center_x_px) / gain_divisor_px, linear.x = linear_x_m_s."""
+    """The fixed law (``kind: seed``): angular.z = -(x - center_x_px) / gain_divisor_px rad/s,
+    linear.x = linear_x_m_s m/s. The defaults are the contract's constants (contract.py);
+    override them only to experiment."""
 
     kind: Literal["seed"]
     center_x_px: float = Field(contract.SEED_CENTER_X_PX, ge=0, le=contract.FRAME_WIDTH)
@@ -149,10 +154,9 @@ _KINDS: dict[str, type[StrictModel]] = {"seed": SeedLineConfig, "pd": PdLineConf
 
 
 class SeedLineController:
-    """Seed 000's law: angular.z = -(x - 480) / 300 rad/s, linear.x = 0.1 m/s.
+    """The fixed law: angular.z = -(x - 480) / 300 rad/s, linear.x = 0.1 m/s.
 
-    A lost or non-finite estimate gives STOP (the seed published whatever the network said;
-    a NaN command must never reach the motors).
+    A lost or non-finite estimate gives STOP: a NaN command must never reach the motors.
     """
 
     def __init__(self, config: SeedLineConfig | None = None) -> None:
@@ -162,8 +166,8 @@ class SeedLineController:
     def reset(self) -> None:
         self.stats = ControlStats()
 
-    def update(self, estimate: LineEstimate, t: float) -> Twist:
-        """t in s (unused: the seed's law is static)."""
+    def step(self, estimate: LineEstimate, now: float) -> Twist:
+        """``now`` in s (unused: the law is static)."""
         self.stats.frames += 1
         if estimate.lost:
             self.stats.lost += 1
@@ -256,11 +260,11 @@ class PdLineController:
         self._w += _clamp(dw, -alpha * dt, alpha * dt)
         return Twist(self._v, self._w)
 
-    def update(self, estimate: LineEstimate, t: float) -> Twist:
-        """One command for the estimate observed at time t (s)."""
+    def step(self, estimate: LineEstimate, now: float) -> Twist:
+        """One command for the estimate observed at time ``now`` (s)."""
         c = self.config
         self.stats.frames += 1
-        if not math.isfinite(t):
+        if not math.isfinite(now):
             self.stats.non_finite += 1
             self._t_prev = None
             return self._stop()
@@ -273,14 +277,14 @@ class PdLineController:
             dt = c.nominal_dt_s
             gap = True
         else:
-            dt = t - self._t_prev
+            dt = now - self._t_prev
             if dt <= 0:
                 # A repeated or backwards stamp: the command cannot change in zero time.
                 self.stats.bad_time += 1
                 return Twist(self._v, self._w)
             gap = dt > c.max_dt_s
             dt = min(dt, c.max_dt_s)
-        self._t_prev = t
+        self._t_prev = now
 
         tracked = not estimate.lost and estimate.confidence >= c.min_confidence
         if not tracked:

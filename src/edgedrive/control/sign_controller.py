@@ -1,18 +1,24 @@
-"""Sign-driven behaviour (seed 002) as a ROS-free state machine.
+"""Sign-driven behaviour as a ROS-free state machine: detections and odometry to a Twist.
 
-Per tick the caller passes the time (s), the detector's latest result (a list of
-:class:`~edgedrive.types.Detection`, or None when no new frame arrived), the latest odometry
-(or None) and, optionally, a base command from a line follower. The controller returns a
-:class:`~edgedrive.types.Twist` (m/s, rad/s; REP 103). Without a base command it drives
-straight at the cruise speed; with one it keeps the base command's arc and sets its speed
-(``base_speed_mode``), and turns replace it while they run.
+Per frame the caller calls :meth:`SignController.step` with
+
+* ``detections``: the detector's result for a new frame, a list of
+  :class:`~edgedrive.types.Detection` in the detector's image px (``[]``: a frame with no signs;
+  None: no new frame since the last step), taken at ``detections_stamp`` (s, default ``now``);
+* ``odom``: a new :class:`~edgedrive.types.Odometry` (world frame, m, rad) or None;
+* ``base``: optionally, a line follower's command for this step;
+* ``now``: the time in s (the clock of the stamps),
+
+and gets back a :class:`~edgedrive.types.Twist` (m/s, rad/s; REP 103): the command it wants,
+``cmd_vel_in`` for the safety stage. Without a base command it drives straight at the cruise
+speed; with one it keeps the base command's arc and sets its speed (``base_speed_mode``), and
+turns replace it while they run.
 
 Sign selection: only detections with confidence >= ``min_confidence`` count; a class counts
-once it has been detected in ``confirm_frames`` consecutive detector results (1, the seed's
-behaviour: at once; 2 keeps a single-frame misreading from acting); among the confirmed
-classes the largest box (by area) wins, and nothing happens while it is latched (below).
+once it has been detected in ``confirm_frames`` consecutive detector results; among the
+confirmed classes the largest box (by area) wins, and nothing happens while it is latched.
 
-What each action does (the original table is ``configs/signs_turtlebot4_yolo.yaml``):
+What each action does (the table of ``configs/signs_turtlebot4_yolo.yaml``):
 
 * ``speed``: the cruise speed becomes ``speed_mps`` as soon as the sign is seen (speed_10/20/30).
 * ``slow``: the speed is capped at ``speed_mps`` from the sighting until the sign has been out of
@@ -20,24 +26,17 @@ What each action does (the original table is ``configs/signs_turtlebot4_yolo.yam
   seen meanwhile does not end it: the robot stays SLOW and acts on that sign once it is close.
 * ``go``: the cruise speed returns to ``default_speed_mps`` and any slow cap ends (straight).
 * ``turn``: the robot keeps driving towards the sign (APPROACH) until it is close, then rotates
-  in place by ``angle_deg`` (left positive) on odometry feedback, like the Create 3 RotateAngle
-  action: the yaw change is accumulated tick by tick (wrapped to [-pi, pi), so odometry must
-  come faster than half a turn per message), the rate slows linearly inside ``slow_zone_deg``
-  of the target down to ``min_angular_speed_radps``, and the turn ends within
-  ``tolerance_deg`` (or, as a fault, after ``timeout_s``).
-* ``stop``: APPROACH, then stand still for ``hold_s`` and resume cruising. The seed instead
-  stays stopped while the sign is in view; holding and resuming is this module's choice, so a
-  stop sign cannot park the robot for good.
+  in place by ``angle_deg`` (left positive) on odometry feedback: the yaw change is accumulated
+  step by step (wrapped to [-pi, pi), so odometry must come faster than half a turn per
+  message), the rate slows linearly inside ``slow_zone_deg`` of the target down to
+  ``min_angular_speed_radps``, and the turn ends within ``tolerance_deg`` (or, as a fault,
+  after ``timeout_s``).
+* ``stop``: APPROACH, then stand still for ``hold_s`` and resume cruising.
 
-"Close" is decided by the proximity profile: ``box_width`` (the seed: box width >= 45 px) or
+"Close" is decided by the proximity profile: ``box_width`` (box width >= ``close_width_px``) or
 ``pinhole`` (distance ~= fy * sign_height_m / box_height_px <= trigger distance), which carries
-over to another camera by changing fy. The seed also stops at speed/straight/bump signs when
-their box grows past the threshold; that is not kept (it is what makes the seed's robot stop
-for good in front of any sign).
-
-While approaching, only the approached sign is tracked (other signs wait until CRUISE), and
-any bump slow cap ends. Where the seed idles until it sees a sign, this controller cruises at
-the default speed from the start (or follows the base command).
+over to another camera by changing fy. While approaching, only the approached sign is tracked
+(other signs wait until CRUISE), and any bump slow cap ends.
 
 De-duplication: a sign class that was acted on is latched and ignored until no detection of
 that class has been seen for ``rearm_after_s``. An APPROACH whose sign has not been seen for
@@ -47,15 +46,24 @@ still acted on: from its last distance estimate, the odometry says when the robo
 the rest of the way to the trigger distance (a sign lost farther off than the robot drives in
 ``lost_timeout_s`` is given up as before).
 
-Safety: the optional :class:`~edgedrive.control.collision.CollisionMonitor` filters every
-command. A stop verdict (obstacle or stale scan) moves the machine to OBSTACLE_HOLD; once the
-monitor lets the held command through, the interrupted state resumes. Non-finite inputs,
-odometry older than ``odometry_timeout_s``, or no detector result for ``detections_timeout_s``
-move it to SAFE_STOP (zero output) until the inputs are good again. Rejected detections are
-counted in :attr:`SignController.stats`, never dropped silently.
+Safety is a separate stage. Every command goes through the collision monitor
+(:class:`~edgedrive.control.collision.CollisionMonitor`, ``cmd_vel_in -> cmd_vel``) after this
+controller, in the simulator's loops as on the robot; this controller neither owns it nor has
+a state for it. It is told the stage's verdict on its last command with
+:meth:`SignController.safety_feedback` (``Verdict.stopped``; on the robot, the monitor's state
+topic). When a moving command is stopped the controller is *held*: :meth:`step` proposes that
+command again, the state machine does not advance and its timers pause (a turn does not time
+out while an obstacle blocks it, a stop sign's hold does not run out), until the stage lets
+the command through; then the interrupted state goes on where it was. Being told the verdict
+is what the hold needs: the controller cannot tell an obstacle from a slow robot by itself.
+
+Non-finite inputs, odometry older than ``odometry_timeout_s``, or no detector result for
+``detections_timeout_s`` move it to SAFE_STOP (zero output) until the inputs are good again.
+Rejected detections are counted in :attr:`SignController.stats`, never dropped silently.
 
 Every state change is logged (``logging``) and appended to :attr:`SignController.transitions`;
-every sign acted on is appended to :attr:`SignController.events`. No torch here.
+every sign acted on is appended to :attr:`SignController.events`. Configuration:
+:mod:`edgedrive.control.sign_config`. Robot-side: no torch, no simulator.
 """
 
 from __future__ import annotations
@@ -67,159 +75,36 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from numbers import Integral
-from pathlib import Path
-from typing import Annotated, Literal
 
-from pydantic import Field, field_validator, model_validator
-
-from edgedrive.config import StrictModel, load_model
-from edgedrive.control.collision import CollisionMonitor, Verdict
+from edgedrive.control.sign_config import (
+    SIGN_PROFILE_ALIASES,
+    SIGN_PROFILES,
+    BoxWidthProximity,
+    GoAction,
+    PinholeProximity,
+    SignControllerConfig,
+    SlowAction,
+    SpeedAction,
+    StopAction,
+    TurnAction,
+    load_sign_config,
+)
 from edgedrive.geometry import wrap_angle
 from edgedrive.signs import NUM_SIGN_CLASSES, SIGN_CLASSES
 from edgedrive.types import STOP, Detection, Odometry, Pose2D, Twist
 
 log = logging.getLogger(__name__)
 
-CONFIG_DIR = Path(__file__).parent / "configs"
-SIGN_PROFILES: dict[str, Path] = {
-    "turtlebot4_yolo": CONFIG_DIR / "signs_turtlebot4_yolo.yaml",
-    "camera": CONFIG_DIR / "signs_camera.yaml",
-}
-#: Older profile names, still accepted.
-SIGN_PROFILE_ALIASES: dict[str, str] = {"seed": "turtlebot4_yolo"}
-
-Speed = Annotated[float, Field(ge=0, le=2.0, allow_inf_nan=False)]  # m/s
-Seconds = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-PosSeconds = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-OptPx = Annotated[float, Field(gt=0, allow_inf_nan=False)] | None
-OptM = Annotated[float, Field(gt=0, allow_inf_nan=False)] | None
-
-
-# ----------------------------------------------------------------------------- configuration
-
-
-class SpeedAction(StrictModel):
-    type: Literal["speed"]
-    speed_mps: Speed
-
-
-class SlowAction(StrictModel):
-    type: Literal["slow"]
-    speed_mps: Speed
-    hold_after_lost_s: Seconds
-
-
-class GoAction(StrictModel):
-    type: Literal["go"]
-
-
-class _CloseAction(StrictModel):
-    # Per-sign override of the proximity threshold (only the one matching proximity.method).
-    close_width_px: OptPx = None
-    trigger_distance_m: OptM = None
-
-
-class TurnAction(_CloseAction):
-    type: Literal["turn"]
-    angle_deg: Annotated[float, Field(ge=-360, le=360, allow_inf_nan=False)]  # left positive
-
-    @field_validator("angle_deg")
-    @classmethod
-    def _nonzero(cls, v: float) -> float:
-        if v == 0:
-            raise ValueError("a turn of 0 deg does nothing")
-        return v
-
-
-class StopAction(_CloseAction):
-    type: Literal["stop"]
-    hold_s: Seconds
-
-
-Action = Annotated[
-    SpeedAction | SlowAction | GoAction | TurnAction | StopAction, Field(discriminator="type")
+__all__ = [  # the configuration is re-exported: callers import it from here too
+    "SIGN_PROFILES",
+    "SIGN_PROFILE_ALIASES",
+    "SignController",
+    "SignControllerConfig",
+    "SignEvent",
+    "SignState",
+    "Transition",
+    "load_sign_config",
 ]
-
-
-class BoxWidthProximity(StrictModel):
-    """The seed's rule: a sign is close when its box is at least this wide (px)."""
-
-    method: Literal["box_width"]
-    close_width_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-
-
-class PinholeProximity(StrictModel):
-    """Distance from the box height and the camera: d = fy_px * sign_height_m / height_px."""
-
-    method: Literal["pinhole"]
-    fy_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-    sign_height_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-    trigger_distance_m: Annotated[float, Field(gt=0, allow_inf_nan=False)]
-
-
-Proximity = Annotated[BoxWidthProximity | PinholeProximity, Field(discriminator="method")]
-
-
-class TurnConfig(StrictModel):
-    angular_speed_radps: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
-    min_angular_speed_radps: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)]
-    tolerance_deg: Annotated[float, Field(gt=0, le=45, allow_inf_nan=False)]
-    slow_zone_deg: Annotated[float, Field(ge=0, le=180, allow_inf_nan=False)]
-    timeout_s: PosSeconds
-
-    @model_validator(mode="after")
-    def _check(self) -> TurnConfig:
-        if self.min_angular_speed_radps > self.angular_speed_radps:
-            raise ValueError("min_angular_speed_radps must be <= angular_speed_radps")
-        return self
-
-
-class SignControllerConfig(StrictModel):
-    """A sign-behaviour profile (see the module docstring); speeds m/s, times s."""
-
-    profile: str = "custom"
-    min_confidence: Annotated[float, Field(ge=0, le=1)]
-    confirm_frames: Annotated[int, Field(ge=1, le=30)] = 1
-    default_speed_mps: Speed
-    base_speed_mode: Literal["replace", "scale"] = "replace"
-    rearm_after_s: Seconds
-    lost_timeout_s: PosSeconds
-    detections_timeout_s: PosSeconds
-    odometry_timeout_s: PosSeconds
-    turn: TurnConfig
-    proximity: Proximity
-    actions: dict[str, Action]
-
-    @field_validator("actions")
-    @classmethod
-    def _all_classes(cls, v: dict[str, Action]) -> dict[str, Action]:
-        unknown = sorted(set(v) - set(SIGN_CLASSES))
-        missing = [c for c in SIGN_CLASSES if c not in v]
-        if unknown:
-            raise ValueError(f"unknown sign classes {unknown}; expected {list(SIGN_CLASSES)}")
-        if missing:
-            raise ValueError(f"missing sign classes {missing}; every class needs an action")
-        return v
-
-    @model_validator(mode="after")
-    def _override_matches_method(self) -> SignControllerConfig:
-        wrong = "trigger_distance_m" if self.proximity.method == "box_width" else "close_width_px"
-        for name, a in self.actions.items():
-            if isinstance(a, _CloseAction) and getattr(a, wrong) is not None:
-                raise ValueError(
-                    f"actions.{name}.{wrong} does not apply to proximity.method "
-                    f"{self.proximity.method!r}"
-                )
-        return self
-
-
-def load_sign_config(source: str | Path = "turtlebot4_yolo") -> SignControllerConfig:
-    """Load a profile by name (``turtlebot4_yolo``, ``camera``: the shipped YAML files; or an
-    alias in :data:`SIGN_PROFILE_ALIASES`) or a YAML path."""
-    key = SIGN_PROFILE_ALIASES.get(str(source), str(source))
-    path = SIGN_PROFILES.get(key, Path(source))
-    return load_model(SignControllerConfig, path)
-
 
 # ----------------------------------------------------------------------------- state machine
 
@@ -230,11 +115,7 @@ class SignState(StrEnum):
     APPROACH = "APPROACH"  # driving towards a turn/stop sign until it is close
     TURNING = "TURNING"  # closed-loop rotation in place
     STOPPED_AT_SIGN = "STOPPED_AT_SIGN"  # standing at a stop sign for hold_s
-    OBSTACLE_HOLD = "OBSTACLE_HOLD"  # the collision monitor stopped the command
     SAFE_STOP = "SAFE_STOP"  # stale or non-finite inputs
-
-
-_OVERRIDES = (SignState.OBSTACLE_HOLD, SignState.SAFE_STOP)
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,11 +148,10 @@ def _det_finite(d: Detection) -> bool:
 
 
 class SignController:
-    """Seed 002's sign behaviour with an optional collision monitor in front of the output."""
+    """The sign behaviour: detections and odometry in, a velocity command out (``cmd_vel_in``)."""
 
-    def __init__(self, config: SignControllerConfig, monitor: CollisionMonitor | None = None):
+    def __init__(self, config: SignControllerConfig):
         self.config = config
-        self.monitor = monitor
         self._actions = tuple(config.actions[name] for name in SIGN_CLASSES)
         self.reset()
 
@@ -279,8 +159,9 @@ class SignController:
         """Back to CRUISE at the default speed, forgetting inputs, latches and history."""
         self._mode = SignState.CRUISE
         self._override: SignState | None = None
+        self._held = False  # the safety stage stopped the last command: paused
         self._mode_since = 0.0
-        self._override_since = 0.0
+        self._paused_since = 0.0  # start of the current SAFE_STOP or safety hold
         self.cruise_speed = self.config.default_speed_mps
         self._slow_cap: float | None = None
         self._slow_class: int | None = None
@@ -291,6 +172,7 @@ class SignController:
         self._turn_done = 0.0
         self._turn_prev_yaw = 0.0
         self._held_cmd = STOP
+        self._last_cmd = STOP
         self._odom: Odometry | None = None
         self._dets: list[Detection] = []
         self._det_time: float | None = None
@@ -300,13 +182,18 @@ class SignController:
         self.transitions: list[Transition] = []
         self.events: list[SignEvent] = []
         self.stats: Counter[str] = Counter()
-        self.last_verdict: Verdict | None = None
 
     # -- public read-outs
 
     @property
     def state(self) -> SignState:
         return self._override or self._mode
+
+    @property
+    def held(self) -> bool:
+        """The safety stage stopped this controller's command and it waits (see the module
+        docstring): its state and timers are paused until the command is let through."""
+        return self._held
 
     @property
     def target(self) -> str | None:
@@ -357,14 +244,15 @@ class SignController:
 
     def _set(self, now: float, new: SignState, reason: str) -> None:
         old = self.state
-        if new in _OVERRIDES:
-            if self._override is None:
-                self._override_since = now
+        if new == SignState.SAFE_STOP:
+            if self._override is None and not self._held:
+                self._paused_since = now
             self._override = new
+            self._held = False  # a safe stop replaces a safety hold (its output is STOP)
         else:
             if self._override is not None:
-                # Time spent held does not count towards the interrupted state's timers.
-                self._mode_since += now - self._override_since
+                # Time spent stopped does not count towards the interrupted state's timers.
+                self._mode_since += now - self._paused_since
                 self._override = None
             if new != self._mode:
                 self._mode = new
@@ -608,23 +496,55 @@ class SignController:
             speed = min(speed, self._slow_cap)
         return self._drive(speed, base)
 
-    # -- the tick
+    # -- the step
 
-    def tick(
+    def step(
         self,
-        now: float,
         detections: Sequence[Detection] | None = None,
         odom: Odometry | None = None,
         base: Twist | None = None,
+        *,
+        now: float,
         detections_stamp: float | None = None,
     ) -> Twist:
-        """One control step at time ``now`` (s); returns the command to send.
+        """One control step at time ``now`` (s); returns the command for the safety stage.
 
         ``detections`` is the detector's result for a new frame (``[]``: a frame with no
-        signs; None: no new frame since the last tick) taken at ``detections_stamp`` (s,
+        signs; None: no new frame since the last step) taken at ``detections_stamp`` (s,
         default ``now``). ``odom`` is a new odometry message or None. ``base`` is the line
-        follower's command for this tick, or None to drive straight.
+        follower's command for this step, or None to drive straight.
         """
+        cmd = self._step_once(now, detections, odom, base, detections_stamp)
+        self._last_cmd = cmd
+        return cmd
+
+    def safety_feedback(self, stopped: bool, now: float) -> None:
+        """The safety stage's verdict on the command :meth:`step` returned last, at ``now`` (s).
+
+        ``stopped``: it let none of the command through (``Verdict.stopped``). A moving command
+        stopped starts a hold; while held, :meth:`step` proposes that command again and the
+        state machine waits; the first one let through ends the hold.
+        """
+        if self._held:
+            if not stopped:
+                # Time spent held does not count towards the interrupted state's timers.
+                self._mode_since += now - self._paused_since
+                self._held = False
+                log.info("t=%.3f s: released by the safety stage", now)
+        elif stopped and self._override is None and self._last_cmd != STOP:
+            self._held = True
+            self._held_cmd = self._last_cmd
+            self._paused_since = now
+            log.info("t=%.3f s: held by the safety stage in %s", now, self._mode.value)
+
+    def _step_once(
+        self,
+        now: float,
+        detections: Sequence[Detection] | None,
+        odom: Odometry | None,
+        base: Twist | None,
+        detections_stamp: float | None,
+    ) -> Twist:
         if not math.isfinite(now):
             self.stats["time_nonfinite"] += 1
             return STOP
@@ -635,21 +555,6 @@ class SignController:
             return STOP
         if self._override == SignState.SAFE_STOP:
             self._set(now, self._mode, "inputs valid again")
-
-        if self._override == SignState.OBSTACLE_HOLD:
-            assert self.monitor is not None
-            verdict = self.monitor.filter(self._held_cmd, now)
-            self.last_verdict = verdict
-            if verdict.stopped:
-                return STOP
-            self._set(now, self._mode, "obstacle cleared")
-
-        cmd = self._step(now, base)
-        if self.monitor is None:
-            return cmd
-        verdict = self.monitor.filter(cmd, now)
-        self.last_verdict = verdict
-        if verdict.stopped and (cmd.linear_x != 0.0 or cmd.angular_z != 0.0):
-            self._held_cmd = cmd
-            self._set(now, SignState.OBSTACLE_HOLD, verdict.reason or verdict.action)
-        return verdict.cmd
+        if self._held:
+            return self._held_cmd
+        return self._step(now, base)

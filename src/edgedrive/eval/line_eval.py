@@ -208,7 +208,7 @@ def run_line_eval(
             t1 = time.perf_counter()
             est = det.detect(obs.image.data)
             t_perception += time.perf_counter() - t1
-            cmd = ctrl.update(est, obs.stamp)
+            cmd = ctrl.step(est, obs.stamp)
             frames += 1
             lost += est.lost
             if gif_path and sim_time == 0.0 and obs.stamp <= gif_seconds and frames % 3 == 0:

@@ -47,7 +47,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from edgedrive.control.collision import CollisionMonitor, load_collision_config
+from edgedrive.control.collision import CollisionMonitor, Verdict, load_collision_config
 from edgedrive.control.sign_controller import (
     SignController,
     SignState,
@@ -73,7 +73,47 @@ COURSE_WORLD = "signs_route"
 SIGN_LATERAL_M = -0.3  # signs stand 0.3 m to the right of the robot's path
 SPEED_TOL_MPS = 0.02
 SPEED_SETTLE_S = 1.5  # s after a speed sign before its ground speed is measured
-_DRIVING = (SignState.CRUISE, SignState.SLOW, SignState.OBSTACLE_HOLD)
+OBSTACLE_HOLD = "OBSTACLE_HOLD"  # the pipeline's state while the safety stage holds the robot
+_DRIVING = (SignState.CRUISE.value, SignState.SLOW.value, OBSTACLE_HOLD)
+
+
+class PipelineLog:
+    """The state and transitions of the whole robot: the sign controller's, plus
+    ``OBSTACLE_HOLD`` while the safety stage holds it (the controller is then paused in the
+    state it was in). Call :meth:`record` once per step, after the controller was told the
+    verdict; transitions are dicts (``time`` s, ``from``, ``to``, ``reason``)."""
+
+    def __init__(self, ctrl: SignController):
+        self.ctrl = ctrl
+        self.transitions: list[dict[str, Any]] = []
+        self._seen = 0
+        self._held = False
+
+    @property
+    def state(self) -> str:
+        return OBSTACLE_HOLD if self._held else self.ctrl.state.value
+
+    def record(self, now: float, verdict: Verdict) -> None:
+        """Log this step's changes; ``verdict`` is the safety stage's for this step's command."""
+        for x in self.ctrl.transitions[self._seen :]:
+            # Only a safe stop can happen while held (the state machine waits); it ends the hold.
+            src = OBSTACLE_HOLD if self._held else x.from_state.value
+            self.transitions.append(
+                {"time": x.time, "from": src, "to": x.to_state.value, "reason": x.reason}
+            )
+            self._held = False
+        self._seen = len(self.ctrl.transitions)
+        mode = self.ctrl.state.value
+        if self.ctrl.held and not self._held:
+            reason = verdict.reason or verdict.action
+            self.transitions.append(
+                {"time": now, "from": mode, "to": OBSTACLE_HOLD, "reason": reason}
+            )
+        elif self._held and not self.ctrl.held:
+            self.transitions.append(
+                {"time": now, "from": OBSTACLE_HOLD, "to": mode, "reason": "obstacle cleared"}
+            )
+        self._held = self.ctrl.held
 
 
 class Detector(Protocol):
@@ -367,7 +407,8 @@ def run_scenario(
     ccfg = load_collision_config(collision_profile)
     monitor = CollisionMonitor(ccfg)
     scfg = load_sign_config(sign_profile)
-    ctrl = SignController(scfg, monitor)
+    ctrl = SignController(scfg)
+    log = PipelineLog(ctrl)
     m = ccfg.lidar
     lidar = LidarSpec(x_m=m.x_m, y_m=m.y_m, yaw_deg=m.yaw_deg)
     sim = Simulator(
@@ -402,14 +443,19 @@ def run_scenario(
                 big = max(d.area for d in dets)
                 if big > best_snap and big < 3000:
                     best_snap, snapshot = big, draw_detections(obs.image.data, dets)
-        cmd = ctrl.tick(t, dets, obs.odom)
+        # The safety stage after the controller, as on the robot: cmd_vel_in -> cmd_vel.
+        cmd_in = ctrl.step(dets, obs.odom, now=t)
+        verdict = monitor.step(cmd_in, t)
+        ctrl.safety_feedback(verdict.stopped, t)
+        log.record(t, verdict)
+        cmd = verdict.cmd
         p = obs.truth.pose
         t_l.append(t)
         xs.append(p.x)
         ys.append(p.y)
         yaws.append(p.yaw)
         cmd_v.append(cmd.linear_x)
-        states.append(ctrl.state.value)
+        states.append(log.state)
         min_clear = min(min_clear, obs.truth.clearance_m)
         if cp < len(sc.checkpoints):
             cx, cy = sc.checkpoints[cp]
@@ -426,7 +472,7 @@ def run_scenario(
             done = (
                 cp == len(sc.checkpoints)
                 and len(ctrl.events) >= len(sc.expected_signs)
-                and ctrl.state in _DRIVING
+                and log.state in _DRIVING
             )
             done_since = (done_since if done_since is not None else t) if done else None
             if done_since is not None and t - done_since >= sc.end_after_done_s:
@@ -467,10 +513,7 @@ def run_scenario(
         time_s=round(float(tr["t"][-1]), 2),
         wall_s=round(wall, 2),
         events=[asdict(e) for e in ctrl.events],
-        transitions=[
-            {"time": x.time, "from": x.from_state.value, "to": x.to_state.value, "reason": x.reason}
-            for x in ctrl.transitions
-        ],
+        transitions=log.transitions,
         checks=checks,
         detector_stats={**dict(ctrl.stats), "frames_detected": det_frames},
         stuck=stuck,
