@@ -81,12 +81,12 @@ def test_dataset_errors_go_to_stderr(tmp_path, capsys, args):
 
 
 def test_the_python_api_refuses_the_same_numbers(tmp_path: Path) -> None:
-    from edgedrive.data.record import record_sim
+    from edgedrive.data.record import RecordConfig, record_sim
     from edgedrive.eval.line_eval import evaluate
     from edgedrive.pipelines.sim_drive import run_sim_demo
 
     with pytest.raises(ValueError, match="duration must be > 0"):
-        record_sim(tmp_path / "b", duration_s=0)
+        record_sim(tmp_path / "b", RecordConfig(duration_s=0))
     with pytest.raises(ValueError, match="laps must be >= 1"):
         run_sim_demo(tmp_path / "s", laps=0)
     with pytest.raises(ValueError, match="laps must be >= 1"):

@@ -9,13 +9,15 @@ from edgedrive.cli import main
 from edgedrive.data.bag import bag_info, read_bag
 from edgedrive.data.build import build_from_bags
 from edgedrive.data.dataset import Dataset
-from edgedrive.data.record import record_sim
+from edgedrive.data.record import RecordConfig, record_sim
 
 
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("rec") / "oval_nominal"
-    summary, facts = record_sim(out, world="oval", driver="wander", duration_s=3.0, progress=False)
+    summary, facts = record_sim(
+        out, RecordConfig(world="oval", driver="wander", duration_s=3.0), progress=False
+    )
     assert summary.dropped == 0
     return out
 

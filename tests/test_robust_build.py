@@ -15,7 +15,7 @@ from edgedrive.cli import main
 from edgedrive.data.bag import INTERRUPTED_KEY, BagRecorder
 from edgedrive.data.build import build_from_bags
 from edgedrive.data.dataset import Dataset
-from edgedrive.data.record import record_sim
+from edgedrive.data.record import RecordConfig, record_sim
 from edgedrive.types import Image
 
 FRAMES = 30
@@ -24,7 +24,7 @@ FRAMES = 30
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("rec") / "run"
-    summary, _ = record_sim(out, world="oval", duration_s=FRAMES / 30, progress=False)
+    summary, _ = record_sim(out, RecordConfig(world="oval", duration_s=FRAMES / 30), progress=False)
     assert summary.dropped == 0
     return out
 

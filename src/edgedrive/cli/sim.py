@@ -12,9 +12,14 @@ from edgedrive.cli.common import (
     POSITIVE_INT,
     SEED_HELP,
     WORLD_HELP,
+    add_config_file,
+    config_arg,
+    config_from_args,
     number,
     verb,
 )
+from edgedrive.data.record_config import RecordConfig
+from edgedrive.runconfig import build_config
 
 
 def _cmd_sim(a: argparse.Namespace) -> int:
@@ -80,21 +85,14 @@ def _cmd_worlds(a: argparse.Namespace) -> int:
 def _cmd_record(a: argparse.Namespace) -> int:
     from edgedrive.data.record import Terminated, format_summary, record_sim
 
-    try:
-        summary, facts = record_sim(
-            a.out,
-            world=a.world,
-            driver=a.driver,
-            duration_s=a.duration,
-            condition=a.condition,
-            robot=a.robot,
-            seed=a.seed,
-            compression=a.compression,
-            image_format=a.image_format,
-            jpeg_quality=a.jpeg_quality,
-            topics=_record_topics(a),
-            chunk_seconds=a.chunk_seconds,
+    cfg = config_from_args(RecordConfig, a)
+    topics = _record_topics(a, cfg)
+    if topics:  # the topic flags go on top of the file's topics
+        cfg = build_config(
+            RecordConfig, None, {**cfg.model_dump(), "topics": {**cfg.topics, **topics}}
         )
+    try:
+        summary, facts = record_sim(a.out, cfg)
     except KeyboardInterrupt as err:
         # record_sim closed the bag on the way out: say so, with the usual exit codes.
         how, code = ("SIGTERM", 143) if isinstance(err, Terminated) else ("Ctrl-C", 130)
@@ -110,12 +108,12 @@ def _cmd_record(a: argparse.Namespace) -> int:
     return 0 if summary.dropped == 0 else 1
 
 
-def _record_topics(a: argparse.Namespace) -> dict[str, str]:
+def _record_topics(a: argparse.Namespace, cfg: RecordConfig) -> dict[str, str]:
     """The topic names given on the command line, by the recorder's message kind."""
-    image_kind = "image_jpeg" if a.image_format == "jpeg" else "image"
+    image_kind = "image_jpeg" if cfg.image_format == "jpeg" else "image"
     given = {
         image_kind: a.image_topic,
-        "car" if a.robot == "donkey" else "cmd_vel": a.cmd_topic,
+        "car" if cfg.robot == "donkey" else "cmd_vel": a.cmd_topic,
         "scan": a.scan_topic,
         "odom": a.odom_topic,
     }
@@ -161,45 +159,61 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Record camera, scan, command, odometry and ground truth from the simulator "
         "into a rosbag2 folder (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open. "
         "Ctrl-C or SIGTERM stops it, closes the bag cleanly and marks it as interrupted; a "
-        "kill loses at most the last --chunk-seconds, which `edgedrive bag recover` shows.",
+        "kill loses at most the last --chunk-seconds, which `edgedrive bag recover` shows. "
+        "The recording's settings are saved as config.yaml in the bag folder (rosbag2 tools "
+        "ignore it); --config FILE reads them back, flags given on top win.",
     )
-    s.add_argument("--world", default="oval", help=WORLD_HELP)
-    s.add_argument(
+    add_config_file(s, RecordConfig)
+    config_arg(s, RecordConfig, "world", "--world", help=WORLD_HELP)
+    config_arg(
+        s,
+        RecordConfig,
+        "driver",
         "--driver",
-        default="expert",
         choices=["expert", "wander"],
         help="expert: pure pursuit; wander: expert plus a random weave (varied labels)",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        RecordConfig,
+        "duration_s",
         "--duration",
         type=number(float, 0.0, 86400.0, above=True),
-        default=60.0,
+        metavar="SECONDS",
         help="simulated seconds to record (> 0, at most a day)",
     )
-    s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
-    s.add_argument(
+    config_arg(s, RecordConfig, "condition", "--condition", help=CONDITION_HELP)
+    config_arg(
+        s,
+        RecordConfig,
+        "robot",
         "--robot",
-        default="originbot",
         help="built-in robot (originbot, turtlebot4, donkey; see `edgedrive worlds`) or a "
         "robot YAML file",
     )
-    s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
-    s.add_argument(
+    config_arg(s, RecordConfig, "seed", "--seed", type=COUNT, help=SEED_HELP)
+    config_arg(
+        s,
+        RecordConfig,
+        "compression",
         "--compression",
-        default="zstd",
         choices=["none", "lz4", "zstd"],
         help="MCAP chunk compression",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        RecordConfig,
+        "image_format",
         "--image-format",
-        default="jpeg",
         choices=["raw", "jpeg"],
         help="raw: sensor_msgs/Image on /image_raw; jpeg: CompressedImage on /image_raw/compressed",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        RecordConfig,
+        "jpeg_quality",
         "--jpeg-quality",
         type=number(int, 0, 100),
-        default=90,
         help="JPEG quality 0-100 of the camera frames (--image-format jpeg)",
     )
     s.add_argument(
@@ -213,10 +227,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="command topic name (default: /cmd_vel, or /cmd_car for the donkey)",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        RecordConfig,
+        "chunk_seconds",
         "--chunk-seconds",
         type=number(float, 0.0, 3600.0, above=True),
-        default=1.0,
+        metavar="SECONDS",
         help="finish an MCAP chunk once it spans this much recorded time: a kill (SIGKILL, a "
         "crash) loses at most about this much (`bag recover` keeps the rest)",
     )

@@ -11,17 +11,18 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from edgedrive.data.bag import BagRecorder, RecordSummary
+from edgedrive.data.record_config import RecordConfig
 from edgedrive.progress import progress_bar
+from edgedrive.runconfig import save_config
 from edgedrive.sim.expert import PurePursuitExpert, WanderingExpert
 from edgedrive.sim.simulator import GroundTruth, Simulator
-from edgedrive.sim.world import WorldSpec
 from edgedrive.types import CarCommand
 
 DRIVERS = ("expert", "wander")
@@ -87,37 +88,24 @@ def make_driver(name: str, sim: Simulator, seed: int = 0, speed: float | None = 
 
 
 def record_sim(
-    out: str | Path,
-    world: WorldSpec | str | Path = "oval",
-    driver: str = "expert",
-    duration_s: float = 60.0,
-    condition: str = "nominal",
-    robot: str = "originbot",
-    camera: str = "seed000",
-    seed: int = 0,
-    compression: str = "zstd",
-    image_format: str = "jpeg",
-    jpeg_quality: int = 90,
-    speed: float | None = None,
-    progress: bool = True,
-    topics: Mapping[str, str] | None = None,
-    chunk_seconds: float = 1.0,
+    out: str | Path, config: RecordConfig | None = None, *, progress: bool = True
 ) -> tuple[RecordSummary, dict]:
-    """Drive the simulator for ``duration_s`` simulated seconds and record every message.
+    """Drive the simulator for ``config.duration_s`` simulated seconds and record every message
+    into the bag folder ``out`` (see :class:`RecordConfig`; None: the defaults).
 
-    ``world`` is a built-in name, a YAML path or a spec. ``topics`` renames topics by message
-    kind (``{"image_jpeg": "/oakd/rgb/preview/image_raw/compressed"}``, keys of
-    ``bag_messages.DEFAULT_TOPICS``), to record under a robot's names. Returns the recorder's
-    summary and run facts (wall time, real-time factor, laps). Ctrl-C or SIGTERM stops the
-    recording with the bag closed and marked as interrupted in its metadata.yaml, with the
-    simulated time reached (KeyboardInterrupt, :class:`Terminated` for SIGTERM).
-    ``chunk_seconds`` of log time at most go into one MCAP chunk: what a kill (SIGKILL, a
-    crash) can lose.
+    The config is saved in the bag folder as ``config.yaml`` (rosbag2 tools ignore files they
+    do not know), so ``edgedrive record --config <bag>/config.yaml`` repeats the recording.
+    Returns the recorder's summary and run facts (wall time, real-time factor, laps). Ctrl-C or
+    SIGTERM stops the recording with the bag closed and marked as interrupted in its
+    metadata.yaml, with the simulated time reached (KeyboardInterrupt, :class:`Terminated` for
+    SIGTERM).
     """
-    if not duration_s > 0:  # also refuses NaN
-        raise ValueError(f"duration must be > 0 s (got {duration_s})")
-    sim = Simulator(world, robot=robot, camera=camera, condition=condition, seed=seed)
-    drv = make_driver(driver, sim, seed, speed)
+    cfg = config if config is not None else RecordConfig()
+    duration_s, condition, driver = cfg.duration_s, cfg.condition, cfg.driver
+    sim = Simulator(
+        cfg.world, robot=cfg.robot, camera=cfg.camera, condition=condition, seed=cfg.seed
+    )
+    drv = make_driver(driver, sim, cfg.seed, cfg.speed)
     steps = int(round(duration_s / sim.dt))
     obs = sim.reset()
     t0 = time.perf_counter()
@@ -126,13 +114,15 @@ def record_sim(
         sigterm_as_interrupt(),
         BagRecorder(
             out,
-            topics=topics,
-            compression=compression,
-            image_format=image_format,
-            jpeg_quality=jpeg_quality,
-            chunk_seconds=chunk_seconds,
+            topics=cfg.topics,
+            compression=cfg.compression,
+            image_format=cfg.image_format,
+            jpeg_quality=cfg.jpeg_quality,
+            chunk_seconds=cfg.chunk_seconds,
         ) as rec,
     ):
+        # Written first, so an interrupted or killed recording says how it was made too.
+        save_config(cfg, rec.path)
         bar = progress_bar(
             total=steps, desc=f"recording {Path(out).name}", unit="frame", disable=not progress
         )

@@ -66,9 +66,9 @@ QUICK = DemoPlan(
 
 
 def _record_one(kw: dict) -> dict:
-    from edgedrive.data.record import record_sim
+    from edgedrive.data.record import RecordConfig, record_sim
 
-    summary, facts = record_sim(progress=False, **kw)
+    summary, facts = record_sim(kw.pop("out"), RecordConfig(**kw), progress=False)
     return {
         **facts,
         "dropped": summary.dropped,
