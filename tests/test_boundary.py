@@ -1,4 +1,5 @@
-"""The robot-side core imports nothing from the simulator, the data tools, rosbags or torch."""
+"""The robot-side core (perception, control and the modules they share) imports nothing from the
+simulator, the data tools, rosbags or torch."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ FORBIDDEN = ("edgedrive.sim", "edgedrive.data", "rosbags", "torch", "torchvision
 _PROBE = """
 import importlib, json, pkgutil, sys
 import edgedrive.perception, edgedrive.control
+import edgedrive.camera, edgedrive.geometry, edgedrive.messages, edgedrive.signs, edgedrive.types
 names = []
 for pkg in (edgedrive.perception, edgedrive.control):
     for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
