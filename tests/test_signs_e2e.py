@@ -110,8 +110,9 @@ def test_import_train_export_eval_detect(tmp_path):
     assert (
         main(["train", "signs", "--data", str(ds), "--time-budget", "20", "--out", str(run)]) == 0
     )
-    ckpt = run / "model.pt"
+    ckpt = run / "detector.pt"
     assert ckpt.is_file()
     onnx_path = run / "model.onnx"
-    assert main(["export", "signs", "--checkpoint", str(ckpt), "--out", str(onnx_path)]) == 0
+    export = ["export", "signs", "--checkpoint", str(ckpt), "--out", str(onnx_path)]
+    assert main([*export, "--data", str(ds)]) == 0
     _eval_and_detect(onnx_path, ds, src, tmp_path)
