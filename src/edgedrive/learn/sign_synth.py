@@ -44,11 +44,21 @@ from pydantic import Field
 
 from edgedrive import __version__
 from edgedrive.config import StrictModel
+from edgedrive.data.dataset import (
+    HEADER_FILE,
+    SAMPLES_FILE,
+    Dataset,
+    DatasetError,
+    DatasetWriter,
+    Task,
+)
+from edgedrive.outputs import record_in_marker
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.sign_faces import draw_sign_face
 
 IMAGE_WIDTH: Final = 300  # seed 002's image size, px
 IMAGE_HEIGHT: Final = 150
+STATS_FILE: Final = "synth_stats.json"
 
 
 class Lighting(StrictModel):
@@ -337,19 +347,6 @@ def render_scene(
 # ---------------------------------------------------------------- dataset
 
 
-def _write_header(out: Path, cfg: SynthConfig, notes: str) -> None:
-    header = {
-        "format": "edgedrive-dataset",
-        "version": 1,
-        "task": "boxes",
-        "classes": list(SIGN_CLASSES),
-        "image_size": list(cfg.image_size),
-        "created_by": f"edgedrive {__version__} sign_synth",
-        "notes": notes,
-    }
-    (out / "dataset.json").write_text(json.dumps(header, indent=2) + "\n", encoding="utf-8")
-
-
 def generate_sign_dataset(
     out_dir: str | Path,
     n_train: int = 1600,
@@ -367,58 +364,57 @@ def generate_sign_dataset(
     """
     cfg = cfg or SynthConfig()
     out = Path(out_dir)
-    if (out / "samples.jsonl").exists():
+    if (out / SAMPLES_FILE).exists():
         raise FileExistsError(
-            f"{out}: already holds a dataset (samples.jsonl); choose an empty dir"
+            f"{out}: already holds a dataset ({SAMPLES_FILE}); choose an empty dir"
         )
-    out.mkdir(parents=True, exist_ok=True)
     stats = SynthStats()
     # Separate seed streams per split: test scenes share no random draws with training.
     streams = {"train": 0, "val": 1, "test": 2}
-    lines: list[str] = []
-    for split, n in (("train", n_train), ("val", n_val), ("test", n_test)):
-        rng = np.random.default_rng([seed, streams[split]])
-        names = HELDOUT_LIGHTING if split == "test" else TRAIN_LIGHTING
-        for i in range(n):
-            s_idx = i // cfg.images_per_session
-            session = f"synth-{split}-{s_idx:03d}"
-            light_name = names[s_idx % len(names)]
-            img, boxes = render_scene(rng, cfg, LIGHTING[light_name], stats)
-            sid = f"{session}-{i % cfg.images_per_session:04d}"
-            rel = Path("images") / session / f"{sid}.jpg"
-            (out / rel).parent.mkdir(parents=True, exist_ok=True)
-            ok = cv2.imwrite(str(out / rel), img, [cv2.IMWRITE_JPEG_QUALITY, cfg.jpeg_quality])
-            if not ok:
-                raise OSError(f"{out / rel}: could not write image")
-            stats.images[split] += 1
-            for b in boxes:
-                stats.boxes[SIGN_CLASSES[b.class_id]] += 1
-            label = {
-                "boxes": [
-                    {"class_id": b.class_id, "x1": b.x1, "y1": b.y1, "x2": b.x2, "y2": b.y2}
-                    for b in boxes
-                ]
-            }
-            sample = {
-                "id": sid,
-                "image": rel.as_posix(),
-                "session": session,
-                "split": split,
-                "provenance": {
-                    "bag": None,
-                    "stamp": None,
-                    "world": "sign_synth",
-                    "condition": light_name,
-                },
-                "label": label,
-            }
-            lines.append(json.dumps(sample))
-    _write_header(out, cfg, notes=f"sign_synth seed={seed}; test = held-out scenes and lighting")
-    (out / "samples.jsonl").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    (out / "synth_stats.json").write_text(
-        json.dumps(stats.to_dict(), indent=2) + "\n", encoding="utf-8"
-    )
+    plan = [("train", n_train), ("val", n_val), ("test", n_test)]
+    # Each session's split is fixed by how it is generated, not by the writer's hash.
+    splits = {
+        _session_name(split, s): split
+        for split, n in plan
+        for s in range(-(-n // cfg.images_per_session))
+    }
+    with DatasetWriter(
+        out,
+        Task.BOXES,
+        classes=SIGN_CLASSES,
+        image_size=cfg.image_size,
+        jpeg_quality=cfg.jpeg_quality,
+        split_overrides=splits,
+        created_by=f"edgedrive {__version__} sign_synth",
+        notes=f"sign_synth seed={seed}; test = held-out scenes and lighting",
+    ) as writer:
+        for split, n in plan:
+            rng = np.random.default_rng([seed, streams[split]])
+            names = HELDOUT_LIGHTING if split == "test" else TRAIN_LIGHTING
+            for i in range(n):
+                s_idx = i // cfg.images_per_session
+                session = _session_name(split, s_idx)
+                light_name = names[s_idx % len(names)]
+                img, boxes = render_scene(rng, cfg, LIGHTING[light_name], stats)
+                label = {
+                    "boxes": [
+                        {"class_id": b.class_id, "x1": b.x1, "y1": b.y1, "x2": b.x2, "y2": b.y2}
+                        for b in boxes
+                    ]
+                }
+                provenance = {"world": "sign_synth", "condition": light_name}
+                sid = f"{session}-{i % cfg.images_per_session:04d}"
+                writer.add(img, label, session, provenance, sample_id=sid)
+                stats.images[split] += 1
+                for b in boxes:
+                    stats.boxes[SIGN_CLASSES[b.class_id]] += 1
+    (out / STATS_FILE).write_text(json.dumps(stats.to_dict(), indent=2) + "\n", encoding="utf-8")
+    record_in_marker(out, STATS_FILE)  # so that a rebuild may replace it
     return stats
+
+
+def _session_name(split: str, index: int) -> str:
+    return f"synth-{split}-{index:03d}"
 
 
 @dataclass(frozen=True)
@@ -448,48 +444,41 @@ def _sign_box(b: dict[str, Any], n_classes: int, name: str, empty_ok: bool = Fal
 
 
 def read_boxes_dataset(data_dir: str | Path) -> tuple[list[str], list[BoxSample]]:
-    """Read a ``boxes`` dataset's class list and samples, validating each line.
+    """Read a ``boxes`` dataset's class list and samples with :meth:`Dataset.open`, which
+    checks every line; the ignore regions in ``provenance.ignored`` are checked here.
 
     A malformed line raises ValueError naming the file, the line number and the field.
     """
     root = Path(data_dir)
-    head_p = root / "dataset.json"
+    head_p = root / HEADER_FILE
     if not head_p.is_file():
         raise FileNotFoundError(f"{head_p}: not found (not an edgedrive dataset?)")
-    head = json.loads(head_p.read_text(encoding="utf-8"))
-    if head.get("task") != "boxes":
-        raise ValueError(f"{head_p}: task: expected 'boxes', got {head.get('task')!r}")
-    classes = list(head.get("classes") or [])
-    if not classes:
-        raise ValueError(f"{head_p}: classes: expected a non-empty list of class names")
-    idx_p = root / "samples.jsonl"
+    try:
+        ds = Dataset.open(root)
+    except DatasetError as err:
+        p, le = err.problem, err.label_error
+        if p is not None and p.line is not None and le is not None and le.field:
+            raise DatasetError(f"{p.file}:{p.line}: label.{le.field}: {le.what}", p, le) from None
+        raise
+    if ds.task is not Task.BOXES:
+        raise ValueError(f"{head_p}: task: expected 'boxes', got {ds.task.value!r}")
+    classes = ds.classes
+    idx_p = root / SAMPLES_FILE
     samples: list[BoxSample] = []
-    for n, line in enumerate(idx_p.read_text(encoding="utf-8").splitlines(), start=1):
-        if not line.strip():
-            continue
-        where = f"{idx_p}:{n}"
-        try:
-            d = json.loads(line)
-            boxes = [
-                _sign_box(b, len(classes), f"label.boxes[{k}]")
-                for k, b in enumerate(d["label"]["boxes"])
-            ]
-            ignored = []
-            for k, b in enumerate((d.get("provenance") or {}).get("ignored") or []):
-                name = f"provenance.ignored[{k}]"
+    for s in ds:
+        boxes = tuple(SignBox(*b) for b in s.boxes())
+        ignored = []
+        for k, b in enumerate(s.provenance.get("ignored") or []):
+            name = f"provenance.ignored[{k}]"
+            try:
+                if not isinstance(b, dict):
+                    raise ValueError(f"{name}: expected an object, got {b!r}")
                 if not isinstance(b.get("reason"), str):
                     raise ValueError(f"{name}.reason: expected a string, got {b.get('reason')!r}")
                 ignored.append(IgnoredBox(_sign_box(b, len(classes), name, True), b["reason"]))
-            split = d["split"]
-            if split not in ("train", "val", "test"):
-                raise ValueError(f"split: expected train|val|test, got {split!r}")
-            samples.append(
-                BoxSample(
-                    d["id"], root / d["image"], split, d["session"], tuple(boxes), tuple(ignored)
-                )
-            )
-        except KeyError as e:
-            raise ValueError(f"{where}: missing field {e}") from None
-        except (ValueError, TypeError, json.JSONDecodeError) as e:
-            raise ValueError(f"{where}: {e}") from None
+            except KeyError as e:
+                raise ValueError(f"{idx_p}:{s.line}: {name}: missing field {e}") from None
+            except (ValueError, TypeError) as e:
+                raise ValueError(f"{idx_p}:{s.line}: {e}") from None
+        samples.append(BoxSample(s.id, root / s.image, s.split, s.session, boxes, tuple(ignored)))
     return classes, samples

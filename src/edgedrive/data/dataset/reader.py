@@ -120,10 +120,10 @@ def parse_samples(root: Path, header: Header, problems: list[Problem] | None) ->
     path = root / SAMPLES_FILE
     src = str(path)
 
-    def fail(reason: str, detail: str, line: int | None) -> None:
+    def fail(reason: str, detail: str, line: int | None, cause: LabelError | None = None) -> None:
         prob = Problem(src, reason, detail, line)
         if problems is None:
-            raise DatasetError(str(prob))
+            raise DatasetError(str(prob), prob, cause)
         problems.append(prob)
 
     try:
@@ -184,7 +184,7 @@ def parse_samples(root: Path, header: Header, problems: list[Problem] | None) ->
                     if "unknown class" in msg
                     else ("label_outside_image" if "outside" in msg else "bad_label")
                 )
-                fail(reason, f"id {rec.id}: {msg}", lineno)
+                fail(reason, f"id {rec.id}: {msg}", lineno, err)
                 continue
             if rec.id in first_line:
                 fail("duplicate_id", f"id {rec.id!r} already on line {first_line[rec.id]}", lineno)

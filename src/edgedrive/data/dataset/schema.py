@@ -56,11 +56,34 @@ class Task(StrEnum):
 
 
 class DatasetError(ValueError):
-    """A dataset on disk is invalid; the message names the file (and line, field) and why."""
+    """A dataset on disk is invalid; the message names the file (and line, field) and why.
+
+    ``problem`` is the offending line's :class:`Problem` when there is one, ``label_error`` the
+    :class:`LabelError` behind a label problem (for callers that word messages their own way).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        problem: Problem | None = None,
+        label_error: LabelError | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.problem = problem
+        self.label_error = label_error
 
 
 class LabelError(ValueError):
-    """A label does not fit its task or its image; the message says which field and why."""
+    """A label does not fit its task or its image; the message says which field and why.
+
+    ``field`` is the path inside the label (``boxes[0].class_id``; empty when the message
+    names several) and ``what`` the message without its source and field.
+    """
+
+    def __init__(self, message: str, field: str = "", what: str = "") -> None:
+        super().__init__(message)
+        self.field = field
+        self.what = what or message
 
 
 class DuplicateIdError(ValueError):
@@ -258,19 +281,22 @@ def check_label(
     if task is Task.BOXES:
         for i, box in enumerate(out["boxes"]):
             if num_classes is not None and box["class_id"] >= num_classes:
-                raise LabelError(
-                    f"{source}: boxes[{i}].class_id: unknown class {box['class_id']} "
+                what = (
+                    f"unknown class {box['class_id']} "
                     f"(the dataset has {num_classes} classes, 0..{num_classes - 1})"
                 )
+                field = f"boxes[{i}].class_id"
+                raise LabelError(f"{source}: {field}: {what}", field, what)
             if size is not None:
                 w, h = size
                 if not (
                     box["x1"] >= 0.0 and box["y1"] >= 0.0 and box["x2"] <= w and box["y2"] <= h
                 ):
-                    raise LabelError(
-                        f"{source}: boxes[{i}]: ({box['x1']}, {box['y1']}, {box['x2']}, "
-                        f"{box['y2']}) is outside the {w}x{h} image"
+                    what = (
+                        f"({box['x1']}, {box['y1']}, {box['x2']}, {box['y2']}) is outside the "
+                        f"{w}x{h} image"
                     )
+                    raise LabelError(f"{source}: boxes[{i}]: {what}", f"boxes[{i}]", what)
     return out
 
 
