@@ -31,6 +31,7 @@ $(STAMP): pyproject.toml
 	fi
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[train,dev,ros]'
+	tools/build-msgs $(VENV)
 	@touch $(STAMP)
 
 demo: $(STAMP)
