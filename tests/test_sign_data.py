@@ -17,6 +17,7 @@ from edgedrive.data.sign_data import (
     TRAIN_CONDITIONS,
     SignDataConfig,
     build_sign_dataset,
+    in_label_view,
     label_signs,
     load_sign_data_config,
     plan_episodes,
@@ -28,11 +29,14 @@ from edgedrive.sim.objects import SignTruth
 
 def _t(h=20.0, w=20.0, label=True, facing=True, vis=1.0, view=10.0, trunc=False, cls=3,
        legend=None):  # fmt: skip
-    return SignTruth(
+    t = SignTruth(
         index=0, class_id=cls, class_name=SIGN_CLASSES[cls], box_xyxy=(5.0, 6.0, 5.0 + w, 6.0 + h),
         visible_fraction=vis, distance_m=1.0, depth_m=1.0, facing=facing, view_angle_deg=view,
-        truncated=trunc, is_label=label, legend_visible_fraction=legend,
+        truncated=trunc, legend_visible_fraction=legend,
     )  # fmt: skip
+    # ``label``: what the geometry says under the label rule (the fixtures state it).
+    assert in_label_view(t) == label, t
+    return t
 
 
 def test_label_rule_keeps_labels_and_counts_the_rest():

@@ -37,8 +37,9 @@ def _state_spans(r, name: str) -> list[tuple[int, int]]:
 
 
 def _truth(cls_id: int, is_label: bool, h: float) -> SignTruth:
-    return SignTruth(0, cls_id, "x", (10.0, 10.0, 10.0 + h, 10.0 + h), 1.0, 1.0, 1.0, True, 0.0,
-                     False, is_label)  # fmt: skip
+    # Seen from the front (a label if tall enough) or from behind (never a label).
+    return SignTruth(0, cls_id, "x", (10.0, 10.0, 10.0 + h, 10.0 + h), 1.0, 1.0, 1.0, is_label,
+                     0.0, False)  # fmt: skip
 
 
 def test_oracle_keeps_labels_of_detectable_size():

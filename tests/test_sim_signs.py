@@ -7,14 +7,10 @@ import pytest
 
 from edgedrive.camera import CameraSpec
 from edgedrive.config import ConfigError, validate
+from edgedrive.data.sign_data import LABEL_MIN_HEIGHT_PX, LABEL_MIN_VISIBLE_FRACTION, in_label_view
 from edgedrive.signs import SIGN_CLASSES, sign_index
 from edgedrive.sim.lidar import LidarSpec
-from edgedrive.sim.objects import (
-    LABEL_MIN_HEIGHT_PX,
-    LABEL_MIN_VISIBLE_FRACTION,
-    Route,
-    WorldObjects,
-)
+from edgedrive.sim.objects import Route, WorldObjects
 from edgedrive.sim.sign_faces import SIGN_CENTER_HEIGHT_M, SIGN_SIZE_M, draw_sign_face
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.world import MotionSpec, WorldSpec, load_world
@@ -74,7 +70,7 @@ def test_sign_straight_ahead_has_the_pinhole_box():
     assert st.depth_m == pytest.approx(depth, abs=1e-6)
     assert st.facing and st.view_angle_deg == pytest.approx(0.0, abs=1e-6)
     assert st.visible_fraction == pytest.approx(1.0, abs=1e-6)
-    assert not st.truncated and st.is_label
+    assert not st.truncated and in_label_view(st)
     # The rendered pixels agree: what changed against the same episode without the sign is
     # the face (and its post below it), inside the box.
     bare = _sim(_world()).reset(pose=(0.0, 0.0, 0.0)).image.data
@@ -96,7 +92,7 @@ def test_nearer_box_occludes_a_farther_sign_and_a_farther_one_does_not():
     assert hidden.box_xyxy == alone.box_xyxy  # the box is amodal
     wide = {"type": "box", "center": [0.8, 0.0], "size": [0.04, 0.2, 0.3]}
     gone = _sim(_world([sign], [wide])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
-    assert gone.visible_fraction == 0.0 and not gone.is_label
+    assert gone.visible_fraction == 0.0 and not in_label_view(gone)
     behind = {"type": "box", "center": [2.0, 0.0], "size": [0.1, 0.6, 0.5]}
     front = _sim(_world([sign], [behind])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
     assert front.visible_fraction == pytest.approx(1.0, abs=1e-6)
@@ -115,7 +111,7 @@ def test_sign_behind_the_camera_is_not_drawn():
     diff = _changed(obs.image.data, bare)
     cols = np.flatnonzero(diff.any(axis=0))
     assert len(cols) > 0 and cols.max() < CAM.principal_point[0]
-    assert all(not s.is_label for s in obs.signs)
+    assert all(not in_label_view(s) for s in obs.signs)
 
 
 def test_truncated_sign_at_the_image_border():
@@ -134,7 +130,7 @@ def test_a_speed_signs_leading_digit_is_accounted_for_apart():
     edge = math.tan(math.atan2(CAM.width / 2, CAM.fx))
     left = {"class_name": "speed_30", "x": 1.0, "y": edge - 0.1 * SIGN_SIZE_M, "yaw_deg": 180}
     st = _sim(_world([left])).reset(pose=(0.0, 0.0, 0.0)).signs[0]
-    assert st.truncated and st.is_label and st.visible_fraction > 0.55
+    assert st.truncated and in_label_view(st) and st.visible_fraction > 0.55
     assert st.legend_visible_fraction is not None and st.legend_visible_fraction < 0.5
     # The mirror placement cuts the face's right side: the digit is all there.
     right = {**left, "y": -left["y"]}
@@ -159,9 +155,9 @@ def test_label_rule_flags_small_and_back_facing_signs():
     obs = _sim(_world([far, back])).reset(pose=(0.0, 0.0, 0.0))
     by_index = {s.index: s for s in obs.signs}
     small, rear = by_index[0], by_index[1]
-    assert small.height_px < LABEL_MIN_HEIGHT_PX and not small.is_label
+    assert small.height_px < LABEL_MIN_HEIGHT_PX and not in_label_view(small)
     assert small.visible_fraction >= LABEL_MIN_VISIBLE_FRACTION
-    assert not rear.facing and rear.view_angle_deg > 90 and not rear.is_label
+    assert not rear.facing and rear.view_angle_deg > 90 and not in_label_view(rear)
 
 
 def test_a_dim_condition_dims_the_sign():
@@ -343,7 +339,7 @@ def test_signs_course_shows_every_class_as_a_label():
     seen = set()
     for sg in world.signs:
         obs = sim.reset(s=(sg.s - 0.7) % sim.path.length, rebuild_scene=False)
-        seen |= {s.class_name for s in obs.signs if s.is_label}
+        seen |= {s.class_name for s in obs.signs if in_label_view(s)}
     assert seen == set(SIGN_CLASSES)
 
 

@@ -34,6 +34,11 @@ NUM_SIGN_CLASSES: Final = len(SIGN_CLASSES)
 # datasets label signs from this height up; smaller ones are ignore regions.
 MIN_SIGN_HEIGHT_PX: Final = 16.0
 
+# The operating confidence: detections below it are not acted on. The detector's default
+# threshold, the metrics' precision/recall/confusion operating point and the sign profiles'
+# min_confidence all use this number.
+CONTROLLER_CONFIDENCE: Final = 0.6
+
 # Reasons (edgedrive.data.sign_data's box rule) for an ignore region that is a sign in view
 # whose class is not a label: too small, number unreadable, or cut, covered or oblique past
 # the label rule. Only "hidden" (under 20 % visible) is missing. A detector's box stage may

@@ -12,7 +12,9 @@ Splits: train and val sessions are separate scenes under the *training* conditio
 sessions are scenes from a separate random stream under *held-out* conditions (see
 :class:`SignDataConfig`). Splits are fixed per session with the writer's ``split_overrides``.
 
-The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth` in view:
+The box rule (:func:`classify_sign`, applied to a frame by :func:`label_signs`) is the one
+place that decides what a sign in view is; the simulator's
+:class:`~edgedrive.sim.objects.SignTruth` reports geometry only. Per sign:
 
 1. the back of a sign (``facing`` false) shows no symbol: it is background (counted ``back``);
 2. a box under ``min_height_px`` (default :data:`MIN_SIGN_HEIGHT_PX`, 16 px) tall or
@@ -21,7 +23,7 @@ The box rule (:func:`label_signs`), per :class:`~edgedrive.sim.objects.SignTruth
    the frame (counted ``tiny``, its box listed in the sample's ``provenance.ignored``: an
    ignore region, where the metrics count a detection neither way and the one-class box stage
    of the detector may still learn "a sign is here");
-3. ``is_label`` true (the simulator's rule: front seen within 75 deg, >= 50 % visible after
+3. in label view (:func:`in_label_view`: front seen within 75 deg, >= 50 % visible after
    occlusion and truncation, >= 8 px tall): a label box (the full, amodal box clipped to the
    image), unless its *legend* (``sign_faces.legend_box``: the speed signs' leading digit,
    the only part in which the three differ) cannot be read: less than ``min_legend_fraction``
@@ -83,10 +85,21 @@ from edgedrive.sim.world import (
 TRAIN_CONDITIONS: tuple[str, ...] = ("nominal", "warm", "cool", "textured", "noisy", "mixed")
 HELD_OUT_CONDITIONS: tuple[str, ...] = ("dim", "bright", "shadows", "spotlight")
 STATS_FILE = "sign_data_stats.json"
+# The label rule's numbers, in one place (the box rule of the module docstring; docs/signs.md).
+# A label's face is seen from the front within this angle (deg) of its normal ...
+LABEL_MAX_VIEW_ANGLE_DEG = 75.0
+# ... with at least this share of its shape visible (after occlusion and truncation) ...
+LABEL_MIN_VISIBLE_FRACTION = 0.5
+# ... and a box at least this tall (px): the least a face can be and still be a label at all.
+# The datasets ask for more (min_height_px, MIN_SIGN_HEIGHT_PX: its class must be readable).
+LABEL_MIN_HEIGHT_PX = 8.0
 # A face with a legend is a label only with this share of the legend visible and a box at
-# least this wide (px) (the box rule, point 3; docs/signs.md).
+# least this wide (px).
 MIN_LEGEND_VISIBLE_FRACTION = 0.75
 MIN_LEGEND_WIDTH_PX = 12.0
+# The closed-loop scenarios' oracle detector reports the label-view signs from this height
+# (px): about where a trained detector starts to fire (a sign ~1.9 m away, 300x150 camera).
+DETECTABLE_MIN_HEIGHT_PX = 10.0
 
 _FLOOR_SIZE_M = 4.0
 _SIGN_AREA_M = 1.5  # signs stand within +-this of the origin, m
@@ -144,6 +157,52 @@ class FrameLabel:
     drop_reason: str | None = None  # set when the frame must be dropped (policy "drop")
 
 
+def in_label_view(t: SignTruth, min_height_px: float = LABEL_MIN_HEIGHT_PX) -> bool:
+    """Whether a sign is seen well enough to be a label: its front within
+    :data:`LABEL_MAX_VIEW_ANGLE_DEG`, at least :data:`LABEL_MIN_VISIBLE_FRACTION` visible and
+    its box at least ``min_height_px`` (and :data:`LABEL_MIN_HEIGHT_PX`) tall."""
+    return (
+        t.facing
+        and t.view_angle_deg <= LABEL_MAX_VIEW_ANGLE_DEG
+        and t.visible_fraction >= LABEL_MIN_VISIBLE_FRACTION
+        and t.height_px >= max(min_height_px, LABEL_MIN_HEIGHT_PX)
+    )
+
+
+def classify_sign(
+    t: SignTruth,
+    min_height_px: float = MIN_SIGN_HEIGHT_PX,
+    min_width_px: float = 5.0,
+    hidden_below_fraction: float = 0.2,
+    min_legend_fraction: float = MIN_LEGEND_VISIBLE_FRACTION,
+    min_legend_width_px: float = MIN_LEGEND_WIDTH_PX,
+) -> str:
+    """The box rule for one sign in view: ``"label"``, ``"back"`` (background), or the reason
+    of an ignore region (``"tiny"``, ``"illegible"``, ``"hidden"``, ``"ignore_oblique"``,
+    ``"ignore_truncated"``, ``"ignore_occluded"``; the last three may drop a frame)."""
+    if not t.facing:
+        return "back"
+    if t.height_px < min_height_px or t.width_px < min_width_px:
+        return "tiny"
+    if in_label_view(t):
+        legend = t.legend_visible_fraction
+        if legend is not None and (
+            legend < min_legend_fraction or t.width_px < min_legend_width_px
+        ):
+            return "illegible"
+        return "label"
+    if t.visible_fraction < hidden_below_fraction:
+        return "hidden"
+    if (
+        t.view_angle_deg > LABEL_MAX_VIEW_ANGLE_DEG
+        and t.visible_fraction >= LABEL_MIN_VISIBLE_FRACTION
+    ):
+        return "ignore_oblique"
+    if t.truncated:
+        return "ignore_truncated"
+    return "ignore_occluded"
+
+
 def _box_dict(t: SignTruth) -> dict[str, float | int]:
     x1, y1, x2, y2 = t.box_xyxy
     return {"class_id": int(t.class_id), "x1": x1, "y1": y1, "x2": x2, "y2": y2}
@@ -161,37 +220,22 @@ def label_signs(
     """Apply the box rule of the module docstring to one frame's sign ground truth."""
     out = FrameLabel([], [])
     for t in signs:
-        if not t.facing:
-            out.counts["back"] += 1
+        why = classify_sign(
+            t,
+            min_height_px,
+            min_width_px,
+            hidden_below_fraction,
+            min_legend_fraction,
+            min_legend_width_px,
+        )
+        out.counts[why] += 1
+        if why == "back":
             continue
-        if t.height_px < min_height_px or t.width_px < min_width_px:
-            out.counts["tiny"] += 1
-            out.ignored.append({**_box_dict(t), "reason": "tiny"})
-            continue
-        if t.is_label:
-            legend = t.legend_visible_fraction
-            if legend is not None and (
-                legend < min_legend_fraction or t.width_px < min_legend_width_px
-            ):
-                out.counts["illegible"] += 1
-                out.ignored.append({**_box_dict(t), "reason": "illegible"})
-                continue
-            out.counts["label"] += 1
+        if why == "label":
             out.boxes.append(_box_dict(t))
             continue
-        if t.visible_fraction < hidden_below_fraction:
-            out.counts["hidden"] += 1
-            out.ignored.append({**_box_dict(t), "reason": "hidden"})
-            continue
-        if t.view_angle_deg > 75.0 and t.visible_fraction >= 0.5:
-            why = "ignore_oblique"
-        elif t.truncated:
-            why = "ignore_truncated"
-        else:
-            why = "ignore_occluded"
-        out.counts[why] += 1
         out.ignored.append({**_box_dict(t), "reason": why})
-        if ignore_policy == "drop" and out.drop_reason is None:
+        if why.startswith("ignore_") and ignore_policy == "drop" and out.drop_reason is None:
             out.drop_reason = why
     return out
 

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from edgedrive.signs import CONTROLLER_CONFIDENCE
+
 IOU_THRESHOLDS: tuple[float, ...] = tuple(np.round(np.arange(0.50, 0.951, 0.05), 2).tolist())
 RECALL_POINTS = np.linspace(0.0, 1.0, 101)
 
@@ -199,7 +201,7 @@ def confusion_matrix(
     gts: Sequence[ImageBoxes],
     preds: Sequence[ImageBoxes],
     num_classes: int,
-    conf: float = 0.6,
+    conf: float = CONTROLLER_CONFIDENCE,
     iou_thr: float = 0.5,
 ) -> np.ndarray:
     """(num_classes + 1)^2 counts; rows true class, columns predicted; last index = background."""
@@ -227,7 +229,7 @@ HEIGHT_BINS_PX: tuple[float, ...] = (0.0, 12.0, 16.0, 24.0, 32.0, 48.0, float("i
 def recall_by_height(
     gts: Sequence[ImageBoxes],
     preds: Sequence[ImageBoxes],
-    conf: float = 0.6,
+    conf: float = CONTROLLER_CONFIDENCE,
     bins: Sequence[float] = HEIGHT_BINS_PX,
     iou_thr: float = 0.5,
 ) -> list[dict[str, float | int | None]]:
@@ -326,7 +328,7 @@ def evaluate_detections(
     gts: Sequence[ImageBoxes],
     preds: Sequence[ImageBoxes],
     class_names: Sequence[str],
-    conf: float = 0.6,
+    conf: float = CONTROLLER_CONFIDENCE,
 ) -> DetectionReport:
     """Evaluate predictions against ground truth, image by image (same order, same length).
 

@@ -53,6 +53,7 @@ from edgedrive.control.sign_controller import (
     SignState,
     load_sign_config,
 )
+from edgedrive.data.sign_data import DETECTABLE_MIN_HEIGHT_PX, in_label_view
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.lidar import LidarSpec
 from edgedrive.sim.objects import SignTruth
@@ -123,18 +124,18 @@ class Detector(Protocol):
 class OracleDetector:
     """Ground-truth sign labels as detections (confidence 1.0), for tests without a model.
 
-    Takes the simulator's :class:`SignTruth` list; keeps entries with ``is_label`` and a box at
-    least ``min_height_px`` tall (a real detector does not fire on the 8 px specks the label
-    rule admits; 10 px is a sign about 1.9 m away with the turtlebot4_yolo camera).
+    Takes the simulator's :class:`SignTruth` list; keeps the signs in label view
+    (:func:`~edgedrive.data.sign_data.in_label_view`) with a box at least ``min_height_px``
+    tall (default :data:`~edgedrive.data.sign_data.DETECTABLE_MIN_HEIGHT_PX`).
     """
 
-    def __init__(self, min_height_px: float = 10.0):
+    def __init__(self, min_height_px: float = DETECTABLE_MIN_HEIGHT_PX):
         self.min_height_px = min_height_px
 
     def from_truth(self, signs: Sequence[SignTruth]) -> list[Detection]:
         out = []
         for t in signs:
-            if t.is_label and t.height_px >= self.min_height_px:
+            if in_label_view(t, self.min_height_px):
                 x1, y1, x2, y2 = t.box_xyxy
                 out.append(Detection(t.class_id, 1.0, x1, y1, x2, y2, SIGN_CLASSES[t.class_id]))
         return out

@@ -1,16 +1,16 @@
 """Robot-side road-sign detector: ONNX Runtime, numpy and OpenCV only (no torch).
 
 The model (``edgedrive.learn.detector.export_detector_onnx``) takes one RGB float32 image in
-[0, 1], NCHW, at the size stored in its metadata (seed 002's 300x150 px), and does resizing,
+[0, 1], NCHW, at the size stored in its metadata (300x150 px for the turtlebot4_yolo camera), and does resizing,
 normalization, box decoding and per-class NMS in the graph. Here we:
 
 1. convert BGR to RGB and resize to the model's size when the frame differs (boxes are scaled
    back, so they are always in the caller's image pixels, x right, y down);
-2. keep detections with confidence >= ``conf`` (seed 002 uses 0.6) and, if asked, at least
-   ``min_height_px`` tall in the model's image (e.g. :data:`~edgedrive.signs.MIN_SIGN_HEIGHT_PX`,
-   the datasets' label rule); the rest is counted in ``dropped_small``. Off by default: at
-   16 px it also drops boxes drawn a little short around 16-17 px signs (the demo model's
-   test mAP50 fell from 0.980 to 0.948);
+2. keep detections with confidence >= ``conf`` (default
+   :data:`~edgedrive.signs.CONTROLLER_CONFIDENCE`) and, if asked, at least ``min_height_px``
+   tall in the model's image (e.g. :data:`~edgedrive.signs.MIN_SIGN_HEIGHT_PX`, the datasets'
+   label rule); the rest is counted in ``dropped_small``. Off by default: at 16 px it also
+   drops boxes drawn a little short around 16-17 px signs (docs/detector.md);
 3. run a class-agnostic NMS in numpy (IoU >= ``agnostic_iou``): the graph's NMS is per class,
    and one sign must not come out as both ``left_Uturn`` and ``right_Uturn``; the most
    confident class wins.
@@ -26,6 +26,7 @@ import numpy as np
 import onnxruntime as ort
 
 from edgedrive.perception.selfcheck import OnFail, check_session
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 from edgedrive.types import Detection
 
 
@@ -66,7 +67,7 @@ class OnnxSignDetector:
         self,
         model_path: str | Path,
         threads: int = 1,
-        conf: float = 0.6,
+        conf: float = CONTROLLER_CONFIDENCE,
         agnostic_iou: float | None = 0.7,
         min_height_px: float = 0.0,
         selfcheck: OnFail = "raise",

@@ -6,7 +6,7 @@ episode's camera response (exposure, white balance, gamma, contrast: one lookup 
 :class:`Renderer` warps it into the camera with ``cv2.warpPerspective`` (exact perspective,
 bilinear sampling) and applies the effects that vary over the image or over time: vignetting,
 lens and motion blur, sensor noise and JPEG. Vertical objects (signs, obstacles) are drawn over
-the floor by :class:`edgedrive.sim.objects.ObjectLayer` before those effects, so blur, noise and
+the floor by :class:`edgedrive.sim.object_render.ObjectLayer` before those effects, so blur, noise and
 JPEG apply to them too; a world without them costs nothing extra.
 
 Applying the pointwise camera response before the warp instead of after it differs only where
@@ -22,7 +22,8 @@ import numpy as np
 
 from edgedrive.camera import Camera
 from edgedrive.sim.conditions import Appearance, white_balance_gains
-from edgedrive.sim.objects import ObjectLayer, WorldObjects
+from edgedrive.sim.object_render import ObjectLayer
+from edgedrive.sim.objects import WorldObjects
 from edgedrive.sim.textures import make_floor
 from edgedrive.sim.world import BorderSpec, CrossingLineSpec, PatchSpec, StainSpec, WorldSpec
 

@@ -45,7 +45,8 @@ from edgedrive.camera import Camera, CameraSpec, load_camera
 from edgedrive.geometry import wrap_angle
 from edgedrive.sim.conditions import ConditionSpec, get_condition, sample
 from edgedrive.sim.lidar import Lidar, LidarSpec
-from edgedrive.sim.objects import ObjectLayer, ObstacleState, SignTruth, WorldObjects
+from edgedrive.sim.object_render import ObjectLayer
+from edgedrive.sim.objects import ObstacleState, SignTruth, WorldObjects
 from edgedrive.sim.render import Renderer, Scene
 from edgedrive.sim.robots import Car, CarSpec, DiffDrive, RobotSpec, load_robot, make_robot
 from edgedrive.sim.world import WorldSpec, load_world
