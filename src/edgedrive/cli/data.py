@@ -227,9 +227,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         ds,
         "import",
-        "import xy_ folders, YOLO folders, Donkey tubs or a seed-001 pickle",
+        "import xy_ folders, YOLO folders, Donkey tubs or a pickle index",
         "edgedrive dataset import xy ~/jetbot/dataset_xy --rescale --out runs/jetbot\n"
+        "edgedrive dataset import yolo ~/Downloads/signs.v2i.yolov8 --out runs/signs\n"
         "edgedrive dataset import yolo ~/signs_yolo --missing-label empty --out runs/signs",
+        description="Import a folder of another format into a new dataset. YOLO: give the folder "
+        "that holds data.yaml (an Ultralytics or Roboflow export): its train, val and test "
+        "paths are resolved as Ultralytics does (relative to path: or the yaml's folder; "
+        "Roboflow's ../train/images is ROOT/train/images) and each split folder is kept in its "
+        "split. A folder with only images/ and labels/ is split by session hash. Class names "
+        "are matched by name to the 10 sign classes (another order is renumbered; a name that "
+        "is none is reported, its boxes left out and counted; a folder with no sign class "
+        "keeps its own classes). A polygon (segmentation) line becomes its bounding box, "
+        "counted. Nothing outside the folder is read. An import of 0 samples writes nothing "
+        "and exits 1, saying why. docs/dataset-format.md has the details.",
     )
     s.add_argument(
         "format",

@@ -14,7 +14,7 @@ import os
 import re
 import reprlib
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,13 +30,41 @@ from edgedrive.data.dataset import (
 
 
 class EmptyImportError(ValueError):
-    """An import found nothing usable; the message is the report, with every skip's reason."""
+    """An import found nothing usable; the message says why, what to try, and the report."""
 
     def __init__(self, report: ImportReport) -> None:
+        why = ", ".join(
+            f"{n} {_REASON_TEXT.get(r, 'skipped')} ({r})" for r, n in report.skipped.most_common()
+        )
+        hints = [f"try: {_HINTS[r]}" for r in report.skipped if r in _HINTS]
         super().__init__(
-            "nothing usable to import; no dataset written\n" + report.summary(max_files=10)
+            "nothing usable to import; no dataset written\n"
+            f"0 samples: {why or 'no files were found'}\n"
+            + "".join(h + "\n" for h in hints)
+            + report.summary(max_files=10)
         )
         self.report = report
+
+
+# What a skip reason means, said of the files it counts, and what to try when it is all there is.
+_REASON_TEXT = {
+    "missing_label": "images had no label file",
+    "missing_image": "labels had no image",
+    "no_images": "folders had no images",
+    "wrong_size": "images were not the 960x224 crop",
+    "bad_name": "file names were not xy_<x>_<y>_<uuid>",
+    "bad_label_line": "label files did not parse",
+    "unknown_class": "labels named a class id the class list does not have",
+}
+_HINTS = {
+    "missing_label": "YOLO labels are read from labels/ next to images/ (train/labels/a.txt for "
+    "train/images/a.jpg) or from a .txt beside each image: give the folder that holds "
+    "data.yaml (or images/ and labels/), or --missing-label empty to import unlabelled images "
+    "as negatives",
+    "no_images": "give the folder that holds the images (or, for YOLO, the data.yaml)",
+    "wrong_size": "--rescale resizes other sizes to the 960x224 crop",
+    "bad_name": "xy folders name each image xy_<x>_<y>_<uuid>.jpg",
+}
 
 
 class ImportSkipError(ValueError):
@@ -61,6 +89,8 @@ class ImportReport:
     sessions: Counter[str] = field(default_factory=Counter)
     notes: list[str] = field(default_factory=list)  # decisions the user should know about
     splits: dict[str, int] = field(default_factory=dict)  # samples per split, once written
+    polygons: int = 0  # polygon label lines turned into their bounding boxes
+    dropped_boxes: Counter[str] = field(default_factory=Counter)  # by source class name
 
     @property
     def num_skipped(self) -> int:
@@ -80,6 +110,8 @@ class ImportReport:
         self.problems.extend(other.problems)
         self.sessions.update(other.sessions)
         self.notes.extend(other.notes)
+        self.polygons += other.polygons
+        self.dropped_boxes.update(other.dropped_boxes)
 
     def summary(self, max_files: int = 20) -> str:
         """A human summary: counts, reasons, and the first ``max_files`` offending files."""
@@ -96,6 +128,10 @@ class ImportReport:
             lines.append(f"  skipped {reason}: {n}")
         for reason, n in sorted(self.excluded.items()):
             lines.append(f"  excluded {reason}: {n}")
+        if self.polygons:
+            lines.append(f"  polygons turned into their bounding boxes: {self.polygons}")
+        for name, n in sorted(self.dropped_boxes.items()):
+            lines.append(f"  boxes left out, class {name!r} is not a dataset class: {n}")
         for p in self.problems[:max_files]:
             lines.append(f"    {p}")
         if len(self.problems) > max_files:
@@ -117,6 +153,8 @@ class Item:
     size: tuple[int, int]
     sample_id: str | None = None
     image: Any = None
+    polygons: int = 0  # label lines that were polygons, now their bounding boxes
+    dropped_boxes: Sequence[str] = ()  # class names of boxes left out (no dataset class)
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +217,8 @@ def _drain(
             continue
         report.imported += 1
         report.sessions[it.session] += 1
+        report.polygons += it.polygons
+        report.dropped_boxes.update(it.dropped_boxes)
     return report
 
 

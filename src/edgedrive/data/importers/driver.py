@@ -18,7 +18,8 @@ from edgedrive.data.importers.common import (
 from edgedrive.data.importers.donkey import import_donkey_tub
 from edgedrive.data.importers.pickle_index import import_pickle_index
 from edgedrive.data.importers.xy import import_xy_folder
-from edgedrive.data.importers.yolo import import_yolo_folder, read_yolo_classes
+from edgedrive.data.importers.yolo import import_yolo_folder, map_class_names, read_yolo_classes
+from edgedrive.data.importers.yolo_layout import read_yolo_layout
 
 FORMATS: dict[str, Task] = {
     "xy": Task.LINE,
@@ -46,19 +47,49 @@ def import_dataset(
 ) -> ImportReport:
     """Import one or more sources of format ``fmt`` ('xy', 'yolo', 'donkey', 'pickle') into a new
     dataset at ``out_dir``; returns the merged report. ``options`` go to the format's importer
-    (e.g. ``rescale=True`` for xy, ``missing_label='empty'`` for yolo)."""
+    (e.g. ``rescale=True`` for xy, ``missing_label='empty'`` for yolo).
+
+    YOLO: a source whose data.yaml names splits (:mod:`.yolo_layout`) is read split by split,
+    each split folder one session kept in its split. Class names are mapped by name onto the
+    project's sign classes when any of them is one (another order is renumbered, a name that
+    is none is reported and its boxes left out); a folder whose names include no sign class
+    keeps its own class list.
+    """
     if fmt not in FORMATS:
         raise ValueError(f"unknown import format {fmt!r}; expected one of: {', '.join(FORMATS)}")
     task = FORMATS[fmt]
-    if task is Task.BOXES and classes is None:
-        found = read_yolo_classes(sources[0]) if sources else None
-        classes = found if found is not None else default_sign_classes()
+    layouts = {str(s): read_yolo_layout(s) for s in sources} if fmt == "yolo" else {}
+    by_name = False
+    overrides: dict[str, str] = {}
+    if task is Task.BOXES:
+        first = layouts.get(str(sources[0])) if sources else None
+        found = first.names if first is not None else None
+        if found is None and sources:
+            found = read_yolo_classes(sources[0])
+        if classes is None:
+            signs = default_sign_classes()
+            by_name = found is not None and any(
+                v is not None for v in map_class_names(found, signs).values()
+            )
+            classes = signs if by_name or found is None else found
+        else:
+            by_name = found is not None and any(
+                v is not None for v in map_class_names(found, classes).values()
+            )
+        for src, layout in layouts.items():
+            if layout is None:
+                continue
+            if session is not None:
+                raise ValueError(f"{src}: its data.yaml names the splits; a session cannot be set")
+            overrides.update({s.session: s.split for s in layout.splits})
     importer: Callable[..., ImportReport] = {
         "xy": import_xy_folder,
         "yolo": import_yolo_folder,
         "donkey": import_donkey_tub,
         "pickle": import_pickle_index,
     }[fmt]
+    if fmt == "yolo":
+        options["by_name"] = by_name
     total = ImportReport(", ".join(str(s) for s in sources), fmt)
     read: list[str | Path] = list(sources)
     if fmt == "pickle":  # its images are read from a folder too
@@ -74,13 +105,29 @@ def import_dataset(
         overwrite=overwrite,
         created_by=f"edgedrive dataset import {fmt}",
         sources=read,
+        split_overrides=overrides or None,
     ) as writer:
         for src in sources:
-            total.merge(
-                importer(
-                    src, writer, session=session, condition=condition, strict=strict, **options
+            layout = layouts.get(str(src))
+            if layout is None:
+                total.merge(
+                    importer(
+                        src, writer, session=session, condition=condition, strict=strict, **options
+                    )
                 )
-            )
+                continue
+            total.notes.extend(layout.notes)
+            for split in layout.splits:
+                rep = importer(
+                    split.folder,
+                    writer,
+                    session=split.session,
+                    condition=condition,
+                    strict=strict,
+                    names=layout.names,
+                    **options,
+                )
+                total.merge(rep)
         if total.imported == 0:
             # Raised inside the writer: nothing is written, and --out stays as it was.
             raise EmptyImportError(total)

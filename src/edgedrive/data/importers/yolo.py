@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 
 from edgedrive.config import load_yaml
@@ -96,36 +96,64 @@ def _yolo_pairs(root: Path) -> tuple[list[tuple[Path, Path]], list[Path], list[P
 def parse_yolo_lines(
     text: str, size: tuple[int, int], num_classes: int, source: str = "labels"
 ) -> list[dict[str, float]]:
-    """Parse YOLO ``class cx cy w h`` lines (normalized) into xyxy boxes in image px.
+    """Parse YOLO label lines (normalized) into xyxy boxes in image px; see
+    :func:`parse_yolo_label`, which also says how many lines were polygons."""
+    return parse_yolo_label(text, size, num_classes, source)[0]
 
-    Raises ``LabelError`` naming the line: ``bad_label_line``/``unknown_class``/``outside`` cases
-    are told apart by :func:`_label_reason`.
+
+def parse_yolo_label(
+    text: str, size: tuple[int, int], num_classes: int, source: str = "labels"
+) -> tuple[list[dict[str, float]], int]:
+    """Parse a YOLO label file into xyxy boxes in image px and the number of polygon lines.
+
+    A line is a box ``class cx cy w h`` or a segmentation polygon ``class x1 y1 x2 y2 ...``
+    (3 points or more, as Roboflow mixes into detection exports), which becomes its bounding
+    box. Raises ``LabelError`` naming the line: ``bad_label_line``/``unknown_class``/``outside``
+    cases are told apart by :func:`_label_reason`.
     """
     w, h = size
     boxes: list[dict[str, float]] = []
+    polygons = 0
     for n, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line:
             continue
         parts = line.split()
-        if len(parts) != 5:
-            raise LabelError(f"{source}:{n}: expected 'class cx cy w h', got {_short(line)}")
+        is_polygon = len(parts) >= 7 and len(parts) % 2 == 1
+        if len(parts) != 5 and not is_polygon:
+            raise LabelError(
+                f"{source}:{n}: expected 'class cx cy w h' or a polygon 'class x1 y1 x2 y2 x3 "
+                f"y3 ...', got {_short(line)}"
+            )
         # ASCII only: int() and float() also read other scripts' digits and '1_000'.
         if not (_ASCII_INT.fullmatch(parts[0]) and all(map(_ASCII_FLOAT.fullmatch, parts[1:]))):
             raise LabelError(
-                f"{source}:{n}: expected an integer class and 4 numbers (ASCII digits), "
-                f"got {_short(line)}"
+                f"{source}:{n}: expected an integer class and {len(parts) - 1} numbers (ASCII "
+                f"digits), got {_short(line)}"
             )
         cls = int(parts[0])
-        cx, cy, bw, bh = (float(v) for v in parts[1:])
-        if not all(math.isfinite(v) for v in (cx, cy, bw, bh)) or bw <= 0 or bh <= 0:
-            raise LabelError(f"{source}:{n}: expected finite numbers and w, h > 0, got {line!r}")
+        values = [float(v) for v in parts[1:]]
+        if not all(math.isfinite(v) for v in values):
+            raise LabelError(f"{source}:{n}: expected finite numbers, got {_short(line)}")
+        if is_polygon:
+            xs, ys = values[0::2], values[1::2]
+            x1, y1, x2, y2 = min(xs), min(ys), max(xs), max(ys)
+            if x2 <= x1 or y2 <= y1:
+                raise LabelError(f"{source}:{n}: the polygon has no area, got {_short(line)}")
+        else:
+            cx, cy, bw, bh = values
+            if bw <= 0 or bh <= 0:
+                raise LabelError(f"{source}:{n}: expected w, h > 0, got {_short(line)}")
+            x1, y1, x2, y2 = cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2
         if not 0 <= cls < num_classes:
             raise LabelError(f"{source}:{n}: unknown class {cls} (there are {num_classes} classes)")
-        x1, y1, x2, y2 = cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2
         tol = _YOLO_TOLERANCE
         if x1 < -tol or y1 < -tol or x2 > 1 + tol or y2 > 1 + tol:
-            raise LabelError(f"{source}:{n}: box {line!r} is outside the image (normalized [0, 1])")
+            raise LabelError(
+                f"{source}:{n}: {'polygon' if is_polygon else 'box'} {_short(line)} is outside "
+                "the image (normalized [0, 1])"
+            )
+        polygons += is_polygon
         boxes.append(
             {
                 "class_id": cls,
@@ -135,7 +163,7 @@ def parse_yolo_lines(
                 "y2": min(1.0, y2) * h,
             }
         )
-    return boxes
+    return boxes, polygons
 
 
 _ASCII_FLOAT = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
@@ -157,11 +185,17 @@ def iter_yolo_folder(
     session: SessionSpec = None,
     condition: str | None = None,
     missing_label: str = "skip",
+    class_map: Mapping[int, int | None] | None = None,
 ) -> Iterator[Item | Problem]:
     """Yield the samples of a YOLO folder (``images/**`` with ``labels/**.txt`` of the same
     relative name, or labels beside the images). An image without a label file is a problem
     ``missing_label`` unless ``missing_label="empty"`` (then it is a negative image); an empty
-    label file is always a negative image. Session defaults to the folder's name."""
+    label file is always a negative image. Session defaults to the folder's name.
+
+    ``classes`` are the folder's class names (what its class ids index). ``class_map``, if
+    given, renumbers them (folder id -> dataset id); a box whose class maps to None is left
+    out of its image, which is kept, and the item names it in ``dropped_boxes``.
+    """
     if missing_label not in ("skip", "empty"):
         raise ValueError(f"missing_label must be 'skip' or 'empty' (got {missing_label!r})")
     root = Path(src)
@@ -197,7 +231,7 @@ def iter_yolo_folder(
                 yield Problem(str(lbl), "bad_label_line", f"over {_MAX_LABEL_BYTES} bytes")
                 continue
             try:
-                boxes = parse_yolo_lines(
+                boxes, polygons = parse_yolo_label(
                     lbl.read_text(encoding="utf-8"), size, len(classes), str(lbl)
                 )
             except LabelError as err:
@@ -207,7 +241,7 @@ def iter_yolo_folder(
                 yield Problem(str(lbl), "bad_label_line", f"not UTF-8 text: {err}")
                 continue
         elif missing_label == "empty":
-            boxes = []
+            boxes, polygons = [], 0
         else:
             yield Problem(str(img), "missing_label", f"no label file {lbl}")
             continue
@@ -215,7 +249,19 @@ def iter_yolo_folder(
         rel = img.relative_to(root).as_posix()
         prov = {"bag": None, "stamp": None, "world": None, "condition": condition, "source": rel}
         sid = f"{safe_name(sess)}-{safe_name(img.relative_to(root).with_suffix('').as_posix())}"
-        yield Item(img, {"boxes": boxes}, sess, prov, size, sid)
+        dropped: list[str] = []
+        if class_map is not None:
+            kept = []
+            for b in boxes:
+                new_id = class_map.get(int(b["class_id"]))
+                if new_id is None:
+                    dropped.append(str(classes[int(b["class_id"])]))
+                else:
+                    kept.append({**b, "class_id": new_id})
+            boxes = kept
+        yield Item(
+            img, {"boxes": boxes}, sess, prov, size, sid, polygons=polygons, dropped_boxes=dropped
+        )
 
 
 def import_yolo_folder(
@@ -226,21 +272,55 @@ def import_yolo_folder(
     condition: str | None = None,
     missing_label: str = "skip",
     strict: bool = False,
+    names: Sequence[str] | None = None,
+    by_name: bool = False,
 ) -> ImportReport:
     """Import a YOLO folder into a boxes-task ``writer``.
 
-    The folder's class names (data.yaml / classes.txt), if any, must equal ``writer.classes``
-    (a renumbered class list would silently relabel every box).
+    ``names`` are the folder's class names (default: its data.yaml / classes.txt, if any).
+    Without ``by_name`` they must equal ``writer.classes`` (a renumbered class list would
+    silently relabel every box). With ``by_name`` each name is matched to the writer's class
+    of the same name (case, spaces and dashes aside), so another order is renumbered; a name
+    that matches none is reported in the summary, and its boxes are left out of their images
+    (the images are kept) and counted.
     """
     if writer.task is not Task.BOXES:
         raise ValueError(f"YOLO folders hold boxes; the writer's task is {writer.task.value}")
-    found = read_yolo_classes(src)
-    if found is not None and list(found) != list(writer.classes):
+    found = list(names) if names is not None else read_yolo_classes(src)
+    report = ImportReport(str(src), "yolo")
+    class_map: dict[int, int | None] | None = None
+    if found is not None and by_name:
+        class_map = map_class_names(found, writer.classes)
+        unknown = [found[i] for i, j in class_map.items() if j is None]
+        if unknown:
+            report.notes.append(
+                f"{src}: class name(s) {', '.join(map(repr, unknown))} match none of the "
+                f"dataset's classes ({', '.join(writer.classes)}): their boxes are left out "
+                "(the images are kept); rename them in data.yaml to keep them"
+            )
+    elif found is not None and list(found) != list(writer.classes):
         raise ValueError(
             f"{src}: the folder's classes {found} differ from the dataset's {writer.classes}"
         )
-    report = ImportReport(str(src), "yolo")
     items = iter_yolo_folder(
-        src, writer.classes, session=session, condition=condition, missing_label=missing_label
+        src,
+        found if found is not None else writer.classes,
+        session=session,
+        condition=condition,
+        missing_label=missing_label,
+        class_map=class_map,
     )
     return _drain(items, writer, report, strict)
+
+
+def name_key(name: str) -> str:
+    """A class name compared loosely: case, surrounding space, inner spaces and dashes aside
+    (``"Left Turn"``, ``"left-turn"`` and ``"left_turn"`` are one name)."""
+    return re.sub(r"[\s\-]+", "_", str(name).strip()).lower()
+
+
+def map_class_names(names: Sequence[str], classes: Sequence[str]) -> dict[int, int | None]:
+    """Source class id -> index of the class of the same name (:func:`name_key`) in
+    ``classes``, or None for a name that matches none."""
+    index = {name_key(c): i for i, c in enumerate(classes)}
+    return {i: index.get(name_key(n)) for i, n in enumerate(names)}
