@@ -13,6 +13,7 @@ from typing import Literal
 from pydantic import Field
 
 from edgedrive.config import StrictModel
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 
 class EvalSignsConfig(StrictModel):
@@ -22,7 +23,7 @@ class EvalSignsConfig(StrictModel):
     RNG seed."""
 
     split: Literal["train", "val", "test"] = "val"
-    conf: float = Field(0.6, ge=0.0, le=1.0)
+    conf: float = Field(CONTROLLER_CONFIDENCE, ge=0.0, le=1.0)
     threads: int = Field(1, ge=1, le=256)
     duration: float = Field(60.0, gt=0.0, le=3600.0)
     expect: str | None = None
@@ -34,7 +35,7 @@ class EvalSignsConfig(StrictModel):
 class DetectConfig(StrictModel):
     """Options of ``edgedrive detect`` (the model and the inputs are given on their own)."""
 
-    conf: float = Field(0.6, ge=0.0, le=1.0)  # operating confidence, the controller's
+    conf: float = Field(CONTROLLER_CONFIDENCE, ge=0.0, le=1.0)  # the operating confidence
     threads: int = Field(1, ge=1, le=256)  # ONNX Runtime intra-op threads
     format: Literal["auto", "png", "gif", "mp4", "none"] = "auto"
     topic: str | None = None  # a bag's image topic (None: its only image topic)

@@ -28,6 +28,7 @@ from edgedrive.eval.detection_metrics import (
     recall_by_height,
     save_confusion_png,
 )
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 #: The lowest confidence a detection is kept at for AP (Ultralytics' validation uses 0.001).
 AP_CONF = 0.001
@@ -48,7 +49,7 @@ def evaluate_on_dataset(
     data: str | Path,
     out: str | Path,
     split: str = "val",
-    conf: float = 0.6,
+    conf: float = CONTROLLER_CONFIDENCE,
     model: str = "",
     progress: bool = True,
 ) -> dict[str, Any]:

@@ -42,7 +42,7 @@ import numpy as np
 import onnxruntime as ort
 
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
-from edgedrive.signs import SIGN_CLASSES
+from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES
 from edgedrive.types import Detection
 
 Layout = Literal["v5", "v8"]
@@ -202,7 +202,7 @@ class UltralyticsSignDetector:
         self,
         model_path: str | Path,
         threads: int = 1,
-        conf: float = 0.6,
+        conf: float = CONTROLLER_CONFIDENCE,
         iou: float = 0.45,
         agnostic_iou: float | None = 0.7,
         max_det: int = 300,
@@ -342,7 +342,7 @@ def _describe(session: Any) -> str:
 
 
 def open_sign_detector(
-    path: str | Path, conf: float = 0.6, threads: int = 1, **kw: Any
+    path: str | Path, conf: float = CONTROLLER_CONFIDENCE, threads: int = 1, **kw: Any
 ) -> OnnxSignDetector | UltralyticsSignDetector:
     """The sign detector of an ONNX file: edgedrive's own export (metadata ``classes``,
     ``image_size``, ``label_offset``) or an Ultralytics one (``names`` and a YOLO output).
