@@ -13,9 +13,9 @@ from edgedrive.eval.sign_scenarios import (
     COURSE_SIGNS,
     OracleDetector,
     Scenario,
-    _match_events,
     course_scenario,
     crossing_scenario,
+    match_events,
     obstacle_scenario,
     run_scenario,
     sign_scenario,
@@ -51,10 +51,10 @@ def test_oracle_keeps_labels_of_detectable_size():
 
 
 def test_event_matching_counts_wrong_and_missed():
-    assert _match_events(["a", "b", "c"], ["a", "b", "c"]) == (3, 0, 0)
-    assert _match_events(["a", "b", "c"], ["a", "x", "c"]) == (2, 1, 1)
-    assert _match_events(["a", "b"], ["b", "a"]) == (1, 1, 1)
-    assert _match_events(["a"], []) == (0, 0, 1)
+    assert match_events(["a", "b", "c"], ["a", "b", "c"]) == (3, 0, 0)
+    assert match_events(["a", "b", "c"], ["a", "x", "c"]) == (2, 1, 1)
+    assert match_events(["a", "b"], ["b", "a"]) == (1, 1, 1)
+    assert match_events(["a"], []) == (0, 0, 1)
 
 
 @pytest.mark.parametrize("cls", sorted(TURNS))
