@@ -2,8 +2,8 @@
 
 * ``line``: each camera frame paired with the simulator's ground truth (same stamp); the label is
   the ground-truth line point in crop pixels and the image is the contract crop.
-* ``drive``: each camera frame paired with the driving command by ApproximateTime (seed 001: queue
-  10, slop 0.2 s); the label is the Twist (linear_x, angular_z) or the car's steering/throttle.
+* ``drive``: each camera frame paired with the driving command by ApproximateTime (queue 10,
+  slop 0.2 s); the label is the Twist (linear_x, angular_z) or the car's steering/throttle.
 
 Every frame is accounted for. Frames are skipped only with a reason that is counted and reported
 (line not visible, unmatched by the synchronizer, subsampled with ``every``, left out as the gap

@@ -1,6 +1,6 @@
-"""Exporters from an edgedrive dataset to the seeds' formats.
+"""Exporters from an edgedrive dataset to neighbouring formats.
 
-* :func:`export_xy` writes seed 000's ``xy_XXX_YYY_<uuid>.jpg`` folders (line task). The file
+* :func:`export_xy` writes JetBot-style ``xy_XXX_YYY_<uuid>.jpg`` folders (line task). The file
   name holds integer px, so labels are rounded half up (:func:`~edgedrive.data.importers.round_half_up`);
   the report counts the labels that moved and the largest move (<= 0.5 px). Integer labels
   survive a round trip exactly.

@@ -1,6 +1,6 @@
 """Synthetic sign-detection data: sign faces composited onto floor-like scenes, exact boxes.
 
-numpy and OpenCV only (no torch), so it runs anywhere. Images are seed 002's 300x150 px.
+numpy and OpenCV only (no torch), so it runs anywhere. Images are the TurtleBot 4 sign camera's 300x150 px.
 
 Each sign is the face from :func:`edgedrive.sim.sign_faces.draw_sign_face`, warped by the
 homography of a square plane seen by a pinhole camera: the plane is yawed about its vertical
@@ -56,7 +56,7 @@ from edgedrive.outputs import record_in_marker
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.sign_faces import draw_sign_face
 
-IMAGE_WIDTH: Final = 300  # seed 002's image size, px
+IMAGE_WIDTH: Final = 300  # the sign camera's image size, px
 IMAGE_HEIGHT: Final = 150
 STATS_FILE: Final = "synth_stats.json"
 
@@ -171,7 +171,7 @@ def _background(rng: np.random.Generator, w: int, h: int) -> np.ndarray:
         for k in range(-6, 7):
             x_bot = vx + k * rng.uniform(40, 70)
             cv2.line(img, (int(vx), horizon), (int(x_bot), h), col.tolist(), 1, cv2.LINE_AA)
-    if rng.random() < 0.5:  # a guide line like seed 000's track
+    if rng.random() < 0.5:  # a guide line like the line follower's track
         x0, x1 = rng.uniform(0.3, 0.7) * w, rng.uniform(0, 1) * w
         color = [rng.uniform(0, 40)] * 3 if rng.random() < 0.7 else [rng.uniform(200, 255)] * 3
         pts = np.array([[x0 - 2, horizon], [x0 + 2, horizon], [x1 + 12, h], [x1 - 12, h]], np.int32)

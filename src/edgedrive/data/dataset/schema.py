@@ -38,7 +38,7 @@ _DATASET_ENTRIES: tuple[str, ...] = (
     HEADER_FILE + ".partial",
 )
 _MAX_HEADER_BYTES = 16 * 1024 * 1024  # dataset.json is a few hundred bytes
-# The size every line-task image has: the image *is* the seed's crop.
+# The size every line-task image has: the image *is* the contract's crop.
 LINE_IMAGE_SIZE: tuple[int, int] = (CROP_WIDTH, CROP_HEIGHT)
 
 
@@ -132,7 +132,7 @@ def load_json(text: str | bytes) -> Any:
 
 
 def default_sign_classes() -> list[str]:
-    """The 10 sign classes of seed 002, in order, from :mod:`edgedrive.signs`."""
+    """The 10 sign classes, in order, from :mod:`edgedrive.signs`."""
     from edgedrive.signs import SIGN_CLASSES  # imported late: the module is owned elsewhere
 
     return list(SIGN_CLASSES)
@@ -301,5 +301,5 @@ def check_label(
 
 
 def line_target(label: Mapping[str, Any]) -> tuple[float, float]:
-    """The normalized network target (xn, yn) of a line label (seed 000's get_x/get_y)."""
+    """The normalized network target (xn, yn) of a line label (what the line model is trained on)."""
     return crop_to_norm(float(label["x"]), float(label["y"]))

@@ -54,7 +54,7 @@ class _DataOnlyUnpickler(pickle.Unpickler):
         )
 
 
-# Seed 001's index is ~100 bytes a frame: 256 MiB is two million frames.
+# A pickle index is ~100 bytes a frame: 256 MiB is two million frames.
 MAX_PICKLE_BYTES = 256 * 1024 * 1024
 
 
@@ -100,13 +100,13 @@ def iter_pickle_index(
     session: SessionSpec = None,
     condition: str | None = None,
 ) -> Iterator[Item | Problem]:
-    """Yield the samples of seed 001's index ``{"images": [paths], "control_commands":
+    """Yield the samples of a pickle index ``{"images": [paths], "control_commands":
     [[throttle, steer], ...]}`` as drive labels (steering, throttle in [-1, 1]).
 
     A path is used as stored when it exists inside ``images_root`` (default: the pickle's
-    folder), else looked up there by file name, as the seed's loader does; nothing outside
+    folder), else looked up there by file name, as the index's own loader does; nothing outside
     that folder is read, and a symbolic link is refused. A file name that is an integer
-    (the seed's ``{rostime}.png``, ns) gives the stamp.
+    (``{rostime}.png``, ns) gives the stamp.
     """
     p = Path(path)
     data = load_data_pickle(p)
@@ -144,7 +144,7 @@ def iter_pickle_index(
             continue
         # Seed 001 stored absolute paths of the recording machine: one under the images
         # folder is used as stored when it exists, any other is looked up by its file name
-        # in the folder (as the seed's loader does), so nothing outside the folder is read.
+        # in the folder (as the index's own loader does), so nothing outside the folder is read.
         stored = Path(os.path.normpath(raw)) if Path(raw).is_absolute() else None
         rel: str | Path = Path(raw.replace("\\", "/")).name
         if stored is not None and stored.is_relative_to(base_abs) and stored.is_file():
@@ -188,7 +188,7 @@ def import_pickle_index(
     condition: str | None = None,
     strict: bool = False,
 ) -> ImportReport:
-    """Import seed 001's pickle index into a drive-task ``writer``; see :func:`iter_pickle_index`."""
+    """Import a pickle index into a drive-task ``writer``; see :func:`iter_pickle_index`."""
     if writer.task is not Task.DRIVE:
         raise ValueError(
             f"seed 001's index holds drive commands; the writer's task is {writer.task.value}"

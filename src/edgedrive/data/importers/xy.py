@@ -54,7 +54,7 @@ def parse_xy_name(name: str) -> tuple[int, int, str]:
 
 
 def uuid1_stamp(text: str) -> float | None:
-    """Unix time in s encoded in a version-1 UUID (the seed names files with uuid1()), else None."""
+    """Unix time in s encoded in a version-1 UUID (the xy_ collector names files with uuid1()), else None."""
     try:
         u = uuid.UUID(text)
     except ValueError:
@@ -65,7 +65,7 @@ def uuid1_stamp(text: str) -> float | None:
 
 
 def xy_name(x: float, y: float, uid: str, ext: str = ".jpg") -> str:
-    """The seed's file name for a label, rounding px half up: ``xy_%03d_%03d_<uid>.jpg``."""
+    """The xy_ file name for a label, rounding px half up: ``xy_%03d_%03d_<uid>.jpg``."""
     return f"xy_{round_half_up(x):03d}_{round_half_up(y):03d}_{uid}{ext}"
 
 
