@@ -115,7 +115,7 @@ def _open_reader(path: Path) -> Any:
     from rosbags.highlevel import AnyReader
 
     target = _locate(path)
-    reader = AnyReader([target], default_typestore=bm.TYPESTORE)
+    reader = AnyReader([target], default_typestore=bm.typestore())
     try:
         reader.open()
     except Exception as err:  # rosbags raises several kinds; all mean "cannot read this bag"

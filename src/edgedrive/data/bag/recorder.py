@@ -171,7 +171,7 @@ class BagRecorder:
         if ch is None:
             msgtype = bm.KIND_TYPES[kind]
             ch = self._bag.add_channel(
-                self.topics[kind], msgtype, _msgdef(msgtype), bm.TYPESTORE.hash_rihs01(msgtype)
+                self.topics[kind], msgtype, _msgdef(msgtype), bm.typestore().hash_rihs01(msgtype)
             )
             self._channels[kind] = ch
         return ch
@@ -184,7 +184,7 @@ class BagRecorder:
             log_ns = bm.to_ns(stamp_s)
             msg = build()
             ch = self._channel(kind)
-            data = bm.TYPESTORE.serialize_cdr(msg, ch.msgtype)
+            data = bm.typestore().serialize_cdr(msg, ch.msgtype)
             self._bag.write(ch, log_ns, data)
             self._bag.maybe_flush(self.config.max_chunk_interval_s)
         except Exception as err:  # every failure is counted, then raised or kept

@@ -197,7 +197,7 @@ class _BagWriter:
 
 def _msgdef(msgtype: str) -> str:
     """The ros2msg schema text of ``msgtype``; custom types keep their commented definition."""
-    text, _ = bm.TYPESTORE.generate_msgdef(msgtype, ros_version=2)
+    text, _ = bm.typestore().generate_msgdef(msgtype, ros_version=2)
     custom = bm.CUSTOM_MSGS.get(msgtype)
     if custom is None:
         return text
