@@ -1,11 +1,11 @@
-"""The road-sign classes of seed 002, defined once.
+"""The road-sign classes, defined once, and the sign numbers the robot and the tools share.
 
 Every part that names a sign (the detector's training labels, the YOLO dataset yaml, the simulator's
 sign faces, the sign controller) reads :data:`SIGN_CLASSES`; a class's index is its position here.
-The order is the seed's YOLO ``names`` list and must not change, or trained models and labels on
+The order is the TurtleBot 4 sign follower's YOLO ``names`` list and must not change, or trained models and labels on
 disk would mean different signs.
 
-A horizontal image flip turns a left turn into a right turn. The seed trains with no flip
+A horizontal image flip turns a left turn into a right turn. The original trains with no flip
 augmentation; an augmentation that flips must swap labels with :func:`mirror_index`
 (or :func:`flip_permutation`), never keep them.
 """
@@ -29,7 +29,7 @@ SIGN_CLASSES: Final[tuple[str, ...]] = (
 )
 NUM_SIGN_CLASSES: Final = len(SIGN_CLASSES)
 
-# The smallest sign (px tall, in seed 002's 300x150 image) whose class its pixels show: below it
+# The smallest sign (px tall, in the turtlebot4_yolo camera's 300x150 image) whose class its pixels show: below it
 # the speed digits blur together even in an ideal rendering (docs/img/sign_sizes.png). The
 # datasets label signs from this height up; smaller ones are ignore regions.
 MIN_SIGN_HEIGHT_PX: Final = 16.0

@@ -76,7 +76,7 @@ Action = Annotated[
 
 
 class BoxWidthProximity(StrictModel):
-    """The seed's rule: a sign is close when its box is at least this wide (px)."""
+    """A sign is close when its box is at least this wide (px) (the turtlebot4_yolo profile)."""
 
     method: Literal["box_width"]
     close_width_px: Annotated[float, Field(gt=0, allow_inf_nan=False)]

@@ -52,10 +52,10 @@ controller, in the simulator's loops as on the robot; this controller neither ow
 a state for it. It is told the stage's verdict on its last command with
 :meth:`SignController.safety_feedback` (``Verdict.stopped``; on the robot, the monitor's state
 topic). When a moving command is stopped the controller is *held*: :meth:`step` proposes that
-command again, the state machine does not advance and its timers pause (a turn does not time
-out while an obstacle blocks it, a stop sign's hold does not run out), until the stage lets
-the command through; then the interrupted state goes on where it was. Being told the verdict
-is what the hold needs: the controller cannot tell an obstacle from a slow robot by itself.
+command again, the state machine does not advance and its state timer pauses (a turn does not
+time out while an obstacle blocks it), until the stage lets the command through; then the
+interrupted state goes on where it was. Being told the verdict is what the hold needs: the
+controller cannot tell an obstacle from a slow robot by itself (docs/control.md).
 
 Non-finite inputs, odometry older than ``odometry_timeout_s``, or no detector result for
 ``detections_timeout_s`` move it to SAFE_STOP (zero output) until the inputs are good again.
@@ -351,7 +351,7 @@ class SignController:
         cands = [d for d in self._dets if self._streak[d.class_id] >= need]
         if not cands:
             return None
-        # The largest box wins (the seed's rule), latched or not: while the nearest sign is one
+        # The largest box wins, latched or not: while the nearest sign is one
         # already acted on, a farther one waits, so that it cannot undo the nearer one's action
         # a tick later (a straight sign behind a speed sign resetting the speed).
         best = max(cands, key=lambda d: d.area)

@@ -2,7 +2,7 @@
 
 Each *episode* is one random world built in code (:func:`random_sign_world`): a floor of a random
 texture and colour, a tape line, signs of every class at random positions, heights, sizes and
-yaws, and a few boxes and cylinders that occlude them. The robot (seed 002's TurtleBot 4 with
+yaws, and a few boxes and cylinders that occlude them. The robot (a TurtleBot 4 with
 the ``turtlebot4_yolo`` camera, 300x150 px) is placed at random poses looking at one of the signs, from
 0.3..2.4 m and up to 60 deg off the sign's normal, with the sign anywhere across the image
 (sometimes cut by the border); a few frames look anywhere (negatives). One episode is one

@@ -219,7 +219,7 @@ def _obstacle_check(sc: Scenario, sim, tr) -> Check:
         return Check("obstacle stop", False, "stops before the box", "never stopped")
     i = int(still[0])
     ox, oy = ob.center
-    # Base origin (where the seed's lidar sits) to the box's near face, m.
+    # Base origin (where the front_sector profile's lidar sits) to the box's near face, m.
     face = math.hypot(tr["x"][i] - ox, tr["y"][i] - oy) - max(ob.size[0], ob.size[1]) / 2
     gap = face - sim.robot_spec.footprint_radius
     waited = (i_leave - i) * sim.dt

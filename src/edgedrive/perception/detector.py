@@ -2,7 +2,12 @@
 
 The model (``edgedrive.learn.detector.export_detector_onnx``) takes one RGB float32 image in
 [0, 1], NCHW, at the size stored in its metadata (300x150 px for the turtlebot4_yolo camera), and does resizing,
-normalization, box decoding and per-class NMS in the graph. Here we:
+normalization, box decoding and per-class NMS in the graph.
+
+Per frame the caller passes ``detect(bgr)``: one camera frame, HxWx3 BGR uint8, any size; it
+gets a list of :class:`~edgedrive.types.Detection` (xyxy boxes in that frame's px, x right,
+y down; class index into :data:`~edgedrive.signs.SIGN_CLASSES`; confidence in [0, 1]), most
+confident first. Here we:
 
 1. convert BGR to RGB and resize to the model's size when the frame differs (boxes are scaled
    back, so they are always in the caller's image pixels, x right, y down);

@@ -1,10 +1,12 @@
 """Guide-line perception: where the line crosses the crop's middle row, in frame pixels.
 
-Two detectors share one :class:`LineDetector` protocol, so the simulator loop and the ROS nodes
-can use either:
+Per frame the caller passes ``detect(bgr)``: one camera frame, HxWx3 BGR uint8 (960x544, or the
+960x224 crop) and gets a :class:`LineEstimate` (the line point in frame px, its confidence, a lost
+flag). Two detectors share this :class:`LineDetector` protocol, so the simulator loop and the ROS
+nodes can use either:
 
-* :class:`OnnxLineDetector` runs a network exported from ``edgedrive.learn`` (the seed's
-  ResNet18 with ``fc -> 2``, or a faster model) with ONNX Runtime.
+* :class:`OnnxLineDetector` runs a network exported from ``edgedrive.learn`` (the
+  original line follower's ResNet18 with ``fc -> 2``, or a faster model) with ONNX Runtime.
 * :class:`ThresholdLineDetector` is the classical baseline a user writes without a CNN: a fixed
   grey-level threshold, the chosen contour's position on the middle row. :func:`tune_threshold`
   picks its threshold once, on nominal frames, the way a user would.
@@ -48,7 +50,7 @@ class LineEstimate:
     x_px, y_px: the line point in full-frame pixels (960x544 frame; x right, y down); NaN when
     ``lost``. confidence in [0, 1] (0 when lost). latency_s: wall time of ``detect`` in s
     (decode, preprocessing, inference, post-processing). xn, yn: the detector's raw normalized
-    output (the seed's label convention, ``contract.crop_to_norm``), kept even when lost so a
+    output (the contract's label convention, ``contract.crop_to_norm``), kept even when lost so a
     log shows what the network said; NaN where there was none.
     """
 
@@ -100,12 +102,13 @@ def _sigmoid(z: float) -> float:
 
 
 class OnnxLineDetector:
-    """Line point from an ONNX model with the seed's interface (input ``input``, output ``output``).
+    """Line point from an ONNX model with the contract's interface (input ``input``, output
+    ``output``).
 
     The model takes a (1, 3, H, W) float32 NCHW tensor (RGB, normalized by the InputSpec) and
     outputs (1, 2) normalized (xn, yn), or (1, 3) where the third value is a visibility logit.
 
-    Confidence rule. The seed network outputs only (x, y), so confidence is derived from how far
+    Confidence rule. The ResNet18 line model outputs only (x, y), so confidence is derived from how far
     the output sits from where labels can lie. Labels are inside the crop, so |xn| <= 1, and on
     its middle row, so yn ~ 0:
 
@@ -233,7 +236,7 @@ class OnnxLineDetector:
                 f"{self.model_path}: the input size is dynamic ({shape}) and the model has no "
                 f"{INPUT_SPEC_METADATA_KEY!r} metadata; pass spec= explicitly"
             )
-        # The seed's normalization: ImageNet mean/std; only the size comes from the graph.
+        # The contract's normalization: ImageNet mean/std; only the size comes from the graph.
         return pp.InputSpec(
             width=w, height=h, mean=contract.IMAGENET_MEAN, std=contract.IMAGENET_STD
         )

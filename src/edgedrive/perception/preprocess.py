@@ -8,14 +8,14 @@ reaches the network exactly as a training frame did.
 Pipeline, for one camera frame (960x544 px, or an already-cropped 960x224 px image):
 
 1. :func:`to_bgr` decodes the message encoding (bgr8, rgb8, mono8, nv12, jpeg) to HxWx3 BGR uint8;
-2. :func:`crop` keeps rows ``CROP_TOP..CROP_BOTTOM`` (the seed's crop, ``edgedrive.contract``);
+2. :func:`crop` keeps rows ``CROP_TOP..CROP_BOTTOM`` (the contract's crop, ``edgedrive.contract``);
 3. :func:`resize_rgb` resizes to the model's input (``InputSpec``) with ``cv2.INTER_AREA`` and
    swaps to RGB. INTER_AREA averages the source pixels under each output pixel, so a large
    downscale (960 -> 160 columns) does not alias a thin guide line away;
 4. :func:`normalize` scales to [0, 1], subtracts the RGB mean, divides by the RGB std, and returns
    CHW float32.
 
-Labels do not depend on the input size: the network always regresses the seed's normalized
+Labels do not depend on the input size: the network always regresses the contract's normalized
 point (``edgedrive.contract.crop_to_norm``), so any ``InputSpec`` keeps the same label convention.
 """
 
@@ -116,7 +116,7 @@ class InputSpec:
 RESNET18_224_SPEC = InputSpec(SEED_INPUT_SIZE, SEED_INPUT_SIZE)
 SEED_SPEC = RESNET18_224_SPEC  # the older name
 #: The fast default: 160x64 keeps 6 frame px per input column (the accuracy target is 19.2 px)
-#: at 1/5 of the seed's pixels; see docs/models.md for the measurements behind it.
+#: at 1/5 of the 224x224 input's pixels; docs/models.md has the measurements.
 FAST_SPEC = InputSpec(160, 64)
 
 SPECS: dict[str, InputSpec] = {"resnet18_224": RESNET18_224_SPEC, "fast": FAST_SPEC}

@@ -1,8 +1,8 @@
 """A 2D lidar with sensor_msgs/LaserScan semantics, ray-cast against segments and circles.
 
 The lidar frame is mounted on the robot at (x_m, y_m) with ``yaw_deg``: beam angle 0 points along
-the lidar's own x axis, which is ``yaw_deg`` from the robot's forward axis (the seed's lidar does
-not have 0 degrees at the front). Angles grow counter-clockwise. A beam with no return within
+the lidar's own x axis, which is ``yaw_deg`` from the robot's forward axis (the TurtleBot 4's lidar
+does not have 0 degrees at the front). Angles grow counter-clockwise. A beam with no return within
 range_max reads +inf, as LaserScan specifies.
 """
 

@@ -4,8 +4,8 @@ One :meth:`Simulator.step` advances the clock by one camera period (1/rate_hz s)
 :class:`Observation`: the camera frame, a lidar scan when one is due, odometry and ground truth.
 Nothing here waits on a wall clock, so it runs as fast as the CPU allows.
 
-Ground truth of the line point (seed 000's label convention)
-------------------------------------------------------------
+Ground truth of the line point (the contract's label convention)
+----------------------------------------------------------------
 The label is where the guide line's centreline crosses the middle row of the line-follower crop
 (row 112 of the 960x224 crop, row 272 of the frame), in crop pixels (x right, y down):
 
