@@ -4,7 +4,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_omp_wait.py [--seconds 10] [--repeats 3]
 
-``edgedrive.learn`` sets ``GOMP_SPINCOUNT=5000`` (on Linux, unless the user set
+``edgedrive.learn.runtime.configure_threads`` sets ``GOMP_SPINCOUNT=5000`` (on Linux, unless the user set
 ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT``): idle OpenMP threads spin that many times before they
 sleep. This measures why. Each job is a fresh process that trains the sign detector's two
 stages on random data (the work per step is that of real training): the one-class FCOS box

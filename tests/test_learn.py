@@ -13,7 +13,13 @@ onnx = pytest.importorskip("onnx")
 
 from edgedrive import contract  # noqa: E402
 from edgedrive.learn import export, latency, models, quantize, train_line, x3_toolchain  # noqa: E402
+from edgedrive.learn.configs import TrainLineConfig  # noqa: E402
 from edgedrive.perception import preprocess as pp  # noqa: E402
+from edgedrive.runconfig import build_config  # noqa: E402
+
+# The seed's training choices (constant schedule, its ColorJitter, MSE): a 2-epoch run then
+# repeats the first 2 epochs of a 4-epoch one exactly.
+SEED_CHOICES = {"lr_schedule": "constant", "augment": "seed", "loss": "mse"}
 
 pytestmark = pytest.mark.train
 torch.set_num_threads(1)
@@ -29,7 +35,8 @@ def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def trained(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("run")
-    return train_line.train_line(data_dir, "fast", 4, out, batch_size=8, seed=0, progress=False)
+    cfg = TrainLineConfig(epochs=4, batch_size=8, seed=0, **SEED_CHOICES)
+    return train_line.train_line(data_dir, out, cfg, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +114,8 @@ def test_training_run(trained: dict) -> None:
 
 
 def test_training_is_reproducible(data_dir: Path, trained: dict, tmp_path: Path) -> None:
-    again = train_line.train_line(data_dir, "fast", 2, tmp_path, batch_size=8, progress=False)
+    cfg = TrainLineConfig(epochs=2, batch_size=8, **SEED_CHOICES)
+    again = train_line.train_line(data_dir, tmp_path, cfg, progress=False)
     assert [h["train_loss"] for h in again["epochs"]] == [
         h["train_loss"] for h in trained["epochs"][:2]
     ]
@@ -119,9 +127,9 @@ def test_training_needs_a_val_split(tmp_path: Path) -> None:
     recs = [json.loads(s) | {"split": "train"} for s in lines]
     (d / "samples.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n")
     with pytest.raises(ValueError, match="lr_schedule"):
-        train_line.train_line(d, "fast", 1, tmp_path / "o", lr_schedule="step")
+        build_config(TrainLineConfig, None, {"lr_schedule": "step"})
     with pytest.raises(ValueError, match="has no val split"):
-        train_line.train_line(d, "fast", 1, tmp_path / "o", progress=False)
+        train_line.train_line(d, tmp_path / "o", TrainLineConfig(epochs=1), progress=False)
     recs[0]["label"] = {"x": 2000.0, "y": 10.0}
     (d / "samples.jsonl").write_text("\n".join(json.dumps(r) for r in recs) + "\n")
     with pytest.raises(ValueError, match=r"samples.jsonl:1: label"):
@@ -145,16 +153,8 @@ def test_missing_image_is_counted_not_silent(data_dir: Path, tmp_path: Path) -> 
     first = json.loads((d / "samples.jsonl").read_text().splitlines()[0])
     (d / first["image"]).unlink()
     # Also covers a loader worker process and the cosine schedule.
-    m = train_line.train_line(
-        d,
-        "fast",
-        1,
-        tmp_path / "o",
-        batch_size=16,
-        progress=False,
-        workers=1,
-        lr_schedule="cosine",
-    )
+    cfg = TrainLineConfig(epochs=1, batch_size=16, workers=1, lr_schedule="cosine")
+    m = train_line.train_line(d, tmp_path / "o", cfg, progress=False)
     assert m["skipped"] == {"missing image file": 1} and m["lr_schedule"] == "cosine"
     assert m["n_train"] + m["n_val"] == 39
 

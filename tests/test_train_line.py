@@ -11,6 +11,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from edgedrive.learn import models, train_line  # noqa: E402
+from edgedrive.learn.configs import TrainLineConfig  # noqa: E402
+from edgedrive.runconfig import build_config  # noqa: E402
 
 pytestmark = pytest.mark.train
 torch.set_num_threads(1)
@@ -36,9 +38,8 @@ def test_losses_are_the_documented_ones() -> None:
 def test_training_with_a_loss_records_it_and_keeps_mse_for_validation(
     data_dir: Path, tmp_path: Path, loss: str
 ) -> None:
-    m = train_line.train_line(
-        data_dir, "fast", 2, tmp_path, batch_size=8, progress=False, loss=loss
-    )
+    cfg = TrainLineConfig(epochs=2, batch_size=8, loss=loss)
+    m = train_line.train_line(data_dir, tmp_path, cfg, progress=False)
     assert m["loss"] == loss and m["arch"]["head"] == "heatmap"
     on_disk = json.loads(Path(m["metrics_path"]).read_text())
     assert on_disk["loss"] == loss
@@ -56,13 +57,12 @@ def test_training_with_a_loss_records_it_and_keeps_mse_for_validation(
 
 def test_unknown_loss_is_an_error_that_lists_the_choices(data_dir: Path, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="loss: expected one of mse, l1, smooth_l1"):
-        train_line.train_line(data_dir, "fast", 1, tmp_path, loss="huber")
+        build_config(TrainLineConfig, None, {"loss": "huber"})
 
 
 def test_arch_option_trains_and_reloads_the_flat_head(data_dir: Path, tmp_path: Path) -> None:
-    m = train_line.train_line(
-        data_dir, "fast", 1, tmp_path, batch_size=8, progress=False, arch={"head": "flat"}
-    )
+    cfg = TrainLineConfig(epochs=1, batch_size=8, model_options={"head": "flat"})
+    m = train_line.train_line(data_dir, tmp_path, cfg, progress=False)
     assert m["arch"] == {"head": "flat", "channels": [24, 32, 48, 64, 64]}
     net, _, ckpt = models.load_checkpoint(m["checkpoint"])
     assert isinstance(net, models.FlatLineCNN) and ckpt["arch"]["head"] == "flat"
@@ -75,7 +75,7 @@ def test_no_val_split_says_what_to_do(tmp_path: Path) -> None:
         for i in range(2):
             w.add(np.zeros((224, 960, 3), np.uint8), {"x": 480, "y": 112}, "only", sample_id=f"{i}")
     with pytest.raises(ValueError, match=r"no val split .*Record a second session") as err:
-        train_line.train_line(tmp_path / "ds", "fast", 1, tmp_path / "run")
+        train_line.train_line(tmp_path / "ds", tmp_path / "run", TrainLineConfig(epochs=1))
     assert "--val-session" in str(err.value) and "edgedrive dataset build" in str(err.value)
 
 
@@ -91,7 +91,8 @@ def test_the_best_epoch_is_chosen_on_the_reported_p95_not_on_mse() -> None:
 
 
 def test_metrics_say_what_the_best_epoch_is_chosen_on(data_dir: Path, tmp_path: Path) -> None:
-    m = train_line.train_line(data_dir, "fast", 3, tmp_path, batch_size=8, progress=False)
+    cfg = TrainLineConfig(epochs=3, batch_size=8)
+    m = train_line.train_line(data_dir, tmp_path, cfg, progress=False)
     assert m["best_on"] == "val_px_p95"
     best_p95 = min(e["val_px_p95"] for e in m["epochs"])
     assert m["best"]["val_px_p95"] == best_p95
@@ -110,3 +111,22 @@ def test_a_lying_image_size_stops_training_before_it_starts(tmp_path: Path) -> N
     path.write_text(json.dumps(rec) + "\n")
     with pytest.raises(ImageFileError, match="wrong_size"):
         train_line.read_line_samples(tmp_path / "ds")
+
+
+def test_a_run_saves_its_config_and_the_saved_file_repeats_it(
+    data_dir: Path, tmp_path: Path
+) -> None:
+    cfg = TrainLineConfig(epochs=1, batch_size=8, lr_schedule="constant", loss="mse")
+    train_line.train_line(data_dir, tmp_path, cfg, progress=False)
+    assert build_config(TrainLineConfig, tmp_path / "config.yaml") == cfg
+
+
+def test_the_config_defaults_are_the_cli_defaults() -> None:
+    cfg = TrainLineConfig()
+    assert (cfg.model, cfg.epochs, cfg.batch_size, cfg.lr) == ("fast", 15, 24, 1e-3)
+    assert (cfg.lr_schedule, cfg.augment, cfg.loss, cfg.hflip) == (
+        "cosine",
+        "wide",
+        "smooth_l1",
+        False,
+    )

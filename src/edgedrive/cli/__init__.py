@@ -7,13 +7,13 @@ import sys
 from collections.abc import Sequence
 
 from edgedrive import __version__
-from edgedrive.cli import data, demo, line, ros, signs, sim
+from edgedrive.cli import data, demo, line, ros, signs, signs_learn, sim
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
 from edgedrive.config import ConfigError
 
 # In the order ``edgedrive --help`` lists them.
-VERB_MODULES = (demo, sim, data, line, signs, ros)
+VERB_MODULES = (demo, sim, data, line, signs, signs_learn, ros)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,80 +10,59 @@ from edgedrive.cli.common import (
     COUNT,
     POSITIVE_INT,
     SEED_HELP,
+    add_config_file,
+    config_arg,
+    config_from_args,
     group,
     number,
     split_list,
     verb,
 )
+from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES
 
 
 def _cmd_train_line(a: argparse.Namespace) -> int:
+    from edgedrive.learn.configs import TrainLineConfig
+    from edgedrive.learn.runtime import configure_threads
+
+    cfg = config_from_args(TrainLineConfig, a)
+    configure_threads()  # before torch is imported
     from edgedrive.learn.train_line import train_line
 
-    m = train_line(
-        a.data,
-        a.model,
-        a.epochs,
-        a.out,
-        batch_size=a.batch_size,
-        lr=a.lr,
-        seed=a.seed,
-        hflip=a.hflip,
-        workers=a.workers,
-        weights=a.weights,
-        lr_schedule=a.lr_schedule,
-        augment=a.augment,
-        loss=a.loss,
-    )
+    m = train_line(a.data, a.out, cfg)
     b = m["best"]
     print(
         f"best epoch {m['best_epoch']} (lowest val P95): val error mean {b['val_px_mean']:.1f} px, P95 "
-        f"{b['val_px_p95']:.1f} px (960-px frame); wrote {a.out}/model.pt, metrics.json, loss.png"
+        f"{b['val_px_p95']:.1f} px (960-px frame); wrote {a.out}/model.pt, metrics.json, loss.png, "
+        "config.yaml"
     )
     return 0
 
 
 def _cmd_export_line(a: argparse.Namespace) -> int:
-    from edgedrive.learn.export import export_onnx
-    from edgedrive.learn.latency import format_latency_table, latency_table
-    from edgedrive.learn.models import load_checkpoint
-    from edgedrive.learn.quantize import Int8GateError, dataset_images, quantize_from_dataset
-    from edgedrive.learn.x3_toolchain import write_hb_mapper_files
+    from edgedrive.learn.export_steps import export_line_model
+    from edgedrive.learn.latency import format_latency_table
 
-    out = Path(a.out)
-    fp32 = export_onnx(a.checkpoint, out, opset=a.opset)
-    print(f"wrote {fp32} (opset {a.opset}, input 'input', output 'output')")
-    models = {"fp32": fp32}
-    status = 0
-    if a.int8:
-        if not a.data:
-            raise ValueError("--int8 needs --data DATASET (calibration and the accuracy gate)")
-        _, spec, _ = load_checkpoint(a.checkpoint)
-        int8_path = out.with_name(out.stem + ".int8.onnx")
-        try:
-            r = quantize_from_dataset(
-                fp32,
-                int8_path,
-                a.data,
-                spec,
-                per_channel=a.per_channel,
-                weight_bits=a.weight_bits,
-            )
-            print(
-                f"wrote {r.path}: drift mean {r.mean_px:.2f} px, P95 {r.p95_px:.2f} px over {r.n_gate} val images"
-            )
-            models["int8"] = Path(r.path)
-        except Int8GateError as err:
-            print(f"edgedrive export: {err}", file=sys.stderr)
-            status = 1
-        if a.x3:
-            rgb, _ = dataset_images(a.data, spec, "train", 100)
-            d = write_hb_mapper_files(fp32, out.parent / "x3", rgb, spec)
-            print(
-                f"wrote the X3 toolchain files under {d} (not runnable here: needs the vendor docker)"
-            )
-    print(format_latency_table(latency_table(models, threads=(1, 2), runs=50)))
-    return status
+    r = export_line_model(
+        a.checkpoint, a.out, data=a.data, int8=a.int8, opset=a.opset,
+        per_channel=a.per_channel, weight_bits=a.weight_bits, x3=a.x3,
+    )  # fmt: skip
+    print(f"wrote {r.fp32} (opset {a.opset}, input 'input', output 'output')")
+    if r.int8 is not None:
+        rep = r.int8_report
+        print(
+            f"wrote {r.int8}: drift mean {rep.mean_px:.2f} px, P95 {rep.p95_px:.2f} px over "
+            f"{rep.n_gate} val images"
+        )
+    if r.int8_rejected:
+        print(f"edgedrive export: {r.int8_rejected}", file=sys.stderr)
+    if r.x3_dir is not None:
+        print(
+            f"wrote the X3 toolchain files under {r.x3_dir} (not runnable here: needs the vendor "
+            "docker)"
+        )
+    print(format_latency_table(r.latency))
+    return 1 if r.int8_rejected else 0
 
 
 def _export_outputs(a: argparse.Namespace) -> list[Path]:
@@ -142,57 +121,79 @@ def register(sub: argparse._SubParsersAction) -> None:
         "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
         description="Train a line-point model on a line dataset's train split and keep the "
         "epoch with the lowest val P95 error (px in the 960-px frame, the figure reported). "
-        "Writes model.pt, metrics.json and loss.png under --out.",
+        "Writes model.pt, metrics.json, loss.png and config.yaml under --out.",
     )
+    from edgedrive.learn.configs import TrainLineConfig
+
+    C = TrainLineConfig
     s.add_argument(
         "--data", required=True, help="a line dataset (`edgedrive dataset build` or `import`)"
     )
-    s.add_argument(
+    s.add_argument("--out", required=True, help="output folder for model.pt, metrics.json")
+    add_config_file(s, C)
+    config_arg(
+        s,
+        C,
+        "model",
         "--model",
-        default="fast",
         help="fast (linecnn at 160x64, the demo's) or resnet18 (the seed's, 224x224)",
     )
-    s.add_argument("--epochs", type=POSITIVE_INT, default=15, help="passes over the train split")
-    s.add_argument("--out", required=True, help="output folder for model.pt, metrics.json")
-    s.add_argument("--batch-size", type=POSITIVE_INT, default=24, help="images per step")
-    s.add_argument(
-        "--lr", type=number(float, 0.0, above=True), default=1e-3, help="Adam learning rate"
-    )
-    s.add_argument(
+    config_arg(s, C, "epochs", "--epochs", type=POSITIVE_INT, help="passes over the train split")
+    config_arg(s, C, "batch_size", "--batch-size", type=POSITIVE_INT, help="images per step")
+    config_arg(s, C, "lr", "--lr", type=number(float, 0.0, above=True), help="Adam learning rate")
+    config_arg(
+        s,
+        C,
+        "lr_schedule",
         "--lr-schedule",
-        default="cosine",
         choices=["constant", "cosine"],
         help="constant (the seed's) or a cosine decay to 0 over the run",
     )
-    s.add_argument(
-        "--hflip", action="store_true", help="random horizontal flip, the label x mirrored"
+    config_arg(
+        s,
+        C,
+        "hflip",
+        "--hflip",
+        action="store_true",
+        help="random horizontal flip, the label x mirrored",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        C,
+        "augment",
         "--augment",
-        default="wide",
-        choices=["seed", "wide"],
+        choices=list(LINE_AUGMENTS),
         help="seed: ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness 0.25-1.9, contrast 0.5-1.5",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        C,
+        "loss",
         "--loss",
-        default="smooth_l1",
-        choices=["mse", "l1", "smooth_l1"],
-        help="training loss on the normalized point (mse is the seed's; smooth_l1, the demo's, "
-        "is less pulled by the few frames whose line leaves at the image edge)",
+        choices=list(LINE_LOSSES),
+        help="training loss on the normalized point (mse is the seed's; smooth_l1 is "
+        "less pulled by the few frames whose line leaves at the image edge)",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        C,
+        "weights",
         "--weights",
-        default=None,
         help="local ResNet18 state-dict file to start from; nothing is downloaded "
-        "(default: random initialization)",
+        "(none: random initialization)",
     )
-    s.add_argument(
+    config_arg(
+        s,
+        C,
+        "workers",
         "--workers",
         type=COUNT,
-        default=0,
         help="DataLoader worker processes (0: load in the training process)",
     )
-    s.add_argument("--seed", type=COUNT, default=0, help="random seed of initialization and order")
+    config_arg(s, C, "seed", "--seed", type=COUNT, help="random seed of initialization and order")
+    config_arg(
+        s, C, "device", "--device", help="torch device, e.g. cpu or cuda (none: CUDA when present)"
+    )
     s.set_defaults(func=_cmd_train_line)
 
     # -- export ------------------------------------------------------------------------------

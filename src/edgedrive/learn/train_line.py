@@ -8,19 +8,25 @@ What it does, following seed 000 where the seed says something:
   0.25..1.9 and contrast to 0.5..1.5 (exposure changes of a real room go far beyond +-30%);
   an optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
   (``edgedrive.perception.preprocess``);
-* Adam and MSE (the seed's; ``loss=`` also offers L1 and smooth L1); batch 24; the
-  best-on-validation checkpoint is kept, chosen on the figure that is reported and gated on:
-  the val P95 line-point error in frame px (:data:`BEST_ON`; ties by the mean).
+* Adam, batch 24, a loss on the normalized point (:data:`LOSSES`: the seed's MSE, L1 or
+  smooth L1); the best-on-validation checkpoint is kept, chosen on the figure that is
+  reported and gated on: the val P95 line-point error in frame px (:data:`BEST_ON`; ties by
+  the mean).
+
+Every choice is a field of :class:`edgedrive.learn.configs.TrainLineConfig`, whose defaults
+(cosine schedule, ``wide`` augmentation, smooth L1) are the only ones; the seed's own
+(constant schedule, ``seed`` augmentation, MSE) are values of the same fields.
 
 Unlike the seed, validation uses the dataset's own ``val`` split (assigned per session, so
 near-duplicate frames of one session never sit on both sides), never a random 10% of frames.
 
 Outputs in ``out_dir``: ``model.pt`` (best checkpoint, ``torch.load(weights_only=True)``),
-``metrics.json`` and ``loss.png``. Pixel errors are in 960x544 frame pixels.
+``metrics.json``, ``loss.png`` and ``config.yaml``. Pixel errors are in 960x544 frame pixels.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import random
@@ -38,6 +44,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from edgedrive.contract import CROP_HEIGHT, CROP_MID_ROW, CROP_WIDTH, crop_to_norm, norm_to_frame
+from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES, TrainLineConfig
 from edgedrive.learn.models import build_model, model_info, save_checkpoint, spec_to_dict
 from edgedrive.perception.preprocess import InputSpec, crop, resize_rgb
 
@@ -288,8 +295,11 @@ LOSSES: dict[str, Callable[[], torch.nn.Module]] = {
 
 # The best epoch is the one with the lowest val P95 line-point error (frame px): the figure the
 # demo reports and the target is set on. Val MSE, the seed's choice, weighs the few frames with
-# the largest errors most, and picked an epoch of P95 22.3 px over one of 10.9 px.
+# the largest errors most, and picked an epoch of far worse P95 (docs/models.md).
 BEST_ON = "val_px_p95"
+
+# The config's names are these tables' keys.
+assert tuple(LOSSES) == LINE_LOSSES and tuple(JITTERS) == LINE_AUGMENTS
 
 
 def is_better(row: dict[str, Any], best: dict[str, Any] | None) -> bool:
@@ -301,52 +311,28 @@ def is_better(row: dict[str, Any], best: dict[str, Any] | None) -> bool:
 
 def train_line(
     data_dir: str | Path,
-    model: str,
-    epochs: int,
     out_dir: str | Path,
-    batch_size: int = 24,
-    lr: float = 1e-3,
-    seed: int = 0,
-    hflip: bool = False,
-    device: str | None = None,
-    workers: int = 0,
+    cfg: TrainLineConfig | None = None,
+    *,
     progress: bool = True,
-    weights: str | Path | None = None,
-    spec: InputSpec | None = None,
-    lr_schedule: str = "constant",
-    augment: str = "seed",
-    loss: str = "mse",
-    arch: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Train ``model`` ("resnet18", "fast"/"linecnn") on the dataset; return the metrics dict.
+    """Train ``cfg.model`` on the dataset's train split; return the metrics dict.
 
-    The best-on-validation checkpoint goes to ``out_dir/model.pt``; ``metrics.json`` and
-    ``loss.png`` beside it. ``weights``: optional local ResNet18 state-dict file (fc excluded).
-    ``spec``: train at another input size than the model's registered one (stored in the
-    checkpoint, so export and runtime follow it). ``lr_schedule``: "constant" (the seed's) or
-    "cosine" (per-batch cosine decay from ``lr`` to 0 over the run). ``augment``: "seed"
-    (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (see :data:`JITTERS`). ``loss``: the training
-    loss on normalized (xn, yn), "mse" (the seed's), "l1" or "smooth_l1" (see :data:`LOSSES`);
-    the validation loss is always the MSE; the best checkpoint is the lowest val P95 px
-    (:func:`is_better`). ``arch``: model options passed to
-    ``build_model`` and stored in the checkpoint (e.g. ``{"head": "flat"}`` for linecnn).
+    ``cfg`` holds every choice (default: ``TrainLineConfig()``; its fields say what each
+    does). The best-on-validation checkpoint (lowest val P95 px, :func:`is_better`) goes to
+    ``out_dir/model.pt``; ``metrics.json``, ``loss.png`` and ``config.yaml`` beside it. The
+    validation loss is always the MSE, whatever the training loss. ``progress``: show
+    progress bars and a line per epoch.
     """
     from edgedrive.progress import progress_bar
+    from edgedrive.runconfig import save_config
 
-    if lr_schedule not in ("constant", "cosine"):
-        raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {lr_schedule!r}")
-    if epochs < 1:
-        raise ValueError(f"epochs: expected >= 1, got {epochs}")
-    if augment not in JITTERS:
-        raise ValueError(f"augment: expected one of {', '.join(JITTERS)}, got {augment!r}")
-    if loss not in LOSSES:
-        raise ValueError(f"loss: expected one of {', '.join(LOSSES)}, got {loss!r}")
-    if batch_size < 1:
-        raise ValueError(f"batch_size: expected >= 1, got {batch_size}")
+    cfg = cfg or TrainLineConfig()
     data_dir, out_dir = Path(data_dir), Path(out_dir)
-    info = model_info(model)
+    info = model_info(cfg.model)
+    seed, epochs, lr = cfg.seed, cfg.epochs, cfg.lr
     gen = _seed_everything(seed)
-    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    dev = torch.device(cfg.device or ("cuda" if torch.cuda.is_available() else "cpu"))
 
     samples = read_line_samples(data_dir)
     split_counts = Counter(s.split for s in samples)
@@ -363,7 +349,9 @@ def train_line(
         raise ValueError(
             f"{data_dir}: the dataset has no train split (splits: {dict(split_counts)})"
         )
-    spec = spec or info.spec
+    spec = info.spec
+    if cfg.input_size is not None:
+        spec = dataclasses.replace(spec, width=cfg.input_size[0], height=cfg.input_size[1])
     used = [s for s in samples if s.split in ("train", "val")]
     kept, images, skipped = _decode_all(used, spec, progress)
     train_idx = [i for i, s in enumerate(kept) if s.split == "train"]
@@ -373,7 +361,7 @@ def train_line(
             f"{data_dir}: no readable train or val images left (skipped: {dict(skipped)})"
         )
 
-    jitter = augment
+    jitter, hflip = cfg.augment, cfg.hflip
 
     def subset(idx: list[int], augment: bool) -> LineTorchDataset:
         sub_images = images[idx] if images is not None else None
@@ -381,26 +369,27 @@ def train_line(
 
     train_ds, val_ds = subset(train_idx, True), subset(val_idx, False)
     loader_kw: dict[str, Any] = {
-        "batch_size": batch_size,
-        "num_workers": workers,
-        "worker_init_fn": _worker_init if workers else None,
+        "batch_size": cfg.batch_size,
+        "num_workers": cfg.workers,
+        "worker_init_fn": _worker_init if cfg.workers else None,
         "pin_memory": dev.type == "cuda",
     }
     train_loader = DataLoader(train_ds, shuffle=True, generator=gen, **loader_kw)
     val_loader = DataLoader(val_ds, shuffle=False, **loader_kw)
 
-    net, _ = build_model(info.name, spec, weights, **(arch or {}))
+    net, _ = build_model(info.name, spec, cfg.weights, **cfg.model_options)
     net.to(dev)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = (
         torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * len(train_loader))
-        if lr_schedule == "cosine"
+        if cfg.lr_schedule == "cosine"
         else None
     )
-    loss_fn = LOSSES[loss]()
+    loss_fn = LOSSES[cfg.loss]()
     val_targets = val_ds.targets.numpy()
 
     out_dir.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out_dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     history: list[dict[str, Any]] = []
     best: dict[str, Any] | None = None
@@ -423,13 +412,13 @@ def train_line(
             "best_epoch": best["epoch"],
             "best_on": BEST_ON,
             "best": best,
-            "batch_size": batch_size,
+            "batch_size": cfg.batch_size,
             "lr": lr,
-            "lr_schedule": lr_schedule,
+            "lr_schedule": cfg.lr_schedule,
             "seed": seed,
             "hflip": hflip,
             "augment": jitter,
-            "loss": loss,
+            "loss": cfg.loss,
             "arch": dict(getattr(net, "arch", {})),
             "device": str(dev),
             "frame_px": "960x544 frame pixels",
@@ -490,7 +479,7 @@ def train_line(
 
     assert best is not None
     metrics = _write_metrics(history, best, complete=True)
-    _plot(history, out_dir / PLOT_NAME, f"{info.name} {spec.width}x{spec.height}", loss)
+    _plot(history, out_dir / PLOT_NAME, f"{info.name} {spec.width}x{spec.height}", cfg.loss)
     return metrics
 
 

@@ -44,8 +44,7 @@ class DemoPlan:
     model: str = "fast"
     augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.train_line.JITTERS
     # The seed's MSE is pulled by the few ambiguous frames where the line leaves the image at
-    # its edge; smooth L1 (quadratic within 4.8 px) cut the val P95 from 15.9 to 5.2 px on the
-    # demo's dataset (docs/models.md). "mse" is the seed's.
+    # its edge; smooth L1 is quadratic only within 4.8 px (docs/models.md). "mse" is the seed's.
     loss: str = "smooth_l1"
     # A smoke run checks that every stage runs; its data are too small for its figures to test
     # the claim, and its report says so at the top.
@@ -109,13 +108,12 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     results will be, for the paths the run records."""
     from edgedrive.data.build import build_from_bags
     from edgedrive.eval.line_eval import THRESHOLD, evaluate
-    from edgedrive.learn.export import export_onnx
-    from edgedrive.learn.latency import format_latency_table, latency_table
-    from edgedrive.learn.models import load_checkpoint
-    from edgedrive.learn.quantize import (
-        Int8GateError,
-        quantize_from_dataset,
-    )
+    from edgedrive.learn.configs import TrainLineConfig
+    from edgedrive.learn.export_steps import export_line_model
+    from edgedrive.learn.latency import format_latency_table
+    from edgedrive.learn.runtime import configure_threads
+
+    configure_threads()  # before the training step imports torch
     from edgedrive.learn.train_line import train_line
 
     timings: dict[str, float] = {}
@@ -169,39 +167,30 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     # 3. Train.
     t = time.perf_counter()
     print(f"[3/6] training the {plan.model!r} model for {plan.epochs} epochs", flush=True)
-    metrics = train_line(
-        out / "dataset",
-        plan.model,
-        plan.epochs,
-        out / "model",
+    train_cfg = TrainLineConfig(
+        model=plan.model,
+        epochs=plan.epochs,
         seed=seed,
-        progress=True,
         hflip=True,
         lr_schedule="cosine",
         augment=plan.augment,
         loss=plan.loss,
     )
+    metrics = train_line(out / "dataset", out / "model", train_cfg, progress=True)
     timings["train_s"] = time.perf_counter() - t
 
     # 4. Export and INT8.
     t = time.perf_counter()
-    ckpt = out / "model" / "model.pt"
-    fp32 = export_onnx(ckpt, out / "model" / "model.onnx", opset=11)
-    _, spec, _ = load_checkpoint(ckpt)
-    try:
-        int8_report = quantize_from_dataset(
-            fp32, out / "model" / "model.int8.onnx", out / "dataset", spec
-        )
-        int8 = Path(int8_report.path)
-    except Int8GateError as err:
-        print(f"      {err}", flush=True)
-        int8_report, int8 = err.report, None
+    exported = export_line_model(
+        out / "model" / "model.pt", out / "model" / "model.onnx", data=out / "dataset", int8=True
+    )
+    fp32, int8, int8_report = exported.fp32, exported.int8, exported.int8_report
+    if exported.int8_rejected:
+        print(f"      {exported.int8_rejected}", flush=True)
     for p in (fp32, int8):
         if p is not None:
             _stamp_metadata(p, plan.train_conditions, final / "dataset")
-    latency = latency_table(
-        {"fp32": fp32, **({"int8": int8} if int8 else {})}, threads=(1, 2), runs=50
-    )
+    latency = exported.latency
     timings["export_s"] = time.perf_counter() - t
     print(
         f"[4/6] exported {fp32.name} (opset 11)"

@@ -100,10 +100,12 @@ def _run_signs_demo(
     from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.eval import sign_scenarios as ss
     from edgedrive.learn.configs import TrainDetectorConfig
+    from edgedrive.learn.runtime import configure_threads
+
+    configure_threads()  # before the training step imports torch
     from edgedrive.learn.detector.evaluate import evaluate_onnx
-    from edgedrive.learn.detector.onnx_export import export_detector_onnx
     from edgedrive.learn.detector.train import train_detector
-    from edgedrive.learn.export import embed_detector_selfcheck
+    from edgedrive.learn.export_steps import export_sign_model
     from edgedrive.perception.detector import OnnxSignDetector
 
     timings: dict[str, float] = {}
@@ -138,8 +140,9 @@ def _run_signs_demo(
             time_budget_s=budget, seed=seed, threads=max(jobs, 1), log_every=10 if quick else 50
         )
         metrics = train_detector(data_dir, out / "train", train_cfg)
-        onnx_path = export_detector_onnx(out / "train" / "detector.pt", out / "detector.onnx")
-        embed_detector_selfcheck(onnx_path, data_dir)
+        onnx_path = export_sign_model(
+            out / "train" / "detector.pt", out / "detector.onnx", data=data_dir, latency_runs=0
+        ).fp32
         timings["train_s"] = time.perf_counter() - t
         print(
             f"      {metrics['steps']} steps, {metrics['images_seen']} images "

@@ -1,0 +1,173 @@
+"""Sign-detector training verbs: ``train signs`` and ``export signs`` (the ``train`` extra)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edgedrive.cli.common import (
+    COUNT,
+    FRACTION,
+    POSITIVE_INT,
+    add_config_file,
+    config_arg,
+    config_from_args,
+    group,
+    number,
+    split_list,
+    verb,
+)
+
+CHECKPOINT_NAME = "detector.pt"
+
+
+# -- train signs -----------------------------------------------------------------------------
+
+
+def _cmd_train_signs(a: argparse.Namespace) -> int:
+    from edgedrive.learn.configs import TrainDetectorConfig
+    from edgedrive.learn.runtime import configure_threads
+
+    cfg = config_from_args(TrainDetectorConfig, a)
+    out = Path(a.out)
+    resume = out / CHECKPOINT_NAME if a.resume else None
+    if resume is not None and not resume.is_file():
+        raise FileNotFoundError(f"--resume: no {CHECKPOINT_NAME} in {out} to resume from")
+    configure_threads()  # before torch is imported
+    from edgedrive.learn.detector.train import train_detector
+
+    data = [d for item in a.data for d in split_list(item)]
+    m = train_detector(data if len(data) > 1 else data[0], out, cfg, resume_from=resume)
+    val = m.get("val")
+    if val:
+        print(
+            f"val ({val['n_images']} images): mAP50 {val['map50']}, mAP50-95 {val['map50_95']}, "
+            f"lowest class recall {val.get('min_class_recall')} at conf {cfg.conf}"
+        )
+    else:
+        print("no val split: nothing validated, and the confidence is not calibrated")
+    print(
+        f"{m['steps']} steps, {m['images_seen']} images in {m['train_s']} s on {m['device']}; "
+        f"wrote {out}/{CHECKPOINT_NAME}, metrics.json and config.yaml"
+    )
+    return 0
+
+
+def _train_outputs(a: argparse.Namespace) -> list[Path]:
+    """A failed fresh run leaves nothing behind; a failed resume keeps the folder it resumed."""
+    return [] if a.resume else [Path(a.out)]
+
+
+def _register_train_signs(sub: argparse._SubParsersAction) -> None:
+    from edgedrive.learn.configs import TrainDetectorConfig as C
+
+    s = verb(
+        group(sub, "train"),
+        "signs",
+        "train the road-sign detector on your boxes dataset(s) (seed 002)",
+        "edgedrive train signs --data runs/photos_ds --time-budget 900 --out runs/signs\n"
+        "edgedrive train signs --data runs/photos_ds,runs/demo_signs/data --out runs/signs\n"
+        "edgedrive train signs --data runs/photos_ds --out runs/signs --resume",
+        description="Train the sign detector on the train split of one or more boxes datasets "
+        "(`edgedrive dataset import --format yolo`, the signs demo's simulator data, or both "
+        "mixed), validate on their val split (and calibrate the confidence there), and write "
+        "detector.pt, metrics.json, the confusion PNGs and config.yaml under --out. Images of "
+        "another size are resized to the model's 300x150 px, as the runtime does. Uses CUDA "
+        "when present. --resume starts from the weights of --out's detector.pt (same arch) "
+        "instead of random ones and trains for the new budget.",
+    )
+    s.add_argument(
+        "--data",
+        required=True,
+        action="append",
+        help="boxes dataset folder(s), comma-separated or --data repeated",
+    )
+    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument(
+        "--resume",
+        action="store_true",
+        help="start from --out's detector.pt instead of random weights",
+    )
+    add_config_file(s, C)
+    config_arg(s, C, "time_budget_s", "--time-budget", type=number(float, 0, above=True),
+               metavar="S", help="training seconds (box stage and classifier together)")  # fmt: skip
+    config_arg(s, C, "epochs", "--epochs", type=POSITIVE_INT,
+               help="stop after this many epochs per stage, if sooner")  # fmt: skip
+    config_arg(s, C, "arch", "--arch", choices=["fcos_cls", "fcos_tiny"],
+               help="fcos_cls: boxes then a crop classifier; fcos_tiny: one ten-class FCOS")  # fmt: skip
+    config_arg(s, C, "batch_size", "--batch-size", type=POSITIVE_INT,
+               help="box-stage images per step")  # fmt: skip
+    config_arg(s, C, "lr", "--lr", type=number(float, 0.0, above=True),
+               help="peak AdamW learning rate")  # fmt: skip
+    config_arg(s, C, "conf", "--conf", type=FRACTION,
+               help="confidence the reported precision and recall are taken at")  # fmt: skip
+    config_arg(s, C, "threads", "--threads", type=POSITIVE_INT,
+               help="torch threads (none: torch's default)")  # fmt: skip
+    config_arg(s, C, "device", "--device",
+               help="torch device, e.g. cpu or cuda (none: CUDA when present)")  # fmt: skip
+    config_arg(s, C, "seed", "--seed", type=COUNT, help="random seed")
+    s.set_defaults(func=_cmd_train_signs, outputs=_train_outputs)
+
+
+# -- export signs ----------------------------------------------------------------------------
+
+
+def _cmd_export_signs(a: argparse.Namespace) -> int:
+    from edgedrive.learn.export_steps import export_sign_model
+    from edgedrive.learn.latency import format_latency_table
+
+    r = export_sign_model(a.checkpoint, a.out, data=a.data, int8=a.int8)
+    print(f"wrote {r.fp32} (input 'input', outputs 'boxes', 'scores', 'labels')")
+    for note in r.notes:
+        print(note)
+    if r.int8 is not None:
+        rep = r.int8_report
+        print(
+            f"wrote {r.int8}: {rep.matched} of {max(rep.fp32_detections, rep.int8_detections)} "
+            f"confident detections agree with FP32, corners moved mean {rep.mean_px:.2f} px, P95 "
+            f"{rep.p95_px:.2f} px over {rep.n_gate} val images"
+        )
+    if r.int8_rejected:
+        print(f"edgedrive export: {r.int8_rejected}", file=sys.stderr)
+    print(format_latency_table(r.latency))
+    return 1 if r.int8_rejected else 0
+
+
+def _export_outputs(a: argparse.Namespace) -> list[Path]:
+    out = Path(a.out)
+    return [out, out.with_name(out.stem + ".int8.onnx")]
+
+
+def _register_export_signs(sub: argparse._SubParsersAction) -> None:
+    s = verb(
+        group(sub, "export"),
+        "signs",
+        "export a sign-detector checkpoint to ONNX, INT8 through the accuracy gate",
+        "edgedrive export signs --checkpoint runs/signs/detector.pt --out runs/signs/model.onnx "
+        "--data runs/photos_ds\n"
+        "edgedrive export signs --checkpoint runs/signs/detector.pt --out runs/signs/model.onnx "
+        "--int8 --data runs/photos_ds",
+        description="Export a detector checkpoint to ONNX (box decoding and NMS in the graph). "
+        "With --data, the val images with the most signs and this machine's detections on them "
+        "are stored in the model, and the runtime reruns them when it loads it (the "
+        "self-check). --int8 also writes model.int8.onnx when its confident detections agree "
+        "with the FP32 model's on the val split (docs/detector.md); a rejected one is written "
+        "as .int8.rejected.onnx and the verb exits 1.",
+    )
+    s.add_argument("--checkpoint", required=True, help="detector.pt from `edgedrive train signs`")
+    s.add_argument("--out", required=True, help="model.onnx path; INT8 goes beside it")
+    s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
+    s.add_argument(
+        "--data",
+        default=None,
+        help="boxes dataset: the self-check's frames and INT8's calibration (train) and gate "
+        "(val); needed by --int8 (default: none)",
+    )
+    s.set_defaults(func=_cmd_export_signs, outputs=_export_outputs)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add this module's verbs to the top-level ``sub``."""
+    _register_train_signs(sub)
+    _register_export_signs(sub)
