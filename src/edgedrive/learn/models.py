@@ -85,8 +85,8 @@ class LineCNN(nn.Module):
 
     The decode is written with ReduceMax, Sub, Exp, ReduceSum, Div, Max and Min only, no
     Softmax, Mul, Add, Concat or Clip, because ONNX Runtime's static INT8 quantizer puts an 8-bit Q/DQ pair after
-    each of those: an 8-bit step over [-1, 1] is 3.8 frame px on the output alone (measured
-    drift of the plain formulation: mean 2.8 px, P95 6.3 px, over the gate). Here only the
+    each of those: an 8-bit step over [-1, 1] is 3.8 frame px on the output alone (the plain
+    formulation's measured drift failed the gate: docs/models.md). Here only the
     convolutions, the pooling MatMul and the refinement Gemm are quantized; the refinement is
     trained K times larger (``REFINE_SCALE``) so that its 8-bit step is K times finer in x.
     """

@@ -34,7 +34,7 @@ CROP_MARGIN: Final = 1.25  # crop side = CROP_MARGIN x the box's longer side
 CROP_STD_FLOOR: Final = 0.02  # added to a crop's std (in [0, 1] units) before dividing by it
 # How a crop is scaled for the network: "crop" standardizes each crop by its own mean and std
 # over all pixels and channels (brightness and contrast drop out, colour ratios stay; measured
-# against "fixed", (x - 0.5) / 0.25, in docs/detector.md), "fixed" is the session-3 model's.
+# against "fixed", (x - 0.5) / 0.25, in docs/detector.md), "fixed" is the earlier models'.
 ClassifierNorm = Literal["crop", "fixed"]
 DEFAULT_CLASSIFIER_NORM: Final = "crop"
 MAX_CROPS: Final = 10  # boxes classified per image (the detector's most confident ones)

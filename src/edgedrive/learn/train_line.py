@@ -278,8 +278,8 @@ def _plot(history: list[dict[str, Any]], path: Path, title: str, loss: str = "ms
 #: Photometric augmentations by name (torchvision ColorJitter arguments).
 JITTERS: dict[str, dict[str, Any]] = {
     "seed": {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.3},
-    # No hue: it costs 2 of the 2.4 ms per image of the jitter, and colour casts come from the
-    # simulated light (warm, cool) instead.
+    # No hue: it is most of the jitter's time per image (docs/models.md), and colour casts come
+    # from the simulated light (warm, cool) instead.
     "wide": {"brightness": (0.25, 1.9), "contrast": (0.5, 1.5), "saturation": 0.4, "hue": 0.0},
 }
 
