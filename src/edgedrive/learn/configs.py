@@ -15,7 +15,7 @@ from typing import Any, Literal
 from pydantic import Field, field_validator, model_validator
 
 from edgedrive.config import StrictModel
-from edgedrive.signs import SIGN_IGNORE_REASONS
+from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_IGNORE_REASONS
 
 #: Training losses of the line model (``learn.train_line.LOSSES``), on the normalized point.
 LINE_LOSSES = ("mse", "l1", "smooth_l1")
@@ -91,7 +91,7 @@ class TrainDetectorConfig(StrictModel):
     flip_prob: float = Field(0.5, ge=0, le=1)
     photometric: bool = True
     #: The confidence the reported precision and recall are taken at.
-    conf: float = Field(0.6, ge=0, le=1)
+    conf: float = Field(CONTROLLER_CONFIDENCE, ge=0, le=1)
     #: torch intra-op threads; None: torch's default.
     threads: int | None = Field(None, ge=1)
     #: torch device; None: CUDA when present, else the CPU.

@@ -24,9 +24,10 @@ from typing import Any
 import numpy as np
 
 from edgedrive.learn.quantize import GATE_MAX_MEAN_PX, GATE_MAX_P95_PX, rejected_path
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 GATE_MIN_AGREEMENT = 0.95
-GATE_CONF = 0.6
+GATE_CONF = CONTROLLER_CONFIDENCE
 GATE_MATCH_IOU = 0.5
 DEFAULT_CALIBRATION = 100
 
