@@ -35,3 +35,12 @@ def test_real_time_paces_by_rate_and_stops_on_a_stale_command():
     assert s.take() == GO
     s.frame_sent(wall=1.0, stamp=0.6)  # the command is 0.6 simulated s old
     assert s.take() == STOP and s.stale == 1
+
+
+def test_a_command_sent_before_the_frame_is_not_its_answer():
+    s = Stepper(dt=1 / 30, lockstep=True, reply_timeout_s=0.5)
+    s.frame_sent(wall=10.0, stamp=1.0)
+    s.command(STOP, sent=9.9)  # queued while the frame was rendered
+    assert not s.ready(10.1)
+    s.command(GO, sent=10.05)
+    assert s.ready(10.1) and s.take() == GO

@@ -43,12 +43,23 @@ class Stepper:
         """A frame of simulated time ``stamp`` was published at ``wall``."""
         self._sent_wall, self._sent_stamp, self._answer = wall, stamp, None
 
-    def command(self, cmd: Command, stamp: float | None = None) -> None:
-        """A command arrived; ``stamp``: the simulated time it answers (default: the last frame)."""
+    def command(self, cmd: Command, stamp: float | None = None, sent: float | None = None) -> None:
+        """A command arrived; ``stamp``: the simulated time it answers (default: the last frame).
+
+        ``sent``: when its publisher sent it, on the clock of ``frame_sent``'s ``wall``. A
+        command sent before the last frame went out (a watchdog's stop queued while the frame
+        was rendered) is not the answer to that frame.
+        """
         stamp = self._sent_stamp if stamp is None else stamp
         self._latest = (stamp, cmd)
-        if self._sent_wall is not None:
-            self._answer = cmd
+        if self._sent_wall is None or self._answer is not None:
+            return
+        if sent is None or sent >= self._sent_wall:
+            self._answer = cmd  # the first command after the frame answers it
+
+    def answered(self) -> bool:
+        """Has a command arrived since the last frame?"""
+        return self._answer is not None
 
     def ready(self, wall: float) -> bool:
         """May the next step be taken now?"""

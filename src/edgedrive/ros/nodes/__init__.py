@@ -8,7 +8,10 @@ from typing import Any
 from edgedrive.config import ConfigError
 
 # name -> "module:Class" (a NodeAdapter subclass); imported only when run.
-NODES: dict[str, str] = {}
+NODES: dict[str, str] = {
+    "line_follower": "edgedrive.ros.nodes.line_follower:LineFollowerNode",
+    "sim_bridge": "edgedrive.ros.nodes.sim_bridge:SimBridgeNode",
+}
 
 
 def resolve(name: str) -> Any:

@@ -1,0 +1,148 @@
+"""``line_follower``: camera frames in, ``cmd_vel`` out (seed 000's node), around the core classes.
+
+Subscribes ``image_raw`` (sensor_msgs/Image: bgr8, rgb8, mono8 or nv12) and
+``image_raw/compressed`` (CompressedImage), runs :class:`~edgedrive.perception.line.OnnxLineDetector`
+(``model``: an ONNX file) or :class:`~edgedrive.perception.line.ThresholdLineDetector`
+(``model: threshold``), steps the line controller (``controller``: a profile name or YAML file)
+with the frame's stamp, and publishes ``cmd_vel`` (Twist). With ``debug_image``, also
+``~/debug_image`` with the line point drawn.
+
+Safety: when no frame has arrived for ``image_timeout`` s since the last one (the publisher
+died, the camera stalled), a zero Twist every ``watchdog_period`` s. Both are on the node's
+clock: wall time on a robot; simulated time under ``use_sim_time``, so that a lock-step
+simulator slowed down by a loaded machine is not mistaken for a dead camera; a frame that cannot be
+decoded is counted by reason and answered with a zero Twist; a lost line or a non-finite
+estimate is the controller's to stop on. On shutdown: a zero Twist.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from edgedrive import messages as m
+from edgedrive.perception.line import LineEstimate
+from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
+from edgedrive.ros.runner import NodeAdapter
+from edgedrive.types import STOP, Image, Twist
+
+
+def draw_estimate(img: Image, est: LineEstimate) -> np.ndarray:
+    """A bgr8 copy of the frame with the line point (red cross) or LOST written on it."""
+    import cv2
+
+    frame = img.data
+    if img.encoding == "rgb8":
+        frame = cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
+    elif img.encoding == "mono8":
+        frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    elif img.encoding == "nv12":
+        frame = cv2.cvtColor(frame, cv2.COLOR_YUV2BGR_NV12)
+    out = np.ascontiguousarray(frame).copy()
+    if est.lost:
+        cv2.putText(out, "LOST", (10, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (0, 0, 255), 3)
+    else:
+        point = (int(round(est.x_px)), int(round(est.y_px)))
+        cv2.drawMarker(out, point, (0, 0, 255), cv2.MARKER_CROSS, 22, 3)
+    return out
+
+
+class LineFollowerNode(NodeAdapter):
+    """See the module docstring. Parameters: ``defaults``."""
+
+    name = "line_follower"
+    defaults = {
+        "model": "threshold",  # an ONNX line model, or "threshold" for the classical baseline
+        "threshold": 100.0,  # grey level of the threshold baseline
+        "controller": "pursuit",  # a line controller profile or YAML file
+        "threads": 1,  # ONNX Runtime intra-op threads
+        "image_timeout": 0.25,  # s of wall time without a frame -> zero Twist
+        "watchdog_period": 0.05,  # s
+        "debug_image": False,
+        "image_qos": "sensor",  # sensor (a camera's best effort) or reliable (a lock-step sim)
+    }
+
+    def __init__(self, ctx: Any) -> None:
+        super().__init__(ctx)
+        from geometry_msgs.msg import Twist as TwistMsg
+        from sensor_msgs.msg import CompressedImage
+        from sensor_msgs.msg import Image as ImageMsg
+
+        from edgedrive.control.line import load_line_controller
+
+        p = self.params
+        self.detector = self._detector(str(p["model"]), float(p["threshold"]), int(p["threads"]))
+        self.controller = load_line_controller(str(p["controller"]))
+        self.classes = rclpy_classes()
+        self.cmd_pub = self.node.create_publisher(TwistMsg, "cmd_vel", command_qos())
+        self.debug_pub = (
+            self.node.create_publisher(ImageMsg, "~/debug_image", sensor_qos())
+            if p["debug_image"]
+            else None
+        )
+        frames = image_qos(str(p["image_qos"]))
+        self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
+        self.node.create_subscription(
+            CompressedImage, "image_raw/compressed", self._on_jpeg, frames
+        )
+        self.last_frame: float | None = None
+        self.timeout_s = float(p["image_timeout"])
+        self.stale_stops = 0
+        self.node.create_timer(float(p["watchdog_period"]), self._watchdog)
+
+    @staticmethod
+    def _detector(model: str, threshold: float, threads: int) -> Any:
+        from edgedrive.perception.line import OnnxLineDetector, ThresholdLineDetector
+
+        if model == "threshold":
+            return ThresholdLineDetector(threshold=threshold)
+        return OnnxLineDetector(model, threads=threads)
+
+    def publish(self, cmd: Twist) -> None:
+        self.cmd_pub.publish(m.twist_to_msg(cmd, self.classes))
+
+    def _on_image(self, msg: Any) -> None:
+        self._handle(msg, m.image_from_msg, "bad_image")
+
+    def _on_jpeg(self, msg: Any) -> None:
+        self._handle(msg, m.image_from_jpeg_msg, "bad_jpeg")
+
+    def _handle(self, msg: Any, decode: Any, reason: str) -> None:
+        t0 = time.perf_counter()
+        self.telemetry.on_input()
+        self.last_frame = self.now()
+        try:
+            img = decode(msg)
+            est = self.detector.detect(img)
+        except ValueError as err:  # wrong encoding, size or data: counted, and the robot stops
+            self.telemetry.on_drop(reason)
+            self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
+            self.publish(STOP)
+            return
+        self.publish(self.controller.step(est, img.stamp))
+        if self.debug_pub is not None:
+            dbg = Image(stamp=img.stamp, data=draw_estimate(img, est), encoding="bgr8")
+            self.debug_pub.publish(m.image_to_msg(dbg, self.classes))
+        self.telemetry.on_processed(time.perf_counter() - t0)
+
+    def _watchdog(self) -> None:
+        # Before the first frame this node has commanded nothing; stops then would also be
+        # taken as the answers to a lock-step simulator's first frames.
+        last = self.last_frame
+        if last is not None and self.now() - last > self.timeout_s:
+            self.stale_stops += 1
+            self.publish(STOP)
+
+    def health(self) -> tuple[bool, str]:
+        last = self.last_frame
+        if last is None:
+            return False, "no frame yet"
+        if self.now() - last > self.timeout_s:
+            return False, f"no frame for more than {self.timeout_s:g} s: stopped"
+        return True, ""
+
+    def on_stop(self) -> None:
+        self.publish(STOP)

@@ -1,0 +1,234 @@
+"""``sim_bridge``: the simulator as a ROS 2 robot, in lock-step or real time.
+
+Publishes, each step: ``/clock`` (rosgraph_msgs/Clock, the simulated time: run the other
+nodes with ``use_sim_time``), ``image_raw`` (Image) or ``image_raw/compressed`` (JPEG),
+``camera_info``, ``scan`` when the lidar has a new scan, ``odom`` (odom -> base_link; there is
+no ``/tf``: tf2_msgs is not on PyPI, and the odometry message carries the same pose) and,
+when edgedrive_msgs is built, ``sim/ground_truth``. Subscribes ``cmd_vel`` (Twist).
+
+Stepping (:class:`~edgedrive.sim.stepping.Stepper`): in lock-step (``lockstep: true``), each
+step waits for the first command after the last frame, or ``reply_timeout`` s of wall time
+(then it steps with STOP, counted). Otherwise a step every ``1 / (rate_hz * rate_factor)`` s
+with the newest command, and STOP once that is ``command_timeout`` simulated s old.
+
+The run ends after ``laps`` laps (0: never) or ``max_sim_time`` simulated s (0: never); with
+``summary_file``, a JSON summary is written then: laps, cross-track error over the steps,
+lock-step timeouts, collisions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgedrive import messages as m
+from edgedrive.data.record import truth_payload
+from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
+from edgedrive.ros.runner import NodeAdapter
+from edgedrive.sim.stepping import Stepper
+
+POLL_S = 0.002  # how often the bridge checks whether it may step (wall s)
+HANDSHAKE_SETTLE_S = 0.5  # wall s between discovering the peers and the first frame
+HANDSHAKE_RESEND_S = 5.0  # the first frame goes out again after this long unanswered
+
+
+class SimBridgeNode(NodeAdapter):
+    """See the module docstring. Parameters: ``defaults``."""
+
+    name = "sim_bridge"
+    defaults = {
+        "world": "oval",
+        "robot": "originbot",
+        "camera": "originbot_x3",
+        "condition": "nominal",
+        "seed": 0,
+        "image_format": "raw",  # raw (Image) or jpeg (CompressedImage)
+        "jpeg_quality": 90,
+        "render_crop_only": False,  # render only the line follower's crop rows (faster)
+        "image_qos": "reliable",  # reliable (lock-step: no frame may be lost) or sensor
+        "lockstep": True,
+        "reply_timeout": 1.0,  # lock-step: wall s to wait for the answer to a frame
+        "rate_factor": 1.0,  # real time: simulated s per wall s
+        "command_timeout": 0.5,  # real time: simulated s a command stays valid
+        "wait_for_subscribers": True,  # start once image_raw and cmd_vel have a peer and answer
+        "laps": 0,
+        "max_sim_time": 0.0,
+        "summary_file": "",
+    }
+
+    def __init__(self, ctx: Any) -> None:
+        super().__init__(ctx)
+        from geometry_msgs.msg import Twist as TwistMsg
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import CameraInfo, CompressedImage, LaserScan
+        from sensor_msgs.msg import Image as ImageMsg
+
+        from edgedrive.sim.simulator import Simulator
+
+        p = self.params
+        if p["image_format"] not in ("raw", "jpeg"):
+            raise ValueError(f"image_format: expected raw or jpeg, got {p['image_format']!r}")
+        self.sim = Simulator(
+            p["world"],
+            robot=p["robot"],
+            camera=p["camera"],
+            condition=p["condition"],
+            seed=int(p["seed"]),
+        )
+        if p["render_crop_only"]:
+            self.sim.render_rows = self.sim.crop_rows
+        self.classes = rclpy_classes()
+        self.stepper = Stepper(
+            dt=self.sim.dt,
+            lockstep=bool(p["lockstep"]),
+            reply_timeout_s=float(p["reply_timeout"]),
+            rate_factor=float(p["rate_factor"]),
+            command_timeout_s=float(p["command_timeout"]),
+        )
+        self.jpeg = p["image_format"] == "jpeg"
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", command_qos())
+        image_type = CompressedImage if self.jpeg else ImageMsg
+        image_topic = "image_raw/compressed" if self.jpeg else "image_raw"
+        self.image_pub = self.node.create_publisher(
+            image_type, image_topic, image_qos(str(p["image_qos"]))
+        )
+        self.info_pub = self.node.create_publisher(CameraInfo, "camera_info", sensor_qos())
+        self.scan_pub = self.node.create_publisher(LaserScan, "scan", sensor_qos())
+        self.odom_pub = self.node.create_publisher(Odometry, "odom", command_qos())
+        self.truth_pub = None
+        if m.GROUND_TRUTH in self.classes:
+            self.truth_pub = self.node.create_publisher(
+                self.classes[m.GROUND_TRUTH], "sim/ground_truth", command_qos()
+            )
+        self.node.create_subscription(TwistMsg, "cmd_vel", self._on_cmd, command_qos())
+        self.image_topic = self.image_pub.topic_name
+        self.cmd_topic = self.node.resolve_topic_name("cmd_vel")
+        self.obs = self.sim.reset(seed=int(p["seed"]))
+        self.started = not p["wait_for_subscribers"]
+        self._handshake_wall = -math.inf
+        self._peers_since: float | None = None
+        self.cte: list[float] = []
+        self.steps = 0
+        self.finished = False
+        self.node.create_timer(POLL_S, self._poll)
+
+    def _on_cmd(self, msg: Any, info: Any) -> None:
+        # The publisher's send time (ns, system clock), as the frames' publish times.
+        self.stepper.command(m.twist_from_msg(msg), sent=info["source_timestamp"] * 1e-9)
+
+    def _peers_ready(self) -> bool:
+        return (
+            self.node.count_subscribers(self.image_topic) > 0
+            and self.node.count_publishers(self.cmd_topic) > 0
+        )
+
+    def _poll(self) -> None:
+        if self.finished:
+            return
+        wall = time.time()  # the system clock: DDS source timestamps use it
+        if not self.started:
+            if self.stepper.answered():
+                self.started = True
+            elif self._peers_ready():
+                # A peer that was just discovered may not take samples yet: wait a moment,
+                # then send the first frame once, again only after a long silence. Each copy
+                # is answered, and a second answer would pair every later command with the
+                # frame after its own.
+                if self._peers_since is None:
+                    self._peers_since = wall
+                due = self._handshake_wall + HANDSHAKE_RESEND_S
+                if wall - self._peers_since >= HANDSHAKE_SETTLE_S and wall >= due:
+                    self._handshake_wall = wall
+                    self._publish(self.obs, wall)
+            return
+        if not self.stepper.ready(wall):
+            return
+        self.obs = self.sim.step(self.stepper.take())
+        self.steps += 1
+        self.cte.append(abs(self.obs.truth.cross_track_error_m))
+        if self._done():
+            self.finish()
+            return
+        self._publish(self.obs, time.time())
+
+    def _done(self) -> bool:
+        p, t = self.params, self.obs.truth
+        return (int(p["laps"]) > 0 and t.laps >= int(p["laps"])) or (
+            float(p["max_sim_time"]) > 0 and self.obs.stamp >= float(p["max_sim_time"])
+        )
+
+    def _publish(self, obs: Any, wall: float) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        stamp = m.header(obs.stamp, "", self.classes).stamp
+        self.clock_pub.publish(Clock(clock=stamp))
+        if obs.image is not None:
+            img = obs.image
+            if self.jpeg:
+                msg = m.image_to_jpeg_msg(img, int(self.params["jpeg_quality"]), self.classes)
+            else:
+                msg = m.image_to_msg(img, self.classes)
+            self.image_pub.publish(msg)
+            self.info_pub.publish(self._camera_info(obs.stamp, img.frame_id))
+        if obs.scan is not None:
+            self.scan_pub.publish(m.scan_to_msg(obs.scan, self.classes))
+        self.odom_pub.publish(m.odom_to_msg(obs.odom, self.classes))
+        if self.truth_pub is not None:
+            payload = truth_payload(obs.truth)
+            self.truth_pub.publish(m.truth_to_msg(obs.stamp, payload, self.classes))
+        self.telemetry.on_processed(0.0)
+        self.stepper.frame_sent(wall, obs.stamp)
+
+    def _camera_info(self, stamp: float, frame_id: str) -> Any:
+        from sensor_msgs.msg import CameraInfo
+
+        spec = self.sim.camera.spec
+        cx, cy = spec.principal_point
+        k = [spec.fx, 0.0, cx, 0.0, spec.fy, cy, 0.0, 0.0, 1.0]
+        return CameraInfo(
+            header=m.header(stamp, frame_id, self.classes),
+            width=spec.width,
+            height=spec.height,
+            distortion_model="plumb_bob",
+            d=[0.0] * 5,
+            k=k,
+            r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p=[spec.fx, 0.0, cx, 0.0, 0.0, spec.fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        )
+
+    def summary(self) -> dict[str, Any]:
+        t = self.obs.truth
+        cte = np.asarray(self.cte, dtype=float)
+        return {
+            "world": self.sim.world.name,
+            "condition": self.sim.condition,
+            "steps": self.steps,
+            "sim_time_s": self.obs.stamp,
+            "laps": t.laps,
+            "mean_abs_cross_track_error_m": float(cte.mean()) if cte.size else math.nan,
+            "max_abs_cross_track_error_m": float(cte.max()) if cte.size else math.nan,
+            "lockstep_timeouts": self.stepper.timeouts,
+            "stale_commands": self.stepper.stale,
+            "collisions": t.collisions,
+        }
+
+    def finish(self) -> None:
+        """End the run: write the summary, and stop stepping (the node keeps running)."""
+        self.finished = True
+        path = str(self.params["summary_file"])
+        if path:
+            tmp = Path(path).with_suffix(".partial")
+            tmp.write_text(json.dumps(self.summary(), indent=2))
+            tmp.replace(path)
+        self.node.get_logger().info(f"run finished: {json.dumps(self.summary())}")
+
+    def on_stop(self) -> None:
+        if not self.finished:
+            self.finish()
