@@ -81,7 +81,7 @@ def sim_frames(n: int) -> list[np.ndarray]:
     obs = sim.reset()
     out = []
     for _ in range(n):
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
         out.append(obs.image.data)
     return out
 

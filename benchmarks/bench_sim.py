@@ -42,7 +42,7 @@ def fps_edgedrive(w: int, h: int, seconds: float, condition: str, rows=None) -> 
     n = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
         n += 1
     return n / (time.perf_counter() - t0)
 
@@ -103,7 +103,7 @@ def main() -> None:
     t_render = t_rest = 0.0
     for _ in range(300):
         t0 = time.perf_counter()
-        cmd = expert.act(obs)
+        cmd = expert.step(obs, obs.stamp)
         sim.robot.step(cmd, sim.dt)
         t1 = time.perf_counter()
         sim.renderer.render(tuple(sim.robot.pose), 0.0)

@@ -15,7 +15,7 @@ def _drive(sim: Simulator, steps: int):
     obs = sim.reset()
     out = [obs]
     for _ in range(steps):
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
         out.append(obs)
     return out
 
@@ -38,7 +38,7 @@ def test_expert_completes_a_lap_on_every_builtin_world(world):
     worst = 0.0
     limit = int(2 * sim.path.length / 0.1 / sim.dt)
     while obs.truth.laps < 1 and obs.step < limit:
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
         worst = max(worst, abs(obs.truth.cross_track_error_m))
     assert obs.truth.laps == 1, f"no lap on {world} in {obs.stamp:.0f} s"
     assert worst < 0.05
@@ -53,7 +53,7 @@ def test_car_expert_completes_a_lap():
     expert = PurePursuitExpert(sim.path, sim.robot_spec, speed=0.6)
     obs = sim.reset()
     while obs.truth.laps < 1 and obs.step < 3000:
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
     assert obs.truth.laps == 1
     with pytest.raises(TypeError, match="CarCommand"):
         sim.step(Twist(0.1, 0.0))

@@ -128,7 +128,7 @@ def record_sim(
         )
         try:
             for _ in range(steps):
-                cmd = drv.act(obs)
+                cmd = drv.step(obs, obs.stamp)
                 # The command decided on this frame is stamped with the frame's time.
                 if isinstance(cmd, CarCommand):
                     rec.write_car(obs.stamp, cmd)

@@ -135,7 +135,7 @@ def tuned_threshold(world: WorldSpec | str | Path, seed: int = 0, frames: int = 
     step = max(int(sim.path.length / 0.25 / frames / sim.dt), 1)  # spread over the lap
     while len(imgs) < frames:
         for _ in range(step):
-            obs = sim.step(expert.act(obs))
+            obs = sim.step(expert.step(obs, obs.stamp))
         if obs.truth.line_visible:
             imgs.append(obs.image.data)
             xs.append(obs.truth.line_x_px)

@@ -62,7 +62,7 @@ def run_sim_demo(
         total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress
     )
     while obs.truth.laps < laps and obs.step < max_steps:
-        obs = sim.step(expert.act(obs))
+        obs = sim.step(expert.step(obs, obs.stamp))
         xy.append((obs.truth.pose.x, obs.truth.pose.y))
         cte.append(obs.truth.cross_track_error_m)
         if obs.stamp <= gif_seconds and obs.step % gif_every == 0:

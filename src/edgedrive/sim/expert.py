@@ -4,6 +4,11 @@
 every world can be driven; :class:`WanderingExpert` adds a slow random weave to it, for
 recordings with varied labels. Both read only the ground truth (pose and arc length), never
 the image.
+
+Per frame the caller passes ``step(obs, now)``: a simulator
+:class:`~edgedrive.sim.simulator.Observation` and its time ``now`` in s; it gets the command
+for the robot, a :class:`~edgedrive.types.Twist` (m/s, rad/s) or, for a car, a
+:class:`~edgedrive.types.CarCommand` (normalised steering and throttle).
 """
 
 from __future__ import annotations
@@ -34,7 +39,9 @@ class PurePursuitExpert:
     max_angular: float = 2.5
     preview: float = 0.4  # m of line ahead whose sharpest curvature sets the speed
 
-    def act(self, obs) -> Twist | CarCommand:  # obs: edgedrive.sim.simulator.Observation
+    def step(self, obs, now: float) -> Twist | CarCommand:
+        """The command for ``obs`` (an Observation) at time ``now`` in s (unused: the law
+        is static)."""
         t = obs.truth
         x, y, yaw = t.pose.x, t.pose.y, t.pose.yaw
         gx, gy = self.path.point_at(t.s_m + self.lookahead)
@@ -70,8 +77,10 @@ class WanderingExpert:
     max_offset_m: float = 0.08
     _w: float = 0.0
 
-    def act(self, obs) -> Twist | CarCommand:
-        cmd = self.expert.act(obs)
+    def step(self, obs, now: float) -> Twist | CarCommand:
+        """The expert's command for ``obs`` plus the weave; the weave advances by ``dt`` per
+        call, whatever ``now`` (s) says."""
+        cmd = self.expert.step(obs, now)
         a = math.exp(-self.dt / self.tau)
         self._w = a * self._w + math.sqrt(1 - a * a) * self.sigma * float(
             self.rng.standard_normal()
