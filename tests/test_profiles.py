@@ -17,6 +17,7 @@ from edgedrive.control.sign_controller import (
     load_sign_config,
 )
 from edgedrive.perception import preprocess as pp
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 
 @pytest.mark.parametrize(("old", "new"), sorted(CAMERA_ALIASES.items()))
@@ -46,6 +47,12 @@ def test_sign_profile_aliases(old, new):
     assert load_sign_config(old) == load_sign_config(new)
     assert load_sign_config(new).profile == new
     assert load_sign_config() == load_sign_config(new)
+
+
+@pytest.mark.parametrize("name", sorted(SIGN_PROFILES))
+def test_sign_profiles_act_at_the_operating_confidence(name):
+    # YAML cannot name the constant, so this test keeps the profiles on it.
+    assert load_sign_config(name).min_confidence == CONTROLLER_CONFIDENCE
 
 
 @pytest.mark.parametrize(("old", "new"), sorted(COLLISION_PROFILE_ALIASES.items()))

@@ -11,8 +11,9 @@ pixels in the full frame; in a crop they fill it). So the default detector is
    the ONNX graph, so train and runtime crops are identical);
 3. the confidence: ``sigmoid(a * logit(s_det) + b * logit(p_class) + k)``, with (a, b, k)
    fitted on the validation split (:func:`fit_calibration`) so that it estimates the
-   probability that the detection is right (class and IoU >= 0.5). The seed's threshold 0.6
-   then means "right 60% of the time or more", whatever the detector's own score scale.
+   probability that the detection is right (class and IoU >= 0.5). The controller's
+   threshold (:data:`~edgedrive.signs.CONTROLLER_CONFIDENCE`) then means "right that often
+   or more", whatever the detector's own score scale.
 
 The classifier has one extra output, *background*, trained on crops that hold no labelled sign;
 it only lowers ``p_class`` (the class is the argmax over the ten sign classes).

@@ -6,7 +6,8 @@
 2. train the detector (:func:`edgedrive.learn.detector.train.train_detector`) within a time budget
    (15 minutes; ``quick``: under a minute) and export it to ONNX;
 3. evaluate the ONNX model through the robot-side runtime on the held-out test split (mAP50,
-   mAP50-95, per-class precision/recall at conf 0.6, confusion matrix);
+   mAP50-95, per-class precision/recall at the sign controller's confidence
+   :data:`~edgedrive.signs.CONTROLLER_CONFIDENCE`, confusion matrix);
 4. drive the closed-loop scenarios and the sign course (:mod:`edgedrive.eval.sign_scenarios`)
    with the trained ONNX detector, and with the oracle for reference;
 
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from edgedrive.outputs import relocated, replaced_output
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 QUICK_TRAIN_S = 45.0
 FULL_TRAIN_S = 900.0
@@ -164,7 +166,12 @@ def _run_signs_demo(
 
     t = time.perf_counter()
     test = evaluate_onnx(
-        onnx_path, data_dir, split="test", conf=0.6, threads=1, png=out / "confusion_test.png"
+        onnx_path,
+        data_dir,
+        split="test",
+        conf=CONTROLLER_CONFIDENCE,
+        threads=1,
+        png=out / "confusion_test.png",
     )
     timings["evaluate_s"] = time.perf_counter() - t
     recalls = {k: v["recall"] for k, v in test["per_class"].items()}
@@ -181,7 +188,7 @@ def _run_signs_demo(
         f"[4/4] driving {len(scenarios)} scenarios with the ONNX detector and with the oracle",
         flush=True,
     )
-    det = _TimedDetector(OnnxSignDetector(onnx_path, threads=1, conf=0.6))
+    det = _TimedDetector(OnnxSignDetector(onnx_path, threads=1, conf=CONTROLLER_CONFIDENCE))
     onnx_results = [
         ss.run_scenario(sc, det, detect_every=DETECT_EVERY, seed=seed) for sc in scenarios
     ]
@@ -329,8 +336,9 @@ def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
         )
         how += (
             f"the confidence is calibrated on {cal['detections']} validation detections "
-            f"(a {cal['a']}, b {cal['b']}, k {cal['k']}), so a confidence of 0.6 estimates a "
-            "60% chance that the detection is right."
+            f"(a {cal['a']}, b {cal['b']}, k {cal['k']}), so a confidence of "
+            f"{CONTROLLER_CONFIDENCE} estimates a {CONTROLLER_CONFIDENCE:.0%} chance that the "
+            "detection is right."
             if cal.get("fitted")
             else f"the confidence is NOT calibrated ({cal.get('reason', 'no calibration')})."
         )

@@ -21,6 +21,7 @@ from edgedrive.eval.detection_metrics import (
 )
 from edgedrive.learn.detector.samples import as_input, gt_of, load_rgb
 from edgedrive.learn.sign_synth import BoxSample, read_boxes_dataset
+from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 
 @torch.no_grad()
@@ -79,7 +80,7 @@ def evaluate_onnx(
     onnx_path: str | Path,
     data_dir: str | Path,
     split: str = "test",
-    conf: float = 0.6,
+    conf: float = CONTROLLER_CONFIDENCE,
     threads: int = 1,
     png: str | Path | None = None,
     agnostic_iou: float | None = 0.7,
