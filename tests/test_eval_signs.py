@@ -76,6 +76,23 @@ def test_offline_scores_a_dataset_by_class_name(tmp_path, model, capsys):
     assert "mAP50" in printed.out
 
 
+def test_the_demos_evaluation_takes_an_ultralytics_model(tmp_path, model):
+    # evaluate_onnx (the signs demo's step 3) opens the file through open_sign_detector.
+    from edgedrive.learn.detector.evaluate import evaluate_onnx
+
+    img = np.full((320, 320, 3), 120, np.uint8)
+    stop = sign_index("stop")
+    root = tmp_path / "ds"
+    with DatasetWriter(
+        root, "boxes", classes=list(SIGN_CLASSES), split_overrides={"s": "test"}
+    ) as w:
+        w.add(img, {"boxes": [{"class_id": stop, "x1": 40, "y1": 40, "x2": 120, "y2": 120}]}, "s")
+    res = evaluate_onnx(model, root, split="test")
+    assert res["conf"] == 0.6 and res["n_images"] == 1
+    assert res["per_class"]["stop"]["recall"] == 1.0
+    assert res["per_class"]["stop"]["precision"] == 1.0
+
+
 def test_offline_refuses_an_empty_split_and_a_wrong_mode(tmp_path, model, capsys):
     data = _dataset(tmp_path / "ds")
     args = ["eval", "signs", "--model", str(model), "--out", str(tmp_path / "e")]

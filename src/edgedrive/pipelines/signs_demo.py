@@ -72,7 +72,8 @@ def run_signs_demo(
 ) -> dict[str, Any]:
     """Run the seed-002 pipeline into ``out``; returns the summary written to results.json.
 
-    ``model`` and ``data`` (an ONNX detector and the sign dataset it was trained on) skip
+    ``model`` and ``data`` (an ONNX detector, edgedrive's or an Ultralytics export, and a sign
+    dataset, e.g. the one it was trained on) skip
     steps 1-2 and reuse them, e.g. to re-drive the scenarios after a long training run; they
     must lie outside ``out``, which is replaced. The run writes into a hidden temporary sibling
     of ``out`` and replaces ``out`` only when it has finished
@@ -108,7 +109,7 @@ def _run_signs_demo(
     from edgedrive.learn.detector.evaluate import evaluate_onnx
     from edgedrive.learn.detector.train import train_detector
     from edgedrive.learn.export_steps import export_sign_model
-    from edgedrive.perception.detector import OnnxSignDetector
+    from edgedrive.perception.yolo_onnx import open_sign_detector
 
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
@@ -188,7 +189,8 @@ def _run_signs_demo(
         f"[4/4] driving {len(scenarios)} scenarios with the ONNX detector and with the oracle",
         flush=True,
     )
-    det = _TimedDetector(OnnxSignDetector(onnx_path, threads=1, conf=CONTROLLER_CONFIDENCE))
+    # A given model may be an Ultralytics export; the demo's own opens as OnnxSignDetector.
+    det = _TimedDetector(open_sign_detector(onnx_path, conf=CONTROLLER_CONFIDENCE, threads=1))
     onnx_results = [
         ss.run_scenario(sc, det, detect_every=DETECT_EVERY, seed=seed) for sc in scenarios
     ]

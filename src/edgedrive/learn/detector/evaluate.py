@@ -85,17 +85,19 @@ def evaluate_onnx(
     png: str | Path | None = None,
     agnostic_iou: float | None = 0.7,
 ) -> dict[str, Any]:
-    """Metrics of the exported model through the robot-side runtime (``OnnxSignDetector``).
+    """Metrics of an exported model through the robot-side runtime
+    (:func:`~edgedrive.perception.yolo_onnx.open_sign_detector`: edgedrive's export or an
+    Ultralytics one).
 
     ``agnostic_iou`` is the runtime's class-agnostic NMS (None: per-class NMS only, as in torch).
     """
-    from edgedrive.perception.detector import OnnxSignDetector
+    from edgedrive.perception.yolo_onnx import open_sign_detector
 
     classes, samples = read_boxes_dataset(data_dir)
     chosen = [s for s in samples if s.split == split]
     if not chosen:
         raise ValueError(f"{data_dir}: no samples with split {split!r}")
-    det = OnnxSignDetector(onnx_path, threads=threads, conf=0.0, agnostic_iou=agnostic_iou)
+    det = open_sign_detector(onnx_path, conf=0.0, threads=threads, agnostic_iou=agnostic_iou)
     preds = []
     for s in chosen:
         bgr = cv2.imread(str(s.image), cv2.IMREAD_COLOR)
