@@ -104,5 +104,8 @@ def progress_bar(
         # A transient bar shows up in a log only if it is slow enough to be worth a line.
         delay=0.0 if leave else interval_s,
         ncols=0,  # the counts and rates only: a drawn bar is noise in a log
+        # Lines in a log have no screen position: without this, a bar left open elsewhere (a
+        # loop that raised) makes tqdm move the cursor up ("\x1b[A") for the next one.
+        position=0,
         **kw,
     )
