@@ -151,13 +151,13 @@ def main() -> None:
     args = ap.parse_args()
     scans = make_scans(args.scans)
     print(f"collision monitor, {N_BEAMS} beams per scan, command {CMD}")
-    print(f"{'profile':<8} {'zones':>5} {'vectorized ms':>14} {'loop ms':>9} {'speed-up':>9}")
-    for name in ("seed", "zones"):
+    print(f"{'profile':<12} {'zones':>5} {'vectorized ms':>14} {'loop ms':>9} {'speed-up':>9}")
+    for name in ("front_sector", "zones"):
         cfg = load_collision_config(name)
         vec, actions = time_monitor(cfg, scans)
         loop = time_baseline(cfg, scans[: args.baseline_scans])
         print(
-            f"{name:<8} {len(cfg.zones):>5} {vec * 1e3:>14.3f} {loop * 1e3:>9.2f}"
+            f"{name:<12} {len(cfg.zones):>5} {vec * 1e3:>14.3f} {loop * 1e3:>9.2f}"
             f" {loop / vec:>8.0f}x   verdicts: {dict(actions)}"
         )
 

@@ -24,7 +24,7 @@ PYBULLET_REFERENCE_FPS = {(960, 544): 9.0, (224, 224): 75.0}
 
 
 def camera_for(w: int, h: int) -> CameraSpec:
-    base = load_camera("seed000")
+    base = load_camera("originbot_x3")
     if (w, h) == (base.width, base.height):
         return base
     scale = w / base.width

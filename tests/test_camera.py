@@ -49,7 +49,7 @@ def test_robot_pose_moves_the_view():
     assert b == pytest.approx(a)
 
 
-@pytest.mark.parametrize("profile", ["seed000", "seed002"])
+@pytest.mark.parametrize("profile", ["originbot_x3", "turtlebot4_yolo"])
 def test_pixel_to_floor_to_pixel_round_trip(profile):
     cam = Camera(load_camera(profile))
     pose = (0.3, -0.2, 0.7)
@@ -63,13 +63,13 @@ def test_pixel_to_floor_to_pixel_round_trip(profile):
 
 
 def test_pixels_above_horizon_do_not_hit_the_floor():
-    cam = Camera(load_camera("seed000"))
+    cam = Camera(load_camera("originbot_x3"))
     uv = np.array([[480.0, max(cam.horizon_row - 10, 0)]])
     assert np.isnan(cam.pixel_to_floor((0, 0, 0), uv)).all()
 
 
-def test_seed_crop_sees_the_floor_ahead():
-    cam = Camera(load_camera("seed000"))
+def test_originbot_x3_crop_sees_the_floor_ahead():
+    cam = Camera(load_camera("originbot_x3"))
     assert (cam.width, cam.height) == (contract.FRAME_WIDTH, contract.FRAME_HEIGHT)
     top, bottom = cam.line_crop_rows()
     assert (top, bottom) == (contract.CROP_TOP, contract.CROP_BOTTOM)
@@ -83,7 +83,7 @@ def test_seed_crop_sees_the_floor_ahead():
 
 
 def test_floor_homography_matches_projection():
-    cam = Camera(load_camera("seed000"))
+    cam = Camera(load_camera("originbot_x3"))
     pose = (1.0, 0.5, -0.4)
     pts = np.array([[1.5, 0.4], [1.3, 0.7], [1.6, 0.6]])
     h = cam.floor_homography(pose)

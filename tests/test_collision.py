@@ -1,4 +1,4 @@
-"""Collision monitor: seed profile, zones, LaserScan semantics, timeouts, configuration."""
+"""Collision monitor: the front_sector profile, zones, LaserScan semantics, timeouts, configuration."""
 
 from __future__ import annotations
 
@@ -48,8 +48,8 @@ def make_scan(
     )
 
 
-def seed_monitor(**overrides) -> CollisionMonitor:
-    data = load_collision_config("seed").model_dump()
+def front_sector_monitor(**overrides) -> CollisionMonitor:
+    data = load_collision_config("front_sector").model_dump()
     data.update(overrides)
     return CollisionMonitor(validate(CollisionConfig, data, "test"))
 
@@ -62,7 +62,7 @@ def zone_cfg(*zones: dict, yaw_deg: float = 0.0, **kw) -> CollisionConfig:
 BOX_AHEAD = {"type": "polygon", "points_m": [[0.1, 0.2], [0.5, 0.2], [0.5, -0.2], [0.1, -0.2]]}
 
 
-# ---------------------------------------------------------------- the seed profile
+# -------------------------------------------------------- the front_sector profile
 
 
 def test_shipped_profiles_load():
@@ -73,22 +73,22 @@ def test_shipped_profiles_load():
     assert load_collision_config(COLLISION_PROFILES["zones"]).profile == "zones"
 
 
-def test_seed_front_obstacle_stops_and_side_one_does_not():
-    # The seed's lidar: front = lidar 90 deg.
-    mon = seed_monitor()
+def test_front_sector_front_obstacle_stops_and_side_one_does_not():
+    # The front_sector profile's lidar: front = lidar 90 deg.
+    mon = front_sector_monitor()
     rep = mon.update_scan(make_scan({(85.0, 95.0): 0.3}))
     assert rep.zone_counts["front"] == 21
     assert mon.obstacle
     v = mon.step(Twist(0.2, 0.3), now=0.1)
     assert v.stopped and v.action == "stop" and v.cmd == Twist(0.0, 0.0)
 
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     mon.update_scan(make_scan({(0.0, 10.0): 0.3}))  # the robot's right side
     assert not mon.obstacle
     assert mon.step(Twist(0.2, 0.3), now=0.1).cmd == Twist(0.2, 0.3)
 
 
-def test_seed_sector_edges_and_distance():
+def test_front_sector_sector_edges_and_distance():
     # Sector is +-45 deg in the robot frame = lidar 45..135 deg.
     for lo, hi, expect in [
         (131.0, 134.0, True),
@@ -96,16 +96,16 @@ def test_seed_sector_edges_and_distance():
         (137.0, 140.0, False),
         (40.0, 43.0, False),
     ]:
-        mon = seed_monitor()
+        mon = front_sector_monitor()
         mon.update_scan(make_scan({(lo, hi): 0.3}))
         assert mon.obstacle is expect, (lo, hi)
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     mon.update_scan(make_scan({(85.0, 95.0): 0.45}))
     assert not mon.obstacle
 
 
-def test_seed_min_points_is_four():
-    mon = seed_monitor()
+def test_front_sector_min_points_is_four():
+    mon = front_sector_monitor()
     mon.update_scan(make_scan({(90.0, 91.0): 0.3}))  # 3 beams at 0.5 deg
     assert mon.last_report.zone_counts["front"] == 3
     assert not mon.obstacle
@@ -115,7 +115,7 @@ def test_seed_min_points_is_four():
 
 def test_other_scan_geometry_same_answer():
     # A driver that reports -180..180 deg at 1 deg: no beam index is hard-coded.
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     mon.update_scan(make_scan({(85.0, 95.0): 0.3}, angle_min_deg=-180.0, inc_deg=1.0, n=360))
     assert mon.obstacle
     mon.update_scan(make_scan({(-95.0, -85.0): 0.3}, angle_min_deg=-180.0, inc_deg=1.0, n=360))
@@ -126,7 +126,7 @@ def test_other_scan_geometry_same_answer():
 
 
 def test_mounting_yaw_180_sees_obstacle_at_the_rear_beams():
-    mon = seed_monitor(lidar={"x_m": 0.0, "y_m": 0.0, "yaw_deg": 180.0})
+    mon = front_sector_monitor(lidar={"x_m": 0.0, "y_m": 0.0, "yaw_deg": 180.0})
     mon.update_scan(make_scan({(175.0, 185.0): 0.3}))
     assert mon.obstacle
     pts = mon.points
@@ -162,7 +162,7 @@ def test_mount_offset_moves_points_into_base_frame():
     ],
 )
 def test_invalid_ranges_are_not_points_and_are_counted(value, field):
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     rep = mon.update_scan(make_scan({(80.0, 100.0): value}, fill=2.0))
     assert getattr(rep, field) == 41
     assert rep.n_points == 720 - 41
@@ -172,7 +172,7 @@ def test_invalid_ranges_are_not_points_and_are_counted(value, field):
 
 
 def test_above_range_max_is_not_a_point():
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     rep = mon.update_scan(make_scan({(80.0, 100.0): 0.35}, range_max=0.3))
     assert rep.n_above_max == 41 and not mon.obstacle
     rep = mon.update_scan(make_scan({(80.0, 100.0): 0.35}, range_max=0.5))
@@ -180,14 +180,14 @@ def test_above_range_max_is_not_a_point():
 
 
 def test_negative_inf_as_point_option():
-    mon = seed_monitor(negative_inf_as_point=True)
+    mon = front_sector_monitor(negative_inf_as_point=True)
     rep = mon.update_scan(make_scan({(80.0, 100.0): -math.inf}))
     assert rep.n_neg_inf == 41 and rep.zone_counts["front"] == 41
     assert mon.obstacle
 
 
 def test_bad_scan_raises():
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     scan = make_scan()
     scan.angle_increment = 0.0
     with pytest.raises(ValueError, match="angle_increment"):
@@ -231,7 +231,7 @@ def test_debounce_and_release():
 
 
 def test_obstacle_stop_then_resume():
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     cmd = Twist(0.2, 0.0)
     mon.update_scan(make_scan(stamp=0.0))
     assert mon.step(cmd, 0.05).cmd == cmd
@@ -243,7 +243,7 @@ def test_obstacle_stop_then_resume():
 
 
 def test_source_timeout_stops():
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     cmd = Twist(0.2, 0.1)
     v = mon.step(cmd, 0.0)
     assert v.stopped and v.action == "no_scan"
@@ -257,7 +257,7 @@ def test_source_timeout_stops():
 
 
 def test_non_finite_command_stops():
-    mon = seed_monitor()
+    mon = front_sector_monitor()
     mon.update_scan(make_scan())
     assert mon.step(Twist(math.nan, 0.0), 0.0).action == "invalid_cmd"
 

@@ -63,7 +63,7 @@ def test_model_registry_and_shapes() -> None:
         net, got = models.build_model(name)
         assert got == spec
         assert net.eval()(torch.zeros(2, *spec.shape[1:])).shape == (2, 2)
-    assert models.model_info("resnet18").spec == pp.SEED_SPEC
+    assert models.model_info("resnet18").spec == pp.RESNET18_224_SPEC
     with pytest.raises(ValueError, match="known: fast, linecnn, resnet18, seed"):
         models.build_model("yolo")
     assert models.training_throughput("fast", batch_size=2, steps=1, threads=1) > 0

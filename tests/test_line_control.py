@@ -1,4 +1,4 @@
-"""Line controllers: the seed's law, the PD controller's sign, limits, lost-line and NaN stops."""
+"""Line controllers: the originbot_x3 law, the PD controller's sign, limits, lost-line and NaN stops."""
 
 from __future__ import annotations
 
@@ -44,21 +44,21 @@ def run(ctrl, xs, t0: float = 0.0):
     ]
 
 
-# ---------------------------------------------------------------------------- seed
+# -------------------------------------------------------------------- originbot_x3
 
 
 @pytest.mark.parametrize(
     ("x", "w"), [(480.0, 0.0), (780.0, -1.0), (180.0, 1.0), (960.0, -1.6), (0.0, 1.6)]
 )
-def test_seed_law_numbers(x, w):
-    ctrl = load_line_controller("seed")
+def test_originbot_x3_law_numbers(x, w):
+    ctrl = load_line_controller("originbot_x3")
     cmd = ctrl.step(seen(x), 0.0)
     assert cmd.angular_z == pytest.approx(w)
     assert cmd.linear_x == pytest.approx(0.1)
 
 
-def test_seed_stops_on_lost_and_nan():
-    ctrl = load_line_controller("seed")
+def test_originbot_x3_stops_on_lost_and_nan():
+    ctrl = load_line_controller("originbot_x3")
     assert ctrl.step(LOST, 0.0) == STOP
     assert ctrl.step(LineEstimate(float("nan"), MID_ROW, 1.0, False), 0.1) == STOP
     assert ctrl.step(seen(500.0), 0.2).linear_x > 0
@@ -229,8 +229,8 @@ def test_load_from_path_and_errors(tmp_path):
         load_line_controller(tmp_path / "nope.yaml")
 
 
-def test_seed_profile_reads_contract_constants():
-    ctrl = load_line_controller("seed")
+def test_originbot_x3_profile_reads_contract_constants():
+    ctrl = load_line_controller("originbot_x3")
     assert isinstance(ctrl, SeedLineController)
     assert ctrl.config.center_x_px == contract.SEED_CENTER_X_PX
     assert ctrl.config.gain_divisor_px == contract.SEED_GAIN_DIVISOR_PX

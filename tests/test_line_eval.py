@@ -62,7 +62,14 @@ def test_a_blind_detector_fails_laps_and_is_counted(tmp_path):
 
 def test_evaluate_writes_results_json(tmp_path):
     evaluate(
-        ["oval"], ["threshold"], ["nominal"], ["seed"], tmp_path, laps=1, jobs=1, progress=False
+        ["oval"],
+        ["threshold"],
+        ["nominal"],
+        ["originbot_x3"],
+        tmp_path,
+        laps=1,
+        jobs=1,
+        progress=False,
     )
     data = json.loads((tmp_path / "results.json").read_text())
     run = data["runs"][0]
@@ -81,7 +88,11 @@ def test_evaluate_writes_results_json(tmp_path):
         "perception_fps",
     ):
         assert key in run
-    assert run["world"] == "oval" and run["controller"] == "seed" and run["model"] == "threshold"
+    assert (
+        run["world"] == "oval"
+        and run["controller"] == "originbot_x3"
+        and run["model"] == "threshold"
+    )
     assert math.isfinite(run["mean_cross_track_error_m"])
     assert (tmp_path / "trajectories.png").stat().st_size > 0
     assert list(tmp_path.glob("camera_*.gif"))

@@ -106,7 +106,7 @@ def test_checkpoint_stores_arch_and_old_linecnn_checkpoints_load_flat(tmp_path: 
 
 def test_resnet18_checkpoint_has_no_arch_options(tmp_path: Path) -> None:
     net, spec = models.build_model("resnet18")
-    assert net.fc.out_features == 2 and spec == pp.SEED_SPEC
+    assert net.fc.out_features == 2 and spec == pp.RESNET18_224_SPEC
     path = models.save_checkpoint(tmp_path / "r.pt", net, "resnet18", spec)
     back, _, ckpt = models.load_checkpoint(path)
     assert ckpt["arch"] == {} and back.fc.in_features == 512

@@ -108,7 +108,7 @@ def test_onnx_feeds_the_shared_preprocessing(tmp_path):
     det = OnnxLineDetector(mean_model(tmp_path))
     frame = line_frame(300.0, slope=0.3)
     frame[..., 0] = 20  # blue floor level differs from red: a BGR/RGB swap shows
-    ref = pp.preprocess(frame, "bgr8", pp.SEED_SPEC).astype(np.float64)
+    ref = pp.preprocess(frame, "bgr8", pp.RESNET18_224_SPEC).astype(np.float64)
     expected = (ref[0, 0].mean(), ref[0, 2].mean())  # normalized R and B means
     assert abs(expected[0] - expected[1]) > 1.0
     tol = 1e-3  # float32 accumulation in ONNX Runtime
@@ -177,7 +177,7 @@ def test_onnx_input_size_from_graph_and_metadata(tmp_path):
     dyn = constant_model(
         tmp_path, [0.0, 0.0], h="H", w="W", metadata={INPUT_SPEC_METADATA_KEY: "seed"}
     )
-    assert OnnxLineDetector(dyn).spec == pp.SEED_SPEC
+    assert OnnxLineDetector(dyn).spec == pp.RESNET18_224_SPEC
     # The InputSpec.to_metadata form is understood too.
     spec = pp.InputSpec(96, 48, mean=(0.5, 0.5, 0.5), std=(0.25, 0.25, 0.25))
     full = constant_model(tmp_path, [0.0, 0.0], h=48, w=96, metadata=spec.to_metadata())

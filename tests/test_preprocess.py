@@ -117,7 +117,8 @@ def test_resize_keeps_the_line_position() -> None:
 
 
 def test_spec_registry_and_metadata() -> None:
-    assert pp.get_spec("seed") == pp.SEED_SPEC == pp.InputSpec(224, 224)
+    assert pp.get_spec("resnet18_224") == pp.RESNET18_224_SPEC == pp.InputSpec(224, 224)
+    assert pp.get_spec("seed") == pp.RESNET18_224_SPEC  # the older name
     assert pp.get_spec("fast") == pp.FAST_SPEC
     with pytest.raises(ValueError, match="known: fast, resnet18_224"):
         pp.get_spec("huge")
@@ -142,7 +143,7 @@ def _training_input(image_file: Path, spec: pp.InputSpec) -> np.ndarray:
     return ds[0][0].numpy()
 
 
-@pytest.mark.parametrize("spec", [pp.SEED_SPEC, pp.FAST_SPEC], ids=["seed", "fast"])
+@pytest.mark.parametrize("spec", [pp.RESNET18_224_SPEC, pp.FAST_SPEC], ids=["resnet18_224", "fast"])
 def test_runtime_equals_training_for_every_encoding(tmp_path: Path, spec: pp.InputSpec) -> None:
     pytest.importorskip("torch")
     frame = _frame(3)
@@ -190,8 +191,8 @@ def _normalize_arithmetic(rgb_u8: np.ndarray, spec: pp.InputSpec) -> np.ndarray:
 
 @pytest.mark.parametrize(
     "spec",
-    [pp.SEED_SPEC, pp.FAST_SPEC, pp.InputSpec(96, 48, [0.5, 0.4, 0.3], [0.2, 0.3, 0.25])],
-    ids=["seed", "fast", "custom-lists"],
+    [pp.RESNET18_224_SPEC, pp.FAST_SPEC, pp.InputSpec(96, 48, [0.5, 0.4, 0.3], [0.2, 0.3, 0.25])],
+    ids=["resnet18_224", "fast", "custom-lists"],
 )
 def test_lookup_normalization_is_bit_identical(spec: pp.InputSpec) -> None:
     # Every grey level in every channel, then real frames through the fused path.
@@ -227,7 +228,7 @@ def test_lookup_normalization_matches_training_torch() -> None:
 
     from edgedrive.learn.train_line import normalize_torch
 
-    for spec in (pp.SEED_SPEC, pp.FAST_SPEC):
+    for spec in (pp.RESNET18_224_SPEC, pp.FAST_SPEC):
         levels = torch.arange(256, dtype=torch.uint8).repeat(3, 1).view(3, 1, 256)
         np.testing.assert_array_equal(
             normalize_torch(levels, spec).numpy()[:, 0], pp.normalize_lut(spec)

@@ -87,8 +87,8 @@ class Robot:
 
 
 @pytest.fixture
-def seed() -> SignController:
-    return SignController(load_sign_config("seed"))
+def tb4() -> SignController:
+    return SignController(load_sign_config("turtlebot4_yolo"))
 
 
 # ---------------------------------------------------------------- signs.py
@@ -118,20 +118,22 @@ def test_sign_classes_and_mirrors():
 def test_profiles_load_and_errors(tmp_path):
     for name in SIGN_PROFILES:
         assert load_sign_config(name).profile == name
-    data = load_sign_config("seed").model_dump()
+    data = load_sign_config("turtlebot4_yolo").model_dump()
     del data["actions"]["stop"]
     with pytest.raises(ConfigError, match=r"t\.yaml: actions: .*missing sign classes \['stop'\]"):
         validate(SignControllerConfig, data, "t.yaml")
-    data = load_sign_config("seed").model_dump()
+    data = load_sign_config("turtlebot4_yolo").model_dump()
     data["actions"]["yield"] = {"type": "go"}
     with pytest.raises(ConfigError, match="unknown sign classes"):
         validate(SignControllerConfig, data, "t.yaml")
-    data = load_sign_config("seed").model_dump()
+    data = load_sign_config("turtlebot4_yolo").model_dump()
     data["actions"]["stop"]["trigger_distance_m"] = 0.4
     with pytest.raises(ConfigError, match="does not apply"):
         validate(SignControllerConfig, data, "t.yaml")
     bad = tmp_path / "bad.yaml"
-    bad.write_text(load_sign_config("seed").model_dump_json().replace("min_confidence", "min_conf"))
+    bad.write_text(
+        load_sign_config("turtlebot4_yolo").model_dump_json().replace("min_confidence", "min_conf")
+    )
     with pytest.raises(ConfigError, match=r"bad\.yaml: min_conf: unknown key"):
         load_sign_config(bad)
 
@@ -142,15 +144,15 @@ def test_profiles_load_and_errors(tmp_path):
 @pytest.mark.parametrize(
     ("name", "speed"), [("speed_10", 0.1), ("speed_20", 0.2), ("speed_30", 0.35)]
 )
-def test_speed_signs_set_cruise_speed(seed, name, speed):
-    r = Robot(seed)
+def test_speed_signs_set_cruise_speed(tb4, name, speed):
+    r = Robot(tb4)
     r.run(0.5)
     assert r.cmd == Twist(0.2, 0.0)  # default speed
     cmd = r.step([det(name)])
-    assert cmd == Twist(speed, 0.0) and seed.state == SignState.CRUISE
+    assert cmd == Twist(speed, 0.0) and tb4.state == SignState.CRUISE
     # Persistent after the sign is gone.
     assert r.run(3.0) == Twist(speed, 0.0)
-    assert [e.sign for e in seed.events] == [name]
+    assert [e.sign for e in tb4.events] == [name]
 
 
 def test_confirm_frames_ignores_a_single_misread_frame():
@@ -173,39 +175,39 @@ def test_confirm_frames_ignores_a_single_misread_frame():
     assert [e.sign for e in ctrl.events] == ["speed_30"]
 
 
-def test_bump_slows_then_restores(seed):
-    r = Robot(seed)
+def test_bump_slows_then_restores(tb4):
+    r = Robot(tb4)
     r.step([det("speed_30")])
     r.run(3.0)  # speed_30 out of view -> re-armed; cruise 0.35
     assert r.step([det("bump")]) == Twist(0.05, 0.0)
-    assert seed.state == SignState.SLOW
+    assert tb4.state == SignState.SLOW
     assert r.run(1.0, [det("bump", 40)]) == Twist(0.05, 0.0)
     assert r.run(1.9) == Twist(0.05, 0.0)  # still within hold_after_lost_s = 2 s
     assert r.run(0.2) == Twist(0.35, 0.0)
-    assert seed.state == SignState.CRUISE
-    assert seed.transitions[-1].reason == "bump passed"
+    assert tb4.state == SignState.CRUISE
+    assert tb4.transitions[-1].reason == "bump passed"
 
 
-def test_a_turn_sign_seen_over_a_bump_keeps_the_slow_speed(seed):
-    r = Robot(seed)
+def test_a_turn_sign_seen_over_a_bump_keeps_the_slow_speed(tb4):
+    r = Robot(tb4)
     assert r.step([det("bump", 40)]) == Twist(0.05, 0.0)
     # A far left turn beyond the bump (bigger box than the bump's: it would win): still slow.
     assert r.run(1.0, [det("bump", 30), det("left_turn", 35)]) == Twist(0.05, 0.0)
-    assert seed.state == SignState.SLOW and seed.target is None
+    assert tb4.state == SignState.SLOW and tb4.target is None
     # Once close, the turn starts from SLOW, as it would from APPROACH.
     r.step([det("left_turn", 46)])
-    assert seed.state == SignState.TURNING and seed.target == "left_turn"
-    assert [e.sign for e in seed.events] == ["bump", "left_turn"]
+    assert tb4.state == SignState.TURNING and tb4.target == "left_turn"
+    assert [e.sign for e in tb4.events] == ["bump", "left_turn"]
 
 
-def test_straight_resumes_default_speed(seed):
-    r = Robot(seed)
+def test_straight_resumes_default_speed(tb4):
+    r = Robot(tb4)
     r.step([det("speed_10")])
     assert r.step([det("straight", 40)]) == Twist(0.2, 0.0)  # largest box: straight
     r.run(3.0)
     r.step([det("bump")])
     assert r.step([det("straight")]) == Twist(0.2, 0.0)
-    assert seed.state == SignState.CRUISE
+    assert tb4.state == SignState.CRUISE
 
 
 def _turn_through(ctrl: SignController, name: str, yaw0: float = 0.0):
@@ -230,17 +232,17 @@ def _turn_through(ctrl: SignController, name: str, yaw0: float = 0.0):
     ("name", "deg"),
     [("left_turn", 90), ("right_turn", -90), ("left_Uturn", 180), ("right_Uturn", -180)],
 )
-def test_turn_signs_rotate_on_odometry(seed, name, deg):
-    r, first, rates = _turn_through(seed, name)
+def test_turn_signs_rotate_on_odometry(tb4, name, deg):
+    r, first, rates = _turn_through(tb4, name)
     assert math.copysign(1, first.angular_z) == math.copysign(1, deg)
     assert abs(first.angular_z) == pytest.approx(0.5)
     turned = math.degrees(r.yaw)
     assert abs(turned - deg) <= 2.0 + 0.5  # tolerance plus at most one slow tick of overshoot
-    assert abs(math.degrees(seed.turned_rad) - deg) <= 2.0
+    assert abs(math.degrees(tb4.turned_rad) - deg) <= 2.0
     # It slows down near the end and never drops below the minimum rate.
     assert abs(rates[-1]) < 0.5 and abs(rates[-1]) >= 0.1 - 1e-12
-    assert seed.events[-1].action == "turn"
-    states = [(t.from_state, t.to_state) for t in seed.transitions]
+    assert tb4.events[-1].action == "turn"
+    states = [(t.from_state, t.to_state) for t in tb4.transitions]
     assert states == [
         (SignState.CRUISE, SignState.APPROACH),
         (SignState.APPROACH, SignState.TURNING),
@@ -248,33 +250,33 @@ def test_turn_signs_rotate_on_odometry(seed, name, deg):
     ]
 
 
-def test_turn_across_the_angle_wrap(seed):
-    r, _, _ = _turn_through(seed, "left_turn", yaw0=math.radians(170))
+def test_turn_across_the_angle_wrap(tb4):
+    r, _, _ = _turn_through(tb4, "left_turn", yaw0=math.radians(170))
     assert math.degrees(r.yaw) == pytest.approx(260, abs=2.5)
 
 
-def test_stop_sign_holds_then_resumes_and_is_not_reacted(seed):
-    r = Robot(seed)
+def test_stop_sign_holds_then_resumes_and_is_not_reacted(tb4):
+    r = Robot(tb4)
     assert r.step([det("stop", 39)]) == Twist(0.2, 0.0)
-    assert seed.state == SignState.APPROACH
-    assert r.step([det("stop", 41)]) == Twist(0.0, 0.0)  # the seed stops at > 40 px
-    assert seed.state == SignState.STOPPED_AT_SIGN
+    assert tb4.state == SignState.APPROACH
+    assert r.step([det("stop", 41)]) == Twist(0.0, 0.0)  # turtlebot4_yolo stops at > 40 px
+    assert tb4.state == SignState.STOPPED_AT_SIGN
     assert r.run(2.9, [det("stop", 41)]) == Twist(0.0, 0.0)
     assert r.run(0.2, [det("stop", 41)]) == Twist(0.2, 0.0)  # held 3 s, resumes
     # Still in view: latched, so no second stop.
     assert r.run(1.0, [det("stop", 50)]) == Twist(0.2, 0.0)
-    assert "stop" in seed.latched
+    assert "stop" in tb4.latched
     r.run(2.1)  # out of view for rearm_after_s
-    assert "stop" not in seed.latched
+    assert "stop" not in tb4.latched
     r.step([det("stop", 41)])
-    assert seed.state == SignState.STOPPED_AT_SIGN
-    assert sum(e.sign == "stop" for e in seed.events) == 2
+    assert tb4.state == SignState.STOPPED_AT_SIGN
+    assert sum(e.sign == "stop" for e in tb4.events) == 2
 
 
-def test_every_class_has_an_effect(seed):
+def test_every_class_has_an_effect(tb4):
     """Each of the 10 classes, seen alone and close, changes the output or the state."""
     for name in SIGN_CLASSES:
-        ctrl = SignController(load_sign_config("seed"))
+        ctrl = SignController(load_sign_config("turtlebot4_yolo"))
         r = Robot(ctrl)
         # A cruise speed that differs from the sign's own speed and from the default.
         r.step([det("speed_30" if name == "speed_10" else "speed_10")])
@@ -288,18 +290,18 @@ def test_every_class_has_an_effect(seed):
 # ---------------------------------------------------------------- selection and dedup
 
 
-def test_largest_box_wins_and_confidence_threshold(seed):
-    r = Robot(seed)
+def test_largest_box_wins_and_confidence_threshold(tb4):
+    r = Robot(tb4)
     assert r.step([det("speed_10", 20), det("speed_30", 35)]) == Twist(0.35, 0.0)
-    ctrl = SignController(load_sign_config("seed"))
+    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl)
     assert r.step([det("speed_30", 30, conf=0.59)]) == Twist(0.2, 0.0)
     assert ctrl.stats["rejected_low_confidence"] == 1
     assert r.step([det("speed_30", 30, conf=0.6)]) == Twist(0.35, 0.0)
 
 
-def test_latched_sign_is_not_reacted_until_out_of_view(seed):
-    r = Robot(seed)
+def test_latched_sign_is_not_reacted_until_out_of_view(tb4):
+    r = Robot(tb4)
     r.step([det("speed_10")])
     # A smaller sign behind the latched one waits: the nearest sign's action stands.
     assert r.run(1.0, [det("speed_10"), det("speed_30", 10)]) == Twist(0.1, 0.0)
@@ -314,13 +316,13 @@ def test_latched_sign_is_not_reacted_until_out_of_view(seed):
     assert r.step([det("speed_10")]) == Twist(0.1, 0.0)
 
 
-def test_rejected_detections_are_counted(seed):
-    r = Robot(seed)
+def test_rejected_detections_are_counted(tb4):
+    r = Robot(tb4)
     bad_class = Detection(12, 0.9, 0, 0, 50, 50)
     mismatch = det("speed_30", 50, label="speed_10")
     degenerate = Detection(sign_index("speed_30"), 0.9, 10, 10, 10, 30)
     assert r.step([bad_class, mismatch, degenerate]) == Twist(0.2, 0.0)
-    s = seed.stats
+    s = tb4.stats
     assert (s["rejected_class_id"], s["rejected_label_mismatch"], s["rejected_degenerate_box"]) == (
         1,
         1,
@@ -329,32 +331,32 @@ def test_rejected_detections_are_counted(seed):
     assert s["detections_seen"] == 3 and s["detections_accepted"] == 0
 
 
-def test_lost_approach_returns_to_cruise(seed):
-    r = Robot(seed)
+def test_lost_approach_returns_to_cruise(tb4):
+    r = Robot(tb4)
     r.step([det("left_turn", 30)])
-    assert seed.state == SignState.APPROACH
+    assert tb4.state == SignState.APPROACH
     r.run(1.0)
-    assert seed.state == SignState.APPROACH
+    assert tb4.state == SignState.APPROACH
     r.run(0.1)
-    assert seed.state == SignState.CRUISE and "lost" in seed.transitions[-1].reason
+    assert tb4.state == SignState.CRUISE and "lost" in tb4.transitions[-1].reason
 
 
-def test_turn_timeout_when_the_robot_cannot_rotate(seed):
-    r = Robot(seed)
+def test_turn_timeout_when_the_robot_cannot_rotate(tb4):
+    r = Robot(tb4)
     r.step([det("right_turn", 50)])
-    assert seed.state == SignState.TURNING
+    assert tb4.state == SignState.TURNING
     frozen = r.odom()
     for _ in range(round(20.2 / DT)):
         # The wheels spin but the yaw never changes (stuck); odometry is still fresh.
         r.step([], odom=Odometry(r.t, frozen.pose, 0.0, 0.0))
-    assert seed.state == SignState.CRUISE and seed.stats["turn_timeouts"] == 1
+    assert tb4.state == SignState.CRUISE and tb4.stats["turn_timeouts"] == 1
 
 
 # ---------------------------------------------------------------- line follower input
 
 
-def test_base_command_from_a_line_follower(seed):
-    r = Robot(seed)
+def test_base_command_from_a_line_follower(tb4):
+    r = Robot(tb4)
     assert r.step([], base=Twist(0.1, 0.5)) == pytest.approx(Twist(0.2, 1.0))  # arc kept
     assert r.step([det("speed_10")], base=Twist(0.1, 0.5)) == pytest.approx(Twist(0.1, 0.5))
     assert r.step([], base=Twist(0.0, 0.3)) == Twist(0.0, 0.3)  # in-place: passed through
@@ -377,7 +379,9 @@ def test_pinhole_distance_profile():
     r.step([det("left_turn", 20, height=46)])  # 0.413 m <= 0.42 m
     assert ctrl.state == SignState.TURNING
     assert "distance 0.41 m" in ctrl.transitions[-1].reason
-    assert SignController(load_sign_config("seed")).estimate_distance_m(det("stop")) is None
+    assert (
+        SignController(load_sign_config("turtlebot4_yolo")).estimate_distance_m(det("stop")) is None
+    )
 
 
 @pytest.mark.parametrize(("height_px", "acts"), [(38.0, True), (20.0, False)])
@@ -405,13 +409,13 @@ def test_pinhole_approach_dead_reckons_a_sign_that_leaves_the_image(height_px, a
 def _scan(t: float, obstacle: bool) -> LaserScan:
     ranges = np.full(720, np.inf)
     if obstacle:
-        ranges[170:191] = 0.3  # lidar 85..95 deg = the seed robot's front
+        ranges[170:191] = 0.3  # lidar 85..95 deg = front_sector's front
     return LaserScan(t, 0.0, math.radians(359.5), math.radians(0.5), 0.12, 12.0, ranges)
 
 
 def test_obstacle_holds_and_resumes_the_interrupted_turn():
-    mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"))
+    mon = CollisionMonitor(load_collision_config("front_sector"))
+    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     assert r.step([]) == Twist(0.2, 0.0)
@@ -445,8 +449,8 @@ def test_obstacle_holds_and_resumes_the_interrupted_turn():
 
 
 def test_stale_scan_stops_through_the_monitor():
-    mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"))
+    mon = CollisionMonitor(load_collision_config("front_sector"))
+    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     r.run(0.5)
@@ -459,8 +463,8 @@ def test_stale_scan_stops_through_the_monitor():
 
 
 @pytest.mark.parametrize("bad", ["odom_nan", "base_nan", "det_nan", "odom_stale", "det_stale"])
-def test_bad_or_stale_inputs_stop(seed, bad):
-    r = Robot(seed)
+def test_bad_or_stale_inputs_stop(tb4, bad):
+    r = Robot(tb4)
     r.run(0.2)
     if bad == "odom_nan":
         cmd = r.step([], odom=Odometry(r.t, Pose2D(0.0, math.nan, 0.0), 0.0, 0.0))
@@ -473,30 +477,30 @@ def test_bad_or_stale_inputs_stop(seed, bad):
         assert r.cmd == Twist(0.2, 0.0)
         cmd = r.step([], odom=None)
         assert r.step([], odom=Odometry(r.t - 1.0, Pose2D(), 0.0, 0.0)) == Twist(0.0, 0.0)
-        assert seed.stats["odometry_out_of_order"] == 1
+        assert tb4.stats["odometry_out_of_order"] == 1
     else:
         r.run(1.5, dets=None)  # no detector frames
         cmd = r.step(None)
-    assert cmd == Twist(0.0, 0.0) and seed.state == SignState.SAFE_STOP
-    assert seed.transitions[-1].to_state == SignState.SAFE_STOP
+    assert cmd == Twist(0.0, 0.0) and tb4.state == SignState.SAFE_STOP
+    assert tb4.transitions[-1].to_state == SignState.SAFE_STOP
     assert r.step([]) == Twist(0.2, 0.0)
-    assert seed.state == SignState.CRUISE and seed.transitions[-1].reason == "inputs valid again"
+    assert tb4.state == SignState.CRUISE and tb4.transitions[-1].reason == "inputs valid again"
 
 
-def test_no_inputs_yet_is_a_safe_stop(seed):
-    assert seed.step(None, None, now=0.0) == Twist(0.0, 0.0)
-    assert seed.state == SignState.SAFE_STOP
-    assert seed.step([], None, now=math.nan) == Twist(0.0, 0.0)
-    assert seed.stats["time_nonfinite"] == 1
+def test_no_inputs_yet_is_a_safe_stop(tb4):
+    assert tb4.step(None, None, now=0.0) == Twist(0.0, 0.0)
+    assert tb4.state == SignState.SAFE_STOP
+    assert tb4.step([], None, now=math.nan) == Twist(0.0, 0.0)
+    assert tb4.stats["time_nonfinite"] == 1
 
 
-def test_transitions_are_logged(seed, caplog):
+def test_transitions_are_logged(tb4, caplog):
     with caplog.at_level(logging.INFO, logger="edgedrive.control.sign_controller"):
-        r = Robot(seed)
+        r = Robot(tb4)
         r.step([det("stop", 41)])
     assert any("CRUISE -> APPROACH" in m for m in caplog.messages)
     assert any("APPROACH -> STOPPED_AT_SIGN" in m for m in caplog.messages)
-    t = seed.transitions[-1]
+    t = tb4.transitions[-1]
     assert (t.time, t.from_state, t.to_state) == (
         0.0,
         SignState.APPROACH,
@@ -505,8 +509,8 @@ def test_transitions_are_logged(seed, caplog):
 
 
 def test_a_hold_longer_than_the_turn_timeout_does_not_end_the_turn():
-    mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"))
+    mon = CollisionMonitor(load_collision_config("front_sector"))
+    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     r.step([det("left_turn", 50)])
@@ -530,8 +534,8 @@ def test_a_hold_longer_than_the_turn_timeout_does_not_end_the_turn():
 
 
 def test_a_safe_stop_during_a_hold_ends_the_hold():
-    mon = CollisionMonitor(load_collision_config("seed"))
-    ctrl = SignController(load_sign_config("seed"))
+    mon = CollisionMonitor(load_collision_config("front_sector"))
+    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
     r.step([])

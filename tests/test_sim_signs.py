@@ -335,7 +335,7 @@ def test_signs_course_shows_every_class_as_a_label():
     assert sorted(s.class_name for s in world.signs) == sorted(SIGN_CLASSES)
     assert any(o.motion is None for o in world.obstacles)
     assert any(o.motion is not None for o in world.obstacles)
-    sim = Simulator(world, camera="seed002", render=False, seed=0)
+    sim = Simulator(world, camera="turtlebot4_yolo", render=False, seed=0)
     seen = set()
     for sg in world.signs:
         obs = sim.reset(s=(sg.s - 0.7) % sim.path.length, rebuild_scene=False)

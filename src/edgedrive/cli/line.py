@@ -275,7 +275,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--controller",
         default="pursuit",
-        help="seed, pd, pursuit or a controller YAML file; comma-separated",
+        help="originbot_x3, pd, pursuit or a controller YAML file; comma-separated",
     )
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")

@@ -30,7 +30,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from edgedrive.perception.preprocess import FAST_SPEC, SEED_SPEC, InputSpec
+from edgedrive.perception.preprocess import FAST_SPEC, RESNET18_224_SPEC, InputSpec
 
 CHECKPOINT_FORMAT = "edgedrive-line-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -190,7 +190,9 @@ class ModelInfo:
 
 
 MODELS: dict[str, ModelInfo] = {
-    "resnet18": ModelInfo("resnet18", SEED_SPEC, _build_resnet18, "seed ResNet18, fc->2, 224x224"),
+    "resnet18": ModelInfo(
+        "resnet18", RESNET18_224_SPEC, _build_resnet18, "ResNet18 (OriginBot X3's), fc->2, 224x224"
+    ),
     "linecnn": ModelInfo("linecnn", FAST_SPEC, _build_linecnn, "5-layer CNN, 160x64 (fast)"),
 }
 ALIASES: dict[str, str] = {"fast": "linecnn", "seed": "resnet18"}

@@ -31,7 +31,7 @@ class LineFollowEnv(gym.Env):
         self,
         world: str = "oval",
         robot: str = "originbot",
-        camera: str = "seed000",
+        camera: str = "originbot_x3",
         condition: str = "nominal",
         crop_only: bool = False,
         max_steps: int = 3000,

@@ -1,9 +1,9 @@
 name: signs_course
 description: >
-  Seed 002's course: a rounded-rectangle loop of black tape (4.0 m x 2.4 m, corner radius
+  The TurtleBot 4 sign course: a rounded-rectangle loop of black tape (4.0 m x 2.4 m, corner radius
   0.6 m, about 11.8 m a lap) on a grey floor, driven counter-clockwise, with one sign of each of
   the ten classes on a post 0.3 m to the right of the line, facing the oncoming robot, about a
-  metre apart (at the seed002 camera, 300x150 and fx 190 px, a 0.10 m face is 45 px wide at
+  metre apart (at the turtlebot4_yolo camera, 300x150 and fx 190 px, a 0.10 m face is 45 px wide at
   0.42 m and 8 px high at 2.4 m, so one or two signs are in view at a time). A static box stands
   on the line on the top straight and a box crosses the bottom straight back and forth;
   a low wall and a bin stand inside the loop.

@@ -1,14 +1,14 @@
 name: signs_route
 description: >
-  Seed 002's sign course for a robot that drives straight and reacts to signs (no line
+  A TurtleBot 4 sign course for a robot that drives straight and reacts to signs (no line
   follower): four straights joined by 90 deg corners, driven east, north, west, north (left,
   left, right), with a turn sign before each corner, speed, bump and straight signs along the
   straights and a stop sign at the end. Signs stand 0.25 m (turn signs: in view when
-  close) to 0.38 m (signs driven past: clear of the seed lidar's +-45 deg, 0.4 m stop sector)
-  beside the route, turned 20 deg towards it, so they face the oncoming robot and not the
-  robot on another straight. A turn sign stands 0.45 m past its corner: the sign controller's
-  pinhole rule (signs_camera.yaml: 0.42 m along the seed002 camera's axis, 0.08 m ahead of the
-  base) starts the turn in place about 0.47 m before the sign, braking adds up to 0.05 m at
+  close) to 0.38 m (signs driven past: clear of the front_sector collision profile's
+  +-45 deg, 0.4 m stop sector) beside the route, turned 20 deg towards it, so they face the
+  oncoming robot and not the robot on another straight. A turn sign stands 0.45 m past its
+  corner: the sign controller's pinhole rule (signs_camera.yaml: 0.42 m along the
+  turtlebot4_yolo camera's axis, 0.08 m ahead of the base) starts the turn in place about 0.47 m before the sign, braking adds up to 0.05 m at
   0.3 m/s, so the robot pivots within a few cm of the corner. Signs of the next straight are
   placed where they come into view only after the previous sign is done (a sign is about 10 px
   high, the oracle's minimum, 1.9 m away), because while the robot approaches a turn or stop
