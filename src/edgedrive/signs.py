@@ -12,6 +12,8 @@ augmentation; an augmentation that flips must swap labels with :func:`mirror_ind
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
 from numbers import Integral
 from typing import Final
 
@@ -112,3 +114,22 @@ def mirror_index(index: int) -> int:
 def flip_permutation() -> tuple[int, ...]:
     """``perm[i]`` is the class index that class ``i`` becomes under a horizontal flip."""
     return tuple(mirror_index(i) for i in range(NUM_SIGN_CLASSES))
+
+
+def _name_key(name: str) -> str:
+    # Case, surrounding space, inner spaces and dashes aside: "Left Turn", "left-turn" and
+    # "left_turn" are one name.
+    return re.sub(r"[\s\-]+", "_", str(name).strip()).lower()
+
+
+def match_class_names(
+    names: Sequence[str], classes: Sequence[str] = SIGN_CLASSES
+) -> dict[int, int | None]:
+    """Foreign class id (a position in ``names``) -> index of the class of the same name in
+    ``classes`` (the sign classes by default), or None for a name that matches none.
+
+    Names match ignoring case, surrounding space, and spaces or dashes against underscores
+    (``"Left Turn"``, ``"left-turn"`` and ``"left_turn"`` are one name).
+    """
+    index = {_name_key(c): i for i, c in enumerate(classes)}
+    return {i: index.get(_name_key(n)) for i, n in enumerate(names)}

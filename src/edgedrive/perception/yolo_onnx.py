@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import ast
 import json
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -42,7 +41,7 @@ import numpy as np
 import onnxruntime as ort
 
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
-from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES
+from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES, match_class_names
 from edgedrive.types import Detection
 
 Layout = Literal["v5", "v8"]
@@ -93,26 +92,15 @@ def parse_names(text: str, where: str) -> dict[int, str]:
     return out
 
 
-def _key(name: str) -> str:
-    return re.sub(r"[\s\-]+", "_", name.strip()).lower()
-
-
-_PROJECT_KEYS = {_key(n): i for i, n in enumerate(SIGN_CLASSES)}
-
-
 def map_class_names(names: Mapping[int, str], where: str) -> tuple[np.ndarray, list[str]]:
     """Project class id per model class (-1: no match) and the names that matched none.
 
     Raises :class:`ModelFormatError` naming ``where`` when no name matches a project class.
     """
-    table = np.full(len(names), -1, dtype=np.int64)
-    unknown: list[str] = []
-    for i in range(len(names)):
-        pid = _PROJECT_KEYS.get(_key(names[i]))
-        if pid is None:
-            unknown.append(names[i])
-        else:
-            table[i] = pid
+    ordered = [names[i] for i in range(len(names))]
+    matched = match_class_names(ordered)
+    table = np.array([-1 if j is None else j for j in matched.values()], dtype=np.int64)
+    unknown = [ordered[i] for i, j in matched.items() if j is None]
     if not (table >= 0).any():
         raise ModelFormatError(
             f"{where}: none of the model's class names {[names[i] for i in range(len(names))]} "

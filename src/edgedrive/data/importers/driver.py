@@ -18,8 +18,9 @@ from edgedrive.data.importers.common import (
 from edgedrive.data.importers.donkey import import_donkey_tub
 from edgedrive.data.importers.pickle_index import import_pickle_index
 from edgedrive.data.importers.xy import import_xy_folder
-from edgedrive.data.importers.yolo import import_yolo_folder, map_class_names, read_yolo_classes
+from edgedrive.data.importers.yolo import import_yolo_folder, read_yolo_classes
 from edgedrive.data.importers.yolo_layout import read_yolo_layout
+from edgedrive.signs import match_class_names
 
 FORMATS: dict[str, Task] = {
     "xy": Task.LINE,
@@ -69,12 +70,12 @@ def import_dataset(
         if classes is None:
             signs = default_sign_classes()
             by_name = found is not None and any(
-                v is not None for v in map_class_names(found, signs).values()
+                v is not None for v in match_class_names(found, signs).values()
             )
             classes = signs if by_name or found is None else found
         else:
             by_name = found is not None and any(
-                v is not None for v in map_class_names(found, classes).values()
+                v is not None for v in match_class_names(found, classes).values()
             )
         for src, layout in layouts.items():
             if layout is None:

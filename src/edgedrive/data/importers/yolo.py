@@ -29,6 +29,7 @@ from edgedrive.data.importers.common import (
     _session_of,
     _short,
 )
+from edgedrive.signs import match_class_names
 
 YOLO_CLASS_FILES = ("data.yaml", "dataset.yaml", "classes.txt", "obj.names", "labels.txt")
 # Normalized coordinates a hair outside [0, 1] come from float rounding in labelling tools.
@@ -290,7 +291,7 @@ def import_yolo_folder(
     report = ImportReport(str(src), "yolo")
     class_map: dict[int, int | None] | None = None
     if found is not None and by_name:
-        class_map = map_class_names(found, writer.classes)
+        class_map = match_class_names(found, writer.classes)
         unknown = [found[i] for i, j in class_map.items() if j is None]
         if unknown:
             report.notes.append(
@@ -311,16 +312,3 @@ def import_yolo_folder(
         class_map=class_map,
     )
     return _drain(items, writer, report, strict)
-
-
-def name_key(name: str) -> str:
-    """A class name compared loosely: case, surrounding space, inner spaces and dashes aside
-    (``"Left Turn"``, ``"left-turn"`` and ``"left_turn"`` are one name)."""
-    return re.sub(r"[\s\-]+", "_", str(name).strip()).lower()
-
-
-def map_class_names(names: Sequence[str], classes: Sequence[str]) -> dict[int, int | None]:
-    """Source class id -> index of the class of the same name (:func:`name_key`) in
-    ``classes``, or None for a name that matches none."""
-    index = {name_key(c): i for i, c in enumerate(classes)}
-    return {i: index.get(name_key(n)) for i, n in enumerate(names)}
