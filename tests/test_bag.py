@@ -385,9 +385,11 @@ def test_recover_counts_undecodable_messages(tmp_path: Path) -> None:
     from edgedrive.data.bag.writer import _BagWriter, _msgdef
 
     w = _BagWriter(tmp_path / "raw", "none", 4096)
-    ch = w.add_channel("/cmd_vel", bm.TWIST, _msgdef(bm.TWIST), bm.TYPESTORE.hash_rihs01(bm.TWIST))
+    ch = w.add_channel(
+        "/cmd_vel", bm.TWIST, _msgdef(bm.TWIST), bm.typestore().hash_rihs01(bm.TWIST)
+    )
     w.write(ch, 1, b"\x00\x01\x00\x00\x01")  # a CDR header and one byte: far too short
-    w.write(ch, 2, bm.TYPESTORE.serialize_cdr(bm.twist_to_msg(Twist(1.0, 2.0)), bm.TWIST))
+    w.write(ch, 2, bm.typestore().serialize_cdr(bm.twist_to_msg(Twist(1.0, 2.0)), bm.TWIST))
     w.close()
     report = recover(tmp_path / "raw", tmp_path / "fixed")
     assert report.counts == {"/cmd_vel": 1} and report.undecodable == {"/cmd_vel": 1}

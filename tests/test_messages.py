@@ -63,7 +63,7 @@ def test_the_typestore_classes_give_the_same_messages():
     from edgedrive.data import bag_messages as bm
 
     store = bm.typestore()
-    assert store is bm.typestore() is bm.TYPESTORE  # built once
+    assert store is bm.typestore()  # built once
     msg = bm.odom_to_msg(Odometry(4.0, Pose2D(1.0, -2.0, 0.75), 0.3, 0.1))
     raw = store.serialize_cdr(msg, m.ODOMETRY)
     back = m.odom_from_msg(store.deserialize_cdr(raw, m.ODOMETRY))

@@ -113,13 +113,6 @@ def typestore() -> Typestore:
     return build_typestore()
 
 
-def __getattr__(name: str) -> Any:
-    # ``TYPESTORE`` stays readable as a module attribute, built only when first read.
-    if name == "TYPESTORE":
-        return typestore()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def image_to_msg(img: Image) -> Any:
     """:func:`edgedrive.messages.image_to_msg` with the typestore's classes."""
     return _m.image_to_msg(img, typestore().types)
