@@ -26,6 +26,8 @@ from typing import Any, Final, TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from edgedrive.errors import UserError
+
 #: Limits of :func:`load_yaml` (every config file edgedrive ships is under 4 KB).
 MAX_YAML_BYTES: Final = 256 << 10
 MAX_YAML_DEPTH: Final = 64
@@ -46,12 +48,12 @@ def parse_choice(cls: type[E], value: object, noun: str, fold_case: bool = False
         return cls(str(value).lower() if fold_case else value)
     except ValueError:
         allowed = ", ".join(str(m.value) for m in cls)
-        raise ValueError(
+        raise UserError(
             f"unknown {noun} {bounded_repr(value)}; expected one of: {allowed}"
         ) from None
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A configuration file or value is invalid; the message says where and why."""
 
 

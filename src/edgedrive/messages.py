@@ -39,6 +39,7 @@ from typing import Any, Final
 import cv2
 import numpy as np
 
+from edgedrive.errors import UserError
 from edgedrive.types import CarCommand, Image, LaserScan, Odometry, Pose2D, Twist
 
 #: Message classes by full type name (a rosbags typestore's ``types``, or rclpy's classes).
@@ -250,7 +251,7 @@ def image_from_msg(msg: Any) -> Image:
         dtype, ch = _ENCODINGS[enc]
         itemsize = np.dtype(dtype).itemsize
         if raw.size != h * step or step < w * ch * itemsize:
-            raise ValueError(
+            raise UserError(
                 f"{enc} image of {w}x{h} px has step {step} and {raw.size} bytes of data"
             )
         rows = raw.reshape(h, step)[:, : w * ch * itemsize]
@@ -258,7 +259,7 @@ def image_from_msg(msg: Any) -> Image:
         typed = rows.view(np.dtype(dtype).newbyteorder(byteorder) if itemsize > 1 else dtype)
         data = typed.reshape(h, w) if ch == 1 else typed.reshape(h, w, ch)
     else:
-        raise ValueError(f"unsupported image encoding {enc!r}")
+        raise UserError(f"unsupported image encoding {enc!r}")
     return Image(stamp=stamp_of(msg.header), data=data, encoding=enc, frame_id=msg.header.frame_id)
 
 
@@ -272,7 +273,7 @@ def image_from_jpeg_msg(msg: Any) -> Image:
     flag = cv2.IMREAD_GRAYSCALE if src in ("mono8", "8UC1") else cv2.IMREAD_COLOR
     pixels = cv2.imdecode(np.asarray(msg.data, dtype=np.uint8), flag)
     if pixels is None:
-        raise ValueError(f"OpenCV could not decode the compressed image (format {fmt!r})")
+        raise UserError(f"OpenCV could not decode the compressed image (format {fmt!r})")
     encoding = "mono8" if pixels.ndim == 2 else "bgr8"
     if src == "rgb8" and pixels.ndim == 3:
         pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB)

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from edgedrive.errors import UserError
+
 
 def _remove(p: Path) -> None:
     if p.is_dir() and not p.is_symlink():
@@ -84,7 +86,7 @@ _SHOWN = 5  # foreign files named in a refusal
 Listing = Callable[[Path], "tuple[set[str], set[str]] | None"]
 
 
-class OutputDirError(FileExistsError):
+class OutputDirError(UserError, FileExistsError):
     """``--out`` may not be written or replaced; the message says why and what to do."""
 
 

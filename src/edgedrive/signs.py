@@ -17,6 +17,8 @@ from collections.abc import Sequence
 from numbers import Integral
 from typing import Final
 
+from edgedrive.errors import UserError
+
 SIGN_CLASSES: Final[tuple[str, ...]] = (
     "bump",
     "left_turn",
@@ -72,7 +74,7 @@ def sign_index(name: str) -> int:
     try:
         return SIGN_CLASSES.index(name)
     except ValueError:
-        raise ValueError(
+        raise UserError(
             f"unknown sign class {name!r}; expected one of {list(SIGN_CLASSES)}"
         ) from None
 

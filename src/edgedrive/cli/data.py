@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from edgedrive.cli.common import FRACTION, POSITIVE_INT, group, verb
+from edgedrive.errors import UserError
 
 
 def _cmd_bag_info(a: argparse.Namespace) -> int:
@@ -87,7 +88,7 @@ def _cmd_dataset_preview(a: argparse.Namespace) -> int:
 
     # OpenCV picks the image format by the file name and fails without one it knows.
     if Path(a.out).suffix.lower() != ".png":
-        raise ValueError(f"--out {a.out}: the contact sheet is a PNG; give a file name ending .png")
+        raise UserError(f"--out {a.out}: the contact sheet is a PNG; give a file name ending .png")
     return main_preview(a.path, a.out, n=a.n, split=a.split)
 
 
@@ -103,11 +104,11 @@ def _cmd_dataset_import(a: argparse.Namespace) -> int:
     options: dict = {}
     if a.rescale:
         if a.format != "xy":
-            raise ValueError(f"--rescale is for xy folders, not {a.format}")
+            raise UserError(f"--rescale is for xy folders, not {a.format}")
         options["rescale"] = True
     if a.missing_label is not None:
         if a.format != "yolo":
-            raise ValueError(f"--missing-label is for YOLO folders, not {a.format}")
+            raise UserError(f"--missing-label is for YOLO folders, not {a.format}")
         options["missing_label"] = a.missing_label
     try:
         # A pickle index is read with an unpickler that refuses every Python object.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from edgedrive.cli.common import verb
+from edgedrive.errors import UserError
 
 
 def _cmd_node(a: argparse.Namespace) -> int:
@@ -16,7 +17,7 @@ def _cmd_node(a: argparse.Namespace) -> int:
             print(f"  {name:18s} {target}")
         return 0
     if not a.name:
-        raise ValueError("give a node name (see `edgedrive node --list`) or module:Class")
+        raise UserError("give a node name (see `edgedrive node --list`) or module:Class")
     cls = resolve(a.name)
     return run_node(cls, a.ros_args)
 

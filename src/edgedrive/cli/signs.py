@@ -20,6 +20,7 @@ from edgedrive.cli.common import (
     split_list,
     verb,
 )
+from edgedrive.errors import UserError
 
 MODEL_HELP = (
     "sign detector ONNX file: `edgedrive export signs`' or an Ultralytics YOLOv5/v8+ export "
@@ -36,7 +37,7 @@ def _cmd_eval_signs(a: argparse.Namespace) -> int:
     from edgedrive.runconfig import save_config
 
     if (a.data is None) == (a.world is None):
-        raise ValueError("give --data DATASET (offline) or --world WORLD (closed loop), not both")
+        raise UserError("give --data DATASET (offline) or --world WORLD (closed loop), not both")
     cfg = config_from_args(EvalSignsConfig, a)
     out = Path(a.out)
     if a.data is not None:

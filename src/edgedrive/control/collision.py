@@ -53,6 +53,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from edgedrive.config import StrictModel, load_model
+from edgedrive.errors import UserError
 from edgedrive.types import STOP, LaserScan, Twist
 
 log = logging.getLogger(__name__)
@@ -366,16 +367,16 @@ class CollisionMonitor:
         """Take a scan: extract points in the base frame and update each zone's debounce state."""
         ranges = np.asarray(scan.ranges, dtype=np.float64)
         if ranges.ndim != 1 or ranges.size == 0:
-            raise ValueError(
+            raise UserError(
                 f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}"
             )
         for name in ("stamp", "angle_min", "angle_increment", "range_min", "range_max"):
             if not math.isfinite(getattr(scan, name)):
-                raise ValueError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
+                raise UserError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
         if scan.angle_increment == 0.0:
-            raise ValueError("LaserScan.angle_increment must be non-zero")
+            raise UserError("LaserScan.angle_increment must be non-zero")
         if not 0.0 <= scan.range_min < scan.range_max:
-            raise ValueError(
+            raise UserError(
                 f"LaserScan needs 0 <= range_min < range_max, got {scan.range_min}, {scan.range_max}"
             )
         n = ranges.size

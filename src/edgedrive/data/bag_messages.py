@@ -19,6 +19,7 @@ from functools import cache
 from typing import TYPE_CHECKING, Any
 
 from edgedrive import messages as _m
+from edgedrive.errors import UserError
 from edgedrive.messages import (  # re-exported for the bag modules
     CAR_COMMAND,
     COMPRESSED_IMAGE,
@@ -91,7 +92,7 @@ if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
 
-class BagError(RuntimeError):
+class BagError(UserError, RuntimeError):
     """A bag cannot be written, read or recovered; the message names the path and the reason."""
 
 

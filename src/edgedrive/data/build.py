@@ -44,6 +44,7 @@ from edgedrive.data.bag_messages import (
 from edgedrive.data.dataset import DatasetWriter, LabelError, Problem, Task, split_for_session
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.sync import ApproximateTimeSync, sync_messages
+from edgedrive.errors import UserError
 from edgedrive.perception.preprocess import crop
 from edgedrive.progress import progress_bar
 from edgedrive.types import CarCommand, Image, Twist
@@ -96,11 +97,11 @@ def _pick_topic(
     """
     if given is not None:
         if given not in topics:
-            raise ValueError(
+            raise UserError(
                 f"{bag}: no topic {given} ({flag}); the bag's topics: {_topic_list(topics)}"
             )
         if topics[given]["type"] not in types:
-            raise ValueError(
+            raise UserError(
                 f"{bag}: {flag} {given} is a {topics[given]['type']}; a {what} topic is one of "
                 f"{', '.join(types)}"
             )
@@ -113,7 +114,7 @@ def _pick_topic(
     # A default name with another type would read nothing at all: say so, with the types.
     kinds = ", ".join(f"{t} is a {topics[t]['type']}" for t in present)
     wrong = f" ({kinds}; a {what} topic is one of {', '.join(types)})" if present else ""
-    raise ValueError(
+    raise UserError(
         f"{bag}: no {what} topic: looked for {', '.join(defaults)}{wrong}; the bag's {what} "
         f"topics: {candidates}. Name yours with {flag} TOPIC"
         + ("" if candidates != "none" else f" (all its topics: {_topic_list(topics)})")
@@ -128,7 +129,7 @@ def plan_bags(
 ) -> list[_BagPlan]:
     """Open every bag and resolve its topics, so a bad bag fails before anything is written."""
     if not bags:
-        raise ValueError("no bags given")
+        raise UserError("no bags given")
     plans = []
     sessions = _session_names([Path(b) for b in bags])
     for bag, session in zip(map(Path, bags), sessions, strict=True):
@@ -141,7 +142,7 @@ def plan_bags(
         )
         if task is Task.LINE:
             if TRUTH_TOPIC not in topics:
-                raise ValueError(
+                raise UserError(
                     f"{bag}: no {TRUTH_TOPIC} topic, so no line labels: `--task line` labels "
                     "frames from the simulator's ground truth, and edgedrive has no labelling "
                     "tool for robot frames yet. What works on a robot's bag today: `--task "
@@ -150,7 +151,7 @@ def plan_bags(
                     "folders, and `edgedrive dataset import xy FOLDER`"
                 )
             if topics[TRUTH_TOPIC]["type"] != GROUND_TRUTH:
-                raise ValueError(
+                raise UserError(
                     f"{bag}: {TRUTH_TOPIC} is a {topics[TRUTH_TOPIC]['type']}, not a "
                     f"{GROUND_TRUTH}, so it holds no line labels (the bag's topics: "
                     f"{_topic_list(topics)})"
@@ -181,7 +182,7 @@ def _session_names(bags: Sequence[Path]) -> list[str]:
     paths = [b.resolve() for b in bags]
     dup = sorted({str(p) for p in paths if paths.count(p) > 1})
     if dup:
-        raise ValueError(f"bag given twice: {', '.join(dup)}")
+        raise UserError(f"bag given twice: {', '.join(dup)}")
     names = [p.name for p in paths]
     depth = 1
     while len(set(names)) < len(names):
@@ -257,14 +258,14 @@ def build_from_bags(
     """
     t = Task.parse(task)
     if t is Task.BOXES:
-        raise ValueError("the boxes task is built from the simulator's sign truth, not from a bag")
+        raise UserError("the boxes task is built from the simulator's sign truth, not from a bag")
     if every < 1:
-        raise ValueError(f"--every must be >= 1 (got {every})")
+        raise UserError(f"--every must be >= 1 (got {every})")
     plans = plan_bags(bags, t, image_topic, cmd_topic)
     overrides = dict(split_overrides or {})
     unknown = sorted(set(overrides) - {p.session for p in plans})
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"--val-session {', '.join(unknown)}: no such session; the sessions are the bags' "
             f"folder names: {', '.join(p.session for p in plans)}"
         )
@@ -305,7 +306,7 @@ def build_from_bags(
         if report.imported == 0:
             # Raised inside the writer's block, so no empty dataset is left at --out.
             bar.close()
-            raise ValueError(_nothing_usable(plans, report))
+            raise UserError(_nothing_usable(plans, report))
     bar.close()
     report.splits = writer.split_counts
     return report

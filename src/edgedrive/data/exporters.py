@@ -37,6 +37,7 @@ from edgedrive.data.dataset import (
     safe_name,
 )
 from edgedrive.data.importers import round_half_up, xy_name
+from edgedrive.errors import UserError
 from edgedrive.outputs import replaced_output
 
 # Export-made UUIDs are name-based (uuid5) so the same dataset always exports the same names.
@@ -70,7 +71,7 @@ def _open(dataset: Dataset | str | Path) -> Dataset:
     return dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
 
 
-class EmptyExportError(ValueError):
+class EmptyExportError(UserError):
     """An export wrote no sample; the message is the report, with every skip's reason."""
 
     def __init__(self, report: ExportReport, selected: int) -> None:
@@ -107,7 +108,7 @@ def export_xy(
     """
     ds = _open(dataset)
     if ds.task is not Task.LINE:
-        raise ValueError(f"xy_ export needs a line dataset; {ds.root} is {ds.task.value}")
+        raise UserError(f"xy_ export needs a line dataset; {ds.root} is {ds.task.value}")
     out = Path(out_dir)
     report = ExportReport(str(out), "xy")
     selected = _selected(ds, split)
@@ -158,7 +159,7 @@ def export_yolo(
     """Write a boxes dataset as a YOLO folder laid out by split, with ``data.yaml``."""
     ds = _open(dataset)
     if ds.task is not Task.BOXES:
-        raise ValueError(f"YOLO export needs a boxes dataset; {ds.root} is {ds.task.value}")
+        raise UserError(f"YOLO export needs a boxes dataset; {ds.root} is {ds.task.value}")
     out = Path(out_dir)
     report = ExportReport(str(out), "yolo")
     selected = _selected(ds, split)

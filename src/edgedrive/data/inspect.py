@@ -46,6 +46,7 @@ from edgedrive.data.importers import (
     iter_yolo_folder,
     read_yolo_classes,
 )
+from edgedrive.errors import UserError
 from edgedrive.progress import progress_bar
 
 # --------------------------------------------------------------------------------------------
@@ -346,7 +347,7 @@ def preview(
             return ds.load_image(s)
     else:
         if split is not None:
-            raise ValueError(f"{p}: --split is for edgedrive datasets; a {fmt} folder has none")
+            raise UserError(f"{p}: --split is for edgedrive datasets; a {fmt} folder has none")
         pool, task, classes, pixels = _folder_samples(p, fmt)
         size = None
 
@@ -355,7 +356,7 @@ def preview(
 
     chosen = pick_evenly(pool, n)
     if not chosen:
-        raise ValueError(f"{p}: no samples to preview" + (f" in split {split!r}" if split else ""))
+        raise UserError(f"{p}: no samples to preview" + (f" in split {split!r}" if split else ""))
     size = size or (chosen[0].width or 320, chosen[0].height or 240)
     tw = thumb_width
     th = max(1, round(tw * size[1] / size[0]))
@@ -454,14 +455,14 @@ def detect_format(path: str | Path) -> str:
     """'edgedrive', 'yolo' or 'xy' for a directory; raises ``ValueError`` if none fits."""
     p = Path(path)
     if not p.is_dir():
-        raise ValueError(f"{p}: not a directory")
+        raise UserError(f"{p}: not a directory")
     if is_dataset_dir(p) or (p / SAMPLES_FILE).is_file():
         return "edgedrive"
     if (p / "labels").is_dir() or read_yolo_classes(p) is not None:
         return "yolo"
     if any(XY_NAME.match(f.name) for f in p.rglob("xy_*")):
         return "xy"
-    raise ValueError(
+    raise UserError(
         f"{p}: not an edgedrive dataset ({HEADER_FILE}), a YOLO folder (labels/) or an xy_ folder"
     )
 
@@ -575,7 +576,7 @@ def validate(
         good = _collect(bar(iter_yolo_folder(p, names)), report)
         report.checked = len(good)
     else:
-        raise ValueError(f"unknown format {fmt!r}; expected auto, edgedrive, xy or yolo")
+        raise UserError(f"unknown format {fmt!r}; expected auto, edgedrive, xy or yolo")
     return report
 
 

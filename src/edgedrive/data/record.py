@@ -19,6 +19,7 @@ import numpy as np
 
 from edgedrive.data.bag import BagRecorder, RecordSummary
 from edgedrive.data.record_config import RecordConfig
+from edgedrive.errors import UserError
 from edgedrive.progress import progress_bar
 from edgedrive.runconfig import save_config
 from edgedrive.sim.expert import PurePursuitExpert, WanderingExpert
@@ -84,7 +85,7 @@ def make_driver(name: str, sim: Simulator, seed: int = 0, speed: float | None = 
         return expert
     if name == "wander":
         return WanderingExpert(expert, np.random.default_rng(seed + 7919), sim.dt)
-    raise ValueError(f"unknown driver {name!r}: choose one of {', '.join(DRIVERS)}")
+    raise UserError(f"unknown driver {name!r}: choose one of {', '.join(DRIVERS)}")
 
 
 def record_sim(

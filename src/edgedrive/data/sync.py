@@ -32,6 +32,8 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
+from edgedrive.errors import UserError
+
 __all__ = ["ApproximateTimeSync", "DropReason", "SyncedSet", "sync_messages"]
 
 
@@ -136,7 +138,7 @@ class ApproximateTimeSync:
         if i is None:
             raise KeyError(f"topic {topic!r} is not synchronized (topics: {list(self.topics)})")
         if not math.isfinite(stamp_s):
-            raise ValueError(f"{topic}: stamp must be finite, got {stamp_s!r}")
+            raise UserError(f"{topic}: stamp must be finite, got {stamp_s!r}")
         self.received[topic] += 1
         if stamp_s < self._last[i]:
             self.dropped[topic][DropReason.OUT_OF_ORDER] += 1

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from edgedrive.errors import UserError
 from edgedrive.eval.signs_config import DetectConfig
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.types import Detection
@@ -77,7 +78,7 @@ def input_kind(path: Path) -> InputKind:
         return "image"
     if suffix in VIDEO_SUFFIXES:
         return "video"
-    raise ValueError(
+    raise UserError(
         f"{path}: not an image ({', '.join(IMAGE_SUFFIXES)}), video "
         f"({', '.join(VIDEO_SUFFIXES)}), bag folder or .mcap file"
     )
@@ -114,11 +115,11 @@ def bag_image_topic(path: Path, topic: str | None) -> tuple[str, int]:
     listing = ", ".join(f"{t} ({v['type']})" for t, v in sorted(topics.items())) or "none"
     if topic is not None:
         if topic not in images:
-            raise ValueError(f"{path}: no image topic {topic!r} (topics: {listing})")
+            raise UserError(f"{path}: no image topic {topic!r} (topics: {listing})")
         return topic, int(images[topic]["count"])
     if len(images) != 1:
         what = "no image topic" if not images else "several image topics; pick one with --topic"
-        raise ValueError(f"{path}: {what} (topics: {listing})")
+        raise UserError(f"{path}: {what} (topics: {listing})")
     ((name, info),) = images.items()
     return name, int(info["count"])
 

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from edgedrive.control.line import load_line_controller
+from edgedrive.errors import UserError
 from edgedrive.media import contact_sheet, write_gif, write_png
 from edgedrive.parallel import process_pool
 from edgedrive.perception.line import (
@@ -108,7 +109,7 @@ def check_model_file(model: str, flag: str = "--model") -> None:
         head = f.read(4)
     if head == _ZIP_MAGIC or p.suffix.lower() in _CHECKPOINT_SUFFIXES:
         onnx_path = p.with_suffix(".onnx")
-        raise ValueError(
+        raise UserError(
             f"{flag} {model}: this is a PyTorch checkpoint, not an ONNX model; export it "
             f"first: `edgedrive export line --checkpoint {model} --out {onnx_path}` (add "
             "`--int8 --data DATASET` for the INT8 model), then pass the .onnx file"
@@ -119,7 +120,7 @@ def check_model_file(model: str, flag: str = "--model") -> None:
         ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
     except Exception as err:  # ONNX Runtime raises its own types for every kind of bad file
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ValueError(
+        raise UserError(
             f"{flag} {model}: not an ONNX model that ONNX Runtime can load ({first})"
         ) from None
 

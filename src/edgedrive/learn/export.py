@@ -21,6 +21,7 @@ import onnxruntime as ort
 import torch
 
 from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME, SEED_ONNX_OPSET
+from edgedrive.errors import UserError
 from edgedrive.learn.models import LABEL_CONVENTION, load_checkpoint
 from edgedrive.perception.preprocess import InputSpec
 from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_METADATA_KEY
@@ -86,7 +87,7 @@ def embed_detector_selfcheck(
         (s for s in samples if s.split == split and s.boxes), key=lambda s: (-len(s.boxes), s.id)
     )[:DETECTOR_SELFCHECK_FRAMES]
     if not chosen:
-        raise ValueError(f"{data_dir}: no {split!r} images with signs for the self-check")
+        raise UserError(f"{data_dir}: no {split!r} images with signs for the self-check")
     det = OnnxSignDetector(onnx_path, selfcheck="off")
     frames = []
     for s in chosen:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from edgedrive.errors import UserError
+
 #: Runs per latency measurement of an exported model.
 LATENCY_RUNS = 50
 LATENCY_THREADS = (1, 2)
@@ -72,7 +74,7 @@ def export_line_model(
     )
 
     if (int8 or x3) and data is None:
-        raise ValueError(
+        raise UserError(
             "--int8 needs --data DATASET (calibration and the accuracy gate)"
             if int8
             else "--x3 needs --data DATASET (its calibration images)"
@@ -123,7 +125,7 @@ def export_sign_model(
     from edgedrive.learn.latency import latency_table
 
     if int8 and data is None:
-        raise ValueError("--int8 needs --data DATASET (calibration and the accuracy gate)")
+        raise UserError("--int8 needs --data DATASET (calibration and the accuracy gate)")
     res = ExportResult(fp32=export_detector_onnx(checkpoint, out))
     if data is not None:
         n = embed_detector_selfcheck(res.fp32, data)

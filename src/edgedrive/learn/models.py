@@ -30,6 +30,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from edgedrive.errors import UserError
 from edgedrive.perception.preprocess import FAST_SPEC, RESNET18_224_SPEC, InputSpec
 
 CHECKPOINT_FORMAT = "edgedrive-line-checkpoint"
@@ -149,12 +150,12 @@ def _build_resnet18(spec: InputSpec, weights: str | Path | None = None) -> nn.Mo
         if isinstance(state, dict) and "state_dict" in state:
             state = state["state_dict"]
         if not isinstance(state, dict):
-            raise ValueError(f"{weights}: expected a state dict, got {type(state).__name__}")
+            raise UserError(f"{weights}: expected a state dict, got {type(state).__name__}")
         state = {k: v for k, v in state.items() if not k.startswith("fc.")}
         missing, unexpected = model.load_state_dict(state, strict=False)
         missing = [k for k in missing if not k.startswith("fc.")]
         if missing or unexpected:
-            raise ValueError(
+            raise UserError(
                 f"{weights}: not a ResNet18 state dict (missing {missing[:5]}, "
                 f"unexpected {list(unexpected)[:5]})"
             )
@@ -203,7 +204,7 @@ def model_info(name: str) -> ModelInfo:
     key = ALIASES.get(name, name)
     if key not in MODELS:
         known = ", ".join(sorted([*MODELS, *ALIASES]))
-        raise ValueError(f"unknown model {name!r}; known: {known}")
+        raise UserError(f"unknown model {name!r}; known: {known}")
     return MODELS[key]
 
 
@@ -288,11 +289,11 @@ def _unreadable(path: Path, err: BaseException) -> str:
 def _require(path: Path, ckpt: dict[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
     """``ckpt[key]`` checked to be of ``kind``; otherwise a ValueError naming file and key."""
     if key not in ckpt:
-        raise ValueError(f"{path}: checkpoint has no {key!r} entry (written by another program?)")
+        raise UserError(f"{path}: checkpoint has no {key!r} entry (written by another program?)")
     value = ckpt[key]
     if not isinstance(value, kind):
         want = kind.__name__ if isinstance(kind, type) else " or ".join(k.__name__ for k in kind)
-        raise ValueError(
+        raise UserError(
             f"{path}: checkpoint entry {key!r} is of type {type(value).__name__}; expected {want}"
         )
     return value
@@ -312,7 +313,7 @@ def _spec_of(path: Path, d: dict[str, Any]) -> InputSpec:
     except (KeyError, TypeError):
         ok = False
     if not ok:
-        raise ValueError(
+        raise UserError(
             f"{path}: checkpoint entry 'input' is not an input spec (expected width and height "
             "8-4096 px, and 3 finite mean and 3 positive std values)"
         )
@@ -340,36 +341,36 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, A
             warnings.simplefilter("ignore")
             ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises pickle, zip, key and runtime errors for a bad file
-        raise ValueError(
+        raise UserError(
             f"{path}: not a checkpoint of `edgedrive train line`{hint}: {_unreadable(path, err)}"
         ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not an edgedrive line checkpoint (format {CHECKPOINT_FORMAT!r})")
+        raise UserError(f"{path}: not an edgedrive line checkpoint (format {CHECKPOINT_FORMAT!r})")
     if ckpt.get("label") != LABEL_CONVENTION:
-        raise ValueError(
+        raise UserError(
             f"{path}: label convention {ckpt.get('label')!r} is not {LABEL_CONVENTION!r}"
         )
     name = _require(path, ckpt, "model", str)
     try:
         model_info(name)
     except ValueError as err:
-        raise ValueError(f"{path}: checkpoint entry 'model': {err}") from None
+        raise UserError(f"{path}: checkpoint entry 'model': {err}") from None
     spec = _spec_of(path, _require(path, ckpt, "input", dict))
     state = _require(path, ckpt, "state_dict", dict)
     if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()):
-        raise ValueError(f"{path}: checkpoint entry 'state_dict' is not a dict of named tensors")
+        raise UserError(f"{path}: checkpoint entry 'state_dict' is not a dict of named tensors")
     arch = ckpt.get("arch")
     if arch is None:
         # Checkpoints written before "arch" existed: their linecnn was the flat head.
         arch = {"head": "flat"} if model_info(name).name == "linecnn" else {}
     if not isinstance(arch, dict) or not all(isinstance(k, str) for k in arch):
-        raise ValueError(
+        raise UserError(
             f"{path}: checkpoint entry 'arch' is of type {type(arch).__name__}; expected a dict"
         )
     try:
         model, _ = build_model(name, spec, **arch)
     except (TypeError, ValueError) as err:
-        raise ValueError(
+        raise UserError(
             f"{path}: checkpoint's model {name!r} with arch {arch!r} cannot be built: "
             f"{str(err)[:200]}"
         ) from None
@@ -390,7 +391,7 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, InputSpec, dict[str, A
             if v
         ]
         detail = "; ".join(parts) or str(err).splitlines()[0][:200]
-        raise ValueError(
+        raise UserError(
             f"{path}: checkpoint's weights do not fit a {name} model at "
             f"{spec.width}x{spec.height}: {detail}"
         ) from None

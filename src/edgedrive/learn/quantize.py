@@ -31,6 +31,7 @@ import numpy as np
 import onnx
 
 from edgedrive.contract import ONNX_INPUT_NAME
+from edgedrive.errors import UserError
 from edgedrive.learn.export import onnx_opset, ort_session, store_reference
 from edgedrive.learn.int8_rewrites import (
     DEFAULT_WEIGHT_BITS,
@@ -65,7 +66,7 @@ SELFCHECK_TOLERANCE_MEAN_PX = GATE_MAX_MEAN_PX
 PER_CHANNEL_MIN_OPSET = 13
 
 
-class Int8GateError(RuntimeError):
+class Int8GateError(UserError, RuntimeError):
     """The INT8 model drifts too far from FP32; ``report`` has the figures and the paths."""
 
     def __init__(self, message: str, report: Int8Report) -> None:
@@ -342,7 +343,7 @@ def dataset_images(
 
     samples = [s for s in read_line_samples(data_dir) if s.split == split]
     if not samples:
-        raise ValueError(f"{data_dir}: no samples with split {split!r}")
+        raise UserError(f"{data_dir}: no samples with split {split!r}")
     if n is not None and len(samples) > n:
         rng = np.random.default_rng(seed)
         samples = [samples[i] for i in sorted(rng.choice(len(samples), n, replace=False))]
@@ -350,7 +351,7 @@ def dataset_images(
     for s in samples:
         rgb = load_rgb(s.image, spec)
         if rgb is None:
-            raise ValueError(f"{s.image}: cannot be read (sample {s.id})")
+            raise UserError(f"{s.image}: cannot be read (sample {s.id})")
         rgbs.append(rgb)
     rgb_u8 = np.stack(rgbs)
     return rgb_u8, normalize_batch(rgb_u8, spec)

@@ -30,6 +30,8 @@ import torch
 from torch import nn
 from torchvision.ops import roi_align
 
+from edgedrive.errors import UserError
+
 CROP_PX: Final = 32  # classifier input, px (square)
 CROP_MARGIN: Final = 1.25  # crop side = CROP_MARGIN x the box's longer side
 CROP_STD_FLOOR: Final = 0.02  # added to a crop's std (in [0, 1] units) before dividing by it
@@ -66,9 +68,7 @@ class SignClassifier(nn.Module):
     ):
         super().__init__()
         if norm not in get_args(ClassifierNorm):
-            raise ValueError(
-                f"classifier norm {norm!r}: expected one of {get_args(ClassifierNorm)}"
-            )
+            raise UserError(f"classifier norm {norm!r}: expected one of {get_args(ClassifierNorm)}")
         self.norm = norm
         w0, w1, w2, w3 = widths
         self.features = nn.Sequential(

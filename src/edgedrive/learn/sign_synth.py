@@ -52,6 +52,7 @@ from edgedrive.data.dataset import (
     DatasetWriter,
     Task,
 )
+from edgedrive.errors import UserError
 from edgedrive.outputs import record_in_marker
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.sign_faces import draw_sign_face
@@ -434,12 +435,12 @@ def _sign_box(b: dict[str, Any], n_classes: int, name: str, empty_ok: bool = Fal
     accepts a zero-area box (an ignored sign clipped to nothing by the image border)."""
     cid = int(b["class_id"])
     if not 0 <= cid < n_classes:
-        raise ValueError(f"{name}.class_id: expected 0..{n_classes - 1}, got {cid}")
+        raise UserError(f"{name}.class_id: expected 0..{n_classes - 1}, got {cid}")
     x1, y1, x2, y2 = (float(b[key]) for key in ("x1", "y1", "x2", "y2"))
     ok = (x2 >= x1 and y2 >= y1) if empty_ok else (x2 > x1 and y2 > y1)
     if not ok:
         op = ">=" if empty_ok else ">"
-        raise ValueError(f"{name}: expected x2 {op} x1 and y2 {op} y1, got {b}")
+        raise UserError(f"{name}: expected x2 {op} x1 and y2 {op} y1, got {b}")
     return SignBox(cid, x1, y1, x2, y2)
 
 
@@ -461,7 +462,7 @@ def read_boxes_dataset(data_dir: str | Path) -> tuple[list[str], list[BoxSample]
             raise DatasetError(f"{p.file}:{p.line}: label.{le.field}: {le.what}", p, le) from None
         raise
     if ds.task is not Task.BOXES:
-        raise ValueError(f"{head_p}: task: expected 'boxes', got {ds.task.value!r}")
+        raise UserError(f"{head_p}: task: expected 'boxes', got {ds.task.value!r}")
     classes = ds.classes
     idx_p = root / SAMPLES_FILE
     samples: list[BoxSample] = []
@@ -472,13 +473,13 @@ def read_boxes_dataset(data_dir: str | Path) -> tuple[list[str], list[BoxSample]
             name = f"provenance.ignored[{k}]"
             try:
                 if not isinstance(b, dict):
-                    raise ValueError(f"{name}: expected an object, got {b!r}")
+                    raise UserError(f"{name}: expected an object, got {b!r}")
                 if not isinstance(b.get("reason"), str):
-                    raise ValueError(f"{name}.reason: expected a string, got {b.get('reason')!r}")
+                    raise UserError(f"{name}.reason: expected a string, got {b.get('reason')!r}")
                 ignored.append(IgnoredBox(_sign_box(b, len(classes), name, True), b["reason"]))
             except KeyError as e:
-                raise ValueError(f"{idx_p}:{s.line}: {name}: missing field {e}") from None
+                raise UserError(f"{idx_p}:{s.line}: {name}: missing field {e}") from None
             except (ValueError, TypeError) as e:
-                raise ValueError(f"{idx_p}:{s.line}: {e}") from None
+                raise UserError(f"{idx_p}:{s.line}: {e}") from None
         samples.append(BoxSample(s.id, root / s.image, s.split, s.session, boxes, tuple(ignored)))
     return classes, samples

@@ -44,6 +44,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from edgedrive.contract import CROP_HEIGHT, CROP_MID_ROW, CROP_WIDTH, crop_to_norm, norm_to_frame
+from edgedrive.errors import UserError
 from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES, TrainLineConfig
 from edgedrive.learn.models import build_model, model_info, save_checkpoint, spec_to_dict
 from edgedrive.perception.preprocess import InputSpec, crop, resize_rgb
@@ -64,7 +65,7 @@ def seed_name_to_crop(name: str) -> tuple[float, float]:
     """The seed's label in a file name ``xy_XXX_YYY_<uuid>.jpg`` -> (x, y) in crop px."""
     m = _SEED_NAME.match(Path(name).name)
     if not m:
-        raise ValueError(f"{name}: not a seed label file name (expected xy_XXX_YYY_<uuid>.jpg)")
+        raise UserError(f"{name}: not a seed label file name (expected xy_XXX_YYY_<uuid>.jpg)")
     return float(m.group(1)), float(m.group(2))
 
 
@@ -93,7 +94,7 @@ def read_line_samples(data_dir: str | Path) -> list[LineSample]:
 
     ds = Dataset.open(data_dir)
     if ds.task is not Task.LINE:
-        raise ValueError(f"{ds.root}: task: expected 'line', got {ds.task.value!r}")
+        raise UserError(f"{ds.root}: task: expected 'line', got {ds.task.value!r}")
     for s in ds:
         try:
             ds.header_size(s)
@@ -337,7 +338,7 @@ def train_line(
     samples = read_line_samples(data_dir)
     split_counts = Counter(s.split for s in samples)
     if split_counts["val"] == 0:
-        raise ValueError(
+        raise UserError(
             f"{data_dir}: the dataset has no val split (splits: {dict(split_counts)}): "
             "validation needs frames of a session it was not trained on. Record a second "
             "session (`edgedrive record ... --out runs/bags/NAME2`), then rebuild with both "
@@ -346,7 +347,7 @@ def train_line(
             "--val-fraction above 0 splits it by time"
         )
     if split_counts["train"] == 0:
-        raise ValueError(
+        raise UserError(
             f"{data_dir}: the dataset has no train split (splits: {dict(split_counts)})"
         )
     spec = info.spec
@@ -357,7 +358,7 @@ def train_line(
     train_idx = [i for i, s in enumerate(kept) if s.split == "train"]
     val_idx = [i for i, s in enumerate(kept) if s.split == "val"]
     if not train_idx or not val_idx:
-        raise ValueError(
+        raise UserError(
             f"{data_dir}: no readable train or val images left (skipped: {dict(skipped)})"
         )
 

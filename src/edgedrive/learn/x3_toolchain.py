@@ -15,6 +15,7 @@ from edgedrive.contract import (
     VENDOR_MEAN_255,
     VENDOR_SCALE_255,
 )
+from edgedrive.errors import UserError
 from edgedrive.perception.preprocess import InputSpec
 
 
@@ -50,7 +51,7 @@ def write_hb_mapper_files(
             f"got {rgb.dtype} {rgb.shape}"
         )
     if spec.width % 2 or spec.height % 2:
-        raise ValueError(
+        raise UserError(
             f"nv12 input needs an even width and height, got {spec.width}x{spec.height}"
         )
     cal_dir = out_dir / "calibration_data_rgb"

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 
+from edgedrive.errors import UserError
 from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 from edgedrive.types import Detection
@@ -94,7 +95,7 @@ class OnnxSignDetector:
             w, h = json.loads(meta["image_size"])
             self.label_offset = int(meta["label_offset"])
         except KeyError as e:
-            raise ValueError(
+            raise UserError(
                 f"{p}: metadata {e} missing (not an edgedrive sign detector?)"
             ) from None
         self.width, self.height = int(w), int(h)

@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from edgedrive import contract
+from edgedrive.errors import UserError
 from edgedrive.perception import preprocess as pp
 from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.types import Image
@@ -145,7 +146,7 @@ class OnnxLineDetector:
         import onnxruntime as ort  # robot-side dependency; imported here to keep import cheap
 
         if threads < 1:
-            raise ValueError(f"threads: expected >= 1, got {threads}")
+            raise UserError(f"threads: expected >= 1, got {threads}")
         if x_margin <= 0 or y_tolerance <= 0:
             raise ValueError("x_margin and y_tolerance must be > 0 (normalized units)")
         if not 0.0 <= min_confidence < 1.0:
@@ -168,29 +169,29 @@ class OnnxLineDetector:
                 str(path), sess_options=so, providers=list(providers or ["CPUExecutionProvider"])
             )
         except Exception as err:  # ORT raises several private exception types
-            raise ValueError(f"{path}: ONNX Runtime cannot load the model: {err}") from err
+            raise UserError(f"{path}: ONNX Runtime cannot load the model: {err}") from err
 
         inputs = {i.name: i for i in self.session.get_inputs()}
         outputs = {o.name: o for o in self.session.get_outputs()}
         if contract.ONNX_INPUT_NAME not in inputs:
-            raise ValueError(
+            raise UserError(
                 f"{path}: input {contract.ONNX_INPUT_NAME!r} not found (model inputs: "
                 f"{sorted(inputs)})"
             )
         if contract.ONNX_OUTPUT_NAME not in outputs:
-            raise ValueError(
+            raise UserError(
                 f"{path}: output {contract.ONNX_OUTPUT_NAME!r} not found (model outputs: "
                 f"{sorted(outputs)})"
             )
         inp = inputs[contract.ONNX_INPUT_NAME]
         if inp.type != "tensor(float)":
-            raise ValueError(f"{path}: input {inp.name!r} has type {inp.type}, expected float32")
+            raise UserError(f"{path}: input {inp.name!r} has type {inp.type}, expected float32")
         shape = list(inp.shape)
         if len(shape) != 4 or shape[1] not in (3, "3"):
-            raise ValueError(f"{path}: input shape {shape}, expected (1, 3, H, W)")
+            raise UserError(f"{path}: input shape {shape}, expected (1, 3, H, W)")
         out_shape = list(outputs[contract.ONNX_OUTPUT_NAME].shape)
         if out_shape and isinstance(out_shape[-1], int) and out_shape[-1] not in (2, 3):
-            raise ValueError(
+            raise UserError(
                 f"{path}: output shape {out_shape}, expected (1, 2) (xn, yn) or (1, 3) with a "
                 "visibility logit"
             )
@@ -200,7 +201,7 @@ class OnnxLineDetector:
             self.spec.height,
             self.spec.width,
         ):
-            raise ValueError(
+            raise UserError(
                 f"{path}: input spec {self.spec.width}x{self.spec.height} does not match the "
                 f"graph's input {graph_hw[1]}x{graph_hw[0]} (W x H)"
             )
@@ -222,17 +223,17 @@ class OnnxLineDetector:
             try:
                 return pp.get_spec(name)
             except ValueError as err:
-                raise ValueError(
+                raise UserError(
                     f"{self.model_path}: metadata {INPUT_SPEC_METADATA_KEY}={name!r}: {err}"
                 ) from None
         if any(k.startswith("edgedrive.input_") for k in meta):
             try:
                 return pp.InputSpec.from_metadata(meta)
             except ValueError as err:
-                raise ValueError(f"{self.model_path}: {err}") from None
+                raise UserError(f"{self.model_path}: {err}") from None
         h, w = shape[2], shape[3]
         if not (isinstance(h, int) and isinstance(w, int)):
-            raise ValueError(
+            raise UserError(
                 f"{self.model_path}: the input size is dynamic ({shape}) and the model has no "
                 f"{INPUT_SPEC_METADATA_KEY!r} metadata; pass spec= explicitly"
             )
@@ -249,7 +250,7 @@ class OnnxLineDetector:
     def estimate_from_output(self, out: np.ndarray, latency_s: float = 0.0) -> LineEstimate:
         """Apply the confidence rule (class docstring) to a raw network output."""
         if out.size not in (2, 3):
-            raise ValueError(
+            raise UserError(
                 f"{self.model_path}: output has {out.size} values, expected 2 (xn, yn) or 3"
             )
         xn, yn = float(out[0]), float(out[1])
@@ -320,7 +321,7 @@ class ThresholdLineDetector:
         max_area_frac: float = 0.5,
     ) -> None:
         if not 0 <= threshold <= 255:
-            raise ValueError(f"threshold: expected a grey level in [0, 255], got {threshold}")
+            raise UserError(f"threshold: expected a grey level in [0, 255], got {threshold}")
         if min_area_px < 1:
             raise ValueError(f"min_area_px: expected >= 1 px², got {min_area_px}")
         if select not in ("largest", "nearest_middle"):

@@ -41,6 +41,7 @@ from edgedrive.contract import (
     IMAGENET_STD,
     SEED_INPUT_SIZE,
 )
+from edgedrive.errors import UserError
 
 #: The one interpolation used to resize the crop to the network input (see module docstring).
 RESIZE_INTERPOLATION: int = cv2.INTER_AREA
@@ -107,7 +108,7 @@ class InputSpec:
                 std=tuple(float(v) for v in meta["edgedrive.input_std"].split()),
             )
         except KeyError as err:
-            raise ValueError(
+            raise UserError(
                 f"model metadata has no {err.args[0]!r}; not an edgedrive model?"
             ) from None
 
@@ -130,9 +131,7 @@ def get_spec(name: str) -> InputSpec:
     try:
         return SPECS[SPEC_ALIASES.get(name, name)]
     except KeyError:
-        raise ValueError(
-            f"unknown input spec {name!r}; known: {', '.join(sorted(SPECS))}"
-        ) from None
+        raise UserError(f"unknown input spec {name!r}; known: {', '.join(sorted(SPECS))}") from None
 
 
 def _require_u8(data: np.ndarray, what: str) -> np.ndarray:

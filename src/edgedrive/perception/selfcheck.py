@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from edgedrive import contract
+from edgedrive.errors import UserError
 
 #: ONNX metadata_props key holding the JSON-encoded reference.
 METADATA_KEY = "edgedrive.selfcheck"
@@ -55,7 +56,7 @@ SCORE_TOLERANCE = 0.02
 SCORE_MARGIN = 0.05
 
 
-class SelfCheckError(RuntimeError):
+class SelfCheckError(UserError, RuntimeError):
     """The model computes differently on this CPU than on the machine that exported it."""
 
     def __init__(self, message: str, result: SelfCheckResult) -> None:
@@ -155,7 +156,7 @@ def decode_reference(text: str, where: str = "model") -> Reference:
     try:
         doc = json.loads(text)
         if doc.get("version") != FORMAT_VERSION:
-            raise ValueError(f"version {doc.get('version')!r}, expected {FORMAT_VERSION}")
+            raise UserError(f"version {doc.get('version')!r}, expected {FORMAT_VERSION}")
         raw = base64.b64decode(doc["npz"], validate=True)
         with np.load(io.BytesIO(raw), allow_pickle=False) as z:
             inputs = _unpack_inputs(z, int(doc["channels"]))
@@ -168,16 +169,16 @@ def decode_reference(text: str, where: str = "model") -> Reference:
         mean_tol = doc.get("tolerance_mean_px")
         mean_tol = None if mean_tol is None else float(mean_tol)
     except (ValueError, KeyError, TypeError, OSError) as err:
-        raise ValueError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
+        raise UserError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
     shape_ok = (
         len(outputs) == len(inputs)
         if kind == "line"
         else kind == "detections" and outputs.ndim == 2 and outputs.shape[1] == 7
     )
     if not shape_ok or not np.isfinite(tolerance) or tolerance < 0:
-        raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
+        raise UserError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
     if mean_tol is not None and not (np.isfinite(mean_tol) and mean_tol >= 0):
-        raise ValueError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
+        raise UserError(f"{where}: metadata {METADATA_KEY!r} is inconsistent")
     return Reference(inputs, outputs, fp32, tolerance, exported_cpu, kind, floor, mean_tol)
 
 
@@ -339,7 +340,7 @@ def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
     got = run_frames(session, ref.inputs)
     want = np.asarray(ref.outputs, np.float32).reshape(len(ref.inputs), -1)
     if got.shape != want.shape:
-        raise ValueError(
+        raise UserError(
             f"self-check: the model outputs {got.shape[1:]}, reference {want.shape[1:]}"
         )
     d = line_px_distance(got, want)

@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 
+from edgedrive.errors import UserError
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
 from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES, match_class_names
 from edgedrive.types import Detection
@@ -61,7 +62,7 @@ class SignDetector(Protocol):
     def detect(self, bgr: np.ndarray) -> list[Detection]: ...
 
 
-class ModelFormatError(ValueError):
+class ModelFormatError(UserError):
     """An ONNX file that is not a sign detector this project can run; the message names it."""
 
 

@@ -13,6 +13,8 @@ from collections.abc import Iterator, MutableMapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+from edgedrive.errors import UserError
+
 RANGE_VAR = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 # Any of these set by the user means they chose how far discovery reaches.
 USER_RANGE_VARS = (RANGE_VAR, "ROS_STATIC_PEERS", "ROS_LOCALHOST_ONLY")
@@ -21,7 +23,7 @@ INSTALL_HINT = (
 )
 
 
-class RosUnavailableError(RuntimeError):
+class RosUnavailableError(UserError, RuntimeError):
     """rclpy (the ``ros`` extra) is not importable here; the message says how to install it."""
 
 

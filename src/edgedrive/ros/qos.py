@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from edgedrive.errors import UserError
+
 
 def sensor_qos() -> Any:
     """Images and scans: best effort, keep the newest 1, so a slow consumer never sees old frames."""
@@ -38,4 +40,4 @@ def image_qos(kind: str) -> Any:
         return QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE
         )
-    raise ValueError(f"image_qos: expected sensor or reliable, got {kind!r}")
+    raise UserError(f"image_qos: expected sensor or reliable, got {kind!r}")

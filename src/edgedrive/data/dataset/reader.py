@@ -33,6 +33,7 @@ from edgedrive.data.dataset.schema import (
     line_target,
     load_json,
 )
+from edgedrive.errors import UserError
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,7 +263,7 @@ class Dataset:
     def split(self, name: str) -> list[Sample]:
         """All samples of one split ('train', 'val' or 'test')."""
         if name not in SPLITS:
-            raise ValueError(f"unknown split {name!r}; expected one of {SPLITS}")
+            raise UserError(f"unknown split {name!r}; expected one of {SPLITS}")
         return [s for s in self.samples if s.split == name]
 
     def select(
@@ -274,7 +275,7 @@ class Dataset:
         """Samples filtered by split(s), sessions and provenance condition (None = any)."""
         splits = {split} if isinstance(split, str) else set(split) if split else None
         if splits and not splits <= set(SPLITS):
-            raise ValueError(f"unknown split in {sorted(splits)}; expected one of {SPLITS}")
+            raise UserError(f"unknown split in {sorted(splits)}; expected one of {SPLITS}")
         keep = set(sessions) if sessions is not None else None
         return [
             s

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from edgedrive.config import StrictModel, format_validation_error, parse_choice
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH, crop_to_norm
+from edgedrive.errors import UserError
 
 FORMAT_NAME = "edgedrive-dataset"
 FORMAT_VERSION = 1
@@ -55,7 +56,7 @@ class Task(StrEnum):
         return parse_choice(cls, value, "task")
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A dataset on disk is invalid; the message names the file (and line, field) and why.
 
     ``problem`` is the offending line's :class:`Problem` when there is one, ``label_error`` the
@@ -73,7 +74,7 @@ class DatasetError(ValueError):
         self.label_error = label_error
 
 
-class LabelError(ValueError):
+class LabelError(UserError):
     """A label does not fit its task or its image; the message says which field and why.
 
     ``field`` is the path inside the label (``boxes[0].class_id``; empty when the message
@@ -86,11 +87,11 @@ class LabelError(ValueError):
         self.what = what or message
 
 
-class DuplicateIdError(ValueError):
+class DuplicateIdError(UserError):
     """A sample id was added twice to one dataset."""
 
 
-class ImageFileError(ValueError):
+class ImageFileError(UserError):
     """An image file is missing, unreadable, corrupt or truncated; ``reason`` is a short code."""
 
     def __init__(self, path: str | Path, reason: str, detail: str) -> None:
@@ -116,7 +117,7 @@ class Problem:
         )
 
 
-class JSONNestingError(ValueError):
+class JSONNestingError(UserError):
     """JSON nested deeper than Python's parser can follow (it raises RecursionError)."""
 
 

@@ -39,6 +39,7 @@ from edgedrive.data.dataset.schema import (
     load_json,
 )
 from edgedrive.data.dataset.splits import _check_fractions, split_for_session
+from edgedrive.errors import UserError
 from edgedrive.outputs import ExistingOutput, OutputSwap
 
 
@@ -111,7 +112,7 @@ class DatasetWriter:
         if self.task is Task.BOXES:
             self.classes = list(classes) if classes is not None else default_sign_classes()
             if not self.classes or len(set(self.classes)) != len(self.classes):
-                raise ValueError(f"classes must be non-empty and unique (got {self.classes})")
+                raise UserError(f"classes must be non-empty and unique (got {self.classes})")
         else:
             if classes:
                 raise ValueError(
@@ -235,7 +236,7 @@ class DatasetWriter:
             raise UnsafePathError(src, "symlink", f"a symbolic link to {os.readlink(src)}")
         ext = src.suffix.lower()
         if ext not in IMAGE_EXTENSIONS:
-            raise ValueError(f"{src}: expected one of {IMAGE_EXTENSIONS}, got {ext!r}")
+            raise UserError(f"{src}: expected one of {IMAGE_EXTENSIONS}, got {ext!r}")
         if size is None:
             size = probe_image(src)
         sid, norm_label, prov = self._prepare(label, session, provenance, sample_id, size)
@@ -318,9 +319,9 @@ class DatasetWriter:
         if self._closed:
             raise RuntimeError(f"{self.root}: writer is closed")
         if not isinstance(session, str) or not session:
-            raise ValueError(f"session must be a non-empty string (got {session!r})")
+            raise UserError(f"session must be a non-empty string (got {session!r})")
         if self._fixed_size is not None and size != self._fixed_size:
-            raise ValueError(
+            raise UserError(
                 f"image is {size[0]}x{size[1]} px but this dataset's images are "
                 f"{self._fixed_size[0]}x{self._fixed_size[1]}"
             )

@@ -27,9 +27,10 @@ from edgedrive.data.dataset import (
     Problem,
     safe_path,
 )
+from edgedrive.errors import UserError
 
 
-class EmptyImportError(ValueError):
+class EmptyImportError(UserError):
     """An import found nothing usable; the message says why, what to try, and the report."""
 
     def __init__(self, report: ImportReport) -> None:
@@ -67,7 +68,7 @@ _HINTS = {
 }
 
 
-class ImportSkipError(ValueError):
+class ImportSkipError(UserError):
     """Raised by an importer with ``strict=True`` instead of skipping a sample."""
 
     def __init__(self, problem: Problem) -> None:

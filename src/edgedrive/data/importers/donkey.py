@@ -34,6 +34,7 @@ from edgedrive.data.importers.common import (
     _session_of,
     _short,
 )
+from edgedrive.errors import UserError
 
 _MAX_MANIFEST_BYTES = 64 * 1024 * 1024
 
@@ -56,33 +57,31 @@ def read_tub_manifest(tub: str | Path) -> TubManifest:
     if not p.is_file():
         raise FileNotFoundError(f"{p}: file not found (not a DonkeyCar tub v2)")
     if p.stat().st_size > _MAX_MANIFEST_BYTES:
-        raise ValueError(f"{p}: larger than {_MAX_MANIFEST_BYTES} bytes; not a tub manifest")
+        raise UserError(f"{p}: larger than {_MAX_MANIFEST_BYTES} bytes; not a tub manifest")
     lines = [ln for ln in p.read_text(encoding="utf-8").splitlines() if ln.strip()]
     parsed: list[Any] = []
     for n, ln in enumerate(lines, start=1):
         try:
             parsed.append(load_json(ln))
         except JSONNestingError as err:
-            raise ValueError(f"{p}:{n}: {err}") from None
+            raise UserError(f"{p}:{n}: {err}") from None
         except json.JSONDecodeError as err:
-            raise ValueError(f"{p}:{n}: not valid JSON: {err}") from None
+            raise UserError(f"{p}:{n}: not valid JSON: {err}") from None
     if len(parsed) < 5:
-        raise ValueError(
+        raise UserError(
             f"{p}: expected 5 JSON lines (inputs, types, metadata, manifest, catalogs), got {len(parsed)}"
         )
     inputs, types, metadata, _manifest_meta, catalogs = parsed[:5]
     if not isinstance(inputs, list) or not isinstance(types, list):
-        raise ValueError(f"{p}:1-2: expected JSON arrays of input names and types")
+        raise UserError(f"{p}:1-2: expected JSON arrays of input names and types")
     if not isinstance(catalogs, dict) or "paths" not in catalogs:
-        raise ValueError(f"{p}:5: expected the catalog metadata object with 'paths'")
+        raise UserError(f"{p}:5: expected the catalog metadata object with 'paths'")
     paths = catalogs["paths"]
     if not isinstance(paths, list) or not all(isinstance(c, str) for c in paths):
-        raise ValueError(
-            f"{p}:5: paths: expected a list of catalog file names, got {_short(paths)}"
-        )
+        raise UserError(f"{p}:5: paths: expected a list of catalog file names, got {_short(paths)}")
     deleted = catalogs.get("deleted_indexes", [])
     if not isinstance(deleted, list) or not all(_is_int(i) for i in deleted):
-        raise ValueError(
+        raise UserError(
             f"{p}:5: deleted_indexes: expected a list of integers, got {_short(deleted)}"
         )
     return TubManifest(
@@ -145,7 +144,7 @@ def iter_donkey_tub(
                 try:
                     rec = load_json(raw)
                     if not isinstance(rec, dict):
-                        raise ValueError(f"expected a JSON object, got {type(rec).__name__}")
+                        raise UserError(f"expected a JSON object, got {type(rec).__name__}")
                 except ValueError as err:  # bad JSON, too deeply nested, not an object
                     position += 1
                     yield Problem(where, "bad_record", str(err), n)
@@ -216,7 +215,7 @@ def import_donkey_tub(
 ) -> ImportReport:
     """Import a DonkeyCar tub v2 into a drive-task ``writer``; see :func:`iter_donkey_tub`."""
     if writer.task is not Task.DRIVE:
-        raise ValueError(
+        raise UserError(
             f"Donkey tubs hold drive commands; the writer's task is {writer.task.value}"
         )
     report = ImportReport(str(tub), "donkey")

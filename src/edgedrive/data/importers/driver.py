@@ -20,6 +20,7 @@ from edgedrive.data.importers.pickle_index import import_pickle_index
 from edgedrive.data.importers.xy import import_xy_folder
 from edgedrive.data.importers.yolo import import_yolo_folder, read_yolo_classes
 from edgedrive.data.importers.yolo_layout import read_yolo_layout
+from edgedrive.errors import UserError
 from edgedrive.signs import match_class_names
 
 FORMATS: dict[str, Task] = {
@@ -57,7 +58,7 @@ def import_dataset(
     keeps its own class list.
     """
     if fmt not in FORMATS:
-        raise ValueError(f"unknown import format {fmt!r}; expected one of: {', '.join(FORMATS)}")
+        raise UserError(f"unknown import format {fmt!r}; expected one of: {', '.join(FORMATS)}")
     task = FORMATS[fmt]
     layouts = {str(s): read_yolo_layout(s) for s in sources} if fmt == "yolo" else {}
     by_name = False
@@ -81,7 +82,7 @@ def import_dataset(
             if layout is None:
                 continue
             if session is not None:
-                raise ValueError(f"{src}: its data.yaml names the splits; a session cannot be set")
+                raise UserError(f"{src}: its data.yaml names the splits; a session cannot be set")
             overrides.update({s.session: s.split for s in layout.splits})
     importer: Callable[..., ImportReport] = {
         "xy": import_xy_folder,

@@ -32,9 +32,10 @@ from edgedrive.data.importers.common import (
     _session_of,
     _short,
 )
+from edgedrive.errors import UserError
 
 
-class UnsafePickleError(ValueError):
+class UnsafePickleError(UserError):
     """A pickle refers to a Python object (class or function) and was refused unread."""
 
 
@@ -67,7 +68,7 @@ def load_data_pickle(path: str | Path) -> Any:
     p = Path(path)
     size = p.stat().st_size
     if size > MAX_PICKLE_BYTES:
-        raise ValueError(
+        raise UserError(
             f"{p}: {size} bytes, more than the {MAX_PICKLE_BYTES} a pickle index may have"
         )
     data = p.read_bytes()
@@ -76,7 +77,7 @@ def load_data_pickle(path: str | Path) -> Any:
     except UnsafePickleError as err:
         raise UnsafePickleError(f"{p}: {err}") from None
     except MemoryError:
-        raise ValueError(
+        raise UserError(
             f"{p}: not a readable pickle: it declares an object larger than memory "
             f"(the file has {size} bytes)"
         ) from None
@@ -90,7 +91,7 @@ def load_data_pickle(path: str | Path) -> Any:
         OverflowError,
         RecursionError,
     ) as err:
-        raise ValueError(f"{p}: not a readable pickle: {_short(str(err))}") from None
+        raise UserError(f"{p}: not a readable pickle: {_short(str(err))}") from None
 
 
 def iter_pickle_index(
@@ -111,10 +112,10 @@ def iter_pickle_index(
     p = Path(path)
     data = load_data_pickle(p)
     if not isinstance(data, dict) or "images" not in data or "control_commands" not in data:
-        raise ValueError(f"{p}: expected a dict with 'images' and 'control_commands'")
+        raise UserError(f"{p}: expected a dict with 'images' and 'control_commands'")
     images, commands = data["images"], data["control_commands"]
     if not isinstance(images, list | tuple) or not isinstance(commands, list | tuple):
-        raise ValueError(f"{p}: 'images' and 'control_commands' must be lists")
+        raise UserError(f"{p}: 'images' and 'control_commands' must be lists")
     base = Path(images_root) if images_root is not None else p.parent
     base_abs = Path(os.path.abspath(base))
     if len(images) != len(commands):
@@ -190,7 +191,7 @@ def import_pickle_index(
 ) -> ImportReport:
     """Import a pickle index into a drive-task ``writer``; see :func:`iter_pickle_index`."""
     if writer.task is not Task.DRIVE:
-        raise ValueError(
+        raise UserError(
             f"seed 001's index holds drive commands; the writer's task is {writer.task.value}"
         )
     report = ImportReport(str(path), "pickle")

@@ -34,6 +34,7 @@ from edgedrive.data.importers.common import (
     _image_files,
     _session_of,
 )
+from edgedrive.errors import UserError
 
 # The seed writes 'xy_%03d_%03d_%s' % (x, y, uuid1()); a mouse click left of or above the window
 # gives a negative number, which we parse and then reject as outside the image.
@@ -49,7 +50,7 @@ def parse_xy_name(name: str) -> tuple[int, int, str]:
     """
     m = XY_NAME.match(name)
     if not m:
-        raise ValueError(f"file name {name!r} does not match xy_<x>_<y>_<uuid>.jpg")
+        raise UserError(f"file name {name!r} does not match xy_<x>_<y>_<uuid>.jpg")
     return int(m.group(1)), int(m.group(2)), m.group(3)
 
 
@@ -157,7 +158,7 @@ def import_xy_folder(
 ) -> ImportReport:
     """Import an ``xy_`` folder into a line-task ``writer``; see :func:`iter_xy_folder`."""
     if writer.task is not Task.LINE:
-        raise ValueError(f"xy_ folders hold line labels; the writer's task is {writer.task.value}")
+        raise UserError(f"xy_ folders hold line labels; the writer's task is {writer.task.value}")
     report = ImportReport(str(src), "xy")
     items = iter_xy_folder(src, session=session, condition=condition, rescale=rescale)
     return _drain(items, writer, report, strict)

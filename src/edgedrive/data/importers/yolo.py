@@ -29,6 +29,7 @@ from edgedrive.data.importers.common import (
     _session_of,
     _short,
 )
+from edgedrive.errors import UserError
 from edgedrive.signs import match_class_names
 
 YOLO_CLASS_FILES = ("data.yaml", "dataset.yaml", "classes.txt", "obj.names", "labels.txt")
@@ -45,7 +46,7 @@ def read_yolo_classes(src: str | Path) -> list[str] | None:
         if not p.is_file():
             continue
         if p.stat().st_size > _MAX_LABEL_BYTES:
-            raise ValueError(f"{p}: larger than {_MAX_LABEL_BYTES} bytes; not a class list")
+            raise UserError(f"{p}: larger than {_MAX_LABEL_BYTES} bytes; not a class list")
         if p.suffix in (".yaml", ".yml"):
             # The project's bounded loader: an alias bomb is refused, not expanded.
             data = load_yaml(p) or {}
@@ -54,13 +55,13 @@ def read_yolo_classes(src: str | Path) -> list[str] | None:
                 try:
                     keys = sorted(int(k) for k in names)
                 except (TypeError, ValueError):
-                    raise ValueError(f"{p}: names: keys must be class indices") from None
+                    raise UserError(f"{p}: names: keys must be class indices") from None
                 if keys != list(range(len(keys))):
-                    raise ValueError(f"{p}: names: indices must be 0..{len(keys) - 1}, got {keys}")
+                    raise UserError(f"{p}: names: indices must be 0..{len(keys) - 1}, got {keys}")
                 return [str(names[k] if k in names else names[str(k)]) for k in keys]
             if isinstance(names, list):
                 return [str(n) for n in names]
-            raise ValueError(f"{p}: names: expected a list or a mapping of index to name")
+            raise UserError(f"{p}: names: expected a list or a mapping of index to name")
         return [ln.strip() for ln in p.read_text(encoding="utf-8").splitlines() if ln.strip()]
     return None
 
@@ -198,7 +199,7 @@ def iter_yolo_folder(
     out of its image, which is kept, and the item names it in ``dropped_boxes``.
     """
     if missing_label not in ("skip", "empty"):
-        raise ValueError(f"missing_label must be 'skip' or 'empty' (got {missing_label!r})")
+        raise UserError(f"missing_label must be 'skip' or 'empty' (got {missing_label!r})")
     root = Path(src)
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: not a directory")
@@ -286,7 +287,7 @@ def import_yolo_folder(
     (the images are kept) and counted.
     """
     if writer.task is not Task.BOXES:
-        raise ValueError(f"YOLO folders hold boxes; the writer's task is {writer.task.value}")
+        raise UserError(f"YOLO folders hold boxes; the writer's task is {writer.task.value}")
     found = list(names) if names is not None else read_yolo_classes(src)
     report = ImportReport(str(src), "yolo")
     class_map: dict[int, int | None] | None = None
@@ -300,7 +301,7 @@ def import_yolo_folder(
                 "(the images are kept); rename them in data.yaml to keep them"
             )
     elif found is not None and list(found) != list(writer.classes):
-        raise ValueError(
+        raise UserError(
             f"{src}: the folder's classes {found} differ from the dataset's {writer.classes}"
         )
     items = iter_yolo_folder(

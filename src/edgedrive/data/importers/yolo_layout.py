@@ -23,6 +23,7 @@ from pathlib import Path
 from edgedrive.config import load_yaml
 from edgedrive.data.dataset import UnsafePathError, safe_path
 from edgedrive.data.importers.yolo import _MAX_LABEL_BYTES, read_yolo_classes
+from edgedrive.errors import UserError
 
 LAYOUT_FILES = ("data.yaml", "dataset.yaml")
 # data.yaml's split keys and the dataset split each fills ("valid" is the folder's usual name).
@@ -62,7 +63,7 @@ def read_yolo_layout(src: str | Path) -> YoloLayout | None:
     if yml is None:
         return None
     if yml.stat().st_size > _MAX_LABEL_BYTES:
-        raise ValueError(f"{yml}: larger than {_MAX_LABEL_BYTES} bytes; not a dataset file")
+        raise UserError(f"{yml}: larger than {_MAX_LABEL_BYTES} bytes; not a dataset file")
     data = load_yaml(yml)
     if not isinstance(data, dict) or not any(k in data for k in SPLIT_KEYS):
         return None
@@ -76,7 +77,7 @@ def read_yolo_layout(src: str | Path) -> YoloLayout | None:
         given = value if isinstance(value, list) else [value]
         for g in given:
             if not isinstance(g, str) or not g.strip():
-                raise ValueError(
+                raise UserError(
                     f"{yml}: {key}: expected a folder path or a list of them, got {g!r}"
                 )
             folder = _resolve(root, base, g, f"{yml.name}: {key}: {g}", layout.notes)
@@ -84,7 +85,7 @@ def read_yolo_layout(src: str | Path) -> YoloLayout | None:
                 continue
             yolo_root = folder.parent if folder.name == "images" else folder
             if yolo_root in seen:
-                raise ValueError(
+                raise UserError(
                     f"{yml}: {seen[yolo_root]} and {key} both name {yolo_root}; a folder's "
                     "images can be in one split only"
                 )
@@ -110,7 +111,7 @@ def _dataset_root(root: Path, yml: Path, given: object, notes: list[str]) -> Pat
     if given is None or given == "":
         return Path(os.path.abspath(root))
     if not isinstance(given, str):
-        raise ValueError(f"{yml}: path: expected a folder path, got {given!r}")
+        raise UserError(f"{yml}: path: expected a folder path, got {given!r}")
     found = _inside(root, yml.parent / given)
     if found is None:
         notes.append(

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.errors import UserError
 from edgedrive.eval.detection_metrics import (
     ImageBoxes,
     evaluate_detections,
@@ -96,7 +97,7 @@ def evaluate_onnx(
     classes, samples = read_boxes_dataset(data_dir)
     chosen = [s for s in samples if s.split == split]
     if not chosen:
-        raise ValueError(f"{data_dir}: no samples with split {split!r}")
+        raise UserError(f"{data_dir}: no samples with split {split!r}")
     det = open_sign_detector(onnx_path, conf=0.0, threads=threads, agnostic_iou=agnostic_iou)
     preds = []
     for s in chosen:

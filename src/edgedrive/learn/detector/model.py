@@ -29,6 +29,7 @@ from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.fcos import FCOSHead
 from torchvision.ops import FeaturePyramidNetwork
 
+from edgedrive.errors import UserError
 from edgedrive.learn.configs import DetectorArch
 from edgedrive.learn.detector.alternatives import ALTERNATIVE_INPUT_SIZES, build_alternative
 from edgedrive.learn.sign_classifier import (
@@ -130,7 +131,7 @@ def build_detector(
     checkpoints store all three.
     """
     if arch not in ARCHS:
-        raise ValueError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
+        raise UserError(f"unknown detector arch {arch!r}; expected one of {', '.join(ARCHS)}")
     w, h = input_size or INPUT_SIZES[arch]
     n = num_classes + 1
     if arch == "fcos_cls":
@@ -235,7 +236,7 @@ def _levels_from_state(state: dict[str, torch.Tensor]) -> tuple[int, ...]:
         ins.append(int(state[k].shape[1]))
     first = TINY_WIDTHS.index(ins[0]) if ins and ins[0] in TINY_WIDTHS else None
     if first is None:
-        raise ValueError(f"checkpoint: cannot tell the FPN levels from input channels {ins}")
+        raise UserError(f"checkpoint: cannot tell the FPN levels from input channels {ins}")
     return tuple(range(first, first + len(ins)))
 
 
@@ -246,7 +247,7 @@ def load_detector_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any
         raise FileNotFoundError(f"{p}: checkpoint not found")
     ckpt = torch.load(p, map_location="cpu", weights_only=True)
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{p}: format: expected {CHECKPOINT_FORMAT!r}")
+        raise UserError(f"{p}: format: expected {CHECKPOINT_FORMAT!r}")
     meta = ckpt["meta"]
     levels, scale, norm = None, None, DEFAULT_CLASSIFIER_NORM
     if meta["arch"] == "fcos_cls":

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from edgedrive.errors import UserError
 from edgedrive.learn.quantize import GATE_MAX_MEAN_PX, GATE_MAX_P95_PX, rejected_path
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
@@ -32,7 +33,7 @@ GATE_MATCH_IOU = 0.5
 DEFAULT_CALIBRATION = 100
 
 
-class DetectorGateError(RuntimeError):
+class DetectorGateError(UserError, RuntimeError):
     """The INT8 detector disagrees with FP32 too much; ``report`` has the figures and paths."""
 
     def __init__(self, message: str, report: DetectorInt8Report) -> None:
@@ -73,7 +74,7 @@ def _inputs(det: Any, data_dir: str | Path, split: str, n: int | None) -> np.nda
     _, samples = read_boxes_dataset(data_dir)
     chosen = [s for s in samples if s.split == split]
     if not chosen:
-        raise ValueError(f"{data_dir}: no samples with split {split!r}")
+        raise UserError(f"{data_dir}: no samples with split {split!r}")
     if n is not None and len(chosen) > n:
         idx = np.linspace(0, len(chosen) - 1, n).round().astype(int)
         chosen = [chosen[i] for i in idx]

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from edgedrive.errors import UserError
 from edgedrive.eval.detection_metrics import ImageBoxes
 from edgedrive.learn.sign_synth import (
     IMAGE_HEIGHT,
@@ -92,13 +93,13 @@ def read_training_samples(
 
     dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
     if not dirs:
-        raise ValueError("no dataset given")
+        raise UserError("no dataset given")
     by_split: dict[str, list[BoxSample]] = {s: [] for s in SPLITS}
     seen: set[str] = set()
     for d in dirs:
         classes, samples = read_boxes_dataset(d)
         if tuple(classes) != SIGN_CLASSES:
-            raise ValueError(f"{d}: classes: expected {list(SIGN_CLASSES)}, got {classes}")
+            raise UserError(f"{d}: classes: expected {list(SIGN_CLASSES)}, got {classes}")
         tag = f"{Path(d).name}/" if len(dirs) > 1 else ""
         for s in samples:
             w, h = image_header_size(s.image)
@@ -106,7 +107,7 @@ def read_training_samples(
             if tag:  # ids and sessions of two datasets may coincide
                 s = dataclasses.replace(s, id=tag + s.id, session=tag + s.session)
             if s.id in seen:
-                raise ValueError(f"{d}: sample id {s.id!r} appears twice")
+                raise UserError(f"{d}: sample id {s.id!r} appears twice")
             seen.add(s.id)
             by_split[s.split].append(s)
     return list(SIGN_CLASSES), by_split

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.errors import UserError
 from edgedrive.eval.detection_metrics import box_iou, ignored_predictions
 from edgedrive.learn.configs import TrainDetectorConfig
 from edgedrive.learn.detector.augment import Augment
@@ -145,7 +146,7 @@ def _start_from(model: nn.Module, checkpoint: Path, arch: str) -> dict[str, Any]
     """Load ``checkpoint``'s weights into ``model`` (same arch and classes); what it was."""
     old, meta = load_detector_checkpoint(checkpoint)
     if meta["arch"] != arch:
-        raise ValueError(
+        raise UserError(
             f"{checkpoint}: cannot resume: its arch is {meta['arch']!r}, the config's {arch!r}"
         )
     model.load_state_dict(old.state_dict())
@@ -182,7 +183,7 @@ def train_detector(
     classes, by_split = read_training_samples(data)
     train = by_split["train"]
     if not train:
-        raise ValueError(f"{data}: no samples with split 'train'")
+        raise UserError(f"{data}: no samples with split 'train'")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out)

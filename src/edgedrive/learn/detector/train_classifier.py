@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.errors import UserError
 from edgedrive.learn.detector.augment import Photometric
 from edgedrive.learn.detector.samples import as_input, ignored_xyxy, load_rgb, xyxy
 from edgedrive.learn.detector.schedule import Limit, lr_at
@@ -75,7 +76,7 @@ def _crop_set(
     all_boxes = [xyxy(s.boxes) for s in samples]
     sides = np.concatenate([b[:, 2:] - b[:, :2] for b in all_boxes]).max(axis=1)
     if len(sides) == 0:
-        raise ValueError("train_detector: the training split has no boxes to classify")
+        raise UserError("train_detector: the training split has no boxes to classify")
     crops, labels = [], []
     n_neg = 0
     for i, s in enumerate(samples):

@@ -28,6 +28,7 @@ import numpy as np
 
 from edgedrive import messages as m
 from edgedrive.data.record import truth_payload
+from edgedrive.errors import UserError
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter
@@ -74,7 +75,7 @@ class SimBridgeNode(NodeAdapter):
 
         p = self.params
         if p["image_format"] not in ("raw", "jpeg"):
-            raise ValueError(f"image_format: expected raw or jpeg, got {p['image_format']!r}")
+            raise UserError(f"image_format: expected raw or jpeg, got {p['image_format']!r}")
         self.sim = Simulator(
             p["world"],
             robot=p["robot"],
