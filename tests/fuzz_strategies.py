@@ -1,8 +1,8 @@
 """Shared pieces of the fuzz suite (tests/test_fuzz_*.py, issue 13 part 6).
 
 * :func:`bounded` runs one parser call on one generated input and says how it ended: accepted,
-  or a project error with a message. Any other exception type fails the test, and so does a
-  call over its time budget.
+  or a project error (a :class:`UserError`) with a message. Any other exception type fails the
+  test, and so does a call over its time budget.
 * A *sentinel* file outside every fuzzed root: :func:`make_sentinel` writes it,
   :func:`assert_sentinel_safe` checks it was never opened (a ``sys`` audit hook sees every
   Python-level ``open``, links resolved) and its bytes were copied nowhere under the output.
@@ -25,35 +25,16 @@ import yaml
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from edgedrive.config import ConfigError
-from edgedrive.data.bag_messages import BagError
-from edgedrive.data.dataset import (
-    DatasetError,
-    DuplicateIdError,
-    ImageFileError,
-    JSONNestingError,
-    LabelError,
-)
-from edgedrive.data.exporters import EmptyExportError
-from edgedrive.data.importers import EmptyImportError, ImportSkipError, UnsafePickleError
+from edgedrive.errors import UserError
 
 # Every example of every fuzz test: at most this long (the hypothesis deadline is looser so a
 # slow shared machine does not flake; the hard per-input budget is asserted by `bounded`).
 PER_INPUT_S = 5.0
 
-PROJECT_ERRORS: tuple[type[BaseException], ...] = (
-    ConfigError,
-    DatasetError,
-    LabelError,
-    DuplicateIdError,
-    ImageFileError,
-    JSONNestingError,
-    EmptyImportError,
-    EmptyExportError,
-    ImportSkipError,
-    UnsafePickleError,
-    BagError,
-)
+#: What a parser may raise for bad input: :class:`UserError` (ConfigError, DatasetError and
+#: its kin, the importers' and exporters' errors, BagError are all UserErrors). A plain
+#: ValueError is not: it is a programming-contract check, and the CLI shows it as a bug.
+PROJECT_ERRORS: tuple[type[BaseException], ...] = (UserError,)
 
 
 def fuzz_settings(n: int) -> settings:
@@ -74,13 +55,13 @@ def fuzz_settings(n: int) -> settings:
 
 
 def is_project_error(err: BaseException) -> bool:
-    """A project error class, or a plain ``ValueError`` raised by project code with a message.
+    """A :class:`UserError` with a message: what the CLI prints without a traceback.
 
-    Subclasses of ValueError that come from libraries (``json.JSONDecodeError``,
-    ``UnicodeDecodeError``, ``pickle.UnpicklingError`` is not one) are *not* accepted: they are
-    tracebacks the user was never meant to see.
+    A plain ``ValueError`` (a contract check inside the project) and library subclasses of
+    ValueError (``json.JSONDecodeError``, ``UnicodeDecodeError``, pydantic's
+    ``ValidationError``) are *not* accepted: they are tracebacks the user was never meant to see.
     """
-    return isinstance(err, PROJECT_ERRORS) or type(err) is ValueError
+    return isinstance(err, PROJECT_ERRORS)
 
 
 def bounded(fn: Callable[[], Any], limit_s: float = PER_INPUT_S) -> tuple[str, Any]:

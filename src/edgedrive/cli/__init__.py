@@ -11,6 +11,16 @@ from edgedrive.cli import data, demo, line, ros, signs, signs_learn, sim
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
 from edgedrive.config import ConfigError
+from edgedrive.errors import UserError
+
+#: OS errors that a user's path causes: the message names the path, so no traceback.
+USER_OS_ERRORS: tuple[type[OSError], ...] = (
+    FileExistsError,
+    FileNotFoundError,
+    PermissionError,
+    IsADirectoryError,
+    NotADirectoryError,
+)
 
 # In the order ``edgedrive --help`` lists them.
 VERB_MODULES = (demo, sim, data, line, signs, signs_learn, ros)
@@ -59,9 +69,9 @@ def _eval_line_alias(parser: argparse.ArgumentParser, argv: Sequence[str] | None
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    from edgedrive.data.bag_messages import BagError
-    from edgedrive.data.dataset import DatasetError
-
+    """Run the verb. A :class:`UserError` or one of :data:`USER_OS_ERRORS` prints its message
+    (exit 2 for a config, 1 otherwise); any other exception is a bug: one line says so on
+    stderr and the exception goes on, traceback and all."""
     parser = build_parser()
     args = parser.parse_args(_eval_line_alias(parser, argv))
     if not getattr(args, "func", None):
@@ -77,9 +87,18 @@ def _main(argv: Sequence[str] | None) -> int:
     except ConfigError as err:
         print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
         return 2
-    except (BagError, DatasetError, FileExistsError, FileNotFoundError, ValueError) as err:
+    except (UserError, *USER_OS_ERRORS) as err:
         print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away: main() handles it, not a bug
+        raise
+    except Exception:
+        print(
+            f"edgedrive {args.verb}: unexpected error (a bug): please report it with the "
+            "traceback below",
+            file=sys.stderr,
+        )
+        raise
