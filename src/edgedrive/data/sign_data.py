@@ -169,13 +169,18 @@ def in_label_view(t: SignTruth, min_height_px: float = LABEL_MIN_HEIGHT_PX) -> b
     )
 
 
+# The box rule's thresholds default to SignDataConfig's, the one place they are set.
+_RULE = SignDataConfig()
+
+
 def classify_sign(
     t: SignTruth,
-    min_height_px: float = MIN_SIGN_HEIGHT_PX,
-    min_width_px: float = 5.0,
-    hidden_below_fraction: float = 0.2,
-    min_legend_fraction: float = MIN_LEGEND_VISIBLE_FRACTION,
-    min_legend_width_px: float = MIN_LEGEND_WIDTH_PX,
+    *,
+    min_height_px: float = _RULE.min_height_px,
+    min_width_px: float = _RULE.min_width_px,
+    hidden_below_fraction: float = _RULE.hidden_below_fraction,
+    min_legend_fraction: float = _RULE.min_legend_fraction,
+    min_legend_width_px: float = _RULE.min_legend_width_px,
 ) -> str:
     """The box rule for one sign in view: ``"label"``, ``"back"`` (background), or the reason
     of an ignore region (``"tiny"``, ``"illegible"``, ``"hidden"``, ``"ignore_oblique"``,
@@ -210,23 +215,24 @@ def _box_dict(t: SignTruth) -> dict[str, float | int]:
 
 def label_signs(
     signs: Sequence[SignTruth],
-    min_height_px: float = MIN_SIGN_HEIGHT_PX,
-    min_width_px: float = 5.0,
-    hidden_below_fraction: float = 0.2,
-    ignore_policy: Literal["drop", "keep"] = "keep",
-    min_legend_fraction: float = MIN_LEGEND_VISIBLE_FRACTION,
-    min_legend_width_px: float = MIN_LEGEND_WIDTH_PX,
+    *,
+    min_height_px: float = _RULE.min_height_px,
+    min_width_px: float = _RULE.min_width_px,
+    hidden_below_fraction: float = _RULE.hidden_below_fraction,
+    ignore_policy: Literal["drop", "keep"] = _RULE.ignore_policy,
+    min_legend_fraction: float = _RULE.min_legend_fraction,
+    min_legend_width_px: float = _RULE.min_legend_width_px,
 ) -> FrameLabel:
     """Apply the box rule of the module docstring to one frame's sign ground truth."""
     out = FrameLabel([], [])
     for t in signs:
         why = classify_sign(
             t,
-            min_height_px,
-            min_width_px,
-            hidden_below_fraction,
-            min_legend_fraction,
-            min_legend_width_px,
+            min_height_px=min_height_px,
+            min_width_px=min_width_px,
+            hidden_below_fraction=hidden_below_fraction,
+            min_legend_fraction=min_legend_fraction,
+            min_legend_width_px=min_legend_width_px,
         )
         out.counts[why] += 1
         if why == "back":
@@ -395,12 +401,12 @@ def render_episode(job: EpisodeJob, cfg: SignDataConfig) -> dict[str, Any]:
         counts["frames_rendered"] += 1
         fl = label_signs(
             obs.signs,
-            cfg.min_height_px,
-            cfg.min_width_px,
-            cfg.hidden_below_fraction,
-            cfg.ignore_policy,
-            cfg.min_legend_fraction,
-            cfg.min_legend_width_px,
+            min_height_px=cfg.min_height_px,
+            min_width_px=cfg.min_width_px,
+            hidden_below_fraction=cfg.hidden_below_fraction,
+            ignore_policy=cfg.ignore_policy,
+            min_legend_fraction=cfg.min_legend_fraction,
+            min_legend_width_px=cfg.min_legend_width_px,
         )
         counts.update({f"sign_{k}": v for k, v in fl.counts.items()})
         if fl.drop_reason is not None:
