@@ -15,12 +15,12 @@ from __future__ import annotations
 import json
 import os
 import platform
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from edgedrive.outputs import relocated, replaced_output
 from edgedrive.parallel import process_pool
+from edgedrive.pipelines.steps import StepTimer
 
 TRAIN_WORLDS = ("oval", "figure8", "test_track")
 TRAIN_CONDITIONS = ("nominal", "warm", "cool", "textured", "noisy")
@@ -116,33 +116,31 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     configure_threads()  # before the training step imports torch
     from edgedrive.learn.train_line import train_line
 
-    timings: dict[str, float] = {}
-    t_all = time.perf_counter()
+    timer = StepTimer()
+    timings = timer.seconds
 
     # 1. Record.
-    t = time.perf_counter()
-    print(
+    with timer.step(
+        "record_s",
         f"[1/6] recording {len(plan.train_worlds) * len(plan.train_conditions)} sessions "
         f"of {plan.record_seconds:.0f} s (training conditions: {', '.join(plan.train_conditions)})",
-        flush=True,
-    )
-    kws = []
-    for i, w in enumerate(plan.train_worlds):
-        for j, c in enumerate(plan.train_conditions):
-            kws.append(
-                dict(
-                    out=out / "bags" / f"{w}_{c}",
-                    world=w,
-                    driver="wander",
-                    duration_s=plan.record_seconds,
-                    condition=c,
-                    seed=seed + 100 * i + j,
+    ):
+        kws = []
+        for i, w in enumerate(plan.train_worlds):
+            for j, c in enumerate(plan.train_conditions):
+                kws.append(
+                    dict(
+                        out=out / "bags" / f"{w}_{c}",
+                        world=w,
+                        driver="wander",
+                        duration_s=plan.record_seconds,
+                        condition=c,
+                        seed=seed + 100 * i + j,
+                    )
                 )
-            )
-    with process_pool(jobs) as pool:
-        recordings = list(pool.map(_record_one, kws))
-    dropped = sum(r["dropped"] for r in recordings)
-    timings["record_s"] = time.perf_counter() - t
+        with process_pool(jobs) as pool:
+            recordings = list(pool.map(_record_one, kws))
+        dropped = sum(r["dropped"] for r in recordings)
     print(
         f"      {sum(sum(r['messages'].values()) for r in recordings)} messages, {dropped} dropped "
         f"({timings['record_s']:.0f} s)",
@@ -150,14 +148,18 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     )
 
     # 2. Dataset.
-    t = time.perf_counter()
-    bags = [Path(r["bag"]) for r in recordings]
-    names = {b.name for b in bags}
-    val = {s: "val" for s in VAL_SESSIONS if s in names} or {bags[-1].name: "val"}
-    report = build_from_bags(
-        bags, out / "dataset", task="line", every=plan.every, split_overrides=val, val_fraction=0.0
-    )
-    timings["dataset_s"] = time.perf_counter() - t
+    with timer.step("dataset_s"):
+        bags = [Path(r["bag"]) for r in recordings]
+        names = {b.name for b in bags}
+        val = {s: "val" for s in VAL_SESSIONS if s in names} or {bags[-1].name: "val"}
+        report = build_from_bags(
+            bags,
+            out / "dataset",
+            task="line",
+            every=plan.every,
+            split_overrides=val,
+            val_fraction=0.0,
+        )
     print(
         f"[2/6] dataset: {report.imported} samples, {report.num_skipped} skipped "
         f"({dict(report.skipped)}), val sessions {sorted(val)} ({timings['dataset_s']:.0f} s)",
@@ -165,33 +167,33 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     )
 
     # 3. Train.
-    t = time.perf_counter()
-    print(f"[3/6] training the {plan.model!r} model for {plan.epochs} epochs", flush=True)
-    train_cfg = TrainLineConfig(
-        model=plan.model,
-        epochs=plan.epochs,
-        seed=seed,
-        hflip=True,
-        lr_schedule="cosine",
-        augment=plan.augment,
-        loss=plan.loss,
-    )
-    metrics = train_line(out / "dataset", out / "model", train_cfg, progress=True)
-    timings["train_s"] = time.perf_counter() - t
+    with timer.step("train_s", f"[3/6] training the {plan.model!r} model for {plan.epochs} epochs"):
+        train_cfg = TrainLineConfig(
+            model=plan.model,
+            epochs=plan.epochs,
+            seed=seed,
+            hflip=True,
+            lr_schedule="cosine",
+            augment=plan.augment,
+            loss=plan.loss,
+        )
+        metrics = train_line(out / "dataset", out / "model", train_cfg, progress=True)
 
     # 4. Export and INT8.
-    t = time.perf_counter()
-    exported = export_line_model(
-        out / "model" / "model.pt", out / "model" / "model.onnx", data=out / "dataset", int8=True
-    )
-    fp32, int8, int8_report = exported.fp32, exported.int8, exported.int8_report
-    if exported.int8_rejected:
-        print(f"      {exported.int8_rejected}", flush=True)
-    for p in (fp32, int8):
-        if p is not None:
-            _stamp_metadata(p, plan.train_conditions, final / "dataset")
-    latency = exported.latency
-    timings["export_s"] = time.perf_counter() - t
+    with timer.step("export_s"):
+        exported = export_line_model(
+            out / "model" / "model.pt",
+            out / "model" / "model.onnx",
+            data=out / "dataset",
+            int8=True,
+        )
+        fp32, int8, int8_report = exported.fp32, exported.int8, exported.int8_report
+        if exported.int8_rejected:
+            print(f"      {exported.int8_rejected}", flush=True)
+        for p in (fp32, int8):
+            if p is not None:
+                _stamp_metadata(p, plan.train_conditions, final / "dataset")
+        latency = exported.latency
     print(
         f"[4/6] exported {fp32.name} (opset 11)"
         + (f" and {int8.name}" if int8 else " (INT8 REJECTED)")
@@ -200,25 +202,23 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     )
 
     # 5-6. Closed loop: the INT8 CNN (or FP32 if INT8 was rejected) against the threshold baseline.
-    t = time.perf_counter()
     cnn = int8 or fp32
-    print(
+    with timer.step(
+        "eval_s",
         f"[5/6] closed loop on {plan.eval_world}, {plan.laps} laps under held-out "
         f"{', '.join(plan.eval_conditions)}: {cnn.name} vs the threshold baseline",
-        flush=True,
-    )
-    results = evaluate(
-        [plan.eval_world],
-        [str(cnn), THRESHOLD],
-        list(plan.eval_conditions),
-        ["pursuit"],
-        out / "eval",
-        laps=plan.laps,
-        seed=seed,
-        jobs=jobs,
-    )
-    timings["eval_s"] = time.perf_counter() - t
-    timings["total_s"] = time.perf_counter() - t_all
+    ):
+        results = evaluate(
+            [plan.eval_world],
+            [str(cnn), THRESHOLD],
+            list(plan.eval_conditions),
+            ["pursuit"],
+            out / "eval",
+            laps=plan.laps,
+            seed=seed,
+            jobs=jobs,
+        )
+    timer.total()
 
     summary = {
         "runs": [r.to_dict() for r in results],

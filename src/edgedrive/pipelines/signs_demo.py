@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from edgedrive.outputs import relocated, replaced_output
+from edgedrive.pipelines.steps import StepTimer
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 QUICK_TRAIN_S = 45.0
@@ -111,24 +112,22 @@ def _run_signs_demo(
     from edgedrive.learn.export_steps import export_sign_model
     from edgedrive.perception.yolo_onnx import open_sign_detector
 
-    timings: dict[str, float] = {}
-    t_all = time.perf_counter()
+    timer = StepTimer()
+    timings = timer.seconds
     cfg = SignDataConfig.quick() if quick else SignDataConfig()
     budget = QUICK_TRAIN_S if quick else FULL_TRAIN_S
     metrics: dict[str, Any] = {}
 
     if model is None:
-        t = time.perf_counter()
         n_ep = cfg.train_episodes + cfg.val_episodes + cfg.test_episodes
-        print(
+        with timer.step(
+            "data_s",
             f"[1/4] rendering {n_ep} sign scenes x {cfg.frames_per_episode} frames "
             f"(train/val: {', '.join(cfg.train_conditions)}; test: "
             f"{', '.join(cfg.test_conditions)})",
-            flush=True,
-        )
-        data_dir = out / "data"
-        stats = build_sign_dataset(data_dir, cfg, seed=seed, jobs=jobs, yolo_dir=out / "yolo")
-        timings["data_s"] = time.perf_counter() - t
+        ):
+            data_dir = out / "data"
+            stats = build_sign_dataset(data_dir, cfg, seed=seed, jobs=jobs, yolo_dir=out / "yolo")
         skipped = {k: v for k, v in stats["counts"].items() if k.startswith("frame_dropped_")}
         print(
             f"      {stats['samples']} samples, {stats['counts'].get('boxes', 0)} boxes; frames "
@@ -137,16 +136,17 @@ def _run_signs_demo(
             flush=True,
         )
 
-        t = time.perf_counter()
-        print(f"[2/4] training the detector for {budget:.0f} s", flush=True)
-        train_cfg = TrainDetectorConfig(
-            time_budget_s=budget, seed=seed, threads=max(jobs, 1), log_every=10 if quick else 50
-        )
-        metrics = train_detector(data_dir, out / "train", train_cfg)
-        onnx_path = export_sign_model(
-            out / "train" / "detector.pt", out / "detector.onnx", data=data_dir, latency_runs=0
-        ).fp32
-        timings["train_s"] = time.perf_counter() - t
+        with timer.step("train_s", f"[2/4] training the detector for {budget:.0f} s"):
+            train_cfg = TrainDetectorConfig(
+                time_budget_s=budget,
+                seed=seed,
+                threads=max(jobs, 1),
+                log_every=10 if quick else 50,
+            )
+            metrics = train_detector(data_dir, out / "train", train_cfg)
+            onnx_path = export_sign_model(
+                out / "train" / "detector.pt", out / "detector.onnx", data=data_dir, latency_runs=0
+            ).fp32
         print(
             f"      {metrics['steps']} steps, {metrics['images_seen']} images "
             f"({metrics['train_images_per_s']} images/s); exported {onnx_path.name} "
@@ -165,16 +165,15 @@ def _run_signs_demo(
             metrics = json.loads(metrics_p.read_text())
         print(f"[1-2/4] reusing {onnx_path} and {data_dir}", flush=True)
 
-    t = time.perf_counter()
-    test = evaluate_onnx(
-        onnx_path,
-        data_dir,
-        split="test",
-        conf=CONTROLLER_CONFIDENCE,
-        threads=1,
-        png=out / "confusion_test.png",
-    )
-    timings["evaluate_s"] = time.perf_counter() - t
+    with timer.step("evaluate_s"):
+        test = evaluate_onnx(
+            onnx_path,
+            data_dir,
+            split="test",
+            conf=CONTROLLER_CONFIDENCE,
+            threads=1,
+            png=out / "confusion_test.png",
+        )
     recalls = {k: v["recall"] for k, v in test["per_class"].items()}
     print(
         f"[3/4] held-out test ({test['n_images']} images): mAP50 {test['map50']}, mAP50-95 "
@@ -183,19 +182,17 @@ def _run_signs_demo(
         flush=True,
     )
 
-    t = time.perf_counter()
     scenarios = _scenarios(quick)
-    print(
+    with timer.step(
+        "scenarios_s",
         f"[4/4] driving {len(scenarios)} scenarios with the ONNX detector and with the oracle",
-        flush=True,
-    )
-    # A given model may be an Ultralytics export; the demo's own opens as OnnxSignDetector.
-    det = _TimedDetector(open_sign_detector(onnx_path, conf=CONTROLLER_CONFIDENCE, threads=1))
-    onnx_results = [
-        ss.run_scenario(sc, det, detect_every=DETECT_EVERY, seed=seed) for sc in scenarios
-    ]
-    oracle_results = [ss.run_scenario(sc, None, seed=seed) for sc in scenarios]
-    timings["scenarios_s"] = time.perf_counter() - t
+    ):
+        # A given model may be an Ultralytics export; the demo's own opens as OnnxSignDetector.
+        det = _TimedDetector(open_sign_detector(onnx_path, conf=CONTROLLER_CONFIDENCE, threads=1))
+        onnx_results = [
+            ss.run_scenario(sc, det, detect_every=DETECT_EVERY, seed=seed) for sc in scenarios
+        ]
+        oracle_results = [ss.run_scenario(sc, None, seed=seed) for sc in scenarios]
     for r, o in zip(onnx_results, oracle_results, strict=True):
         print(
             f"      {r.name:18s} onnx {'PASS' if r.passed else 'FAIL'}  oracle "
@@ -204,7 +201,7 @@ def _run_signs_demo(
             flush=True,
         )
     pictures = _pictures(out, scenarios, onnx_results, oracle_results)
-    timings["total_s"] = time.perf_counter() - t_all
+    timer.total()
 
     summary: dict[str, Any] = {
         "quick": quick,

@@ -8,13 +8,13 @@ driving, with the ground-truth line point) and ``summary.json``.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from edgedrive.media import contact_sheet, write_gif, write_png
+from edgedrive.pipelines.steps import StepTimer
 from edgedrive.progress import progress_bar
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.simulator import Simulator
@@ -57,20 +57,21 @@ def run_sim_demo(
     xy, cte, gif = [], [], []
     gif_every = 3
     max_steps = int(laps * sim.path.length / 0.05 / sim.dt)  # generous: 5 cm/s minimum
-    t0 = time.perf_counter()
-    bar = progress_bar(
-        total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress
-    )
-    while obs.truth.laps < laps and obs.step < max_steps:
-        obs = sim.step(expert.step(obs, obs.stamp))
-        xy.append((obs.truth.pose.x, obs.truth.pose.y))
-        cte.append(obs.truth.cross_track_error_m)
-        if obs.stamp <= gif_seconds and obs.step % gif_every == 0:
-            gif.append(annotate(obs.image.data, obs.truth, sim.crop_rows))
-        if obs.truth.laps > bar.n:
-            bar.update(obs.truth.laps - bar.n)
-    bar.close()
-    wall = time.perf_counter() - t0
+    timer = StepTimer()
+    with timer.step("drive_s"):
+        bar = progress_bar(
+            total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress
+        )
+        while obs.truth.laps < laps and obs.step < max_steps:
+            obs = sim.step(expert.step(obs, obs.stamp))
+            xy.append((obs.truth.pose.x, obs.truth.pose.y))
+            cte.append(obs.truth.cross_track_error_m)
+            if obs.stamp <= gif_seconds and obs.step % gif_every == 0:
+                gif.append(annotate(obs.image.data, obs.truth, sim.crop_rows))
+            if obs.truth.laps > bar.n:
+                bar.update(obs.truth.laps - bar.n)
+        bar.close()
+    wall = timer.seconds["drive_s"]
     xy_arr = np.array(xy)
     top = draw_topdown(
         sim.world,
