@@ -161,3 +161,16 @@ def test_a_prediction_closer_to_a_label_than_to_an_ignore_region_is_kept():
     assert ignored_predictions(g, np.array([[12, 10, 32, 30]]), iou_thr=1.01).tolist() == [False]
     with pytest.raises(ValueError, match="expected \\(N, 4\\)"):
         ImageBoxes.make([[1, 2, 3, 4]], [0], ignore=[1, 2, 3, 4])
+
+
+def test_image_boxes_from_detections():
+    from edgedrive.types import Detection
+
+    dets = [
+        Detection(3, 0.9, 1.0, 2.0, 11.0, 12.0, "right_turn"),
+        Detection(8, 0.4, 0, 0, 5, 5, "stop"),
+    ]
+    p = ImageBoxes.from_detections(dets)
+    assert p.boxes.tolist() == [[1.0, 2.0, 11.0, 12.0], [0.0, 0.0, 5.0, 5.0]]
+    assert p.classes.tolist() == [3, 8] and p.scores.tolist() == [0.9, 0.4]
+    assert len(ImageBoxes.from_detections([]).boxes) == 0

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from edgedrive.signs import CONTROLLER_CONFIDENCE
+from edgedrive.types import Detection
 
 IOU_THRESHOLDS: tuple[float, ...] = tuple(np.round(np.arange(0.50, 0.951, 0.05), 2).tolist())
 RECALL_POINTS = np.linspace(0.0, 1.0, 101)
@@ -70,6 +71,15 @@ class ImageBoxes:
             if len(s) != len(b):
                 raise ValueError(f"ImageBoxes: {len(b)} boxes but {len(s)} scores")
         return ImageBoxes(b, c, s, _as_boxes(ignore))
+
+    @staticmethod
+    def from_detections(dets: Sequence[Detection]) -> ImageBoxes:
+        """A detector's output for one image as predictions (boxes, class ids, confidences)."""
+        return ImageBoxes.make(
+            [[d.x1, d.y1, d.x2, d.y2] for d in dets],
+            [d.class_id for d in dets],
+            [d.confidence for d in dets],
+        )
 
 
 def _as_boxes(boxes: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:

@@ -86,13 +86,7 @@ def evaluate_on_dataset(
         ig_xyxy, _ = _boxes(ignored, {i: 0 for i in range(len(ds.classes))})
         gts.append(ImageBoxes.make(gt_xyxy, gt_cls, ignore=ig_xyxy))
         dets = detector.detect(bgr)
-        preds.append(
-            ImageBoxes.make(
-                [[d.x1, d.y1, d.x2, d.y2] for d in dets],
-                [d.class_id for d in dets],
-                [d.confidence for d in dets],
-            )
-        )
+        preds.append(ImageBoxes.from_detections(dets))
     report = evaluate_detections(gts, preds, classes, conf=conf)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -105,11 +105,5 @@ def evaluate_onnx(
         if bgr is None:
             raise FileNotFoundError(f"{s.image}: image missing or unreadable")
         dets = det.detect(bgr)
-        preds.append(
-            ImageBoxes.make(
-                [[d.x1, d.y1, d.x2, d.y2] for d in dets],
-                [d.class_id for d in dets],
-                [d.confidence for d in dets],
-            )
-        )
+        preds.append(ImageBoxes.from_detections(dets))
     return evaluate_split(preds, chosen, classes, conf, png=Path(png) if png else None)
