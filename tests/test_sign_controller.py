@@ -413,11 +413,26 @@ def _scan(t: float, obstacle: bool) -> LaserScan:
     return LaserScan(t, 0.0, math.radians(359.5), math.radians(0.5), 0.12, 12.0, ranges)
 
 
-def test_obstacle_holds_and_resumes_the_interrupted_turn():
+def _monitored() -> tuple[CollisionMonitor, SignController, Robot]:
+    """turtlebot4_yolo's controller behind the front_sector monitor, a clear scan at t = 0."""
     mon = CollisionMonitor(load_collision_config("front_sector"))
     ctrl = SignController(load_sign_config("turtlebot4_yolo"))
     r = Robot(ctrl, monitor=mon)
     mon.update_scan(_scan(0.0, False))
+    return mon, ctrl, r
+
+
+def _clear_until_cruise(mon: CollisionMonitor, ctrl: SignController, r: Robot) -> None:
+    """Clear scans, one per step, until the controller cruises again (300 steps at most)."""
+    for _ in range(300):
+        mon.update_scan(_scan(r.t, False))
+        r.step([])
+        if ctrl.state == SignState.CRUISE:
+            break
+
+
+def test_obstacle_holds_and_resumes_the_interrupted_turn():
+    mon, ctrl, r = _monitored()
     assert r.step([]) == Twist(0.2, 0.0)
     mon.update_scan(_scan(r.t, True))
     assert r.step([]) == Twist(0.0, 0.0)
@@ -440,19 +455,12 @@ def test_obstacle_holds_and_resumes_the_interrupted_turn():
     # Held in the middle of the turn: the turn waits (its timer paused), no transition.
     assert r.yaw == yaw_before and ctrl.held and ctrl.state == SignState.TURNING
     assert ctrl.transitions[-1].to_state == SignState.TURNING
-    for _ in range(300):
-        mon.update_scan(_scan(r.t, False))
-        r.step([])
-        if ctrl.state == SignState.CRUISE:
-            break
+    _clear_until_cruise(mon, ctrl, r)
     assert math.degrees(r.yaw) == pytest.approx(90, abs=2.5)
 
 
 def test_stale_scan_stops_through_the_monitor():
-    mon = CollisionMonitor(load_collision_config("front_sector"))
-    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
-    r = Robot(ctrl, monitor=mon)
-    mon.update_scan(_scan(0.0, False))
+    mon, ctrl, r = _monitored()
     r.run(0.5)
     assert r.cmd == Twist(0.2, 0.0)
     r.run(0.1)  # last scan now > 0.5 s old
@@ -509,10 +517,7 @@ def test_transitions_are_logged(tb4, caplog):
 
 
 def test_a_hold_longer_than_the_turn_timeout_does_not_end_the_turn():
-    mon = CollisionMonitor(load_collision_config("front_sector"))
-    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
-    r = Robot(ctrl, monitor=mon)
-    mon.update_scan(_scan(0.0, False))
+    mon, ctrl, r = _monitored()
     r.step([det("left_turn", 50)])
     for _ in range(10):
         mon.update_scan(_scan(r.t, False))
@@ -523,21 +528,14 @@ def test_a_hold_longer_than_the_turn_timeout_does_not_end_the_turn():
         mon.update_scan(_scan(r.t, True))
         r.step([])
     assert ctrl.held and ctrl.stats["turn_timeouts"] == 0
-    for _ in range(300):
-        mon.update_scan(_scan(r.t, False))
-        r.step([])
-        if ctrl.state == SignState.CRUISE:
-            break
+    _clear_until_cruise(mon, ctrl, r)
     assert ctrl.stats["turn_timeouts"] == 0
     assert "turn done" in ctrl.transitions[-1].reason
     assert math.degrees(r.yaw) == pytest.approx(90, abs=2.5)
 
 
 def test_a_safe_stop_during_a_hold_ends_the_hold():
-    mon = CollisionMonitor(load_collision_config("front_sector"))
-    ctrl = SignController(load_sign_config("turtlebot4_yolo"))
-    r = Robot(ctrl, monitor=mon)
-    mon.update_scan(_scan(0.0, False))
+    mon, ctrl, r = _monitored()
     r.step([])
     mon.update_scan(_scan(r.t, True))
     r.step([])
