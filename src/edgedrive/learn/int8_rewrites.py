@@ -18,6 +18,9 @@
   int16 pairs that saturate with 8-bit weights, so an 8-bit model computes other sums there
   than on VNNI, AMX or ARM, and the two rewrites above, which regroup the products, stop
   being exact. 7-bit weights keep every kernel exact (docs/models.md has what each costs).
+* **Shape hints** (:func:`drop_value_info`): the quantizer's recorded intermediate shapes let
+  ONNX Runtime fold a computed Reshape shape into one that fails on 0 rows; dropping them
+  changes no node.
 """
 
 from __future__ import annotations
@@ -228,3 +231,20 @@ def space_to_depth_stem(model: onnx.ModelProto, max_in_channels: int = S2D_MAX_I
         )
         return 1
     return 0
+
+
+def drop_value_info(model: onnx.ModelProto) -> int:
+    """Remove the graph's recorded intermediate shapes, in place; returns how many went.
+
+    The quantizer saves its shape inference as ``value_info``, with one symbolic batch dim
+    (``unk__N``) shared by every tensor that has the same rows. With those hints ONNX
+    Runtime's basic optimizations fold a computed Reshape shape such as torchvision's
+    ``boxes.reshape(boxes.shape)`` (Concat of Gather(Shape(x), i)) into the constant
+    ``[0, -1]``, which cannot be resolved for a tensor of 0 rows: the model then fails on
+    every frame whose box stage keeps no box. Without the hints the shape stays computed,
+    as in the FP32 export (which records none). Only shape annotations go: the nodes,
+    weights and results are unchanged, and ONNX Runtime infers the shapes itself.
+    """
+    n = len(model.graph.value_info)
+    del model.graph.value_info[:]
+    return n

@@ -5,7 +5,9 @@ images, gate on the val images, write a model that fails as ``<name>.rejected.on
 under the deployable name) with its report beside it, and store the self-check's reference
 frames only in a model that passes. Only the backbone's and FPN's convolutions are quantized
 (7-bit weights, the same integer sums on every CPU kernel); the heads, box decoding, the crop
-classifier and NMS stay float. A model ONNX Runtime cannot run is rejected.
+classifier and NMS stay float, and the quantizer's shape hints are dropped (they let ONNX
+Runtime break the box reshapes of a frame without boxes). A model ONNX Runtime cannot run,
+on the gate images or on a blank frame, is rejected.
 
 The gate compares the INT8 model's detections with the FP32 model's on the val images, at the
 controller's confidence: a detection of one must be matched by one of the same class with
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from edgedrive.errors import UserError
+from edgedrive.learn.int8_rewrites import drop_value_info
 from edgedrive.learn.quantize import GATE_MAX_MEAN_PX, GATE_MAX_P95_PX, rejected_path
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
@@ -141,6 +144,7 @@ def quantize_detector(
 ) -> DetectorInt8Report:
     """Quantize an exported detector to INT8 QDQ, gate it on ``data_dir``'s val split, and
     store the self-check's references in it when it passes."""
+    import onnx
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
     from edgedrive.learn.export import embed_detector_selfcheck, ort_session
@@ -168,6 +172,11 @@ def quantize_detector(
             calibrate_method=CalibrationMethod.MinMax,
             reduce_range=True,
         )
+        # The quantizer's shape hints make ONNX Runtime fold a box Reshape into a shape
+        # that fails on a frame without boxes (int8_rewrites.drop_value_info).
+        model = onnx.load(str(tmp_out))
+        drop_value_info(model)
+        onnx.save(model, str(tmp_out))
         fp32_dets = _detections(ort_session(onnx_path), gate)
         try:
             int8_dets = _detections(ort_session(tmp_out), gate)
