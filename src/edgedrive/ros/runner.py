@@ -113,7 +113,10 @@ def run_node(
             adapter.on_stop()
             t_end = time.monotonic() + FLUSH_S
             while time.monotonic() < t_end and ctx.ok():
-                executor.spin_once(timeout_sec=0.02)
+                try:
+                    executor.spin_once(timeout_sec=0.02)
+                except Exception:  # the crashed callback again: the stop is out, keep flushing
+                    status = 1
             executor.shutdown()
             adapter.close()
     return status
