@@ -10,10 +10,19 @@ init helper).
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
+import signal
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
+
+from edgedrive import messages as m
+from edgedrive.types import Image, LaserScan, Twist
 
 OPT_IN = "EDGEDRIVE_ROS_TESTS"
 DOMAIN_BASE = 40  # + the xdist worker's index: workers on one domain would hear each other
@@ -60,3 +69,125 @@ def start_python(code: str, **extra_env: str) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def start_node(name: str, *params: str) -> subprocess.Popen:
+    args = ["--ros-args"] + [x for p in params for x in ("-p", p)]
+    return subprocess.Popen(
+        [sys.executable, "-m", "edgedrive.cli", "node", name, *args],
+        env=node_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+class Harness:
+    """This process's side: publishers for frames, scans and commands; a cmd_vel log."""
+
+    def __init__(self, ctx) -> None:
+        import rclpy
+        from geometry_msgs.msg import Twist as TwistMsg
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import Image as ImageMsg
+        from sensor_msgs.msg import LaserScan as ScanMsg
+        from std_msgs.msg import String
+
+        from edgedrive.ros.msgs import rclpy_classes
+        from edgedrive.ros.qos import command_qos, sensor_qos
+
+        self.classes = rclpy_classes()
+        self.node = rclpy.create_node("edgedrive_fault_harness", context=ctx)
+        self.image = self.node.create_publisher(ImageMsg, "image_raw", sensor_qos())
+        self.scan = self.node.create_publisher(ScanMsg, "scan", sensor_qos())
+        self.cmd_in = self.node.create_publisher(TwistMsg, "cmd_vel_in", command_qos())
+        self.log: list[tuple[float, Twist]] = []
+        self.states: list[dict] = []
+        self.node.create_subscription(TwistMsg, "cmd_vel", self._on_cmd, command_qos())
+        self.node.create_subscription(
+            String, "/collision_monitor/state", lambda s: self.states.append(json.loads(s.data)), 10
+        )
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.node)
+
+    def _on_cmd(self, msg) -> None:
+        self.log.append((time.monotonic(), m.twist_from_msg(msg)))
+
+    def spin(self, seconds: float, every: Callable[[], None] | None = None, hz: float = 30) -> None:
+        end, next_t = time.monotonic() + seconds, 0.0
+        while time.monotonic() < end:
+            if every is not None and time.monotonic() >= next_t:
+                every()
+                next_t = time.monotonic() + 1 / hz
+            self.ex.spin_once(timeout_sec=0.005)
+
+    def now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def send_frame(self, data: np.ndarray | None = None, encoding: str = "bgr8") -> None:
+        if data is None:  # a dark line down the middle of a light floor
+            data = np.full((544, 960, 3), 200, np.uint8)
+            data[:, 470:490] = 30
+        msg = m.image_to_msg(Image(stamp=self.now(), data=data, encoding=encoding), self.classes)
+        self.image.publish(msg)
+
+    def send_raw_frame(
+        self, encoding: str, height: int, width: int, step: int, data: bytes
+    ) -> None:
+        """A frame whose fields need not agree (a broken camera driver)."""
+        msg = self.classes[m.IMAGE](
+            header=m.header(self.now(), "camera", self.classes),
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=0,
+            step=step,
+            data=data,
+        )
+        self.image.publish(msg)
+
+    def send_scan(self, ranges: np.ndarray | None = None) -> None:
+        n = 720
+        r = np.full(n, 3.0, np.float32) if ranges is None else ranges
+        scan = LaserScan(
+            stamp=self.now(),
+            angle_min=-np.pi,
+            angle_max=np.pi - 2 * np.pi / n,
+            angle_increment=2 * np.pi / n,
+            range_min=0.1,
+            range_max=12.0,
+            ranges=r,
+        )
+        self.scan.publish(m.scan_to_msg(scan, self.classes))
+
+    def send_cmd(self) -> None:
+        self.cmd_in.publish(m.twist_to_msg(Twist(0.2, 0.0), self.classes))
+
+    def first_zero_after(self, t: float) -> float | None:
+        return next((tt - t for tt, c in self.log if tt >= t and c.linear_x == 0.0), None)
+
+    def close(self) -> None:
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def stop_node(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[int, str]:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, _ = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return proc.returncode, out
+
+
+def with_harness(test: Callable[[Harness], None]) -> None:
+    from edgedrive.ros.context import ros_context
+
+    with ros_context(domain_id=domain_id()) as ctx:
+        h = Harness(ctx)
+        try:
+            test(h)
+        finally:
+            h.close()

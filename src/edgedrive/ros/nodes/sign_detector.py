@@ -1,0 +1,147 @@
+"""``sign_detector``: camera frames in, sign detections out, around the core sign detector.
+
+Subscribes ``image_raw`` (Image) and ``image_raw/compressed`` (CompressedImage); runs the ONNX
+model ``model`` through :func:`~edgedrive.perception.yolo_onnx.open_sign_detector` (edgedrive's
+own export, or a YOLOv5/v8 ONNX file exported by Ultralytics) at confidence ``conf``; publishes
+``detections`` (edgedrive_msgs/SignDetections: the frame's header, and per sign its class name
+and index in ``edgedrive.signs.SIGN_CLASSES``, score and box in px of that frame), one message
+per frame, an empty list for a frame without signs. With ``debug_image``, ``~/debug_image``
+shows the boxes. A frame that cannot be decoded is counted by reason and answered with no
+message: the sign controller's detections timeout then stops the robot.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from edgedrive import messages as m
+from edgedrive.ros.interfaces import import_msgs
+from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.qos import command_qos, image_qos
+from edgedrive.ros.runner import NodeAdapter
+from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES
+from edgedrive.types import Detection, Image
+
+
+def draw_detections(bgr: np.ndarray, dets: list[Detection]) -> np.ndarray:
+    """A copy of ``bgr`` with each box and its class and score."""
+    import cv2
+
+    out = np.ascontiguousarray(bgr).copy()
+    for d in dets:
+        p1, p2 = (int(d.x1), int(d.y1)), (int(d.x2), int(d.y2))
+        cv2.rectangle(out, p1, p2, (0, 255, 255), 1)
+        text = f"{SIGN_CLASSES[d.class_id]} {d.confidence:.2f}"
+        cv2.putText(
+            out, text, (p1[0], max(p1[1] - 3, 8)), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1
+        )
+    return out
+
+
+def to_bgr(img: Image) -> np.ndarray:
+    """A bgr8 array of an edgedrive Image (bgr8, rgb8, mono8 or nv12)."""
+    import cv2
+
+    codes = {"rgb8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_GRAY2BGR, "nv12": cv2.COLOR_YUV2BGR_NV12}
+    if img.encoding == "bgr8":
+        return img.data
+    if img.encoding not in codes:
+        raise ValueError(
+            f"image encoding {img.encoding!r}: the sign detector reads bgr8, rgb8, mono8, nv12"
+        )
+    return cv2.cvtColor(img.data, codes[img.encoding])
+
+
+class SignDetectorNode(NodeAdapter):
+    """See the module docstring. Parameters: ``defaults``."""
+
+    name = "sign_detector"
+    defaults = {
+        "model": "",  # an ONNX sign detector (edgedrive's or an Ultralytics export)
+        "conf": CONTROLLER_CONFIDENCE,
+        "threads": 1,
+        "image_qos": "sensor",
+        "debug_image": False,
+    }
+
+    def __init__(self, ctx: Any) -> None:
+        super().__init__(ctx)
+        from sensor_msgs.msg import CompressedImage
+        from sensor_msgs.msg import Image as ImageMsg
+
+        from edgedrive.perception.yolo_onnx import open_sign_detector
+
+        p = self.params
+        if not p["model"]:
+            raise ValueError("model: give an ONNX sign detector (-p model:=FILE)")
+        self.detector = open_sign_detector(
+            str(p["model"]), conf=float(p["conf"]), threads=int(p["threads"])
+        )
+        self.msgs = import_msgs().msg
+        self.classes = rclpy_classes()
+        self.pub = self.node.create_publisher(self.msgs.SignDetections, "detections", command_qos())
+        self.debug_pub = (
+            self.node.create_publisher(ImageMsg, "~/debug_image", image_qos("sensor"))
+            if p["debug_image"]
+            else None
+        )
+        frames = image_qos(str(p["image_qos"]))
+        self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
+        self.node.create_subscription(
+            CompressedImage, "image_raw/compressed", self._on_jpeg, frames
+        )
+
+    def _on_image(self, msg: Any) -> None:
+        self._handle(msg, m.image_from_msg, "bad_image")
+
+    def _on_jpeg(self, msg: Any) -> None:
+        self._handle(msg, m.image_from_jpeg_msg, "bad_jpeg")
+
+    def _handle(self, msg: Any, decode: Any, reason: str) -> None:
+        t0 = time.perf_counter()
+        self.telemetry.on_input()
+        try:
+            img = decode(msg)
+            bgr = to_bgr(img)
+            dets = self.detector.detect(bgr)
+        except ValueError as err:
+            self.telemetry.on_drop(reason)
+            self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
+            return
+        out = self.msgs.SignDetections(header=msg.header)
+        out.detections = [
+            self.msgs.SignDetection(
+                class_name=SIGN_CLASSES[d.class_id],
+                class_id=int(d.class_id),
+                score=float(d.confidence),
+                x_min=float(d.x1),
+                y_min=float(d.y1),
+                x_max=float(d.x2),
+                y_max=float(d.y2),
+            )
+            for d in dets
+        ]
+        self.pub.publish(out)
+        if self.debug_pub is not None:
+            dbg = Image(stamp=img.stamp, data=draw_detections(bgr, dets), encoding="bgr8")
+            self.debug_pub.publish(m.image_to_msg(dbg, self.classes))
+        self.telemetry.on_processed(time.perf_counter() - t0)
+
+
+def detections_from_msg(msg: Any) -> list[Detection]:
+    """edgedrive_msgs/SignDetections to the core's Detection list (px of the named frame)."""
+    return [
+        Detection(
+            class_id=int(d.class_id),
+            confidence=float(d.score),
+            x1=float(d.x_min),
+            y1=float(d.y_min),
+            x2=float(d.x_max),
+            y2=float(d.y_max),
+            label=str(d.class_name),
+        )
+        for d in msg.detections
+    ]
