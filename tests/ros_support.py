@@ -171,8 +171,9 @@ class Harness:
         self.node.destroy_node()
 
 
-def stop_node(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[int, str]:
-    if proc.poll() is None:
+def stop_node(proc: subprocess.Popen, sig: int | None = signal.SIGTERM) -> tuple[int, str]:
+    """Stop a node (``sig``; None: it was already asked) and wait; (exit code, its output)."""
+    if sig is not None and proc.poll() is None:
         proc.send_signal(sig)
     try:
         out, _ = proc.communicate(timeout=20)

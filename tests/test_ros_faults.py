@@ -35,6 +35,8 @@ def test_a_dead_camera_stops_the_robot_then_sigterm_exits_0_with_a_stop():
         f"watchdog_period:={PERIOD}",
     )
 
+    sent: list[bool] = []
+
     def run(h: Harness) -> None:
         h.spin(6.0, h.send_frame)  # discovery, then frames at 30 Hz
         t_moving = time.monotonic() - 1.0
@@ -49,13 +51,14 @@ def test_a_dead_camera_stops_the_robot_then_sigterm_exits_0_with_a_stop():
         h.spin(2.0, h.send_frame)
         assert _moving(h, time.monotonic() - 0.5)
         proc.send_signal(signal.SIGTERM)
+        sent.append(True)
         h.spin(1.5)
         assert h.log[-1][1] == Twist(0.0, 0.0)
 
     try:
         with_harness(run)
     finally:
-        code, out = stop_node(proc)
+        code, out = stop_node(proc, sig=None if sent else signal.SIGTERM)
     assert code == 0, out
 
 

@@ -358,9 +358,15 @@ def test_predict_command_service_cross_processes(msgs):
             request.image.header.stamp.sec = 3
             request.image.format = "jpeg"
             request.image.data = bytes(range(256)) * 2
-            future = client.call_async(request)
-            future.add_done_callback(lambda f: response.append(f.result()))
-            _spin_until(ctx, node, lambda: response, 20, proc)
+            # wait_for_service sees the server's request reader; the server may not have matched
+            # the client's response reader yet, and then that response is lost (a DDS discovery
+            # race of ROS 2 services): a call without an answer in 5 s is made again.
+            for _ in range(4):
+                future = client.call_async(request)
+                future.add_done_callback(lambda f: response.append(f.result()))
+                _spin_until(ctx, node, lambda: response, 5, proc)
+                if response:
+                    break
             node.destroy_node()
     finally:
         err = _stop(proc)

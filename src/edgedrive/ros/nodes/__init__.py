@@ -10,6 +10,7 @@ from edgedrive.config import ConfigError
 # name -> "module:Class" (a NodeAdapter subclass); imported only when run.
 NODES: dict[str, str] = {
     "collision_monitor": "edgedrive.ros.nodes.collision_monitor:CollisionMonitorNode",
+    "sign_controller": "edgedrive.ros.nodes.sign_controller:SignControllerNode",
     "sign_detector": "edgedrive.ros.nodes.sign_detector:SignDetectorNode",
     "line_follower": "edgedrive.ros.nodes.line_follower:LineFollowerNode",
     "sim_bridge": "edgedrive.ros.nodes.sim_bridge:SimBridgeNode",

@@ -1,0 +1,101 @@
+"""``sign_controller``: detections and odometry in, ``cmd_vel_in`` out, around the core SignController.
+
+Subscribes ``detections`` (edgedrive_msgs/SignDetections), ``odom`` (nav_msgs/Odometry), the
+collision monitor's ``collision_monitor/state`` (std_msgs/String, JSON) and, optionally,
+``base_cmd`` (Twist: a line follower's command, whose arc the controller keeps). Each
+detections message is one step of :meth:`~edgedrive.control.sign_controller.SignController.step`
+at this node's clock, with the frame's stamp; the command goes to ``cmd_vel_in``, the collision
+monitor's input, never to the motors directly. The monitor's verdict on it comes back on its
+state topic and is passed on with ``safety_feedback`` (a stopped command holds the state
+machine). ``profile``: a sign controller profile (``turtlebot4_yolo``) or YAML file.
+
+Safety: stale odometry or no detections for the profile's timeouts put the controller in
+SAFE_STOP (zero); if the detector dies altogether no step runs, and the collision monitor's
+command watchdog stops the robot. On shutdown: a zero Twist.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Any
+
+from edgedrive import messages as m
+from edgedrive.ros.interfaces import import_msgs
+from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.nodes.sign_detector import detections_from_msg
+from edgedrive.ros.qos import command_qos
+from edgedrive.ros.runner import NodeAdapter
+from edgedrive.types import STOP, Odometry, Twist
+
+
+class SignControllerNode(NodeAdapter):
+    """See the module docstring. Parameters: ``defaults``."""
+
+    name = "sign_controller"
+    defaults = {"profile": "turtlebot4_yolo"}
+
+    def __init__(self, ctx: Any) -> None:
+        super().__init__(ctx)
+        from geometry_msgs.msg import Twist as TwistMsg
+        from nav_msgs.msg import Odometry as OdomMsg
+        from std_msgs.msg import String
+
+        from edgedrive.control.sign_config import load_sign_config
+        from edgedrive.control.sign_controller import SignController
+
+        self.controller = SignController(load_sign_config(str(self.params["profile"])))
+        self.classes = rclpy_classes()
+        msgs = import_msgs().msg
+        self.pub = self.node.create_publisher(TwistMsg, "cmd_vel_in", command_qos())
+        self.node.create_subscription(
+            msgs.SignDetections, "detections", self._on_detections, command_qos()
+        )
+        self.node.create_subscription(OdomMsg, "odom", self._on_odom, command_qos())
+        self.node.create_subscription(TwistMsg, "base_cmd", self._on_base, command_qos())
+        self.node.create_subscription(
+            String, "collision_monitor/state", self._on_state, command_qos()
+        )
+        self.odom: Odometry | None = None
+        self.base: Twist | None = None
+
+    def _on_odom(self, msg: Any) -> None:
+        try:
+            self.odom = m.odom_from_msg(msg)
+        except ValueError:
+            self.telemetry.on_drop("bad_odom")
+
+    def _on_base(self, msg: Any) -> None:
+        self.base = m.twist_from_msg(msg)
+
+    def _on_state(self, msg: Any) -> None:
+        try:
+            state = json.loads(msg.data)
+            stopped = float(state["ratio"]) == 0.0
+        except (ValueError, KeyError, TypeError):
+            self.telemetry.on_drop("bad_monitor_state")
+            return
+        self.controller.safety_feedback(stopped, self.now())
+
+    def _on_detections(self, msg: Any) -> None:
+        t0 = time.perf_counter()
+        self.telemetry.on_input()
+        odom, self.odom = self.odom, None  # each odometry message is used once, when new
+        cmd = self.controller.step(
+            detections_from_msg(msg),
+            odom,
+            self.base,
+            now=self.now(),
+            detections_stamp=m.stamp_of(msg.header),
+        )
+        self.pub.publish(m.twist_to_msg(cmd, self.classes))
+        self.telemetry.on_processed(time.perf_counter() - t0)
+
+    def health(self) -> tuple[bool, str]:
+        from edgedrive.control.sign_controller import SignState
+
+        state = self.controller.state
+        return state != SignState.SAFE_STOP, str(state)
+
+    def on_stop(self) -> None:
+        self.pub.publish(m.twist_to_msg(STOP, self.classes))
