@@ -82,9 +82,27 @@ def _cmd_worlds(a: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_record_ros(a: argparse.Namespace) -> int:
+    from edgedrive.ros.live_record import record_topics
+
+    r = record_topics(
+        a.ros,
+        a.out,
+        duration_s=a.duration_s,
+        compression=a.compression or "zstd",
+        chunk_seconds=a.chunk_seconds or 1.0,
+    )
+    print(r.describe())
+    if r.interrupted:
+        print(f"edgedrive record: stopped by {r.interrupted}; {a.out} is closed", file=sys.stderr)
+    return 1 if (r.unknown or r.missing) else 0
+
+
 def _cmd_record(a: argparse.Namespace) -> int:
     from edgedrive.data.record import Terminated, format_summary, record_sim
 
+    if a.ros:
+        return _cmd_record_ros(a)
     cfg = config_from_args(RecordConfig, a)
     topics = _record_topics(a, cfg)
     if topics:  # the topic flags go on top of the file's topics
@@ -155,7 +173,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "drive the simulator and record a rosbag2/MCAP bag",
         "edgedrive record --world oval --driver wander --duration 60 --out runs/bags/oval1\n"
         "edgedrive record --robot turtlebot4 --image-topic /oakd/rgb/preview/image_raw "
-        "--out runs/bags/tb4",
+        "--out runs/bags/tb4\n"
+        "edgedrive record --ros /image_raw/compressed /cmd_vel /odom --out runs/bags/robot1",
         description="Record camera, scan, command, odometry and ground truth from the simulator "
         "into a rosbag2 folder (metadata.yaml + MCAP) that `ros2 bag play` and Foxglove open. "
         "Ctrl-C or SIGTERM stops it, closes the bag cleanly and marks it as interrupted; a "
@@ -239,6 +258,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--scan-topic", default=None, help="lidar topic name (default: /scan)")
     s.add_argument("--odom-topic", default=None, help="odometry topic name (default: /odom)")
+    s.add_argument(
+        "--ros",
+        nargs="+",
+        metavar="TOPIC",
+        default=None,
+        help="record these live ROS 2 topics instead of the simulator (the ros extra), raw, "
+        "until Ctrl-C or --duration s of wall time; --compression and --chunk-seconds apply",
+    )
     s.add_argument(
         "--out", required=True, help="bag folder to create (must not exist, or be empty)"
     )

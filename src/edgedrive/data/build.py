@@ -349,7 +349,10 @@ def _build_one(
                 read[0] += 1
             yield m
 
-    for k, pair in enumerate(sync_messages(counted(), sync.topics, sync=sync, stamp="log")):
+    # A line frame and its truth share one header stamp, in a simulator recording (where it is
+    # the log time too) and in a live one from the bridge (logged on arrival, apart).
+    stamp = "header" if t is Task.LINE else "log"
+    for k, pair in enumerate(sync_messages(counted(), sync.topics, sync=sync, stamp=stamp)):
         bar.update(1)
         paired += 1
         img: Image = pair[image_topic]

@@ -1,0 +1,91 @@
+"""``edgedrive record --ros``: live topics into a bag that reads back, builds a dataset, survives a kill."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ros_support import node_env, start_node, stop_node
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+TOPICS = ["/image_raw", "/odom", "/scan", "/sim/ground_truth", "/clock"]
+
+
+def _record(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "edgedrive.cli",
+            "record",
+            "--ros",
+            *TOPICS,
+            "--out",
+            str(out),
+            *extra,
+        ],
+        env=node_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _sim() -> subprocess.Popen:
+    # Real time, no controller: the robot stands; every topic still flows at its rate.
+    return start_node(
+        "sim_bridge",
+        "world:=oval",
+        "lockstep:=false",
+        "wait_for_subscribers:=false",
+        "render_crop_only:=true",
+    )
+
+
+def test_a_live_recording_reads_back_and_builds_a_line_dataset(tmp_path: Path):
+    from edgedrive.data.bag import bag_info
+    from edgedrive.data.build import build_from_bags
+
+    sim = _sim()
+    bag = tmp_path / "live1"
+    rec = _record(bag, "--duration", "8")
+    try:
+        out, _ = rec.communicate(timeout=60)
+    finally:
+        stop_node(sim)
+    assert rec.returncode == 0, out
+    info = bag_info(bag)
+    counts = {t: v["count"] for t, v in info["topics"].items()}
+    assert set(counts) == set(TOPICS), out
+    assert counts["/image_raw"] >= 30 and counts["/odom"] >= 30, counts
+    assert not info["damaged"] and not info["interrupted"]
+    report = build_from_bags([bag], tmp_path / "ds", task="line", val_fraction=0.5)
+    assert report.imported > 0, report.summary()
+
+
+def test_sigterm_closes_the_bag_and_sigkill_loses_at_most_the_open_chunk(tmp_path: Path):
+    from edgedrive.data.bag import bag_info, recover
+
+    sim = _sim()
+    try:
+        term, kill = tmp_path / "term", tmp_path / "kill"
+        rec_t, rec_k = _record(term), _record(kill, "--chunk-seconds", "0.5")
+        time.sleep(8)
+        rec_t.send_signal(signal.SIGTERM)
+        rec_k.send_signal(signal.SIGKILL)
+        out_t, _ = rec_t.communicate(timeout=30)
+        rec_k.communicate(timeout=30)
+    finally:
+        stop_node(sim)
+    assert rec_t.returncode == 0, out_t
+    info = bag_info(term)
+    assert info["interrupted"] == "SIGTERM" and info["topics"]["/image_raw"]["count"] > 0
+    assert not (kill / "metadata.yaml").exists()  # killed before it could close
+    r = recover(kill, tmp_path / "kill_ok")
+    assert r.counts.get("/image_raw", 0) > 0, r
