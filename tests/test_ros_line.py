@@ -3,48 +3,23 @@
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 from edgedrive.eval.line_eval import run_line_eval, tuned_threshold
-from ros_support import node_env
+from ros_support import start_node, stop_node
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 WORLD, CONDITION, CONTROLLER, SEED = "oval", "nominal", "pursuit", 0
 
 
-def _node(name: str, *params: str) -> subprocess.Popen:
-    args = ["--ros-args"] + [x for p in params for x in ("-p", p)]
-    return subprocess.Popen(
-        [sys.executable, "-m", "edgedrive.cli", "node", name, *args],
-        env=node_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-
-
-def _stop(proc: subprocess.Popen) -> tuple[int, str]:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        out, _ = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return proc.returncode, out
-
-
 def test_three_laps_over_dds_match_the_in_process_eval(tmp_path: Path):
     threshold = tuned_threshold(WORLD, SEED)
     summary = tmp_path / "summary.json"
-    sim = _node(
+    sim = start_node(
         "sim_bridge",
         f"world:={WORLD}",
         f"condition:={CONDITION}",
@@ -53,7 +28,7 @@ def test_three_laps_over_dds_match_the_in_process_eval(tmp_path: Path):
         "laps:=3",
         f"summary_file:={summary}",
     )
-    follower = _node(
+    follower = start_node(
         "line_follower",
         "model:=threshold",
         f"threshold:={threshold}",
@@ -65,8 +40,8 @@ def test_three_laps_over_dds_match_the_in_process_eval(tmp_path: Path):
         if sim.poll() is not None or follower.poll() is not None:
             break
         time.sleep(0.5)
-    sim_code, sim_out = _stop(sim)
-    follower_code, follower_out = _stop(follower)
+    sim_code, sim_out = stop_node(sim)
+    follower_code, follower_out = stop_node(follower)
     assert summary.exists(), (
         f"no summary after {time.monotonic() - t0:.0f} s:\n{sim_out}\n{follower_out}"
     )

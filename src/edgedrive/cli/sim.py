@@ -264,7 +264,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="TOPIC",
         default=None,
         help="record these live ROS 2 topics instead of the simulator (the ros extra), raw, "
-        "until Ctrl-C or --duration s of wall time; --compression and --chunk-seconds apply",
+        "until Ctrl-C or --duration s of wall time; --compression and --chunk-seconds apply "
+        "(default: none, the simulator is recorded)",
     )
     s.add_argument(
         "--out", required=True, help="bag folder to create (must not exist, or be empty)"
