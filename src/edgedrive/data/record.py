@@ -23,28 +23,10 @@ from edgedrive.errors import UserError
 from edgedrive.progress import progress_bar
 from edgedrive.runconfig import save_config
 from edgedrive.sim.expert import PurePursuitExpert, WanderingExpert
-from edgedrive.sim.simulator import GroundTruth, Simulator
+from edgedrive.sim.simulator import Simulator
 from edgedrive.types import CarCommand
 
 DRIVERS = ("expert", "wander")
-
-
-def truth_payload(t: GroundTruth) -> dict:
-    """The ground-truth message fields (edgedrive_msgs/GroundTruth) of one step."""
-    return {
-        "x": t.pose.x,
-        "y": t.pose.y,
-        "yaw": t.pose.yaw,
-        "cross_track_error_m": t.cross_track_error_m,
-        "heading_error_rad": t.heading_error_rad,
-        "progress_m": t.progress_m,
-        "lap": t.laps,
-        "line_visible": t.line_visible,
-        "line_x_px": t.line_x_px,
-        "line_y_px": t.line_y_px,
-        "world": t.world,
-        "condition": t.condition,
-    }
 
 
 class Terminated(KeyboardInterrupt):
@@ -138,7 +120,7 @@ def record_sim(
                 obs = sim.step(cmd)
                 rec.write_image(obs.stamp, obs.image)
                 rec.write_odom(obs.stamp, obs.odom)
-                rec.write_truth(obs.stamp, truth_payload(obs.truth))
+                rec.write_truth(obs.stamp, obs.truth.message_fields())
                 if obs.scan is not None:
                     rec.write_scan(obs.stamp, obs.scan)
                 bar.update(1)

@@ -85,6 +85,23 @@ class GroundTruth:
         d["pose"] = {"x": self.pose.x, "y": self.pose.y, "yaw": self.pose.yaw}
         return d
 
+    def message_fields(self) -> dict:
+        """The fields of its edgedrive_msgs/GroundTruth message (``messages.TRUTH_FIELDS``)."""
+        return {
+            "x": self.pose.x,
+            "y": self.pose.y,
+            "yaw": self.pose.yaw,
+            "cross_track_error_m": self.cross_track_error_m,
+            "heading_error_rad": self.heading_error_rad,
+            "progress_m": self.progress_m,
+            "lap": self.laps,
+            "line_visible": self.line_visible,
+            "line_x_px": self.line_x_px,
+            "line_y_px": self.line_y_px,
+            "world": self.world,
+            "condition": self.condition,
+        }
+
 
 @dataclass
 class Observation:

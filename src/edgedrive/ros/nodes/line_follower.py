@@ -24,6 +24,7 @@ import numpy as np
 
 from edgedrive import messages as m
 from edgedrive.perception.line import LineEstimate
+from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter
@@ -34,14 +35,7 @@ def draw_estimate(img: Image, est: LineEstimate) -> np.ndarray:
     """A bgr8 copy of the frame with the line point (red cross) or LOST written on it."""
     import cv2
 
-    frame = img.data
-    if img.encoding == "rgb8":
-        frame = cv2.cvtColor(frame, cv2.COLOR_RGB2BGR)
-    elif img.encoding == "mono8":
-        frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
-    elif img.encoding == "nv12":
-        frame = cv2.cvtColor(frame, cv2.COLOR_YUV2BGR_NV12)
-    out = np.ascontiguousarray(frame).copy()
+    out = to_bgr(img.data, img.encoding).copy()
     if est.lost:
         cv2.putText(out, "LOST", (10, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (0, 0, 255), 3)
     else:

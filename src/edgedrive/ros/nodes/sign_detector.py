@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from edgedrive import messages as m
+from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos
@@ -39,20 +40,6 @@ def draw_detections(bgr: np.ndarray, dets: list[Detection]) -> np.ndarray:
             out, text, (p1[0], max(p1[1] - 3, 8)), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 255, 255), 1
         )
     return out
-
-
-def to_bgr(img: Image) -> np.ndarray:
-    """A bgr8 array of an edgedrive Image (bgr8, rgb8, mono8 or nv12)."""
-    import cv2
-
-    codes = {"rgb8": cv2.COLOR_RGB2BGR, "mono8": cv2.COLOR_GRAY2BGR, "nv12": cv2.COLOR_YUV2BGR_NV12}
-    if img.encoding == "bgr8":
-        return img.data
-    if img.encoding not in codes:
-        raise ValueError(
-            f"image encoding {img.encoding!r}: the sign detector reads bgr8, rgb8, mono8, nv12"
-        )
-    return cv2.cvtColor(img.data, codes[img.encoding])
 
 
 class SignDetectorNode(NodeAdapter):
@@ -105,7 +92,7 @@ class SignDetectorNode(NodeAdapter):
         self.telemetry.on_input()
         try:
             img = decode(msg)
-            bgr = to_bgr(img)
+            bgr = to_bgr(img.data, img.encoding)
             dets = self.detector.detect(bgr)
         except ValueError as err:
             self.telemetry.on_drop(reason)

@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 
 from edgedrive import messages as m
-from edgedrive.data.record import truth_payload
 from edgedrive.errors import UserError
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
@@ -182,8 +181,8 @@ class SimBridgeNode(NodeAdapter):
             self.scan_pub.publish(m.scan_to_msg(obs.scan, self.classes))
         self.odom_pub.publish(m.odom_to_msg(obs.odom, self.classes))
         if self.truth_pub is not None:
-            payload = truth_payload(obs.truth)
-            self.truth_pub.publish(m.truth_to_msg(obs.stamp, payload, self.classes))
+            fields = obs.truth.message_fields()
+            self.truth_pub.publish(m.truth_to_msg(obs.stamp, fields, self.classes))
         self.telemetry.on_processed(0.0)
         self.stepper.frame_sent(wall, obs.stamp)
 
