@@ -14,7 +14,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEMO_OUT ?= runs/demo
 
-.PHONY: demo test lint format bench clean kernel-tools browser-tools python-info
+.PHONY: demo test lint format bench clean kernel-tools arm64-tools browser-tools gamepad-tools python-info
 
 # Fails with what to do when no suitable Python was found, or the one named is unsuitable.
 define need_python
@@ -38,11 +38,13 @@ demo: $(STAMP)
 	$(VENV)/bin/edgedrive demo --out $(DEMO_OUT)
 
 # The suite runs in a network namespace with only loopback (tools/loopback-only), so no DDS
-# discovery packet of the ROS tests can leave this machine; where none can be made, they skip.
-test: $(STAMP) kernel-tools browser-tools
+# discovery packet of the ROS tests can leave this machine. EDGEDRIVE_STRICT_SKIPS=1: a skip that
+# is not on the suite's list of meant skips (tests/conftest.py: hardware this machine lacks) fails
+# the run, so a set-up that make itself does cannot fail quietly.
+test: $(STAMP) kernel-tools arm64-tools browser-tools gamepad-tools
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	tools/loopback-only $(PY) -m pytest -n 2 --dist loadgroup -q
+	EDGEDRIVE_STRICT_SKIPS=1 tools/loopback-only $(PY) -m pytest -n 2 --dist loadgroup -q
 
 # The kernel-path tests (tests/kernel_paths.py) emulate other CPUs with Debian's qemu-user-static:
 # installed here where root can; elsewhere those tests skip and say why.
@@ -53,6 +55,21 @@ kernel-tools:
 	@command -v ip >/dev/null || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null \
 	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq iproute2 >/dev/null; } \
 	  || echo "iproute2 (ip) is not installed: the tests run outside a network namespace and the ROS tests skip"
+
+# The ARM64 kernel-path tests run an emulated aarch64 Python (../shared/tools/arm64-python). Its
+# first use downloads (apt, pip), which cannot work inside the loopback-only namespace: set it up
+# here, before. Needs root and the tool (a clone with ../shared/ beside it); elsewhere they skip.
+ARM64_PYTHON ?= ../shared/tools/arm64-python
+arm64-tools: kernel-tools
+	@if [ -x $(ARM64_PYTHON) ] && [ "$$(id -u)" = 0 ]; then $(ARM64_PYTHON) --setup; \
+	  else echo "no $(ARM64_PYTHON) or not root: the ARM64 kernel-path tests will be skipped"; fi
+
+# The gamepad's evdev path: evdev builds from source (a C compiler, the Python headers and
+# linux/input.h); where that fails, evdev-binary is the same module as an x86_64 wheel.
+gamepad-tools: $(STAMP)
+	@$(PY) -c 'import evdev' 2>/dev/null || $(PY) -m pip install --quiet 'evdev>=1.6' \
+	  || $(PY) -m pip install --quiet evdev-binary \
+	  || echo "evdev could not be installed (pip install evdev): the gamepad's evdev tests will be skipped"
 
 # The browser tests (tests/browser) drive Debian's chromium with Playwright (never Playwright's
 # own browser download): installed here where root can; elsewhere they skip and say why.

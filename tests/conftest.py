@@ -33,3 +33,70 @@ def pytest_collection_modifyitems(config, items):
     if reason:
         for item in ros_items:
             item.add_marker(pytest.mark.skip(reason=reason))
+
+
+#: The skips that are meant: what no ``make`` can give this machine. Each is a pattern its reason
+#: matches, with why. Under EDGEDRIVE_STRICT_SKIPS=1 (``make test``) any other skip fails the run,
+#: so a set-up that make itself does (ROS, qemu, the ARM64 Python, chromium, evdev) cannot fail
+#: quietly and leave its tests unrun.
+MEANT_SKIPS: tuple[tuple[str, str], ...] = (
+    (r"V4L2 device|/dev/video", "a real camera device"),
+    (r"picamera2", "a Raspberry Pi camera stack (libcamera)"),
+    (r"\bI2C bus\b|/dev/i2c", "a real I2C bus"),
+    (r"\bGPU\b|\bCUDA\b", "a GPU"),
+    (r"saturation is an x86-without-VNNI effect", "an x86-only case on the ARM kernel paths"),
+    (r"\.\./shared/", "a clone without ../shared/ beside it"),
+    (
+        r"venv of its own",
+        "a third-party tool that pins its own torch, in a venv make does not build",
+    ),
+)
+
+_session = None
+
+
+def pytest_sessionstart(session):
+    global _session
+    _session = session
+
+
+def _skip_reason(report) -> str:
+    longrepr = report.longrepr
+    if isinstance(longrepr, tuple) and len(longrepr) == 3:
+        return str(longrepr[2]).removeprefix("Skipped: ")
+    return str(longrepr)
+
+
+def unmeant_skips(reasons: list[str]) -> list[str]:
+    """The reasons in ``reasons`` that match none of :data:`MEANT_SKIPS`."""
+    import re
+
+    return [r for r in reasons if not any(re.search(p, r) for p, _ in MEANT_SKIPS)]
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The skips grouped by reason, with their counts; under strict skips, fail on an unmeant one."""
+    import collections
+
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller reports
+        return
+    skipped = [r for r in terminalreporter.stats.get("skipped", []) if r.when in ("setup", "call")]
+    if not skipped:
+        return
+    by_reason = collections.Counter(_skip_reason(r) for r in skipped)
+    unmeant = set(unmeant_skips(list(by_reason)))
+    terminalreporter.section("skips by reason")
+    for reason, n in by_reason.most_common():
+        tag = "NOT MEANT" if reason in unmeant else "meant"
+        terminalreporter.write_line(f"{n:5d}  [{tag}] {reason}")
+    if unmeant and os.environ.get("EDGEDRIVE_STRICT_SKIPS") == "1":
+        n = sum(by_reason[r] for r in unmeant)
+        terminalreporter.write_line(
+            f"{n} test(s) skipped for a reason that is not a meant skip (tests/conftest.py "
+            "MEANT_SKIPS): something make sets up failed, or a test skips where it should run. "
+            "This fails the run (EDGEDRIVE_STRICT_SKIPS=1).",
+            red=True,
+            bold=True,
+        )
+        if _session is not None and _session.exitstatus == 0:
+            _session.exitstatus = 1

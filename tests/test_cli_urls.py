@@ -225,7 +225,12 @@ SUFFIX = {
     "--preview": ".png",
 }
 
-CASES = [(v, a, k) for v, args in PATHS.items() for a, k in args.items()]
+#: (verb, argument) pairs whose URL case needs real data first; the round trip below has each.
+ROUND_TRIP_ONLY = {("dataset exclude", "--preview")}  # needs a dataset with frames to exclude
+
+CASES = [
+    (v, a, k) for v, args in PATHS.items() for a, k in args.items() if (v, a) not in ROUND_TRIP_ONLY
+]
 
 
 @pytest.mark.parametrize(("verb", "arg", "kind"), CASES, ids=[f"{v} {a}" for v, a, _ in CASES])
@@ -236,8 +241,6 @@ def test_a_url_is_used_or_refused_in_one_clear_line(bucket, tmp_path, capsys, ve
     url += SUFFIX.get(arg, "") if verb != "dataset preview" else ".png"
     if verb == "dataset exclude" and arg == "path":
         argv = ["dataset", "exclude", url, "--session", "s", "--reason", "r"]
-    elif verb in ("dataset exclude",) and arg == "--preview":
-        pytest.skip("needs a dataset with frames to exclude: see the round trip below")
     else:
         argv = argv_for(verb, arg, url, tmp_path)
     code = main(argv)
@@ -298,6 +301,14 @@ def test_cheap_verbs_round_trip_through_the_bucket(bucket, tmp_path, capsys) -> 
     assert main(["dataset", "exclude", ds, "--session", "oval1", "--reason", "r"]) == 1
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and ds in err and "edgedrive storage push" in err
+    # A local dataset's exclusion preview goes to the bucket.
+    local_ds = tmp_path / "ds_local"
+    assert main(["dataset", "build", str(bag), "--out", str(local_ds)]) == 0
+    preview = f"{bucket}/previews/exclude/x.png"
+    argv = ["dataset", "exclude", str(local_ds), "--session", "oval1", "--reason", "r"]
+    assert main([*argv, "--dry-run", "--preview", preview]) == 0
+    png = remote(preview)
+    assert png.fs.cat_file(png.path)[:4] == b"\x89PNG"
 
     from pilot_models import line_pilot
 

@@ -102,9 +102,6 @@ def test_bring_your_own_ultralytics_model(tmp_path):
 @pytest.mark.train
 def test_import_train_export_eval_detect(tmp_path):
     pytest.importorskip("torch")
-    missing = [f"{g} signs" for g in ("train", "export") if "signs" not in _verbs(g)]
-    if missing:
-        pytest.skip(f"{' and '.join(missing)} not in the CLI yet (issue 19, engineer C's verbs)")
     src, ds = _import(tmp_path)
     run = tmp_path / "run"
     assert (
