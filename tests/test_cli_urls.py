@@ -111,7 +111,7 @@ NOT_PATHS: dict[str, set[str]] = {
                            "--hand-back-time", "--throttle-value", "--throttle-max",
                            "--throttle-min", "--jobs"},
     "train signs": {"--time-budget", "--epochs", "--batch-size", "--lr", "--conf", "--threads",
-                    "--device", "--seed"},
+                    "--device", "--seed", "--box-steps", "--classifier-steps", "--max-train-s"},
     "export line": {"--opset"},
     "eval line": {"--laps", "--conditions", "--controller", "--seed", "--jobs",
                   "--ray-address"},
