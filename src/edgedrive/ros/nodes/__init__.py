@@ -18,6 +18,7 @@ NODES: dict[str, str] = {
     "gamepad": "edgedrive.ros.nodes.gamepad:GamepadNode",
     "pilot": "edgedrive.ros.nodes.pilot:PilotNode",
     "predict_service": "edgedrive.ros.nodes.predict_service:PredictServiceNode",
+    "camera": "edgedrive.ros.nodes.camera:CameraNode",
 }
 
 
