@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from edgedrive import __version__
 from edgedrive.cli import (
+    camera,
     check,
     data,
     demo,
@@ -52,6 +53,7 @@ VERB_MODULES = (
     signs,
     signs_learn,
     ros,
+    camera,
     storage,
 )
 
