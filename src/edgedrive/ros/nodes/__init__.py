@@ -18,6 +18,8 @@ NODES: dict[str, str] = {
     "gamepad": "edgedrive.ros.nodes.gamepad:GamepadNode",
     "pilot": "edgedrive.ros.nodes.pilot:PilotNode",
     "predict_service": "edgedrive.ros.nodes.predict_service:PredictServiceNode",
+    "car_driver": "edgedrive.ros.nodes.car_driver:CarDriverNode",
+    "diff_driver": "edgedrive.ros.nodes.diff_driver:DiffDriverNode",
     "camera": "edgedrive.ros.nodes.camera:CameraNode",
 }
 
