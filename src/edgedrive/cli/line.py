@@ -130,25 +130,24 @@ def _cmd_eval(a: argparse.Namespace) -> int:
 
 
 def _cmd_check_model(a: argparse.Namespace) -> int:
-    from edgedrive.eval.line_eval import check_model_file
-    from edgedrive.perception.line import OnnxLineDetector
-    from edgedrive.perception.pilot import load_if_pilot
+    from edgedrive.perception.onnx import check_model_file, open_session
     from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
     from edgedrive.storage.paths import input_file
 
     a.model = str(input_file(a.model))  # an s3:// or gs:// model fetched, hash-checked
-    check_model_file(str(a.model), flag="model")
-    det = load_if_pilot(a.model, a.threads) or OnnxLineDetector(
-        a.model, threads=a.threads, selfcheck="off"
+    # Any kind (line, pilot, signs): the stored reference says how to run and compare it.
+    check_model_file(
+        a.model, flag="model", export="`edgedrive export line|pilot|signs` (see its --help)"
     )
-    ref = stored_reference(det.session, str(a.model))
+    session = open_session(a.model, threads=a.threads)
+    ref = stored_reference(session, str(a.model))
     if ref is None:
         print(
             f"{a.model}: no self-check reference stored (exported before the self-check, or not "
             f"by edgedrive), so nothing to compare on this CPU ({cpu_description()})"
         )
         return 0
-    result = run_reference(det.session, ref)
+    result = run_reference(session, ref)
     print(result.describe(str(a.model)))
     return 0 if result.passed else 1
 
@@ -353,6 +352,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "points; a pilot's steering and throttle) with the exporting machine's. Exit 1 when "
         "they differ by more than the stored tolerance.",
     )
-    s.add_argument("model", help="an ONNX line model or pilot (FP32 or INT8)")
+    s.add_argument("model", help="an ONNX line model, pilot or sign detector (FP32 or INT8)")
     s.add_argument("--threads", type=POSITIVE_INT, default=1, help="ONNX Runtime intra-op threads")
     s.set_defaults(func=_cmd_check_model)

@@ -27,7 +27,6 @@ import cv2
 import numpy as np
 
 from edgedrive.control.line import load_line_controller
-from edgedrive.errors import UserError
 from edgedrive.media import contact_sheet, write_gif, write_png
 from edgedrive.perception.line import (
     LineEstimate,
@@ -35,6 +34,8 @@ from edgedrive.perception.line import (
     ThresholdLineDetector,
     tune_threshold,
 )
+from edgedrive.perception.onnx import check_model_file as check_onnx_file
+from edgedrive.perception.onnx import open_session
 from edgedrive.progress import progress_bar
 from edgedrive.sim.conditions import get_condition
 from edgedrive.sim.simulator import Simulator
@@ -82,46 +83,28 @@ def train_conditions(model: str) -> list[str] | None:
     """The conditions a model was trained under, from its ONNX metadata (None if not recorded)."""
     if model == THRESHOLD:
         return ["nominal"]  # tuned once on nominal light
-    import onnxruntime as ort
-
-    meta = ort.InferenceSession(model, providers=["CPUExecutionProvider"]).get_modelmeta()
+    meta = open_session(model).get_modelmeta()
     value = meta.custom_metadata_map.get(TRAIN_CONDITIONS_KEY)
     return [c for c in value.split(",") if c] if value else None
 
 
-_ZIP_MAGIC = b"PK\x03\x04"  # torch.save writes a zip archive
-_CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
-
-
 def check_model_file(model: str, flag: str = "--model") -> None:
-    """Refuse what is not an ONNX model before any driving starts.
+    """Refuse what is not an ONNX line model before any driving starts (``threshold`` passes).
 
-    A missing file, a PyTorch checkpoint (with the export command to run) and a file that
-    ONNX Runtime cannot load are each a ``ValueError`` naming ``flag`` and the file.
+    A missing file, a PyTorch checkpoint (with the export command to run), a file that ONNX
+    Runtime cannot load and a model of another kind are each an error naming ``flag`` and the
+    file (:func:`edgedrive.perception.onnx.check_model_file`).
     """
     if model == THRESHOLD:
         return
-    p = Path(model)
-    if not p.is_file():
+    if not Path(model).is_file():
         raise FileNotFoundError(f"{flag} {model}: no such ONNX file (or use 'threshold')")
-    with p.open("rb") as f:
-        head = f.read(4)
-    if head == _ZIP_MAGIC or p.suffix.lower() in _CHECKPOINT_SUFFIXES:
-        onnx_path = p.with_suffix(".onnx")
-        raise UserError(
-            f"{flag} {model}: this is a PyTorch checkpoint, not an ONNX model; export it "
-            f"first: `edgedrive export line --checkpoint {model} --out {onnx_path}` (add "
-            "`--int8 --data DATASET` for the INT8 model), then pass the .onnx file"
-        )
-    import onnxruntime as ort
-
-    try:
-        ort.InferenceSession(str(p), providers=["CPUExecutionProvider"])
-    except Exception as err:  # ONNX Runtime raises its own types for every kind of bad file
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise UserError(
-            f"{flag} {model}: not an ONNX model that ONNX Runtime can load ({first})"
-        ) from None
+    onnx_path = Path(model).with_suffix(".onnx")
+    export = (
+        f"`edgedrive export line --checkpoint {model} --out {onnx_path}` (add "
+        "`--int8 --data DATASET` for the INT8 model)"
+    )
+    check_onnx_file(model, flag, expect="line", export=export)
 
 
 def tuned_threshold(world: WorldSpec | str | Path, seed: int = 0, frames: int = 60) -> float:

@@ -385,11 +385,14 @@ def check_pilot_model(model: str, flag: str = "--model") -> None:
     """Refuse a missing or non-ONNX pilot before any driving (stand-in names pass)."""
     if model in STAND_INS:
         return
-    from edgedrive.eval.line_eval import check_model_file
+    from edgedrive.perception.onnx import check_model_file
 
     if not Path(model).is_file():
         raise FileNotFoundError(f"{flag} {model}: no such ONNX file (or use 'expert')")
-    check_model_file(model, flag)
+    run = Path(model).parent
+    check_model_file(
+        model, flag, expect="pilot", export=f"`edgedrive export pilot --run {run} --out {run}/onnx`"
+    )
 
 
 def held_out_for(model: str, condition: str) -> bool | None:

@@ -30,7 +30,6 @@ import numpy as np
 from edgedrive.contract import CROP_HEIGHT, CROP_TOP
 from edgedrive.data.dataset import ImageFileError
 from edgedrive.data.importers.xy import XY_NAME
-from edgedrive.errors import UserError
 from edgedrive.label.sources import DatasetSource, Item, Source, line_crop_top
 
 Prelabeler = Callable[[Item, np.ndarray], dict[str, Any] | None]
@@ -184,10 +183,3 @@ def review_order(items: list[Item]) -> list[int]:
         return (0, float(pre["confidence"]), i) if pre else (1, 0.0, i)
 
     return sorted(range(len(items)), key=key)
-
-
-def check_model_kind(path: str | Path, task: str) -> None:
-    if not Path(path).is_file():
-        raise UserError(f"--model {path}: no such file")
-    if task not in ("line", "boxes"):
-        raise UserError(f"review of task {task!r}: expected line or boxes")

@@ -23,6 +23,7 @@ import torch
 from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME, SEED_ONNX_OPSET
 from edgedrive.errors import UserError
 from edgedrive.learn.models import LABEL_CONVENTION, load_checkpoint
+from edgedrive.perception.onnx import open_session
 from edgedrive.perception.preprocess import InputSpec
 from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_METADATA_KEY
 from edgedrive.perception.selfcheck import Reference, encode_reference
@@ -36,13 +37,9 @@ class ExportMismatchError(RuntimeError):
 
 
 def ort_session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
-    """A CPU ONNX Runtime session with ``threads`` intra-op threads (sequential execution)."""
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.log_severity_level = 3
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    """A CPU ONNX Runtime session with ``threads`` intra-op threads
+    (:func:`edgedrive.perception.onnx.open_session`, no kind check: a file being exported)."""
+    return open_session(path, threads=threads)
 
 
 def run_onnx(session: ort.InferenceSession, images: np.ndarray) -> np.ndarray:

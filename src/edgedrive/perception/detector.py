@@ -28,9 +28,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import onnxruntime as ort
 
 from edgedrive.errors import UserError
+from edgedrive.perception.onnx import open_session
 from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 from edgedrive.types import Detection
@@ -85,10 +85,7 @@ class OnnxSignDetector:
             raise ValueError(f"conf must be in [0, 1], got {conf}")
         if not min_height_px >= 0.0:
             raise ValueError(f"min_height_px must be >= 0, got {min_height_px}")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
+        self.session = open_session(p, threads=threads, expect="signs")
         meta = self.session.get_modelmeta().custom_metadata_map
         try:
             self.classes: list[str] = json.loads(meta["classes"])

@@ -33,11 +33,12 @@ import numpy as np
 from edgedrive import contract
 from edgedrive.errors import UserError
 from edgedrive.perception import preprocess as pp
+from edgedrive.perception.onnx import LINE_METADATA_KEY, open_session
 from edgedrive.perception.selfcheck import OnFail, check_session
 from edgedrive.types import Image
 
 #: ONNX metadata_props key under which the exporter stores the InputSpec name.
-INPUT_SPEC_METADATA_KEY = "edgedrive.input_spec"
+INPUT_SPEC_METADATA_KEY = LINE_METADATA_KEY
 
 FrameData = np.ndarray | bytes | bytearray | memoryview | Image
 
@@ -143,8 +144,6 @@ class OnnxLineDetector:
         come out differently on this CPU: "raise" (:class:`SelfCheckError`), "warn" or "off".
         ``self.selfcheck`` holds the result (None for a model without references).
         """
-        import onnxruntime as ort  # robot-side dependency; imported here to keep import cheap
-
         if threads < 1:
             raise UserError(f"threads: expected >= 1, got {threads}")
         if x_margin <= 0 or y_tolerance <= 0:
@@ -152,24 +151,12 @@ class OnnxLineDetector:
         if not 0.0 <= min_confidence < 1.0:
             raise ValueError(f"min_confidence: expected in [0, 1), got {min_confidence}")
         path = Path(model_path)
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: ONNX model not found")
         self.model_path = path
         self.x_margin = float(x_margin)
         self.y_tolerance = float(y_tolerance)
         self.min_confidence = float(min_confidence)
 
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = int(threads)
-        so.inter_op_num_threads = 1
-        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        try:
-            self.session = ort.InferenceSession(
-                str(path), sess_options=so, providers=list(providers or ["CPUExecutionProvider"])
-            )
-        except Exception as err:  # ORT raises several private exception types
-            raise UserError(f"{path}: ONNX Runtime cannot load the model: {err}") from err
+        self.session = open_session(path, threads=threads, providers=providers, expect="line")
 
         inputs = {i.name: i for i in self.session.get_inputs()}
         outputs = {o.name: o for o in self.session.get_outputs()}

@@ -39,12 +39,13 @@ import cv2
 import numpy as np
 
 from edgedrive.errors import UserError
+from edgedrive.perception.onnx import PILOT_METADATA_PREFIX, open_session, session_kind
 from edgedrive.perception.preprocess import InputSpec, normalize_lut, to_bgr
 from edgedrive.perception.selfcheck import OnFail, SelfCheckResult, check_session
 from edgedrive.types import Image
 
 #: Prefix of every pilot metadata key in the ONNX file.
-METADATA_PREFIX = "edgedrive.pilot."
+METADATA_PREFIX = PILOT_METADATA_PREFIX
 #: The ONNX graph's input and output names: float32 (N, 3, H, W) -> float32 (N, len(outputs)).
 INPUT_NAME = "input"
 OUTPUT_NAME = "output"
@@ -268,20 +269,6 @@ class PilotOutput:
     valid: bool = True
 
 
-def _session(path: Path, threads: int):
-    import onnxruntime as ort
-
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.log_severity_level = 3
-    try:
-        return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-    except Exception as err:  # ORT raises its own types for a bad file
-        raise UserError(f"{path}: not a loadable ONNX model: {err}") from None
-
-
 class PilotDriver:
     """A pilot ONNX model with its preprocessing, read from the file's metadata.
 
@@ -305,7 +292,7 @@ class PilotDriver:
         self.path = Path(model_path)
         if not self.path.is_file():
             raise UserError(f"{self.path}: model file not found")
-        self.session = _session(self.path, threads)
+        self.session = open_session(self.path, threads=threads, expect="pilot")
         meta = dict(self.session.get_modelmeta().custom_metadata_map)
         self.spec = PilotSpec.from_metadata(meta, source=str(self.path))
         inputs = [i.name for i in self.session.get_inputs()]
@@ -369,7 +356,6 @@ def load_if_pilot(model_path: str | Path, threads: int = 1) -> PilotDriver | Non
     """A :class:`PilotDriver` for ``model_path`` without its load-time self-check (for a
     caller that runs it itself, as ``edgedrive check model``) when the file carries pilot
     metadata, else None (a line model, say)."""
-    meta = _session(Path(model_path), 1).get_modelmeta().custom_metadata_map
-    if not any(k.startswith(METADATA_PREFIX) for k in meta):
+    if session_kind(open_session(model_path)) != "pilot":
         return None
     return PilotDriver(model_path, threads=threads, selfcheck="off")

@@ -38,10 +38,10 @@ from typing import Any, Literal, Protocol
 
 import cv2
 import numpy as np
-import onnxruntime as ort
 
 from edgedrive.errors import UserError
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
+from edgedrive.perception.onnx import SIGNS_METADATA_KEYS, open_session
 from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES, match_class_names
 from edgedrive.types import Detection
 
@@ -50,7 +50,7 @@ PAD_GRAY = 114
 DEFAULT_IMGSZ = 640
 DEFAULT_STRIDE = 32
 #: metadata keys of edgedrive's own detector export (``OnnxSignDetector``).
-EDGEDRIVE_KEYS = ("classes", "image_size", "label_offset")
+EDGEDRIVE_KEYS = SIGNS_METADATA_KEYS
 
 
 class SignDetector(Protocol):
@@ -300,16 +300,10 @@ class UltralyticsSignDetector:
 
 
 def _open_session(p: Path, threads: int) -> Any:
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: ONNX model not found")
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
     try:
-        return ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
-    except Exception as err:  # ONNX Runtime raises several kinds; all mean "not a model"
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ModelFormatError(f"{p}: not an ONNX model ONNX Runtime can load ({first})") from None
+        return open_session(p, threads=threads, expect="signs")
+    except UserError as err:  # unloadable, or another kind of model: not a sign detector
+        raise ModelFormatError(str(err)) from None
 
 
 def model_format(session: Any) -> Literal["edgedrive", "ultralytics"] | None:
