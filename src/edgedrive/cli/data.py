@@ -234,10 +234,10 @@ def _refuse_in_place(path: str) -> None:
 
 
 def _cmd_dataset_export(a: argparse.Namespace) -> int:
-    from edgedrive.data.exporters import export_xy, export_yolo
+    from edgedrive.data.exporters import export_donkey, export_xy, export_yolo
     from edgedrive.storage.paths import input_dataset, output_folder
 
-    fn = export_xy if a.format == "xy" else export_yolo
+    fn = {"xy": export_xy, "yolo": export_yolo, "donkey": export_donkey}[a.format]
     src = input_dataset(a.path)
     with output_folder(a.out) as out:
         r = fn(src, out, split=a.split, overwrite=a.overwrite)
@@ -346,8 +346,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         ds,
         "import",
-        "import xy_ folders, YOLO folders, Donkey tubs or a pickle index",
+        "import xy_ or JetRacer folders, YOLO folders, Donkey tubs (v1, v2) or a pickle index",
         "edgedrive dataset import xy ~/jetbot/dataset_xy --rescale --out runs/jetbot\n"
+        "edgedrive dataset import jetracer ~/jetracer/road_following --out runs/jetracer\n"
+        "edgedrive dataset import donkey ~/mycar/data --out runs/donkey\n"
         "edgedrive dataset import yolo ~/Downloads/signs.v2i.yolov8 --out runs/signs\n"
         "edgedrive dataset import yolo ~/signs_yolo --missing-label empty --out runs/signs",
         description="Import a folder of another format into a new dataset. YOLO: give the folder "
@@ -358,19 +360,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         "are matched by name to the 10 sign classes (another order is renumbered; a name that "
         "is none is reported, its boxes left out and counted; a folder with no sign class "
         "keeps its own classes). A polygon (segmentation) line becomes its bounding box, "
-        "counted. Nothing outside the folder is read. An import of 0 samples writes nothing "
-        "and exits 1, saying why. docs/dataset-format.md has the details.",
+        "counted. donkey: a tub v2 or v1 or a folder holding tubs (any name); every fault of a "
+        "real tub is counted by kind (catalogs the manifest forgot are read, images without a "
+        "record and records without an image are counted). jetracer: <x>_<y>_<uuid>.jpg in "
+        "category folders, resized onto the 960x224 crop; a label 1 px outside is clamped "
+        "and counted. When no session falls in val (one recording), the longest session is "
+        "split by time: its last --val-fraction in val after a 2 s gap, and the summary says "
+        "so. Nothing outside the folder is read. An import of 0 samples writes nothing and "
+        "exits 1, saying why. docs/importers.md has the details.",
     )
     s.add_argument(
         "format",
-        choices=["xy", "yolo", "donkey", "pickle"],
-        help="xy: xy_XXX_YYY_<uuid>.jpg folders; yolo: images/ + labels/; donkey: tub v2; "
-        "pickle: seed 001's index",
+        choices=["xy", "jetracer", "yolo", "donkey", "pickle"],
+        help="xy: xy_XXX_YYY_<uuid>.jpg folders; jetracer: <x>_<y>_<uuid>.jpg in category "
+        "folders; yolo: images/ + labels/; donkey: tub v2 or v1; pickle: seed 001's index",
     )
     s.add_argument("sources", nargs="+", help="folders (or the pickle file) to import")
     s.add_argument("--out", required=True, help="dataset folder to write")
     s.add_argument(
-        "--val-fraction", type=FRACTION, default=0.1, help="share of sessions (0-1) put in val"
+        "--val-fraction",
+        type=FRACTION,
+        default=0.1,
+        help="share of sessions (0-1) put in val; the time split's share of its session",
     )
     s.add_argument("--strict", action="store_true", help="a skipped file is an error")
     s.add_argument(
@@ -396,10 +407,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         ds,
         "export",
-        "export to xy_ folders or YOLO format",
-        "edgedrive dataset export xy runs/ds --split val --out runs/ds_xy",
+        "export to xy_ folders, YOLO format or a DonkeyCar tub v2",
+        "edgedrive dataset export xy runs/ds --split val --out runs/ds_xy\n"
+        "edgedrive dataset export donkey runs/drive --out ~/mycar/data/edgedrive_tub",
+        description="Export a dataset. xy (line task): xy_XXX_YYY_<uuid>.jpg per session, "
+        "labels rounded half up to integer px. yolo (boxes task): images/ + labels/ + "
+        "data.yaml. donkey (drive task): one DonkeyCar tub v2 (manifest.json, catalogs of "
+        "1000 records, images/), user/angle = -steering, for DonkeyCar's own training.",
     )
-    s.add_argument("format", choices=["xy", "yolo"], help="xy (line task) or yolo (boxes task)")
+    s.add_argument(
+        "format",
+        choices=["xy", "yolo", "donkey"],
+        help="xy (line task), yolo (boxes task) or donkey (drive task)",
+    )
     s.add_argument("path", help="an edgedrive dataset folder")
     s.add_argument("--out", required=True, help="folder to write")
     s.add_argument("--split", default=None, help="train, val or test only (default: every split)")

@@ -41,7 +41,16 @@ from edgedrive.data.bag_messages import (
     TWIST,
     TWIST_STAMPED,
 )
-from edgedrive.data.dataset import DatasetWriter, LabelError, Problem, Task, split_for_session
+from edgedrive.data.dataset import (
+    TAIL_SUFFIX,
+    TIME_SPLIT_GAP_S,
+    DatasetWriter,
+    LabelError,
+    Problem,
+    Task,
+    split_for_session,
+    time_cut,
+)
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.sync import ApproximateTimeSync, sync_messages
 from edgedrive.errors import UserError
@@ -54,8 +63,7 @@ TRUTH_TOPIC = DEFAULT_TOPICS["truth"]
 COMMAND_TOPICS = (DEFAULT_TOPICS["cmd_vel"], DEFAULT_TOPICS["car"])
 IMAGE_TYPES = (IMAGE, COMPRESSED_IMAGE)
 COMMAND_TYPES = (TWIST, TWIST_STAMPED, CAR_COMMAND)
-VAL_GAP_S = 2.0  # s left out between the train and val parts of a session split by time
-TAIL_SUFFIX = "-tail"  # the val part of a session split by time is session "<name>-tail"
+VAL_GAP_S = TIME_SPLIT_GAP_S  # s left out between the train and val parts of a time split
 
 
 @dataclass(frozen=True)
@@ -218,9 +226,9 @@ def _time_split(
     longest = max(plans, key=lambda p: (p.duration_s, p.frames))
     if longest.session in overrides:
         return None  # the user placed it; not ours to cut
-    t_val = longest.start_s + (1.0 - val_fraction) * longest.duration_s
-    # At most a quarter of the train part goes to the gap, so a short recording keeps some.
-    gap = min(gap_s, 0.25 * (1.0 - val_fraction) * longest.duration_s)
+    end = longest.start_s + longest.duration_s
+    cut = time_cut(longest.start_s, end, val_fraction, gap_s)  # the rule imports share
+    t_val, gap = cut.val_start, cut.gap
     n = len(plans)
     note = (
         f"no session fell in val ({n} session{'s' if n > 1 else ''}, val sessions are picked "

@@ -7,6 +7,12 @@
 * :func:`export_yolo` writes a YOLO folder (boxes task): ``images/<split>/``, ``labels/<split>/``
   with ``class cx cy w h`` normalized to 6 decimals (< 0.001 px at 960 px), and ``data.yaml``
   with the class names, which Ultralytics and the YOLO importer both read.
+* :func:`export_donkey` writes a DonkeyCar tub v2 (drive task, steering/throttle labels), as
+  DonkeyCar 4.x-5.x writes one: ``manifest.json``, ``catalog_<N>.catalog`` of at most 1000
+  records with their ``catalog_<N>.catalog_manifest`` (the byte length of every line, which
+  DonkeyCar seeks by) and ``images/<index>_cam_image_array_.jpg``; ``user/angle`` is
+  ``-steering`` (Donkey's +1 is full right), so a re-import gives the labels back; the val
+  part of a session split by time (``<name>-tail``) is session ``<name>`` again.
 
 Images are copied byte for byte, each checked first: its path must stay inside the dataset
 (no symbolic link, :func:`~edgedrive.data.dataset.safe_path`) and its header must declare the
@@ -19,7 +25,9 @@ writes nothing raises :class:`EmptyExportError` and leaves ``out_dir`` as it was
 
 from __future__ import annotations
 
+import json
 import shutil
+import time
 import uuid
 from collections import Counter
 from dataclasses import dataclass, field
@@ -29,11 +37,13 @@ import yaml
 
 from edgedrive.data.dataset import (
     SPLITS,
+    TAIL_SUFFIX,
     Dataset,
     ImageFileError,
     Problem,
     Sample,
     Task,
+    read_image_bgr,
     safe_name,
 )
 from edgedrive.data.importers import round_half_up, xy_name
@@ -55,6 +65,9 @@ class ExportReport:
     max_rounding_px: float = 0.0
     per_split: Counter[str] = field(default_factory=Counter)
     problems: list[Problem] = field(default_factory=list)
+    per_session: Counter[str] = field(default_factory=Counter)
+    catalogs: int = 0  # donkey: catalog files written
+    reencoded: int = 0  # donkey: PNG images written as JPEG (a tub's image_array is JPEG)
 
     def summary(self) -> str:
         lines = [f"{self.fmt} export to {self.out_dir}: {self.exported} samples"]
@@ -62,6 +75,12 @@ class ExportReport:
             lines.append(
                 f"  {self.rounded} labels rounded to integer px (largest move "
                 f"{self.max_rounding_px:.3f} px)"
+            )
+        if self.fmt == "donkey":
+            lines.append(
+                f"  {self.catalogs} catalogs, sessions: "
+                + ", ".join(f"{k} {v}" for k, v in self.per_session.items())
+                + (f"; {self.reencoded} PNG images re-encoded as JPEG" if self.reencoded else "")
             )
         lines += [f"  skipped: {p}" for p in self.problems]
         return "\n".join(lines)
@@ -200,3 +219,131 @@ def export_yolo(
         }
         (work / "data.yaml").write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return report
+
+
+DONKEY_INPUTS = ["cam/image_array", "user/angle", "user/throttle", "user/mode"]
+DONKEY_TYPES = ["image_array", "float", "float", "str"]
+DONKEY_CATALOG_LEN = 1000  # records per catalog, DonkeyCar's max_len
+
+
+def export_donkey(
+    dataset: Dataset | str | Path,
+    out_dir: str | Path,
+    *,
+    split: str | None = None,
+    overwrite: bool = False,
+    angle_sign: float = -1.0,
+    jpeg_quality: int = 95,
+) -> ExportReport:
+    """Write a drive dataset as one DonkeyCar tub v2 in ``out_dir`` (see the module docstring).
+
+    Records are numbered 0.. in the dataset's order; ``_session_id`` is the sample's session
+    and ``_timestamp_ms`` its stamp (s) in ms, null when it has none. ``user/angle`` is
+    ``angle_sign * steering``. A sample without steering/throttle (a Twist-only label) is
+    skipped as ``no_steering``. JPEG images are copied byte for byte; PNG ones re-encoded.
+    """
+    import cv2
+
+    ds = _open(dataset)
+    if ds.task is not Task.DRIVE:
+        raise UserError(f"DonkeyCar export needs a drive dataset; {ds.root} is {ds.task.value}")
+    out = Path(out_dir)
+    report = ExportReport(str(out), "donkey")
+    selected = _selected(ds, split)
+    now = time.time()
+    with replaced_output(
+        out, "edgedrive dataset export donkey", sources=[ds.root], overwrite=overwrite
+    ) as work:
+        (work / "images").mkdir()
+        catalogs: list[list[str]] = []
+        names = {s.session for s in selected}
+        for s in selected:
+            steering, throttle = s.label.get("steering"), s.label.get("throttle")
+            if steering is None or throttle is None:
+                report.problems.append(
+                    Problem(s.id, "no_steering", "a Twist-only label; a tub holds angle/throttle")
+                )
+                continue
+            checked = _checked_source(ds, s)
+            if isinstance(checked, Problem):
+                report.problems.append(checked)
+                continue
+            src = checked[0]
+            index = report.exported
+            name = f"{index}_cam_image_array_.jpg"
+            if src.suffix.lower() in (".jpg", ".jpeg"):
+                shutil.copyfile(src, work / "images" / name)
+            else:
+                ok, buf = cv2.imencode(
+                    ".jpg", read_image_bgr(src), [int(cv2.IMWRITE_JPEG_QUALITY), jpeg_quality]
+                )
+                if not ok:
+                    report.problems.append(Problem(str(src), "corrupt_image", "not encodable"))
+                    continue
+                (work / "images" / name).write_bytes(buf.tobytes())
+                report.reencoded += 1
+            stamp = s.provenance.get("stamp")
+            rec = {
+                "_index": index,
+                "_session_id": _donkey_session(s.session, names),
+                "_timestamp_ms": int(round(stamp * 1000)) if stamp is not None else None,
+                "cam/image_array": name,
+                # 0.0 stays 0.0: -0.0 would read back as a negative zero angle.
+                "user/angle": angle_sign * float(steering) + 0.0,
+                "user/mode": "user",
+                "user/throttle": float(throttle),
+            }
+            if index % DONKEY_CATALOG_LEN == 0:
+                catalogs.append([])
+            catalogs[-1].append(json.dumps(rec, sort_keys=True) + "\n")
+            report.exported += 1
+            report.per_split[s.split] += 1
+            report.per_session[rec["_session_id"]] += 1
+        if report.exported == 0:
+            raise EmptyExportError(report, len(selected))
+        paths = []
+        for n, lines in enumerate(catalogs):
+            cat = f"catalog_{n}.catalog"
+            (work / cat).write_text("".join(lines), encoding="utf-8")
+            meta = {
+                "created_at": now,
+                "line_lengths": [len(ln.encode("utf-8")) for ln in lines],
+                "path": f"{cat}_manifest",
+                "start_index": n * DONKEY_CATALOG_LEN,
+            }
+            (work / f"{cat}_manifest").write_text(json.dumps(meta) + "\n", encoding="utf-8")
+            paths.append(cat)
+        sessions = list(report.per_session)
+        manifest = [
+            DONKEY_INPUTS,
+            DONKEY_TYPES,
+            {},
+            {
+                "created_at": now,
+                "sessions": {
+                    "all_full_ids": sessions,
+                    "last_id": len(sessions) - 1,
+                    "last_full_id": sessions[-1],
+                },
+            },
+            {
+                "paths": paths,
+                "current_index": report.exported,
+                "max_len": DONKEY_CATALOG_LEN,
+                "deleted_indexes": [],
+            },
+        ]
+        (work / "manifest.json").write_text(
+            "".join(json.dumps(line) + "\n" for line in manifest), encoding="utf-8"
+        )
+        report.catalogs = len(paths)
+    return report
+
+
+def _donkey_session(session: str, names: set[str]) -> str:
+    """The recording a session came from: the val part of a session split by time
+    (``<name>-tail``, made by an import or a build) is its session again, as it was in the
+    car's tub, so a re-import splits it the same way."""
+    if session.endswith(TAIL_SUFFIX) and session[: -len(TAIL_SUFFIX)] in names:
+        return session[: -len(TAIL_SUFFIX)]
+    return session

@@ -60,7 +60,15 @@ from edgedrive.data.dataset.schema import (
     line_target,
     load_json,
 )
-from edgedrive.data.dataset.splits import session_unit, split_for_session
+from edgedrive.data.dataset.splits import (
+    TAIL_SUFFIX,
+    TIME_SPLIT_GAP_S,
+    TimeCut,
+    session_unit,
+    split_for_session,
+    time_cut,
+    time_split_parts,
+)
 from edgedrive.data.dataset.writer import DatasetWriter, dataset_listing
 
 __all__ = [
@@ -77,6 +85,8 @@ __all__ = [
     "MAX_IMAGE_PIXELS",
     "SAMPLES_FILE",
     "SPLITS",
+    "TAIL_SUFFIX",
+    "TIME_SPLIT_GAP_S",
     "BoxLabel",
     "BoxesLabel",
     "Dataset",
@@ -94,6 +104,7 @@ __all__ = [
     "Sample",
     "SampleRecord",
     "Task",
+    "TimeCut",
     "UnsafePathError",
     "check_label",
     "dataset_listing",
@@ -110,4 +121,6 @@ __all__ = [
     "safe_path",
     "session_unit",
     "split_for_session",
+    "time_cut",
+    "time_split_parts",
 ]

@@ -137,14 +137,11 @@ class DatasetWriter:
         self.created_by = created_by or f"edgedrive {__version__} DatasetWriter"
         self.notes = notes
         self._overrides: dict[str, str] = {}
-        for s, sp in (split_overrides or {}).items():
-            if sp not in SPLITS:
-                raise ValueError(f"split_overrides[{s!r}]: expected one of {SPLITS}, got {sp!r}")
-            self._overrides[s] = sp
+        self._session_split: dict[str, str] = {}
+        self.set_split_overrides(split_overrides or {})
         self._prepare_dir(overwrite, sources)
         self._index = (self._work / (SAMPLES_FILE + ".partial")).open("w", encoding="utf-8")
         self._ids: set[str] = set()
-        self._session_split: dict[str, str] = {}
         self._slugs: dict[str, str] = {}
         self._session_count: Counter[str] = Counter()
         self._split_count: Counter[str] = Counter()
@@ -185,6 +182,16 @@ class DatasetWriter:
         self._closed = True
 
     # -- public -------------------------------------------------------------------------------
+
+    def set_split_overrides(self, overrides: Mapping[str, str]) -> None:
+        """Fix sessions' splits, as ``split_overrides`` does, before their first sample (an
+        importer decides a time split once it has read every frame)."""
+        for s, sp in overrides.items():
+            if sp not in SPLITS:
+                raise ValueError(f"split_overrides[{s!r}]: expected one of {SPLITS}, got {sp!r}")
+            if self._session_split.get(s, sp) != sp:
+                raise ValueError(f"session {s!r} is written in {self._session_split[s]} already")
+            self._overrides[s] = sp
 
     def split_of(self, session: str) -> str:
         """The split a session gets (fixed by overrides, else by the salted hash)."""

@@ -15,16 +15,20 @@ import re
 import reprlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+import cv2
 
 from edgedrive.data.dataset import (
     IMAGE_EXTENSIONS,
     DatasetWriter,
     DuplicateIdError,
+    ImageFileError,
     LabelError,
     Problem,
+    read_image_bgr,
     safe_path,
 )
 from edgedrive.errors import UserError
@@ -56,6 +60,8 @@ _REASON_TEXT = {
     "bad_name": "file names were not xy_<x>_<y>_<uuid>",
     "bad_label_line": "label files did not parse",
     "unknown_class": "labels named a class id the class list does not have",
+    "image_without_record": "images had no record (no label)",
+    "no_tub": "folders held no DonkeyCar tub",
 }
 _HINTS = {
     "missing_label": "YOLO labels are read from labels/ next to images/ (train/labels/a.txt for "
@@ -64,7 +70,23 @@ _HINTS = {
     "as negatives",
     "no_images": "give the folder that holds the images (or, for YOLO, the data.yaml)",
     "wrong_size": "--rescale resizes other sizes to the 960x224 crop",
-    "bad_name": "xy folders name each image xy_<x>_<y>_<uuid>.jpg",
+    "bad_name": "xy folders name each image xy_<x>_<y>_<uuid>.jpg; JetRacer folders "
+    "<x>_<y>_<uuid>.jpg (`dataset import jetracer`)",
+    "no_tub": "give a tub folder (manifest.json for tub v2, meta.json + record_*.json for v1) "
+    "or a folder that holds tubs",
+}
+
+# What a quirk (a fault of the source that the import worked around, losing no frame) means.
+QUIRK_TEXT = {
+    "label_clamped": "labels up to 1 px outside the image, clamped onto its edge",
+    "int_for_float": "values written as integers where meta.json says float (read as floats)",
+    "no_timestamp": "records with a null or missing timestamp (their session ordered by index)",
+    "catalog_not_in_manifest": "catalogs on disk that manifest.json does not list (read)",
+    "deleted_index_without_record": "deleted_indexes that match no record (ignored)",
+    "macos_metadata": "macOS .DS_Store and ._* files (ignored)",
+    "tub_found": "tubs found inside the folder given",
+    "resized": "images not the 960x224 line crop, resized onto it with their labels",
+    "catalog_gap": "catalog numbers absent from the tub (their records were lost before this)",
 }
 
 
@@ -92,6 +114,11 @@ class ImportReport:
     splits: dict[str, int] = field(default_factory=dict)  # samples per split, once written
     polygons: int = 0  # polygon label lines turned into their bounding boxes
     dropped_boxes: Counter[str] = field(default_factory=Counter)  # by source class name
+    # Faults of the source worked around without losing a frame (QUIRK_TEXT), and the first
+    # file of each.
+    quirks: Counter[str] = field(default_factory=Counter)
+    quirk_files: dict[str, str] = field(default_factory=dict)
+    sizes: Counter[tuple[int, int]] = field(default_factory=Counter)  # (w, h) px written
 
     @property
     def num_skipped(self) -> int:
@@ -113,6 +140,15 @@ class ImportReport:
         self.notes.extend(other.notes)
         self.polygons += other.polygons
         self.dropped_boxes.update(other.dropped_boxes)
+        self.quirks.update(other.quirks)
+        for k, f in other.quirk_files.items():
+            self.quirk_files.setdefault(k, f)
+        self.sizes.update(other.sizes)
+
+    def add_quirk(self, kind: str, file: str, count: int = 1) -> None:
+        """Count ``count`` cases of a quirk; the first file of each kind is kept to name it."""
+        self.quirks[kind] += count
+        self.quirk_files.setdefault(kind, file)
 
     def summary(self, max_files: int = 20) -> str:
         """A human summary: counts, reasons, and the first ``max_files`` offending files."""
@@ -129,14 +165,27 @@ class ImportReport:
             lines.append(f"  skipped {reason}: {n}")
         for reason, n in sorted(self.excluded.items()):
             lines.append(f"  excluded {reason}: {n}")
+        for kind, n in sorted(self.quirks.items()):
+            what = QUIRK_TEXT.get(kind, kind)
+            lines.append(f"  quirk {kind}: {n} ({what}; first: {self.quirk_files.get(kind)})")
+        if len(self.sizes) > 1:
+            lines.append(
+                "  image sizes: "
+                + ", ".join(f"{w}x{h} {n}" for (w, h), n in self.sizes.most_common())
+            )
         if self.polygons:
             lines.append(f"  polygons turned into their bounding boxes: {self.polygons}")
         for name, n in sorted(self.dropped_boxes.items()):
             lines.append(f"  boxes left out, class {name!r} is not a dataset class: {n}")
-        for p in self.problems[:max_files]:
-            lines.append(f"    {p}")
-        if len(self.problems) > max_files:
-            lines.append(f"    ... and {len(self.problems) - max_files} more")
+        # The first files of every reason, so that a common one does not hide a rare one.
+        per = max(1, max_files // max(1, len(self.skipped)))
+        shown: Counter[str] = Counter()
+        for p in self.problems:
+            if shown[p.reason] < per and sum(shown.values()) < max(max_files, len(self.skipped)):
+                shown[p.reason] += 1
+                lines.append(f"    {p}")
+        if len(self.problems) > sum(shown.values()):
+            lines.append(f"    ... and {len(self.problems) - sum(shown.values())} more")
         lines += [f"note: {n}" for n in self.notes]
         return "\n".join(lines)
 
@@ -156,6 +205,8 @@ class Item:
     image: Any = None
     polygons: int = 0  # label lines that were polygons, now their bounding boxes
     dropped_boxes: Sequence[str] = ()  # class names of boxes left out (no dataset class)
+    quirks: Sequence[str] = ()  # QUIRK_TEXT kinds worked around for this frame
+    resize: tuple[int, int] | None = None  # (w, h) px to resize to when written (lazily)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,7 +217,41 @@ class Excluded:
     reason: str
 
 
+@dataclass(frozen=True, slots=True)
+class Quirk:
+    """A fault of a source worked around without losing a frame (:data:`QUIRK_TEXT`), e.g.
+    a catalog manifest.json forgot, counted ``count`` times."""
+
+    file: str
+    kind: str
+    count: int = 1
+
+
+class ItemBuffer:
+    """Stands in for a :class:`DatasetWriter` while sources are read: items are kept, not
+    written, so the splits can be decided on the whole import (a time split needs every
+    frame's time) before :func:`write_items` writes them. Pixels of a resized item are not
+    kept (they are read again when written), so a buffer holds paths and labels only."""
+
+    def __init__(self, task: Any, classes: Sequence[str] = ()) -> None:
+        self.task = task
+        self.classes = list(classes)
+        self.items: list[Item] = []
+
+    def keep(self, it: Item) -> None:
+        if it.image is not None:  # keep the path and the target size, not 600 kB of pixels
+            h, w = it.image.shape[:2]
+            it = replace(it, image=None, resize=(int(w), int(h)))
+        self.items.append(it)
+
+
 SessionSpec = str | Callable[[Path], str] | None
+
+
+def is_macos_metadata(name: str) -> bool:
+    """macOS Finder's ``.DS_Store`` and the ``._name`` AppleDouble files it leaves on
+    non-Mac disks (``._12_cam_image_array_.jpg`` is no JPEG)."""
+    return name == ".DS_Store" or name.startswith("._")
 
 
 def _session_of(spec: SessionSpec, path: Path, default: str) -> str:
@@ -181,12 +266,13 @@ def _session_of(spec: SessionSpec, path: Path, default: str) -> str:
 
 
 def _drain(
-    items: Iterable[Item | Problem | Excluded],
-    writer: DatasetWriter,
+    items: Iterable[Item | Problem | Excluded | Quirk],
+    writer: DatasetWriter | ItemBuffer,
     report: ImportReport,
     strict: bool,
 ) -> ImportReport:
-    """Write items, count problems; writer-side refusals become problems too."""
+    """Write items (or keep them in an :class:`ItemBuffer`), count problems, exclusions and
+    quirks; writer-side refusals become problems too."""
     for it in items:
         if isinstance(it, Excluded):
             report.excluded[it.reason] += 1
@@ -194,9 +280,32 @@ def _drain(
         if isinstance(it, Problem):
             report.add_problem(it, strict)
             continue
+        if isinstance(it, Quirk):
+            report.add_quirk(it.kind, it.file, it.count)
+            continue
+        if isinstance(writer, ItemBuffer):
+            writer.keep(it)
+            continue
+        write_items([it], writer, report, strict)
+    return report
+
+
+def write_items(
+    items: Iterable[Item], writer: DatasetWriter, report: ImportReport, strict: bool
+) -> ImportReport:
+    """Write items into ``writer``, counting each written one (its session, size and quirks)
+    and each refusal as a problem."""
+    for it in items:
+        image = it.image
+        if image is None and it.resize is not None:
+            try:
+                image = cv2.resize(read_image_bgr(it.path), it.resize, interpolation=cv2.INTER_AREA)
+            except ImageFileError as err:  # the file changed since it was read
+                report.add_problem(Problem(err.path, err.reason, err.detail), strict)
+                continue
         try:
-            if it.image is not None:
-                writer.add(it.image, it.label, it.session, it.provenance, sample_id=it.sample_id)
+            if image is not None:
+                writer.add(image, it.label, it.session, it.provenance, sample_id=it.sample_id)
             else:
                 writer.add_file(
                     it.path,
@@ -220,6 +329,9 @@ def _drain(
         report.sessions[it.session] += 1
         report.polygons += it.polygons
         report.dropped_boxes.update(it.dropped_boxes)
+        for q in it.quirks:
+            report.add_quirk(q, str(it.path))
+        report.sizes[it.resize or it.size] += 1
     return report
 
 

@@ -14,9 +14,13 @@ from edgedrive.data.dataset import (
 from edgedrive.data.importers.common import (
     EmptyImportError,
     ImportReport,
+    ItemBuffer,
+    write_items,
 )
 from edgedrive.data.importers.donkey import import_donkey_tub
+from edgedrive.data.importers.jetracer import import_jetracer_folder
 from edgedrive.data.importers.pickle_index import import_pickle_index
+from edgedrive.data.importers.time_split import split_import
 from edgedrive.data.importers.xy import import_xy_folder
 from edgedrive.data.importers.yolo import import_yolo_folder, read_yolo_classes
 from edgedrive.data.importers.yolo_layout import read_yolo_layout
@@ -25,6 +29,7 @@ from edgedrive.signs import match_class_names
 
 FORMATS: dict[str, Task] = {
     "xy": Task.LINE,
+    "jetracer": Task.LINE,
     "yolo": Task.BOXES,
     "donkey": Task.DRIVE,
     "pickle": Task.DRIVE,
@@ -47,7 +52,7 @@ def import_dataset(
     session: str | None = None,
     **options: Any,
 ) -> ImportReport:
-    """Import one or more sources of format ``fmt`` ('xy', 'yolo', 'donkey', 'pickle') into a new
+    """Import one or more sources of format ``fmt`` (:data:`FORMATS`) into a new
     dataset at ``out_dir``; returns the merged report. ``options`` go to the format's importer
     (e.g. ``rescale=True`` for xy, ``missing_label='empty'`` for yolo).
 
@@ -86,6 +91,7 @@ def import_dataset(
             overrides.update({s.session: s.split for s in layout.splits})
     importer: Callable[..., ImportReport] = {
         "xy": import_xy_folder,
+        "jetracer": import_jetracer_folder,
         "yolo": import_yolo_folder,
         "donkey": import_donkey_tub,
         "pickle": import_pickle_index,
@@ -109,12 +115,15 @@ def import_dataset(
         sources=read,
         split_overrides=overrides or None,
     ) as writer:
+        # Read everything first (paths and labels, no pixels): the splits are decided on the
+        # whole import, since one session is cut by time when none falls in val.
+        buffer = ItemBuffer(task, writer.classes)
         for src in sources:
             layout = layouts.get(str(src))
             if layout is None:
                 total.merge(
                     importer(
-                        src, writer, session=session, condition=condition, strict=strict, **options
+                        src, buffer, session=session, condition=condition, strict=strict, **options
                     )
                 )
                 continue
@@ -122,7 +131,7 @@ def import_dataset(
             for split in layout.splits:
                 rep = importer(
                     split.folder,
-                    writer,
+                    buffer,
                     session=split.session,
                     condition=condition,
                     strict=strict,
@@ -130,6 +139,16 @@ def import_dataset(
                     **options,
                 )
                 total.merge(rep)
+        plan = split_import(
+            buffer.items,
+            total,
+            val_fraction=val_fraction,
+            test_fraction=test_fraction,
+            salt=salt,
+            overrides=overrides,
+        )
+        writer.set_split_overrides(plan.overrides)
+        write_items(plan.items, writer, total, strict)
         if total.imported == 0:
             # Raised inside the writer: nothing is written, and --out stays as it was.
             raise EmptyImportError(total)

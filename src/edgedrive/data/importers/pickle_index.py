@@ -176,7 +176,14 @@ def iter_pickle_index(
         digits = _ASCII_INT.fullmatch(img.stem) and not img.stem.startswith("-")
         stamp = int(img.stem) / 1e9 if digits and len(img.stem) > 12 else None
         sess = _session_of(session, img, p.parent.resolve().name)
-        prov = {"bag": None, "stamp": stamp, "world": None, "condition": condition, "source": raw}
+        prov = {
+            "bag": None,
+            "stamp": stamp,
+            "world": None,
+            "condition": condition,
+            "source": raw,
+            "index": i,
+        }
         yield Item(img, label, sess, prov, size, f"{safe_name(sess)}-{i:06d}")
 
 
