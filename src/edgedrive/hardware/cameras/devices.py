@@ -175,13 +175,10 @@ def device_paths(root: str | Path = "/dev") -> list[str]:
     return [str(p) for p in sorted(found, key=lambda p: int(p.name[5:]))]
 
 
-def list_devices(
-    root: str | Path = "/dev",
-    ioctl: Ioctl = fcntl.ioctl,
-    opener: Callable[[str], int] | None = None,
-) -> list[Device]:
-    """Every V4L2 device node under ``root`` with what it captures."""
-    return [query(p, ioctl, opener) for p in device_paths(root)]
+def list_devices(root: str | Path = "/dev", **kw: Any) -> list[Device]:
+    """Every V4L2 device node under ``root`` with what it captures (``kw``: :func:`query`'s
+    ``ioctl``, ``opener`` and ``closer``)."""
+    return [query(p, **kw) for p in device_paths(root)]
 
 
 def describe(devices: list[Device]) -> list[str]:
