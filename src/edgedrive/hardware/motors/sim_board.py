@@ -115,21 +115,25 @@ class SimBus:
             for a in addresses:
                 self._add(self._mem, a)
         else:
-            if not self.path.exists() or addresses:
-                self.create(self.path, addresses)
+            self.create(self.path, addresses)
             self._fd = os.open(self.path, os.O_RDWR)
 
     @staticmethod
     def create(path: str | Path, addresses: Iterable[int]) -> None:
-        """A board file with a powered-on chip at each of ``addresses`` (kept if present)."""
-        path = Path(path)
-        data = bytearray(path.read_bytes()) if path.exists() else bytearray(FILE_SIZE)
-        for a in addresses:
-            if not data[a]:
-                SimBus._add(data, a)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        """A board file with a powered-on chip at each of ``addresses``; chips already in
+        the file keep their state. Changed in place under the lock, never replaced: another
+        process with the file open (a running driver) keeps writing to the same board."""
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            data = bytearray(os.pread(fd, FILE_SIZE, 0))
+            data.extend(bytes(FILE_SIZE - len(data)))
+            for a in addresses:
+                if not data[a]:
+                    SimBus._add(data, a)
+            os.pwrite(fd, bytes(data), 0)
+        finally:
+            os.close(fd)  # also releases the lock
 
     @staticmethod
     def _add(data: bytearray, address: int) -> None:
