@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 from edgedrive import __version__
 from edgedrive.cli import (
+    calibrate,
     camera,
     check,
     data,
@@ -54,6 +55,7 @@ VERB_MODULES = (
     signs_learn,
     ros,
     camera,
+    calibrate,
     storage,
 )
 
@@ -76,6 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one verb; the exit code. stdout and stderr survive their reader going away."""
     saved = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = guarded(sys.stdout), guarded(sys.stderr)
+    if sys.excepthook is sys.__excepthook__:  # a bug's traceback shows no credential either
+        sys.excepthook = _redacted_traceback
     try:
         return _main(argv)
     except BrokenPipeError:  # a pipe other than stdout and stderr: still no traceback
@@ -100,6 +104,20 @@ def _eval_line_alias(parser: argparse.ArgumentParser, argv: Sequence[str] | None
     return args
 
 
+def _redacted_traceback(exc_type, exc, tb) -> None:
+    import traceback
+
+    text = "".join(traceback.format_exception(exc_type, exc, tb))
+    sys.stderr.write(_redact(text))
+
+
+def _redact(err: BaseException | str) -> str:
+    """The message with any credential in a URL masked (edgedrive.storage.urls.redact)."""
+    from edgedrive.storage.urls import redact
+
+    return redact(str(err))
+
+
 def _main(argv: Sequence[str] | None) -> int:
     """Run the verb. A :class:`UserError` or one of :data:`USER_OS_ERRORS` prints its message
     (exit 2 for a config, 1 otherwise); any other exception is a bug: one line says so on
@@ -117,10 +135,10 @@ def _main(argv: Sequence[str] | None) -> int:
         with removed_on_failure(*(outputs(args) if outputs else [])):
             return int(args.func(args))
     except ConfigError as err:
-        print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
+        print(f"edgedrive {args.verb}: error: {_redact(err)}", file=sys.stderr)
         return 2
     except (UserError, *USER_OS_ERRORS) as err:
-        print(f"edgedrive {args.verb}: error: {err}", file=sys.stderr)
+        print(f"edgedrive {args.verb}: error: {_redact(err)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
