@@ -113,8 +113,13 @@ _SCRIPT = textwrap.dedent(
     def buggy(a):
         return {}["no such key"]
 
+    def leaky(a):
+        raise RuntimeError("while reading s3://AKIAKEY:TOPSECRET@bkt/x?token=T0KEN")
+
     if sys.argv[1] == "bug":
         s._cmd_eval_signs = buggy
+    if sys.argv[1] == "leak":
+        s._cmd_eval_signs = leaky
     sys.exit(main(sys.argv[2:]))
     """
 )
@@ -147,3 +152,11 @@ def test_command_bug_shows_the_traceback(tmp_path: Path) -> None:
     assert "Traceback (most recent call last):" in lines
     assert lines.index(BUG_LINE) < lines.index("Traceback (most recent call last):")
     assert lines[-1] == "KeyError: 'no such key'"
+
+
+def test_a_bugs_traceback_masks_credentials_in_urls(tmp_path: Path) -> None:
+    r = _run("leak", tmp_path / "out", "--world", "oval")
+    assert r.returncode == 1 and BUG_LINE in r.stderr.splitlines()
+    assert "Traceback (most recent call last):" in r.stderr
+    assert "TOPSECRET" not in r.stderr and "T0KEN" not in r.stderr and "AKIAKEY" not in r.stderr
+    assert "s3://****@bkt/x?token=****" in r.stderr

@@ -83,13 +83,58 @@ class Remote:
 
 _INSTALL = "install the cloud extra: pip install 'edgedrive[cloud]'"
 
+#: A URL's user-info part (``s3://KEY:SECRET@bucket``) and query parameters that carry secrets.
+_USERINFO = re.compile(r"(?i)\b((?:s3|gs|gcs|https?|file)://)([^/@\s]*)@")
+_SECRET_PARAM = re.compile(
+    r"(?i)([?&;](?:[a-z0-9_.-]*(?:secret|token|password|passwd|signature|credential|"
+    r"access[_-]?key|key[_-]?id|session)[a-z0-9_.-]*)=)([^&#\s]*)"
+)
+_CREDENTIALS_WHERE = (
+    "credentials belong in the standard places (AWS_ACCESS_KEY_ID / AWS_PROFILE / ~/.aws for "
+    "s3://, GOOGLE_APPLICATION_CREDENTIALS / gcloud auth for gs://), never in a URL"
+)
+
+
+def redact(text: str) -> str:
+    """``text`` with every URL's user-info and every secret-looking query value masked."""
+    text = _USERINFO.sub(lambda m: f"{m.group(1)}****@", text)
+    return _SECRET_PARAM.sub(lambda m: f"{m.group(1)}****", text)
+
+
+def check_url(url: str) -> None:
+    """Refuse an object-store URL that carries credentials, a query string or a fragment, in one
+    line that masks any secret. edgedrive addresses objects by bucket and key alone: a
+    ``?versionId=...`` would otherwise become part of the key, and every file would be written
+    over the same object."""
+    shown = redact(url)
+    rest = url.split("://", 1)[-1]
+    if "@" in rest.split("/", 1)[0]:
+        raise StorageError(
+            f"{shown}: a URL with credentials in it is refused; {_CREDENTIALS_WHERE}"
+        )
+    if "?" in rest:
+        if _SECRET_PARAM.search("?" + rest.split("?", 1)[1]):
+            raise StorageError(
+                f"{shown}: a URL with credentials in its query is refused; {_CREDENTIALS_WHERE}"
+            )
+        raise StorageError(
+            f"{shown}: a query string ({shown[shown.index('?') :]}) is not part of an object-store "
+            "path here (edgedrive addresses objects by bucket and key only): remove it"
+        )
+    if "#" in rest:
+        raise StorageError(
+            f"{shown}: a fragment ({shown[shown.index('#') :]}) is not part of an object-store "
+            "path here: remove it"
+        )
+
 
 def remote(url: str) -> Remote:
     """The :class:`Remote` for ``s3://`` or ``gs://`` ``url``; StorageError when it is malformed
     or the client library is not installed."""
     scheme = scheme_of(url)
     if scheme not in REMOTE_SCHEMES:
-        raise StorageError(f"{url}: not an object-store URL (expected s3:// or gs://)")
+        raise StorageError(f"{redact(url)}: not an object-store URL (expected s3:// or gs://)")
+    check_url(url)
     raw = url.split("://", 1)[1]
     rest = raw.rstrip("/")
     if not rest or raw.startswith("/") or "//" in rest:
