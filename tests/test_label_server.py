@@ -252,3 +252,16 @@ def test_killing_the_server_keeps_every_confirmed_label(folder, tmp_path):
     store = LabelStore(out, "line", split_overrides={"s1": "train"})
     assert store.counts()["labelled"] == 2
     store.close()
+
+
+def test_a_file_name_that_is_not_utf8_is_a_problem_not_a_dead_app(folder, tmp_path):
+    bad = os.fsencode(folder / "s1") + b"/caf\xe9.jpg"  # Latin-1, as an old camera wrote it
+    with open(bad, "wb") as f:
+        f.write(cv2.imencode(".jpg", _frame(7))[1].tobytes())
+    c = _client(folder, tmp_path / "ds")
+    r = c.get("/api/session")
+    assert r.status_code == 200
+    s = r.json()
+    assert [it["name"] for it in s["items"]] == ["s1/f0.jpg", "s1/f1.jpg", "s1/g_truncated.jpg"]
+    problems = {p["file"]: p for p in s["problems"]}
+    assert problems["s1/caf\\xe9.jpg"]["reason"] == "bad_name"

@@ -123,6 +123,12 @@ class FolderSource(Source):
                 if name.startswith("."):
                     continue
                 rel = Path(base, name).relative_to(self.root).as_posix()
+                if not _utf8(rel):  # the page, the store and JSON all need a text name
+                    shown = os.fsencode(rel).decode("utf-8", "backslashreplace")
+                    self.problems.append(
+                        Problem(shown, "bad_name", "the file name is not UTF-8; rename it")
+                    )
+                    continue
                 if Path(name).suffix.lower() not in IMAGE_EXTENSIONS:
                     self.ignored[Path(name).suffix.lower() or "(none)"] += 1
                     continue
@@ -196,6 +202,15 @@ class DatasetSource(Source):
         s = self._samples[item.key]
         probe_image(self.dataset.image_path(s))
         return self.dataset.load_image(s)
+
+
+def _utf8(name: str) -> bool:
+    """Whether ``name`` (as os.walk gives it, undecodable bytes as surrogates) is valid UTF-8."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 def _file_bytes(path: Path) -> tuple[bytes, str] | None:
