@@ -73,9 +73,9 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 from numbers import Integral
 
+from edgedrive.compat import StrEnum
 from edgedrive.control.sign_config import (
     SIGN_PROFILE_ALIASES,
     SIGN_PROFILES,

@@ -22,8 +22,8 @@ Commands are :class:`~edgedrive.types.CarCommand` (steering and throttle in [-1,
 from __future__ import annotations
 
 import math
-from enum import StrEnum
 
+from edgedrive.compat import StrEnum
 from edgedrive.control.teleop_input import DriveMode, TeleopAction, TeleopInput
 from edgedrive.types import CarCommand
 

@@ -11,7 +11,8 @@ device from a stale one. Robot-side: no ROS, no simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import StrEnum
+
+from edgedrive.compat import StrEnum
 
 
 class DriveMode(StrEnum):

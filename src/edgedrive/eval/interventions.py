@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from enum import StrEnum
+
+from edgedrive.compat import StrEnum
 
 
 def autonomy_score(interventions: int, elapsed_s: float, penalty_s: float = 6.0) -> float:

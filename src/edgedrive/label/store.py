@@ -29,7 +29,7 @@ import threading
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +37,7 @@ import cv2
 import numpy as np
 
 from edgedrive import __version__
+from edgedrive.compat import UTC
 from edgedrive.data.dataset import (
     DEFAULT_JPEG_QUALITY,
     DEFAULT_SALT,

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from functools import lru_cache
 
 import cv2
 import numpy as np
 
+from edgedrive.compat import StrEnum
 from edgedrive.config import parse_choice
 from edgedrive.contract import (
     CROP_BOTTOM,

@@ -7,10 +7,10 @@ Colours are RGB in config files and BGR in images (OpenCV's order).
 
 from __future__ import annotations
 
-from enum import StrEnum
-
 import cv2
 import numpy as np
+
+from edgedrive.compat import StrEnum
 
 
 class FloorTexture(StrEnum):

@@ -16,12 +16,13 @@ import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, ValidationError, model_validator
 
+from edgedrive.compat import UTC
 from edgedrive.config import StrictModel, format_validation_error
 from edgedrive.data.dataset.schema import EXCLUSIONS_FILE, DatasetError, Problem, load_json
 

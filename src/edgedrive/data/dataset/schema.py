@@ -9,12 +9,12 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from edgedrive.compat import StrEnum
 from edgedrive.config import StrictModel, format_validation_error, parse_choice
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH, crop_to_norm
 from edgedrive.errors import UserError

@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import random
 import time
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from edgedrive.compat import UTC
 from edgedrive.errors import UserError
 from edgedrive.learn.pilot.augment import flip_batch, photometric, shadows
 from edgedrive.learn.pilot.config import PILOT_ARCHS, TrainPilotConfig
