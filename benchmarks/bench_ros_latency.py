@@ -12,6 +12,15 @@ started, warm-up included) say whether a frame was lost on the way or never hand
 baseline, measured in the same run on the same frames: decoding the message,
 the detector and (line) the controller, called in this process.
 
+Transport: ``--camera-profile`` and ``--node-profile`` pick each end's Fast DDS settings:
+``edgedrive`` (the profile edgedrive's ROS context applies), ``default`` (Fast DDS's defaults:
+a foreign camera driver, or ``EDGEDRIVE_DDS_PROFILE=off``) or the path of an XML profile. The
+node is started on the benchmark's ``--domain``; no subscriber within ``--discovery-timeout``
+s is an error that shows the node's output. Each run prints the settings in force at both
+ends, the QoS, the load average, the kernel's UDP counters over the run (datagrams received,
+receive-buffer overflows: whether the frames went over UDP or shared memory), frames sent,
+received by the node and answered, and median / p95 next to the in-process baseline.
+
 Run it in a network namespace with only loopback (as root), niced on a shared machine::
 
     tools/loopback-only nice .venv/bin/python benchmarks/bench_ros_latency.py \\
@@ -29,7 +38,9 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -83,18 +94,52 @@ def in_process(args: argparse.Namespace, images: list, msgs: list) -> list[float
     return times[len(msgs) // 4 :]  # the first calls warm caches up
 
 
-def start_node(args: argparse.Namespace) -> subprocess.Popen:
+PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def apply_profile(env: dict[str, str] | os._Environ, choice: str) -> None:
+    """Set ``env`` for one end's transport: ``edgedrive``, ``default`` or an XML file."""
+    from edgedrive.ros.context import APPLIED_VAR, SWITCH_VAR
+
+    for var in (*PROFILE_ENV, APPLIED_VAR, SWITCH_VAR):
+        env.pop(var, None)
+    if choice == "default":
+        env[SWITCH_VAR] = "off"
+    elif choice != "edgedrive":
+        env[PROFILE_ENV[0]] = str(Path(choice).resolve())
+
+
+def start_node(args: argparse.Namespace, env: dict[str, str], log: Path) -> subprocess.Popen:
+    """The node under test, on the benchmark's domain, its output into ``log``."""
     name = "line_follower" if args.node == "line" else "sign_detector"
     cmd = [sys.executable, "-m", "edgedrive.cli", "node", name, "--ros-args"]
     cmd += ["-p", f"model:={args.model}", "-p", "threads:=1", "-p", f"image_qos:={args.qos}"]
     if args.node == "line":
         cmd += ["-p", "image_timeout:=5.0"]  # no watchdog stops among the answers
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    with open(log, "wb") as out:
+        return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
 
 
-def over_dds(args: argparse.Namespace, msgs: list) -> tuple[list[float], int, int, dict]:
-    """(ms per answered frame, frames sent, frames answered) in the timed window, and the
-    node's last /diagnostics (since its start: frames received, processed, its own latency)."""
+def udp_counters() -> dict[str, int]:
+    """This network namespace's UDP counters (/proc/net/snmp): InDatagrams, RcvbufErrors, ..."""
+    lines = [ln.split() for ln in Path("/proc/net/snmp").read_text().splitlines()]
+    names, values = [ln for ln in lines if ln and ln[0] == "Udp:"][:2]
+    return dict(zip(names[1:], map(int, values[1:]), strict=True))
+
+
+def node_transport(log: Path) -> str:
+    """The transport line the node's ROS context printed, or what it printed instead."""
+    text = log.read_text(errors="replace") if log.exists() else ""
+    for line in text.splitlines():
+        if "DDS transport:" in line:
+            return line.split("DDS transport:", 1)[1].strip()
+    return "(the node printed no transport line)"
+
+
+def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log: Path) -> dict:
+    """``lat`` (ms per answered frame), ``sent``, ``answered`` in the timed window, ``total``
+    (frames sent since the first, warm-up included), the node's last /diagnostics (``diag``,
+    since its start: frames received, processed, its own latency), the UDP counters' change."""
     from edgedrive.ros.context import ros_context
     from edgedrive.ros.qos import command_qos, image_qos
 
@@ -148,11 +193,23 @@ def over_dds(args: argparse.Namespace, msgs: list) -> tuple[list[float], int, in
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
-        proc = start_node(args)
+        proc = start_node(args, node_env, log)
         try:
-            t_end = time.perf_counter() + 60
-            while pub.get_subscription_count() == 0 and time.perf_counter() < t_end:
+            t_end = time.perf_counter() + args.discovery_timeout
+            while pub.get_subscription_count() == 0:
+                if proc.poll() is not None or time.perf_counter() > t_end:
+                    why = (
+                        f"exited with {proc.returncode}"
+                        if proc.poll() is not None
+                        else f"no subscriber on {topic} within {args.discovery_timeout:g} s"
+                    )
+                    tail = log.read_text(errors="replace")[-3000:]
+                    raise SystemExit(
+                        f"bench_ros_latency: the node {why} (domain {args.domain}); "
+                        f"its output:\n{tail}"
+                    )
                 ex.spin_once(timeout_sec=0.05)
+            udp0 = udp_counters()
             period = 1.0 / args.rate
             k, n_sent = 0, 0
             t0 = time.perf_counter()
@@ -180,15 +237,32 @@ def over_dds(args: argparse.Namespace, msgs: list) -> tuple[list[float], int, in
                 # Wait for an answer until the next frame is due: an answer wakes the wait at
                 # once, and polling would take a core from the node under test.
                 ex.spin_once(timeout_sec=max(0.0, next_t - time.perf_counter()))
-            t_drain = time.perf_counter() + 1.2  # answers on their way, the node's diagnostics
+            # Answers on their way, then diagnostics that count every frame (once a second).
+            t_drain = time.perf_counter() + 1.2
             while time.perf_counter() < t_drain:
                 ex.spin_once(timeout_sec=0.005)
+            node_diag.clear()
+            t_drain = time.perf_counter() + 3.0
+            while not node_diag and time.perf_counter() < t_drain:
+                ex.spin_once(timeout_sec=0.05)
+            udp1 = udp_counters()
         finally:
             proc.terminate()
             proc.wait(timeout=20)
             ex.shutdown()
             node.destroy_node()
-    return lat, n_sent, len(lat), node_diag
+    udp = {k: udp1[k] - udp0[k] for k in udp1}
+    from edgedrive.ros.qos import describe_qos
+
+    return {
+        "lat": lat,
+        "sent": n_sent,
+        "answered": len(lat),
+        "total": k,
+        "diag": dict(node_diag),
+        "udp": udp,
+        "qos": describe_qos(image_qos(args.qos)),
+    }
 
 
 def _p95(xs: list[float]) -> float:
@@ -208,6 +282,29 @@ def main() -> None:
     ap.add_argument("--warmup", type=float, default=3.0, help="s of frames before timing")
     ap.add_argument("--baseline-frames", type=int, default=300)
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "77")))
+    ap.add_argument(
+        "--discovery-timeout",
+        type=float,
+        default=30.0,
+        help="s to wait for the node's subscription",
+    )
+    ap.add_argument(
+        "--camera-profile",
+        default="edgedrive",
+        help="this camera's Fast DDS settings: edgedrive, default (a foreign driver's) or an XML",
+    )
+    ap.add_argument(
+        "--node-profile", default="edgedrive", help="the node's: edgedrive, default or an XML"
+    )
+    ap.add_argument(
+        "--camera-range",
+        choices=["LOCALHOST", "SUBNET"],
+        default=None,
+        help="the camera's ROS_AUTOMATIC_DISCOVERY_RANGE (default: SUBNET, ROS 2's own, with "
+        "--camera-profile default, else LOCALHOST as edgedrive sets it); under LOCALHOST Fast "
+        "DDS always adds its default shared memory",
+    )
+    ap.add_argument("--node-range", choices=["LOCALHOST", "SUBNET"], default="LOCALHOST")
     args = ap.parse_args()
     if args.model is None:
         args.model = (
@@ -225,13 +322,36 @@ def main() -> None:
         msgs = [m.image_to_jpeg_msg(img, 90, classes) for img in images]
     else:
         msgs = [m.image_to_msg(img, classes) for img in images]
+    from edgedrive.ros.context import discovery_environment, transport_environment
+
+    # The node's environment: the benchmark's domain (a node on another domain never
+    # matches), no other ROS_* of the caller's, and its own transport choice.
+    node_env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
+    node_env["ROS_DOMAIN_ID"] = str(args.domain)
+    node_env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.node_range
+    apply_profile(node_env, args.node_profile)
+    apply_profile(os.environ, args.camera_profile)
+    if args.camera_range is None:
+        args.camera_range = "SUBNET" if args.camera_profile == "default" else "LOCALHOST"
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = args.camera_range
+    discovery_environment()
+    camera_transport = transport_environment().message
+    load0 = os.getloadavg()
     base = in_process(args, images, msgs)
-    lat, n_sent, n_got, diag = over_dds(args, msgs)
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "node.log"
+        run = over_dds(args, msgs, node_env, log)
+        node_said = node_transport(log)
+    load1 = os.getloadavg()
+    lat, n_sent, n_got, diag = run["lat"], run["sent"], run["answered"], run["diag"]
     h, w = images[0].data.shape[:2]
     print(
         f"{args.node} node, {args.model}, {w}x{h} {args.format} at {args.rate:g} Hz for "
-        f"{args.seconds:g} s, {args.qos} QoS, pid {os.getpid()}, {os.cpu_count()} CPUs"
+        f"{args.seconds:g} s, {args.qos} QoS ({run['qos']}), pid {os.getpid()}, "
+        f"{os.cpu_count()} CPUs, load average {load0[0]:.2f} before, {load1[0]:.2f} after"
     )
+    print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
+    print(f"  node transport:   {node_said}; discovery range {args.node_range}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
     if lat:
         print(
@@ -239,12 +359,24 @@ def main() -> None:
             f"(x{statistics.median(lat) / statistics.median(base):.2f} median, "
             f"x{_p95(lat) / _p95(base):.2f} p95)"
         )
-    print(f"  frames sent {n_sent}, answered {n_got}, dropped {n_sent - n_got}")
+    print(f"  timed window: frames sent {n_sent}, answered {n_got}, unanswered {n_sent - n_got}")
     if diag:
+        got = int(diag.get("received", 0))
+        drops = {k: v for k, v in diag.items() if k.startswith("dropped.")}
         print(
-            f"  the node, since its start: received {diag.get('received')}, processed "
-            f"{diag.get('processed')}, its own work p95 {diag.get('latency_ms_p95')} ms"
+            f"  all frames (warm-up included): sent {run['total']}, the node received {got} "
+            f"(lost before its callback {run['total'] - got}), processed "
+            f"{diag.get('processed')}, {drops or 'no drops'}; its own work p95 "
+            f"{diag.get('latency_ms_p95')} ms"
         )
+    else:
+        print("  the node published no /diagnostics after the run")
+    udp = run["udp"]
+    print(
+        f"  UDP over the run: {udp['InDatagrams']} datagrams received, {udp['RcvbufErrors']} "
+        f"dropped for a full receive buffer, {udp['InErrors']} errors; sent {udp['OutDatagrams']}, "
+        f"{udp['SndbufErrors']} refused for a full send buffer"
+    )
 
 
 if __name__ == "__main__":
