@@ -1,4 +1,10 @@
-"""The QoS every edgedrive node uses, by kind of data."""
+"""The QoS every edgedrive node uses, by kind of data.
+
+Camera frames stay best effort, newest 1, as camera drivers publish them: on one host they
+arrive whole once the transport has room for them (edgedrive's Fast DDS profile, see
+:mod:`edgedrive.ros.context`); a deeper reader history brings no lost frame back (measured,
+docs/ros.md), it only queues old ones behind a slow consumer.
+"""
 
 from __future__ import annotations
 
@@ -28,8 +34,9 @@ def command_qos() -> Any:
 def image_qos(kind: str) -> Any:
     """``sensor`` (best effort, newest 1) or ``reliable`` (depth 1), by a node's parameter.
 
-    On loopback, a best-effort 960x544 frame (1.5 MB, in UDP fragments) is lost now and then;
-    a lock-step simulation, where every frame must reach the controller, uses ``reliable`` on
+    Best effort resends nothing: a frame is lost when the transport has no room for it (Fast
+    DDS's default 512 KB shared memory under a 1.5 MB frame, a 208 KB UDP socket buffer).
+    A lock-step simulation, where every frame must reach the controller, uses ``reliable`` on
     both ends (a reliable reader gets nothing from a best-effort writer).
     """
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -66,3 +73,12 @@ def recording_qos(offered: list[Any]) -> Any:
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
+
+
+def describe_qos(qos: Any) -> str:
+    """``best effort, keep last 1, volatile``: a profile in words, for logs and benchmarks."""
+    from rclpy.qos import HistoryPolicy
+
+    history = f"keep last {qos.depth}" if qos.history == HistoryPolicy.KEEP_LAST else "keep all"
+    reliability = qos.reliability.name.lower().replace("_", " ")
+    return f"{reliability}, {history}, {qos.durability.name.lower().replace('_', ' ')}"
