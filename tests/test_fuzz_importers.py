@@ -2,7 +2,10 @@
 
 xy_ file names and image bytes, YOLO label lines and data.yaml, Donkey tub manifests and
 catalogs, seed 001's pickle index (random bytes and small generated pickles of lists, dicts and
-strings). ``import_dataset`` (and ``validate`` where it reads the format) must write a dataset,
+strings); and the quirky folders real robots leave (issue 30): JetRacer names at and past the
+frame's border, tub v1 records, tub v2 folders with catalogs the manifest forgot, stray deleted
+indexes, images without records and macOS files, where every frame with a consistent label
+must be imported. ``import_dataset`` (and ``validate`` where it reads the format) must write a dataset,
 raise a project error (EmptyImportError when nothing was importable) or count the skips; never
 another exception, never open or copy the sentinel outside the source.
 
@@ -211,6 +214,123 @@ def test_pickle_index(payload: bytes) -> None:
         (src / "link.jpg").symlink_to(sentinel_of(work))
         (src / "index.pickle").write_bytes(payload)
         run_import("pickle", src / "index.pickle", work)
+
+
+JR = fz.jpeg_bytes(224, 224)
+
+
+@fuzz_settings(40)
+@given(data=st.data())
+def test_jetracer_names_at_the_border_and_images(data: st.DataObject) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        src = work / "road_following"
+        make_sentinel(work)
+        good = 0
+        for i in range(data.draw(st.integers(1, 5))):
+            cat = data.draw(st.sampled_from(["apex", "speed", "."]))
+            x, y = data.draw(st.integers(-3, 227)), data.draw(st.integers(-3, 227))
+            name_x = data.draw(st.one_of(st.just(str(x)), name_part))
+            uid = UID[:-2] + f"{i:02d}"
+            prefix = data.draw(st.sampled_from(["", "", "._", "xy_"]))
+            name = f"{prefix}{name_x}_{y}_{uid}.jpg".replace("/", "_").replace("\x00", "_")
+            body = data.draw(st.one_of(st.just(JR), mutated(JR), st.binary(max_size=100)))
+            (src / cat).mkdir(parents=True, exist_ok=True)
+            try:
+                (src / cat / name).write_bytes(body)
+            except OSError:
+                continue
+            if prefix == "" and name_x == str(x) and body is JR and -1 <= x <= 224 >= y >= -1:
+                good += 1  # a consistent label: it must come in
+        (src / f"5_5_{UID}.jpg").symlink_to(sentinel_of(work))
+        out = work / "out"
+        with watch_sentinel():
+            how, rep = bounded(lambda: import_dataset("jetracer", [src], out))
+        assert_sentinel_safe(out, result=rep)
+        if good:
+            assert how == "ok" and rep.imported >= good, rep
+
+
+V1_META = {"inputs": ["cam/image_array", "user/angle", "user/throttle"],
+           "types": ["image_array", "float", "float"], "start": 1.5e9}  # fmt: skip
+
+
+@fuzz_settings(40)
+@given(data=st.data())
+def test_donkey_v1_meta_and_records(data: st.DataObject) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        tub = work / "car" / data.draw(st.sampled_from(["data", "tub_1_19-01-01", "x y"]))
+        tub.mkdir(parents=True)
+        make_sentinel(work)
+        meta = data.draw(st.one_of(st.just(V1_META), mutated_tree(V1_META)))
+        (tub / "meta.json").write_text(json.dumps(meta))
+        good = 0
+        for i in range(3):
+            img = f"{i}_cam-image_array_.jpg"
+            (tub / img).write_bytes(SMALL)
+            rec = {"cam/image_array": img, "user/angle": 0.1, "user/throttle": 0.2,
+                   "milliseconds": data.draw(st.sampled_from([50 * i, None, "x"]))}  # fmt: skip
+            act = data.draw(st.integers(0, 4))
+            if act == 0:
+                rec["cam/image_array"] = data.draw(hostile_paths)
+            elif act == 1:
+                rec = data.draw(mutated_tree(rec))
+            elif act == 2:
+                rec["user/angle"] = data.draw(st.sampled_from([0, 1, -1, 0.5]))  # ints too
+            (tub / f"record_{i}.json").write_text(json.dumps(rec))
+            good += act in (2, 3, 4) and meta == V1_META
+        (tub / "link.jpg").symlink_to(sentinel_of(work))
+        (tub / ".DS_Store").write_bytes(b"\x00\x00\x00\x01Bud1")
+        out = work / "out"
+        with watch_sentinel():
+            how, rep = bounded(lambda: import_dataset("donkey", [work / "car"], out))
+        assert_sentinel_safe(out, result=rep)
+        if good:
+            assert how == "ok" and rep.imported >= good, rep  # a mutated record may be good too
+
+
+@fuzz_settings(40)
+@given(data=st.data())
+def test_donkey_v2_folders_as_real_cars_leave_them(data: st.DataObject) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        tub = work / "mycar" / data.draw(st.sampled_from(["data", "tub_3", "data 2"]))
+        (tub / "images").mkdir(parents=True)
+        make_sentinel(work)
+        n_cat = data.draw(st.integers(1, 3))
+        listed = data.draw(st.lists(st.integers(0, 3), max_size=3, unique=True))
+        deleted = data.draw(st.lists(st.integers(-2, 12), max_size=4))
+        man = [*MANIFEST[:4], {"paths": [f"catalog_{c}.catalog" for c in listed],
+                               "deleted_indexes": deleted}]  # fmt: skip
+        (tub / "manifest.json").write_text("".join(json.dumps(ln) + "\n" for ln in man))
+        good = 0
+        for c in range(n_cat):
+            recs = []
+            for k in range(2):
+                i = 2 * c + k
+                rec = {"_index": i, "cam/image_array": f"{i}_cam.jpg", "user/angle": 0.1,
+                       "user/throttle": 0.2, "_session_id": "s",
+                       "_timestamp_ms": data.draw(st.sampled_from([1000 + i, None]))}  # fmt: skip
+                if data.draw(st.booleans()):
+                    (tub / "images" / f"{i}_cam.jpg").write_bytes(SMALL)
+                    good += i not in deleted
+                recs.append(json.dumps(rec))
+            (tub / f"catalog_{c}.catalog").write_text("\n".join(recs) + "\n")
+        for extra in data.draw(st.lists(st.integers(20, 25), max_size=2, unique=True)):
+            (tub / "images" / f"{extra}_cam.jpg").write_bytes(SMALL)  # no record
+        (tub / ".DS_Store").write_bytes(b"\x00\x00\x00\x01Bud1")
+        (tub / "images" / "._0_cam.jpg").write_bytes(b"\x00\x05\x16\x07")
+        (tub / "images" / "30_cam.jpg").symlink_to(sentinel_of(work))
+        out = work / "out"
+        with watch_sentinel():
+            how, rep = bounded(lambda: import_dataset("donkey", [work / "mycar"], out))
+        assert_sentinel_safe(out, result=rep)
+        # Every record whose image is there and that is not deleted comes in, listed or not.
+        if good:
+            assert how == "ok" and rep.imported + rep.excluded.get("val_gap", 0) == good, rep
+        else:
+            assert how == "error"
 
 
 def test_regression_a_first_donkey_record_leaving_the_tub(tmp_path: Path) -> None:

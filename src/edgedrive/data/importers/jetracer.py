@@ -75,7 +75,7 @@ def iter_jetracer_folder(
     """Yield the frames of a JetRacer road-following folder (see the module docstring)."""
     root = Path(src)
     if not root.is_dir():
-        raise FileNotFoundError(f"{root}: not a directory")
+        raise UserError(f"{root}: not a folder (JetRacer saves one folder per category)")
     files, unsafe = _image_files(root)
     yield from unsafe
     mac = [p for p in files if is_macos_metadata(p.name)]

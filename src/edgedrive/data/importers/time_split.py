@@ -1,8 +1,9 @@
-"""The splits of an import: by session name, or one session cut by time when none is in val.
+"""The splits of an import: by session name, or one session cut by time when all are in one.
 
 An import of one recording (one Donkey tub, one JetRacer folder) is one session, and a
 session's split comes from its name's hash, so every frame lands in train or every frame in
-val. As ``dataset build`` does for bags, when no session falls in val the longest session
+val. As ``dataset build`` does for bags, when no session falls in val (or every one does,
+leaving train empty) the longest session
 (most frames) is cut by time with :func:`edgedrive.data.dataset.time_cut`: its last
 ``val_fraction`` becomes session ``<name>-tail`` in val, after a gap left out and counted
 (``excluded val_gap``). Frames are ordered by their stamp when every frame of the session has
@@ -66,16 +67,17 @@ def split_import(
     splits = {
         s: out.get(s) or split_for_session(s, val_fraction, test_fraction, salt) for s in counts
     }
-    if "val" in splits.values():
+    if "val" in splits.values() and "train" in splits.values():
         return ImportSplit(items, out)
+    # Every session in one split: one recording lands wholly in train or wholly in val.
+    fell = "no session fell in val" if "val" not in splits.values() else "every session fell in val"
     longest = max(counts, key=lambda s: (counts[s], s))
     tail = longest + TAIL_SUFFIX
     if longest in out:
         return ImportSplit(items, out)  # placed by the user
     if tail in counts:
         report.notes.append(
-            f"no session fell in val, and {longest} is not split by time: a session is named "
-            f"{tail} already"
+            f"{fell}, and {longest} is not split by time: a session is named {tail} already"
         )
         return ImportSplit(items, out)
     mine = [it for it in items if it.session == longest]
@@ -83,8 +85,7 @@ def split_import(
     n = len(counts)
     if keys is None:
         report.notes.append(
-            f"no session fell in val ({n} session{'s' if n > 1 else ''}); {longest} is not "
-            f"split by time: {unit}"
+            f"{fell} ({n} session{'s' if n > 1 else ''}); {longest} is not split by time: {unit}"
         )
         return ImportSplit(items, out)
     gap = gap_s if unit == "s" else gap_s * DRIVE_LOOP_HZ
@@ -93,8 +94,8 @@ def split_import(
     parts = Counter(part_of.values())
     if not parts["train"] or not parts["val"]:
         report.notes.append(
-            f"no session fell in val, and {longest} ({len(mine)} frames) is too short to split "
-            "by time: it stays in one split"
+            f"{fell}, and {longest} ({len(mine)} frames) is too short to split by time: it "
+            "stays in one split"
         )
         return ImportSplit(items, out)
     kept: list[Item] = []
@@ -108,8 +109,8 @@ def split_import(
     order = "time stamps" if unit == "s" else "index (no time stamps; 20 Hz assumed for the gap)"
     span = cut.end - cut.start
     report.notes.append(
-        f"no session fell in val ({n} session{'s' if n > 1 else ''}, val sessions are picked "
-        f"by name at --val-fraction {val_fraction:g}), so {longest} is split by time "
+        f"{fell} ({n} session{'s' if n > 1 else ''}, val sessions are picked by name at "
+        f"--val-fraction {val_fraction:g}), so {longest} is split by time "
         f"(ordered by {order}): its last {val_fraction:.0%} ({parts['val']} frames, from "
         f"{cut.val_start - cut.start:.1f} of {span:.1f} {unit}) is val session {tail}, after a "
         f"gap of {cut.gap:.1f} {unit} ({parts['gap']} frames) left out; {parts['train']} frames "
