@@ -29,6 +29,7 @@ machine's: an INT8 model can compute otherwise on another CPU and still look pla
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -44,6 +45,10 @@ from edgedrive.perception.preprocess import InputSpec, normalize_lut, to_bgr
 from edgedrive.perception.selfcheck import OnFail, SelfCheckResult, check_session
 from edgedrive.types import Image
 
+#: Bounds on the sizes a pilot's metadata may state (px): a hand-made file cannot make the
+#: runtime allocate frames larger than any camera or network input edgedrive handles.
+MAX_CAMERA_PX = 8192
+MAX_INPUT_PX = 2048
 #: Prefix of every pilot metadata key in the ONNX file.
 METADATA_PREFIX = PILOT_METADATA_PREFIX
 #: The ONNX graph's input and output names: float32 (N, 3, H, W) -> float32 (N, len(outputs)).
@@ -94,9 +99,9 @@ class PilotSpec:
     extra: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
-        if self.camera_width <= 0 or self.camera_height <= 0:
+        if not (0 < self.camera_width <= MAX_CAMERA_PX and 0 < self.camera_height <= MAX_CAMERA_PX):
             raise UserError(
-                f"PilotSpec: camera size must be > 0 px, got {self.camera_width}x"
+                f"PilotSpec: camera size must be 1..{MAX_CAMERA_PX} px, got {self.camera_width}x"
                 f"{self.camera_height}"
             )
         if not 0 <= self.crop_top < self.crop_bottom <= self.camera_height:
@@ -104,9 +109,10 @@ class PilotSpec:
                 f"PilotSpec: crop rows must satisfy 0 <= crop_top < crop_bottom <= "
                 f"camera_height ({self.camera_height}), got {self.crop_top}..{self.crop_bottom}"
             )
-        if self.input_width <= 0 or self.input_height <= 0:
+        if not (0 < self.input_width <= MAX_INPUT_PX and 0 < self.input_height <= MAX_INPUT_PX):
             raise UserError(
-                f"PilotSpec: input size must be > 0 px, got {self.input_width}x{self.input_height}"
+                f"PilotSpec: input size must be 1..{MAX_INPUT_PX} px, got "
+                f"{self.input_width}x{self.input_height}"
             )
         if tuple(self.outputs) not in OUTPUT_SETS:
             raise UserError(
@@ -117,7 +123,8 @@ class PilotSpec:
             raise UserError(
                 f"PilotSpec: color must be one of {', '.join(COLOR_ORDERS)}, got {self.color!r}"
             )
-        if len(self.mean) != 3 or len(self.std) != 3 or any(s <= 0 for s in self.std):
+        finite = all(math.isfinite(v) for v in (*self.mean, *self.std))
+        if len(self.mean) != 3 or len(self.std) != 3 or not finite or any(s <= 0 for s in self.std):
             raise UserError(f"PilotSpec: mean/std need 3 values, std > 0; got {self.mean}, "
                             f"{self.std}")  # fmt: skip
         if not -1.0 <= self.throttle_min <= self.throttle_max <= 1.0:
@@ -298,6 +305,15 @@ class PilotDriver:
         inputs = [i.name for i in self.session.get_inputs()]
         if inputs != [INPUT_NAME]:
             raise UserError(f"{self.path}: expected one input {INPUT_NAME!r}, got {inputs}")
+        dims = list(self.session.get_inputs()[0].shape)
+        want = [1, 3, self.spec.input_height, self.spec.input_width]
+        if len(dims) != 4 or any(
+            isinstance(d, int) and d != w for d, w in zip(dims[1:], want[1:], strict=True)
+        ):
+            raise UserError(
+                f"{self.path}: the graph's input is {dims}, its metadata says "
+                f"{want} (N, C, H, W): re-export it with `edgedrive export pilot`"
+            )
         self._width = len(self.spec.outputs)
         if camera is not None:
             self.spec.check_frame_size(int(camera.width), int(camera.height), str(self.path))

@@ -167,8 +167,11 @@ def encode_reference(ref: Reference) -> str:
 
 def decode_reference(text: str, where: str = "model") -> Reference:
     """Parse a metadata value written by :func:`encode_reference`; errors name ``where``."""
+    bad = f"{where}: metadata {METADATA_KEY!r}"
     try:
         doc = json.loads(text)
+        if not isinstance(doc, dict):
+            raise TypeError(f"expected a JSON object, got {type(doc).__name__}")
         if doc.get("version") != FORMAT_VERSION:
             raise UserError(f"version {doc.get('version')!r}, expected {FORMAT_VERSION}")
         raw = base64.b64decode(doc["npz"], validate=True)
@@ -176,6 +179,11 @@ def decode_reference(text: str, where: str = "model") -> Reference:
             inputs = _unpack_inputs(z, int(doc["channels"]))
             outputs = z["outputs"]
             fp32 = z.get("fp32_outputs")
+        if inputs.ndim != 4 or outputs.ndim < 1:
+            raise ValueError(
+                f"frames of shape {inputs.shape} and outputs of shape {outputs.shape}, "
+                "expected (N, C, H, W) and (N, ...)"
+            )
         tolerance = float(doc["tolerance_px"])
         exported_cpu = str(doc["exported_cpu"])
         kind = doc.get("kind", "line")
@@ -186,7 +194,7 @@ def decode_reference(text: str, where: str = "model") -> Reference:
         fp32_tol = doc.get("tolerance_fp32")
         fp32_tol = None if fp32_tol is None else float(fp32_tol)
     except (ValueError, KeyError, TypeError, OSError) as err:
-        raise UserError(f"{where}: metadata {METADATA_KEY!r} cannot be read: {err}") from None
+        raise UserError(f"{bad} cannot be read: {err}") from None
     if kind == "line":
         shape_ok = len(outputs) == len(inputs)
     elif kind == "detections":
@@ -473,7 +481,20 @@ def run_reference(session: Any, ref: Reference) -> SelfCheckResult:
 def stored_reference(session: Any, where: str) -> Reference | None:
     """The reference stored in an ONNX Runtime session's model, or None if it has none."""
     text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
-    return None if text is None else decode_reference(text, where)
+    if text is None:
+        return None
+    ref = decode_reference(text, where)
+    # The frames must fit the graph's input, or running them fails inside ONNX Runtime.
+    dims = list(session.get_inputs()[0].shape)
+    got = ref.inputs.shape[1:]
+    if len(dims) != 4 or any(
+        isinstance(d, int) and d != g for d, g in zip(dims[1:], got, strict=True)
+    ):
+        raise UserError(
+            f"{where}: metadata {METADATA_KEY!r}: its frames are {tuple(got)} (C, H, W), the "
+            f"model's input is {dims}"
+        )
+    return ref
 
 
 def check_session(session: Any, where: str, on_fail: OnFail = "raise") -> SelfCheckResult | None:
