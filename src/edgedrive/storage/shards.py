@@ -127,9 +127,24 @@ def read_commits(url: str) -> list[dict]:
     return sorted(commits, key=lambda c: c["shard"])
 
 
-def _extract(tar_path: Path, out: Path) -> None:
-    with tarfile.open(tar_path, "r") as tar:
-        tar.extractall(out, filter="data")  # no links out, no absolute paths, no devices
+def _extract(tar_path: Path, out: Path, where: str) -> None:
+    """Unpack a shard that holds only plain files and folders below its root; anything else
+    (a link, a device, an absolute or ``..`` path: a damaged or hostile shard) is a
+    StorageError naming ``where`` and the member, before anything is written."""
+    try:
+        with tarfile.open(tar_path, "r") as tar:
+            for m in tar.getmembers():
+                parts = Path(m.name).parts
+                if m.name.startswith("/") or ".." in parts:
+                    raise StorageError(f"{where}: shard member {m.name!r} points outside it")
+                if not (m.isfile() or m.isdir()):
+                    kind = "a link" if m.issym() or m.islnk() else "not a plain file"
+                    raise StorageError(
+                        f"{where}: shard member {m.name!r} is {kind}; a shard holds only files"
+                    )
+            tar.extractall(out, filter="data")  # and the standard library's checks as well
+    except tarfile.TarError as err:
+        raise StorageError(f"{where}: not a readable shard ({err})") from None
 
 
 def open_dataset(url: str, cache: ContentCache | None = None) -> Path:
@@ -154,7 +169,7 @@ def open_dataset(url: str, cache: ContentCache | None = None) -> Path:
             tar_path = cache.get(src.child(c["shard"]), c["sha256"])
             part = work / f"shard{i}"
             part.mkdir(parents=True)
-            _extract(tar_path, part)
+            _extract(tar_path, part, src.child(c["shard"]).url)
             parts.append(part)
         if len(parts) == 1:
             os.rename(parts[0], out)
