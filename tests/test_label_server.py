@@ -109,6 +109,8 @@ def test_save_conflict_and_undo_over_http(folder, tmp_path):
         "/api/frame/99999999999999.jpg",
         "/api/item/3",
         "/api/item/%2fetc%2fpasswd",
+        "/api/item/%C2%B2",  # a superscript two: str.isdigit() says yes, int() says no
+        "/api/frame/%D9%A3.jpg",  # an Arabic-Indic three
         "/static/index.html/../../../secret.jpg",
         "/etc/passwd",
     ],

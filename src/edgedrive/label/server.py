@@ -235,7 +235,9 @@ class _Limits:
                     scope, receive, send
                 )
             declared = headers.get("content-length")
-            if declared is not None and (not declared.isdigit() or int(declared) > MAX_BODY_BYTES):
+            if declared is not None and (
+                not (declared.isascii() and declared.isdigit()) or int(declared) > MAX_BODY_BYTES
+            ):
                 return await _error(413, f"request body over {MAX_BODY_BYTES} bytes")(
                     scope, receive, send
                 )
@@ -287,7 +289,8 @@ def build_app(app: LabelApp, allowed_hosts: Sequence[str] = LOOPBACK_HOSTS) -> A
 
     def _index(request: Request) -> int | None:
         raw = request.path_params["i"]
-        return int(raw) if raw.isdigit() and len(raw) < 10 else None
+        # isascii: str.isdigit() is also true for "²" and other digits int() refuses.
+        return int(raw) if raw.isascii() and raw.isdigit() and len(raw) < 10 else None
 
     async def item(request: Request) -> Response:
         i = _index(request)
