@@ -144,6 +144,9 @@ def test_garbage_is_scanned_in_bounded_time_and_nothing_salvaged_exits_1(tmp_pat
     assert time.perf_counter() - t0 < 10
     captured = capsys.readouterr()
     assert "nothing could be salvaged" in captured.err and "damaged span" in captured.out
+    assert not (tmp_path / "out").exists()  # no empty bag left to be read as one
+    assert main(["bag", "recover", str(bad)]) == 1  # the default sibling is removed as well
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap"]
 
 
 def test_an_intact_bag_reports_no_damage_and_exits_0(tmp_path, capsys):

@@ -6,9 +6,13 @@ import argparse
 import sys
 from contextlib import nullcontext
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from edgedrive.cli.common import FRACTION, POSITIVE_INT, group, number, verb
 from edgedrive.errors import UserError
+
+if TYPE_CHECKING:
+    from edgedrive.data.bag.recovery import RecoveryReport
 
 SECONDS = number(float, 0.0)
 
@@ -36,6 +40,7 @@ def _cmd_bag_info(a: argparse.Namespace) -> int:
 
 def _cmd_bag_recover(a: argparse.Namespace) -> int:
     from edgedrive.data.bag import recover
+    from edgedrive.data.bag_messages import BagError
     from edgedrive.storage.paths import input_path, output_folder
     from edgedrive.storage.urls import is_remote
 
@@ -44,8 +49,16 @@ def _cmd_bag_recover(a: argparse.Namespace) -> int:
         out = a.bag.rstrip("/") + "_recovered"
     with output_folder(out) if out is not None else nullcontext(None) as local:
         r = recover(input_path(a.bag), local)
-        shown = out if is_remote(out) else r.out_dir
-        print(f"recovered into {shown} ({r.stop_reason or 'read to the end'})")
+        if r.counts:
+            shown = out if is_remote(out) else r.out_dir
+            print(f"recovered into {shown} ({r.stop_reason or 'read to the end'})")
+        _print_recovery(r)
+        if not r.counts:  # inside the block: an output folder or upload is discarded
+            raise BagError(f"{a.bag}: nothing could be salvaged; no output written")
+    return 0
+
+
+def _print_recovery(r: RecoveryReport) -> None:
     for topic, n in sorted(r.counts.items()):
         bad = r.undecodable.get(topic, 0)
         print(f"  {topic:24s} {n:7d} messages" + (f", {bad} undecodable" if bad else ""))
@@ -63,9 +76,6 @@ def _cmd_bag_recover(a: argparse.Namespace) -> int:
         print(f"  lost {n} messages: {reason.replace('_', ' ')}")
     for topic, n in sorted(r.skipped_non_ros2.items()):
         print(f"  skipped {n} non-ROS 2 messages on {topic}")
-    if not r.counts:
-        print("  nothing could be salvaged", file=sys.stderr)
-    return 0 if r.counts else 1
 
 
 def _cmd_dataset_build(a: argparse.Namespace) -> int:

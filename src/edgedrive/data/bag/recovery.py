@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import shutil
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +76,9 @@ def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryRepo
     counted, and reading resumes at the next record that validates. Every message is checked
     to decode with its own schema and copied, bytes unchanged, into a new bag at ``out_dir``
     (default: a sibling ``<name>_recovered``); the original is left untouched. The new bag's
-    metadata.yaml says it was recovered (custom_data :data:`RECOVERED_KEY`).
+    metadata.yaml says it was recovered (custom_data :data:`RECOVERED_KEY`). When no message
+    could be kept, or reading fails, ``out_dir`` is removed again: no empty bag is left to read
+    as one (the report then has no counts).
     """
     src = Path(path)
     if not src.exists():
@@ -91,6 +94,7 @@ def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryRepo
         with open(f, "rb") as fh:
             if fh.read(8) != _MAGIC:
                 raise BagError(f"{f}: not an MCAP file (bad magic bytes); nothing to recover")
+    existed = dst.is_dir()
     out = _BagWriter(dst, "zstd", 4 * 2**20)
     report = RecoveryReport(out_dir=dst, files=[str(f) for f in files])
     decoders: dict[tuple[str, bytes], Any] = {}
@@ -102,6 +106,7 @@ def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryRepo
     reasons: list[str] = []
     lost_known = True
     lost_in_damage = 0
+    kept = False
     try:
         for f in files:
             schemas, chans, total = _summary_defs(f)
@@ -163,8 +168,13 @@ def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryRepo
         out.custom_data[RECOVERED_KEY] = (
             f"from {src}: " + ("; ".join(reasons) if reasons else "complete, undamaged")
         )[:1000]
+        kept = bool(counts)
     finally:
         out.close()
+        if not kept:
+            shutil.rmtree(dst, ignore_errors=True)
+            if existed:
+                dst.mkdir()
     report.counts = dict(counts)
     report.undecodable = dict(bad)
     report.skipped_non_ros2 = dict(foreign)
