@@ -6,17 +6,29 @@ or SIGTERM, then calls :meth:`NodeAdapter.on_stop` while the context is still up
 commands the robot publishes a zero Twist there), and exits 0. An exception in a callback
 also ends in ``on_stop``, then exit 1: a crashed node stops the robot, it never leaves the
 last command standing.
+
+Parameters are checked before a node does anything with them (:func:`check_parameter`): the
+type of the default is the parameter's type (an integer is taken for a float, ``-p
+image_timeout:=5``), every float must be finite, and a parameter with a range (the node's
+``ranges``, or by name for every node: :data:`NAME_RANGES`, since a huge or NaN timeout or
+period switches off the stop that hangs on it) must lie inside it. A value outside refuses to
+start the node with a :class:`~edgedrive.errors.UserError` naming the node, the parameter and
+the range; a later ``ros2 param set`` outside it is refused the same way.
 """
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
+from edgedrive.errors import UserError
 from edgedrive.ros.context import ros_context
 from edgedrive.ros.qos import command_qos
 from edgedrive.ros.telemetry import Telemetry, diagnostic_status
@@ -25,28 +37,129 @@ DIAGNOSTICS_PERIOD_S = 1.0
 FLUSH_S = 0.2  # after the stop is published: time for reliable QoS to deliver it
 
 
+@dataclass(frozen=True)
+class Range:
+    """The allowed values of a number parameter, both ends included, in ``unit``."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+
+    def __str__(self) -> str:
+        return f"[{self.lo:g}, {self.hi:g}]" + (f" {self.unit}" if self.unit else "")
+
+
+#: Ranges by parameter name for every node that does not give its own: a timeout or a period
+#: of 1e9 s (or NaN, which passes every comparison) disables the stop it drives.
+NAME_RANGES: tuple[tuple[Callable[[str], bool], Range], ...] = (
+    (lambda k: "timeout" in k, Range(0.001, 60.0, "s")),
+    (lambda k: k == "period" or k.endswith("_period"), Range(0.001, 10.0, "s")),
+)
+
+
+def range_of(key: str, ranges: Mapping[str, Range]) -> Range | None:
+    """The range of parameter ``key``: the node's own, else :data:`NAME_RANGES`'s, else none."""
+    if key in ranges:
+        return ranges[key]
+    return next((r for match, r in NAME_RANGES if match(key)), None)
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int):
+        return "an integer"
+    if isinstance(value, float):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    return f"a {type(value).__name__}"
+
+
+def check_parameter(node: str, key: str, default: Any, value: Any, bound: Range | None) -> Any:
+    """``value`` of parameter ``key`` of ``node`` checked against its default's type and its
+    range, and converted (an integer for a float parameter becomes a float); UserError naming
+    the node, the parameter, what was expected and what came."""
+    where = f"{node}: parameter {key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise UserError(f"{where} must be true or false, got {_kind(value)} {value!r}")
+        return value
+    if isinstance(default, (int, float)):
+        want = "an integer" if isinstance(default, int) else "a number"
+        if isinstance(default, int) and not isinstance(value, int) or isinstance(value, bool):
+            raise UserError(f"{where} must be {want}, got {_kind(value)} {value!r}")
+        if not isinstance(value, (int, float)):
+            raise UserError(f"{where} must be {want}, got {_kind(value)} {value!r}")
+        value = float(value) if isinstance(default, float) else value
+        if not math.isfinite(value) or (bound is not None and not bound.lo <= value <= bound.hi):
+            allowed = f"in {bound}" if bound is not None else "finite"
+            raise UserError(f"{where} must be {want} {allowed}, got {value!r}")
+        return value
+    if isinstance(default, str) and not isinstance(value, str):
+        raise UserError(f"{where} must be a string, got {_kind(value)} {value!r}")
+    return value
+
+
 class NodeAdapter:
     """Base of the edgedrive nodes: an rclpy node, its parameters and its telemetry.
 
     ``defaults``: parameter name -> default value (its type is the parameter's type). Values
     come from ``--ros-args -p name:=value`` or ``--params-file`` (``node_name: ros__parameters:``).
+    ``ranges``: parameter name -> :class:`Range` (see the module docstring).
     """
 
     name = "edgedrive_node"
     defaults: Mapping[str, Any] = {}
+    ranges: Mapping[str, Range] = {}
 
     def __init__(self, ctx: Any, name: str | None = None) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node = rclpy.create_node(name or self.name, context=ctx)
-        self.params = {
-            key: self.node.declare_parameter(key, value).value
-            for key, value in self.defaults.items()
-        }
+        self.params = self._declare()
+        self.node.add_on_set_parameters_callback(self._check_set)
         self.telemetry = Telemetry()
+        # Inputs used but changed (a clamped command): /diagnostics' count.<reason> keys.
+        self.counts: Counter[str] = Counter()
         self._diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", command_qos())
         self.node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
+
+    def _declare(self) -> dict[str, Any]:
+        """Declare ``defaults`` and check what came for each (UserError on the first bad one)."""
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.parameter import Parameter
+
+        # Dynamic typing: a value of another type than the default's (an integer for a float)
+        # is then ours to judge, not an rclpy exception that reads as a bug.
+        any_type = ParameterDescriptor(dynamic_typing=True)
+        node = self.node.get_name()
+        params: dict[str, Any] = {}
+        for key, default in self.defaults.items():
+            value = self.node.declare_parameter(key, default, any_type).value
+            checked = check_parameter(node, key, default, value, range_of(key, self.ranges))
+            if type(checked) is not type(value):  # 5 -> 5.0: what `ros2 param get` shows
+                self.node.set_parameters([Parameter(key, value=checked)])
+            params[key] = checked
+        return params
+
+    def _check_set(self, params: list[Any]) -> Any:
+        """A parameter set while running: refused when :func:`check_parameter` refuses it."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        node = self.node.get_name()
+        for prm in params:
+            if prm.name not in self.defaults:
+                continue
+            try:
+                check_parameter(
+                    node, prm.name, self.defaults[prm.name], prm.value,
+                    range_of(prm.name, self.ranges),
+                )  # fmt: skip
+            except UserError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
 
     def now(self) -> float:
         """This node's clock (sim time under ``use_sim_time``), s."""
@@ -62,11 +175,9 @@ class NodeAdapter:
         ok, message = self.health()
         msg = DiagnosticArray()
         msg.header.stamp = self.node.get_clock().now().to_msg()
-        msg.status = [
-            diagnostic_status(
-                self.node.get_fully_qualified_name(), self.telemetry.snapshot(), ok, message
-            )
-        ]
+        snap = self.telemetry.snapshot()
+        snap.update({f"count.{k}": v for k, v in sorted(self.counts.items())})
+        msg.status = [diagnostic_status(self.node.get_fully_qualified_name(), snap, ok, message)]
         self._diag.publish(msg)
 
     def on_stop(self) -> None:
