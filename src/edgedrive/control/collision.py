@@ -30,7 +30,20 @@ them is a point (unless ``negative_inf_as_point`` is set, which places -inf at r
 kind is counted in :class:`ScanReport` and in :attr:`CollisionMonitor.totals`.
 
 If no scan has arrived for longer than ``source_timeout_s`` (by the clock passed to
-:meth:`CollisionMonitor.step`, compared with the scan's stamp), the command becomes zero.
+:meth:`CollisionMonitor.step`, compared with the scan's stamp and, when the caller passes the
+clock to :meth:`CollisionMonitor.update_scan`, with the time the scan arrived: the older of the
+two counts), the command becomes zero. With the clock, a scan stamped more than
+``future_tolerance_s`` ahead of it is refused (``future_stamp``, counted, never used): a lidar
+whose clock runs ahead would otherwise never look stale.
+
+Bad input is refused with a :class:`ScanRejected` naming the field (its ``reason`` is the
+drop counter's key): ranges that are not a 1-D array, non-finite or implausible geometry
+(angles beyond +-2 pi, a zero increment, a scan of more than one turn, an ``angle_max`` that
+does not match ``angle_min + (n - 1) * angle_increment``: the count of ranges is wrong).
+A scan that cannot be placed is a bad scan: every command is a stop (``bad_scan``) until the
+next good one, as for a stale one. Commands are clamped to ``max_linear`` (m/s) and
+``max_angular`` (rad/s), both components by one factor (the arc stays), and counted
+(``totals.clamped``); :func:`speed_limits` gives a simulated robot's.
 
 The monitor is the last stage before the motors (``cmd_vel_in -> cmd_vel``, as in Nav2): every
 command goes through it once. Per scan the caller passes a :class:`~edgedrive.types.LaserScan`
@@ -42,12 +55,13 @@ is the command to send. Robot-side: numpy only, no torch.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -55,6 +69,9 @@ from pydantic import Field, model_validator
 from edgedrive.config import StrictModel, load_model
 from edgedrive.errors import UserError
 from edgedrive.types import STOP, LaserScan, Twist
+
+if TYPE_CHECKING:
+    from edgedrive.sim.robots import RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +84,55 @@ COLLISION_PROFILES: dict[str, Path] = {
 COLLISION_PROFILE_ALIASES: dict[str, str] = {"seed": "front_sector"}
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+#: Largest |angle| of a beam (rad): lidars give -pi..pi or 0..2 pi.
+MAX_SCAN_ANGLE = 2.0 * math.pi + 1e-6
+MAX_BEAMS = 100_000  # far more than any lidar's scan
+
+
+class ScanRejected(UserError):
+    """A scan that is not used; ``reason`` is its drop counter's key."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+def speed_limits(spec: RobotSpec) -> tuple[float, float]:
+    """(m/s, rad/s): the largest forward speed and turn rate of a simulated robot's spec."""
+    if spec.kind == "car":
+        turn = spec.max_speed * math.tan(math.radians(spec.max_steer_deg)) / spec.wheelbase
+        return spec.max_speed, turn
+    return spec.max_wheel_speed, 2.0 * spec.max_wheel_speed / spec.wheel_separation
+
+
+def scan_geometry_error(scan: LaserScan, n: int) -> str | None:
+    """Why a scan of ``n`` ranges cannot be placed (see the module docstring), or None."""
+    for name in ("stamp", "angle_min", "angle_max", "angle_increment", "range_min", "range_max"):
+        if not math.isfinite(getattr(scan, name)):
+            return f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}"
+    if abs(scan.angle_min) > MAX_SCAN_ANGLE:
+        return f"LaserScan.angle_min must be within +-2 pi rad, got {scan.angle_min!r}"
+    inc = scan.angle_increment
+    if inc == 0.0:
+        return "LaserScan.angle_increment must be non-zero"
+    if n > MAX_BEAMS or (n - 1) * abs(inc) > MAX_SCAN_ANGLE:
+        return (
+            f"LaserScan of {n} ranges at {inc!r} rad apart covers more than one turn"
+            f" (at most {MAX_BEAMS} ranges within 2 pi rad)"
+        )
+    expected_max = scan.angle_min + inc * (n - 1)
+    if abs(expected_max - scan.angle_max) > abs(inc) * 1.01:
+        return (
+            f"LaserScan.angle_max {scan.angle_max:.4f} rad disagrees with angle_min + (n-1) *"
+            f" angle_increment = {expected_max:.4f} rad for n = {n} ranges (wrong count?)"
+        )
+    if abs(scan.angle_max) > MAX_SCAN_ANGLE:
+        return f"LaserScan.angle_max must be within +-2 pi rad, got {scan.angle_max!r}"
+    if not 0.0 <= scan.range_min < scan.range_max:
+        return f"LaserScan needs 0 <= range_min < range_max, got {scan.range_min}, {scan.range_max}"
+    return None
+
+
 XY = tuple[FiniteFloat, FiniteFloat]
 
 
@@ -279,8 +345,9 @@ class Verdict:
     """The monitor's decision for one command.
 
     action is ``none``, a zone action (``stop``, ``slowdown``, ``limit``, ``approach``) or a
-    safety stop (``timeout``, ``no_scan``, ``invalid_cmd``); ratio is the factor applied to
-    both components of the command (0 = stop).
+    safety stop (``timeout``, ``no_scan``, ``bad_scan``, ``invalid_cmd``); ratio is the factor
+    applied to both components of the command (0 = stop), the speed clamp included;
+    ``clamped``: the command was over ``max_linear`` or ``max_angular``.
     """
 
     cmd: Twist
@@ -289,6 +356,7 @@ class Verdict:
     zone: str | None = None
     time_to_collision_s: float | None = None
     reason: str = ""
+    clamped: bool = False
 
     @property
     def stopped(self) -> bool:
@@ -315,8 +383,9 @@ class _Totals:
     neg_inf: int = 0
     below_min: int = 0
     above_max: int = 0
-    angle_max_mismatch: int = 0  # scans whose angle_max disagrees with angle_min + (n-1)*inc
+    rejected: Counter[str] = field(default_factory=Counter)  # scans refused, by reason
     timeouts: int = 0  # step calls answered with a timeout / no-scan stop
+    clamped: int = 0  # commands over max_linear or max_angular, scaled down
     by_action: Counter[str] = field(default_factory=Counter)
 
 
@@ -327,11 +396,30 @@ class CollisionMonitor:
     """Filters velocity commands against the latest lidar scan (see the module docstring).
 
     Call :meth:`update_scan` for every scan and :meth:`step` for every command. The original
-    Bool flag is :attr:`obstacle` (some ``stop`` zone is active).
+    Bool flag is :attr:`obstacle` (some ``stop`` zone is active). ``max_linear`` (m/s) and
+    ``max_angular`` (rad/s): the speed clamp (None: no clamp, for a simulator that limits
+    speeds itself); ``future_tolerance_s``: how far ahead of the clock passed to
+    :meth:`update_scan` a stamp may be.
     """
 
-    def __init__(self, config: CollisionConfig) -> None:
+    def __init__(
+        self,
+        config: CollisionConfig,
+        *,
+        max_linear: float | None = None,
+        max_angular: float | None = None,
+        future_tolerance_s: float = 0.2,
+    ) -> None:
+        for name, value in (
+            ("max_linear", max_linear), ("max_angular", max_angular),
+            ("future_tolerance_s", future_tolerance_s),
+        ):  # fmt: skip
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise UserError(f"CollisionMonitor: {name} must be finite and >= 0, got {value}")
         self.config = config
+        self.max_linear = max_linear
+        self.max_angular = max_angular
+        self.future_tolerance_s = future_tolerance_s
         m = config.lidar
         self._mount = (m.x_m, m.y_m, math.radians(m.yaw_deg))
         self._shapes = {z.name: _CompiledShape(z.shape) for z in config.zones}
@@ -340,6 +428,8 @@ class CollisionMonitor:
         self._cos = self._sin = np.empty(0)
         self._px = self._py = np.empty(0)
         self._last_stamp: float | None = None
+        self._last_arrival: float | None = None
+        self._bad: str | None = None  # why the latest scan was bad (commands stop), or None
         self.last_report: ScanReport | None = None
         self.totals = _Totals()
 
@@ -352,34 +442,44 @@ class CollisionMonitor:
             ang = scan.angle_min + scan.angle_increment * np.arange(n) + self._mount[2]
             self._cos, self._sin = np.cos(ang), np.sin(ang)
             self._beam_key = key
-            expected_max = scan.angle_min + scan.angle_increment * (n - 1)
-            if abs(expected_max - scan.angle_max) > abs(scan.angle_increment) * 1.01:
-                log.warning(
-                    "scan angle_max %.4f rad disagrees with angle_min + (n-1)*increment = %.4f rad;"
-                    " beams are placed by angle_min and angle_increment",
-                    scan.angle_max,
-                    expected_max,
-                )
-                self.totals.angle_max_mismatch += 1
         return self._cos, self._sin
 
-    def update_scan(self, scan: LaserScan) -> ScanReport:
-        """Take a scan: extract points in the base frame and update each zone's debounce state."""
-        ranges = np.asarray(scan.ranges, dtype=np.float64)
-        if ranges.ndim != 1 or ranges.size == 0:
-            raise UserError(
-                f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}"
+    def _refuse(self, reason: str, message: str, stop: bool) -> ScanRejected:
+        """Count a refused scan; with ``stop``, commands stop until the next good scan."""
+        self.totals.rejected[reason] += 1
+        if stop:
+            self._bad = message
+        return ScanRejected(reason, message)
+
+    def update_scan(self, scan: LaserScan, now: float | None = None) -> ScanReport:
+        """Take a scan: extract points in the base frame and update each zone's debounce state.
+
+        ``now``: the clock at arrival (s, the one :meth:`step` gets), or None offline (the
+        stamp is then the arrival). A refused scan raises :class:`ScanRejected`."""
+        if now is not None and not (scan.stamp - now <= self.future_tolerance_s):
+            # Never used, and no stop of its own: the stale rule stops the robot if only such
+            # scans come, and the true scans around one are still used.
+            raise self._refuse(
+                "future_stamp",
+                f"LaserScan stamp {scan.stamp!r} s is more than future_tolerance_s "
+                f"{self.future_tolerance_s:g} s ahead of the clock {now!r} s",
+                stop=False,
             )
-        for name in ("stamp", "angle_min", "angle_increment", "range_min", "range_max"):
-            if not math.isfinite(getattr(scan, name)):
-                raise UserError(f"LaserScan.{name} must be finite, got {getattr(scan, name)!r}")
-        if scan.angle_increment == 0.0:
-            raise UserError("LaserScan.angle_increment must be non-zero")
-        if not 0.0 <= scan.range_min < scan.range_max:
-            raise UserError(
-                f"LaserScan needs 0 <= range_min < range_max, got {scan.range_min}, {scan.range_max}"
+        try:
+            ranges = np.asarray(scan.ranges, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise self._refuse("bad_scan", f"LaserScan.ranges: {err}", stop=True) from None
+        if ranges.ndim != 1 or ranges.size == 0:
+            raise self._refuse(
+                "bad_scan",
+                f"LaserScan.ranges must be a non-empty 1-D array, got shape {ranges.shape}",
+                stop=True,
             )
         n = ranges.size
+        why = scan_geometry_error(scan, n)
+        if why is not None:
+            raise self._refuse("bad_scan", why, stop=True)
+        self._bad = None
         cos, sin = self._beam_dirs(scan, n)
 
         nan = np.isnan(ranges)
@@ -399,6 +499,7 @@ class CollisionMonitor:
         self._px = mx + rv * cos[valid]
         self._py = my + rv * sin[valid]
         self._last_stamp = scan.stamp
+        self._last_arrival = scan.stamp if now is None else now
 
         counts: dict[str, int] = {}
         for zone in self.config.zones:
@@ -455,8 +556,47 @@ class CollisionMonitor:
         return any(self._states[z.name].active for z in self.config.zones if z.action == "stop")
 
     def scan_age(self, now: float) -> float:
-        """Seconds since the latest scan's stamp (inf before the first scan)."""
-        return math.inf if self._last_stamp is None else now - self._last_stamp
+        """Seconds since the latest scan: since the older of its stamp and its arrival (inf
+        before the first scan; NaN for a non-finite ``now``)."""
+        if self._last_stamp is None or self._last_arrival is None:
+            return math.inf
+        return now - min(self._last_stamp, self._last_arrival)
+
+    def stop_reason(self, now: float) -> str | None:
+        """Why every command at ``now`` is a stop whatever the zones say (no scan yet, a bad
+        latest scan, a stale one), or None."""
+        if self._last_stamp is None:
+            return "no scan received yet"
+        if self._bad is not None:
+            return f"bad scan: {self._bad}"
+        age = self.scan_age(now)
+        if not age <= self.config.source_timeout_s:  # NaN: stale
+            return f"last scan {age:.3f} s old > source_timeout_s {self.config.source_timeout_s}"
+        return None
+
+    def clamp(self, cmd: Twist) -> tuple[Twist, float]:
+        """``cmd`` scaled by one factor so that |linear_x| <= max_linear and |angular_z| <=
+        max_angular, and the factor (1: unchanged). ``cmd`` must be finite."""
+        ratio = 1.0
+        if self.max_linear is not None and abs(cmd.linear_x) > self.max_linear:
+            ratio = self.max_linear / abs(cmd.linear_x)
+        if self.max_angular is not None and abs(cmd.angular_z) > self.max_angular:
+            ratio = min(ratio, self.max_angular / abs(cmd.angular_z))
+        if ratio == 1.0:
+            return cmd, 1.0
+        out = Twist(cmd.linear_x * ratio, cmd.angular_z * ratio)
+        # A product rounded up past the limit (1e308 * tiny) is set to the limit itself.
+        lin = (
+            out.linear_x
+            if self.max_linear is None
+            else float(np.clip(out.linear_x, -self.max_linear, self.max_linear))
+        )
+        ang = (
+            out.angular_z
+            if self.max_angular is None
+            else float(np.clip(out.angular_z, -self.max_angular, self.max_angular))
+        )
+        return Twist(lin, ang), ratio
 
     # -- commands
 
@@ -502,18 +642,30 @@ class CollisionMonitor:
     def _decide(self, cmd: Twist, now: float) -> Verdict:
         if not cmd.is_finite():
             return Verdict(STOP, "invalid_cmd", 0.0, reason=f"non-finite command {cmd}")
-        if self._last_stamp is None:
-            self.totals.timeouts += 1
-            return Verdict(STOP, "no_scan", 0.0, reason="no scan received yet")
-        age = now - self._last_stamp
-        if not math.isfinite(now) or age > self.config.source_timeout_s:
-            self.totals.timeouts += 1
-            return Verdict(
-                STOP,
-                "timeout",
-                0.0,
-                reason=f"last scan {age:.3f} s old > source_timeout_s {self.config.source_timeout_s}",
-            )
+        why = self.stop_reason(now)
+        if why is not None:
+            action = "no_scan" if self._last_stamp is None else "timeout"
+            if self._bad is not None:
+                action = "bad_scan"
+            else:
+                self.totals.timeouts += 1
+            return Verdict(STOP, action, 0.0, reason=why)
+        cmd, clamp = self.clamp(cmd)
+        if clamp < 1.0:
+            self.totals.clamped += 1
+        verdict = self._zones(cmd)
+        if clamp == 1.0:
+            return verdict
+        limits = f"clamped to max_linear {self.max_linear}, max_angular {self.max_angular}"
+        return dataclasses.replace(
+            verdict,
+            ratio=verdict.ratio * clamp,
+            clamped=True,
+            reason=f"{verdict.reason}; {limits}" if verdict.reason else limits,
+        )
+
+    def _zones(self, cmd: Twist) -> Verdict:
+        """The most restrictive acting zone's verdict on ``cmd`` (finite, clamped)."""
 
         best: tuple[float, int, str, str, float | None] | None = None
         for zone in self.config.zones:

@@ -3,7 +3,8 @@
 The Nav2 layout: subscribes ``scan`` (LaserScan) and ``cmd_vel_in`` (Twist), publishes
 ``cmd_vel`` (every incoming command, made safe) and ``~/state`` (std_msgs/String holding JSON:
 ``action``, ``zone``, ``ratio``, ``reason``, ``min_range_m`` of the last scan's points in the base
-frame, ``stamp``). ``profile``: a collision profile name (``front_sector``, ``zones``) or YAML file.
+frame, ``stamp``, ``clamped``). ``profile``: a collision profile name (``front_sector``, ``zones``) or
+YAML file.
 
 Safety: a command is judged against the newest scan on this node's clock (the scans' stamps'
 clock: simulated time under ``use_sim_time``). A scan older than the profile's
@@ -14,7 +15,16 @@ too, so that a lock-step simulator slowed down by a loaded machine is not taken 
 planner. A scan or command that cannot be read is counted by reason and never crashes the
 node. A scan whose stamp is older than the newest one (``out_of_order``,
 :class:`~edgedrive.ros.stamps.StampGuard`) is counted and not used; once the newest is stale,
-the next scan is used whatever its stamp. On shutdown: a zero Twist.
+the next scan is used whatever its stamp. A scan stamped more than ``future_tolerance`` s
+ahead of this node's clock (``future_stamp``) is counted and never used, and a scan is stale
+when either its stamp or its arrival on this node's clock is older than ``source_timeout_s``:
+a lidar whose clock runs ahead stops the robot when it dies like any other. A scan whose
+geometry cannot be placed (``bad_scan``: see :mod:`edgedrive.control.collision`) stops every
+command until the next good one. Every command is clamped to ``max_linear`` (m/s) and
+``max_angular`` (rad/s), the arc kept, and counted (``count.clamped`` in /diagnostics); the defaults
+are the OriginBot's limits (the simulator's default robot), each launch profile sets its
+robot's. Every timing and speed parameter has a bounded range (``ranges``): a value outside it,
+or NaN, refuses to start the node. On shutdown: a zero Twist.
 """
 
 from __future__ import annotations
@@ -29,9 +39,14 @@ import numpy as np
 from edgedrive import messages as m
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, sensor_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
 from edgedrive.types import STOP, Twist
+
+#: The OriginBot's limits (sim/robots/originbot.yaml: 0.6 m/s wheels 0.11 m apart, so at most
+#: 2 * 0.6 / 0.11 = 10.9 rad/s): the simulator's default robot.
+DEFAULT_MAX_LINEAR = 0.6  # m/s
+DEFAULT_MAX_ANGULAR = 10.9  # rad/s
 
 
 class CollisionMonitorNode(NodeAdapter):
@@ -42,6 +57,16 @@ class CollisionMonitorNode(NodeAdapter):
         "profile": "front_sector",
         "cmd_timeout": 0.5,  # s without a command -> zero Twist
         "watchdog_period": 0.05,  # s
+        "future_tolerance": 0.2,  # s a scan's stamp may be ahead of this node's clock
+        "max_linear": DEFAULT_MAX_LINEAR,  # m/s: |linear.x| clamp
+        "max_angular": DEFAULT_MAX_ANGULAR,  # rad/s: |angular.z| clamp
+    }
+    ranges = {
+        "cmd_timeout": Range(0.01, 10.0, "s"),
+        "watchdog_period": Range(0.005, 1.0, "s"),
+        "future_tolerance": Range(0.0, 5.0, "s"),
+        "max_linear": Range(0.01, 20.0, "m/s"),
+        "max_angular": Range(0.01, 50.0, "rad/s"),
     }
 
     def __init__(self, ctx: Any) -> None:
@@ -53,14 +78,22 @@ class CollisionMonitorNode(NodeAdapter):
         from edgedrive.control.collision import CollisionMonitor, load_collision_config
 
         p = self.params
-        self.monitor = CollisionMonitor(load_collision_config(str(p["profile"])))
+        self.monitor = CollisionMonitor(
+            load_collision_config(str(p["profile"])),
+            max_linear=float(p["max_linear"]),
+            max_angular=float(p["max_angular"]),
+            future_tolerance_s=float(p["future_tolerance"]),
+        )
         self.classes = rclpy_classes()
         self.cmd_pub = self.node.create_publisher(TwistMsg, "cmd_vel", command_qos())
         self.state_pub = self.node.create_publisher(String, "~/state", command_qos())
         self.node.create_subscription(LaserScan, "scan", self._on_scan, sensor_qos())
         self.node.create_subscription(TwistMsg, "cmd_vel_in", self._on_cmd, command_qos())
         self.node.create_timer(float(p["watchdog_period"]), self._watchdog)
-        self.stamps = StampGuard(rearm_after_s=self.monitor.config.source_timeout_s)
+        self.stamps = StampGuard(
+            rearm_after_s=self.monitor.config.source_timeout_s,
+            future_tolerance_s=float(p["future_tolerance"]),
+        )
         self.last_cmd: float | None = None
         self.last_verdict: Any = None
         self.watchdog_stops = 0
@@ -69,26 +102,39 @@ class CollisionMonitorNode(NodeAdapter):
         self.cmd_pub.publish(m.twist_to_msg(cmd, self.classes))
 
     def _on_scan(self, msg: Any) -> None:
+        from edgedrive.control.collision import ScanRejected
+
+        now = self.now()
         stamp = m.stamp_of(msg.header)
-        if not self.stamps.accept(stamp, self.now()):
-            self.telemetry.on_drop("out_of_order")
-            behind = self.stamps.behind_s(stamp)
-            self.node.get_logger().warn(
-                f"scan dropped (out_of_order): stamp {behind:.3f} s behind the newest",
-                throttle_duration_sec=2,
-            )
+        why = self.stamps.check(stamp, now)
+        if why is not None:  # never used: the stale rule stops the robot if only such come
+            self.telemetry.on_drop(why)
+            if why == "out_of_order":
+                detail = f"stamp {self.stamps.behind_s(stamp):.3f} s behind the newest"
+            else:
+                detail = f"stamp {stamp:.3f} s, this node's clock {now:.3f} s"
+            self.node.get_logger().warn(f"scan dropped ({why}): {detail}", throttle_duration_sec=2)
             return
         try:
-            self.monitor.update_scan(m.scan_from_msg(msg))
-        except ValueError as err:  # a malformed scan: counted, and the old one ages out
-            self.telemetry.on_drop("bad_scan")
-            self.node.get_logger().warn(f"scan dropped: {err}", throttle_duration_sec=2)
+            self.monitor.update_scan(m.scan_from_msg(msg), now)
+        except ScanRejected as err:  # counted; a bad scan stops every command until a good one
+            self.telemetry.on_drop(err.reason)
+            self.node.get_logger().warn(
+                f"scan dropped ({err.reason}): {err}", throttle_duration_sec=2
+            )
+            if err.reason == "bad_scan" and self.last_cmd is not None:
+                self.publish(STOP)
 
     def _on_cmd(self, msg: Any) -> None:
         t0 = time.perf_counter()
         self.telemetry.on_input()
         self.last_cmd = self.now()
         verdict = self.monitor.step(m.twist_from_msg(msg), self.now())
+        if verdict.clamped:
+            self.counts["clamped"] += 1
+            self.node.get_logger().warn(
+                f"command clamped: {verdict.reason}", throttle_duration_sec=2
+            )
         self.publish(verdict.cmd)
         self._publish_state(verdict)
         self.telemetry.on_processed(time.perf_counter() - t0)
@@ -106,6 +152,7 @@ class CollisionMonitorNode(NodeAdapter):
             "ratio": verdict.ratio,
             "reason": verdict.reason,
             "min_range_m": nearest if math.isfinite(nearest) else None,
+            "clamped": verdict.clamped,
         }
         self.state_pub.publish(String(data=json.dumps(state)))
 
@@ -114,9 +161,9 @@ class CollisionMonitorNode(NodeAdapter):
         # still stop the robot. Before the first command it has commanded nothing.
         if self.last_cmd is None:
             return
-        idle = self.now() - self.last_cmd > float(self.params["cmd_timeout"])
-        age = self.monitor.scan_age(self.now())
-        if idle or not age <= self.monitor.config.source_timeout_s:  # NaN/inf age: stale
+        now = self.now()
+        idle = not now - self.last_cmd <= float(self.params["cmd_timeout"])
+        if idle or self.monitor.stop_reason(now) is not None:  # stale, bad or no scan
             self.watchdog_stops += 1
             self.publish(STOP)
 
@@ -124,7 +171,9 @@ class CollisionMonitorNode(NodeAdapter):
         v = self.last_verdict
         if v is None:
             return False, "no command yet"
-        return v.action in ("none", "slowdown", "limit", "approach", "stop"), v.reason
+        clamped = self.monitor.totals.clamped
+        reason = f"{v.reason}; {clamped} commands clamped since start" if clamped else v.reason
+        return v.action in ("none", "slowdown", "limit", "approach", "stop"), reason
 
     def on_stop(self) -> None:
         self.publish(STOP)

@@ -22,4 +22,5 @@ nodes:
       max_angular: 2.0
   - name: collision_monitor
     node: collision_monitor
-    parameters: {profile: front_sector}
+    # Commands clamped to the OriginBot's limits (m/s, rad/s; the simulator's robot spec).
+    parameters: {profile: front_sector, max_linear: 0.6, max_angular: 10.9}

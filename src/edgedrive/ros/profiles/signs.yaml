@@ -20,4 +20,5 @@ nodes:
     parameters: {profile: camera}
   - name: collision_monitor
     node: collision_monitor
-    parameters: {profile: front_sector}
+    # Commands clamped to the TurtleBot 4's limits (m/s, rad/s; the simulator's robot spec).
+    parameters: {profile: front_sector, max_linear: 0.306, max_angular: 2.62}
