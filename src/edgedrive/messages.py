@@ -204,6 +204,14 @@ def _check_image(img: Image) -> None:
         )
 
 
+def _u8(data: Any) -> np.ndarray:
+    """A message's ``uint8[]`` field as a flat uint8 array (bytes, an array('B') or a numpy
+    array: rclpy, a test's hand-made message or rosbags)."""
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return np.frombuffer(data, dtype=np.uint8)
+    return np.asarray(data, dtype=np.uint8).reshape(-1)
+
+
 def image_to_msg(img: Image, classes: MessageClasses) -> Any:
     """An edgedrive Image to sensor_msgs/Image (no copy beyond making the data contiguous)."""
     _check_image(img)
@@ -240,12 +248,26 @@ def image_to_jpeg_msg(img: Image, quality: int, classes: MessageClasses) -> Any:
     )
 
 
-def image_from_msg(msg: Any) -> Image:
-    """sensor_msgs/Image to an edgedrive Image. The array is a read-only view of the message."""
+def image_from_msg(msg: Any, max_size: tuple[int, int] | None = None) -> Image:
+    """sensor_msgs/Image to an edgedrive Image. The array is a read-only view of the message.
+
+    A frame whose fields disagree (no pixels, fewer bytes than the size says) raises a
+    UserError naming them; so does one wider or taller than ``max_size`` (w, h px)."""
+    from edgedrive.perception.jpeg import check_frame_size
+
     enc = msg.encoding
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    raw = np.asarray(msg.data, dtype=np.uint8)
+    if h <= 0 or w <= 0:
+        raise UserError(f"{enc} image of {w}x{h} px: no pixels")
+    if max_size is not None:
+        check_frame_size((w, h), max_size, f"{enc} image")
+    raw = _u8(msg.data)
     if enc == "nv12":
+        if h % 2 or w % 2 or step < w or raw.size != h * 3 // 2 * step:
+            raise UserError(
+                f"nv12 image of {w}x{h} px (even sides needed) has step {step} and {raw.size} "
+                f"bytes of data, expected step >= {w} and {h * 3 // 2} rows of it"
+            )
         data = raw.reshape(h * 3 // 2, step)[:, :w]
     elif enc in _ENCODINGS:
         dtype, ch = _ENCODINGS[enc]
@@ -263,21 +285,42 @@ def image_from_msg(msg: Any) -> Image:
     return Image(stamp=stamp_of(msg.header), data=data, encoding=enc, frame_id=msg.header.frame_id)
 
 
-def image_from_jpeg_msg(msg: Any, reduce: int = 1) -> Image:
+def image_from_jpeg_msg(
+    msg: Any, reduce: int = 1, max_size: tuple[int, int] | None = None
+) -> Image:
     """sensor_msgs/CompressedImage (JPEG or PNG) to a decoded edgedrive Image (bgr8 or mono8).
 
     A frame recorded from rgb8 comes back as rgb8, following the format string's source part.
     ``reduce`` (2, 4 or 8) decodes a JPEG at that fraction of its size
-    (:mod:`edgedrive.perception.jpeg`).
+    (:mod:`edgedrive.perception.jpeg`). With ``max_size`` (w, h px), a frame whose header says
+    it is wider or taller, or whose header gives no size, is refused before decoding. Empty
+    or undecodable data raises a UserError.
     """
-    from edgedrive.perception.jpeg import decode_reduced
+    from edgedrive.perception.jpeg import check_frame_size, decode_reduced, encoded_size
 
     fmt = str(msg.format)
     src = fmt.split(";", 1)[0].strip() if ";" in fmt else ""
     grey = src in ("mono8", "8UC1")
-    pixels = decode_reduced(np.asarray(msg.data, dtype=np.uint8), reduce, grey)
-    if pixels is None:
+    buf = _u8(msg.data)
+    if buf.size == 0:
+        raise UserError(f"compressed image (format {fmt!r}) with no data")
+    if max_size is not None:
+        size = encoded_size(buf)
+        if size is None:
+            raise UserError(
+                f"compressed image (format {fmt!r}): no JPEG or PNG header with its size"
+            )
+        check_frame_size(size, max_size, "compressed image")
+    try:
+        pixels = decode_reduced(buf, reduce, grey)
+    except cv2.error as err:
+        raise UserError(
+            f"OpenCV could not decode the compressed image (format {fmt!r}): {err}"
+        ) from None
+    if pixels is None or pixels.size == 0:
         raise UserError(f"OpenCV could not decode the compressed image (format {fmt!r})")
+    if max_size is not None:  # the header said one size, the pixels may say another
+        check_frame_size((pixels.shape[1], pixels.shape[0]), max_size, "decoded image")
     encoding = "mono8" if pixels.ndim == 2 else "bgr8"
     if src == "rgb8" and pixels.ndim == 3:
         pixels = cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB)

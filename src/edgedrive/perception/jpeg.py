@@ -5,13 +5,22 @@ then average them away: libjpeg can run the inverse DCT at 1/2, 1/4 or 1/8 of th
 (OpenCV's ``IMREAD_REDUCED_*`` flags), which is close to the 2x2, 4x4 or 8x8 box average that
 an INTER_AREA resize by the same integer factor computes. :func:`reduction_for` picks the
 largest factor that still gives at least the wanted size (px), never an upsampling; a frame
-whose size the factor does not divide is decoded in full. Robot-side: numpy and OpenCV only.
+whose size the factor does not divide is decoded in full.
+
+:func:`encoded_size` reads a JPEG's or PNG's size from its header, and
+:func:`check_frame_size` refuses a frame larger than a node expects, before any pixel is
+decoded: a 629-byte JPEG whose header says 16000x16000 px would otherwise make OpenCV
+allocate 768 MB. Robot-side: numpy and OpenCV only.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+
+from edgedrive.errors import UserError
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 #: Factor -> (colour flag, greyscale flag) of OpenCV's reduced decodes.
 REDUCED_FLAGS = {
@@ -54,6 +63,36 @@ def jpeg_size(data: bytes | bytearray | memoryview) -> tuple[int, int] | None:
             return (width, height) if width and height else None
         i += 2 + length
     return None
+
+
+def png_size(data: bytes | bytearray | memoryview) -> tuple[int, int] | None:
+    """(width, height) in px from a PNG's IHDR chunk, or None when ``data`` is not a PNG."""
+    head = bytes(memoryview(data).cast("B")[:24])
+    if len(head) < 24 or head[:8] != _PNG_MAGIC or head[12:16] != b"IHDR":
+        return None
+    width, height = int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    return (width, height) if width and height else None
+
+
+def encoded_size(data: bytes | bytearray | memoryview | np.ndarray) -> tuple[int, int] | None:
+    """(width, height) in px of an encoded JPEG or PNG frame from its header, or None."""
+    if isinstance(data, np.ndarray):
+        data = np.ascontiguousarray(data, dtype=np.uint8).data
+    return jpeg_size(data) or png_size(data)
+
+
+class FrameTooLarge(UserError):
+    """A frame wider or taller than the reader expects (see :func:`check_frame_size`)."""
+
+
+def check_frame_size(size: tuple[int, int], max_size: tuple[int, int], what: str) -> None:
+    """FrameTooLarge when ``size`` (w, h px) is wider or taller than ``max_size`` (w, h px)."""
+    w, h = size
+    if w <= 0 or h <= 0 or w > max_size[0] or h > max_size[1]:
+        raise FrameTooLarge(
+            f"{what} of {w}x{h} px: expected at most {max_size[0]}x{max_size[1]} px "
+            "(width x height)"
+        )
 
 
 def reduction_for(size: tuple[int, int], wanted: tuple[int, int]) -> int:

@@ -16,22 +16,33 @@ decoded is counted by reason and answered with a zero Twist; a lost line or a no
 estimate is the controller's to stop on. A frame whose header stamp is older than the last
 frame used (:class:`~edgedrive.ros.stamps.StampGuard`) is counted (``out_of_order``) and not
 used, and it does not feed the watchdog: frames that keep coming from the past stop the robot
-after ``image_timeout``, and the next one is then followed again. On shutdown: a zero Twist.
+after ``image_timeout``, and the next one is then followed again; one stamped more than
+``future_tolerance`` s ahead of the node's clock (``future_stamp``) is dropped the same way, so
+that under sim time (where a frame's arrival may be its stamp) it cannot hold off the
+watchdog. Frames are checked before decoding: a frame larger than the camera's 960x544 px
+(``too_large``: a JPEG header saying 16000x16000 would take 768 MB to decode), an empty or
+broken one, all count by reason and are answered with a zero Twist; the node lives on. Every
+timing parameter has a bounded range (``ranges``); a value outside, or NaN, refuses to start.
+On shutdown: a zero Twist.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
+import cv2
 import numpy as np
 
 from edgedrive import messages as m
+from edgedrive.contract import FRAME_HEIGHT, FRAME_WIDTH
+from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.line import LineEstimate
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
 from edgedrive.ros.watchdog import stop_when_stale
 from edgedrive.types import STOP, Image, Twist
@@ -63,7 +74,17 @@ class LineFollowerNode(NodeAdapter):
         "watchdog_period": 0.05,  # s
         "debug_image": False,
         "image_qos": "sensor",  # sensor (a camera's best effort) or reliable (a lock-step sim)
+        "future_tolerance": 0.2,  # s a frame's stamp may be ahead of the node's clock
     }
+    ranges = {
+        "threshold": Range(0.0, 255.0, "grey level"),
+        "threads": Range(1, 64),
+        "image_timeout": Range(0.01, 10.0, "s"),
+        "watchdog_period": Range(0.005, 1.0, "s"),
+        "future_tolerance": Range(0.0, 5.0, "s"),
+    }
+    #: The largest frame taken (w, h px): the seed's camera, until a camera profile parameter.
+    max_frame = (FRAME_WIDTH, FRAME_HEIGHT)
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
@@ -89,7 +110,9 @@ class LineFollowerNode(NodeAdapter):
             CompressedImage, "image_raw/compressed", self._on_jpeg, frames
         )
         self.timeout_s = float(p["image_timeout"])
-        self.stamps = StampGuard(rearm_after_s=self.timeout_s)
+        self.stamps = StampGuard(
+            rearm_after_s=self.timeout_s, future_tolerance_s=float(p["future_tolerance"])
+        )
         self._sim_time = bool(self.node.get_parameter("use_sim_time").value)
         self.watchdog = stop_when_stale(
             self, self.timeout_s, float(p["watchdog_period"]), lambda: self.publish(STOP)
@@ -107,24 +130,30 @@ class LineFollowerNode(NodeAdapter):
         self.cmd_pub.publish(m.twist_to_msg(cmd, self.classes))
 
     def _on_image(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_msg, "bad_image")
+        decode = functools.partial(m.image_from_msg, max_size=self.max_frame)
+        self._handle(msg, decode, "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_jpeg_msg, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
+        self._handle(msg, decode, "bad_jpeg")
 
     def _handle(self, msg: Any, decode: Any, reason: str) -> None:
         t0 = time.perf_counter()
         self.telemetry.on_input()
         now = self.now()
         stamp = m.stamp_of(msg.header)
-        if not self.stamps.accept(stamp, now):
-            # Older than a frame already acted on: never drive on it (and no answer, so a
-            # stream of them reaches the watchdog's stop).
-            self.telemetry.on_drop("out_of_order")
+        why = self.stamps.check(stamp, now)
+        if why is not None:
+            # Older than a frame already acted on, or from the future: never drive on it (and
+            # no answer, so a stream of them reaches the watchdog's stop).
+            self.telemetry.on_drop(why)
+            detail = (
+                f"{self.stamps.behind_s(stamp):.3f} s behind the last frame used"
+                if why == "out_of_order"
+                else f"{stamp:.3f} s, this node's clock {now:.3f} s"
+            )
             self.node.get_logger().warn(
-                f"frame dropped (out_of_order): stamp {self.stamps.behind_s(stamp):.3f} s "
-                "behind the last frame used",
-                throttle_duration_sec=2,
+                f"frame dropped ({why}): stamp {detail}", throttle_duration_sec=2
             )
             return
         # Under sim time a frame's stamp is the simulated time it was taken; this node's /clock
@@ -135,7 +164,8 @@ class LineFollowerNode(NodeAdapter):
         try:
             img = decode(msg)
             est = self.detector.detect(img)
-        except ValueError as err:  # wrong encoding, size or data: counted, and the robot stops
+        except (ValueError, cv2.error) as err:  # bad encoding, size or data: counted, a stop
+            reason = "too_large" if isinstance(err, FrameTooLarge) else reason
             self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             self.publish(STOP)

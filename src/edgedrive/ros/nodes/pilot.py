@@ -47,29 +47,61 @@ Safety: a non-finite model output (in ``local`` and ``local_angle``; in ``user``
 does not drive), a frame that cannot be decoded or has the wrong size (counted by reason in
 /diagnostics, never a crash), and no frame for ``image_timeout`` s (then a zero command every
 ``watchdog_period`` s) all give the zero command; so do shutdown
-and a crash (the runner's ``on_stop``). Times are on this node's clock (simulated under
-``use_sim_time``).
+and a crash (the runner's ``on_stop``). A frame more than :data:`MAX_FRAME_SCALE` times the
+model's camera size on either side (``too_large``) is refused from its header, before
+decoding. With ``collision_profile``, a scan stamped more than ``future_tolerance`` s ahead of
+this node's clock is never used, and a bad scan stops the car until a good one. Every timing,
+speed and throttle parameter has a bounded range (``ranges``); a value outside it, or NaN,
+refuses to start the node. Times are on this node's clock (simulated under ``use_sim_time``).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
 from typing import Any
 
+import cv2
+
 from edgedrive import messages as m
 from edgedrive.control.teleop_input import DriveMode, TeleopInput
 from edgedrive.errors import UserError
+from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.watchdog import stop_when_stale
 from edgedrive.types import CarCommand, Twist
 
 CAR_STOP = CarCommand(0.0, 0.0)
 OUTPUTS = ("twist", "car")
+#: A frame may be this many times the model's camera size on each side (a 640x480 camera for a
+#: 160x120 model); a larger one is refused before decoding.
+MAX_FRAME_SCALE = 4
+
+#: The ranges of the pilot nodes' number parameters (``pilot``, ``predict_service``).
+PILOT_RANGES = {
+    "threads": Range(1, 64),
+    "max_linear": Range(0.01, 20.0, "m/s"),
+    "max_angular": Range(0.01, 50.0, "rad/s"),
+    "ai_throttle_mult": Range(0.0, 5.0),
+    "max_throttle": Range(0.0, 1.0),
+    "throttle": Range(0.0, 1.0),
+    "throttle_min": Range(0.0, 1.0),
+    "teleop_timeout": Range(0.01, 10.0, "s"),
+    "image_timeout": Range(0.01, 10.0, "s"),
+    "watchdog_period": Range(0.005, 1.0, "s"),
+    "future_tolerance": Range(0.0, 5.0, "s"),
+}
+
+
+def max_frame_of(spec: Any) -> tuple[int, int]:
+    """The largest frame (w, h px) a pilot whose :class:`~edgedrive.perception.pilot.PilotSpec`
+    is ``spec`` takes."""
+    return (MAX_FRAME_SCALE * spec.camera_width, MAX_FRAME_SCALE * spec.camera_height)
 
 
 def throttle_policy(params: dict[str, Any]) -> Any:
@@ -143,7 +175,9 @@ class PilotNode(NodeAdapter):
         "image_qos": "sensor",  # sensor (a camera's best effort) or reliable (a lock-step sim)
         "collision_profile": "",  # output car: a collision profile judged in this node ("": off)
         "estop_topics": "estop",  # std_msgs/Bool stop inputs, comma-separated ("": none)
+        "future_tolerance": 0.2,  # s a scan's stamp may be ahead (collision_profile)
     }
+    ranges = PILOT_RANGES
     RUNTIME = ("mode", "ai_throttle_mult", "max_throttle")
 
     def __init__(self, ctx: Any) -> None:
@@ -164,6 +198,7 @@ class PilotNode(NodeAdapter):
             )
         self.driver = load_pilot(self, str(p["model"]), int(p["threads"]))
         self.policy = None if self.driver.spec.has_throttle else throttle_policy(p)
+        self.max_frame = max_frame_of(self.driver.spec)
         self.mux = TeleopMux(
             mode=_mode(p["mode"]),
             max_throttle=float(p["max_throttle"]),
@@ -208,7 +243,12 @@ class PilotNode(NodeAdapter):
 
             from edgedrive.control.collision import CollisionMonitor, load_collision_config
 
-            self.monitor = CollisionMonitor(load_collision_config(str(p["collision_profile"])))
+            self.monitor = CollisionMonitor(
+                load_collision_config(str(p["collision_profile"])),
+                max_linear=float(p["max_linear"]),
+                max_angular=float(p["max_angular"]),
+                future_tolerance_s=float(p["future_tolerance"]),
+            )
             self.node.create_subscription(LaserScan, "scan", self._on_scan, sensor_qos())
         self.teleop_required = bool(p["teleop_required"])
         self.last_output: Any = None
@@ -275,17 +315,22 @@ class PilotNode(NodeAdapter):
                 log.info(f"E-stop released by {topic}")
 
     def _on_scan(self, msg: Any) -> None:
+        from edgedrive.control.collision import ScanRejected
+
         try:
-            self.monitor.update_scan(m.scan_from_msg(msg))
-        except ValueError as err:  # a malformed scan: counted, and the old one ages out
-            self.telemetry.on_drop("bad_scan")
-            self.node.get_logger().warn(f"scan dropped: {err}", throttle_duration_sec=2)
+            self.monitor.update_scan(m.scan_from_msg(msg), self.now())
+        except ScanRejected as err:  # counted; a bad scan stops the car until a good one
+            self.telemetry.on_drop(err.reason)
+            self.node.get_logger().warn(
+                f"scan dropped ({err.reason}): {err}", throttle_duration_sec=2
+            )
 
     def _on_image(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_msg, "bad_image")
+        self._handle(msg, functools.partial(m.image_from_msg, max_size=self.max_frame), "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_jpeg_msg, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
+        self._handle(msg, decode, "bad_jpeg")
 
     def _handle(self, msg: Any, decode: Any, reason: str) -> None:
         t0 = time.perf_counter()
@@ -294,7 +339,8 @@ class PilotNode(NodeAdapter):
         self.watchdog.arrived(now)
         try:
             out = self.driver.predict(decode(msg))
-        except ValueError as err:  # undecodable, wrong encoding or size: counted, and a stop
+        except (ValueError, cv2.error) as err:  # undecodable, wrong encoding or size: a stop
+            reason = "too_large" if isinstance(err, FrameTooLarge) else reason
             self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             self.publish(CAR_STOP)

@@ -8,8 +8,12 @@ y > 0 turns left) under the request image's header. A steering-only model's thro
 from ``throttle_policy`` (``constant`` or ``curvature``, as the ``pilot`` node's; a service
 has no human, so no ``joystick``), never left unset as in the seed.
 
-An image that cannot be decoded, or whose size the model refuses, and a non-finite model
-output are answered with the zero command, logged, and counted by reason in /diagnostics.
+An image that cannot be decoded (empty data included), or whose size the model refuses, and a
+non-finite model output are answered with the zero command, logged, and counted by reason in
+/diagnostics. An image whose header says it is more than
+:data:`~edgedrive.ros.nodes.pilot.MAX_FRAME_SCALE` times the model's camera size on a side
+(``too_large``) is answered so before decoding. Number parameters have bounded ranges; a value
+outside, or NaN, refuses to start the node.
 With ``timing_file``, the in-node time of every call (decode, inference, whole handler, ms)
 and the garbage collector's pauses are written there as JSON on the way out (the latency
 benchmark reads it).
@@ -30,12 +34,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
+
 from edgedrive import messages as m
 from edgedrive.errors import UserError
-from edgedrive.perception.jpeg import jpeg_size, reduction_for
+from edgedrive.perception.jpeg import FrameTooLarge, jpeg_size, reduction_for
 from edgedrive.ros.interfaces import import_msgs
-from edgedrive.ros.nodes.pilot import load_pilot, throttle_policy
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.nodes.pilot import PILOT_RANGES, load_pilot, max_frame_of, throttle_policy
+from edgedrive.ros.runner import NodeAdapter, Range
 
 SERVICE = "predict_command"
 POLICIES = ("constant", "curvature")
@@ -57,6 +63,7 @@ class PredictServiceNode(NodeAdapter):
         "gc_freeze": True,  # start-up objects out of the garbage collector's scans
         "cv_threads": 0,  # OpenCV worker threads (0: OpenCV's default)
     }
+    ranges = {**PILOT_RANGES, "cv_threads": Range(0, 64)}
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
@@ -80,6 +87,7 @@ class PredictServiceNode(NodeAdapter):
         self.policy = None if self.driver.spec.has_throttle else throttle_policy(p)
         spec = self.driver.spec
         self.camera_size = (spec.camera_width, spec.camera_height)
+        self.max_frame = max_frame_of(spec)
         self.reduce = p["decode"] == "reduced"
         srv = import_msgs().srv
         self.service = self.node.create_service(srv.PredictCommand, SERVICE, self._on_request)
@@ -99,12 +107,13 @@ class PredictServiceNode(NodeAdapter):
         cmd.x, cmd.y = 0.0, 0.0  # the zero command unless the pilot gives a valid one
         try:
             img = self._decode(request.image)
-        except ValueError as err:
-            return self._zero(response, "bad_image", str(err))
+        except (ValueError, cv2.error) as err:
+            reason = "too_large" if isinstance(err, FrameTooLarge) else "bad_image"
+            return self._zero(response, reason, str(err))
         t1 = time.perf_counter()
         try:
             out = self.driver.predict(img)
-        except ValueError as err:  # a frame size the model refuses (named in the message)
+        except (ValueError, cv2.error) as err:  # a frame size the model refuses (named in it)
             return self._zero(response, "bad_size", str(err))
         if not out.valid:
             return self._zero(response, "nonfinite_output", "the model's output is not finite")
@@ -124,7 +133,7 @@ class PredictServiceNode(NodeAdapter):
         ``decode`` allows and the frame's size is a 2, 4 or 8 multiple of the camera's."""
         size = jpeg_size(msg.data) if self.reduce else None
         k = reduction_for(size, self.camera_size) if size else 1
-        return m.image_from_jpeg_msg(msg, reduce=k)
+        return m.image_from_jpeg_msg(msg, reduce=k, max_size=self.max_frame)
 
     def _on_gc(self, phase: str, info: dict[str, int]) -> None:
         if phase == "start":

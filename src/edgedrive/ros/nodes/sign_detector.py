@@ -10,22 +10,30 @@ shows the boxes. A frame that cannot be decoded, or whose header stamp is older 
 frame used (``out_of_order``, :class:`~edgedrive.ros.stamps.StampGuard`; after ``rearm_after``
 s without a frame used, the next one is used whatever its stamp), is counted by reason and
 answered with no message: the sign controller's detections timeout then stops the robot.
+So is a frame stamped more than ``future_tolerance`` s ahead of this node's clock
+(``future_stamp``), and one wider or taller than ``max_width`` x ``max_height`` px
+(``too_large``, refused from its header before decoding), an empty or broken one included:
+the node lives on. Number parameters have bounded ranges (``ranges``); a value outside, or
+NaN, refuses to start the node.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
+import cv2
 import numpy as np
 
 from edgedrive import messages as m
 from edgedrive.errors import UserError
+from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
 from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_CLASSES
 from edgedrive.types import Detection, Image
@@ -57,6 +65,17 @@ class SignDetectorNode(NodeAdapter):
         "image_qos": "sensor",
         "debug_image": False,
         "rearm_after": 0.5,  # s without a frame used: then an older stamp is accepted again
+        "future_tolerance": 0.2,  # s a frame's stamp may be ahead of this node's clock
+        "max_width": 1920,  # px: a wider frame is refused before decoding
+        "max_height": 1080,  # px: a taller one too
+    }
+    ranges = {
+        "conf": Range(0.0, 1.0),
+        "threads": Range(1, 64),
+        "rearm_after": Range(0.01, 10.0, "s"),
+        "future_tolerance": Range(0.0, 5.0, "s"),
+        "max_width": Range(16, 8192, "px"),
+        "max_height": Range(16, 8192, "px"),
     }
 
     def __init__(self, ctx: Any) -> None:
@@ -80,7 +99,11 @@ class SignDetectorNode(NodeAdapter):
             if p["debug_image"]
             else None
         )
-        self.stamps = StampGuard(rearm_after_s=float(p["rearm_after"]))
+        self.stamps = StampGuard(
+            rearm_after_s=float(p["rearm_after"]),
+            future_tolerance_s=float(p["future_tolerance"]),
+        )
+        self.max_frame = (int(p["max_width"]), int(p["max_height"]))
         frames = image_qos(str(p["image_qos"]))
         self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
         self.node.create_subscription(
@@ -88,28 +111,35 @@ class SignDetectorNode(NodeAdapter):
         )
 
     def _on_image(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_msg, "bad_image")
+        self._handle(msg, functools.partial(m.image_from_msg, max_size=self.max_frame), "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        self._handle(msg, m.image_from_jpeg_msg, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
+        self._handle(msg, decode, "bad_jpeg")
 
     def _handle(self, msg: Any, decode: Any, reason: str) -> None:
         t0 = time.perf_counter()
         self.telemetry.on_input()
         stamp = m.stamp_of(msg.header)
-        if not self.stamps.accept(stamp, self.now()):
-            self.telemetry.on_drop("out_of_order")
-            behind = self.stamps.behind_s(stamp)
+        now = self.now()
+        why = self.stamps.check(stamp, now)
+        if why is not None:
+            self.telemetry.on_drop(why)
+            detail = (
+                f"{self.stamps.behind_s(stamp):.3f} s behind the last frame used"
+                if why == "out_of_order"
+                else f"{stamp:.3f} s, this node's clock {now:.3f} s"
+            )
             self.node.get_logger().warn(
-                f"frame dropped (out_of_order): stamp {behind:.3f} s behind the last frame used",
-                throttle_duration_sec=2,
+                f"frame dropped ({why}): stamp {detail}", throttle_duration_sec=2
             )
             return
         try:
             img = decode(msg)
             bgr = to_bgr(img.data, img.encoding)
             dets = self.detector.detect(bgr)
-        except ValueError as err:
+        except (ValueError, cv2.error) as err:  # counted; no message, so the controller stops
+            reason = "too_large" if isinstance(err, FrameTooLarge) else reason
             self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             return
