@@ -73,7 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--max-throttle",
         type=number(float, 0.0, 1.0),
         default=1.0,
-        help="initial max-throttle slider value",
+        help="the hard |throttle| limit in [0, 1], in every mode: the page's max-throttle "
+        "slider starts here and can only lower it",
     )
     p.add_argument(
         "--ai-throttle-mult",
@@ -193,7 +194,12 @@ def _cmd_drive(a: argparse.Namespace) -> int:
         heartbeat_timeout_s=a.heartbeat_timeout,
     )
     session = DriveSession(
-        source, mux, pilot=pilot, recorder=recorder, pilot_steering_only=steering_only
+        source,
+        mux,
+        pilot=pilot,
+        recorder=recorder,
+        pilot_steering_only=steering_only,
+        throttle_cap=a.max_throttle,
     )
     run_dir = Path(a.record_dir) if a.record_dir else None
     allowed = LOOPBACK_HOSTS if warning is None else None

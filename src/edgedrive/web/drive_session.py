@@ -13,6 +13,12 @@ drives at a time (the oldest connected); the others watch, and their inputs are 
 refused. A page that disconnects while driving stops the robot at once; a page that goes quiet
 stops it after the mux's heartbeat timeout.
 
+The throttle cap the session starts with (``throttle_cap``, ``edgedrive drive
+--max-throttle``) is a hard limit: a page's slider (``max_throttle``) can lower the mux's
+limit below it, never raise it above (a higher value is applied as the cap, counted in
+``capped_max_throttle`` and answered with an error text). A page's numbers must be JSON
+numbers: ``true`` or ``"1"`` for a throttle is a bad message (counted, and a stop).
+
 A source with a ``hold_stop(held)`` method (ROS 2: :class:`~edgedrive.web.ros_source.RosSource`)
 is told whether the session stops the robot, for any reason (:func:`device_stop_held` with
 ``any_stop``: no page, a lapsed heartbeat, the driving page gone, a bad message, the brake, the
@@ -31,10 +37,10 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Annotated, Any, Protocol
 
 import cv2
-from pydantic import Field, ValidationError
+from pydantic import BeforeValidator, Field, ValidationError
 
 from edgedrive.config import StrictModel, format_validation_error
 from edgedrive.control.teleop import STOP, TeleopMux, device_stop_held
@@ -60,6 +66,17 @@ class Pilot(Protocol):
     def predict(self, frame: Any) -> Any: ...
 
 
+def _json_number(value: Any) -> Any:
+    """A JSON number as it came; a boolean or a string (``true``, ``"1"``) is not one."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"expected a number, got {type(value).__name__} {value!r}")
+    return value
+
+
+#: A float field of a page message: a JSON number only (pydantic's lax mode takes true and "1").
+Number = Annotated[float, BeforeValidator(_json_number)]
+
+
 class PageInput(StrictModel):
     """One control message from a page (JSON text over the websocket), sent every ~100 ms.
 
@@ -67,11 +84,11 @@ class PageInput(StrictModel):
     requests (TeleopAction values). max_throttle: the slider, [0, 1], when it changed.
     """
 
-    steering: float = Field(0.0, ge=-1.0, le=1.0)
-    throttle: float = Field(0.0, ge=-1.0, le=1.0)
-    brake: bool = False
+    steering: Number = Field(0.0, ge=-1.0, le=1.0)
+    throttle: Number = Field(0.0, ge=-1.0, le=1.0)
+    brake: bool = Field(False, strict=True)
     actions: tuple[TeleopAction, ...] = Field((), max_length=16)
-    max_throttle: float | None = Field(None, ge=0.0, le=1.0)
+    max_throttle: Number | None = Field(None, ge=0.0, le=1.0)
 
 
 class BadMessage(ValueError):
@@ -99,6 +116,8 @@ class DriveSession:
 
     pilot: None, or an object with ``predict`` (see :class:`Pilot`); a steering-only pilot
     allows ``local_angle`` only. recorder: None disables recording. clock: s, monotonic.
+    throttle_cap: the hard |throttle| limit in [0, 1] (None: the mux's ``max_throttle``
+    at start); the mux's limit never goes above it.
     """
 
     def __init__(
@@ -111,9 +130,15 @@ class DriveSession:
         pilot_steering_only: bool = False,
         clock: Callable[[], float] = time.monotonic,
         jpeg_quality: int = 80,
+        throttle_cap: float | None = None,
     ) -> None:
         self.source = source
         self.mux = mux if mux is not None else TeleopMux()
+        cap = self.mux.max_throttle if throttle_cap is None else float(throttle_cap)
+        if not 0.0 <= cap <= 1.0:  # NaN too
+            raise ValueError(f"throttle_cap must be in [0, 1], got {throttle_cap}")
+        self.throttle_cap = cap
+        self.mux.max_throttle = min(self.mux.max_throttle, cap)
         self.pilot = pilot
         self.pilot_steering_only = pilot_steering_only
         self.recorder = recorder
@@ -122,7 +147,10 @@ class DriveSession:
         self._lock = threading.RLock()
         self._clients: list[int] = []
         self._next_client = 1
-        self.counts = {"messages": 0, "bad_messages": 0, "refused_inputs": 0, "overruns": 0}
+        self.counts = {
+            "messages": 0, "bad_messages": 0, "refused_inputs": 0, "overruns": 0,
+            "capped_max_throttle": 0,
+        }  # fmt: skip
         self.events: deque[str] = deque(maxlen=8)
         self.last_error = ""
         self.steps = 0
@@ -200,7 +228,14 @@ class DriveSession:
                 continue
             actions.append(a)
         if msg.max_throttle is not None:
-            self.mux.max_throttle = msg.max_throttle
+            if msg.max_throttle > self.throttle_cap:  # the slider only lowers the hard limit
+                self.counts["capped_max_throttle"] += 1
+                error = (
+                    f"max_throttle {msg.max_throttle:g} is above this session's limit "
+                    f"{self.throttle_cap:g} (edgedrive drive --max-throttle): "
+                    f"{self.throttle_cap:g} applied"
+                )
+            self.mux.max_throttle = min(msg.max_throttle, self.throttle_cap)
         inp = TeleopInput(
             msg.steering,
             msg.throttle,
@@ -358,6 +393,7 @@ class DriveSession:
                 "pilot_output": self.pilot_output,
                 "pilot_modes_disabled": self.pilot_modes(),
                 "pages": len(self._clients),
+                "throttle_cap": self.throttle_cap,
                 "recording_enabled": self.recorder is not None,
                 "events": list(self.events),
                 "last_error": self.last_error,

@@ -166,6 +166,7 @@ function showState(st) {
     b.classList.toggle("active", st.mode === b.dataset.mode);
   }
   const slider = $("max-throttle");
+  slider.max = st.throttle_cap;  // the --max-throttle limit: the slider only lowers it
   if (document.activeElement !== slider && pendingMaxThrottle === null) {
     slider.value = st.max_throttle;
     $("max-throttle-value").textContent = fmt(st.max_throttle);
