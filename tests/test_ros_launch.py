@@ -37,7 +37,8 @@ def test_node_command_carries_name_remaps_and_sim_time(tmp_path):
     spec = _profile([{"name": "lf", "node": "m:C", "remap": {"image_raw": "/cam/image"}}]).nodes[0]
     cmd = node_command(spec, tmp_path / "lf.yaml", use_sim_time=True)
     text = " ".join(cmd)
-    assert "-m edgedrive.cli node m:C --ros-args -r __node:=lf" in text
+    assert cmd[1] == "-c" and "del sys.path[0]" in cmd[2]  # the current folder never imports
+    assert "node m:C --ros-args -r __node:=lf" in text
     assert "-r image_raw:=/cam/image" in text and "-p use_sim_time:=true" in text
 
 

@@ -13,9 +13,15 @@ The ros2-launch replacement for an install without ``launch_ros``. A profile nam
         parameters: {model: runs/demo/models/line.int8.onnx}
         remap: {image_raw: /camera/image_raw}
 
-Each node runs as ``python -m edgedrive.cli node NODE --ros-args ...`` with a parameter file
-written for it. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each publishes its safe
-state, then waits ``grace_s`` before a kill. A node that exits on its own is reported, the zero
+Each node runs as ``python -c NODE_ENTRY node NODE --ros-args ...`` with a parameter file
+written for it: :data:`NODE_ENTRY` drops the current folder from ``sys.path`` before edgedrive
+is imported, so that a ``yaml.py`` (or any module) beside the user's profile never runs in a
+node (``python -m`` puts the current folder first; ``-I`` would ignore ``PYTHONPATH``, through
+which a sourced ROS provides rclpy, and ``-P`` is missing on Python 3.10). A ``module:Class``
+node of your own is found through an explicit ``PYTHONPATH``. Each node has a session and a
+process group of its own. Ctrl-C (or SIGTERM) stops every node with SIGINT, so each publishes
+its safe state, then waits ``grace_s`` before a kill of the node's whole process group: its
+children go with it; what is left of a group once its node has ended is killed too. A node that exits on its own is reported, the zero
 command goes to each of ``stop_topics``, the others are stopped, and the zero goes out once more
 (a node that had to be killed may have published after the first): the launcher exits 1. A
 clean stop that had to kill a node sends the zero too. ``stop_topics`` names each topic's type,
@@ -50,6 +56,22 @@ from edgedrive.errors import UserError
 from edgedrive.profile_source import is_object_url
 
 PROFILE_DIR = "profiles"
+#: The node processes' program (``python -c``): the current folder, sys.path[0] under -c, goes
+#: before anything is imported (unless -P or PYTHONSAFEPATH already kept it out); so does the
+#: current folder that an empty or ``.`` entry of PYTHONPATH (``export PYTHONPATH=$PYTHONPATH:x``
+#: with none set before) puts first. An absolute PYTHONPATH entry, the current folder's too,
+#: stays: that is how a ``module:Class`` node of your own is found.
+NODE_ENTRY = (
+    "import os, sys\n"
+    "if sys.path[:1] == [''] and not getattr(sys.flags, 'safe_path', False):\n"
+    "    del sys.path[0]\n"
+    "_parts = os.environ.get('PYTHONPATH', '').split(os.pathsep)\n"
+    "if os.environ.get('PYTHONPATH') and any(p in ('', '.') for p in _parts):\n"
+    "    if os.getcwd() in sys.path and os.getcwd() not in _parts:\n"
+    "        sys.path.remove(os.getcwd())\n"
+    "from edgedrive.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
 NAME_PATTERN = r"^[A-Za-z][A-Za-z0-9_]*$"
 # A ROS 2 topic name, relative or absolute (the stop node sits in the root namespace).
 TOPIC_PATTERN = r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
@@ -150,7 +172,7 @@ def node_command(spec: NodeSpec, params_file: Path, use_sim_time: bool) -> list[
         args += ["-r", f"{src}:={dst}"]
     if use_sim_time:
         args += ["-p", "use_sim_time:=true"]
-    return [sys.executable, "-m", "edgedrive.cli", "node", spec.node, *args]
+    return [sys.executable, "-c", NODE_ENTRY, "node", spec.node, *args]
 
 
 def write_params(spec: NodeSpec, folder: Path) -> Path:
@@ -169,6 +191,16 @@ class Running:
     started: float
     exit_code: int | None = None
     pumps: list[threading.Thread] = field(default_factory=list)
+
+
+def _kill_group(pgid: int) -> bool:
+    """SIGKILL to process group ``pgid`` (a node's: its own session); whether it had any
+    process left."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        return False
+    return True
 
 
 def _pump(stream: TextIO, prefix: str, out: TextIO, lock: threading.Lock) -> None:
@@ -252,12 +284,14 @@ class Launcher:
                 run.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 self.say(f"{run.spec.name} did not stop within {self.profile.grace_s:g} s: killed")
-                run.proc.kill()
+                _kill_group(run.proc.pid)  # the node and every process it started
                 run.proc.wait()
                 killed.append(run)
         for run in self.running:
             if run.exit_code is None:
                 run.exit_code = run.proc.returncode
+            if run not in killed and _kill_group(run.proc.pid):  # a gone node's children
+                self.say(f"{run.spec.name}: killed the processes it left behind")
             for pump in run.pumps:
                 pump.join(timeout=1.0)
         return killed
