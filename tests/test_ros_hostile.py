@@ -1,0 +1,252 @@
+"""Hostile and careless input over DDS (issue 28, section 1): each case gives a stop, a clamp
+or one clear line, and the node lives on.
+
+Each node runs as its own process; this test process plays the lidar, the camera and the
+planner and listens on ``cmd_vel`` and ``/diagnostics``. Waits are on states (a command seen,
+a process ended), bounded; the bounds are the slack of a loaded 2-core machine.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edgedrive import messages as m
+from edgedrive.types import LaserScan, Twist
+from ros_support import Harness, node_env, start_node, stop_node, with_harness
+from test_hostile_robot import bomb_jpeg
+
+pytestmark = pytest.mark.ros
+
+TESTS = str(Path(__file__).parent)
+SOURCE_TIMEOUT = 0.5  # front_sector's source_timeout_s
+SLACK_S = 0.25  # DDS delivery and scheduling under load, on top of a node's own deadline
+MAX_LINEAR, MAX_ANGULAR = 0.5, 2.0
+
+
+def _until(h: Harness, cond: Callable[[], bool], limit_s: float, every=None) -> bool:
+    """Spin (calling ``every`` at 30 Hz) until ``cond()`` or ``limit_s``; whether it held."""
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        h.spin(0.05, every)
+        if cond():
+            return True
+    return False
+
+
+def _moving_since(h: Harness, t: float) -> list[Twist]:
+    return [c for tt, c in h.log if tt >= t and (c.linear_x != 0.0 or c.angular_z != 0.0)]
+
+
+def _scan(h: Harness, stamp: float, range_m: float = 3.0, **geometry: float) -> None:
+    n = 720
+    fields = {
+        "angle_min": -np.pi,
+        "angle_max": np.pi - 2 * np.pi / n,
+        "angle_increment": 2 * np.pi / n,
+        **geometry,
+    }
+    scan = LaserScan(
+        stamp=stamp, range_min=0.1, range_max=12.0, ranges=np.full(n, range_m, np.float32), **fields
+    )
+    h.scan.publish(m.scan_to_msg(scan, h.classes))
+
+
+def _diagnostics(h: Harness) -> dict[str, int]:
+    """The latest /diagnostics counters of every node heard, merged (dropped.*, count.*)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    if not hasattr(h, "diag"):
+        h.diag = {}
+
+        def on_diag(arr) -> None:
+            for st in arr.status:
+                for kv in st.values:
+                    if kv.key.startswith(("dropped.", "count.")):
+                        h.diag[kv.key] = max(h.diag.get(kv.key, 0), int(kv.value))
+
+        h.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    return h.diag
+
+
+def test_the_collision_monitor_is_not_fooled_by_clocks_nonsense_commands_or_bad_geometry():
+    proc = start_node(
+        "collision_monitor",
+        "profile:=front_sector",
+        "watchdog_period:=0.05",
+        f"max_linear:={MAX_LINEAR}",
+        f"max_angular:={MAX_ANGULAR}",
+    )
+
+    def run(h: Harness) -> None:
+        diag = _diagnostics(h)
+        fast = m.twist_to_msg(Twist(0.2, 0.0), h.classes)
+
+        def true_scans() -> None:
+            _scan(h, h.now())
+            h.cmd_in.publish(fast)
+
+        t = time.monotonic()
+        assert _until(h, lambda: _moving_since(h, t), 30.0, true_scans), "never drove"
+
+        # 3. Nonsense commands are clamped to the limits, never forwarded.
+        crazy = [Twist(1e308, 0.0), Twist(1e9, -1e9), Twist(-1e9, 1e9)]
+
+        def crazy_cmds() -> None:
+            _scan(h, h.now())
+            for c in crazy:
+                h.cmd_in.publish(m.twist_to_msg(c, h.classes))
+
+        t = time.monotonic()
+        h.spin(0.5, crazy_cmds)
+        h.spin(0.1)
+        out = _moving_since(h, t)
+        assert out, "no command passed the clamp"
+        assert all(abs(c.linear_x) <= MAX_LINEAR and abs(c.angular_z) <= MAX_ANGULAR for c in out)
+        assert max(abs(c.linear_x) for c in out) == pytest.approx(MAX_LINEAR), out[:3]
+
+        # 1. The lidar's clock is 10 s ahead, then it dies: nothing drives on its scans.
+        def ahead_scans() -> None:
+            _scan(h, h.now() + 10.0)
+            h.cmd_in.publish(fast)
+
+        t = time.monotonic()
+        h.spin(1.5, ahead_scans)
+        h.spin(1.0, lambda: h.cmd_in.publish(fast))  # the lidar is dead, the planner is not
+        late = _moving_since(h, t + SOURCE_TIMEOUT + 0.05 + SLACK_S)
+        assert not late, f"{len(late)} commands passed on scans 10 s ahead: {late[:3]}"
+
+        # One clear scan an hour ahead, then true scans with an obstacle at 0.15 m.
+        t = time.monotonic()
+        assert _until(h, lambda: _moving_since(h, t), 10.0, true_scans)
+
+        def blocked() -> None:
+            _scan(h, h.now(), range_m=0.15)
+            h.cmd_in.publish(fast)
+
+        _scan(h, h.now() + 3600.0)
+        t = time.monotonic()
+        h.spin(1.0, blocked)
+        late = _moving_since(h, t + SLACK_S)
+        assert not late, f"{len(late)} commands passed an obstacle at 0.15 m: {late[:3]}"
+
+        # A scan whose angles cannot be placed hides nothing: it stops like a stale one.
+        t = time.monotonic()
+        assert _until(h, lambda: _moving_since(h, t), 10.0, true_scans)
+
+        def misplaced() -> None:
+            _scan(h, h.now(), range_m=0.15, angle_min=1e30)
+            h.cmd_in.publish(fast)
+
+        t = time.monotonic()
+        h.spin(1.0, misplaced)
+        late = _moving_since(h, t + SLACK_S)
+        assert not late, f"{len(late)} commands passed a scan with angle_min 1e30: {late[:3]}"
+        assert h.states and h.states[-1]["action"] == "bad_scan", h.states[-1:]
+        want = ("dropped.future_stamp", "dropped.bad_scan", "count.clamped")
+        assert _until(h, lambda: all(diag.get(k, 0) > 0 for k in want), 5.0, misplaced), diag
+
+    try:
+        with_harness(run)
+    finally:
+        code, out = stop_node(proc)
+    assert code == 0, out
+    assert "scan dropped (future_stamp)" in out and "scan dropped (bad_scan)" in out, out
+
+
+def test_empty_broken_and_huge_frames_are_stops_and_the_line_follower_lives_on():
+    # image_timeout:=1 is an integer for a float parameter: taken.
+    proc = start_node("line_follower", "controller:=pd", "image_timeout:=1")
+
+    def run(h: Harness) -> None:
+        from sensor_msgs.msg import CompressedImage
+
+        jpeg = h.node.create_publisher(CompressedImage, "image_raw/compressed", 10)
+        diag = _diagnostics(h)
+
+        def compressed(data: bytes) -> None:
+            msg = CompressedImage(format="bgr8; jpeg compressed bgr8", data=data)
+            msg.header = m.header(h.now(), "camera", h.classes)
+            jpeg.publish(msg)
+
+        bad_frames = {
+            "nv12 0x0": lambda: h.send_raw_frame("nv12", 0, 0, 0, b""),
+            "empty jpeg": lambda: compressed(b""),
+            "16000x16000 jpeg": lambda: compressed(bomb_jpeg()),
+        }
+        for name, send in bad_frames.items():
+            t0 = time.monotonic()
+            assert _until(h, lambda t0=t0: _moving_since(h, t0), 30.0, h.send_frame), name
+            t = time.monotonic()
+            h.spin(0.5, send)
+            assert proc.poll() is None, f"{name} killed the node"
+            late = _moving_since(h, t + SLACK_S)
+            assert not late, f"{name}: {len(late)} commands moved the robot"
+            assert h.log and h.log[-1][1] == Twist(0.0, 0.0), name
+        t = time.monotonic()
+        assert _until(h, lambda: _moving_since(h, t), 10.0, h.send_frame), "good frames: idle"
+        # Counted by reason (the log lines are throttled: one per 2 s).
+        want = ("dropped.bad_image", "dropped.bad_jpeg", "dropped.too_large")
+        assert _until(h, lambda: all(diag.get(k, 0) > 0 for k in want), 5.0), diag
+
+    try:
+        with_harness(run)
+        status = Path(f"/proc/{proc.pid}/status").read_text()
+        peak_kb = int(next(ln for ln in status.splitlines() if ln.startswith("VmHWM")).split()[1])
+    finally:
+        code, out = stop_node(proc)
+    assert code == 0, out
+    assert "frame dropped (bad_image)" in out, out
+    # Decoding 16000x16000 px would take 768 MB on its own.
+    assert peak_kb < 600_000, f"peak resident memory {peak_kb / 1024:.0f} MB"
+
+
+@pytest.mark.parametrize(
+    "node, param, shown",
+    [
+        ("line_follower", "image_timeout:=.nan", "image_timeout must be a number in [0.01, 10] s"),
+        ("line_follower", "image_timeout:=1e308", "image_timeout must be a number in [0.01, 10] s"),
+        ("line_follower", "watchdog_period:=1e9", "watchdog_period must be a number in"),
+        ("collision_monitor", "cmd_timeout:=.nan", "cmd_timeout must be a number in"),
+        ("collision_monitor", "cmd_timeout:=.inf", "cmd_timeout must be a number in [0.01, 10] s"),
+    ],
+)
+def test_a_timeout_that_would_disable_a_stop_refuses_to_start(node, param, shown):
+    proc = start_node(node, param)
+    code, out = stop_node(proc, sig=None)  # it must end by itself
+    assert code != 0 and f"{node}: parameter {shown}" in out, out
+    assert "unexpected error" not in out, out
+
+
+def test_up_never_imports_from_the_current_folder(tmp_path, monkeypatch):
+    from edgedrive.ros.launch import Launcher, LaunchProfile
+
+    marker = tmp_path / "ran"
+    (tmp_path / "yaml.py").write_text(f"open({str(marker)!r}, 'w').close()\n")
+    monkeypatch.chdir(tmp_path)  # the user's folder: their profile, and a yaml.py beside it
+    profile = LaunchProfile.model_validate(
+        {"nodes": [{"name": "talker", "node": "ros_test_nodes:Talker"}], "grace_s": 5.0}
+    )
+    # module:Class nodes of your own come from an explicit PYTHONPATH.
+    env = node_env(PYTHONPATH=os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]))
+    out = io.StringIO()
+    launcher = Launcher(profile, env=env, out=out, stop_robot=lambda stops: [])
+    stop = threading.Event()
+    done: list[int] = []
+    runner = threading.Thread(target=lambda: done.append(launcher.run(stop)))
+    runner.start()
+    end = time.monotonic() + 60
+    while "talker up" not in out.getvalue() and runner.is_alive() and time.monotonic() < end:
+        time.sleep(0.05)
+    stop.set()
+    runner.join(timeout=30)
+    assert done == [0], out.getvalue()
+    assert "[talker] talker up" in out.getvalue()
+    assert not marker.exists(), "a yaml.py in the current folder ran in a node"
