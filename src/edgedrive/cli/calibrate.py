@@ -309,7 +309,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             action="append",
             metavar="FIELD=VALUE",
             help="set a field and write the file, no board needed (repeatable), e.g. "
-            "steering.left=460",
+            "steering.left=460 (default: none; without it and --neutral/--show, a session)",
         )
         s.add_argument(
             "--neutral",
@@ -318,6 +318,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         )
         s.add_argument("--show", action="store_true", help="print the pulses and exit")
         s.add_argument(
-            "--bus", help="the I2C bus (a number, or sim:PATH) instead of the file's board.bus"
+            "--bus", help="the I2C bus (a number, or sim:PATH) (default: the file's board.bus)"
         )
         s.set_defaults(func=_cmd(kind))
