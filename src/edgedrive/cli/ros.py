@@ -25,6 +25,10 @@ def _cmd_node(a: argparse.Namespace) -> int:
 def _cmd_up(a: argparse.Namespace) -> int:
     from edgedrive.ros.launch import describe, up
 
+    if a.install_service or a.uninstall_service:
+        from edgedrive.ros.service import run_from_args
+
+        return run_from_args(a)
     if a.list or not a.profile:
         for name, text in describe():
             print(f"  {name:14s} {text}")
@@ -66,4 +70,31 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a built-in profile (see --list), a YAML file or its s3:// or gs:// URL",
     )
     s.add_argument("--list", action="store_true", help="list the built-in profiles")
+    g = s.add_argument_group("start on boot (a systemd unit; docs/robot_install.md)")
+    x = g.add_mutually_exclusive_group()
+    x.add_argument(
+        "--install-service",
+        action="store_true",
+        help="write and enable edgedrive-PROFILE.service: starts the profile at boot, restarts "
+        "it on failure, puts the motor drivers to neutral after every stop",
+    )
+    x.add_argument(
+        "--uninstall-service", action="store_true", help="stop, disable and remove that unit"
+    )
+    g.add_argument("--system", action="store_true", help="a system unit (sudo), not a user unit")
+    g.add_argument(
+        "--service-user",
+        metavar="USER",
+        help="system unit: run as USER (default: $SUDO_USER, or you)",
+    )
+    g.add_argument(
+        "--ros-setup",
+        metavar="FILE",
+        help="the setup.bash the unit sources, or none (default: the sourced colcon "
+        "workspace's install/setup.bash, else /opt/ros/$ROS_DISTRO/setup.bash, else none)",
+    )
+    g.add_argument(
+        "--workdir", metavar="DIR", help="the unit's working directory (default: the current one)"
+    )
+    g.add_argument("--dry-run", action="store_true", help="print the unit, write nothing")
     s.set_defaults(func=_cmd_up)
