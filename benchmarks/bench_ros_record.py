@@ -15,7 +15,10 @@ the recorder's own count of messages its queue refused is printed too. ``--camer
 reliable`` publishes the camera reliable (the recorder then subscribes reliable, as it follows
 the publishers' QoS); ``--counter-depth`` sets the baseline's history depth (1: the nodes'
 sensor QoS), to tell DDS's losses from the subscriber's. The load average is printed before
-and after: other jobs share the CPUs.
+and after: other jobs share the CPUs. ``--camera-profile`` picks the camera's Fast DDS
+settings: ``edgedrive`` (edgedrive's profile, as its own camera node has), ``default`` (a
+foreign driver with ROS 2's defaults) or an XML file; the subscribers always run with
+edgedrive's, and the settings in force at each end are printed.
 
     tools/loopback-only nice .venv/bin/python benchmarks/bench_ros_record.py --seconds 60
 """
@@ -170,10 +173,38 @@ def main() -> None:
     ap.add_argument("--camera-qos", choices=["sensor", "reliable"], default="sensor")
     ap.add_argument("--camera-depth", type=int, default=1, help="the camera's history depth")
     ap.add_argument("--counter-depth", type=int, default=1)
+    ap.add_argument(
+        "--camera-profile",
+        default="edgedrive",
+        help="the publishers' Fast DDS settings: edgedrive, default (ROS 2's) or an XML file",
+    )
     args = ap.parse_args()
     load0 = os.getloadavg()
+    from edgedrive.ros.context import (
+        APPLIED_VAR,
+        PROFILE_VAR,
+        PROFILE_VAR_V3,
+        RANGE_VAR,
+        SWITCH_VAR,
+        discovery_environment,
+        transport_environment,
+    )
+
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROS_")}
     env["ROS_DOMAIN_ID"] = str(args.domain)
+    for var in (PROFILE_VAR, PROFILE_VAR_V3, APPLIED_VAR, SWITCH_VAR):
+        env.pop(var, None)  # the subscribers: edgedrive's own profile
+        os.environ.pop(var, None)
+    if args.camera_profile == "default":  # a foreign driver: ROS 2's defaults, range SUBNET
+        os.environ[SWITCH_VAR] = "off"
+        os.environ[RANGE_VAR] = "SUBNET"
+    elif args.camera_profile != "edgedrive":
+        os.environ[PROFILE_VAR] = str(Path(args.camera_profile).resolve())
+    discovery_environment()
+    publisher_transport = transport_environment().message
+    sub_env = dict(env)
+    discovery_environment(sub_env)
+    subscriber_transport = transport_environment(sub_env).message
     popen = {"env": env, "stdout": subprocess.PIPE, "stderr": subprocess.STDOUT, "text": True}
 
     counter = [sys.executable, "-c", COUNTER, str(args.counter_depth), args.camera_qos]
@@ -200,6 +231,13 @@ def main() -> None:
         f"record --ros {' '.join(TOPICS)} ({args.compression}), 960x544 bgr8 at 30 Hz "
         f"({args.camera_qos}, depth {args.camera_depth}), scan 10 Hz, odom and cmd_vel 30 Hz, {args.seconds:g} s, "
         f"{os.cpu_count()} CPUs, load average {load0[0]:.2f} before, {load1[0]:.2f} after"
+    )
+    print(f"  publishers' transport:  {publisher_transport}")
+    print(f"  subscribers' transport: {subscriber_transport}")
+    cam = "reliable" if args.camera_qos == "reliable" else "best effort"
+    print(
+        f"  QoS: camera {cam}, depth {args.camera_depth}; scan best effort, depth 1; odom, "
+        f"cmd_vel reliable, depth 10; the recorder follows the publishers, depth 30"
     )
     print(
         f"  baseline (count only, depth {args.counter_depth}): CPU {100 * share_b:.1f} % of a core"

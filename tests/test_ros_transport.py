@@ -38,7 +38,8 @@ def test_edgedrive_applies_its_profile_when_the_user_set_nothing(tmp_path):
     assert choice.source == "edgedrive"
     assert env[PROFILE_VAR] == env[PROFILE_VAR_V3] == env[APPLIED_VAR] == choice.profile
     assert Path(choice.profile).read_text() == fastdds_profile_xml()
-    assert choice.profile in choice.message and "16 MB" in choice.message
+    assert choice.profile in choice.message
+    assert f"{SHM_SEGMENT_BYTES >> 20} MB segments" in choice.message
     # A child process inherits the environment: the same profile, still named edgedrive's.
     again = _choose(tmp_path, env)
     assert (again.source, again.profile) == ("edgedrive", choice.profile)
@@ -233,7 +234,11 @@ def test_raw_frames_best_effort_arrive_complete_between_two_edgedrive_processes(
                 frames.append(msg.header.frame_id)
                 sizes.add(len(msg.data))
 
-            node.create_subscription(Image, "edgedrive_test/frames", on_frame, sensor_qos())
+            # Best effort as the camera, with room for every frame: a reader's history of 1
+            # would let a busy test replace a frame before taking it, which is not transport.
+            frame_qos = sensor_qos()
+            frame_qos.depth = 2 * n
+            node.create_subscription(Image, "edgedrive_test/frames", on_frame, frame_qos)
             node.create_subscription(
                 Int32, "edgedrive_test/sent", lambda m: sent.append(m.data), command_qos()
             )

@@ -60,9 +60,12 @@ SWITCH_CHOICES = ("auto", "udp", "off")
 APPLIED_VAR = "EDGEDRIVE_DDS_PROFILE_APPLIED"
 FASTDDS_RMWS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
 
-#: Shared-memory segment per participant, bytes: about ten 960x544 bgr8 frames (1.5 MB) in
+#: Shared-memory segment per participant, bytes: about forty 960x544 bgr8 frames (1.5 MB) in
 #: flight before a writer overwrites any (Fast DDS's default, 512 KB, holds a third of one).
-SHM_SEGMENT_BYTES = 16 * 1024 * 1024
+#: Measured at load 9-11 on 2 cores, 60 Hz: 16 MB lost 271 of 1980 frames to a starved
+#: reader, 64 MB 8 of 1380. Pages count only once written: a camera's writer fills its segment
+#: over time, other processes hardly touch theirs (Docker: --shm-size above the default 64 MB).
+SHM_SEGMENT_BYTES = 64 * 1024 * 1024
 #: Descriptors a reader's shared-memory port holds (Fast DDS's default 512); a raw frame is
 #: 24 fragments of 64 KB.
 SHM_PORT_QUEUE = 1024
