@@ -5,9 +5,9 @@ catalogs, seed 001's pickle index (random bytes and small generated pickles of l
 strings); and the quirky folders real robots leave (issue 30): JetRacer names at and past the
 frame's border, tub v1 records, tub v2 folders with catalogs the manifest forgot, stray deleted
 indexes, images without records and macOS files, where every frame with a consistent label
-must be imported. ``import_dataset`` (and ``validate`` where it reads the format) must write a dataset,
-raise a project error (EmptyImportError when nothing was importable) or count the skips; never
-another exception, never open or copy the sentinel outside the source.
+must be imported. ``import_dataset`` (and ``validate`` where it reads the format) must write a
+dataset, raise a project error (EmptyImportError when nothing was importable) or count the
+skips; never another exception, never open or copy the sentinel outside the source.
 
 Fixed cases already tested explicitly: tests/test_safety_inputs.py (ASCII digits only in xy_
 names and YOLO numbers, Donkey fields of the wrong type, deep nesting, pickles declaring a

@@ -13,7 +13,8 @@ gap, which are the user's or the split's choice).
 Splits are per session (one bag is one session, named by its folder; bags whose folders share
 a name are told apart by their parent folders, ``day1_run`` and ``day2_run``, and the report
 says so). When no session lands in
-val by its name's hash (always the case with one bag), the longest session is split by time
+val by its name's hash, or every one does (one bag lands wholly in train or in val), the
+longest session is split by time
 instead: its last ``val_fraction`` becomes a session of its own, ``<name>-tail``, in val, after
 a gap of :data:`VAL_GAP_S` left out so that the frames on both sides of the cut are not
 near-duplicates. The report says so: such a val is weaker than a separate recording.
@@ -221,8 +222,9 @@ def _time_split(
         p.session: overrides.get(p.session) or split_for_session(p.session, val_fraction)
         for p in plans
     }
-    if "val" in splits.values():
-        return None
+    if "val" in splits.values() and "train" in splits.values():
+        return None  # a one-bag build whose name hashes to val would have no train: cut it
+    fell = "no session fell in val" if "val" not in splits.values() else "every session fell in val"
     longest = max(plans, key=lambda p: (p.duration_s, p.frames))
     if longest.session in overrides:
         return None  # the user placed it; not ours to cut
@@ -231,7 +233,7 @@ def _time_split(
     t_val, gap = cut.val_start, cut.gap
     n = len(plans)
     note = (
-        f"no session fell in val ({n} session{'s' if n > 1 else ''}, val sessions are picked "
+        f"{fell} ({n} session{'s' if n > 1 else ''}, val sessions are picked "
         f"by name at --val-fraction {val_fraction:g}), so {longest.session} is split by time: "
         f"its last {val_fraction:.0%} (from {t_val - longest.start_s:.1f} s) is val session "
         f"{longest.session}{TAIL_SUFFIX}, after a {gap:.1f} s gap left out. Both parts are one "
