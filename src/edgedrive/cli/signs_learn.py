@@ -83,7 +83,7 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
         group(sub, "train"),
         "signs",
         "train the road-sign detector on your boxes dataset(s) (seed 002)",
-        "edgedrive train signs --data runs/photos_ds --time-budget 900 --out runs/signs\n"
+        "edgedrive train signs --data runs/photos_ds --box-steps 3200 --out runs/signs\n"
         "edgedrive train signs --data runs/photos_ds,runs/demo_signs/data --out runs/signs\n"
         "edgedrive train signs --data runs/photos_ds --out runs/signs --resume\n"
         "torchrun --standalone --nproc-per-node 2 -m edgedrive train signs --data "
@@ -94,8 +94,10 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
         "detector.pt, metrics.json, the confusion PNGs and config.yaml under --out. Images of "
         "another size are resized to the model's 300x150 px, as the runtime does. Uses CUDA "
         "when present. --resume starts from the weights of --out's detector.pt (same arch) "
-        "instead of random ones and trains for the new budget. --data and --out may be s3:// "
-        "or gs:// URLs. Under torchrun each process takes its share of --batch-size (the "
+        "instead of random ones and trains for the new budget. Each stage stops at the first "
+        "of --box-steps / --classifier-steps, --epochs and --time-budget; steps and epochs give "
+        "the same model for a seed on any load, a time budget does not. --data and --out may "
+        "be s3:// or gs:// URLs. Under torchrun each process takes its share of --batch-size (the "
         "global batch) and rank 0 alone writes (docs/scaling.md).",
     )
     s.add_argument(
@@ -111,8 +113,16 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
         help="start from --out's detector.pt instead of random weights",
     )
     add_config_file(s, C)
+    config_arg(s, C, "box_steps", "--box-steps", type=POSITIVE_INT, metavar="N",
+               help="box-stage steps (the same model for a seed on any load)")  # fmt: skip
+    config_arg(s, C, "classifier_steps", "--classifier-steps", type=POSITIVE_INT, metavar="N",
+               help="fcos_cls: crop-classifier steps")  # fmt: skip
     config_arg(s, C, "time_budget_s", "--time-budget", type=number(float, 0, above=True),
-               metavar="S", help="training seconds (box stage and classifier together)")  # fmt: skip
+               metavar="S", help="also stop after S training seconds (box stage and classifier "
+               "together), if sooner; the model then depends on the machine's load")  # fmt: skip
+    config_arg(s, C, "max_train_s", "--max-train-s", type=number(float, 0, above=True),
+               metavar="S", help="safety cap: stop after S seconds with a warning, recorded in "
+               "metrics.json")  # fmt: skip
     config_arg(s, C, "epochs", "--epochs", type=POSITIVE_INT,
                help="stop after this many epochs per stage, if sooner")  # fmt: skip
     config_arg(s, C, "arch", "--arch", choices=["fcos_cls", "fcos_tiny"],

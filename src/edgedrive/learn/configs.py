@@ -76,12 +76,23 @@ class TrainLineConfig(StrictModel):
 class TrainDetectorConfig(StrictModel):
     """A sign detector's training run (``learn.detector.train.train_detector``).
 
-    Training stops after ``epochs`` or after ``time_budget_s`` seconds, whichever comes first
-    (give at least one); the learning-rate schedule follows the time budget when it is set.
+    Each stage stops at the first of its limits: ``box_steps`` (the box stage, or the whole
+    one-stage model) or ``classifier_steps`` (``fcos_cls``'s crop classifier), ``epochs`` per
+    stage, and ``time_budget_s`` seconds of wall time (split by ``classifier_fraction``); the
+    learning-rate schedule follows the nearest. Steps and epochs give the same model for the
+    same seed however busy the machine is; a time budget does not. ``max_train_s`` is only a
+    safety cap: the schedule ignores it, and a stage it cuts short is recorded and warned of.
     """
 
+    #: Box-stage optimizer steps (batch ``batch_size``); the default is about 10 minutes on
+    #: 2 idle cores of an AMD EPYC on the signs demo's data (docs/detector.md).
+    box_steps: int | None = Field(3200, ge=1)
+    #: ``fcos_cls``: crop-classifier steps (batch 128); the default is about 4-5 minutes there.
+    classifier_steps: int | None = Field(5000, ge=1)
     epochs: int | None = Field(None, ge=1)
-    time_budget_s: float | None = Field(900.0, gt=0)
+    time_budget_s: float | None = Field(None, gt=0)
+    #: Wall-clock safety cap (s) on the whole training; None: none.
+    max_train_s: float | None = Field(None, gt=0)
     seed: int = Field(0, ge=0)
     arch: DetectorArch = "fcos_cls"
     batch_size: int = Field(16, ge=1)
@@ -100,7 +111,8 @@ class TrainDetectorConfig(StrictModel):
     log_every: int = Field(20, ge=1)
     #: Decode the training images once instead of every epoch (~135 kB each in memory).
     cache_images: bool = True
-    #: ``fcos_cls``: the share of the budget the crop classifier gets (the box stage the rest).
+    #: ``fcos_cls``: the share of ``time_budget_s`` the crop classifier gets (the box stage the
+    #: rest); steps are per stage and need no share.
     classifier_fraction: float = Field(0.3, gt=0, lt=1)
     #: Ignored boxes with these reasons are signs to the one-class box stage (a sign too small
     #: or too cut to read is still a sign); the classifier never trains on them, and the
@@ -112,6 +124,9 @@ class TrainDetectorConfig(StrictModel):
 
     @model_validator(mode="after")
     def _some_limit(self) -> TrainDetectorConfig:
-        if self.epochs is None and self.time_budget_s is None:
-            raise ValueError("give epochs or time_budget_s (or both)")
+        other = self.epochs is not None or self.time_budget_s is not None
+        if self.box_steps is None and not other:
+            raise ValueError("give box_steps, epochs or time_budget_s")
+        if self.arch == "fcos_cls" and self.classifier_steps is None and not other:
+            raise ValueError("arch fcos_cls: give classifier_steps, epochs or time_budget_s")
         return self

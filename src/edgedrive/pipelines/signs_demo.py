@@ -3,8 +3,10 @@
 1. build the sign-detection data from simulator scenes (:mod:`edgedrive.data.sign_data`):
    train/val scenes under training conditions, test scenes under held-out conditions; export it
    to YOLO format too;
-2. train the detector (:func:`edgedrive.learn.detector.train.train_detector`) within a time budget
-   (15 minutes; ``quick``: under a minute) and export it to ONNX;
+2. train the detector (:func:`edgedrive.learn.detector.train.train_detector`) for a fixed
+   number of steps (``TrainDetectorConfig``'s defaults, about 15 minutes on 2 idle cores;
+   ``quick``: :data:`QUICK_STEPS`, under a minute), so that a seed gives the same model however
+   busy the machine is, and export it to ONNX;
 3. evaluate the ONNX model through the robot-side runtime on the held-out test split (mAP50,
    mAP50-95, per-class precision/recall at the sign controller's confidence
    :data:`~edgedrive.signs.CONTROLLER_CONFIDENCE`, confusion matrix);
@@ -30,8 +32,13 @@ from edgedrive.outputs import relocated, replaced_output
 from edgedrive.pipelines.steps import StepTimer
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
-QUICK_TRAIN_S = 45.0
-FULL_TRAIN_S = 900.0
+#: ``quick``'s training, in steps (box stage, crop classifier): about 30 s on 2 idle cores.
+QUICK_STEPS = (100, 200)
+#: Wall-clock safety caps on the training (s), about 8x what it takes on 2 idle cores of an
+#: AMD EPYC (a shared 2-core machine at load 7 trains about 4x slower): reaching one warns
+#: and is recorded in the report, it is not the budget.
+QUICK_MAX_TRAIN_S = 480.0
+FULL_MAX_TRAIN_S = 7200.0
 DETECT_EVERY = 3  # the detector runs at 10 Hz on the 30 Hz camera (the seed's YOLO: ~2-5 Hz)
 
 
@@ -115,7 +122,6 @@ def _run_signs_demo(
     timer = StepTimer()
     timings = timer.seconds
     cfg = SignDataConfig.quick() if quick else SignDataConfig()
-    budget = QUICK_TRAIN_S if quick else FULL_TRAIN_S
     metrics: dict[str, Any] = {}
 
     if model is None:
@@ -136,21 +142,29 @@ def _run_signs_demo(
             flush=True,
         )
 
-        with timer.step("train_s", f"[2/4] training the detector for {budget:.0f} s"):
-            train_cfg = TrainDetectorConfig(
-                time_budget_s=budget,
-                seed=seed,
-                threads=max(jobs, 1),
-                log_every=10 if quick else 50,
-            )
+        # Quick: its own steps; the full demo: TrainDetectorConfig's defaults.
+        given = dict(zip(("box_steps", "classifier_steps"), QUICK_STEPS, strict=True))
+        train_cfg = TrainDetectorConfig(
+            **(given if quick else {}),
+            max_train_s=QUICK_MAX_TRAIN_S if quick else FULL_MAX_TRAIN_S,
+            seed=seed,
+            threads=max(jobs, 1),
+            log_every=10 if quick else 50,
+        )
+        with timer.step(
+            "train_s",
+            f"[2/4] training the detector: {train_cfg.box_steps} box steps, "
+            f"{train_cfg.classifier_steps} classifier steps (cap {train_cfg.max_train_s:.0f} s)",
+        ):
             metrics = train_detector(data_dir, out / "train", train_cfg)
             onnx_path = export_sign_model(
                 out / "train" / "detector.pt", out / "detector.onnx", data=data_dir, latency_runs=0
             ).fp32
         print(
-            f"      {metrics['steps']} steps, {metrics['images_seen']} images "
-            f"({metrics['train_images_per_s']} images/s); exported {onnx_path.name} "
-            f"({timings['train_s']:.0f} s)",
+            f"      {metrics['steps']} box steps, {metrics['images_seen']} images "
+            f"({metrics['train_images_per_s']} images/s), "
+            f"{(metrics.get('classifier') or {}).get('steps', 0)} classifier steps; exported "
+            f"{onnx_path.name} ({timings['train_s']:.0f} s)",
             flush=True,
         )
     else:
@@ -291,6 +305,23 @@ def _height_range(lo: float, hi: float | None) -> str:
     return f">= {lo:.0f}" if hi is None else f"{lo:.0f}-{hi:.0f}"
 
 
+def _budget_line(tr: dict[str, Any]) -> str:
+    """The training budget in words, and loudly when the wall-clock cap cut it short."""
+    b = tr.get("budget") or {}
+    cls = (tr.get("classifier") or {}).get("steps")
+    text = f"{tr.get('steps', '-')} box steps" + (f", {cls} classifier steps" if cls else "")
+    if b.get("box_steps") is not None:
+        text += f" of a budget of {b['box_steps']} / {b.get('classifier_steps') or '-'} steps"
+    if b.get("time_budget_s") is not None:
+        text += f", time budget {b['time_budget_s']:.0f} s (the model depends on the load)"
+    if b.get("capped_stages"):
+        text += (
+            f", **STOPPED BY THE WALL-CLOCK CAP ({b['max_train_s']:.0f} s) in the "
+            f"{' and '.join(b['capped_stages'])} stage: not the seed's model**"
+        )
+    return text
+
+
 def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
     """report.md: detection on held-out scenes, the closed-loop scenarios, pictures, timings."""
     test = s["detection_test"]
@@ -412,7 +443,7 @@ Sign events on the course (ONNX detector):
 ## Time
 
 data {t.get("data_s", 0):.0f} s, training and export {t.get("train_s", 0):.0f} s
-({tr.get("images_seen", "-")} images, {tr.get("train_images_per_s", "-")} images/s, {tr.get("threads", "-")}
+({_budget_line(tr)}; {tr.get("images_seen", "-")} images, {tr.get("train_images_per_s", "-")} images/s, {tr.get("threads", "-")}
 threads), evaluation {t["evaluate_s"]:.0f} s, scenarios {t["scenarios_s"]:.0f} s: **{t["total_s"]:.0f} s in
 all** on {s["machine"]["cpu_count"]} CPU cores (shared).
 """

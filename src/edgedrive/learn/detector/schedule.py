@@ -7,6 +7,11 @@ import time
 from dataclasses import dataclass, field
 
 
+def now() -> float:
+    """The training clock (s, monotonic); one place, so a test can run it fast or slow."""
+    return time.perf_counter()
+
+
 def lr_at(progress: float, base_lr: float, warmup: float = 0.03) -> float:
     """Linear warm-up, then cosine decay to 2% of ``base_lr``; progress in [0, 1]."""
     if progress < warmup:
@@ -17,15 +22,36 @@ def lr_at(progress: float, base_lr: float, warmup: float = 0.03) -> float:
 
 @dataclass
 class Limit:
-    """A stage's stopping rule: ``epochs`` or ``budget_s`` of wall time, whichever comes first."""
+    """A stage's stopping rule: ``steps``, ``epochs`` or ``budget_s`` of wall time, whichever
+    comes first, and the learning-rate schedule follows the nearest of them.
+
+    ``steps`` and ``epochs`` give the same model for the same seed however busy the machine
+    is; ``budget_s`` does not. ``deadline`` (a time on :func:`now`'s clock, s) is a safety cap
+    only: the schedule never follows it, and a stage stopped by it says so (:attr:`capped`),
+    since its model is then not the one its steps would have given.
+    """
 
     epochs: int | None
     budget_s: float | None
-    t0: float = field(default_factory=time.perf_counter)
+    t0: float = field(default_factory=lambda: now())  # looked up at each call, as progress does
+    steps: int | None = None
+    deadline: float | None = None
+    #: Set once the stage stopped at ``deadline`` (before its steps, epochs or budget).
+    capped: bool = False
 
     def progress(self, step: int, steps_per_epoch: int) -> float:
-        """Fraction of the stage done, from the time budget when set, else from the steps."""
+        """Fraction of the stage done: the largest of the time budget's, the epochs' and the
+        steps' fractions (those that are set)."""
+        done = []
         if self.budget_s is not None:
-            return (time.perf_counter() - self.t0) / self.budget_s
-        assert self.epochs is not None
-        return step / (self.epochs * steps_per_epoch)
+            done.append((now() - self.t0) / self.budget_s)
+        if self.epochs is not None:
+            done.append(step / (self.epochs * steps_per_epoch))
+        if self.steps is not None:
+            done.append(step / self.steps)
+        assert done, "a Limit needs steps, epochs or budget_s"
+        return max(done)
+
+    def past_deadline(self) -> bool:
+        """Whether the safety cap has passed (never, without one)."""
+        return self.deadline is not None and now() >= self.deadline

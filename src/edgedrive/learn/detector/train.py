@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -33,7 +34,7 @@ from edgedrive.learn.detector.model import (
     save_detector_checkpoint,
 )
 from edgedrive.learn.detector.samples import as_input, gt_of, load_rgb, read_training_samples
-from edgedrive.learn.detector.schedule import Limit, lr_at
+from edgedrive.learn.detector.schedule import Limit, lr_at, now
 from edgedrive.learn.detector.train_classifier import (
     classifier_bf16_default,
     fit_classifier,
@@ -97,9 +98,14 @@ def _fit_boxes(
         else:
             order = rng.permutation(len(train))
         for b in range(steps_per_epoch):
-            (progress,) = ddp.agree_max([limit.progress(step, steps_per_epoch)], ctx)
+            progress, over = ddp.agree_max(
+                [limit.progress(step, steps_per_epoch), float(limit.past_deadline())], ctx
+            )
             if progress >= 1.0:
                 stop = True
+                break
+            if over:
+                limit.capped = stop = True
                 break
             for g in opt.param_groups:
                 g["lr"] = lr_at(progress, lr)
@@ -131,7 +137,7 @@ def _fit_boxes(
                 history.append(
                     {
                         "step": step,
-                        "t_s": round(time.perf_counter() - limit.t0, 1),
+                        "t_s": round(now() - limit.t0, 1),
                         "loss": round(float(loss.item()), 4),
                         **{k: round(float(v.item()), 4) for k, v in losses.items()},
                     }
@@ -141,11 +147,14 @@ def _fit_boxes(
             epoch += 1
             if on_epoch is not None:
                 done = {"epoch": epoch, "step": step, "seen": seen, "history": history}
-                on_epoch({**done, "elapsed_s": time.perf_counter() - limit.t0}, opt)
+                on_epoch({**done, "elapsed_s": now() - limit.t0}, opt)
             if limit.epochs is not None and epoch >= limit.epochs:
                 stop = True
     seen = int(ddp.mean_over_processes(0.0, seen, ctx)[1])  # images over every process
-    return {"steps": step, "epochs_completed": epoch, "images_seen": seen, "history": history}
+    return {
+        "steps": step, "epochs_completed": epoch, "images_seen": seen, "capped": limit.capped,
+        "history": history,
+    }  # fmt: skip
 
 
 @torch.no_grad()
@@ -249,7 +258,7 @@ class _ElasticSaver:
             return
         extra.update(
             ranks=ranks,
-            train_elapsed_s=time.perf_counter() - self.t0,
+            train_elapsed_s=now() - self.t0,
             train_cpu_s=time.process_time() - self.cpu0,
         )
         ddp.save_last(self.out, epoch, self.model, opt, None, history, None, extra=extra)
@@ -297,6 +306,46 @@ class _ElasticSaver:
         return save
 
 
+def _budget_record(
+    cfg: TrainDetectorConfig,
+    box: dict[str, Any],
+    classifier: dict[str, Any] | None,
+    two_stage: bool,
+    train_s: float,
+) -> dict[str, Any]:
+    """What the run was asked to train and what stopped it, for metrics.json; warns on stderr
+    when the wall-clock cap (``max_train_s``) cut a stage short, since that model is then not
+    the one its steps give on an idle machine."""
+    capped = [
+        name for name, st in (("boxes", box), ("classifier", classifier)) if st and st.get("capped")
+    ]
+    rec: dict[str, Any] = {
+        "box_steps": cfg.box_steps,
+        "classifier_steps": cfg.classifier_steps if two_stage else None,
+        "epochs": cfg.epochs,
+        "time_budget_s": cfg.time_budget_s,
+        # Steps or epochs alone: the same seed gives the same model however busy the machine.
+        "load_independent": cfg.time_budget_s is None and not capped,
+        "max_train_s": cfg.max_train_s,
+        "capped_stages": capped,
+    }
+    if capped:
+        msg = (
+            f"train_detector: WARNING: the wall-clock cap max_train_s={cfg.max_train_s} s "
+            f"stopped the {' and '.join(capped)} stage(s) after {train_s:.0f} s, before their "
+            f"budget (box stage at step {box['steps']} of {cfg.box_steps}"
+            + (
+                f", classifier at step {classifier['steps']} of {cfg.classifier_steps}"
+                if classifier
+                else ""
+            )
+            + "): this model is not the one the seed gives on an idle machine"
+        )
+        print(msg, file=sys.stderr, flush=True)
+        rec["warning"] = msg
+    return rec
+
+
 def train_detector(
     data: str | Path | Sequence[str | Path],
     out_dir: str | Path,
@@ -308,9 +357,12 @@ def train_detector(
     ``val`` and ``test``; write the run to ``out_dir``; returns the metrics dict.
 
     ``cfg`` holds every choice (default: ``TrainDetectorConfig()``). For ``fcos_cls`` the box
-    stage gets ``1 - classifier_fraction`` of the budget, the crop classifier the rest (with
-    ``epochs``: that many epochs each), then the confidence is calibrated on ``val``; all of
-    it counts as training time. ``resume_from``: a checkpoint of the same arch whose weights
+    stage trains ``box_steps`` steps and the crop classifier ``classifier_steps`` (with
+    ``epochs``: at most that many epochs each; with ``time_budget_s``: the box stage within
+    ``1 - classifier_fraction`` of it, the classifier the rest), then the confidence is
+    calibrated on ``val``; all of it counts as training time. ``max_train_s`` only caps it:
+    metrics.json's ``budget`` records the limits and any stage the cap cut short (with a
+    warning on stderr). ``resume_from``: a checkpoint of the same arch whose weights
     training starts from (instead of random ones), with a fresh schedule over the new budget.
     Writes ``detector.pt`` (weights-only checkpoint), ``metrics.json``, ``config.yaml`` and
     ``confusion_{val,test}.png``. Images of another size than the model's are resized to it
@@ -372,7 +424,7 @@ def _train_detector(
         classes, cfg.flip_prob, rng, photometric=cfg.photometric, one_class=two_stage,
         sign_reasons=cfg.box_sign_reasons,
     )  # fmt: skip
-    t0, cpu0 = time.perf_counter(), time.process_time()
+    t0, cpu0 = now(), time.process_time()
     # torchrun restarted the group (--max-restarts): every rank goes on from rank 0's last.pt.
     last = _load_elastic(out, model, ctx, rng) if ddp.resuming_after_restart(ctx) else None
     if last is not None:
@@ -382,14 +434,19 @@ def _train_detector(
     elastic = _ElasticSaver(out, model, ctx, rng, t0, cpu0, last)
     cache = [load_rgb(s.image) for s in train] if cfg.cache_images else None
     budget = cfg.time_budget_s
+    # The safety cap counts from the start of training, time before a restart included.
+    deadline = None if cfg.max_train_s is None else t0 + cfg.max_train_s
     box_share = (1.0 - cfg.classifier_fraction) if two_stage else 1.0
     if last is not None and last["stage"] == "classifier":
         stats = last["box_stats"]  # the box stage finished before the restart
     else:
-        box_budget = None if budget is None else budget * box_share - (time.perf_counter() - t0)
-        box_limit = Limit(cfg.epochs, box_budget)
+        box_budget = None if budget is None else budget * box_share - (now() - t0)
+        box_limit = Limit(cfg.epochs, box_budget, steps=cfg.box_steps, deadline=deadline)
         if last is not None:
-            box_limit = Limit(cfg.epochs, last["box_budget_s"], box_limit.t0 - last["elapsed_s"])
+            box_limit = Limit(
+                cfg.epochs, last["box_budget_s"], box_limit.t0 - last["elapsed_s"],
+                steps=cfg.box_steps, deadline=deadline,
+            )  # fmt: skip
         stats = _fit_boxes(
             ddp.wrap_model(boxer, ctx, find_unused=True), train, cache, aug, dev, box_limit,
             batch_size=cfg.batch_size, lr=cfg.lr, weight_decay=cfg.weight_decay,
@@ -399,12 +456,15 @@ def _train_detector(
     extra: dict[str, Any] = {}
     if two_stage:
         assert isinstance(model, TwoStageSignDetector)
-        cls_budget = None if budget is None else budget - (time.perf_counter() - t0)
-        cls_limit = Limit(cfg.epochs, cls_budget)
+        cls_budget = None if budget is None else budget - (now() - t0)
+        cls_limit = Limit(cfg.epochs, cls_budget, steps=cfg.classifier_steps, deadline=deadline)
         cls_resume = None
         if last is not None and last["stage"] == "classifier":
             set_rng_state(rng, last["cls_start_rng"])  # the crop set is cut again, alike
-            cls_limit = Limit(cfg.epochs, last["cls_budget_s"], cls_limit.t0 - last["elapsed_s"])
+            cls_limit = Limit(
+                cfg.epochs, last["cls_budget_s"], cls_limit.t0 - last["elapsed_s"],
+                steps=cfg.classifier_steps, deadline=deadline,
+            )  # fmt: skip
             if last["optimizer"] is not None:  # None: written when the stage began
                 cls_resume = {k: last[k] for k in ("step", "optimizer", "rng_state")}
         bf16 = classifier_bf16_default(dev) if cfg.classifier_bf16 is None else cfg.classifier_bf16
@@ -424,7 +484,8 @@ def _train_detector(
         print(json.dumps(extra), flush=True)
     if not main:
         return {}
-    train_s = time.perf_counter() - t0
+    train_s = now() - t0
+    budget_record = _budget_record(cfg, stats, extra.get("classifier"), two_stage, train_s)
     # CPU seconds used: on a shared machine, wall time alone does not say how fast it trains.
     train_cpu_s = time.process_time() - cpu0
 
@@ -446,6 +507,7 @@ def _train_detector(
         "n_train": len(train),
         "n_val": len(by_split["val"]),
         "box_sign_reasons": list(cfg.box_sign_reasons) if two_stage else [],
+        "budget": budget_record,
         **({"resumed_from": resumed} if resumed else {}),
         "restarts": ddp.restart_count(),
         **({"elastic_resume": last["resumed_after"]} if last is not None else {}),

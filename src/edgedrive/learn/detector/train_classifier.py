@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -21,7 +20,7 @@ from edgedrive.errors import UserError
 from edgedrive.learn import distributed as ddp
 from edgedrive.learn.detector.augment import Photometric
 from edgedrive.learn.detector.samples import as_input, ignored_xyxy, load_rgb, xyxy
-from edgedrive.learn.detector.schedule import Limit, lr_at
+from edgedrive.learn.detector.schedule import Limit, lr_at, now
 from edgedrive.learn.distributed import DistContext
 from edgedrive.learn.sign_classifier import SignClassifier, crop, square_rois
 from edgedrive.learn.sign_synth import BoxSample
@@ -167,13 +166,14 @@ def fit_classifier(
     net = ddp.wrap_model(clf, ctx)
     net.train()
     while True:
-        progress = limit.progress(step, steps_per_epoch)
-        if limit.epochs is not None:
-            # Whichever comes first, the budget or the epochs (the box stage counts its epochs;
-            # the progress alone follows the budget when one is set).
-            progress = max(progress, step / (limit.epochs * steps_per_epoch))
-        (progress,) = ddp.agree_max([progress], ctx)
+        # The nearest of the steps, the epochs (of the crop set) and the time budget.
+        progress, over = ddp.agree_max(
+            [limit.progress(step, steps_per_epoch), float(limit.past_deadline())], ctx
+        )
         if progress >= 1.0:
+            break
+        if over:
+            limit.capped = True
             break
         for g in opt.param_groups:
             g["lr"] = lr_at(progress, lr)
@@ -192,11 +192,12 @@ def fit_classifier(
         opt.step()
         step += 1
         if on_epoch is not None and step % steps_per_epoch == 0:
-            on_epoch({"step": step, "elapsed_s": time.perf_counter() - limit.t0}, opt)
+            on_epoch({"step": step, "elapsed_s": now() - limit.t0}, opt)
     clf.to(memory_format=torch.contiguous_format)
     clf.eval()
     out: dict[str, Any] = {
-        "steps": step, "crops_seen": step * share * ctx.world_size, "bf16": bf16, **counts
+        "steps": step, "crops_seen": step * share * ctx.world_size, "bf16": bf16,
+        "capped": limit.capped, **counts,
     }  # fmt: skip
     if val and ctx.is_main:
         xv, yv, _ = _crop_set(val, None, rng, jitters=1, negatives_per_image=0, background=bg)
