@@ -150,6 +150,41 @@ def fetch_models(text: str, stand_ins: Collection[str]) -> tuple[list[str], dict
     return models, {m: g for m, g in zip(models, given, strict=True) if is_remote(g)}
 
 
+def add_require(parser: argparse.ArgumentParser, metrics: dict[str, Any]) -> None:
+    """``--require NAME=VALUE,...``: targets on ``metrics`` (edgedrive.eval.require); the verb
+    ends with :func:`print_verdict`, exit 1 when one is not met."""
+    from edgedrive.errors import UserError
+    from edgedrive.eval.require import parse_requirements
+
+    def parse(text: str) -> dict[str, float]:
+        try:
+            return parse_requirements(text, metrics)
+        except UserError as err:  # argparse shows an ArgumentTypeError's own words
+            raise argparse.ArgumentTypeError(str(err).removeprefix("--require: ")) from None
+
+    names = ", ".join(
+        f"{k} ({'>=' if m.higher_is_better else '<='}, {m.description})" for k, m in metrics.items()
+    )
+    parser.add_argument(
+        "--require",
+        type=parse,
+        metavar="NAME=VALUE,...",
+        help=f"targets; exit 1 when one is not met (the verdict line says which): {names} "
+        "(default: none, the verdict only reports)",
+    )
+
+
+def print_verdict(
+    values: dict[str, float | None], a: argparse.Namespace, metrics: dict[str, Any]
+) -> int:
+    """Print the verdict line for ``values`` against ``--require``; the exit code."""
+    from edgedrive.eval.require import verdict
+
+    ok, line = verdict(values, getattr(a, "require", None), metrics)
+    print(line)
+    return 0 if ok else 1
+
+
 def local_outputs(a: argparse.Namespace) -> list[str]:
     """``--out`` for the clean-up on failure (``set_defaults(outputs=local_outputs)``): none
     when it is unset or a URL, whose staging folder is uploaded only on success."""

@@ -11,12 +11,14 @@ from edgedrive.cli.common import (
     POSITIVE_INT,
     SEED_HELP,
     add_config_file,
+    add_require,
     config_arg,
     config_from_args,
     fetch_models,
     group,
     local_outputs,
     number,
+    print_verdict,
     split_list,
     verb,
 )
@@ -123,10 +125,17 @@ def _cmd_eval(a: argparse.Namespace) -> int:
             address=a.ray_address,
             model_sources=sources,
         )
+    from edgedrive.eval.require import LINE_METRICS
+
     ok = sum(r.laps_completed for r in results)
     total = sum(r.laps_attempted for r in results)
     print(f"{ok}/{total} laps completed; wrote {a.out}/results.json and trajectories.png")
-    return 0
+    values = {
+        "laps": ok / total if total else None,
+        "cte_mean_cm": max((100 * r.mean_cross_track_error_m for r in results), default=None),
+        "cte_max_cm": max((100 * r.max_cross_track_error_m for r in results), default=None),
+    }
+    return print_verdict(values, a, LINE_METRICS)
 
 
 def _cmd_check_model(a: argparse.Namespace) -> int:
@@ -337,6 +346,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval", help="output folder (or s3://, gs:// URL)")
+    from edgedrive.eval.require import LINE_METRICS
+
+    add_require(s, LINE_METRICS)
     s.set_defaults(func=_cmd_eval, outputs=local_outputs)
 
     # -- check -------------------------------------------------------------------------------

@@ -8,10 +8,12 @@ import argparse
 from edgedrive.cli.common import (
     CONDITION_HELP,
     POSITIVE_INT,
+    add_require,
     fetch_models,
     group,
     local_outputs,
     number,
+    print_verdict,
     split_list,
     verb,
 )
@@ -87,7 +89,20 @@ def _cmd_eval_pilot(a: argparse.Namespace) -> int:
             + (f"{100 * m['speed_ratio']:.0f}% of the expert's" if m["speed_ratio"] else "-")
         )
     print(f"wrote {a.out}/report.json and trajectories.png")
-    return 0
+    from edgedrive.eval.require import PILOT_METRICS
+
+    by = rep["by_model"]
+
+    def worst(key: str, higher_is_better: bool) -> float | None:
+        vals = [float(m[key]) for m in by if m.get(key) is not None]
+        return (min if higher_is_better else max)(vals) if vals else None
+
+    laps = [m["laps_completed"] / m["laps_target"] for m in by if m["laps_target"]]
+    values = {"laps": min(laps) if laps else None}
+    values.update(
+        {k: worst(k, m.higher_is_better) for k, m in PILOT_METRICS.items() if k != "laps"}
+    )
+    return print_verdict(values, a, PILOT_METRICS)
 
 
 def _add_eval_flags(s: argparse.ArgumentParser) -> None:
@@ -180,6 +195,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval_pilot", help="output folder (or s3://, gs:// URL)")
+    from edgedrive.eval.require import PILOT_METRICS
+
+    add_require(s, PILOT_METRICS)
     s.set_defaults(func=_cmd_eval_pilot, outputs=local_outputs)
     register_dagger(sub)
 

@@ -13,11 +13,13 @@ from edgedrive.cli.common import (
     POSITIVE_INT,
     SEED_HELP,
     add_config_file,
+    add_require,
     config_arg,
     config_from_args,
     group,
     local_outputs,
     number,
+    print_verdict,
     split_list,
     verb,
 )
@@ -39,6 +41,19 @@ def _cmd_eval_signs(a: argparse.Namespace) -> int:
 
     if (a.data is None) == (a.world is None):
         raise UserError("give --data DATASET (offline) or --world WORLD (closed loop), not both")
+    from edgedrive.eval.require import SIGNS_CLOSED_LOOP_METRICS, SIGNS_OFFLINE_METRICS
+
+    mode, allowed = (
+        ("offline (--data)", SIGNS_OFFLINE_METRICS)
+        if a.data is not None
+        else ("closed loop (--world)", SIGNS_CLOSED_LOOP_METRICS)
+    )
+    other = sorted(set(a.require or ()) - set(allowed))
+    if other:
+        raise UserError(
+            f"--require {', '.join(other)}: not a metric of the {mode} score; it has "
+            f"{', '.join(allowed)}"
+        )
     cfg = config_from_args(EvalSignsConfig, a)
     if a.data is not None and (a.engine != "local" or a.jobs > 1):
         raise UserError("--engine/--jobs: the closed loop (--world) runs as tasks; offline "
@@ -60,6 +75,15 @@ def _cmd_eval_signs(a: argparse.Namespace) -> int:
                 det, input_dataset(a.data), out, split=cfg.split, conf=cfg.conf, model=a.model
             )
             print(format_offline(res))
+            metrics = SIGNS_OFFLINE_METRICS
+            per = res["per_class"].values()
+            recalls = [v["recall"] for v in per if v["recall"] is not None]
+            precisions = [v["precision"] for v in per if v["precision"] is not None]
+            values = {
+                "map50": res["map50"],
+                "recall_min": min(recalls) if recalls else None,
+                "precision_min": min(precisions) if precisions else None,
+            }
         else:
             from edgedrive.eval.signs_closed_loop import (
                 DetectorSpec,
@@ -78,9 +102,19 @@ def _cmd_eval_signs(a: argparse.Namespace) -> int:
                 engine=a.engine, jobs=a.jobs, address=a.ray_address, detector_spec=spec,
             )  # fmt: skip
             print(format_closed_loop(res))
+            metrics = SIGNS_CLOSED_LOOP_METRICS
+            summary, runs = res["summary"], res["scenarios"]
+            values = {
+                "scenarios": summary["passed"] / summary["scenarios"]
+                if summary["scenarios"]
+                else None,
+                "collisions": summary["collisions"],
+                "actions_wrong": sum(r["actions_wrong"] for r in runs),
+                "actions_missed": sum(r["actions_missed"] for r in runs),
+            }
         save_config(cfg, out)
     print(f"wrote {a.out}/results.json, confusion.png and config.yaml")
-    return 0
+    return print_verdict(values, a, metrics)
 
 
 def _report_unknown(det, model: str) -> None:
@@ -150,6 +184,9 @@ def _register_eval_signs(sub: argparse._SubParsersAction) -> None:
     from edgedrive.scale.cli import add_engine_flags
 
     add_engine_flags(s, "closed-loop scenarios")
+    from edgedrive.eval.require import SIGNS_CLOSED_LOOP_METRICS, SIGNS_OFFLINE_METRICS
+
+    add_require(s, {**SIGNS_OFFLINE_METRICS, **SIGNS_CLOSED_LOOP_METRICS})
     s.set_defaults(func=_cmd_eval_signs, outputs=local_outputs)
 
 
