@@ -43,6 +43,7 @@ BENCHES: dict[str, Bench] = {
         ("{pilot_run}", "--out", "{work}/pilot_kernels"), needs_pilot_run=True
     ),
     "bench_pilot_archs.py": Bench(("--out", "{work}/pilot_archs")),
+    "bench_drivers.py": Bench(ros=True),
     "bench_ros_latency.py": Bench(ros=True),
     "bench_ros_record.py": Bench(ros=True),
     "bench_predict_service.py": Bench(ros=True),

@@ -236,7 +236,14 @@ def _cmd(kind: str) -> Callable[[argparse.Namespace], int]:
         from edgedrive.hardware.motors.calibration import save_calibration, with_values
         from edgedrive.hardware.motors.neutral import write_neutral
         from edgedrive.hardware.motors.node_support import bus_param
+        from edgedrive.storage.paths import refuse_url
 
+        refuse_url(
+            a.file,
+            "FILE",
+            "the calibration is read and written beside the robot's driver",
+            "calibrate into a local file, then `edgedrive storage push` its folder",
+        )
         path = Path(a.file)
         bus = bus_param(a.bus) if a.bus else None
         if a.neutral:
