@@ -20,7 +20,6 @@ from edgedrive.ros import service
 from edgedrive.ros.service import (
     default_ros_setup,
     install,
-    params_path,
     render_unit,
     spec_for,
     uninstall,
@@ -36,7 +35,7 @@ nodes:
     parameters: {model: models/pilot.onnx, output: car}
   - name: car
     node: car_driver
-    parameters: {i2c_bus: 1, address: 64, calibration: calib/car.yaml}
+    parameters: {bus: "1", calibration: calib/car.yaml, cmd_timeout: 0.25}
 """
 
 
@@ -89,7 +88,7 @@ def _spec(robot: dict[str, Path], **kw: object) -> service.ServiceSpec:
 
 def test_user_unit_contents(robot: dict[str, Path], tmp_path: Path) -> None:
     spec = _spec(robot)
-    unit = parse_unit(render_unit(spec, home=tmp_path))
+    unit = parse_unit(render_unit(spec))
     assert spec.unit_name == "edgedrive-my-car.service"
     (start,) = unit["Service.ExecStart"]
     argv = shlex.split(start)
@@ -117,13 +116,12 @@ def test_user_unit_contents(robot: dict[str, Path], tmp_path: Path) -> None:
     env = unit_env(unit)
     assert env["ROS_DOMAIN_ID"] == "7" and env["ROS_LOCALHOST_ONLY"] == "1"
     assert "HOME" not in env  # only the ROS settings travel
-    # The car driver's one-shot neutral after every stop, with its own parameters.
+    # The car driver's one-shot neutral after every stop: its calibration (made absolute from
+    # the working directory, where the driver reads it) and bus; no ROS needed, none sourced.
     (stop,) = unit["Service.ExecStopPost"]
-    stop_inner = shlex.split(shlex.split(stop)[2])
-    params = params_path(spec, "car", tmp_path)
-    assert stop_inner[3:] == [
-        "exec", str(robot["python"]), "-m", "edgedrive", "node", "car_driver", "--neutral",
-        "--ros-args", "-r", "__node:=car", "--params-file", str(params),
+    assert shlex.split(stop) == [
+        str(robot["python"]), "-m", "edgedrive", "calibrate", "car",
+        str(robot["work"] / "calib" / "car.yaml"), "--neutral", "--bus", "1",
     ]  # fmt: skip
 
 
@@ -131,15 +129,21 @@ def test_no_driver_no_neutral_and_wheel_ros(robot: dict[str, Path], tmp_path: Pa
     """A profile without a motor driver of edgedrive's has no ExecStopPost; with the ros
     extra's wheels (no setup file) python runs directly."""
     robot["profile"].write_text(PROFILE.split("  - name: car")[0])
-    unit = parse_unit(render_unit(_spec(robot, ros_setup="none"), home=tmp_path))
+    unit = parse_unit(render_unit(_spec(robot, ros_setup="none")))
     assert "Service.ExecStopPost" not in unit
     assert shlex.split(unit["Service.ExecStart"][0]) == [
         str(robot["python"]), "-m", "edgedrive", "up", str(robot["profile"])
     ]  # fmt: skip
 
 
+def test_driver_without_calibration_is_refused(robot: dict[str, Path]) -> None:
+    robot["profile"].write_text(PROFILE.replace("calibration: calib/car.yaml, ", ""))
+    with pytest.raises(UserError, match="node car .* no calibration"):
+        _spec(robot)
+
+
 def test_system_unit(robot: dict[str, Path], tmp_path: Path) -> None:
-    unit = parse_unit(render_unit(_spec(robot, scope="system", user="pi"), home=tmp_path))
+    unit = parse_unit(render_unit(_spec(robot, scope="system", user="pi")))
     assert unit["Service.User"] == ["pi"]
     assert unit["Install.WantedBy"] == ["multi-user.target"]
     assert unit["Unit.After"] == ["network-online.target"]
@@ -158,13 +162,15 @@ def test_exec_lines_run_as_systemd_would(robot: dict[str, Path], tmp_path: Path)
     )
     fake.chmod(fake.stat().st_mode | stat.S_IXUSR)
     spec = _spec(robot, python=fake)
-    unit = parse_unit(render_unit(spec, home=tmp_path))
+    unit = parse_unit(render_unit(spec))
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **unit_env(unit)}
     for line in unit["Service.ExecStart"] + unit["Service.ExecStopPost"]:
         subprocess.run(shlex.split(line), env=env, cwd=robot["work"], check=True, timeout=30)
     start, stop = seen.read_text().splitlines()
     assert start == f"/opt/ros/humble|7|1|-m edgedrive up {robot['profile']}"
-    assert stop.startswith("/opt/ros/humble|7|1|-m edgedrive node car_driver --neutral ")
+    assert (
+        stop == f"|7|1|-m edgedrive calibrate car {robot['work']}/calib/car.yaml --neutral --bus 1"
+    )
 
 
 def test_install_then_uninstall(robot: dict[str, Path], tmp_path: Path) -> None:
@@ -180,16 +186,11 @@ def test_install_then_uninstall(robot: dict[str, Path], tmp_path: Path) -> None:
     assert parse_unit(path.read_text())["Service.ExecStart"]
     assert calls == [["--user", "daemon-reload"], ["--user", "enable", spec.unit_name]]
     assert any("enable-linger" in s for s in said)  # a user unit needs lingering at boot
-    import yaml
-
-    params = params_path(spec, "car", tmp_path)
-    assert yaml.safe_load(params.read_text()) == {
-        "car": {"ros__parameters": {"i2c_bus": 1, "address": 64, "calibration": "calib/car.yaml"}}
-    }
+    assert any("calibrate car" in s and "--neutral" in s for s in said)
     calls.clear()
     uninstall("my-car", "user", home=tmp_path, units=units, systemctl=lambda a: calls.append(list(a)) or 0, out=said.append)  # fmt: skip
     assert calls == [["--user", "disable", "--now", spec.unit_name], ["--user", "daemon-reload"]]
-    assert not path.exists() and not params.exists()
+    assert not path.exists()
     with pytest.raises(UserError, match="no unit"):
         uninstall("my-car", "user", home=tmp_path, units=units, systemctl=None)
 
@@ -236,7 +237,6 @@ def test_cli_dry_run_prints_and_writes_nothing(
     text = capsys.readouterr().out
     assert f"# {tmp_path / 'config' / 'systemd' / 'user' / 'edgedrive-my-car.service'}" in text
     assert f"source {robot['setup']}" in text and "--neutral" in text
-    assert "ros__parameters" in text  # the driver's parameter file, shown too
     assert not (tmp_path / "config").exists()
     with pytest.raises(SystemExit):  # one of the two
         parser.parse_args(["up", "--install-service", "--uninstall-service", "x"])
@@ -248,7 +248,7 @@ def test_systemd_analyze_verify(robot: dict[str, Path], tmp_path: Path) -> None:
     a misspelt value is caught, which shows the check works."""
     spec = _spec(robot, python=Path(sys.executable))
     path = tmp_path / spec.unit_name
-    path.write_text(render_unit(spec, home=tmp_path))
+    path.write_text(render_unit(spec))
 
     def warnings(p: Path) -> list[str]:
         r = subprocess.run(
@@ -260,3 +260,36 @@ def test_systemd_analyze_verify(robot: dict[str, Path], tmp_path: Path) -> None:
     bad = tmp_path / "edgedrive-bad.service"
     bad.write_text(path.read_text().replace("Restart=on-failure", "Restart=on-falure"))
     assert any("Restart" in w or "restart" in w for w in warnings(bad))
+
+
+def test_neutral_line_stops_a_board_left_driving(robot: dict[str, Path], tmp_path: Path) -> None:
+    """The unit's ExecStopPost, run as systemd would, puts a board that a killed driver left
+    at full throttle back to the calibration's neutral (a file-backed simulated PCA9685 that
+    outlives its processes, as a real chip holds its last pulse)."""
+    from edgedrive.hardware.motors.calibration import load_calibration
+    from edgedrive.hardware.motors.pca9685 import PCA9685, open_bus
+    from edgedrive.hardware.motors.sim_board import SimBus
+
+    cal_path = robot["work"] / "calib" / "car.yaml"
+    cal_path.parent.mkdir()
+    subprocess.run(
+        [sys.executable, "-m", "edgedrive", "calibrate", "car", str(cal_path), "--set",
+         "throttle.stopped=372"],
+        check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    cal = load_calibration(cal_path)
+    board_file = tmp_path / "board"
+    SimBus.create(board_file, [cal.board.address])
+    board = PCA9685(open_bus(f"sim:{board_file}", cal.board.address), cal.board.address)
+    board.configure(cal.board.frequency_hz)
+    board.set_ticks(cal.throttle.channel, cal.throttle.forward)  # the driver's last command
+    board.set_ticks(cal.steering.channel, cal.steering.left)
+    board.close()
+    robot["profile"].write_text(PROFILE.replace('bus: "1"', f'bus: "sim:{board_file}"'))
+    unit = parse_unit(render_unit(_spec(robot, python=Path(sys.executable))))
+    (stop,) = unit["Service.ExecStopPost"]
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), **unit_env(unit)}
+    subprocess.run(shlex.split(stop), env=env, cwd=robot["work"], check=True, timeout=120)
+    sim = SimBus(board_file)
+    assert sim.pulse(cal.board.address, cal.throttle.channel) == cal.throttle.stopped == 372
+    assert sim.pulse(cal.board.address, cal.steering.channel) == cal.steering.center

@@ -14,8 +14,9 @@ system unit (``/etc/systemd/system``, ``--system``, run as ``User=``). The unit
 - restarts on failure (``edgedrive up`` exits 1 when a node died), stops by SIGTERM to
   ``edgedrive up`` alone (``KillMode=mixed``: it stops its nodes, each with its own stop),
   and after every stop, failure or kill runs each motor driver's one-shot neutral
-  (``edgedrive node car_driver --neutral`` with that node's parameters): a PCA9685 holds its
-  last pulse when its process dies.
+  (``edgedrive calibrate car|diff CALIBRATION --neutral``, the node's calibration file and
+  bus): a PCA9685 holds its last pulse when its process dies. It needs no ROS, so it runs
+  without the setup file.
 
 Nothing here imports ROS or runs systemd unless asked: :func:`render_unit` is plain text, and
 :func:`install`/:func:`uninstall` take the ``systemctl`` runner as a parameter.
@@ -34,14 +35,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-import yaml
-
 from edgedrive.errors import UserError
 
 Scope = Literal["user", "system"]
 
-#: Nodes that drive motors; each gets ``edgedrive node NODE --neutral`` after the unit stops.
-DRIVER_NODES = frozenset({"car_driver", "diff_driver"})
+#: Nodes that drive a board -> the ``edgedrive calibrate`` kind whose ``--neutral`` stops it
+#: (the same set as edgedrive.hardware.motors.neutral, which imports the bus library).
+DRIVER_NODES = {
+    "car_driver": "car",
+    "diff_driver": "diff",
+    "edgedrive.ros.nodes.car_driver:CarDriverNode": "car",
+    "edgedrive.ros.nodes.diff_driver:DiffDriverNode": "diff",
+}
 #: The shell's variables a unit carries: the DDS domain, the RMW and how far discovery reaches
 #: (a TurtleBot 4's discovery server, a PC's peers), and the DDS vendors' own files.
 CARRIED_ENV = (
@@ -58,7 +63,6 @@ CARRIED_ENV = (
     "EDGEDRIVE_DDS_PROFILE",
 )
 SYSTEM_UNIT_DIR = Path("/etc/systemd/system")
-SYSTEM_CONFIG_DIR = Path("/etc/edgedrive/services")
 #: systemd's extra stop time beyond the profile's grace_s (s): the neutral runs after it.
 STOP_MARGIN_S = 10.0
 RESTART_SEC = 2.0
@@ -80,9 +84,9 @@ def _check_safe(what: str, value: str) -> str:
 @dataclass(frozen=True)
 class ServiceSpec:
     """What a unit runs. ``profile``: a built-in profile name, an absolute YAML path or an
-    ``s3://``/``gs://`` URL; ``drivers``: (node name, driver node type, its parameters) of
-    the profile's motor drivers; ``ros_setup``: the ``setup.bash`` to source, or None (ROS
-    from the venv's wheels)."""
+    ``s3://``/``gs://`` URL; ``drivers``: (node name, calibrate kind, absolute calibration
+    file, bus or "") of the profile's motor drivers; ``ros_setup``: the ``setup.bash`` to
+    source, or None (ROS from the venv's wheels)."""
 
     profile: str
     name: str
@@ -91,7 +95,7 @@ class ServiceSpec:
     workdir: Path
     ros_setup: Path | None = None
     env: Mapping[str, str] = field(default_factory=dict)
-    drivers: Sequence[tuple[str, str, Mapping[str, object]]] = ()
+    drivers: Sequence[tuple[str, str, Path, str]] = ()
     user: str | None = None
     grace_s: float = 5.0
 
@@ -106,14 +110,6 @@ def unit_dir(scope: Scope, home: Path | None = None) -> Path:
         return SYSTEM_UNIT_DIR
     base = os.environ.get("XDG_CONFIG_HOME") or str((home or Path.home()) / ".config")
     return Path(base) / "systemd" / "user"
-
-
-def config_dir(scope: Scope, home: Path | None = None) -> Path:
-    """Where the drivers' parameter files for the neutral go."""
-    if scope == "system":
-        return SYSTEM_CONFIG_DIR
-    base = os.environ.get("XDG_CONFIG_HOME") or str((home or Path.home()) / ".config")
-    return Path(base) / "edgedrive" / "services"
 
 
 #: Where system ROS 2 installs live: apt's, and TROS's (the RDK X3's) of its own.
@@ -176,14 +172,27 @@ def spec_for(
         user = user or env.get("SUDO_USER") or getpass.getuser()
     elif user:
         raise UserError("--service-user is for a system unit (--system); a user unit runs as you")
-    drivers = [(n.name, n.node, dict(n.parameters)) for n in loaded.nodes if n.node in DRIVER_NODES]
+    workdir = (workdir or Path.cwd()).absolute()
+    drivers = []
+    for n in loaded.nodes:
+        kind = DRIVER_NODES.get(n.node)
+        if kind is None:
+            continue
+        cal = str(n.parameters.get("calibration") or "")
+        if not cal:  # the driver refuses to start without one: nothing to put to neutral
+            raise UserError(
+                f"profile {profile}: node {n.name} ({n.node}) has no calibration parameter, "
+                "which the unit's neutral after a stop needs"
+            )
+        # Relative to the unit's working directory, where the driver reads it too.
+        drivers.append((n.name, kind, workdir / cal, str(n.parameters.get("bus") or "")))
     return ServiceSpec(
         profile=target,
         name=name,
         scope=scope,
         # absolute(), not resolve(): a venv's python is a symlink, and its path is the venv.
         python=(python or Path(sys.executable)).absolute(),
-        workdir=(workdir or Path.cwd()).absolute(),
+        workdir=workdir,
         ros_setup=setup,
         env={k: env[k] for k in CARRIED_ENV if env.get(k)},
         drivers=drivers,
@@ -192,22 +201,17 @@ def spec_for(
     )
 
 
-def params_path(spec: ServiceSpec, node: str, home: Path | None = None) -> Path:
-    """The parameter file of driver ``node`` for the unit's neutral."""
-    return config_dir(spec.scope, home) / spec.unit_name.removesuffix(".service") / f"{node}.yaml"
-
-
-def _command(spec: ServiceSpec, args: Sequence[str]) -> str:
+def _command(spec: ServiceSpec, args: Sequence[str], ros: bool = True) -> str:
     """One Exec line: ``python -m edgedrive ARGS``, through bash when ROS must be sourced."""
     words = [_check_safe("python", str(spec.python)), "-m", "edgedrive", *args]
     words = [_check_safe("argument", w) for w in words]
-    if spec.ros_setup is None:
+    if spec.ros_setup is None or not ros:
         return " ".join(words)
     setup = _check_safe("--ros-setup", str(spec.ros_setup))
     return f"/bin/bash -c 'source {setup} && exec {' '.join(words)}'"
 
 
-def render_unit(spec: ServiceSpec, home: Path | None = None) -> str:
+def render_unit(spec: ServiceSpec) -> str:
     """The unit file's text."""
     _check_safe("working directory", str(spec.workdir))
     lines = [
@@ -226,10 +230,9 @@ def render_unit(spec: ServiceSpec, home: Path | None = None) -> str:
     for key, value in sorted(spec.env.items()):
         lines.append(f"Environment={key}={_check_safe(key, value)}")
     lines.append(f"ExecStart={_command(spec, ['up', spec.profile])}")
-    for node, kind, _ in spec.drivers:
-        params = str(params_path(spec, node, home))
-        args = ["node", kind, "--neutral", "--ros-args", "-r", f"__node:={node}"]
-        lines.append(f"ExecStopPost={_command(spec, [*args, '--params-file', params])}")
+    for _, kind, cal, bus in spec.drivers:
+        args = ["calibrate", kind, str(cal), "--neutral", *(["--bus", bus] if bus else [])]
+        lines.append(f"ExecStopPost={_command(spec, args, ros=False)}")
     lines += [
         "Restart=on-failure",
         f"RestartSec={RESTART_SEC:g}",
@@ -244,14 +247,6 @@ def render_unit(spec: ServiceSpec, home: Path | None = None) -> str:
         "",
     ]
     return "\n".join(lines)
-
-
-def driver_params(spec: ServiceSpec) -> dict[str, str]:
-    """Node name -> its parameter file's text (ROS 2's layout), for the drivers' neutral."""
-    return {
-        node: yaml.safe_dump({node: {"ros__parameters": dict(params)}}, sort_keys=True)
-        for node, _, params in spec.drivers
-    }
 
 
 Systemctl = Callable[[Sequence[str]], int]
@@ -277,16 +272,12 @@ def install(
     systemctl: Systemctl | None = run_systemctl,
     out: Callable[[str], None] = print,
 ) -> Path:
-    """Write the unit (and the drivers' parameter files), reload systemd and enable the unit
-    (not start it: the motors start when you say). ``systemctl=None`` writes only."""
+    """Write the unit, reload systemd and enable the unit (not start it: the motors start
+    when you say). ``systemctl=None`` writes only."""
     path = (units or unit_dir(spec.scope, home)) / spec.unit_name
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        for node, text in driver_params(spec).items():
-            p = params_path(spec, node, home)
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_text(text)
-        path.write_text(render_unit(spec, home))
+        path.write_text(render_unit(spec))
     except PermissionError as err:
         hint = " (a system unit: run it with sudo)" if spec.scope == "system" else ""
         raise UserError(f"cannot write {err.filename}: permission denied{hint}") from None
@@ -311,7 +302,8 @@ def install(
             f"{getpass.getuser()}"
         )
     if spec.drivers:
-        out("on every stop: " + ", ".join(f"{k} --neutral ({n})" for n, k, _ in spec.drivers))
+        said = ", ".join(f"{n} (calibrate {k} {c} --neutral)" for n, k, c, _ in spec.drivers)
+        out(f"after every stop, neutral for: {said}")
     return path
 
 
@@ -324,18 +316,15 @@ def uninstall(
     systemctl: Systemctl | None = run_systemctl,
     out: Callable[[str], None] = print,
 ) -> Path:
-    """Stop and disable ``edgedrive-<name>.service`` (its neutral runs), remove the unit and
-    its parameter files, reload systemd. UserError when there is no such unit."""
+    """Stop and disable ``edgedrive-<name>.service`` (its neutral runs), remove the unit,
+    reload systemd. UserError when there is no such unit."""
     unit = f"edgedrive-{name}.service"
     path = (units or unit_dir(scope, home)) / unit
     if not path.is_file():
         raise UserError(f"no unit {path} to remove (installed with --system? then add --system)")
     if systemctl is not None:
         systemctl(_systemctl_args(scope, "disable", "--now", unit))
-    params = config_dir(scope, home) / unit.removesuffix(".service")
     try:
-        if params.is_dir():
-            shutil.rmtree(params)
         path.unlink()
     except PermissionError as err:
         raise UserError(f"cannot remove {err.filename}: permission denied (sudo?)") from None
@@ -380,8 +369,6 @@ def run_from_args(a: object) -> int:
     if dry:
         print(f"# {unit_dir(scope) / spec.unit_name}")
         print(render_unit(spec), end="")
-        for node, text in driver_params(spec).items():
-            print(f"\n# {params_path(spec, node)}\n{text}", end="")
         return 0
     install(spec)
     return 0
