@@ -37,9 +37,10 @@ ROBOT_MODULES = (
     "edgedrive.ros.launch",
     "edgedrive.ros.service",
 )
-#: CLI modules whose imports inside functions run on the robot too (``node``, ``up``); the
-#: other verb modules count only for what ``edgedrive`` imports at start.
-ROBOT_CLI = ("edgedrive.cli.ros",)
+#: CLI modules whose imports inside functions run on the robot too (``node``, ``up``,
+#: ``calibrate``, ``camera``); the other verb modules count only for what ``edgedrive``
+#: imports at start.
+ROBOT_CLI = ("edgedrive.cli.ros", "edgedrive.cli.calibrate", "edgedrive.cli.camera")
 #: Third-party packages the robot must never import (the train extra).
 TRAIN_ONLY = frozenset({"torch", "torchvision", "onnx", "matplotlib", "ultralytics"})
 
@@ -186,6 +187,7 @@ def test_closure_covers_the_robot_side(closure: tuple[dict[str, Path], set[str]]
         "edgedrive.ros.runner",
         "edgedrive.cli.ros",
         "edgedrive.cli.common",
+        "edgedrive.ros.service",
         "edgedrive.storage.paths",  # through config.py
     ):
         assert name in modules, f"{name} is missing from the robot closure"
