@@ -72,7 +72,7 @@ class CameraPump:
         self.expected_size = expected_size
         self.backoff = backoff or Backoff()
         self.stall_s = float(stall_s)
-        self.log = log
+        self._log = log
         self.clock = clock
         self._stop = threading.Event()
         source.sleep = self._stop.wait  # a paced replay wakes at once on stop()
@@ -92,6 +92,13 @@ class CameraPump:
         self.last_stamp: float | None = None  # the last frame's stamp (system clock s)
         self.wrong_size_seen: tuple[int, int] | None = None
         self._next_size_log = 0.0
+
+    def log(self, level: str, message: str) -> None:
+        """Through the caller's logger; a logger that fails never ends the camera."""
+        try:
+            self._log(level, message)
+        except Exception as err:
+            _print_log(level, f"{message} (the logger failed: {err!r})")
 
     # --- control ---------------------------------------------------------------------------
 

@@ -145,8 +145,14 @@ class CameraNode(NodeAdapter):
         self.pump.start()
 
     def _log(self, level: str, message: str) -> None:
+        # One call site per severity: rclpy refuses a call site whose severity changes.
         logger = self.node.get_logger()
-        {"info": logger.info, "warn": logger.warn, "error": logger.error}[level](message)
+        if level == "info":
+            logger.info(message)
+        elif level == "warn":
+            logger.warning(message)
+        else:
+            logger.error(message)
 
     def _publish(self, frame: Frame) -> None:
         """On the pump's thread: one frame out, with its camera_info (same header)."""
