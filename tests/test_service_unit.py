@@ -187,6 +187,7 @@ def test_install_then_uninstall(robot: dict[str, Path], tmp_path: Path) -> None:
     assert calls == [["--user", "daemon-reload"], ["--user", "enable", spec.unit_name]]
     assert any("enable-linger" in s for s in said)  # a user unit needs lingering at boot
     assert any("calibrate car" in s and "--neutral" in s for s in said)
+    assert any("calibration) is not there yet" in s for s in said)  # calib/car.yaml is missing
     calls.clear()
     uninstall("my-car", "user", home=tmp_path, units=units, systemctl=lambda a: calls.append(list(a)) or 0, out=said.append)  # fmt: skip
     assert calls == [["--user", "disable", "--now", spec.unit_name], ["--user", "daemon-reload"]]
@@ -202,6 +203,8 @@ def test_unit_lines_refuse_what_systemd_would_expand(robot: dict[str, Path]) -> 
         render_unit(_spec(robot, workdir=spaced))
     with pytest.raises(UserError, match="ROS_DOMAIN_ID"):
         render_unit(_spec(robot, env={"ROS_DOMAIN_ID": "$HOME"}))
+    with pytest.raises(UserError, match="--workdir .*: no such directory"):
+        _spec(robot, workdir=robot["work"] / "missing")
     with pytest.raises(UserError, match="--ros-setup"):
         _spec(robot, ros_setup=str(robot["work"] / "missing.bash"))
 

@@ -173,6 +173,8 @@ def spec_for(
     elif user:
         raise UserError("--service-user is for a system unit (--system); a user unit runs as you")
     workdir = (workdir or Path.cwd()).absolute()
+    if not workdir.is_dir():
+        raise UserError(f"--workdir {workdir}: no such directory")
     drivers = []
     for n in loaded.nodes:
         kind = DRIVER_NODES.get(n.node)
@@ -304,6 +306,12 @@ def install(
     if spec.drivers:
         said = ", ".join(f"{n} (calibrate {k} {c} --neutral)" for n, k, c, _ in spec.drivers)
         out(f"after every stop, neutral for: {said}")
+        for node, _, cal, _ in spec.drivers:
+            if not cal.is_file():
+                out(
+                    f"warning: {cal} (node {node}'s calibration) is not there yet: the driver "
+                    "and its neutral fail until it is (edgedrive calibrate)"
+                )
     return path
 
 
