@@ -12,6 +12,7 @@ import pytest
 from edgedrive.ros.context import (
     RANGE_VAR,
     RosUnavailableError,
+    describe_discovery,
     discovery_environment,
     import_rclpy,
 )
@@ -26,10 +27,35 @@ def test_discovery_is_kept_on_this_host_unless_the_user_chose_a_range():
         {RANGE_VAR: "SUBNET"},
         {"ROS_STATIC_PEERS": "192.168.1.5"},
         {"ROS_LOCALHOST_ONLY": "0"},
+        {"ROS_DISCOVERY_SERVER": "127.0.0.1:11811"},  # a TurtleBot 4's discovery server
     ):
         env = dict(user)
         assert discovery_environment(env) == {}
         assert env == user  # the user's choice stands, nothing added
+
+
+@pytest.mark.parametrize("distro", ["humble", "Humble", "foxy"])
+def test_humble_has_no_discovery_range_so_localhost_only_is_set(distro):
+    env = {"ROS_DISTRO": distro}
+    assert discovery_environment(env) == {"ROS_LOCALHOST_ONLY": "1"}
+    assert RANGE_VAR not in env  # it would do nothing there, silently
+    assert describe_discovery(env).endswith("this host only")
+    env = {"ROS_DISTRO": "jazzy"}
+    assert discovery_environment(env) == {RANGE_VAR: "LOCALHOST"}
+
+
+@pytest.mark.parametrize(
+    ("env", "said"),
+    [
+        ({RANGE_VAR: "LOCALHOST"}, "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: this host only"),
+        ({RANGE_VAR: "SUBNET"}, "the local subnet"),
+        ({RANGE_VAR: "OFF", "ROS_STATIC_PEERS": "10.0.0.2"}, "off: only ROS_STATIC_PEERS"),
+        ({"ROS_DISCOVERY_SERVER": "10.0.0.2:11811"}, "a Fast DDS discovery server"),
+        ({}, "Fast DDS's default (every interface, multicast)"),
+    ],
+)
+def test_the_discovery_in_force_is_said_in_words(env, said):
+    assert said in describe_discovery(env)
 
 
 def test_missing_rclpy_names_the_extra(monkeypatch):
