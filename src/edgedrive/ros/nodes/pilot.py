@@ -78,9 +78,10 @@ from edgedrive.types import CarCommand, Twist
 
 CAR_STOP = CarCommand(0.0, 0.0)
 OUTPUTS = ("twist", "car")
-#: A frame may be this many times the model's camera size on each side (a 640x480 camera for a
-#: 160x120 model); a larger one is refused before decoding.
-MAX_FRAME_SCALE = 4
+#: A frame may be this many times the model's camera size on each side, the largest factor a
+#: JPEG decodes down by (a 1280x960 camera for a 160x120 model); a larger one is refused before
+#: decoding (a 960x544 model's frames stay under 7680x4352 px, 100 MB decoded).
+MAX_FRAME_SCALE = 8
 
 #: The ranges of the pilot nodes' number parameters (``pilot``, ``predict_service``).
 PILOT_RANGES = {
