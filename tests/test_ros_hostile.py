@@ -250,3 +250,85 @@ def test_up_never_imports_from_the_current_folder(tmp_path, monkeypatch):
     assert done == [0], out.getvalue()
     assert "[talker] talker up" in out.getvalue()
     assert not marker.exists(), "a yaml.py in the current folder ran in a node"
+
+
+def test_the_predict_service_answers_empty_broken_and_huge_images_with_zero(tmp_path):
+    from pilot_models import line_pilot
+    from test_ros_pilot import _service_in_process
+
+    model = line_pilot(tmp_path / "pilot.onnx", throttle=0.3)  # a 160x120 camera
+    ctx_manager, cls, srv = _service_in_process(model, "gc_freeze:=false")
+    images = {"bad_image": [b"", b"\xff\xd8\xff", bytes(629)], "too_large": [bomb_jpeg()]}
+    with ctx_manager as ctx:
+        node = cls(ctx)
+        try:
+            for data in (d for group in images.values() for d in group):
+                req = srv.PredictCommand.Request()
+                req.image.format = "jpeg"
+                req.image.data = data
+                cmd = node._on_request(req, srv.PredictCommand.Response()).commands
+                assert (cmd.x, cmd.y) == (0.0, 0.0), data[:8]
+            dropped = dict(node.telemetry.dropped)
+        finally:
+            node.close()
+    assert dropped == {k: len(v) for k, v in images.items()}, dropped
+
+
+def _bad_frame_msgs() -> dict[str, list]:
+    """Bad frames by the reason a node counts them: raw Images and CompressedImages."""
+    from sensor_msgs.msg import CompressedImage
+    from sensor_msgs.msg import Image as ImageMsg
+
+    def raw(encoding: str, h: int, w: int, step: int, data: bytes):
+        return ImageMsg(encoding=encoding, height=h, width=w, step=step, data=data)
+
+    def jpeg(data: bytes):
+        return CompressedImage(format="bgr8; jpeg compressed bgr8", data=data)
+
+    return {
+        "bad_image": [raw("nv12", 0, 0, 0, b""), raw("nv12", 120, 160, 160, bytes(10))],
+        "bad_jpeg": [jpeg(b""), jpeg(bytes(629))],
+        "too_large": [jpeg(bomb_jpeg()), raw("bgr8", 16000, 16000, 48000, b"")],
+    }
+
+
+def _feed(node, frames: dict[str, list]) -> None:
+    from sensor_msgs.msg import CompressedImage
+
+    for msgs in frames.values():
+        for msg in msgs:
+            (node._on_jpeg if isinstance(msg, CompressedImage) else node._on_image)(msg)
+
+
+def test_the_pilot_and_sign_detector_nodes_count_bad_frames_and_live_on(tmp_path):
+    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.nodes.pilot import CAR_STOP, PilotNode
+    from edgedrive.ros.nodes.sign_detector import SignDetectorNode
+    from pilot_models import line_pilot
+    from ros_support import domain_id
+    from ultralytics_models import edgedrive_model
+
+    frames = _bad_frame_msgs()
+    want = {k: len(v) for k, v in frames.items()}
+    pilot = line_pilot(tmp_path / "pilot.onnx", throttle=0.3)
+    args = ["--ros-args", "-p", f"model:={pilot}", "-p", "teleop_required:=false"]
+    with ros_context(args, domain_id=domain_id()) as ctx:
+        node = PilotNode(ctx)
+        sent: list = []
+        node.publish = sent.append  # what would go to the motors
+        try:
+            _feed(node, frames)
+            assert dict(node.telemetry.dropped) == want
+            assert sent == [CAR_STOP] * sum(want.values())  # each one answered with a stop
+        finally:
+            node.close()
+    detector = edgedrive_model(tmp_path / "signs.onnx")
+    with ros_context(["--ros-args", "-p", f"model:={detector}"], domain_id=domain_id()) as ctx:
+        node = SignDetectorNode(ctx)
+        published: list = []
+        node.pub.publish = published.append
+        try:
+            _feed(node, frames)
+            assert dict(node.telemetry.dropped) == want and published == []
+        finally:
+            node.close()
