@@ -244,10 +244,12 @@ def _refuse_in_place(path: str) -> None:
 
 
 def _cmd_dataset_export(a: argparse.Namespace) -> int:
-    from edgedrive.data.exporters import export_donkey, export_xy, export_yolo
+    from edgedrive.data.exporters import export_donkey, export_lerobot, export_xy, export_yolo
     from edgedrive.storage.paths import input_dataset, output_folder
 
-    fn = {"xy": export_xy, "yolo": export_yolo, "donkey": export_donkey}[a.format]
+    fn = {"xy": export_xy, "yolo": export_yolo, "donkey": export_donkey, "lerobot": export_lerobot}[
+        a.format
+    ]
     src = input_dataset(a.path)
     with output_folder(a.out) as out:
         r = fn(src, out, split=a.split, overwrite=a.overwrite)
@@ -356,7 +358,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         ds,
         "import",
-        "import xy_ or JetRacer folders, YOLO folders, Donkey tubs (v1, v2) or a pickle index",
+        "import xy_/JetRacer/YOLO folders, Donkey tubs (v1, v2), LeRobot v3 or a pickle index",
         "edgedrive dataset import xy ~/jetbot/dataset_xy --rescale --out runs/jetbot\n"
         "edgedrive dataset import jetracer ~/jetracer/road_following --out runs/jetracer\n"
         "edgedrive dataset import donkey ~/mycar/data --out runs/donkey\n"
@@ -381,9 +383,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "format",
-        choices=["xy", "jetracer", "yolo", "donkey", "pickle"],
+        choices=["xy", "jetracer", "yolo", "donkey", "pickle", "lerobot"],
         help="xy: xy_XXX_YYY_<uuid>.jpg folders; jetracer: <x>_<y>_<uuid>.jpg in category "
-        "folders; yolo: images/ + labels/; donkey: tub v2 or v1; pickle: seed 001's index",
+        "folders; yolo: images/ + labels/; donkey: tub v2 or v1; pickle: seed 001's index; "
+        "lerobot: a LeRobot v3 dataset (meta/info.json, Parquet, MP4)",
     )
     s.add_argument("sources", nargs="+", help="folders (or the pickle file) to import")
     s.add_argument("--out", required=True, help="dataset folder to write")
@@ -423,12 +426,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Export a dataset. xy (line task): xy_XXX_YYY_<uuid>.jpg per session, "
         "labels rounded half up to integer px. yolo (boxes task): images/ + labels/ + "
         "data.yaml. donkey (drive task): one DonkeyCar tub v2 (manifest.json, catalogs of "
-        "1000 records, images/), user/angle = -steering, for DonkeyCar's own training.",
+        "1000 records, images/), user/angle = -steering, for DonkeyCar's own training. "
+        "lerobot (drive task): a LeRobot v3 dataset, one episode per session, action "
+        "[steering, throttle], the frames as one MP4 (needs pyarrow).",
     )
     s.add_argument(
         "format",
-        choices=["xy", "yolo", "donkey"],
-        help="xy (line task), yolo (boxes task) or donkey (drive task)",
+        choices=["xy", "yolo", "donkey", "lerobot"],
+        help="xy (line task), yolo (boxes task), donkey or lerobot (drive task)",
     )
     s.add_argument("path", help="an edgedrive dataset folder")
     s.add_argument("--out", required=True, help="folder to write")

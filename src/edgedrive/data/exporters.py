@@ -13,6 +13,9 @@
   DonkeyCar seeks by) and ``images/<index>_cam_image_array_.jpg``; ``user/angle`` is
   ``-steering`` (Donkey's +1 is full right), so a re-import gives the labels back; the val
   part of a session split by time (``<name>-tail``) is session ``<name>`` again.
+* :func:`export_lerobot` writes a LeRobot v3 dataset (drive task): one episode per session,
+  ``action`` [steering, throttle], the frames as one MP4 (OpenCV's MPEG-4, lossy), the
+  Parquet tables through pyarrow.
 
 Images are copied byte for byte, each checked first: its path must stay inside the dataset
 (no symbolic link, :func:`~edgedrive.data.dataset.safe_path`) and its header must declare the
@@ -33,6 +36,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from edgedrive.data.dataset import (
@@ -75,6 +79,11 @@ class ExportReport:
             lines.append(
                 f"  {self.rounded} labels rounded to integer px (largest move "
                 f"{self.max_rounding_px:.3f} px)"
+            )
+        if self.fmt == "lerobot":
+            lines.append(
+                f"  {self.catalogs} episodes (one per session): "
+                + ", ".join(f"{k} {v}" for k, v in self.per_session.items())
             )
         if self.fmt == "donkey":
             lines.append(
@@ -347,3 +356,207 @@ def _donkey_session(session: str, names: set[str]) -> str:
     if session.endswith(TAIL_SUFFIX) and session[: -len(TAIL_SUFFIX)] in names:
         return session[: -len(TAIL_SUFFIX)]
     return session
+
+
+LEROBOT_VIDEO_KEY = "observation.images.front"
+LEROBOT_TASK = "drive"
+
+
+def export_lerobot(
+    dataset: Dataset | str | Path,
+    out_dir: str | Path,
+    *,
+    split: str | None = None,
+    overwrite: bool = False,
+    fps: float | None = None,
+    task: str = LEROBOT_TASK,
+) -> ExportReport:
+    """Write a drive dataset as a LeRobot v3 dataset (one episode per session, in the
+    dataset's order): ``action`` = [steering, throttle] (float32), the frames as one MP4 of
+    ``observation.images.front`` (MPEG-4 through OpenCV; lossy), ``timestamp`` =
+    frame_index / fps. ``fps`` defaults to the median frame interval of the stamps (else 20).
+    A Twist-only sample is skipped as ``no_steering``; a frame of another size than the
+    first is skipped as ``wrong_size`` (a video has one size)."""
+    import cv2
+    import pyarrow as pa
+
+    from edgedrive.data.importers.lerobot import (
+        CODEBASE_VERSION,
+        DATA_PATH,
+        DEFAULT_FEATURES,
+        VIDEO_PATH,
+        parquet,
+    )
+
+    pq = parquet()
+    ds = _open(dataset)
+    if ds.task is not Task.DRIVE:
+        raise UserError(f"LeRobot export needs a drive dataset; {ds.root} is {ds.task.value}")
+    out = Path(out_dir)
+    report = ExportReport(str(out), "lerobot")
+    selected = _selected(ds, split)
+    fps = fps or _median_fps(selected)
+    key = LEROBOT_VIDEO_KEY
+    with replaced_output(
+        out, "edgedrive dataset export lerobot", sources=[ds.root], overwrite=overwrite
+    ) as work:
+        video_rel = VIDEO_PATH.format(video_key=key, chunk_index=0, file_index=0)
+        (work / video_rel).parent.mkdir(parents=True)
+        video = None
+        size: tuple[int, int] | None = None
+        rows: dict[str, list] = {c: [] for c in ("action", *DEFAULT_FEATURES)}
+        episodes: dict[str, list[int]] = {}  # session -> its global frame indexes
+        actions: list[tuple[float, float]] = []
+        for s in selected:
+            steering, throttle = s.label.get("steering"), s.label.get("throttle")
+            if steering is None or throttle is None:
+                report.problems.append(Problem(s.id, "no_steering", "a Twist-only label"))
+                continue
+            checked = _checked_source(ds, s)
+            if isinstance(checked, Problem):
+                report.problems.append(checked)
+                continue
+            if size is None:
+                size = checked[1]
+                four_cc = cv2.VideoWriter_fourcc(*"mp4v")
+                video = cv2.VideoWriter(str(work / video_rel), four_cc, float(fps), size)
+                if not video.isOpened():
+                    raise UserError("OpenCV cannot write MP4 (mp4v) here; no LeRobot export")
+            if checked[1] != size:
+                report.problems.append(
+                    Problem(s.id, "wrong_size", f"{checked[1]} px, the video's frames are {size}")
+                )
+                continue
+            video.write(read_image_bgr(checked[0]))
+            frames = episodes.setdefault(s.session, [])
+            index = report.exported
+            rows["action"].append([float(steering), float(throttle)])
+            rows["timestamp"].append(len(frames) / fps)
+            rows["frame_index"].append(len(frames))
+            rows["episode_index"].append(list(episodes).index(s.session))
+            rows["index"].append(index)
+            rows["task_index"].append(0)
+            frames.append(index)
+            actions.append((float(steering), float(throttle)))
+            report.exported += 1
+            report.per_split[s.split] += 1
+            report.per_session[s.session] += 1
+        if video is not None:
+            video.release()
+        if report.exported == 0:
+            raise EmptyExportError(report, len(selected))
+        _write_lerobot_tables(work, pa, pq, rows, episodes, fps, key, task, actions)
+        w, h = size
+        features = {
+            key: {
+                "dtype": "video",
+                "shape": [h, w, 3],
+                "names": ["height", "width", "channels"],
+                "info": {
+                    "video.height": h, "video.width": w, "video.codec": "mpeg4",
+                    "video.pix_fmt": "yuv420p", "video.is_depth_map": False,
+                    "video.fps": fps, "video.channels": 3, "has_audio": False,
+                },
+            },
+            "action": {"dtype": "float32", "shape": [2], "names": ["steering", "throttle"]},
+            **DEFAULT_FEATURES,
+        }  # fmt: skip
+        info = {
+            "codebase_version": CODEBASE_VERSION,
+            "robot_type": "edgedrive",
+            "total_episodes": len(episodes),
+            "total_frames": report.exported,
+            "total_tasks": 1,
+            "chunks_size": 1000,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 500,
+            "fps": fps,
+            "splits": {"train": f"0:{len(episodes)}"},
+            "data_path": DATA_PATH,
+            "video_path": VIDEO_PATH,
+            "features": features,
+        }
+        (work / "meta" / "info.json").write_text(json.dumps(info, indent=4) + "\n")
+        report.catalogs = len(episodes)
+    return report
+
+
+def _median_fps(samples: list[Sample]) -> float:
+    """Frames per second from the median stamp interval within sessions, else 20."""
+    import statistics
+
+    last: dict[str, float] = {}
+    gaps = []
+    for s in samples:
+        t = s.provenance.get("stamp")
+        if not isinstance(t, int | float):
+            continue
+        if s.session in last and t > last[s.session]:
+            gaps.append(t - last[s.session])
+        last[s.session] = float(t)
+    if not gaps:
+        return 20.0
+    return float(round(1.0 / statistics.median(gaps), 3))
+
+
+def _write_lerobot_tables(work, pa, pq, rows, episodes, fps, key, task, actions) -> None:
+    """data/, meta/episodes/, meta/tasks.parquet and meta/stats.json of a LeRobot export."""
+    from edgedrive.data.importers.lerobot import DATA_PATH, EPISODES_PATH, TASKS_PATH
+
+    data = pa.table(
+        {
+            "action": pa.array(rows["action"], type=pa.list_(pa.float32(), 2)),
+            "timestamp": pa.array(rows["timestamp"], type=pa.float32()),
+            "frame_index": pa.array(rows["frame_index"], type=pa.int64()),
+            "episode_index": pa.array(rows["episode_index"], type=pa.int64()),
+            "index": pa.array(rows["index"], type=pa.int64()),
+            "task_index": pa.array(rows["task_index"], type=pa.int64()),
+        }
+    )
+    data_rel = work / DATA_PATH.format(chunk_index=0, file_index=0)
+    data_rel.parent.mkdir(parents=True)
+    pq.write_table(data, data_rel)
+    ep_cols: dict[str, list] = {
+        "episode_index": [], "tasks": [], "length": [], "data/chunk_index": [],
+        "data/file_index": [], "dataset_from_index": [], "dataset_to_index": [],
+        f"videos/{key}/chunk_index": [], f"videos/{key}/file_index": [],
+        f"videos/{key}/from_timestamp": [], f"videos/{key}/to_timestamp": [],
+        "meta/episodes/chunk_index": [], "meta/episodes/file_index": [],
+    }  # fmt: skip
+    for n, frames in enumerate(episodes.values()):
+        first, count = frames[0], len(frames)
+        for col, v in (
+            ("episode_index", n), ("tasks", [task]), ("length", count),
+            ("data/chunk_index", 0), ("data/file_index", 0),
+            ("dataset_from_index", first), ("dataset_to_index", first + count),
+            (f"videos/{key}/chunk_index", 0), (f"videos/{key}/file_index", 0),
+            (f"videos/{key}/from_timestamp", first / fps),
+            (f"videos/{key}/to_timestamp", (first + count) / fps),
+            ("meta/episodes/chunk_index", 0), ("meta/episodes/file_index", 0),
+        ):  # fmt: skip
+            ep_cols[col].append(v)
+    ep_rel = work / EPISODES_PATH.format(chunk_index=0, file_index=0)
+    ep_rel.parent.mkdir(parents=True)
+    pq.write_table(pa.table(ep_cols), ep_rel)
+    # LeRobot reads tasks with pandas: the task strings are the frame's index.
+    pandas_meta = {
+        "index_columns": ["task"],
+        "column_indexes": [],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64",
+             "numpy_type": "int64", "metadata": None},
+            {"name": "task", "field_name": "task", "pandas_type": "unicode",
+             "numpy_type": "object", "metadata": None},
+        ],
+    }  # fmt: skip
+    tasks = pa.table({"task_index": pa.array([0], pa.int64()), "task": pa.array([task])})
+    tasks = tasks.replace_schema_metadata({"pandas": json.dumps(pandas_meta)})
+    pq.write_table(tasks, work / TASKS_PATH)
+    a = np.asarray(actions, dtype=np.float64)
+    stats = {
+        "action": {
+            "min": a.min(0).tolist(), "max": a.max(0).tolist(), "mean": a.mean(0).tolist(),
+            "std": a.std(0).tolist(), "count": [len(a)],
+        }
+    }  # fmt: skip
+    (work / "meta" / "stats.json").write_text(json.dumps(stats, indent=4) + "\n")

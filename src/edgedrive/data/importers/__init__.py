@@ -11,6 +11,8 @@
   lines + ``images/``, :mod:`.donkey`) and v1 (``meta.json`` + ``record_<N>.json``,
   :mod:`.donkey_v1`), one tub or a folder of tubs; ``deleted_indexes`` are honoured and
   counted, and every fault of a real tub is counted by kind (a *quirk* when no frame is lost).
+* LeRobot datasets, format v3: ``meta/info.json``, Parquet tables and MP4 videos, decoded
+  with OpenCV when written (:mod:`.lerobot`; needs pyarrow).
 * A pickle index ``{"images": [...], "control_commands": [[throttle, steer], ...]}``, read with
   an unpickler that refuses every Python object (:mod:`.pickle_index`).
 
@@ -52,6 +54,7 @@ from edgedrive.data.importers.jetracer import (
     iter_jetracer_folder,
     parse_jetracer_name,
 )
+from edgedrive.data.importers.lerobot import import_lerobot, iter_lerobot
 from edgedrive.data.importers.pickle_index import (
     MAX_PICKLE_BYTES,
     UnsafePickleError,
@@ -98,6 +101,7 @@ __all__ = [
     "find_tubs",
     "import_donkey_tub",
     "import_jetracer_folder",
+    "import_lerobot",
     "import_pickle_index",
     "import_xy_folder",
     "import_yolo_folder",
@@ -105,6 +109,7 @@ __all__ = [
     "iter_donkey_tub",
     "iter_donkey_v1",
     "iter_jetracer_folder",
+    "iter_lerobot",
     "iter_pickle_index",
     "iter_xy_folder",
     "iter_yolo_folder",

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 
 from edgedrive.data.dataset import (
     IMAGE_EXTENSIONS,
@@ -86,6 +87,7 @@ QUIRK_TEXT = {
     "macos_metadata": "macOS .DS_Store and ._* files (ignored)",
     "tub_found": "tubs found inside the folder given",
     "resized": "images not the 960x224 line crop, resized onto it with their labels",
+    "action_ignored": "action entries that are no drive command (an arm's joints), left out",
     "catalog_gap": "catalog numbers absent from the tub (their records were lost before this)",
 }
 
@@ -207,6 +209,7 @@ class Item:
     dropped_boxes: Sequence[str] = ()  # class names of boxes left out (no dataset class)
     quirks: Sequence[str] = ()  # QUIRK_TEXT kinds worked around for this frame
     resize: tuple[int, int] | None = None  # (w, h) px to resize to when written (lazily)
+    video_frame: int | None = None  # ``path`` is a video: its frame (0-based) is the image
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,13 +293,64 @@ def _drain(
     return report
 
 
+class VideoFrames:
+    """Frames of video files read forward with OpenCV: asking for frames in order (as an
+    import writes them) decodes each file once."""
+
+    def __init__(self) -> None:
+        self._path: str | None = None
+        self._cap: Any = None
+        self._next = 0
+
+    def read(self, path: Path, n: int) -> np.ndarray | None:
+        """BGR frame ``n`` (0-based) of ``path``, or None when the file has no such frame."""
+        if str(path) != self._path or n < self._next:
+            self.close()
+            self._cap, self._path, self._next = cv2.VideoCapture(str(path)), str(path), 0
+        while self._next < n:
+            if not self._cap.grab():
+                return None
+            self._next += 1
+        ok, frame = self._cap.read()
+        if not ok:
+            return None
+        self._next += 1
+        return frame
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+        self._cap, self._path = None, None
+
+
 def write_items(
     items: Iterable[Item], writer: DatasetWriter, report: ImportReport, strict: bool
 ) -> ImportReport:
     """Write items into ``writer``, counting each written one (its session, size and quirks)
     and each refusal as a problem."""
+    frames = VideoFrames()
+    try:
+        _write_items(items, writer, report, strict, frames)
+    finally:
+        frames.close()
+    return report
+
+
+def _write_items(
+    items: Iterable[Item],
+    writer: DatasetWriter,
+    report: ImportReport,
+    strict: bool,
+    frames: VideoFrames,
+) -> None:
     for it in items:
         image = it.image
+        if it.video_frame is not None:
+            image = frames.read(it.path, it.video_frame)
+            if image is None:
+                what = f"the video has no frame {it.video_frame}"
+                report.add_problem(Problem(str(it.path), "missing_image", what), strict)
+                continue
         if image is None and it.resize is not None:
             try:
                 image = cv2.resize(read_image_bgr(it.path), it.resize, interpolation=cv2.INTER_AREA)
@@ -332,7 +386,6 @@ def write_items(
         for q in it.quirks:
             report.add_quirk(q, str(it.path))
         report.sizes[it.resize or it.size] += 1
-    return report
 
 
 def _image_files(start: Path, base: Path | None = None) -> tuple[list[Path], list[Problem]]:

@@ -19,6 +19,7 @@ from edgedrive.data.importers.common import (
 )
 from edgedrive.data.importers.donkey import import_donkey_tub
 from edgedrive.data.importers.jetracer import import_jetracer_folder
+from edgedrive.data.importers.lerobot import import_lerobot
 from edgedrive.data.importers.pickle_index import import_pickle_index
 from edgedrive.data.importers.time_split import split_import
 from edgedrive.data.importers.xy import import_xy_folder
@@ -33,6 +34,7 @@ FORMATS: dict[str, Task] = {
     "yolo": Task.BOXES,
     "donkey": Task.DRIVE,
     "pickle": Task.DRIVE,
+    "lerobot": Task.DRIVE,
 }
 
 
@@ -95,6 +97,7 @@ def import_dataset(
         "yolo": import_yolo_folder,
         "donkey": import_donkey_tub,
         "pickle": import_pickle_index,
+        "lerobot": import_lerobot,
     }[fmt]
     if fmt == "yolo":
         options["by_name"] = by_name
