@@ -176,3 +176,22 @@ def test_an_unplugged_stream_is_reported_retried_with_backoff_and_recovers():
     assert server.connections >= 4  # the stream, two 503s, the stream again
     assert "the stream ended" in cam_out and "HTTP 503" in cam_out, cam_out
     assert "retrying in 0.3 s" in cam_out and "retrying in 0.6 s" in cam_out, cam_out
+
+
+@pytest.mark.parametrize(
+    "params, expected",
+    [
+        (["source:=/no/such/folder"], "not a device, stream, folder or file"),
+        (["source:=gst:videotestsrc ! appsink"], "has no GStreamer"),
+        (["source:=/dev/video0", "backoff_initial:=1e9"], "backoff_initial"),
+        (["source:=/dev/video0", "output:=h264"], "output: expected one of raw, compressed"),
+    ],
+)
+def test_a_camera_that_cannot_work_refuses_to_start_with_one_clear_error(params, expected):
+    from edgedrive.hardware.cameras.capture import gstreamer_support
+
+    if "gst:" in params[0] and gstreamer_support()[0]:
+        pytest.skip("this OpenCV has GStreamer")
+    code, out = stop_node(start_node("camera", *params), sig=None)
+    assert code != 0 and expected in out, out
+    assert "Traceback" not in out, out

@@ -31,7 +31,7 @@ from edgedrive.errors import UserError
 from edgedrive.hardware.cameras import Backoff, CameraPump, Frame, SourceOptions, open_source
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import image_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.types import Image
 
 OUTPUTS = ("raw", "compressed")
@@ -93,6 +93,16 @@ class CameraNode(NodeAdapter):
         "backoff_max": 10.0,  # s, the longest wait between reconnects
         "check_size": True,  # drop (and count) frames whose size is not the profile's
     }
+    ranges = {
+        "width": Range(0, 8192, "px"),
+        "height": Range(0, 8192, "px"),
+        "fps": Range(0.0, 240.0, "Hz"),
+        "rate": Range(0.0, 1000.0, "Hz"),
+        "jpeg_quality": Range(1, 100),
+        "stall_timeout": Range(0.05, 60.0, "s"),
+        "backoff_initial": Range(0.01, 60.0, "s"),
+        "backoff_max": Range(0.01, 600.0, "s"),
+    }
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
@@ -108,8 +118,6 @@ class CameraNode(NodeAdapter):
         self.spec = load_camera(str(p["camera"]))
         self.frame_id = str(p["frame_id"])
         self.quality = int(p["jpeg_quality"])
-        if not 1 <= self.quality <= 100:
-            raise UserError(f"jpeg_quality: expected 1..100, got {self.quality}")
         self.classes = rclpy_classes()
         qos = image_qos(str(p["image_qos"]))
         if self.output == "compressed":
