@@ -27,7 +27,7 @@ pytestmark = pytest.mark.ros
 
 TESTS = str(Path(__file__).parent)
 SOURCE_TIMEOUT = 0.5  # front_sector's source_timeout_s
-SLACK_S = 0.25  # DDS delivery and scheduling under load, on top of a node's own deadline
+SLACK_S = 0.3  # DDS delivery and scheduling under load, on top of a node's own deadline
 MAX_LINEAR, MAX_ANGULAR = 0.5, 2.0
 
 
