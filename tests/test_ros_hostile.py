@@ -9,6 +9,7 @@ a process ended), bounded; the bounds are the slack of a loaded 2-core machine.
 from __future__ import annotations
 
 import io
+import math
 import os
 import threading
 import time
@@ -205,6 +206,7 @@ def test_empty_broken_and_huge_frames_are_stops_and_the_line_follower_lives_on()
     assert code == 0, out
     assert "frame dropped (bad_image)" in out, out
     # Decoding 16000x16000 px would take 768 MB on its own.
+    print(f"line_follower peak resident memory after the frames: {peak_kb / 1024:.0f} MB")
     assert peak_kb < 600_000, f"peak resident memory {peak_kb / 1024:.0f} MB"
 
 
@@ -330,5 +332,28 @@ def test_the_pilot_and_sign_detector_nodes_count_bad_frames_and_live_on(tmp_path
         try:
             _feed(node, frames)
             assert dict(node.telemetry.dropped) == want and published == []
+        finally:
+            node.close()
+
+
+def test_a_parameter_set_while_running_is_held_to_the_same_range():
+    from rclpy.parameter import Parameter
+
+    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.nodes.line_follower import LineFollowerNode
+    from ros_support import domain_id
+
+    args = ["--ros-args", "-p", "image_timeout:=1", "-p", "threshold:=45"]
+    with ros_context(args, domain_id=domain_id()) as ctx:
+        node = LineFollowerNode(ctx)
+        try:
+            # Integers for floats, taken as floats (what ros2 param get shows too).
+            assert node.params["image_timeout"] == 1.0 and node.params["threshold"] == 45.0
+            assert node.node.get_parameter("image_timeout").value == 1.0
+            for bad in (math.nan, 1e9, "fast"):
+                (result,) = node.node.set_parameters([Parameter("watchdog_period", value=bad)])
+                assert not result.successful and "watchdog_period" in result.reason, result
+            (result,) = node.node.set_parameters([Parameter("watchdog_period", value=0.1)])
+            assert result.successful, result.reason
         finally:
             node.close()
