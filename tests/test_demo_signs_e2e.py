@@ -9,7 +9,7 @@ import pytest
 
 @pytest.mark.slow
 def test_quick_signs_demo(tmp_path):
-    from edgedrive.pipelines.signs_demo import run_signs_demo
+    from edgedrive.pipelines.signs_demo import QUICK_MAX_TRAIN_S, QUICK_STEPS, run_signs_demo
 
     s = run_signs_demo(tmp_path / "demo", quick=True, jobs=1, seed=0)
     out = tmp_path / "demo"
@@ -30,3 +30,13 @@ def test_quick_signs_demo(tmp_path):
     assert obst["passed"] and obst["collisions"] == 0
     text = (out / "report.md").read_text()
     assert "mAP50" in text and "sign_course" in text
+    # Trained to a step budget, which the results and the report state (a wall-clock cap that
+    # cut it short would be named in both).
+    budget = s["training"]["budget"]
+    assert (budget["box_steps"], budget["classifier_steps"]) == QUICK_STEPS
+    assert budget["time_budget_s"] is None and budget["max_train_s"] == QUICK_MAX_TRAIN_S
+    if not budget["capped_stages"]:
+        assert s["training"]["steps"] == QUICK_STEPS[0]
+        assert s["training"]["classifier"]["steps"] == QUICK_STEPS[1]
+    assert f"of a budget of {QUICK_STEPS[0]} / {QUICK_STEPS[1]} steps" in text
+    assert ("WALL-CLOCK CAP" in text) == bool(budget["capped_stages"])
