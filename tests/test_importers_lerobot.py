@@ -83,7 +83,7 @@ def test_lerobot_export_round_trips_through_the_importer(tmp_path: Path) -> None
         want = frame(s.provenance["index"]).astype(int)
         assert np.abs(img - want).mean() < 6, s.id
         bar = int(np.argmax(img[24, :, 1]))
-        assert abs(bar - (4 * s.provenance["index"]) % 60) <= 4
+        assert -1 <= bar - (4 * s.provenance["index"]) % 60 <= 3  # a neighbour's is 4 px off
 
 
 def test_lerobot_import_of_a_mobile_base_takes_x_and_theta_velocity(tmp_path: Path) -> None:
@@ -134,18 +134,23 @@ def test_cli_exports_and_imports_lerobot(tmp_path: Path, capsys) -> None:
 
 LOADER = """
 import sys
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+try:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+except ImportError:  # the standalone lerobot-dataset package
+    from ledataset.datasets.lerobot_dataset import LeRobotDataset
 ds = LeRobotDataset("local/edgedrive", root=sys.argv[1])
 item = ds[31]
+img = item["observation.images.front"]  # float 0..1, channels first
 print(len(ds), ds.meta.total_episodes, float(item["action"][0]), int(item["episode_index"]),
-      tuple(item["observation.images.front"].shape))
+      int(img[1, 24].argmax()), tuple(img.shape))
 """
 
 
 @pytest.mark.skipif(
     not LEROBOT_PY.is_file(),
     reason=f"LeRobot's loader is in a venv of its own, absent here ({LEROBOT_PY}: "
-    "python -m venv .venv-lerobot && .venv-lerobot/bin/pip install lerobot)",
+    "python -m venv .venv-lerobot && .venv-lerobot/bin/pip install lerobot, or "
+    "lerobot-dataset with torch)",
 )
 def test_lerobot_export_loads_in_lerobots_own_loader(tmp_path: Path) -> None:
     truth = drive_dataset(tmp_path / "ds", {"lap1": 30, "lap2": 12})
@@ -156,7 +161,8 @@ def test_lerobot_export_loads_in_lerobots_own_loader(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=300, env=env, check=False,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
-    n, episodes, steering, episode, shape = out.stdout.split(maxsplit=4)
+    n, episodes, steering, episode, bar, shape = out.stdout.split(maxsplit=5)
     assert (int(n), int(episodes), int(episode)) == (42, 2, 1)
     assert float(steering) == pytest.approx(truth[31][2]["steering"], abs=1e-6)
     assert shape.strip() == "(3, 48, 64)"
+    assert -1 <= int(bar) - (4 * 31) % 60 <= 3  # LeRobot decoded frame 31, not a neighbour
