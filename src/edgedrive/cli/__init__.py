@@ -24,6 +24,7 @@ from edgedrive.cli import (
     sim,
     storage,
     teleop,
+    view,
 )
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
@@ -57,6 +58,7 @@ VERB_MODULES = (
     camera,
     calibrate,
     storage,
+    view,
 )
 
 
