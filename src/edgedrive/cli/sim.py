@@ -28,8 +28,18 @@ def _cmd_sim(a: argparse.Namespace) -> int:
     from edgedrive.pipelines.sim_drive import run_sim_demo
     from edgedrive.storage.paths import output_folder
 
-    with output_folder(a.out) as out:  # a URL: staged, uploaded at the end
-        s = run_sim_demo(str(out), world=a.world, laps=a.laps, condition=a.condition, seed=a.seed)
+    if a.view:  # the drive served live to Foxglove (edgedrive.view.sim), no ROS
+        from edgedrive.cli.view import sim_view
+
+        with sim_view(a) as view, output_folder(a.out) as out:
+            s = run_sim_demo(
+                str(out), world=a.world, laps=a.laps, condition=a.condition, seed=a.seed, view=view
+            )
+    else:
+        with output_folder(a.out) as out:  # a URL: staged, uploaded at the end
+            s = run_sim_demo(
+                str(out), world=a.world, laps=a.laps, condition=a.condition, seed=a.seed
+            )
     print(
         f"{s['world']}: {s['laps_completed']} laps, {s['sim_time_s']:.1f} s simulated in "
         f"{s['wall_time_s']:.1f} s ({s['steps_per_s']:.0f} steps/s); cross-track error "
@@ -186,6 +196,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--condition", default="nominal", help=CONDITION_HELP)
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--out", default="runs/sim", help="output folder (or s3://, gs:// URL)")
+    from edgedrive.cli.view import add_sim_view_flags
+
+    add_sim_view_flags(s)
     s.set_defaults(func=_cmd_sim, outputs=local_outputs)
 
     # -- worlds ------------------------------------------------------------------------------

@@ -8,7 +8,9 @@ driving, with the ground-truth line point) and ``summary.json``.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -43,9 +45,12 @@ def run_sim_demo(
     seed: int = 0,
     gif_seconds: float = 8.0,
     progress: bool = True,
+    view: Callable[[Simulator], Any] | None = None,
 ) -> dict:
     """The expert drives ``world`` (a built-in name, a YAML path or a spec) for ``laps`` laps;
-    writes the pictures and ``summary.json`` under ``out`` and returns the summary."""
+    writes the pictures and ``summary.json`` under ``out`` and returns the summary. ``view``
+    (``edgedrive sim --view``: :class:`edgedrive.view.sim.SimView`) is called with the simulator
+    and gets ``step(obs, cmd)`` for each step and ``close()`` at the end."""
     if laps < 1:
         raise ValueError(f"laps must be >= 1 (got {laps})")
     # The world and the condition are loaded (and checked) before anything is written.
@@ -54,6 +59,7 @@ def run_sim_demo(
     out.mkdir(parents=True, exist_ok=True)
     expert = PurePursuitExpert(sim.path, sim.robot_spec)
     obs = sim.reset()
+    sim_view = view(sim) if view is not None else None
     xy, cte, gif = [], [], []
     gif_every = 3
     max_steps = int(laps * sim.path.length / 0.05 / sim.dt)  # generous: 5 cm/s minimum
@@ -63,7 +69,10 @@ def run_sim_demo(
             total=laps, desc=f"expert on {sim.world.name}", unit="lap", disable=not progress
         )
         while obs.truth.laps < laps and obs.step < max_steps:
-            obs = sim.step(expert.step(obs, obs.stamp))
+            cmd = expert.step(obs, obs.stamp)
+            if sim_view is not None:
+                sim_view.step(obs, cmd)
+            obs = sim.step(cmd)
             xy.append((obs.truth.pose.x, obs.truth.pose.y))
             cte.append(obs.truth.cross_track_error_m)
             if obs.stamp <= gif_seconds and obs.step % gif_every == 0:
@@ -71,6 +80,8 @@ def run_sim_demo(
             if obs.truth.laps > bar.n:
                 bar.update(obs.truth.laps - bar.n)
         bar.close()
+    if sim_view is not None:
+        sim_view.close()
     wall = timer.seconds["drive_s"]
     xy_arr = np.array(xy)
     top = draw_topdown(

@@ -1,0 +1,93 @@
+"""The view's WebSocket server: foxglove-sdk's, on its own context, loopback by default.
+
+Each :class:`ViewServer` has a ``foxglove.Context`` of its own, so two servers in one process
+(tests, a benchmark) never share channels. ``port=0`` lets the OS pick a free port
+(:attr:`ViewServer.port` says which). Any address that is not loopback prints the same
+warning as the web apps (:func:`edgedrive.web.server.network_warning`).
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from edgedrive.errors import UserError
+from edgedrive.view import require_sdk
+from edgedrive.web.server import LOOPBACK, network_warning
+
+DEFAULT_PORT = 8765  # Foxglove's usual WebSocket port
+VIEW_RISK = "anyone who can reach it sees the camera, the map and every channel"
+#: Outgoing messages buffered per client before the oldest is dropped (the SDK's default is
+#: 1024: 30 s of camera frames for a client that stalls; two seconds' worth is enough).
+BACKLOG = 256
+
+
+def view_warning(host: str, port: int) -> str | None:
+    """The network warning for the view at ``host:port`` (None on loopback)."""
+    return network_warning(host, port, what="the live view", risk=VIEW_RISK)
+
+
+class ViewServer:
+    """A Foxglove WebSocket server on ``host:port`` (``port=0``: a free one). Use as a context
+    manager, or :meth:`start` and :meth:`stop`; :attr:`context` is where channels go."""
+
+    def __init__(self, host: str = LOOPBACK, port: int = DEFAULT_PORT, name: str = "edgedrive"):
+        require_sdk()
+        import foxglove
+
+        if not 0 <= int(port) <= 65535:
+            raise UserError(f"view port must be in 0..65535 (0: a free one), got {port}")
+        self.host, self.name = host, name
+        self.requested_port = int(port)
+        self.context = foxglove.Context()
+        self._server: Any = None
+
+    def start(self, warn: bool = True) -> ViewServer:
+        """Bind and serve; prints the network warning on stderr for a non-loopback host."""
+        import foxglove
+
+        warning = view_warning(self.host, self.requested_port)
+        if warn and warning:
+            print(warning, file=sys.stderr)
+        try:
+            self._server = foxglove.start_server(
+                name=self.name,
+                host=self.host,
+                port=self.requested_port,
+                context=self.context,
+                message_backlog_size=BACKLOG,
+            )
+        except Exception as err:  # the SDK raises its own error type for a taken port
+            raise UserError(
+                f"the live view cannot listen on {self.host}:{self.requested_port}: {err} "
+                "(another view running? choose another --port, or 0 for a free one)"
+            ) from None
+        return self
+
+    @property
+    def port(self) -> int:
+        """The port it listens on (the OS's pick for port 0)."""
+        if self._server is None:
+            raise RuntimeError("the view server is not started")
+        return int(self._server.port)
+
+    @property
+    def url(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}"
+
+    @property
+    def running(self) -> bool:
+        return self._server is not None
+
+    def stop(self) -> None:
+        """Stop serving (idempotent); clients see the connection close."""
+        if self._server is not None:
+            self._server.stop()
+            self._server = None
+
+    def __enter__(self) -> ViewServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
