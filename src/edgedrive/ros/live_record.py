@@ -15,16 +15,23 @@ writer fails (a full disk), the recording stops: the messages it leaves unwritte
 its batch, everything still queued) are counted per topic, and the error says how many.
 
 Ctrl-C or SIGTERM closes the bag cleanly. Log times are the arrival times (system clock, ns), as
-rosbag2's. A topic whose type has no schema here (not a standard type nor edgedrive_msgs) is
-reported and not recorded. ``split_bytes`` / ``split_seconds`` split the bag into several MCAP
+rosbag2's. A type's schema (:func:`message_schema`) is the typestore's (the standard types, and
+edgedrive's own CarCommand and GroundTruth), else the ``.msg`` files its interface package
+installed (``share/<package>/msg/<Name>.msg``, with the types it uses, as rosbag2 reads them):
+every edgedrive_msgs type (SignDetections on ``/detections``, SignDetection, Command2D) and any
+other built interface package. A topic whose type has neither is reported and not recorded. ``split_bytes`` / ``split_seconds`` split the bag into several MCAP
 files, each handed to ``on_file`` once finished (the bucket uploader,
 ``storage.paths.output_recording``).
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import logging
+import os
 import signal
+import sys
 import threading
 import time
 from collections import Counter, deque
@@ -215,8 +222,7 @@ def record_topics(
     queue_bytes: int = QUEUE_BYTES,
 ) -> LiveRecordSummary:
     """Record ``topics`` until ``duration_s`` (wall s; None: until SIGINT/SIGTERM or ``stop``)."""
-    from edgedrive.data import bag_messages as bm
-    from edgedrive.data.bag.writer import _BagWriter, _Channel, _msgdef
+    from edgedrive.data.bag.writer import _BagWriter, _Channel
 
     stop = stop or threading.Event()
     bag = _BagWriter(
@@ -266,8 +272,7 @@ def record_topics(
 
             def subscribe(topic: str, kind: str) -> None:
                 try:
-                    msgdef = _msgdef(kind)
-                    rihs = bm.typestore().hash_rihs01(kind)
+                    msgdef, rihs = message_schema(kind)
                     cls = message_class(kind)
                 except Exception:  # not a type the typestore or this install knows
                     unknown[topic] = kind
@@ -331,6 +336,78 @@ def record_topics(
     if failure is not None:
         raise _writer_failed(failure, summary)
     return summary
+
+
+def _prefixes(package: str) -> list[Path]:
+    """Install prefixes where ``package``'s interface files may be: AMENT_PREFIX_PATH's (a
+    sourced ROS or colcon workspace), this Python's (the venv tools/build-msgs installs into),
+    and the folders above the package's Python module (a colcon install without sourcing)."""
+    out = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    out.append(Path(sys.prefix))
+    try:
+        spec = importlib.util.find_spec(package)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.origin:
+        out += list(Path(spec.origin).resolve().parents)
+    return out
+
+
+def find_msg_file(msgtype: str) -> Path | None:
+    """The installed ``.msg`` file of ``pkg/msg/Name`` (see :func:`_prefixes`), or None."""
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        return None
+    pkg, sub, name = parts
+    for prefix in _prefixes(pkg):
+        f = prefix / "share" / pkg / sub / f"{name}.msg"
+        if f.is_file():
+            return f
+    return None
+
+
+def _nested(field_type: object) -> list[str]:
+    """The message type names inside a rosbags field type (nested through arrays)."""
+    if isinstance(field_type, str):
+        return [field_type] if field_type.count("/") == 2 else []
+    if isinstance(field_type, tuple):
+        return [n for part in field_type for n in _nested(part)]
+    return []
+
+
+@functools.cache
+def message_schema(msgtype: str) -> tuple[str, str]:
+    """(ros2msg schema text, RIHS01 type hash) of ``msgtype`` for the bag: the typestore's,
+    else built from the installed ``.msg`` files of it and of every type it uses that the
+    typestore lacks (its own text, comments kept, heads the schema). KeyError when a type
+    has no definition anywhere."""
+    from rosbags.typesys import get_types_from_msg
+
+    from edgedrive.data import bag_messages as bm
+    from edgedrive.data.bag.writer import _msgdef
+
+    store = bm.typestore()
+    if msgtype in store.fielddefs:
+        return _msgdef(msgtype), store.hash_rihs01(msgtype)
+    store = bm.build_typestore()  # a copy of its own: the shared one stays as it was
+    texts: dict[str, str] = {}
+    todo = [msgtype]
+    while todo:
+        kind = todo.pop()
+        if kind in store.fielddefs or kind in texts:
+            continue
+        f = find_msg_file(kind)
+        if f is None:
+            raise KeyError(f"no message definition for {kind} (no share/.../{kind}.msg found)")
+        texts[kind] = f.read_text(encoding="utf-8")
+        types = get_types_from_msg(texts[kind], kind)
+        store.register(types)
+        for _consts, fields in types.values():
+            todo += [n for _name, ftype in fields for n in _nested(ftype)]
+    text, _ = store.generate_msgdef(msgtype, ros_version=2)
+    sep = "=" * 80 + "\n"
+    parts = text.split(sep)
+    return sep.join([texts[msgtype].rstrip("\n") + "\n", *parts[1:]]), store.hash_rihs01(msgtype)
 
 
 class RecordingFailed(UserError):
