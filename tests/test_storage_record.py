@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ pytest.importorskip("s3fs")
 pytest.importorskip("moto")
 
 from edgedrive.data.bag import BagRecorder, bag_info  # noqa: E402
+from edgedrive.data.bag.layout import mcap_files  # noqa: E402
 from edgedrive.storage import UPLOAD_MANIFEST, download_tree, remote, staging_dir  # noqa: E402
 from edgedrive.storage.paths import output_recording  # noqa: E402
 from edgedrive.types import Image  # noqa: E402
@@ -50,6 +52,29 @@ def _frame(i: int) -> Image:
     return Image(stamp=i * 0.1, data=data)
 
 
+def _until(cond: Callable[[], bool], what: str, timeout_s: float = 60.0) -> None:
+    """Wait for ``cond`` (polled), failing with ``what`` after ``timeout_s``."""
+    t_end = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < t_end, f"{what} within {timeout_s:g} s"
+        time.sleep(0.02)
+
+
+def _start_after(server, cond: Callable[[], bool], timeout_s: float = 60.0) -> threading.Thread:
+    """Start the stopped ``server`` again once ``cond`` holds (at the latest after
+    ``timeout_s``, so that the test ends and its assertions say what was missed)."""
+
+    def run() -> None:
+        t_end = time.monotonic() + timeout_s
+        while not cond() and time.monotonic() < t_end:
+            time.sleep(0.02)
+        server.start()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
 def test_a_lost_connection_mid_recording_resumes(bucket, tmp_path, caplog) -> None:
     server, root = bucket
     url = f"{root}/bags/cut"
@@ -64,14 +89,18 @@ def test_a_lost_connection_mid_recording_resumes(bucket, tmp_path, caplog) -> No
         server.stop()  # the connection is lost; the recording goes on, its uploads wait
         for i in range(30, 60):
             rec.write_image(i * 0.1, _frame(i))
-        time.sleep(1.5)  # at least one upload fails and is retried
+        # Back once an upload has failed (and is retried): not after a time that a loaded
+        # machine may spend before the uploader even tries.
+        _until(lambda: "failed, retrying in" in caplog.text, "no upload failed while offline")
         server.start()
         for i in range(60, 80):
             rec.write_image(i * 0.1, _frame(i))
         # Lost again as the recording ends: the last uploads wait for it to come back.
+        failed = caplog.text.count("retrying in")
         server.stop()
-        threading.Timer(1.5, server.start).start()
+        back = _start_after(server, lambda: caplog.text.count("retrying in") > failed)
         rec.close()
+        back.join()
     assert "failed, retrying in" in caplog.text  # the outages were met and waited out
     names = _objects(url)
     assert UPLOAD_MANIFEST in names and "metadata.yaml" in names
@@ -94,8 +123,9 @@ def test_the_end_of_an_upload_waits_for_the_connection_then_gives_up_clearly(
     (src / "metadata.yaml").write_text("x")
     up = LiveUpload(src, f"{root}/bags/end").start()
     server.stop()
-    threading.Timer(1.0, server.start).start()
+    back = _start_after(server, lambda: up.failures > 0)  # back once finish() has failed once
     report = up.finish(timeout_s=30)  # the manifest waits until the server is back
+    back.join()
     assert "; retrying in" in caplog.text and report.sent == ["metadata.yaml"]
     server.stop()
     up = LiveUpload(src, f"{root}/bags/end2").start()
@@ -124,16 +154,23 @@ def test_sigkill_mid_recording_leaves_every_finished_file_uploaded_or_staged(buc
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     stage = staging_dir(url)
-    staged = sorted(stage.glob("*.mcap"))
+    # In recording order: by text, killed_12 (still being written) sorts before killed_2 once a
+    # slow upload lets the recording reach 10 files.
+    staged = mcap_files(stage)
     uploaded = _objects(url)
     assert UPLOAD_MANIFEST not in uploaded and not (stage / "metadata.yaml").exists()
-    finished = staged[:-1]  # the last file was still being written
+    # The last file was being written (or, killed between two files, just opened): never handed
+    # to the uploader, since a file is handed over only once it is finished.
+    finished, last = staged[:-1], staged[-1]
     assert len(finished) >= 2
+    assert last.name not in uploaded, f"{last.name}, still being written, was uploaded"
     for f in finished:  # each whole in staging (and, once uploaded, the same bytes up there)
         data = f.read_bytes()
         assert data[-8:] == b"\x89MCAP0\r\n", f.name
         if f.name in uploaded:
             assert uploaded[f.name] == _sha(f), f.name
+    # Nothing in the bucket but the finished files (so every object there is a whole MCAP file).
+    assert {n for n in uploaded if n.endswith(".mcap")} <= {f.name for f in finished}, uploaded
     # Recovery: a complete bag from the staged files, pushed under the same URL.
     fixed = tmp_path / "killed"
     assert main(["bag", "recover", str(stage), "--out", str(fixed)]) == 0
