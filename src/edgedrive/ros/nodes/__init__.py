@@ -21,6 +21,7 @@ NODES: dict[str, str] = {
     "car_driver": "edgedrive.ros.nodes.car_driver:CarDriverNode",
     "diff_driver": "edgedrive.ros.nodes.diff_driver:DiffDriverNode",
     "camera": "edgedrive.ros.nodes.camera:CameraNode",
+    "view_bridge": "edgedrive.ros.nodes.view_bridge:ViewBridgeNode",
 }
 
 
