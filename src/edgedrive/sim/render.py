@@ -24,7 +24,7 @@ from edgedrive.camera import Camera
 from edgedrive.sim.conditions import Appearance, white_balance_gains
 from edgedrive.sim.object_render import ObjectLayer
 from edgedrive.sim.objects import WorldObjects
-from edgedrive.sim.textures import make_floor
+from edgedrive.sim.textures import image_floor, make_floor
 from edgedrive.sim.world import BorderSpec, CrossingLineSpec, PatchSpec, StainSpec, WorldSpec
 
 _SHIFT = 4  # fixed-point bits for sub-pixel cv2 drawing
@@ -65,14 +65,20 @@ class Scene:
         self.world_to_tex = np.linalg.inv(self.tex_to_world)
         a = appearance
         floor_rgb = np.clip(np.add(world.floor.color, a.floor_color_delta[::-1]), 0, 255)
-        tex = make_floor(
-            a.floor_texture or world.floor.texture,
-            tuple(int(c) for c in floor_rgb),
-            self.size_px,
-            resolution,
-            rng,
-            world.floor.texture_scale,
-        )
+        if world.floor.image is not None and a.floor_texture is None:
+            # A photographed floor; a condition that picks a texture replaces it, as any floor.
+            tex = image_floor(world.floor.image, self.size_px)
+            tex += np.asarray(a.floor_color_delta, np.float32) * (1.0 / 255.0)  # BGR tint
+            np.clip(tex, 0.0, 1.0, out=tex)
+        else:
+            tex = make_floor(
+                a.floor_texture or world.floor.texture,
+                tuple(int(c) for c in floor_rgb),
+                self.size_px,
+                resolution,
+                rng,
+                world.floor.texture_scale,
+            )
         self._draw_distractors(tex, rng)
         line_rgb = np.clip(np.add(world.line.color, a.line_color_delta[::-1]), 0, 255)
         self._draw_line(

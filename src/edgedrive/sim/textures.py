@@ -1,4 +1,4 @@
-"""Procedural floor textures, drawn in a top-down image of the floor.
+"""Floor textures, drawn in a top-down image of the floor: procedural ones, or a photo.
 
 A texture image covers the floor rectangle at ``resolution`` m per pixel; its column axis runs
 along world +x and its row axis along world -y (image rows go down, world y goes up).
@@ -7,10 +7,20 @@ Colours are RGB in config files and BGR in images (OpenCV's order).
 
 from __future__ import annotations
 
+import os
+import threading
+from collections import OrderedDict
+from typing import Final
+
 import cv2
 import numpy as np
 
 from edgedrive.compat import StrEnum
+
+#: The largest floor image (pixels; 40 M is 12.6 x 12.6 m at 2 mm/px) and file (bytes).
+MAX_FLOOR_IMAGE_PX: Final = 40_000_000
+MAX_FLOOR_IMAGE_BYTES: Final = 256 << 20
+FLOOR_IMAGE_FORMATS: Final = ("PNG", "JPEG")
 
 
 class FloorTexture(StrEnum):
@@ -86,3 +96,61 @@ def make_floor(
     img *= shade[..., None]
     np.clip(img, 0.0, 1.0, out=img)
     return img
+
+
+def floor_image_size(path: str) -> tuple[int, int]:
+    """(width, height) px of a floor image from its header, without decoding the pixels.
+
+    ValueError naming the file when it is missing, too big, or not a PNG/JPEG image.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        n_bytes = os.path.getsize(path)
+    except OSError:
+        raise ValueError(f"{path}: file not found (a path relative to the world file)") from None
+    if n_bytes > MAX_FLOOR_IMAGE_BYTES:
+        raise ValueError(f"{path}: {n_bytes:,} bytes; a floor image is at most 256 MiB")
+    try:
+        with Image.open(path) as im:  # reads the header only
+            fmt, size = im.format, im.size
+    except (UnidentifiedImageError, OSError) as err:
+        raise ValueError(f"{path}: not a PNG or JPEG image ({err.__class__.__name__})") from None
+    if fmt not in FLOOR_IMAGE_FORMATS:
+        raise ValueError(f"{path}: a {fmt} image; a floor image is PNG or JPEG")
+    return int(size[0]), int(size[1])
+
+
+_CACHE: OrderedDict[tuple[str, int, int], np.ndarray] = OrderedDict()
+_CACHE_LOCK = threading.Lock()
+_CACHE_ENTRIES: Final = 2  # a simulator re-bakes every episode: decode each photo once
+
+
+def _decoded(path: str) -> np.ndarray:
+    """The floor image as HxWx3 uint8 BGR, decoded once per file version (path, mtime, size)."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_mtime_ns, st.st_size)
+    with _CACHE_LOCK:
+        if key in _CACHE:
+            _CACHE.move_to_end(key)
+            return _CACHE[key]
+    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"{path}: OpenCV could not decode the floor image")
+    img.setflags(write=False)
+    with _CACHE_LOCK:
+        _CACHE[key] = img
+        while len(_CACHE) > _CACHE_ENTRIES:
+            _CACHE.popitem(last=False)
+    return img
+
+
+def image_floor(path: str, size_px: tuple[int, int]) -> np.ndarray:
+    """A floor albedo from a top-down image file, HxWx3 float32 BGR in [0, 1], resampled to
+    ``size_px`` (w, h): area averaging when it shrinks, bilinear when it grows."""
+    img = _decoded(path)
+    w, h = size_px
+    if (img.shape[1], img.shape[0]) != (w, h):
+        shrink = w < img.shape[1] or h < img.shape[0]
+        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    return img.astype(np.float32) * (1.0 / 255.0)

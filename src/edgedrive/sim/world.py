@@ -27,6 +27,16 @@ A world file looks like::
       - {type: cylinder, center: [-1.0, 0.3], radius: 0.05, height: 0.2}
       - {type: wall, start: [-1.5, -1.0], end: [-0.5, -1.0], height: 0.3}
 
+A floor may instead be a photograph of a real floor, rectified top-down (what
+``edgedrive world from-photos`` writes)::
+
+    floor: {size: [3.2, 2.4], image: floor.png, image_resolution: 0.002}
+
+``image`` is a PNG or JPEG path relative to the world file (an ``s3://``/``gs://`` world finds it
+beside itself in the same upload); its columns run along world +x and its rows along world -y,
+covering the floor rectangle exactly: ``image_resolution`` m per pixel times its size in pixels
+must equal ``floor.size`` (within a pixel). The guide line is drawn over it as over any floor.
+
 Every number must be finite, and a world is bounded so that loading and simulating it stays
 quick: at most :data:`MAX_WAYPOINTS` waypoints per line, :data:`MAX_ITEMS` distractors, signs
 and obstacles each, a line at most :data:`MAX_LINE_LENGTH_M` long (through its waypoints) and
@@ -46,11 +56,11 @@ from typing import Annotated, Final, Literal
 
 from pydantic import Field, model_validator
 
-from edgedrive.config import ConfigError, StrictModel, load_model
+from edgedrive.config import ConfigError, StrictModel, load_model, load_yaml, validate
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.path import Path as LinePath
 from edgedrive.sim.sign_faces import SIGN_POST_HEIGHT_M, SIGN_SIZE_M
-from edgedrive.sim.textures import FloorTexture
+from edgedrive.sim.textures import MAX_FLOOR_IMAGE_PX, FloorTexture, floor_image_size
 
 MAX_WAYPOINTS: Final = 5000  # per line (guide line, crossing line, motion route)
 MAX_ITEMS: Final = 200  # distractors, signs, obstacles: each list
@@ -105,6 +115,68 @@ class FloorSpec(StrictModel):
     texture_scale: Annotated[float, Field(gt=0.05, le=20.0)] = 1.0
     beyond_color: RGB = (70, 70, 72)  # what the camera sees past the floor's edge
     wall_color: RGB = (215, 215, 210)  # the background above the horizon
+    # A top-down photo of the floor instead of the procedural texture (path relative to the
+    # world file; load_world makes it absolute), at image_resolution m per pixel.
+    image: Annotated[str, Field(min_length=1, max_length=4096)] | None = None
+    image_resolution: Annotated[float, Field(ge=0.0002, le=0.05)] | None = None
+
+    @model_validator(mode="after")
+    def _check_image(self) -> FloorSpec:
+        if self.image is None:
+            if self.image_resolution is not None:
+                raise ValueError("image_resolution: given without an image")
+            return self
+        if self.image_resolution is None:
+            raise ValueError(
+                f"image: {self.image}: give image_resolution, the image's metres per pixel"
+            )
+        if self.texture != FloorTexture.plain:
+            raise ValueError(
+                f"image: {self.image}: give either an image or a procedural texture "
+                f"({self.texture}), not both"
+            )
+        try:
+            w_px, h_px = floor_image_size(self.image)
+        except ValueError as err:
+            raise ValueError(f"image: {err}") from None
+        res = self.image_resolution
+        want = (round(self.size[0] / res), round(self.size[1] / res))
+        if abs(w_px - self.size[0] / res) > 1.0 or abs(h_px - self.size[1] / res) > 1.0:
+            raise ValueError(
+                f"image: {self.image} is {w_px}x{h_px} px, at {res:g} m/px "
+                f"{w_px * res:.4g} x {h_px * res:.4g} m, but floor.size is "
+                f"[{self.size[0]:g}, {self.size[1]:g}] m (expected {want[0]}x{want[1]} px)"
+            )
+        if w_px * h_px > MAX_FLOOR_IMAGE_PX:
+            raise ValueError(
+                f"image: {self.image} is {w_px}x{h_px} px, more than {MAX_FLOOR_IMAGE_PX:,} "
+                "pixels; use a coarser image_resolution"
+            )
+        return self
+        if self.image_resolution is None:
+            raise ValueError(
+                f"image {self.image}: give image_resolution, the image's metres per pixel"
+            )
+        if self.texture != FloorTexture.plain:
+            raise ValueError(
+                f"image {self.image}: give either an image or a procedural texture "
+                f"({self.texture}), not both"
+            )
+        w_px, h_px = floor_image_size(self.image)  # ValueError naming the file
+        res = self.image_resolution
+        want = (round(self.size[0] / res), round(self.size[1] / res))
+        if abs(w_px - self.size[0] / res) > 1.0 or abs(h_px - self.size[1] / res) > 1.0:
+            raise ValueError(
+                f"image {self.image}: {w_px}x{h_px} px at {res:g} m/px covers "
+                f"{w_px * res:.4g} x {h_px * res:.4g} m, but floor.size is "
+                f"[{self.size[0]:g}, {self.size[1]:g}] m (expected {want[0]}x{want[1]} px)"
+            )
+        if w_px * h_px > MAX_FLOOR_IMAGE_PX:
+            raise ValueError(
+                f"image {self.image}: {w_px}x{h_px} px is more than {MAX_FLOOR_IMAGE_PX:,} "
+                "pixels; use a coarser image_resolution"
+            )
+        return self
 
 
 class LineSpec(StrictModel):
@@ -362,7 +434,26 @@ def load_world(name_or_path: str | Path) -> WorldSpec:
     if name in BUILTIN_WORLDS:
         return load_model(WorldSpec, builtin_world_path(name))
     if names_a_file(name):
-        return load_model(WorldSpec, name)  # a str: an s3:// URL keeps its //
+        data = load_yaml(name)  # a str: an s3:// URL keeps its //
+        return validate(WorldSpec, _image_beside(data, name), source=name)
     raise ConfigError(
         f"unknown world {str(name_or_path)!r}: give a YAML file path or one of {', '.join(BUILTIN_WORLDS)}"
     )
+
+
+def _image_beside(data: object, source: str) -> object:
+    """``data`` with a relative ``floor.image`` made absolute beside the world file ``source``
+    (for an ``s3://``/``gs://`` world, the object beside it, fetched into the local cache)."""
+    floor = data.get("floor") if isinstance(data, dict) else None
+    image = floor.get("image") if isinstance(floor, dict) else None
+    if not isinstance(image, str) or not image or Path(image).is_absolute():
+        return data
+    from edgedrive.storage.urls import is_remote
+
+    if is_remote(source):
+        from edgedrive.storage.paths import input_file
+
+        resolved = str(input_file(source.rsplit("/", 1)[0] + "/" + image))
+    else:
+        resolved = str(Path(source).resolve().parent / image)
+    return {**data, "floor": {**floor, "image": resolved}}
