@@ -22,6 +22,8 @@ import pickle
 import tempfile
 from pathlib import Path
 
+import numpy as np
+import pytest
 import yaml
 from hypothesis import given
 from hypothesis import strategies as st
@@ -345,3 +347,49 @@ def test_regression_a_first_donkey_record_leaving_the_tub(tmp_path: Path) -> Non
     (tub / "catalog_0.catalog").write_text("".join(json.dumps(r) + "\n" for r in recs))
     how, rep = bounded(lambda: import_dataset("donkey", [tub], tmp_path / "out"))
     assert how == "ok" and rep.skipped["outside_root"] == 1
+
+
+@fuzz_settings(30)
+@given(data=st.data())
+def test_lerobot_info_and_tables(data: st.DataObject) -> None:
+    """A LeRobot v3 export with its info.json's tree, a table's bytes or a data column
+    mutated: a dataset or a project error, never another exception or a read outside."""
+    pytest.importorskip("pyarrow", reason="pyarrow is not installed (LeRobot's Parquet tables)")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from edgedrive.data.dataset import DatasetWriter
+    from edgedrive.data.exporters import export_lerobot
+
+    with tempfile.TemporaryDirectory() as d:
+        work = Path(d)
+        make_sentinel(work)
+        with DatasetWriter(work / "ds", "drive") as w:
+            for i in range(3):
+                w.add(np.full((24, 32, 3), 50 * i, np.uint8), {"steering": 0.1, "throttle": 0.2},
+                      "s", {"stamp": 0.05 * i})  # fmt: skip
+        src = work / "lr"
+        export_lerobot(work / "ds", src)
+        what = data.draw(st.integers(0, 3))
+        info_path = src / "meta/info.json"
+        if what == 0:
+            info = data.draw(mutated_tree(json.loads(info_path.read_text())))
+            info_path.write_text(json.dumps(info))
+        elif what == 1:
+            table = data.draw(st.sampled_from(["data", "meta/episodes"]))
+            p = src / table / "chunk-000/file-000.parquet"
+            p.write_bytes(data.draw(mutated(p.read_bytes())))
+        elif what == 2:
+            p = src / "data/chunk-000/file-000.parquet"
+            t = pq.read_table(p).to_pydict()
+            col = data.draw(st.sampled_from(sorted(t)))
+            t[col] = [data.draw(st.sampled_from([None, -1, 10**6, 0.5])) for _ in t[col]]
+            try:
+                pq.write_table(pa.table(t), p)
+            except (pa.ArrowException, TypeError, ValueError):
+                return  # a column pyarrow itself will not write
+        else:
+            link = src / "videos/observation.images.front/chunk-000/file-000.mp4"
+            link.unlink()
+            link.symlink_to(sentinel_of(work))
+        run_import("lerobot", src, work)

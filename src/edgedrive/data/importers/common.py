@@ -385,7 +385,8 @@ def _write_items(
         report.dropped_boxes.update(it.dropped_boxes)
         for q in it.quirks:
             report.add_quirk(q, str(it.path))
-        report.sizes[it.resize or it.size] += 1
+        shape = image.shape if image is not None else None
+        report.sizes[(int(shape[1]), int(shape[0])) if shape is not None else it.size] += 1
 
 
 def _image_files(start: Path, base: Path | None = None) -> tuple[list[Path], list[Problem]]:

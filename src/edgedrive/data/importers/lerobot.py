@@ -33,6 +33,7 @@ import cv2
 
 from edgedrive.data.dataset import (
     DatasetWriter,
+    ImageFileError,
     LabelError,
     Problem,
     Task,
@@ -132,6 +133,14 @@ def action_mapping(info: dict[str, Any], where: str) -> tuple[str, list[int], li
     )
 
 
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
 def _read_table(path: Path) -> dict[str, list[Any]]:
     try:
         return parquet().read_table(path).to_pydict()
@@ -192,6 +201,10 @@ def iter_lerobot(
         for row in range(len(t["episode_index"])):
             ep_index, frame = t["episode_index"][row], t["frame_index"][row]
             ts, action = t["timestamp"][row], t["action"][row]
+            if not (_is_int(ep_index) and _is_int(frame) and _is_num(ts) and math.isfinite(ts)):
+                what = f"episode_index {ep_index!r}, frame_index {frame!r}, timestamp {ts!r}"
+                yield Problem(str(path), "bad_record", f"{what}: expected integers and a time", row)
+                continue
             ep = episodes.get(ep_index)
             if ep is None:
                 yield Problem(str(path), "bad_record", f"episode {ep_index} has no metadata", row)
@@ -208,15 +221,23 @@ def iter_lerobot(
                     ),
                 )
                 start = float(ep.get(f"videos/{image_key}/from_timestamp") or 0.0)
-            except (KeyError, TypeError, ValueError) as err:
+            except ImageFileError as err:  # the video's path leaves the dataset or is a link
+                yield Problem(err.path, err.reason, err.detail, row)
+                continue
+            except (KeyError, TypeError, ValueError, IndexError) as err:
                 yield Problem(str(path), "bad_record", f"episode {ep_index}: {err}", row)
+                continue
+            if not (math.isfinite(start) and 0 <= start + ts < 1e7):
+                yield Problem(
+                    str(path), "bad_record", f"episode {ep_index}: time {start + ts}", row
+                )
                 continue
             if not video.is_file():
                 yield Problem(str(video), "missing_image", f"video of episode {ep_index}", row)
                 continue
             try:
                 values = [float(action[i]) for i in used]
-            except (TypeError, IndexError, ValueError):
+            except (TypeError, IndexError, ValueError, KeyError):
                 yield Problem(str(path), "bad_label", f"action {_short(action)}", row)
                 continue
             if kind == "car":
@@ -229,6 +250,7 @@ def iter_lerobot(
                 yield Problem(str(path), "bad_label", str(err), row)
                 continue
             sess = _session_of(session, video, f"episode_{int(ep_index):06d}")
+            index = t["index"][row] if "index" in t else frame
             n = int(round((start + float(ts)) * fps))
             prov = {
                 "bag": root.as_posix(),
@@ -236,7 +258,7 @@ def iter_lerobot(
                 "world": None,
                 "condition": condition,
                 "source": f"{path.relative_to(root).as_posix()}:{row}",
-                "index": int(t["index"][row]) if "index" in t else int(frame),
+                "index": index if _is_int(index) else frame,
                 "episode_index": int(ep_index),
                 "frame_index": int(frame),
             }
