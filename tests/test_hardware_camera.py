@@ -139,9 +139,11 @@ class MjpegServer:
                             head += f"Content-Length: {len(data)}\r\n".encode()
                         if outer.x_timestamp:
                             head += f"X-Timestamp: {t:.6f}\r\n".encode()
+                        # Noted before the write: a client may read the frame, and the test
+                        # look at `sent`, before this thread runs again.
+                        outer.sent.append((t, data))
                         self.wfile.write(head + b"\r\n" + data + b"\r\n")
                         self.wfile.flush()
-                        outer.sent.append((t, data))
                         sent += 1
                         outer.closing.wait(outer.interval)
                 except (BrokenPipeError, ConnectionResetError):
@@ -897,7 +899,7 @@ def test_camera_test_measures_a_folder_and_saves_the_jpeg_it_sent(tmp_path):
         text=True,
         timeout=120,
     )
-    assert bad.returncode == 2 and "not a device, stream, folder or file" in bad.stderr
+    assert bad.returncode == 1 and "not a device, stream, folder or file" in bad.stderr
 
 
 # --- frames to messages --------------------------------------------------------------------

@@ -17,7 +17,9 @@ def _cmd_list(a: argparse.Namespace) -> int:
 
     from edgedrive.hardware.cameras import devices
     from edgedrive.hardware.cameras.capture import gstreamer_support
+    from edgedrive.storage.paths import refuse_url
 
+    refuse_url(a.dev, "--dev", "it names a device of this machine", "give /dev/videoN")
     found = devices.list_devices(a.dev)
     if a.json:
         print(json.dumps([asdict(d) for d in found], indent=2))
@@ -76,7 +78,11 @@ def measure(source, frames: int, seconds: float) -> dict:
 def _cmd_test(a: argparse.Namespace) -> int:
     import cv2
 
+    from edgedrive.config import ConfigError
     from edgedrive.hardware.cameras import SourceLost, SourceOptions, open_source
+    from edgedrive.storage.paths import refuse_url
+
+    refuse_url(a.save, "--save", "the frame is written here", "save locally, then upload it")
 
     opts = SourceOptions(
         width=a.width,
@@ -87,7 +93,10 @@ def _cmd_test(a: argparse.Namespace) -> int:
         passthrough=not a.decode,
         timeout_s=a.timeout,
     )
-    source = open_source(a.source, opts)
+    try:
+        source = open_source(a.source, opts)
+    except ConfigError as err:  # a SOURCE argument, not a config file: exit 1, as for a path
+        raise UserError(str(err)) from None
     try:
         source.open()
     except SourceLost as err:

@@ -24,7 +24,11 @@ def _cmd_node(a: argparse.Namespace) -> int:
 
 def _cmd_up(a: argparse.Namespace) -> int:
     from edgedrive.ros.launch import describe, up
+    from edgedrive.storage.paths import refuse_url
 
+    for flag, value in (("--ros-setup", a.ros_setup), ("--workdir", a.workdir)):
+        refuse_url(value, flag, "it is a path on the robot, written into its systemd unit",
+                   "give the robot's own path")  # fmt: skip
     if a.install_service or a.uninstall_service:
         from edgedrive.ros.service import run_from_args
 
