@@ -30,7 +30,7 @@ $(STAMP): pyproject.toml
 	  $(PYTHON) -m venv $(VENV) || exit 1; \
 	fi
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[train,dev,ros,web,cloud,cloud-test,ray,hardware,view]'
+	$(PY) -m pip install --quiet -e '.[train,dev,ros,web,cloud,cloud-test,ray,hardware,view,lerobot]'
 	tools/build-msgs $(VENV)
 	@touch $(STAMP)
 

@@ -128,7 +128,10 @@ def test_a_live_recording_to_a_bucket_uploads_each_file_while_it_goes_on(
         download_tree(url, tmp_path / "back")
         info = bag_info(tmp_path / "back")
         assert info["topics"]["/image_raw"]["count"] >= 30 and not info["damaged"]
-        assert len(list((tmp_path / "back").glob("*.mcap"))) >= 4
+        # Split every 1 s of messages: the span, not the 7 s asked, sets the count (under load
+        # discovery takes seconds of the recording's time before the first message).
+        files = len(list((tmp_path / "back").glob("*.mcap")))
+        assert files >= max(2, int(info["duration_s"])), (files, info["duration_s"])
         assert not staging_dir(url).exists()
 
 
