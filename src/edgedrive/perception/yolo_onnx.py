@@ -34,7 +34,7 @@ import ast
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -51,15 +51,6 @@ DEFAULT_IMGSZ = 640
 DEFAULT_STRIDE = 32
 #: metadata keys of edgedrive's own detector export (``OnnxSignDetector``).
 EDGEDRIVE_KEYS = SIGNS_METADATA_KEYS
-
-
-class SignDetector(Protocol):
-    """What the sign controller, ``detect`` and ``eval signs`` need of a detector."""
-
-    classes: list[str]
-    conf: float
-
-    def detect(self, bgr: np.ndarray) -> list[Detection]: ...
 
 
 class ModelFormatError(UserError):
