@@ -33,3 +33,40 @@ def test_perception_and_control_import_no_sim_data_rosbags_or_torch():
         m for m in result["modules"] if any(m == f or m.startswith(f + ".") for f in FORBIDDEN)
     ]
     assert leaked == []
+
+
+def _imports(path) -> set[str]:
+    """Every module an edgedrive source file imports, absolute names (function-level too)."""
+    import ast
+
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.add(node.module)
+    return names
+
+
+def _offenders(below: str, forbidden: tuple[str, ...]) -> list[str]:
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "src" / "edgedrive"
+    return [
+        f"{p.relative_to(src)} imports {m}"
+        for p in sorted((src / below).rglob("*.py") if below else src.rglob("*.py"))
+        for m in sorted(_imports(p))
+        if any(m == f or m.startswith(f + ".") for f in forbidden)
+        and not (not below and p.relative_to(src).parts[0] in ("cli", "__main__.py"))
+    ]
+
+
+def test_no_library_module_imports_the_cli():
+    """argparse code lives in edgedrive.cli; the library raises and returns."""
+    assert _offenders("", ("edgedrive.cli",)) == []
+
+
+def test_the_hardware_drivers_import_no_ros_sim_or_training():
+    """Cameras and motor drivers are plain classes; the nodes in edgedrive.ros wire them."""
+    forbidden = ("rclpy", "edgedrive.ros", "edgedrive.sim", "edgedrive.learn", "torch")
+    assert _offenders("hardware", forbidden) == []

@@ -351,7 +351,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=1,
         help="bags built at once, one task each, merged in order (default 1: one after another)",
     )
-    from edgedrive.scale.cli import add_engine_flags
+    from edgedrive.cli.engine import add_engine_flags
 
     add_engine_flags(s, "bags")
     s.set_defaults(func=_cmd_dataset_build)

@@ -1,5 +1,5 @@
-"""The episode flags of ``edgedrive record`` (``--episodes``, ``--engine``, ``--jobs``,
-``--ray-address``) and what they run; cli/sim.py adds them and hands over."""
+"""Where many simulator runs go: ``record``'s episode flags (``--episodes``, ``--engine``,
+``--jobs``, ``--ray-address``) and what they run, and the eval verbs' engine flags."""
 
 from __future__ import annotations
 

@@ -342,7 +342,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.add_argument("--jobs", type=POSITIVE_INT, default=2, help="runs in parallel (processes)")
-    from edgedrive.scale.cli import add_engine_flags
+    from edgedrive.cli.engine import add_engine_flags
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval", help="output folder (or s3://, gs:// URL)")

@@ -191,7 +191,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated simulator seeds, one run each (default: 0)",
     )
     _add_eval_flags(s)
-    from edgedrive.scale.cli import add_engine_flags
+    from edgedrive.cli.engine import add_engine_flags
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval_pilot", help="output folder (or s3://, gs:// URL)")

@@ -181,7 +181,7 @@ def _register_eval_signs(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--jobs", type=POSITIVE_INT, default=1,
                    help="closed loop: scenarios at once, each opening its own detector "
                    "(default 1: one after another)")  # fmt: skip
-    from edgedrive.scale.cli import add_engine_flags
+    from edgedrive.cli.engine import add_engine_flags
 
     add_engine_flags(s, "closed-loop scenarios")
     from edgedrive.eval.require import SIGNS_CLOSED_LOOP_METRICS, SIGNS_OFFLINE_METRICS

@@ -19,9 +19,9 @@ from edgedrive.cli.common import (
     number,
     verb,
 )
+from edgedrive.cli.engine import add_episode_flags
 from edgedrive.data.record_config import RecordConfig
 from edgedrive.runconfig import build_config
-from edgedrive.scale.cli import add_episode_flags
 
 
 def _cmd_sim(a: argparse.Namespace) -> int:
@@ -134,8 +134,8 @@ def _cmd_record_ros(a: argparse.Namespace) -> int:
 
 
 def _cmd_record(a: argparse.Namespace) -> int:
+    from edgedrive.cli.engine import run_record_episodes, wants_episodes
     from edgedrive.data.record import Terminated, format_summary, record_sim
-    from edgedrive.scale.cli import run_record_episodes, wants_episodes
     from edgedrive.storage.paths import output_recording
 
     if a.ros:
