@@ -25,6 +25,7 @@ from edgedrive.cli import (
     storage,
     teleop,
     view,
+    world,
 )
 from edgedrive.cli.common import HelpFormatter
 from edgedrive.cli.streams import ClosedPipeGuard, guarded
@@ -44,6 +45,7 @@ USER_OS_ERRORS: tuple[type[OSError], ...] = (
 VERB_MODULES = (
     demo,
     sim,
+    world,
     drive,
     teleop,
     data,
