@@ -147,7 +147,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--layout",
         default=None,
         metavar="FILE",
-        help="write the Foxglove layout for these channels to FILE (JSON) and exit",
+        help="write the Foxglove layout for these channels to FILE (JSON) and exit (default: "
+        "serve the view)",
     )
     s.add_argument(
         "ros_args", nargs=argparse.REMAINDER, help="ROS arguments: --ros-args -r from:=to ..."
