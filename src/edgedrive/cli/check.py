@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "pilot",
         "replay a recording through a pilot with the motors off and score it against the "
         "human's commands",
-        "edgedrive check pilot --model runs/pilot/model.onnx --bag runs/bags/donkey1 "
+        "edgedrive check pilot --model runs/pilot/pilot.onnx --bag runs/bags/donkey1 "
         "--out runs/check",
         description="Pair each camera frame of a bag with the recorded human command as "
         "`dataset build --task drive` does (ApproximateTime, queue 10, slop 0.2 s), run the "

@@ -71,7 +71,7 @@ GROUPS: dict[str, tuple[str, str, str, str]] = {
         "eval_verb",
         "TASK",
         "edgedrive eval line --model runs/line/model.int8.onnx --out runs/eval\n"
-        "edgedrive eval pilot --model runs/pilot/model.int8.onnx --world test_track --out runs/ep\n"
+        "edgedrive eval pilot --model runs/pilot/pilot.int8.onnx --world test_track --out runs/ep\n"
         "edgedrive eval signs --model runs/signs/model.onnx --data runs/signs_ds --out runs/es",
     ),
     "check": (

@@ -169,7 +169,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         train,
         "line",
         "train the line-point regressor (seed 000)",
-        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line",
+        "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line\n"
+        "edgedrive train line --data s3://fleet/ds --out s3://models/line",
         description="Train a line-point model on a line dataset's train split and keep the "
         "epoch with the lowest val P95 error (px in the 960-px frame, the figure reported). "
         "Writes model.pt, metrics.json, loss.png and config.yaml under --out.",
@@ -308,7 +309,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "closed-loop line following in the simulator, scored against ground truth",
         "edgedrive eval line --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
         "--laps 3 --out runs/eval\n"
-        "edgedrive eval line --model s3://models/line/model.int8.onnx --conditions dim,bright "
+        "edgedrive eval line --model s3://models/line-onnx/model.int8.onnx --conditions dim,bright "
         "--engine ray --out s3://models/eval1",
         description="Drive every (world, model, condition, controller) combination for --laps laps "
         "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "

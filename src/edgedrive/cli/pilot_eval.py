@@ -158,10 +158,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "pilot",
         "closed-loop pilot driving with a safety driver: laps, cross-track, interventions, "
         "autonomy",
-        "edgedrive eval pilot --model runs/pilot/model.int8.onnx --world test_track "
+        "edgedrive eval pilot --model runs/pilot/pilot.int8.onnx --world test_track "
         "--condition dim,bright --laps 10 --out runs/eval_pilot\n"
         "edgedrive eval pilot --model expert --world oval --laps 2 --out runs/eval_expert\n"
-        "edgedrive eval pilot --model s3://models/pilot/model.int8.onnx --seeds 0,1,2,3 "
+        "edgedrive eval pilot --model s3://fleet/runs/pilot-onnx/pilot.int8.onnx --seeds 0,1,2,3 "
         "--engine ray --out s3://models/eval_pilot",
         description="Drive the simulator with a pilot model (frames -> PilotDriver -> car "
         "command; steering-only models get their throttle from --throttle). The expert takes "

@@ -46,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         sub,
         "node",
         "run one edgedrive ROS 2 node (needs the ros extra)",
-        "edgedrive node line_follower --ros-args -p model:=runs/demo/models/line.int8.onnx\n"
+        "edgedrive node line_follower --ros-args -p model:=runs/demo/model/model.int8.onnx\n"
         "edgedrive node --list",
         description="Run one node until Ctrl-C or SIGTERM; it then publishes its safe state (a "
         "zero Twist for nodes that command the robot) and exits 0. Everything after the node "

@@ -137,7 +137,7 @@ def _register_eval_signs(sub: argparse._SubParsersAction) -> None:
         "edgedrive eval signs --model runs/signs/model.onnx --data runs/signs_ds --split val "
         "--out runs/eval_signs\n"
         "edgedrive eval signs --model yolov8n_signs.onnx --world scenarios --out runs/eval_loop\n"
-        "edgedrive eval signs --model s3://models/signs/model.onnx --world scenarios --engine "
+        "edgedrive eval signs --model s3://fleet/runs/signs-onnx/model.onnx --world scenarios --engine "
         "ray --out s3://models/eval_loop",
         description="Offline (--data): mAP50, mAP50-95 and per-class precision and recall at "
         "the sign controller's confidence on a boxes dataset's split. Closed loop (--world): "

@@ -89,7 +89,7 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
         "torchrun --standalone --nproc-per-node 2 -m edgedrive train signs --data "
         "s3://fleet/datasets/signs --out s3://fleet/runs/signs",
         description="Train the sign detector on the train split of one or more boxes datasets "
-        "(`edgedrive dataset import --format yolo`, the signs demo's simulator data, or both "
+        "(`edgedrive dataset import yolo`, the signs demo's simulator data, or both "
         "mixed), validate on their val split (and calibrate the confidence there), and write "
         "detector.pt, metrics.json, the confusion PNGs and config.yaml under --out. Images of "
         "another size are resized to the model's 300x150 px, as the runtime does. Uses CUDA "
@@ -187,7 +187,9 @@ def _register_export_signs(sub: argparse._SubParsersAction) -> None:
         "edgedrive export signs --checkpoint runs/signs/detector.pt --out runs/signs/model.onnx "
         "--data runs/photos_ds\n"
         "edgedrive export signs --checkpoint runs/signs/detector.pt --out runs/signs/model.onnx "
-        "--int8 --data runs/photos_ds",
+        "--int8 --data runs/photos_ds\n"
+        "edgedrive export signs --checkpoint s3://fleet/runs/signs/detector.pt "
+        "--out s3://fleet/runs/signs-onnx/model.onnx --data s3://fleet/datasets/signs",
         description="Export a detector checkpoint to ONNX (box decoding and NMS in the graph). "
         "With --data, the val images with the most signs and this machine's detections on them "
         "are stored in the model, and the runtime reruns them when it loads it (the "
