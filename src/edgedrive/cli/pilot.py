@@ -236,7 +236,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--out",
         required=True,
-        help="model.onnx path or URL (its folder must be a new one); INT8 goes beside it",
+        help="model.onnx path or URL; INT8 goes beside it. A local folder may be "
+        "the training run's (an earlier export of that name is replaced); a URL's folder must "
+        "hold no earlier upload (a new one, e.g. RUN-onnx/)",
     )
     s.add_argument("--int8", action="store_true", help="also write the INT8 model (static QDQ)")
     s.add_argument(
