@@ -331,3 +331,14 @@ def test_the_cheap_examples_run(ex: Example, capsys, tmp_path, monkeypatch) -> N
 
 def test_cheap_examples_are_found() -> None:
     assert len(CHEAP) >= 4
+
+
+def test_eval_help_shows_the_plain_eval_form(capsys) -> None:
+    """``eval --model ...`` (what the README uses) is shown beside the tasks, and is eval line."""
+    with pytest.raises(SystemExit):
+        main(["eval", "--help"])
+    lines = [ln.strip() for ln in capsys.readouterr().out.splitlines()]
+    plain = [ln for ln in lines if ln.startswith("edgedrive eval --model")]
+    assert plain
+    a = PARSER.parse_args(_eval_line_alias(PARSER, shlex.split(plain[0])[1:]))
+    assert (a.verb, a.eval_verb) == ("eval", "line")

@@ -66,10 +66,11 @@ GROUPS: dict[str, tuple[str, str, str, str]] = {
         "edgedrive export line --checkpoint runs/line/model.pt --out runs/line/model.onnx",
     ),
     "eval": (
-        "score a model: line following (`eval line`, also plain `eval`), a"
-        " driving pilot (`eval pilot`) or signs (`eval signs`)",
+        "score a model: line following (`eval line`, or plain `eval --model ...`: the"
+        " same flags), a driving pilot (`eval pilot`) or signs (`eval signs`)",
         "eval_verb",
         "TASK",
+        "edgedrive eval --model runs/line/model.int8.onnx,threshold --world test_track --out runs/eval\n"
         "edgedrive eval line --model runs/line/model.int8.onnx --out runs/eval\n"
         "edgedrive eval pilot --model runs/pilot/pilot.int8.onnx --world test_track --out runs/ep\n"
         "edgedrive eval signs --model runs/signs/model.onnx --data runs/signs_ds --out runs/es",
