@@ -34,6 +34,8 @@ from test_cli_help import leaf_parsers  # noqa: E402
 PATHS: dict[str, dict[str, str]] = {
     "demo": {"--out": "out"},
     "sim": {"--world": "in", "--out": "out"},
+    "world from-photos": {"photos": "in", "--out": "out"},
+    "world marker": {"--out": "refused"},
     "record": {"--config": "in", "--world": "in", "--robot": "in", "--camera": "in",
                "--out": "out"},
     "drive": {"--world": "in", "--robot": "in", "--camera": "in", "--model": "in",
@@ -85,6 +87,9 @@ GAPS: dict[str, str] = {}
 NOT_PATHS: dict[str, set[str]] = {
     "demo": {"--laps", "--jobs", "--seed"},
     "sim": {"--laps", "--condition", "--seed"},
+    "world from-photos": {"--marker", "--tape-color", "--tape-width", "--name", "--resolution",
+                          "--spacing", "--max-m-per-px", "--margin"},
+    "world marker": {"--size", "--id", "--dict", "--dpi"},
     "record": {"--duration", "--condition", "--seed", "--jpeg-quality", "--image-topic",
                "--cmd-topic", "--chunk-seconds", "--max-bag-duration", "--max-bag-size",
                "--scan-topic", "--odom-topic", "--ros", "--episodes", "--episode-conditions",
@@ -192,7 +197,7 @@ def _required(parser: argparse.ArgumentParser) -> list[argparse.Action]:
 
 
 #: A value for a required argument that is not the one under test and names no path.
-FILLERS = {"format": "xy", "exclusion": "x1", "name": "line_follower", "ros_args": "--ros-args"}
+FILLERS = {"--marker": "aruco:0.15", "format": "xy", "exclusion": "x1", "name": "line_follower", "ros_args": "--ros-args"}
 
 
 def argv_for(verb: str, arg: str, url: str, tmp: Path) -> list[str]:
