@@ -541,9 +541,9 @@ def trace_tape(
     near = cv2.dilate(comp.astype(np.uint8), np.ones((int(width_px) | 1,) * 2, np.uint8)) > 0
     soft = np.clip(resp / max(level, 1e-6), 0.0, 1.0).astype(np.float32) * near
     rows, cols = np.nonzero(comp)
-    top = rows.min()
-    c0 = float(cols[rows == top].mean())
-    start = np.array([c0, top + width_px / 2])
+    # Start at the stroke's topmost texel (no crossing is that high), half a width down.
+    k = int(np.argmin(rows))
+    start = np.array([float(cols[k]), rows[k] + width_px / 2])
     sel = np.hypot(cols - start[0], rows - start[1]) < 4 * width_px
     pts_local = np.stack([cols[sel], rows[sel]], axis=1).astype(np.float64)
     pts_local -= pts_local.mean(axis=0)
