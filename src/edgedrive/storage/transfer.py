@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import queue
+import re
 import secrets
 import shutil
 import threading
@@ -156,6 +157,7 @@ def upload_tree(
                 report.bytes += st.st_size
                 if on_file is not None:
                     on_file(rel)
+        verify_upload(dest, entries)  # before the manifest: a bad upload reads as unfinished
         manifest = {"format": MANIFEST_FORMAT, "version": 1, "files": entries}
         dest.fs.pipe_file(
             dest.child(UPLOAD_MANIFEST).path, (json.dumps(manifest, indent=1) + "\n").encode()
@@ -163,6 +165,32 @@ def upload_tree(
     journal.unlink(missing_ok=True)
     report.seconds = time.perf_counter() - t0
     return report
+
+
+def verify_upload(dest: Remote, entries: list[dict]) -> None:
+    """List what arrived under ``dest`` and compare every entry's key and size (bytes) with
+    what was sent; StorageError naming each missing or short object. A store that wrote
+    every file over one key (a URL whose query became part of the key) fails here, not later
+    when the data are read."""
+    dest.fs.invalidate_cache(dest.path)  # the listing must be the store's, not our cache's
+    prefix = dest.path.rstrip("/") + "/"
+    listed = {
+        path.strip("/"): int(info.get("size") or 0)
+        for path, info in dest.fs.find(prefix, detail=True).items()
+    }
+    bad = []
+    for e in entries:
+        got = listed.get(dest.child(e["rel"]).path.strip("/"))
+        if got is None:
+            bad.append(f"{e['rel']} is missing")
+        elif got != e["size"]:
+            bad.append(f"{e['rel']} holds {got} bytes, {e['size']} were sent")
+    if bad:
+        more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+        raise StorageError(
+            f"{dest.url}: {len(bad)} of {len(entries)} uploaded file(s) did not arrive whole: "
+            f"{'; '.join(bad[:5])}{more}; no manifest written (run the push again)"
+        )
 
 
 def _put(dest: Remote, path: Path, rel: str, entry: dict, journal_file: Any) -> None:
@@ -361,7 +389,34 @@ def read_manifest(url: str) -> dict:
         raise StorageError(
             f"{src.url}/{UPLOAD_MANIFEST}: not an edgedrive upload manifest"
         ) from None
+    for i, entry in enumerate(files):
+        why = _bad_entry(entry)
+        if why:
+            name = entry.get("rel") if isinstance(entry, dict) else None
+            raise StorageError(
+                f"{src.url}/{UPLOAD_MANIFEST}: file entry {i}"
+                f"{f' ({name!r})' if isinstance(name, str) else ''}: {why}; the manifest is "
+                "damaged or not edgedrive's: push the folder again"
+            )
     return data
+
+
+def _bad_entry(entry: Any) -> str | None:
+    """Why a manifest file entry is unusable (None when it is fine): it needs ``rel`` (a
+    string), ``size`` (an integer >= 0) and ``sha256`` (64 hex digits)."""
+    if not isinstance(entry, dict):
+        return f"expected an object with rel, size and sha256, got {type(entry).__name__}"
+    if not isinstance(entry.get("rel"), str) or not entry["rel"]:
+        return "no rel (the file's path, a string)"
+    size = entry.get("size")
+    if isinstance(size, bool) or not isinstance(size, int) or size < 0:
+        return f"size must be an integer >= 0, got {size!r}"
+    digest = entry.get("sha256")
+    if "sha256" not in entry:
+        return "no sha256 (expected 64 hex digits)"
+    if not isinstance(digest, str) or re.fullmatch(r"[0-9a-f]{64}", digest) is None:
+        return f"sha256 must be 64 hex digits, got {str(digest)[:80]!r}"
+    return None
 
 
 def download_tree(url: str, local_dir: str | Path) -> TransferReport:
