@@ -88,8 +88,13 @@ def _cmd_view(a: argparse.Namespace) -> int:
         path = write_layout(a.layout)
         print(f"wrote {path}: in Foxglove, Layouts -> Import from file, and pick it")
         return 0
+    from edgedrive.storage.paths import refuse_url
     from edgedrive.view import require_sdk
 
+    for flag, value in (("--world", a.world), ("--camera", a.camera),
+                        ("--collision-profile", a.collision_profile)):  # fmt: skip
+        refuse_url(value, flag, "the view_bridge node reads it as a local file or a name",
+                   "copy it here first (`edgedrive storage pull URL DIR`)")  # fmt: skip
     require_sdk()
     from edgedrive.ros.nodes.view_bridge import ViewBridgeNode
     from edgedrive.ros.runner import run_node
