@@ -11,6 +11,12 @@ JPEG apply to them too; a world without them costs nothing extra.
 
 Applying the pointwise camera response before the warp instead of after it differs only where
 bilinear sampling mixes two texels (a fraction of a grey level), and saves a pass per frame.
+
+A camera with lens distortion (or a rolled one, whose horizon is not a row) goes through
+:class:`LensWarp`: the floor, the wall and the objects are rendered as above into a larger
+pinhole image of the same focal length, which one ``cv2.remap`` bends into the lens's image;
+the effects then apply to the lens's image. A profile without distortion or roll takes the
+planar path unchanged, byte for byte.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import math
 import cv2
 import numpy as np
 
-from edgedrive.camera import Camera
+from edgedrive.camera import Camera, CameraSpec
 from edgedrive.sim.conditions import Appearance, white_balance_gains
 from edgedrive.sim.object_render import ObjectLayer
 from edgedrive.sim.objects import WorldObjects
@@ -227,6 +233,102 @@ class Scene:
         return light
 
 
+class LensWarp:
+    """The remap from a pinhole render to a distorted (or rolled) camera's image.
+
+    ``pinhole`` is a virtual camera with the same focal lengths, mounting and roll and no
+    distortion, whose image is large enough to hold every ray the lens sees (up to ``margin``
+    image sizes beyond each side: a fisheye's rays near 90 degrees would need an unbounded
+    one; pixels beyond are black). ``apply`` maps its image to the lens's, a row band at a
+    time; the maps are fixed point (1/32 px), OpenCV's fast form. ``sky_rows`` gives, per row
+    band of the lens's image, which rows of the pinhole image it reads.
+    """
+
+    def __init__(self, camera: Camera, margin: float = 1.0):
+        spec = camera.spec
+        w, h = spec.width, spec.height
+        vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+        ideal = camera.undistort_pixels(np.column_stack([uu.ravel(), vv.ravel()]))
+        iu = ideal[:, 0].reshape(h, w)
+        iv = ideal[:, 1].reshape(h, w)
+        lo_u, hi_u = -margin * w, (1 + margin) * w
+        lo_v, hi_v = -margin * h, (1 + margin) * h
+        ok = np.isfinite(iu) & (iu >= lo_u) & (iu <= hi_u) & (iv >= lo_v) & (iv <= hi_v)
+        if not ok.any():
+            raise ValueError(f"camera {spec.name}: no pixel of its lens model maps to a ray")
+        u0 = math.floor(float(iu[ok].min())) - 2
+        v0 = math.floor(float(iv[ok].min())) - 2
+        big_w = math.ceil(float(iu[ok].max())) - u0 + 3
+        big_h = math.ceil(float(iv[ok].max())) - v0 + 3
+        cx, cy = spec.principal_point
+        # model_copy does not validate: the canvas may exceed a profile's 4096 px limit.
+        self.pinhole = Camera(
+            spec.model_copy(
+                update=dict(
+                    width=big_w,
+                    height=big_h,
+                    cx=cx - u0,
+                    cy=cy - v0,
+                    distortion_model="none",
+                    distortion=[],
+                )
+            )
+        )
+        map_x = np.where(ok, iu - u0, -10.0).astype(np.float32)
+        map_y = np.where(ok, iv - v0, -10.0).astype(np.float32)
+        self.map1, self.map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        # The pinhole rows each lens row reads (bilinear: the row below too).
+        ys = np.where(ok, map_y, np.nan)
+        with np.errstate(all="ignore"):
+            self._row_lo = np.nan_to_num(np.nanmin(ys, axis=1), nan=big_h).astype(np.int64)
+            self._row_hi = np.nan_to_num(np.nanmax(ys, axis=1), nan=-1).astype(np.int64) + 2
+        self.size = (w, h)
+        # Which pinhole pixels see no floor (a level robot): their rays point up or level.
+        pc = self.pinhole
+        gv, gu = np.mgrid[0:big_h, 0:big_w].astype(np.float32)
+        m = pc.R_base_cam @ pc.K_inv  # pixel (u, v, 1) -> ray in the base frame
+        up = m[2, 0] * gu + m[2, 1] * gv + m[2, 2]
+        self.pinhole_sky = up >= -1e-9
+
+    def pinhole_rows(self, r0: int, r1: int) -> tuple[int, int]:
+        """The rows of the pinhole image that lens rows r0..r1 read (empty: lo >= hi)."""
+        lo = int(max(self._row_lo[r0:r1].min(initial=1 << 30), 0))
+        hi = int(min(self._row_hi[r0:r1].max(initial=-1), self.pinhole.height))
+        return lo, hi
+
+    def apply(self, pinhole_img: np.ndarray, out: np.ndarray, r0: int, r1: int) -> None:
+        """Write lens rows r0..r1 of ``out`` from the pinhole image (black beyond its view)."""
+        cv2.remap(
+            pinhole_img,
+            self.map1[r0:r1],
+            self.map2[r0:r1],
+            cv2.INTER_LINEAR,
+            dst=out[r0:r1],
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(0, 0, 0),
+        )
+
+
+_LENS_CACHE: dict[str, LensWarp] = {}
+
+
+def lens_warp(camera: Camera) -> LensWarp:
+    """The :class:`LensWarp` of a camera profile, built once per profile per process (a few
+    hundred ms at 960x544)."""
+    key = camera.spec.model_dump_json()
+    warp = _LENS_CACHE.get(key)
+    if warp is None:
+        if len(_LENS_CACHE) > 8:
+            _LENS_CACHE.clear()
+        warp = _LENS_CACHE[key] = LensWarp(camera)
+    return warp
+
+
+def needs_lens_warp(spec: CameraSpec) -> bool:
+    """Whether a profile takes the remap path (distortion, or a roll that tilts the horizon)."""
+    return spec.has_distortion or spec.roll_deg != 0.0
+
+
 class Renderer:
     """Renders a :class:`Scene` through a :class:`Camera` at a robot pose, with the world's
     signs and obstacles (``objects``, at the time they were last updated) when given."""
@@ -241,14 +343,27 @@ class Renderer:
         self.camera = camera
         self.scene = scene
         self.rng = rng
+        self.lens = lens_warp(camera) if needs_lens_warp(camera.spec) else None
+        # The camera the floor and the objects are drawn through: the lens's pinhole canvas.
+        geom = self.lens.pinhole if self.lens is not None else camera
         self.objects = (
-            ObjectLayer(objects, camera, scene.lut) if objects is not None and objects else None
+            ObjectLayer(objects, geom, scene.lut) if objects is not None and objects else None
         )
         a = scene.appearance
         w, h = camera.width, camera.height
         self.first_floor_row = int(min(max(math.floor(camera.horizon_row) + 1, 0), h))
         self.texture, self.tex_to_world = scene.mip(self._mip_level())
         self.background = self._background(w, h)
+        if self.lens is not None:
+            pc = self.lens.pinhole
+            # The wall over the whole canvas, with the same gradient down to the horizon.
+            rows = max(int(min(max(math.floor(pc.horizon_row) + 1, 1), pc.height)), 1)
+            g = np.linspace(0.8, 1.0, rows, dtype=np.float32)
+            g = np.concatenate([g, np.ones(pc.height - rows, np.float32)])[:, None, None]
+            wall = np.array(self.scene.wall_bgr, np.float32)[None, None, :] * g
+            wall = np.clip(wall, 0, 255).astype(np.uint8)
+            self._lens_background = np.broadcast_to(wall, (pc.height, pc.width, 3)).copy()
+            self._lens_buf = np.zeros((pc.height, pc.width, 3), np.uint8)
         self.vignette = self._vignette(w, h, a.vignette) if a.vignette > 0 else None
         sigma = a.noise_std + camera.spec.noise_std
         self.noise_pos = self.noise_neg = None
@@ -308,6 +423,9 @@ class Renderer:
         out = self._buf
         if rows is not None:
             out[:] = 0
+        if self.lens is not None:
+            self._render_lens(pose, out, r0, r1)
+            return self._effects(out, angular_z, r0, r1)
         top = min(self.first_floor_row, r1)
         if top > r0:
             out[r0:top] = self.background[r0:top]
@@ -326,6 +444,44 @@ class Renderer:
             )
         if self.objects is not None:
             self.objects.draw(out, pose, (r0, r1))
+        return self._effects(out, angular_z, r0, r1)
+
+    def _render_lens(self, pose: tuple[float, float, float], out: np.ndarray, r0: int, r1: int):
+        """Floor, wall and objects through the lens: rendered into the pinhole canvas (only
+        the rows the band reads), then remapped into rows r0..r1 of ``out``."""
+        lens = self.lens
+        assert lens is not None
+        pc = lens.pinhole
+        a0, a1 = lens.pinhole_rows(r0, r1)
+        if a1 <= a0:
+            out[r0:r1] = 0
+            return
+        canvas = self._lens_buf
+        hmat = pc.floor_homography(pose) @ self.tex_to_world
+        shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -a0], [0.0, 0.0, 1.0]])
+        cv2.warpPerspective(
+            self.texture,
+            shift @ hmat,
+            (pc.width, a1 - a0),
+            dst=canvas[a0:a1],
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=self.scene.beyond_bgr,
+        )
+        # Rays at or above the horizon see the wall (the warp mirrors the floor there).
+        np.copyto(
+            canvas[a0:a1],
+            self._lens_background[a0:a1],
+            where=lens.pinhole_sky[a0:a1, :, None],
+        )
+        if self.objects is not None:
+            self.objects.draw(canvas, pose, (a0, a1))
+        lens.apply(canvas, out, r0, r1)
+
+    def _effects(self, out: np.ndarray, angular_z: float, r0: int, r1: int) -> np.ndarray:
+        """Vignetting, motion and lens blur, noise and JPEG on rows r0..r1; a copy of ``out``."""
+        cam = self.camera
+        w = cam.width
         band = out[r0:r1]
         if self.vignette is not None:
             cv2.multiply(band, self.vignette[r0:r1], dst=band, scale=1.0 / 255.0)
