@@ -96,7 +96,7 @@ def _cmd_label(a: argparse.Namespace) -> int:
         print(f"  not images, ignored: {kinds}")
     if app.store.torn_tail is not None:
         print(f"  {app.store.root}/labels.jsonl: a save cut short by a crash was dropped")
-    counts = app.store.counts()
+    counts = app.counts()
     done = sum(v for k, v in counts.items() if k != "unlabelled")
     if done:
         print(f"continuing {a.out}: {counts}")
@@ -112,14 +112,16 @@ def _cmd_label(a: argparse.Namespace) -> int:
     if warning:
         print(warning, file=sys.stderr)
     allowed = [*LOOPBACK_HOSTS, host, *a.allow_host]
-    print(f"open http://{'localhost' if warning is None else host}:{a.port}/  (Ctrl-C ends)")
+    # The address bound, as the README gives it (127.0.0.1), not a name that may resolve to ::1.
+    shown = f"[{host}]" if ":" in host else host
+    print(f"open http://{shown}:{a.port}/  (Ctrl-C ends)")
     try:
         uvicorn_server(build_app(app, allowed), host, a.port).run()
     finally:
         app.store.close()
         if hasattr(app.source, "close"):
             app.source.close()
-    print(f"labels in {a.out}: {app.store.counts()}")
+    print(f"labels in {a.out}: {app.counts()}")
     return 0
 
 

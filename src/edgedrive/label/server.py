@@ -94,18 +94,21 @@ class LabelApp:
                 return self._cache[i]
         img = self.source.load(self.item(i))
         if self.task == "line" and line_crop_top((img.shape[1], img.shape[0])) is None:
-            self.source.mark_bad(
-                self.item(i),
-                "wrong_size",
+            why = (
                 f"{img.shape[1]}x{img.shape[0]} px; point mode needs the 960x544 camera frame "
-                "or its 960x224 crop",
+                "or its 960x224 crop"
             )
-            raise ImageFileError(self.item(i).name, "wrong_size", "not a line frame")
+            self.source.mark_bad(self.item(i), "wrong_size", why)
+            raise ImageFileError(self.item(i).name, "wrong_size", why)
         with self._lock:
             self._cache[i] = img
             while len(self._cache) > _FRAME_CACHE:
                 self._cache.popitem(last=False)
         return img
+
+    def counts(self) -> dict[str, int]:
+        """Items by status; ``unlabelled``: this source's items with no label yet."""
+        return self.store.counts(it.key for it in self.source.items)
 
     def summary(self) -> dict[str, Any]:
         items = []
@@ -130,7 +133,7 @@ class LabelApp:
             "live": self.grab is not None,
             "order": self.order,
             "items": items,
-            "counts": self.store.counts(),
+            "counts": self.counts(),
             "problems": [
                 {"file": p.file, "reason": p.reason, "detail": p.detail}
                 for p in self.source.problems
@@ -196,12 +199,12 @@ class LabelApp:
             verified=verified,
             model=model,
         )
-        return {"state": st.public(), "counts": self.store.counts()}
+        return {"state": st.public(), "counts": self.counts()}
 
     def undo(self, body: dict[str, Any]) -> dict[str, Any]:
         i, rev = _int(body, "i"), _int(body, "rev")
         st = self.store.undo(self.item(i).key, rev)
-        return {"state": st.public(), "counts": self.store.counts()}
+        return {"state": st.public(), "counts": self.counts()}
 
 
 def _int(body: dict[str, Any], name: str) -> int:

@@ -85,7 +85,9 @@ class Source:
         """The frame as BGR uint8 HxWx3; raises :class:`ImageFileError` (and marks the item
         bad, listing it under ``problems``)."""
         if item.bad:
-            raise ImageFileError(item.name, item.bad, "listed under problems")
+            with self._lock:  # the detail it was listed with (a wrong size says the size wanted)
+                why = next((p.detail for p in self.problems if p.file == item.name), None)
+            raise ImageFileError(item.name, item.bad, why or "listed under problems")
         try:
             return self._read(item)
         except ImageFileError as err:

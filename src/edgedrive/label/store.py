@@ -27,7 +27,7 @@ import json
 import os
 import threading
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -66,6 +66,47 @@ MARKER_EVERY = 100  # saves between rewrites of the output marker (it walks ever
 STATUSES: tuple[str, ...] = ("labelled", "no_line", "skipped", "unlabelled")
 # Provenance keys the store writes; a caller's provenance may not override them.
 _OWN_KEYS = ("labelled_by", "labelled_at", "verified", "model", "revision", "status")
+
+
+# A label record's fields: name -> (types, what is expected, required).
+_RECORD_FIELDS: dict[str, tuple[tuple[type, ...], str, bool]] = {
+    "key": ((str,), "the item's key, a non-empty string", True),
+    "rev": ((int,), "the revision, an integer >= 1", True),
+    "status": ((str,), f"one of {', '.join(STATUSES)}", True),
+    "label": ((dict, type(None)), "a JSON object or null", False),
+    "id": ((str,), "the sample id, a string", False),
+    "image": ((str,), "the image path, a string", False),
+    "session": ((str,), "the session, a string", False),
+    "width": ((int,), "the image width in px, an integer >= 0", False),
+    "height": ((int,), "the image height in px, an integer >= 0", False),
+    "provenance": ((dict, type(None)), "a JSON object or null", False),
+    "at": ((str,), "a time, a string", False),
+    "undo": ((bool,), "true or false", False),
+}
+
+
+def _check_record(rec: Mapping[str, Any], where: str) -> None:
+    """UserError naming ``where`` (file:line) and the first field of a label record that is
+    missing or of the wrong type or range (a log edited by hand)."""
+    for name, (types, want, required) in _RECORD_FIELDS.items():
+        if name not in rec:
+            if required:
+                raise UserError(f"{where}: field {name!r} is missing: expected {want}")
+            continue
+        v = rec[name]
+        ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in types)
+        if ok and name == "rev":
+            ok = v >= 1
+        elif ok and name in ("width", "height"):
+            ok = v >= 0
+        elif ok and name == "key":
+            ok = bool(v)
+        elif ok and name == "status":
+            ok = v in STATUSES
+        if not ok:
+            raise UserError(f"{where}: field {name!r}: expected {want}, got {str(v)[:80]!r}")
+    if rec["status"] == "labelled" and not isinstance(rec.get("label"), dict):
+        raise UserError(f"{where}: field 'label': a labelled item needs a label (a JSON object)")
 
 
 class ConflictError(UserError):
@@ -107,6 +148,9 @@ class LabelState:
             "verified": bool(self.provenance.get("verified", False)),
             "at": self.at,
         }
+
+
+_UNSEEN = LabelState(key="")
 
 
 def _now() -> str:
@@ -317,20 +361,30 @@ class LabelStore:
             if self.task is Task.BOXES and rec.get("classes") != self.classes:
                 raise UserError(f"{where}: classes {rec.get('classes')} differ from {self.classes}")
             return
-        if rec.get("op") != "label" or rec.get("status") not in STATUSES:
-            raise UserError(f"{where}: not a label record (op/status)")
+        if rec.get("op") != "label":
+            raise UserError(f"{where}: op: expected 'start' or 'label', got {rec.get('op')!r}")
+        _check_record(rec, where)
+        if rec["status"] == "labelled":
+            size = (rec.get("width", 0), rec.get("height", 0))
+            try:
+                check_label(
+                    self.task, rec["label"], size if all(size) else None,
+                    len(self.classes) or None, source="label",
+                )  # fmt: skip
+            except LabelError as err:
+                raise UserError(f"{where}: field 'label': {err}") from None
         st = LabelState(
-            key=str(rec["key"]),
-            rev=int(rec["rev"]),
+            key=rec["key"],
+            rev=rec["rev"],
             status=rec["status"],
             label=rec.get("label"),
-            sample_id=str(rec.get("id", "")),
-            image=str(rec.get("image", "")),
-            session=str(rec.get("session", "")),
-            width=int(rec.get("width", 0)),
-            height=int(rec.get("height", 0)),
+            sample_id=rec.get("id", ""),
+            image=rec.get("image", ""),
+            session=rec.get("session", ""),
+            width=rec.get("width", 0),
+            height=rec.get("height", 0),
             provenance=dict(rec.get("provenance") or {}),
-            at=str(rec.get("at", "")),
+            at=rec.get("at", ""),
         )
         if rec.get("undo"):
             self._drop_undone(st.key)
@@ -390,10 +444,13 @@ class LabelStore:
             if base_rev != cur.rev:
                 raise ConflictError(key, base_rev, cur)
             sid, rel, size = cur.sample_id, cur.image, (cur.width, cur.height)
-            if not rel or not (self.root / rel).is_file():
+            new_image = not rel or not (self.root / rel).is_file()
+            if new_image:
                 if image is None:
                     raise UserError(f"item {key!r}: its image is needed at its first save")
-                sid, rel, size = self._write_image(key, session, image)
+                size = self._image_size(image)
+            # Everything is checked before the image is written: a refused save leaves no
+            # image that no log line names.
             norm: dict[str, Any] | None = None
             if status == "labelled":
                 if label is None:
@@ -410,6 +467,8 @@ class LabelStore:
                 json.dumps(prov, allow_nan=False)
             except (ValueError, TypeError) as err:
                 raise UserError(f"provenance is not valid JSON data: {err}") from None
+            if new_image:
+                sid, rel, size = self._write_image(key, session, image)
             st = LabelState(
                 key=key,
                 rev=cur.rev + 1,
@@ -459,10 +518,18 @@ class LabelStore:
             self._materialize()
             return st
 
-    def counts(self) -> dict[str, int]:
+    def counts(self, keys: Iterable[str] | None = None) -> dict[str, int]:
+        """Items by status. With ``keys`` (the source's items), ``unlabelled`` counts those of
+        them with no label yet, never saved or undone back; without, only the undone ones the
+        log knows of (the store does not know which items the source has)."""
         with self._lock:
             c = Counter(s.status for s in self.states.values())
-            return {s: c.get(s, 0) for s in STATUSES}
+            out = {s: c.get(s, 0) for s in STATUSES}
+            if keys is not None:
+                out["unlabelled"] = sum(
+                    1 for k in set(keys) if self.states.get(k, _UNSEEN).status == "unlabelled"
+                )
+            return out
 
     # -- writing ------------------------------------------------------------------------------
 
@@ -497,9 +564,8 @@ class LabelStore:
             self._sync(f)
         self.log_lines += 1
 
-    def _write_image(
-        self, key: str, session: str, image: np.ndarray
-    ) -> tuple[str, str, tuple[int, int]]:
+    def _image_size(self, image: Any) -> tuple[int, int]:
+        """(width, height) px of an image the store can write; UserError otherwise."""
         if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3:
             raise UserError("image: expected a BGR uint8 HxWx3 array")
         size = (int(image.shape[1]), int(image.shape[0]))
@@ -508,6 +574,12 @@ class LabelStore:
                 f"line-task images are the {LINE_IMAGE_SIZE[0]}x{LINE_IMAGE_SIZE[1]} crop; "
                 f"got {size[0]}x{size[1]}"
             )
+        return size
+
+    def _write_image(
+        self, key: str, session: str, image: np.ndarray
+    ) -> tuple[str, str, tuple[int, int]]:
+        size = self._image_size(image)
         slug = safe_name(session)
         n = sum(1 for s in self.states.values() if s.session == session and s.sample_id)
         sid = f"{slug}-{n:06d}"
