@@ -51,6 +51,7 @@ from edgedrive.types import CarCommand
 from edgedrive.web.sources import Frame, Source
 
 MAX_MESSAGE_BYTES = 4096  # a page's control message is ~150 bytes; anything larger is refused
+MAX_MESSAGE_DEPTH = 4  # the message is an object holding a list (depth 2); deeper is refused
 TOPDOWN_PERIOD_S = 0.2  # the top-down view is redrawn about this often (s)
 
 _PILOT_MODE_ACTIONS = {
@@ -95,13 +96,48 @@ class BadMessage(ValueError):
     """A page's message that is not a valid :class:`PageInput`; the text says why."""
 
 
+def json_depth(text: str | bytes, limit: int) -> int:
+    """How deep the arrays and objects of JSON ``text`` nest (brackets inside strings do not
+    count), scanning no further than the first point past ``limit``: a cheap check before
+    ``json.loads``, whose recursion a 1500-deep message exhausts (RecursionError)."""
+    s = text.decode("utf-8", "replace") if isinstance(text, bytes) else text
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in s:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > limit:
+                    break
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
 def parse_page_input(text: str | bytes) -> PageInput:
-    """A page message parsed and checked; :class:`BadMessage` naming the field otherwise."""
-    if len(text) > MAX_MESSAGE_BYTES:
-        raise BadMessage(f"message of {len(text)} bytes: the limit is {MAX_MESSAGE_BYTES}")
+    """A page message parsed and checked; :class:`BadMessage` naming the field otherwise.
+    Size (UTF-8 bytes) and nesting are refused before the JSON is parsed."""
+    size = len(text.encode("utf-8", "surrogatepass")) if isinstance(text, str) else len(text)
+    if size > MAX_MESSAGE_BYTES:
+        raise BadMessage(f"message of {size} bytes: the limit is {MAX_MESSAGE_BYTES}")
+    if (depth := json_depth(text, MAX_MESSAGE_DEPTH)) > MAX_MESSAGE_DEPTH:
+        raise BadMessage(
+            f"JSON nested more than {MAX_MESSAGE_DEPTH} deep (at least {depth}): a control "
+            "message is one object holding at most a list"
+        )
     try:
         data = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as err:
+    except (ValueError, UnicodeDecodeError, RecursionError) as err:
         raise BadMessage(f"not JSON: {err}") from None
     if not isinstance(data, dict):
         raise BadMessage(f"expected a JSON object, got {type(data).__name__}")
