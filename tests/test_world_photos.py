@@ -210,3 +210,33 @@ def test_world_marker_prints_a_detectable_marker_at_its_size(tmp_path, capsys) -
     assert [d.marker_id for d in dets] == [7]
     side_px = np.linalg.norm(dets[0].image_points[1] - dets[0].image_points[0])
     assert side_px / 300 * 0.0254 == pytest.approx(0.1, rel=0.01)
+
+
+def test_checkerboard_is_found_the_same_way_round_from_every_side(tmp_path) -> None:
+    """A 9x6 board photographed from four sides: each photo's homography maps the floor as
+    the camera truly does (the detector's row order and the board's 180-degree symmetry are
+    resolved the same way in every photo), within a pixel across the board."""
+    from edgedrive.camera import Camera, CameraSpec
+
+    board = fp.parse_marker("checkerboard:9x6:0.03")
+    center = (0.3, 0.1)
+    cv2.imwrite(str(tmp_path / "floor.png"),
+                fp.floor_with_marker((2.0, 1.6), 0.002, board, center, texture="tiles"))  # fmt: skip
+    world = {
+        "name": "board",
+        "floor": {"size": [2.0, 1.6], "image": "floor.png", "image_resolution": 0.002},
+        "line": {"waypoints": [[-0.8, -0.7], [0.8, -0.7]], "closed": False},
+    }
+    (tmp_path / "w.yaml").write_text(yaml.safe_dump(world))
+    w = load_world(tmp_path / "w.yaml")
+    cam = Camera(CameraSpec(name="phone", width=960, height=720, fx=750, fy=750, height_m=1.0,
+                            pitch_deg=50))  # fmt: skip
+    probe = fp.marker_square(board) * 1.5
+    for k in range(4):
+        yaw = k * math.pi / 2 + 0.4
+        pose = (center[0] - 1.0 * math.cos(yaw), center[1] - 1.0 * math.sin(yaw), yaw)
+        img = fp.render_photo(w, pose, 1.0, 50, size=(960, 720), fx=750, seed=k)
+        (det,) = fp.detect_markers(img, board)
+        true = fp._apply(cam.floor_homography(pose), probe + np.array(center))
+        got = fp._apply(det.homography, probe)
+        assert np.abs(got - true).max() < 1.0, (k, got - true)

@@ -458,7 +458,7 @@ def _bilinear(img: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 def _walk(
     soft: np.ndarray, start: np.ndarray, d0: np.ndarray, width_px: float, step: float,
-    max_gap_px: float, close: bool,
+    max_gap_px: float, close: bool, max_steps: int,
 ) -> tuple[list[np.ndarray], bool]:  # fmt: skip
     """Follow the tape from ``start`` along ``d0``: each step moves ``step`` px ahead and snaps
     to the centroid of the tape's cross-section there. Past a crossing or a blob (much more
@@ -471,8 +471,8 @@ def _walk(
     gap = 0.0
     turn = 0.0  # rad per step, kept through a crossing
     travelled = 0.0
-    limit = int(4 * (soft.shape[0] + soft.shape[1]) * 8 / step) + 10
-    for _ in range(limit):
+    d1 = d.copy()  # the heading at the first snapped point
+    for _ in range(max_steps):
         c, s = math.cos(turn), math.sin(turn)
         d_pred = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
         q = p + step * d_pred
@@ -496,10 +496,14 @@ def _walk(
         gap = 0.0
         p, d = q, d_new
         pts.append(p.copy())
+        # Closed when it comes back to its first snapped point, heading the same way.
         far = travelled > 20 * width_px + 10 * step and len(pts) > 20
-        if close and far and np.linalg.norm(p - pts[0]) < 1.5 * step and float(d @ d0) > 0.5:
+        back = far and np.linalg.norm(p - pts[1]) < 2.0 * step and float(d @ d1) > 0.5
+        if close and back:
             pts.pop()
-            return pts, True
+            return pts[1:], True
+        if len(pts) == 2:
+            d1 = d.copy()
     return pts, False
 
 
@@ -519,18 +523,38 @@ def trace_tape(
     if keep_out is not None:
         inner &= ~keep_out
     cands = _responses(img, inner.astype(np.float32), guess_px, color)
-    best = None
+    found = []
     for mode, (resp, bg) in cands.items():
         comp, length, level = _largest_line(resp, guess_px)
-        if best is None or length > best[2]:
-            best = (mode, comp, length, level, resp, bg)
-    assert best is not None
-    mode, comp, length, level, resp, bg = best
-    if length * res < 0.3:
-        raise UserError(
-            f"no tape line found in the photos (the longest {mode} stroke is {length * res:.2f} m);"
-            " give --tape-color dark|light|#RRGGBB, or photograph the tape from closer"
-        )
+        found.append((length, mode, comp, level, resp, bg))
+    found.sort(key=lambda f: -f[0])
+    tried = []
+    for length, mode, comp, level, resp, bg in found:
+        if length * res < 0.3:
+            tried.append(f"{mode}: longest stroke {length * res:.2f} m")
+            continue
+        tape, coverage = _trace(img, comp, level, resp, bg, mode, res, width_m, max_gap_m)
+        if coverage >= MIN_COVERAGE:
+            return tape
+        # A grid (tile grout, floorboard seams) or several strokes: not one tape line.
+        tried.append(f"{mode}: a {length * res:.1f} m network, {100 * coverage:.0f} % of it on "
+                     "one line")  # fmt: skip
+    raise UserError(
+        f"no tape line found in the photos ({'; '.join(tried)}); give --tape-color "
+        "dark|light|#RRGGBB (the tape's colour), or photograph the tape from closer"
+    )
+
+
+#: The traced line must run through this fraction of its stroke's texels: a grid of floor lines
+#: (grout, seams) or several strokes joined fail, and the next candidate colour is tried.
+MIN_COVERAGE: Final = 0.8
+
+
+def _trace(
+    img: np.ndarray, comp: np.ndarray, level: float, resp: np.ndarray, bg: np.ndarray,
+    mode: str, res: float, width_m: float | None, max_gap_m: float,
+) -> tuple[Tape, float]:  # fmt: skip
+    """Trace one candidate stroke; the tape and the fraction of the stroke the trace covers."""
     # Width: twice the distance from the stroke's middle to its edge (the 80th percentile,
     # above the thin ends, below the crossings).
     dt = cv2.distanceTransform(comp.astype(np.uint8), cv2.DIST_L2, 5)
@@ -550,23 +574,31 @@ def trace_tape(
     _, _, vt = np.linalg.svd(pts_local, full_matrices=False)
     d0 = vt[0]
     step = max(0.01 / res, 2.0)
-    fwd, closed = _walk(soft, start, d0, width_px, step, max_gap_m / res, close=True)
+    # No walk is longer than the stroke (its area over its width), with room for crossings.
+    max_steps = int(1.5 * len(rows) / max(width_px, 1.0) / step) + 50
+    fwd, closed = _walk(soft, start, d0, width_px, step, max_gap_m / res, True, max_steps)
     if closed:
         pts = np.array(fwd)
     else:
-        back, _ = _walk(soft, start, -d0, width_px, step, max_gap_m / res, close=False)
-        pts = np.array(back[::-1][:-1] + fwd)
+        # The other way round; it may close the loop where the first walk lost the tape.
+        back, closed = _walk(soft, start, -d0, width_px, step, max_gap_m / res, True, max_steps)
+        pts = np.array(back[::-1] if closed else back[::-1][:-1] + fwd)
+    traced = np.zeros(comp.shape, np.uint8)
+    poly = np.round(pts * 16).astype(np.int32)
+    cv2.polylines(traced, [poly], closed, 1, int(2 * width_px) + 3, cv2.LINE_8, 4)
+    coverage = float((traced[comp] > 0).mean())
     on = (soft > 0.8) & comp
     bgr = np.median(img[on], axis=0) if on.any() else np.array([20, 20, 20])
-    return Tape(
+    tape = Tape(
         points_px=pts,
         closed=closed,
         rgb=(int(bgr[2]), int(bgr[1]), int(bgr[0])),
         width_m=float(np.clip(width_px * res, 0.005, 0.1)),
         mode=mode,
-        mask=near & (soft > 0.05),
+        mask=near & (soft > 0.05) & (traced > 0),
         background=bg,
     )
+    return tape, coverage
 
 
 def smooth_resample(pts: np.ndarray, closed: bool, sigma: float, spacing: float) -> np.ndarray:
@@ -754,6 +786,13 @@ def world_from_photos(
             wp = wp[::-1]
     if reverse:
         wp = wp[::-1]
+    from edgedrive.sim.world import MAX_WAYPOINTS
+
+    if len(wp) > MAX_WAYPOINTS:
+        raise UserError(
+            f"the traced line is {len(wp) * spacing:.0f} m long: {len(wp)} waypoints at "
+            f"--spacing {spacing:g} m, more than {MAX_WAYPOINTS}; give a larger --spacing"
+        )
     # Inside the floor, as the world format requires (smoothing may touch its edge).
     hx, hy = size[0] / 2 - 1e-6, size[1] / 2 - 1e-6
     wp = np.column_stack([np.clip(wp[:, 0], -hx, hx), np.clip(wp[:, 1], -hy, hy)])
@@ -934,37 +973,41 @@ def floor_with_marker(
     texture: str = "wood", rgb: tuple[int, int, int] = (190, 150, 110), seed: int = 0,
 ) -> np.ndarray:  # fmt: skip
     """A procedural floor image (BGR uint8, texel (col, row) at x = -sx/2 + col * res,
-    y = sy/2 - row * res) with an ArUco marker printed on it, axis-aligned at ``center`` (m).
+    y = sy/2 - row * res) with the marker (ArUco or checkerboard) printed on it, axis-aligned
+    at ``center`` (m).
 
     The marker's edges are area-sampled (8 x 8 per texel), so it is its size to a fraction of
     a texel: drawn as world patches it would grow by the rasterizer's boundary (~0.7 texel a
     side), a scale error that a reconstruction test would measure instead of its own."""
     from edgedrive.sim.textures import FloorTexture, make_floor
 
-    if spec.kind != "aruco":
-        raise ValueError("floor_with_marker prints ArUco markers")
     w, h = int(round(size_m[0] / res)), int(round(size_m[1] / res))
     tex = make_floor(FloorTexture(texture), rgb, (w, h), res, np.random.default_rng(seed))
     img = np.clip(tex * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    cells = _marker_cells(spec)
-    n = cells.shape[0]
-    cell = spec.size_m / n
-    half = spec.size_m / 2 + cell  # one white cell of quiet zone around the black border
-    c0 = int(math.floor((center[0] - half + size_m[0] / 2) / res)) - 1
-    c1 = int(math.ceil((center[0] + half + size_m[0] / 2) / res)) + 2
-    r0 = int(math.floor((size_m[1] / 2 - center[1] - half) / res)) - 1
-    r1 = int(math.ceil((size_m[1] / 2 - center[1] + half) / res)) + 2
+    if spec.kind == "aruco":
+        cells = _marker_cells(spec)
+        cell = spec.size_m / cells.shape[0]
+    else:  # the board's squares, the top-left one dark (as detect_markers expects)
+        cols, rows = spec.corners
+        cells = (np.add.outer(np.arange(rows + 1), np.arange(cols + 1)) % 2) == 0
+        cell = spec.size_m
+    n_r, n = cells.shape
+    half_x, half_y = n * cell / 2 + cell, n_r * cell / 2 + cell  # a quiet zone of one cell
+    c0 = int(math.floor((center[0] - half_x + size_m[0] / 2) / res)) - 1
+    c1 = int(math.ceil((center[0] + half_x + size_m[0] / 2) / res)) + 2
+    r0 = int(math.floor((size_m[1] / 2 - center[1] - half_y) / res)) - 1
+    r1 = int(math.ceil((size_m[1] / 2 - center[1] + half_y) / res)) + 2
     ss = 8
     sub = (np.arange(ss) + 0.5) / ss - 0.5  # sub-texel offsets around each texel's centre
     cc = (np.arange(c0, c1)[:, None] + sub[None, :]).ravel()
     rr = (np.arange(r0, r1)[:, None] + sub[None, :]).ravel()
     x = -size_m[0] / 2 + cc * res - center[0]
     y = size_m[1] / 2 - rr * res - center[1]
-    ix = np.floor((x + spec.size_m / 2) / cell).astype(int)
-    iy = np.floor((spec.size_m / 2 - y) / cell).astype(int)
-    inside_x, inside_y = (ix >= 0) & (ix < n), (iy >= 0) & (iy < n)
-    quiet_x, quiet_y = np.abs(x) <= half, np.abs(y) <= half
-    black = cells[np.clip(iy, 0, n - 1)[:, None], np.clip(ix, 0, n - 1)[None, :]]
+    ix = np.floor((x + n * cell / 2) / cell).astype(int)
+    iy = np.floor((n_r * cell / 2 - y) / cell).astype(int)
+    inside_x, inside_y = (ix >= 0) & (ix < n), (iy >= 0) & (iy < n_r)
+    quiet_x, quiet_y = np.abs(x) <= half_x, np.abs(y) <= half_y
+    black = cells[np.clip(iy, 0, n_r - 1)[:, None], np.clip(ix, 0, n - 1)[None, :]]
     black &= inside_y[:, None] & inside_x[None, :]
     white = quiet_y[:, None] & quiet_x[None, :] & ~black
 
