@@ -21,12 +21,35 @@ from edgedrive.errors import UserError
 from edgedrive.learn.pilot.config import PILOT_ARCHS, PILOT_LOSSES, TrainPilotConfig
 
 
+def data_with_weight(text: str) -> tuple[str, float | None]:
+    """``--data PATH[:WEIGHT]``: the dataset and its sampling weight (None when not given). A
+    path that exists as written, colon and all, is a path; a weight is a finite number > 0."""
+    import math
+    from pathlib import Path
+
+    path, sep, tail = text.rpartition(":")
+    if not sep or not path or "/" in tail or Path(text).exists():
+        return text, None
+    try:
+        w = float(tail)
+    except ValueError:
+        return text, None
+    if not (math.isfinite(w) and w > 0):
+        raise UserError(f"--data {text}: the weight after ':' must be a number > 0, got {tail!r}")
+    return path, w
+
+
 def _cmd_train_pilot(a: argparse.Namespace) -> int:
     from edgedrive.learn.pilot.steps import train_pilot
     from edgedrive.runconfig import build_config
 
     if a.no_flip:
         a.flip = False
+    if a.data:
+        parsed = [data_with_weight(d) for d in a.data]
+        a.data = [p for p, _ in parsed]
+        if any(w is not None for _, w in parsed):
+            a.data_weights = [1.0 if w is None else w for _, w in parsed]
     cfg = config_from_args(TrainPilotConfig, a)
     if a.pilot_outputs is not None:
         cfg = build_config(TrainPilotConfig, None, {**cfg.model_dump(), "outputs": a.pilot_outputs})
@@ -58,10 +81,24 @@ def _cmd_train_pilot(a: argparse.Namespace) -> int:
         f"{b['val_steering_mae']:.3f}, P95 {b['val_steering_p95']:.3f}{thr} (normalised "
         f"units){'; stopped early' if m['stopped_early'] else ''}"
     )
+    for name, e in (b.get("val_by_source") or {}).items():
+        thr = f", throttle MAE {e['throttle_mae']:.3f}" if "throttle_mae" in e else ""
+        print(
+            f"  {name} val ({e['frames']} frames, {m['n_train_by_source'][name]} train "
+            f"frames{', weight ' + format(w, 'g') if (w := _weight(m, name)) else ''}): "
+            f"steering MAE {e['steering_mae']:.3f}, P95 {e['steering_p95']:.3f}{thr}"
+        )
     for note in m["notes"]:
         print(f"note: {note}")
     print(f"wrote {a.out}/model.pt, last.pt, metrics.json, loss.png, config.yaml")
     return 0
+
+
+def _weight(m: dict, name: str) -> float | None:
+    """The data weight of source ``name`` in a run's metrics, None without weights."""
+    if not m.get("data_weights"):
+        return None
+    return m["data_weights"][m["sources"].index(name)]
 
 
 def _dagger(a: argparse.Namespace, cfg: TrainPilotConfig) -> int:
@@ -145,6 +182,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "train a driving pilot (image -> steering, throttle) on drive datasets (seed 001)",
         "edgedrive train pilot --data runs/drive --arch fast --outputs steering,throttle "
         "--out runs/pilot\n"
+        "edgedrive train pilot --data runs/donkey_real:3 --data runs/drive_sim:1 --out runs/mix\n"
         "torchrun --standalone --nproc-per-node 2 -m edgedrive train pilot --data "
         "s3://fleet/datasets/drive --out s3://fleet/runs/pilot",
         description="Train a behaviour-cloning pilot on drive datasets (`dataset build --task "
@@ -161,9 +199,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=None,
         metavar="DATASET",
-        help="a drive dataset (folder or URL); repeat to aggregate several (default: the "
-        "--config file's)",
+        help="a drive dataset (folder or URL), optionally :WEIGHT, a per-frame sampling "
+        "weight (real:3 draws each frame of real three times as often as one of weight 1); "
+        "repeat to mix several; with several, each one's val error is reported apart (default: "
+        "the --config file's)",
     )
+    s.set_defaults(data_weights=None)
     s.add_argument("--out", required=True, help="run folder (or URL) for model.pt, metrics.json")
     add_config_file(s, C)
     config_arg(s, C, "arch", "--arch", choices=list(PILOT_ARCHS),

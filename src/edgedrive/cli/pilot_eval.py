@@ -56,8 +56,49 @@ def _throttle(a: argparse.Namespace) -> dict | None:
     return {"policy": "curvature", "max_throttle": a.throttle_max, "min_throttle": a.throttle_min}
 
 
+def _check_require(a: argparse.Namespace, metrics: dict, mode: str) -> None:
+    """--require names of the other mode (closed loop or --data) are an error naming them."""
+    from edgedrive.errors import UserError
+
+    wrong = sorted(set(getattr(a, "require", None) or {}) - set(metrics))
+    if wrong:
+        raise UserError(
+            f"--require {', '.join(wrong)}: not a metric of {mode}; its metrics: "
+            + ", ".join(metrics)
+        )
+
+
+def _cmd_eval_pilot_offline(a: argparse.Namespace) -> int:
+    from edgedrive.errors import UserError
+    from edgedrive.eval.pilot_offline import (
+        PILOT_OFFLINE_METRICS,
+        format_lines,
+        score_offline,
+        verdict_values,
+    )
+    from edgedrive.storage.paths import input_dataset, output_folder
+
+    _check_require(a, PILOT_OFFLINE_METRICS, "eval pilot --data (offline)")
+    if any(m in ("expert", "wander") for m in split_list(a.model)):
+        raise UserError("--model expert/wander drive the simulator; --data scores ONNX files")
+    models, _ = fetch_models(a.model, ())
+    with output_folder(a.out) as out:
+        rep = score_offline(
+            models, input_dataset(a.data), out, split=a.split, window=a.window, worst=a.worst
+        )
+    for line in format_lines(rep):
+        print(line)
+    print(f"wrote {a.out}/report.json, predictions_*.csv and worst_*.png")
+    return print_verdict(verdict_values(rep), a, PILOT_OFFLINE_METRICS)
+
+
 def _cmd_eval_pilot(a: argparse.Namespace) -> int:
     from edgedrive.eval.pilot_eval import STAND_INS, evaluate_pilots
+    from edgedrive.eval.require import PILOT_METRICS
+
+    if a.data is not None:
+        return _cmd_eval_pilot_offline(a)
+    _check_require(a, PILOT_METRICS, "closed-loop eval pilot")
     from edgedrive.storage.paths import output_folder
 
     # Models and --out may be s3:// or gs:// URLs: models fetched (hash-checked), the report
@@ -89,8 +130,6 @@ def _cmd_eval_pilot(a: argparse.Namespace) -> int:
             + (f"{100 * m['speed_ratio']:.0f}% of the expert's" if m["speed_ratio"] else "-")
         )
     print(f"wrote {a.out}/report.json and trajectories.png")
-    from edgedrive.eval.require import PILOT_METRICS
-
     by = rep["by_model"]
 
     def worst(key: str, higher_is_better: bool) -> float | None:
@@ -162,7 +201,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--condition dim,bright --laps 10 --out runs/eval_pilot\n"
         "edgedrive eval pilot --model expert --world oval --laps 2 --out runs/eval_expert\n"
         "edgedrive eval pilot --model s3://fleet/runs/pilot-onnx/pilot.int8.onnx --seeds 0,1,2,3 "
-        "--engine ray --out s3://models/eval_pilot",
+        "--engine ray --out s3://models/eval_pilot\n"
+        "edgedrive eval pilot --model runs/pilot/pilot.onnx --data runs/donkey "
+        "--require steering_mae=0.2 --out runs/eval_pilot_real",
         description="Drive the simulator with a pilot model (frames -> PilotDriver -> car "
         "command; steering-only models get their throttle from --throttle). The expert takes "
         "over beyond --take-over m from the line or after a 3 s stall and hands back after "
@@ -171,7 +212,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "cm), mean speed against the expert's, interventions, time under expert control, NaN "
         "outputs (each answered with a stop) and NVIDIA's autonomy score, (1 - interventions "
         "x 6 s / elapsed s) x 100. Writes report.json and trajectories.png (green: pilot, "
-        "orange: expert, red crosses: take-overs). 'expert' and 'wander' are stand-in pilots.",
+        "orange: expert, red crosses: take-overs). 'expert' and 'wander' are stand-in pilots. "
+        "With --data DATASET it scores the model offline instead, on recorded drives (real or "
+        "simulated): steering and throttle MAE, P95, sign agreement, beside the constant (mean "
+        "command) baseline, per session, with the worst stretches plotted (report.json, "
+        "predictions_*.csv, worst_*.png; docs/pilot_eval.md).",
     )
     s.add_argument(
         "--model",
@@ -195,9 +240,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval_pilot", help="output folder (or s3://, gs:// URL)")
+    s.add_argument(
+        "--data",
+        default=None,
+        metavar="DATASET",
+        help="score offline on this drive dataset (folder or URL) instead of driving the "
+        "simulator; --world, --condition, --laps and the closed-loop flags are then unused "
+        "(default: none, closed loop)",
+    )
+    s.add_argument("--split", default="val",
+                   help="--data: the split scored, train/val/test or all (default: val)")  # fmt: skip
+    s.add_argument("--window", type=POSITIVE_INT, default=20,
+                   help="--data: frames of a worst stretch (default: 20, 1 s at 20 Hz)")  # fmt: skip
+    s.add_argument("--worst", type=number(int, 0), default=4,
+                   help="--data: worst stretches listed and plotted (default: 4)")  # fmt: skip
+    from edgedrive.eval.pilot_offline import PILOT_OFFLINE_METRICS
     from edgedrive.eval.require import PILOT_METRICS
 
-    add_require(s, PILOT_METRICS)
+    # One --require for both modes; a name of the other mode is refused when it runs.
+    add_require(s, {**PILOT_METRICS, **PILOT_OFFLINE_METRICS})
     s.set_defaults(func=_cmd_eval_pilot, outputs=local_outputs)
     register_dagger(sub)
 

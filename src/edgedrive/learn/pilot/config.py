@@ -7,6 +7,7 @@ the run folder, so ``--config RUN/config.yaml`` repeats a run.
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
@@ -26,6 +27,10 @@ class TrainPilotConfig(StrictModel):
 
     #: Drive datasets (task ``drive``, steering/throttle labels); several are aggregated.
     data: list[str] = Field(default_factory=list)
+    #: Sampling weight of each ``data`` entry, in its order: a training frame of a dataset of
+    #: weight 3 is drawn three times as often as one of weight 1 (with replacement, epochs of
+    #: the train split's size). None: every frame once an epoch, as without weights.
+    data_weights: list[float] | None = None
     arch: str = "fast"
     #: ``steering`` or ``steering,throttle`` (a comma string or a list).
     outputs: tuple[str, ...] = ("steering", "throttle")
@@ -100,6 +105,22 @@ class TrainPilotConfig(StrictModel):
         if v is not None and not -1.0 <= v[0] <= v[1] <= 1.0:
             raise ValueError(f"expected -1 <= min <= max <= 1, got {v}")
         return v
+
+    @field_validator("data_weights")
+    @classmethod
+    def _weights(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and not all(math.isfinite(w) and w > 0 for w in v):
+            raise ValueError(f"expected finite weights > 0, got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _weights_match(self) -> TrainPilotConfig:
+        if self.data_weights is not None and len(self.data_weights) != len(self.data):
+            raise ValueError(
+                f"data_weights has {len(self.data_weights)} entries for {len(self.data)} "
+                "data entries: give one weight per dataset"
+            )
+        return self
 
     @model_validator(mode="after")
     def _crop(self) -> TrainPilotConfig:

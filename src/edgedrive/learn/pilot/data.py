@@ -35,6 +35,8 @@ class DriveSample:
     throttle: float
     split: str
     session: str
+    #: Index of the dataset (in ``DriveData.datasets``) the sample comes from.
+    source: int = 0
 
 
 @dataclass
@@ -49,6 +51,11 @@ class DriveData:
 
     def split(self, name: str) -> list[DriveSample]:
         return [s for s in self.samples if s.split == name]
+
+    def source_names(self) -> list[str]:
+        """A short name per dataset: its folder's name, made unique with its position."""
+        names = [Path(d).name or str(d) for d in self.datasets]
+        return [n if names.count(n) == 1 else f"{n}#{i}" for i, n in enumerate(names)]
 
     def summary(self) -> dict[str, Any]:
         """Frames and sessions per split, for metrics.json."""
@@ -71,7 +78,7 @@ def read_drive_data(data_dirs: list[str | Path]) -> DriveData:
     excluded = 0
     frame_size: tuple[int, int] | None = None
     prefix = len(data_dirs) > 1
-    for d in data_dirs:
+    for k, d in enumerate(data_dirs):
         ds = Dataset.open(d)
         if ds.task is not Task.DRIVE:
             raise UserError(f"{ds.root}: task: expected 'drive', got {ds.task.value!r}")
@@ -98,6 +105,7 @@ def read_drive_data(data_dirs: list[str | Path]) -> DriveData:
                     throttle=float(throttle),
                     split=s.split,
                     session=f"{ds.root.name}/{s.session}" if prefix else s.session,
+                    source=k,
                 )
             )
         if size is not None:

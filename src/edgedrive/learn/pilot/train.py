@@ -184,6 +184,29 @@ def errors(pred: np.ndarray, y: np.ndarray, outputs: tuple[str, ...]) -> dict[st
     return out
 
 
+def epoch_order(n: int, draw_p: torch.Tensor | None, gen: torch.Generator) -> torch.Tensor:
+    """The frame indices of one epoch: every frame once (a permutation) without weights, else
+    ``n`` draws with replacement, frame i with probability proportional to ``draw_p[i]``."""
+    if draw_p is None:
+        return torch.randperm(n, generator=gen)
+    return torch.multinomial(draw_p, n, replacement=True, generator=gen)
+
+
+def _by_source(
+    pred: np.ndarray, y: np.ndarray, src: np.ndarray, names: list[str], outputs: tuple[str, ...]
+) -> dict[str, Any]:
+    """``val_by_source``: each dataset's own val errors (``errors``), when there are several;
+    a dataset with no val frames is left out of it (its count in ``n_val_by_source`` is 0)."""
+    if len(names) < 2:
+        return {}
+    out = {}
+    for k, name in enumerate(names):
+        m = src == k
+        if m.any():
+            out[name] = {"frames": int(m.sum()), **errors(pred[m], y[m], outputs)}
+    return {"val_by_source": out}
+
+
 class EarlyStopping:
     """Stop after ``patience`` epochs whose val loss is not ``min_delta`` below the best
     (``patience`` 0: never). :meth:`step` returns whether this epoch is a new best."""
@@ -289,6 +312,13 @@ def _train_pilot(
         raise UserError(f"no readable train or val frames left (skipped: {dict(skipped)})")
     train_y = torch.from_numpy(targets(train_s, spec.outputs))
     val_y = targets(val_s, spec.outputs)
+    sources = data.source_names()
+    train_src = np.array([s.source for s in train_s], dtype=np.int64)
+    val_src = np.array([s.source for s in val_s], dtype=np.int64)
+    # Per-frame sampling weights (cfg.data_weights, one per dataset), else every frame once.
+    draw_p = None
+    if cfg.data_weights is not None:
+        draw_p = torch.tensor(np.asarray(cfg.data_weights, dtype=np.float64)[train_src])
 
     options: dict[str, Any] = {}
     if cfg.arch == "donkey_categorical":
@@ -344,6 +374,10 @@ def _train_pilot(
             "outputs": list(spec.outputs),
             "spec": spec.to_metadata(),
             "data": data.datasets,
+            "data_weights": cfg.data_weights,
+            "sources": sources,
+            "n_train_by_source": {n: int((train_src == k).sum()) for k, n in enumerate(sources)},
+            "n_val_by_source": {n: int((val_src == k).sum()) for k, n in enumerate(sources)},
             "split": "per session (the datasets' split field)",
             "train_sessions": counts["train"]["sessions"],
             "val_sessions": counts["val"]["sessions"],
@@ -382,7 +416,7 @@ def _train_pilot(
             break
         net.train()
         t0 = time.perf_counter()
-        order = torch.randperm(n_train, generator=gen)
+        order = epoch_order(n_train, draw_p, gen)
         total, seen = 0.0, 0
         bar = progress_bar(
             range(0, n_train, cfg.batch_size),
@@ -432,6 +466,7 @@ def _train_pilot(
             "train_loss": total / seen,
             "val_mse": errs["mse"],
             **{f"val_{k}": v for k, v in errs.items() if k != "mse"},
+            **_by_source(pred, val_y, val_src, sources, spec.outputs),
             "train_frames_per_s": seen / secs,
             "seconds": time.perf_counter() - t0,
         }
