@@ -12,8 +12,8 @@ ROS-free classes:
   estimate stops the robot at once.
 * ``"pd"`` (:class:`PdLineController`): PD on the bearing of the line point, speed lowered in
   curves and at low confidence, acceleration limits, and a bounded hold when the line is lost.
-* ``"pursuit"``: the same controller with ``steering: pursuit``: the line point is back-projected
-  onto the floor with the camera model, and the turn rate is the pure-pursuit arc through it
+* ``"pursuit"``: the same controller with ``steering: pursuit``: the line point is undistorted
+  and back-projected onto the floor with the camera model (lens, mounting), and the turn rate is the pure-pursuit arc through it
   (``w = v * 2 y / d^2``) plus a damping term on the lateral offset's rate. The bearing law has a
   steady-state offset on curves (it needs a non-zero bearing to turn); the arc through the point
   does not, so it keeps the robot on the line through curves. Speed follows the arc's curvature
@@ -217,7 +217,10 @@ class PdLineController:
         self.reset()
 
     def floor_point(self, x_px: float, y_px: float) -> tuple[float, float] | None:
-        """The floor point (m, robot base frame) seen at frame pixel (x, y); None above the horizon."""
+        """The floor point (m, robot base frame) seen at frame pixel (x, y); None above the horizon.
+
+        The pixel is undistorted through the camera profile's lens model (a calibrated
+        profile's ``distortion``) before its ray is put on the floor."""
         assert self._camera is not None
         p = self._camera.pixel_to_floor((0.0, 0.0, 0.0), np.array([[x_px, y_px]]))[0]
         return (float(p[0]), float(p[1])) if np.isfinite(p).all() else None

@@ -55,19 +55,23 @@ def image_message(
 
 
 def camera_info_message(spec: CameraSpec, header: Any) -> Any:
-    """sensor_msgs/CameraInfo of a camera profile (pinhole, no distortion) with ``header``."""
+    """sensor_msgs/CameraInfo of a camera profile with ``header``: its intrinsics and, when
+    it has been calibrated, its distortion model and coefficients (``plumb_bob`` with zeros
+    when it has none)."""
     from sensor_msgs.msg import CameraInfo
 
-    cx, cy = spec.principal_point
+    from edgedrive.camera import camera_info_fields
+
+    f = camera_info_fields(spec)
     return CameraInfo(
         header=header,
-        width=spec.width,
-        height=spec.height,
-        distortion_model="plumb_bob",
-        d=[0.0] * 5,
-        k=[spec.fx, 0.0, cx, 0.0, spec.fy, cy, 0.0, 0.0, 1.0],
-        r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        p=[spec.fx, 0.0, cx, 0.0, 0.0, spec.fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        width=f["width"],
+        height=f["height"],
+        distortion_model=f["distortion_model"],
+        d=f["d"],
+        k=f["k"],
+        r=f["r"],
+        p=f["p"],
     )
 
 
