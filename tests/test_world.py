@@ -187,9 +187,10 @@ def test_bad_image_floor_is_one_error_naming_the_file(tmp_path, edit, shape, exp
 
 #: SHA-256 (first 16 hex) of Scene.texture per (condition, world), seed [3, 1], 4 mm/px, as
 #: baked by the renderer before image floors existed. Keyed by the libraries whose arithmetic
-#: makes the bytes; another platform skips, naming this table.
+#: makes the bytes and whether the CPU has AVX-512 (OpenCV's kernels dispatch on it); another
+#: platform skips, naming this table (record its digests with the code before a change).
 PROCEDURAL_DIGESTS = {
-    ("5.1.0", "2.4.6"): {
+    ("5.1.0", "2.4.6", True): {
         ("nominal", "oval"): "f7ada035433c3dd5",
         ("nominal", "figure8"): "2ca41184c41d56c0",
         ("nominal", "test_track"): "fb49ba3599d059e8",
@@ -209,6 +210,14 @@ PROCEDURAL_DIGESTS = {
 }
 
 
+def _has_avx512() -> bool:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            return " avx512f" in fh.read()
+    except OSError:
+        return False
+
+
 @pytest.mark.parametrize("condition", ["nominal", "textured", "shadows"])
 @pytest.mark.parametrize("name", BUILTIN_WORLDS)
 def test_procedural_floors_bake_byte_identically(name, condition, monkeypatch):
@@ -224,10 +233,13 @@ def test_procedural_floors_bake_byte_identically(name, condition, monkeypatch):
         raise AssertionError("a procedural world took the image-floor path")
 
     monkeypatch.setattr(render, "image_floor", no_image)
-    digests = PROCEDURAL_DIGESTS.get((cv2.__version__, np.__version__))
+    digests = PROCEDURAL_DIGESTS.get((cv2.__version__, np.__version__, _has_avx512()))
     rng = np.random.default_rng([3, 1])
     a = sample(condition, get_condition(condition), rng)
     tex = render.Scene(load_world(name), a, rng, resolution=0.004).texture
     if digests is None:
-        pytest.skip(f"no recorded digests for OpenCV {cv2.__version__}, numpy {np.__version__}")
+        pytest.skip(
+            f"PROCEDURAL_DIGESTS has none for OpenCV {cv2.__version__}, numpy {np.__version__}, "
+            f"AVX-512 {_has_avx512()}"
+        )
     assert hashlib.sha256(tex.tobytes()).hexdigest()[:16] == digests[(condition, name)]
