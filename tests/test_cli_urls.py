@@ -74,6 +74,9 @@ PATHS: dict[str, dict[str, str]] = {
     "camera test": {"source": "local", "--save": "local"},
     "calibrate car": {"file": "refused"},
     "calibrate diff": {"file": "refused"},
+    "calibrate camera": {"source": "in", "--base": "in", "--out": "refused",
+                         "--camera-info": "refused", "--residuals": "refused"},
+    "calibrate mount": {"source": "in", "--profile": "in", "--out": "refused"},
     "storage push": {"folder": "local", "url": "out"},
     "storage pull": {"url": "in", "folder": "local"},
     "storage ls": {"url": "in"},
@@ -134,6 +137,10 @@ NOT_PATHS: dict[str, set[str]] = {
     "camera test": {"--fps", "--frames", "--height", "--rate", "--seconds", "--timeout", "--width"},
     "calibrate car": {"--bus", "--set"},
     "calibrate diff": {"--bus", "--set"},
+    "calibrate camera": {"--squares", "--square", "--marker", "--name", "--image-topic",
+                         "--every", "--max-frames", "--max-blur", "--min-change"},
+    "calibrate mount": {"--squares", "--square", "--marker", "--board-x", "--board-y",
+                        "--board-yaw", "--thickness", "--frames", "--image-topic"},
     "check pilot": {"--image-topic", "--cmd-topic", "--threads", "--deadband",
                     "--min-sign-agreement", "--min-gain", "--max-gain", "--max-lag",
                     "--max-lead", "--max-rms", "--max-latency-p95-ms", "--max-angular",
@@ -197,7 +204,9 @@ def _required(parser: argparse.ArgumentParser) -> list[argparse.Action]:
 
 
 #: A value for a required argument that is not the one under test and names no path.
-FILLERS = {"--marker": "aruco:0.15", "format": "xy", "exclusion": "x1", "name": "line_follower", "ros_args": "--ros-args"}
+FILLERS = {"--marker": "aruco:0.15", "format": "xy", "exclusion": "x1", "name": "line_follower", "ros_args": "--ros-args",
+           # calibrate camera|mount: a board, not a path
+           "--squares": "9x6", "--square": "0.025", "--board-x": "0.4"}
 
 
 def argv_for(verb: str, arg: str, url: str, tmp: Path) -> list[str]:

@@ -399,12 +399,15 @@ def _local_source(source: str, image_topic: str | None) -> str:
 
     if is_remote(source):
         return str(input_path(source))
+    low = source.strip().lower()
+    device = low.startswith(("/dev/video", "v4l2:", "gst:", "picamera2", "http", "rtsp"))
+    if not device and " ! " not in source and not Path(source).exists():
+        what = "bag" if image_topic else "image, folder or video file"
+        raise UserError(f"SOURCE {source}: no such {what}")
     if image_topic is None:
         from edgedrive.hardware.cameras import source_kind
 
         source_kind(source)  # an unknown form is an error naming the forms, before any work
-    elif not Path(source).exists():
-        raise ConfigError(f"{source}: no such bag")
     return source
 
 
@@ -437,8 +440,8 @@ def _camera_cmd(a: argparse.Namespace) -> int:
     from edgedrive.camera import load_camera
 
     _refuse_outputs(a, ("--out", "--camera-info", "--residuals"))
-    base = load_camera(a.base)
     source = _local_source(a.source, a.image_topic)
+    base = load_camera(a.base)
     board = _board(a)
     model = MODEL_NAMES[a.model]
     if a.every < 1:
@@ -513,8 +516,8 @@ def _mount_cmd(a: argparse.Namespace) -> int:
     from edgedrive.camera import Camera, load_camera
 
     _refuse_outputs(a, ("--out",))
-    spec = load_camera(a.profile)
     source = _local_source(a.source, a.image_topic)
+    spec = load_camera(a.profile)
     board = _board(a)
     if not 0.0 <= a.thickness <= 0.05:
         raise UserError(f"--thickness: {a.thickness} m: expected 0..0.05")
