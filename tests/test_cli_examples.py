@@ -56,7 +56,12 @@ MODEL_READERS: dict[tuple[str, ...], str | None] = {
     ("train", "pilot-dagger"): "pilot",
     ("label",): None,
 }
-NODE_MODEL_KIND = {"line_follower": "line", "pilot": "pilot", "sign_detector": "signs"}
+NODE_MODEL_KIND = {
+    "line_follower": "line",
+    "pilot": "pilot",
+    "predict_service": "pilot",
+    "sign_detector": "signs",
+}
 STAND_INS = {"threshold", "expert"}
 
 
