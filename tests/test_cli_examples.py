@@ -302,8 +302,8 @@ def profile_models() -> list[tuple[str, str, str]]:
 
 
 @pytest.mark.xfail(
-    reason="ros/profiles/pilot*.yaml name runs/pilot/model.onnx; export pilot writes pilot.onnx "
-    "(the ROS engineer's files; see issue 28's report)",
+    reason="the pilot profiles in ros/profiles/ name runs/pilot/model.onnx; export pilot writes "
+    "pilot.onnx (the ROS engineer's files; see issue 28's report)",
     strict=False,
 )
 def test_the_profiles_default_models_are_what_the_readme_writes() -> None:
