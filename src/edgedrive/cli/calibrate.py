@@ -617,7 +617,9 @@ def _register_camera(verbs: argparse._SubParsersAction) -> None:
         "--residuals", help="residual picture PNG to write (default: OUT with .residuals.png)"
     )
     s.add_argument("--name", help="the profile's and camera_info's camera name (default: base's)")
-    s.add_argument("--image-topic", help="a bag's image topic (SOURCE is then a bag)")
+    s.add_argument(
+        "--image-topic", help="a bag's image topic, SOURCE then being a bag (default: none)"
+    )
     s.add_argument("--every", type=int, default=1, help="use every N-th frame (default: 1)")
     s.add_argument(
         "--max-frames",
@@ -690,7 +692,9 @@ def _register_mount(verbs: argparse._SubParsersAction) -> None:
         default=1,
         help="the median over this many frames with the board (default: 1)",
     )
-    s.add_argument("--image-topic", help="a bag's image topic (SOURCE is then a bag)")
+    s.add_argument(
+        "--image-topic", help="a bag's image topic, SOURCE then being a bag (default: none)"
+    )
     s.add_argument(
         "--no-place",
         action="store_true",
