@@ -424,3 +424,17 @@ def test_camera_node_camera_info_carries_the_distortion():
     plain = camera_info_message(load_camera("originbot_x3"), None)
     assert plain.distortion_model == "plumb_bob" and list(plain.d) == [0.0] * 5
     assert list(plain.k) == [600.0, 0.0, 479.5, 0.0, 600.0, 271.5, 0.0, 0.0, 1.0]
+
+
+def test_cli_draws_a_board_that_is_found_again(tmp_path, capsys):
+    from edgedrive.cli import main
+
+    out = tmp_path / "board.png"
+    argv = ["calibrate", "board", "--board", "charuco", "--squares", "7x5", "--square", "0.04",
+            "--marker", "0.03", "--dpi", "150", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert "236 px a square" in capsys.readouterr().out  # 40 mm at 150 dpi
+    img = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    board = Board("charuco", 7, 5, 0.04, 0.03)
+    det = board.detect(img)
+    assert det is not None and det.complete

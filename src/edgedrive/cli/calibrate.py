@@ -333,6 +333,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         s.set_defaults(func=_cmd(kind))
     _register_camera(verbs)
     _register_mount(verbs)
+    _register_board(verbs)
 
 
 # -- camera and mount ---------------------------------------------------------------------
@@ -568,6 +569,45 @@ def _mount_cmd(a: argparse.Namespace) -> int:
     cal.write_text(a.out, cal.profile_yaml(new, header))
     print(f"wrote {a.out}")
     return 0
+
+
+def _board_cmd(a: argparse.Namespace) -> int:
+    import cv2
+
+    _refuse_outputs(a, ("--out",))
+    board = _board(a)
+    if not 72 <= a.dpi <= 1200:
+        raise UserError(f"--dpi: {a.dpi}: expected 72..1200")
+    px = max(int(round(board.square_m / 0.0254 * a.dpi)), 8)
+    img = board.image(px)
+    out = Path(a.out)
+    if out.suffix.lower() not in (".png", ".bmp", ".tif", ".tiff"):
+        raise UserError(f"--out {out}: write a lossless image (.png)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), img):
+        raise UserError(f"--out {out}: OpenCV cannot write this file")
+    h, w = img.shape
+    size_mm = (w / a.dpi * 25.4, h / a.dpi * 25.4)
+    print(
+        f"wrote {out}: {board.describe()}, {w}x{h} px = {size_mm[0]:.0f}x{size_mm[1]:.0f} mm "
+        f"at {a.dpi} dpi ({px} px a square). Print at 100 % (no fit-to-page), glue it flat, "
+        "and measure a square: give that as --square"
+    )
+    return 0
+
+
+def _register_board(verbs: argparse._SubParsersAction) -> None:
+    s = verb(
+        verbs,
+        "board",
+        "draw a calibration board to print",
+        "edgedrive calibrate board board.png --board charuco --squares 7x5 --square 0.04 "
+        "--marker 0.03",
+    )
+    _board_args(s)
+    s.add_argument("--out", required=True, help="the PNG to write")
+    s.add_argument("--dpi", type=int, default=300, help="the printer's resolution (default: 300)")
+    s.set_defaults(func=_board_cmd)
 
 
 def _register_camera(verbs: argparse._SubParsersAction) -> None:
