@@ -357,7 +357,7 @@ def camera_info_dict(spec: CameraSpec, camera_name: str) -> dict[str, Any]:
 def camera_info_yaml(spec: CameraSpec, camera_name: str) -> str:
     # Flow-style leaf lists (data: [...]), as camera_info_manager writes them.
     return yaml.safe_dump(
-        camera_info_dict(spec, camera_name), sort_keys=False, default_flow_style=None
+        camera_info_dict(spec, camera_name), sort_keys=False, default_flow_style=None, width=1000
     )
 
 
