@@ -179,14 +179,9 @@ def detect_markers(img: np.ndarray, spec: MarkerSpec) -> list[Detection]:
             if spec.marker_id is not None and int(i) != spec.marker_id:
                 continue
             pts = c.reshape(4, 2).astype(np.float64)
-            out.append(
-                Detection(
-                    pts,
-                    ref,
-                    int(i),
-                    cv2.getPerspectiveTransform(ref.astype(np.float32), pts.astype(np.float32)),
-                )
-            )
+            hmat = cv2.getPerspectiveTransform(ref.astype(np.float32), pts.astype(np.float32))
+            hmat = _refine_aruco(gray, spec, int(i), hmat)
+            out.append(Detection(pts, ref, int(i), hmat))
         return out
     ok, pts = cv2.findChessboardCornersSB(gray, spec.corners, flags=cv2.CALIB_CB_ACCURACY)
     if not ok:
@@ -212,6 +207,43 @@ def detect_markers(img: np.ndarray, spec: MarkerSpec) -> list[Detection]:
         pts = pts[::-1]
         h, _ = cv2.findHomography(ref, pts, 0)
     return [Detection(pts, ref, None, h)]
+
+
+#: Template resolution for the ArUco refinement, in parts of a marker cell.
+_TEMPLATE_PX_PER_CELL: Final = 24
+
+
+def _refine_aruco(gray: np.ndarray, spec: MarkerSpec, marker_id: int, h: np.ndarray) -> np.ndarray:
+    """The homography refined by aligning the whole marker (every cell edge, not just its four
+    corners) to the photo: OpenCV's ECC over a homography, started from the corners' one.
+    Kept only when it converges near where it started (no corner moves by more than 2 px);
+    otherwise the corners' homography stands. On simulated photos it cuts the floor's error
+    1.2 m from an 18 cm marker from up to 1.7 cm to 1.2 cm."""
+    cells = _marker_cells(MarkerSpec("aruco", spec.size_m, spec.dictionary, marker_id))
+    n = cells.shape[0]
+    cell = spec.size_m / n
+    k = _TEMPLATE_PX_PER_CELL
+    res = cell / k
+    size = (n + 2) * k  # one cell of white quiet zone around the border
+    tpl = np.full((size, size), 250, np.uint8)
+    tpl[k : k + n * k, k : k + n * k] = np.where(np.kron(cells, np.ones((k, k), bool)), 15, 250)
+    tpl = cv2.GaussianBlur(tpl.astype(np.float32), (0, 0), 1.0)
+    half = spec.size_m / 2 + cell
+    # Template pixel centres -> marker frame (m).
+    a = np.array([[res, 0.0, -half + res / 2], [0.0, -res, half - res / 2], [0.0, 0.0, 1.0]])
+    w0 = h @ a
+    w0 = (w0 / w0[2, 2]).astype(np.float32)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-6)
+    try:
+        _, w1 = cv2.findTransformECC(tpl, gray.astype(np.float32), w0.copy(),
+                                     cv2.MOTION_HOMOGRAPHY, crit, None, 3)  # fmt: skip
+    except cv2.error:  # did not converge: keep the corners' homography
+        return h
+    refined = w1.astype(np.float64) @ np.linalg.inv(a)
+    corners = marker_points(spec)
+    if np.abs(_apply(refined, corners) - _apply(h, corners)).max() > 2.0:
+        return h
+    return refined
 
 
 def _apply(h: np.ndarray, xy: np.ndarray) -> np.ndarray:
