@@ -438,3 +438,29 @@ def test_cli_draws_a_board_that_is_found_again(tmp_path, capsys):
     board = Board("charuco", 7, 5, 0.04, 0.03)
     det = board.detect(img)
     assert det is not None and det.complete
+
+
+def test_cli_reads_the_views_from_a_bag(tmp_path, capsys):
+    """A bag's image topic through edgedrive.data.bag's reader; every 2nd frame."""
+    from edgedrive.cli import main
+    from edgedrive.data.bag import BagRecorder
+    from edgedrive.types import Image
+
+    spec = _spec(cx=470.0, cy=280.0, distortion_model="plumb_bob", distortion=PINHOLE_D)
+    cam = Camera(spec)
+    board = Board("checkerboard", 10, 7, 0.03)
+    rng = np.random.default_rng(6)
+    bag = tmp_path / "bag"
+    with BagRecorder(bag, image_format="raw") as rec:
+        for i, (r, t) in enumerate(random_views(cam, board, 16, rng)):
+            bgr = cv2.cvtColor(render_board(cam, board, r, t, rng), cv2.COLOR_GRAY2BGR)
+            rec.write_image(i * 0.1, Image(stamp=i * 0.1, data=bgr))
+    out = tmp_path / "x3.yaml"
+    argv = ["calibrate", "camera", str(bag), "--image-topic", "/image_raw", "--every", "2",
+            "--squares", "10x7", "--square", "0.03", "--base", "originbot_x3", "--out",
+            str(out)]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "8 frames read: 8 accepted" in text
+    got = load_camera(str(out))
+    assert abs(got.fx / spec.fx - 1) < 0.005 and abs(got.cx - 470.0) < 1.0
