@@ -559,7 +559,9 @@ def trace_tape(
     for mode, (resp, bg) in cands.items():
         comp, length, level = _largest_line(resp, guess_px)
         found.append((length, mode, comp, level, resp, bg))
-    found.sort(key=lambda f: -f[0])
+    # Longest first; a lightness stroke before a hue one of about its length (dark tape on a
+    # brown floor differs in both; the lightness response is the sharper, full resolution).
+    found.sort(key=lambda f: -f[0] * (1.0 if f[1] in ("dark", "light") else 0.7))
     tried = []
     for length, mode, comp, level, resp, bg in found:
         if length * res < 0.3:
