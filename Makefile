@@ -59,9 +59,13 @@ kernel-tools:
 # The ARM64 kernel-path tests run an emulated aarch64 Python (../shared/tools/arm64-python). Its
 # first use downloads (apt, pip), which cannot work inside the loopback-only namespace: set it up
 # here, before. Needs root and the tool (a clone with ../shared/ beside it); elsewhere they skip.
+# A second one holds the robot-only install's wheels (tests/test_arm64_robot.py), in a root of its
+# own: the tool installs EXTRA_WHEELS only at set-up.
 ARM64_PYTHON ?= ../shared/tools/arm64-python
+ARM64_ROBOT_WHEELS := opencv-python-headless pyyaml pydantic smbus2
 arm64-tools: kernel-tools
-	@if [ -x $(ARM64_PYTHON) ] && [ "$$(id -u)" = 0 ]; then $(ARM64_PYTHON) --setup; \
+	@if [ -x $(ARM64_PYTHON) ] && [ "$$(id -u)" = 0 ]; then $(ARM64_PYTHON) --setup \
+	  && ARM64_ROOT=/tmp/arm64-robot EXTRA_WHEELS="$(ARM64_ROBOT_WHEELS)" $(ARM64_PYTHON) --setup; \
 	  else echo "no $(ARM64_PYTHON) or not root: the ARM64 kernel-path tests will be skipped"; fi
 
 # The gamepad's evdev path: evdev builds from source (a C compiler, the Python headers and
