@@ -71,6 +71,8 @@ PATHS: dict[str, dict[str, str]] = {
     "detect": {"inputs": "in", "--model": "in", "--out": "out", "--config": "in"},
     "up": {"profile": "in", "--ros-setup": "local", "--workdir": "local"},
     "camera list": {"--dev": "local"},
+    "view": {"--layout": "refused", "--world": "in", "--camera": "in",
+             "--collision-profile": "in"},
     "camera test": {"source": "local", "--save": "local"},
     "calibrate car": {"file": "refused"},
     "calibrate diff": {"file": "refused"},
@@ -90,7 +92,8 @@ GAPS: dict[str, str] = {}
 #: String arguments that name no file: topics, hosts, names, lists of numbers.
 NOT_PATHS: dict[str, set[str]] = {
     "demo": {"--laps", "--jobs", "--seed"},
-    "sim": {"--laps", "--condition", "--seed"},
+    "sim": {"--laps", "--condition", "--seed", "--view-host", "--view-port", "--view-speed",
+            "--view-wait"},
     "world from-photos": {"--marker", "--tape-color", "--tape-width", "--name", "--resolution",
                           "--spacing", "--max-m-per-px", "--margin"},
     "world marker": {"--size", "--id", "--dict", "--dpi"},
@@ -135,6 +138,7 @@ NOT_PATHS: dict[str, set[str]] = {
                    "--sign-profile", "--seed", "--jobs", "--ray-address", "--require"},
     "check model": {"--threads"},
     "up": {"--service-user"},
+    "view": {"--host", "--port", "--ros-args"},
     "camera test": {"--fps", "--frames", "--height", "--rate", "--seconds", "--timeout", "--width"},
     "calibrate car": {"--bus", "--set"},
     "calibrate diff": {"--bus", "--set"},
@@ -206,9 +210,16 @@ def _required(parser: argparse.ArgumentParser) -> list[argparse.Action]:
 
 
 #: A value for a required argument that is not the one under test and names no path.
-FILLERS = {"--marker": "aruco:0.15", "format": "xy", "exclusion": "x1", "name": "line_follower", "ros_args": "--ros-args",
-           # calibrate camera|mount: a board, not a path
-           "--squares": "9x6", "--square": "0.025", "--board-x": "0.4"}
+FILLERS = {
+    "--marker": "aruco:0.15",
+    "format": "xy",
+    "exclusion": "x1",
+    "name": "line_follower",
+    "ros_args": "--ros-args",
+    "--squares": "9x6",  # calibrate camera|mount: a board, not a path
+    "--square": "0.025",
+    "--board-x": "0.4",
+}
 
 
 def argv_for(verb: str, arg: str, url: str, tmp: Path) -> list[str]:
@@ -216,6 +227,7 @@ def argv_for(verb: str, arg: str, url: str, tmp: Path) -> list[str]:
     (a local path that does not exist, for the paths)."""
     parser = LEAVES[verb]
     argv = verb.split()
+    rest: list[str] = []  # a REMAINDER positional (ROS arguments) takes everything after it
     given = False
     for a in _required(parser) + [x for x in parser._actions if _name(x) == arg]:
         name = _name(a)
@@ -227,7 +239,11 @@ def argv_for(verb: str, arg: str, url: str, tmp: Path) -> list[str]:
             value = FILLERS[name]
         else:
             value = str(tmp / "local" / name.strip("-"))
-        argv += [name, value] if a.option_strings else [value]
+        if a.nargs == argparse.REMAINDER:
+            rest.append(value)
+        else:
+            argv += [name, value] if a.option_strings else [value]
+    argv += rest
     if verb == "label" and arg != "source":
         argv.append(str(tmp / "local" / "source"))  # SOURCE or --ros: one of them
     if verb == "eval signs" and arg not in ("--data", "--world"):

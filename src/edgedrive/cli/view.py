@@ -15,7 +15,6 @@ from collections.abc import Iterator
 from typing import Any
 
 from edgedrive.cli.common import number, verb
-from edgedrive.errors import UserError
 
 PORT = number(int, 0, 65535)
 HOST_HELP = (
@@ -83,28 +82,29 @@ def _cmd_view(a: argparse.Namespace) -> int:
         from edgedrive.view.layout import write_layout
 
         refuse_url(
-            a.layout, "--layout", "it is a file to import into Foxglove", "give a local path"
+            a.layout,
+            "--layout",
+            "it is a file to import into Foxglove",
+            "write it here, then `edgedrive storage push` its folder if you want it in a bucket",
         )
         path = write_layout(a.layout)
         print(f"wrote {path}: in Foxglove, Layouts -> Import from file, and pick it")
         return 0
-    from edgedrive.storage.paths import refuse_url
+    from edgedrive.storage.paths import input_file
+    from edgedrive.storage.urls import is_remote
     from edgedrive.view import require_sdk
 
-    for flag, value in (("--world", a.world), ("--camera", a.camera),
-                        ("--collision-profile", a.collision_profile)):  # fmt: skip
-        refuse_url(value, flag, "the view_bridge node reads it as a local file or a name",
-                   "copy it here first (`edgedrive storage pull URL DIR`)")  # fmt: skip
+    # The node reads these as local files (or names): a URL is fetched here first.
+    for field in ("world", "camera", "collision_profile"):
+        value = getattr(a, field)
+        if is_remote(value):
+            setattr(a, field, str(input_file(value)))
     require_sdk()
     from edgedrive.ros.nodes.view_bridge import ViewBridgeNode
     from edgedrive.ros.runner import run_node
     from edgedrive.web.server import LOOPBACK
 
-    extra = list(a.ros_args)
-    if extra and extra[0] == "--ros-args":
-        extra = extra[1:]
-    elif extra:
-        raise UserError(f"unexpected arguments {' '.join(extra)}: ROS arguments follow --ros-args")
+    extra = list(a.ros_args or [])
     params = _param("host", a.host or LOOPBACK) + _param("port", a.port)
     if a.world:
         params += _param("world", a.world)
@@ -155,7 +155,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="write the Foxglove layout for these channels to FILE (JSON) and exit (default: "
         "serve the view)",
     )
+    # An option, not a positional: argparse's REMAINDER positional refuses a first word that
+    # starts with "--" when no positional comes before it.
     s.add_argument(
-        "ros_args", nargs=argparse.REMAINDER, help="ROS arguments: --ros-args -r from:=to ..."
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        metavar="ARG",
+        help="ROS arguments, the rest of the line: -r from:=to, -p name:=value (default: none)",
     )
     s.set_defaults(func=_cmd_view)
