@@ -123,6 +123,24 @@ class Harness:
                 next_t = time.monotonic() + 1 / hz
             self.ex.spin_once(timeout_sec=0.005)
 
+    def spin_until(
+        self,
+        pred: Callable[[], object],
+        timeout: float = 60.0,
+        every: Callable[[], None] | None = None,
+        hz: float = 30,
+    ) -> object:
+        """Spin (calling ``every`` at ``hz``, as :meth:`spin`) until ``pred()`` is true or
+        ``timeout`` s have passed; ``pred()``'s last value. The timeout is a bound for a loaded
+        machine, not a time the test needs: assert on what it returns."""
+        end, next_t = time.monotonic() + timeout, 0.0
+        while not (value := pred()) and time.monotonic() < end:
+            if every is not None and time.monotonic() >= next_t:
+                every()
+                next_t = time.monotonic() + 1 / hz
+            self.ex.spin_once(timeout_sec=0.005)
+        return value
+
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
