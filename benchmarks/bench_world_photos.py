@@ -87,23 +87,24 @@ def main() -> None:
     out = Path(a.out).resolve()
     truth = truth_world(out / "truth")
     shots = photos(truth, out / "photos")
-    base, full = [], []
+    base, full, cpu = [], [], []
     for _ in range(a.repeats):
         t0 = time.perf_counter()
         for p in shots:
             fp.detect_markers(cv2.imread(str(p)), MARKER)
         base.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rec = fp.world_from_photos([out / "photos"], MARKER, out / "recon")
         full.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)  # both cores' CPU time: less hostage to the load
     mean_e, max_e = line_error(truth, rec)
     load = os.getloadavg()[0]
     print(f"world from-photos, 4 photos 1280x960: median {statistics.median(full):.1f} s "
-          f"(of {a.repeats}); baseline decode + marker search {statistics.median(base):.2f} s; "
+          f"(of {a.repeats}), CPU {statistics.median(cpu):.1f} s; baseline decode + marker search {statistics.median(base):.2f} s; "
           f"load {load:.1f} on {os.cpu_count()} cores")  # fmt: skip
     print(f"line vs truth: mean {100 * mean_e:.2f} cm, max {100 * max_e:.2f} cm "
           f"(target 2 cm); {rec.summary()['line']}")  # fmt: skip
-    result = {"seconds_median": statistics.median(full), "baseline_s": statistics.median(base),
+    result = {"seconds_median": statistics.median(full), "cpu_s_median": statistics.median(cpu), "baseline_s": statistics.median(base),
               "line_mean_m": mean_e, "line_max_m": max_e, "load": load}  # fmt: skip
     if a.drive:
         result["drive"] = drive(out, rec, truth)
