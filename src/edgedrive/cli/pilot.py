@@ -43,8 +43,12 @@ def _cmd_train_pilot(a: argparse.Namespace) -> int:
     from edgedrive.learn.pilot.steps import train_pilot
     from edgedrive.runconfig import build_config
 
+    if a.no_flip and a.flip_on:
+        raise UserError("--flip and --no-flip: give one")
     if a.no_flip:
         a.flip = False
+    if a.flip_on:
+        a.flip = True
     if a.data:
         parsed = [data_with_weight(d) for d in a.data]
         a.data = [p for p, _ in parsed]
@@ -229,12 +233,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     config_arg(s, C, "min_delta", "--min-delta", type=number(float, 0.0),
                help="early stopping: the val MSE improvement that counts")  # fmt: skip
     config_arg(s, C, "loss", "--loss", choices=list(PILOT_LOSSES),
-               help="training loss on normalised outputs (mse is the seed's)")  # fmt: skip
+               help="training loss on normalised outputs (mse: DonkeyCar's and the seed's; "
+               "smooth_l1 sat at the constant on real drives, docs/pilot.md)")  # fmt: skip
+    s.add_argument(
+        "--flip",
+        dest="flip_on",
+        action="store_true",
+        help="horizontal flip augmentation, steering negated, p = 0.5: for tracks driven both "
+        "ways round (default: off; on a real one-way track it kept pilots from learning)",
+    )
     s.add_argument(
         "--no-flip",
         action="store_true",
-        help="no horizontal flip augmentation (for keep-right roads) (default: flip on, "
-        "steering negated)",
+        help="no horizontal flip (the default; overrides a --config file's flip: true)",
     )
     s.set_defaults(flip=None)
     config_arg(s, C, "camera", "--camera",

@@ -44,10 +44,14 @@ class TrainPilotConfig(StrictModel):
     #: the best (DonkeyCar's 5 and 0.0005); 0 disables it.
     patience: int = Field(5, ge=0)
     min_delta: float = Field(0.0005, ge=0)
-    #: smooth_l1 (the default; beta 0.05) or mse (the seed's).
-    loss: str = "smooth_l1"
-    #: Random horizontal flip with steering negated; turn off on "keep right" roads.
-    flip: bool = True
+    #: mse (the default, DonkeyCar's and the seed's) or smooth_l1 (beta 0.05). Measured on a
+    #: real tub (docs/pilot.md): smooth L1 left a pilot at the constant for epochs, since the
+    #: labels of a real drive are mostly 0 or full lock and an L1-like loss sits at their median.
+    loss: str = "mse"
+    #: Random horizontal flip with steering negated. Off by default: a real track is driven
+    #: one way round, and mirrored frames are scenes the car never sees with turns it never
+    #: makes; on a real tub it kept DonkeyCar's architecture from learning (docs/pilot.md).
+    flip: bool = False
     #: Random brightness, contrast, colour cast and noise, so held-out lighting is survivable.
     photometric: bool = True
     #: Random soft-edged dark patches and bands drawn on the image (``learn.pilot.augment``),
