@@ -60,6 +60,8 @@ class PilotDemoPlan:
     eval_conditions: tuple[str, ...] = ("nominal", *HELD_OUT_CONDITIONS)
     laps: int = 10
     speed: float | None = None  # the expert's and the human's cruise speed (None: 0.25 m/s)
+    #: Record each demonstration on another floor and tape (TRAIN_LOOKS); False: the worlds'.
+    vary_looks: bool = True
     smoke: bool = False
 
 
@@ -102,6 +104,50 @@ def loop_world_yaml(path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(world, sort_keys=False))
     return path
+
+
+#: Floors and tapes the demonstrations are recorded on, one per session in turn, so that the
+#: pilot learns the line as a contrast and not one floor's colour (issue 30: a pilot trained on
+#: one look drove a world of another floor and tape 5/5 in nominal light but 0/5 under dim).
+#: (texture, floor RGB, tape RGB). No carpet: the held-out ``test_track``'s floor stays unseen.
+TRAIN_LOOKS: tuple[tuple[str, tuple[int, int, int], tuple[int, int, int]], ...] = (
+    ("native", (0, 0, 0), (0, 0, 0)),  # the world as it is
+    ("plain", (96, 112, 140), (236, 236, 228)),  # blue-grey floor, white tape
+    ("noise", (150, 148, 140), (36, 64, 170)),  # grey concrete, blue tape
+    ("wood", (150, 110, 72), (200, 44, 40)),  # dark wood, red tape
+    ("tiles", (70, 72, 76), (236, 210, 60)),  # dark tiles, yellow tape
+    ("plain", (214, 208, 196), (40, 120, 60)),  # light floor, green tape
+)
+
+
+def world_with_look(world: str | Path, look: int, folder: Path) -> str:
+    """``world`` (a name or YAML file) with floor and tape from ``TRAIN_LOOKS[look]`` (the
+    geometry unchanged), written as ``folder/look<k>/<stem>.yaml`` so that session names
+    (from the file's stem) stay the world's; look 0 is the world itself."""
+    import yaml
+
+    from edgedrive.sim.world import load_world
+
+    texture, floor, tape = TRAIN_LOOKS[look % len(TRAIN_LOOKS)]
+    if texture == "native":
+        return str(world)
+    spec = load_world(world).model_dump(mode="json", exclude_none=True)
+    spec["floor"].update(texture=texture, color=list(floor))
+    spec["floor"].pop("image", None)
+    spec["line"]["color"] = list(tape)
+    stem = Path(str(world)).stem
+    path = folder / f"look{look}" / f"{stem}.yaml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    return str(path)
+
+
+def _look(world_i: int, condition_j: int) -> int:
+    """The look of a recording: the world's own for its first condition, the others in turn
+    (shifted per world, so that two worlds use all of them)."""
+    if condition_j == 0:
+        return 0
+    return 1 + (world_i + condition_j - 1) % (len(TRAIN_LOOKS) - 1)
 
 
 def _record_one(kw: dict) -> dict:
@@ -181,9 +227,13 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
         f"human on the donkey car ({', '.join(plan.train_worlds)} x "
         f"{', '.join(plan.train_conditions)})",
     ):
+        # Each session on its own floor and tape (TRAIN_LOOKS in turn); the bag keeps the
+        # world's name, so the val sessions are named as before.
         kws = [
-            dict(out=out / "bags" / f"{Path(w).stem}_{c}", world=w, driver="human",
-                 duration_s=plan.record_seconds, condition=c, robot="donkey",
+            dict(out=out / "bags" / f"{Path(w).stem}_{c}",
+                 world=world_with_look(w, _look(i, j) if plan.vary_looks else 0,
+                                       out / "worlds"),
+                 driver="human", duration_s=plan.record_seconds, condition=c, robot="donkey",
                  camera="donkey_160x120", seed=seed + 100 * i + j, speed=plan.speed)
             for i, w in enumerate(train_worlds) for j, c in enumerate(plan.train_conditions)
         ]  # fmt: skip
