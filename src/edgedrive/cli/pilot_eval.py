@@ -1,4 +1,5 @@
-"""Pilot verbs of issue 16's evaluation: ``eval pilot`` (closed loop with a safety driver),
+"""Pilot verbs of issue 16's evaluation: ``eval pilot`` (closed loop with a safety driver;
+with ``--data``, offline scores on recorded drives, ``eval.pilot_offline``),
 ``train pilot-dagger`` (DAgger rounds) and ``demo pilot`` (dispatched from cli/demo.py)."""
 
 from __future__ import annotations

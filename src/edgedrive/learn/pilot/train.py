@@ -3,10 +3,12 @@
 * Samples come from ``learn.pilot.data`` (the datasets' per-session split; excluded ranges
   left out and counted). Validation is the ``val`` split: whole sessions never trained on.
 * Augmentation, on the training batch (``learn.pilot.augment``): a horizontal flip with
-  steering negated (``flip``, p = 0.5), photometric changes (``photometric``): brightness
+  steering negated (``flip``, p = 0.5; off by default: on a real one-way track it kept pilots
+  from learning, docs/pilot.md), photometric changes (``photometric``): brightness
   x0.25..1.6, contrast x0.6..1.4, a per-channel colour cast x0.85..1.15 and pixel noise (std
   0..6 of 255), and random soft-edged shadows drawn on the image (``shadows``, p = 0.5).
-* Loss: smooth L1 (beta 0.05, the default) or MSE (the seed's) on the normalised outputs;
+* Loss: MSE (the default; DonkeyCar's and the seed's) or smooth L1 (beta 0.05) on the
+  normalised outputs;
   ``donkey_categorical`` trains steering with cross-entropy over its bins instead.
 * Adam with a cosine decay over ``epochs`` (or ``lr_schedule="constant"``); the epoch with
   the lowest val MSE (mean over the outputs) is kept as ``model.pt``; early stopping after
