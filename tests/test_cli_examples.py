@@ -150,10 +150,7 @@ def test_the_examples_are_found() -> None:
 
 
 # Examples whose parser is wrong, not the example: reported, fixed by the verb's owner.
-KNOWN_BROKEN = {
-    "edgedrive view --ros-args": "cli/view.py: a REMAINDER positional takes no leading "
-    "--ros-args (argparse reads it as an unknown flag); see issue 28's report",
-}
+KNOWN_BROKEN: dict[str, str] = {}  # example prefix -> reason (none at present)
 
 
 def _param(ex: Example):

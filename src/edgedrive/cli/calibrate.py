@@ -601,8 +601,8 @@ def _register_board(verbs: argparse._SubParsersAction) -> None:
         verbs,
         "board",
         "draw a calibration board to print",
-        "edgedrive calibrate board board.png --board charuco --squares 7x5 --square 0.04 "
-        "--marker 0.03",
+        "edgedrive calibrate board --board charuco --squares 7x5 --square 0.04 "
+        "--marker 0.03 --out board.png",
     )
     _board_args(s)
     s.add_argument("--out", required=True, help="the PNG to write")
