@@ -1,7 +1,7 @@
 """``edgedrive eval signs --data``: a sign detector scored on a labelled dataset's split.
 
-The dataset is any edgedrive ``boxes`` dataset (simulator data, ``dataset import --format
-yolo``, or both mixed). Its class names are matched by name onto the detector's classes; a
+The dataset is any edgedrive ``boxes`` dataset (simulator data, ``dataset import yolo``, or
+both mixed). Its class names are matched by name onto the detector's classes; a
 dataset class the detector does not have is reported with its box count and left out of the
 figures (a box of it can be neither found nor missed). Ignore regions (the samples'
 ``provenance.ignored`` boxes) are *don't care*: a detection on one is neither a hit nor a false
