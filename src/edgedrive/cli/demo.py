@@ -53,8 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "model, export ONNX and INT8, drive the test track in closed loop under held-out "
         "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
         "results.json and the models under --out. `edgedrive demo signs` is seed 002's "
-        "scenario: sign data from the simulator, the detector trained within 15 minutes, the "
-        "closed-loop sign scenarios and course.",
+        "scenario: sign data from the simulator, the detector trained for a fixed budget of "
+        "steps (about 15 minutes idle), the closed-loop sign scenarios and course.",
     )
     s.add_argument(
         "scenario",

@@ -147,13 +147,14 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
 def _cmd_export_signs(a: argparse.Namespace) -> int:
     from edgedrive.learn.export_steps import export_sign_model
     from edgedrive.learn.latency import format_latency_table
+    from edgedrive.learn.quiet_export import harmless_export_warnings_silenced
     from edgedrive.storage.files import output_file
     from edgedrive.storage.paths import input_dataset, input_file
 
     # Each may be an s3:// or gs:// URL; a URL --out's folder is uploaded when the export ends.
     checkpoint = input_file(a.checkpoint)
     data = input_dataset(a.data) if a.data is not None else None
-    with output_file(a.out) as out:
+    with output_file(a.out) as out, harmless_export_warnings_silenced():
         r = export_sign_model(checkpoint, out, data=data, int8=a.int8)
     head, sep, _ = a.out.rpartition("/")  # what is written is named beside --out (a URL too)
     print(f"wrote {a.out} (input 'input', outputs 'boxes', 'scores', 'labels')")
