@@ -2,7 +2,7 @@
 
 The robot-side runtime (:class:`edgedrive.perception.detector.OnnxSignDetector`) stretches
 every frame to the model's 300x150 px image before the graph. Training does the same: an
-image of another size (a user's photos, ``dataset import --format yolo``) is resized to it
+image of another size (a user's photos, ``dataset import yolo``) is resized to it
 when read (:func:`load_rgb`), and its boxes are scaled with it once, up front
 (:func:`read_training_samples`). Simulator data at 300x150 px is used as it is.
 """
