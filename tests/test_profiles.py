@@ -70,12 +70,14 @@ def test_input_spec_alias():
 def test_pilot_robot_profile_puts_the_gamepad_in_front_of_the_pilot():
     from edgedrive.ros.launch import load_profile
 
-    nodes = {n.name: n for n in load_profile("pilot-robot")[1].nodes}
+    name, profile = load_profile("pilot-robot")  # the older name of donkey-pilot
+    assert name == "donkey-pilot" and profile == load_profile("donkey-pilot")[1]
+    nodes = {n.name: n for n in profile.nodes}
     pad, pilot = nodes["gamepad"].parameters, nodes["pilot"].parameters
-    assert pad["car"] is True and pad["topic"] == "teleop"  # the pilot's human input
+    assert pad["cmd_type"] == "car" and pad["topic"] == "teleop"  # the pilot's human input
     assert pad["silent_on_stop"] is True and pad["pilot_node"] == "pilot"
     assert pad["deadman"] and pad["mode_buttons"]
-    assert pilot["output"] == "car" and pilot["teleop_required"] is True
+    assert pilot["cmd_type"] == "car" and pilot["teleop_required"] is True
     assert pilot["mode"] == "local_angle" and 0 < pilot["max_throttle"] <= 1
     # A stop within the heartbeat must be many gamepad ticks long, not one late tick.
     assert pilot["teleop_timeout"] * pad["rate"] >= 10
@@ -118,6 +120,6 @@ def test_car_profiles_stop_the_car_with_a_car_command():
         return {s.topic: s.type for s in load_profile(name)[1].stop_topics}
 
     # Never /teleop: the pilot takes any message there, a zero too, as a live human.
-    assert stops("pilot-robot") == {"/cmd_car": "car"}
+    assert stops("donkey-pilot") == {"/cmd_car": "car"}
     # The differential drive as shipped, and the Donkey car once the sim is switched to it.
     assert stops("pilot") == {"/cmd_vel": "twist", "/cmd_car": "car"}

@@ -294,12 +294,24 @@ def _bad_frame_msgs() -> dict[str, list]:
     }
 
 
-def _feed(node, frames: dict[str, list]) -> None:
+def _feed(node, frames: dict[str, list], after_each=None) -> None:
+    """Each frame to the node's callback; ``after_each(n)`` after the n-th."""
     from sensor_msgs.msg import CompressedImage
 
+    n = 0
     for msgs in frames.values():
         for msg in msgs:
             (node._on_jpeg if isinstance(msg, CompressedImage) else node._on_image)(msg)
+            n += 1
+            if after_each is not None:
+                after_each(n)
+
+
+def _dropped_reach(node, n: int, timeout_s: float = 30.0) -> None:
+    """Wait until ``node`` has counted ``n`` dropped frames (a bound for a loaded machine)."""
+    end = time.monotonic() + timeout_s
+    while sum(node.telemetry.dropped.values()) < n and time.monotonic() < end:
+        time.sleep(0.005)
 
 
 def test_the_pilot_and_sign_detector_nodes_count_bad_frames_and_live_on(tmp_path):
@@ -330,7 +342,9 @@ def test_the_pilot_and_sign_detector_nodes_count_bad_frames_and_live_on(tmp_path
         published: list = []
         node.pub.publish = published.append
         try:
-            _feed(node, frames)
+            # One at a time: the detector's worker keeps only the newest frame, and one
+            # replaced before it was looked at would count as superseded instead.
+            _feed(node, frames, after_each=lambda n: _dropped_reach(node, n))
             assert dict(node.telemetry.dropped) == want and published == []
         finally:
             node.close()

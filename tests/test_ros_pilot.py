@@ -53,9 +53,9 @@ def test_the_pilot_profile_loads():
     name, profile = load_profile("pilot")
     nodes = {n.name: n for n in profile.nodes}
     assert name == "pilot" and set(nodes) == {"sim", "pilot", "collision_monitor"}
-    assert nodes["pilot"].parameters["output"] == "twist"
+    assert nodes["pilot"].parameters["cmd_type"] == "twist"
     assert profile.use_sim_time
-    robot = {n.name: n for n in load_profile("pilot-robot")[1].nodes}
+    robot = {n.name: n for n in load_profile("donkey-pilot")[1].nodes}
     assert robot["pilot"].parameters["teleop_required"] is True
 
 
@@ -308,7 +308,7 @@ def test_the_pilot_profile_drives_the_simulator_in_lock_step(tmp_path, robot):
         if spec.name == "pilot":
             spec.parameters.update(model=str(line_pilot(tmp_path / "pilot.onnx")), throttle=0.5)
             if robot == "donkey":
-                spec.parameters.update(output="car", collision_profile="front_sector")
+                spec.parameters.update(cmd_type="car", collision_profile="front_sector")
         if spec.name == "sim":
             spec.parameters.update(max_sim_time=10.0, summary_file=str(summary), robot=robot)
     out = io.StringIO()

@@ -359,7 +359,7 @@ ESTOP_S = 0.1  # the pad's E-stop to the car's zero, with scheduling slack (meas
 
 
 def _driving_script(path):
-    """A ps3 pad for the pilot-robot profile, replay times in s after DRIVE_T0: 0.0 L2 held
+    """A ps3 pad for the donkey-pilot profile, replay times in s after DRIVE_T0: 0.0 L2 held
     (the deadman) and the right stick fully up; 2.0 d-pad up (local); 4.0 circle (E-stop);
     5.0 d-pad down (user) while stopped; 5.5 start (E-stop released) and the left stick a
     quarter left; 7.5 L2 released; 9.0 the pad disconnects."""
@@ -406,8 +406,8 @@ def _phases(states: list[dict]) -> list[str]:
     return out
 
 
-def test_pilot_robot_profile_gamepad_takes_over_and_stops_the_car(tmp_path):
-    """The shipped pilot-robot profile under `edgedrive up`'s launcher, with the pad replayed
+def test_donkey_pilot_profile_gamepad_takes_over_and_stops_the_car(tmp_path):
+    """The shipped donkey-pilot profile under `edgedrive up`'s launcher, with the pad replayed
     and a hand-made pilot: the deadman, the mode buttons, E-stop and a disconnect, as the
     pilot's mux and cmd_car see them."""
     import threading
@@ -417,7 +417,10 @@ def test_pilot_robot_profile_gamepad_takes_over_and_stops_the_car(tmp_path):
     from pilot_models import line_pilot
 
     pytest.importorskip("edgedrive_msgs")
-    _, profile = load_profile("pilot-robot")
+    _, profile = load_profile("donkey-pilot")
+    # The camera and the car's board are this test's: frames from here, cmd_car heard here.
+    kept = [n for n in profile.nodes if n.node not in ("camera", "car_driver")]
+    profile = profile.model_copy(update={"nodes": kept})
     nodes = {n.name: n for n in profile.nodes}
     nodes["gamepad"].parameters["replay"] = str(_driving_script(tmp_path / "pad.json"))
     nodes["pilot"].parameters["model"] = str(line_pilot(tmp_path / "pilot.onnx", throttle=0.3))

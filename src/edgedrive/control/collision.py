@@ -66,7 +66,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from edgedrive.config import StrictModel, load_model
+from edgedrive.config import ConfigError, StrictModel, load_model
 from edgedrive.errors import UserError
 from edgedrive.types import STOP, LaserScan, Twist
 
@@ -698,3 +698,76 @@ class CollisionMonitor:
         if ttc is not None:
             reason += f": time to collision {ttc:.2f} s"
         return Verdict(out, action, ratio, zone=name, time_to_collision_s=ttc, reason=reason)
+
+
+# --------------------------------------------------------------------------------------------
+# Hazards reported by the robot's base (a Create 3's /hazard_detection)
+# --------------------------------------------------------------------------------------------
+
+#: irobot_create_msgs/HazardDetection's type constants, by the name ``hazard_stop`` uses.
+HAZARD_TYPES: dict[str, int] = {
+    "backup_limit": 0,
+    "bump": 1,
+    "cliff": 2,
+    "stall": 3,
+    "wheel_drop": 4,
+    "object_proximity": 5,
+}
+#: The hazards that stop the robot by default: it touched something, or a wheel is over an
+#: edge or off the floor. backup_limit and stall are the base's own business (it already
+#: refuses to back up further); object_proximity is the IR sensors' early warning.
+DEFAULT_HAZARD_STOP = ("bump", "cliff", "wheel_drop")
+
+
+def parse_hazard_types(text: str, where: str) -> frozenset[int]:
+    """A comma-separated list of hazard names (:data:`HAZARD_TYPES`) as type numbers;
+    ConfigError naming ``where`` for an unknown name."""
+    names = [t.strip().lower() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in HAZARD_TYPES]
+    if bad:
+        raise ConfigError(
+            f"{where}: unknown hazard {', '.join(bad)}; choose from {', '.join(HAZARD_TYPES)}"
+        )
+    return frozenset(HAZARD_TYPES[n] for n in names)
+
+
+class HazardStop:
+    """A stop source fed by the base's hazard reports (bump, cliff, wheel drop).
+
+    ``update(types, now)`` takes one report (the type numbers of its detections, s on the
+    caller's clock). The robot is stopped from a report holding a stop type until ``hold_s``
+    after the last such report, or at once when a report holds none: a base that reports
+    hazards only while they last (and one that reports every cycle) both release it. A report
+    from the future (a stamp more than ``future_tolerance_s`` ahead) is refused by the caller.
+    """
+
+    def __init__(self, stop_types: frozenset[int], hold_s: float) -> None:
+        self.stop_types = stop_types
+        self.hold_s = float(hold_s)
+        self.last_hazard: float | None = None
+        self.active: list[str] = []
+        self.reports = 0
+        self.stops = 0  # reports that held a stop type
+        self.seen: dict[str, int] = {}
+
+    def update(self, types: list[int], now: float) -> bool:
+        """One report; True when it holds a stop type (the caller stops now)."""
+        self.reports += 1
+        names = [n for n, v in HAZARD_TYPES.items() if v in types]
+        for name in names:
+            self.seen[name] = self.seen.get(name, 0) + 1
+        stopping = [n for n in names if HAZARD_TYPES[n] in self.stop_types]
+        if stopping:
+            self.stops += 1
+            self.last_hazard = now
+            self.active = stopping
+            return True
+        self.last_hazard = None  # an all-clear report releases the stop at once
+        self.active = []
+        return False
+
+    def stop_reason(self, now: float) -> str | None:
+        """Why the robot must stop now (``hazard: bump``), or None."""
+        if self.last_hazard is None or not now - self.last_hazard <= self.hold_s:
+            return None
+        return f"hazard: {', '.join(self.active)}"

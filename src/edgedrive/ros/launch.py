@@ -25,11 +25,22 @@ children go with it; what is left of a group once its node has ended is killed t
 command goes to each of ``stop_topics``, the others are stopped, and the zero goes out once more
 (a node that had to be killed may have published after the first): the launcher exits 1. A
 clean stop that had to kill a node sends the zero too. ``stop_topics`` names each topic's type,
-``twist`` (geometry_msgs/Twist, a differential drive) or ``car`` (edgedrive_msgs/CarCommand,
-steering 0 and throttle 0: the Donkey car's ``cmd_car``)::
+the nodes' ``cmd_type`` choice (:mod:`edgedrive.ros.velocity`): ``twist`` (geometry_msgs/Twist,
+a differential drive), ``twist_stamped`` (geometry_msgs/TwistStamped stamped now in
+``base_link``: a Create 3 on Jazzy) or ``car`` (edgedrive_msgs/CarCommand, steering 0 and
+throttle 0: the Donkey car's ``cmd_car``)::
 
     stop_topics:
       - {topic: /cmd_car, type: car}
+
+A board whose driver died keeps its last pulse (a PCA9685 does): for every node that ended or
+was killed, the launcher then calls
+:func:`edgedrive.hardware.motors.neutral.neutral_for_node`, which writes neutral to the board
+of a ``car_driver`` or ``diff_driver`` from its calibration file (and does nothing for other
+nodes); its line is reported, and a failure there is reported and never skips the other stops.
+
+Built-in profiles are named ``<robot>-<task>`` (``tb4-line``, ``donkey-pilot``); the older
+names in :data:`PROFILE_ALIASES` still load, and ``up --list`` shows them.
 """
 
 from __future__ import annotations
@@ -56,6 +67,8 @@ from edgedrive.errors import UserError
 from edgedrive.profile_source import is_object_url
 
 PROFILE_DIR = "profiles"
+#: Older built-in profile names -> the profile they now are.
+PROFILE_ALIASES: dict[str, str] = {"robot-line": "originbot-line", "pilot-robot": "donkey-pilot"}
 #: The node processes' program (``python -c``): the current folder, sys.path[0] under -c, goes
 #: before anything is imported (unless -P or PYTHONSAFEPATH already kept it out); so does the
 #: current folder that an empty or ``.`` entry of PYTHONPATH (``export PYTHONPATH=$PYTHONPATH:x``
@@ -91,8 +104,17 @@ class StopTopic(StrictModel):
     """A motor command topic that gets the zero command when a node dies."""
 
     topic: str = Field(pattern=TOPIC_PATTERN)
-    # twist: geometry_msgs/Twist; car: edgedrive_msgs/CarCommand (throttle 0 is stopped).
-    type: Literal["twist", "car"] = "twist"
+    # twist: geometry_msgs/Twist; twist_stamped: geometry_msgs/TwistStamped (stamped now, in
+    # base_link); car: edgedrive_msgs/CarCommand (throttle 0 is stopped).
+    type: Literal["twist", "twist_stamped", "car"] = "twist"
+
+    @field_validator("type", mode="before")
+    @classmethod
+    def _type_alias(cls, value: Any) -> Any:
+        # The spellings the nodes' cmd_type accepts (stamped, geometry_msgs/msg/TwistStamped).
+        from edgedrive.ros.velocity import ALIASES
+
+        return str(ALIASES.get(str(value).lower(), value)) if isinstance(value, str) else value
 
 
 class LaunchProfile(StrictModel):
@@ -140,9 +162,12 @@ def _repeated(names: list[str]) -> list[str]:
 
 
 def builtin_profiles() -> dict[str, Path]:
-    """Profile name -> file, for the profiles shipped with edgedrive."""
+    """Profile name -> file, for the profiles shipped with edgedrive (the older names of
+    :data:`PROFILE_ALIASES` included, each to its profile's file)."""
     root = resources.files("edgedrive.ros") / PROFILE_DIR
-    return {Path(str(p)).stem: Path(str(p)) for p in root.iterdir() if str(p).endswith(".yaml")}
+    found = {Path(str(p)).stem: Path(str(p)) for p in root.iterdir() if str(p).endswith(".yaml")}
+    found.update({old: found[new] for old, new in PROFILE_ALIASES.items() if new in found})
+    return found
 
 
 def load_profile(name_or_path: str | Path) -> tuple[str, LaunchProfile]:
@@ -152,12 +177,18 @@ def load_profile(name_or_path: str | Path) -> tuple[str, LaunchProfile]:
     builtin = builtin_profiles()
     source = str(name_or_path)
     path = builtin.get(source)
+    if path is not None and source in PROFILE_ALIASES:
+        print(
+            f"[up] profile {source} is now called {PROFILE_ALIASES[source]}: loading that",
+            file=sys.stderr,
+        )
     if path is None and is_object_url(source):  # load_yaml fetches it; errors name the URL
         return Path(source).stem, validate(LaunchProfile, load_yaml(source), source=source)
     path = path or Path(name_or_path)
     if not path.is_file():
         raise ConfigError(
-            f"{name_or_path}: no such launch profile; built in: {', '.join(sorted(builtin))}, "
+            f"{name_or_path}: no such launch profile; built in: "
+            f"{', '.join(sorted(set(builtin) - set(PROFILE_ALIASES)))}, "
             "or give a YAML file or an s3://, gs:// URL"
         )
     return path.stem, load_model(LaunchProfile, path)
@@ -219,9 +250,12 @@ class Launcher:
         env: dict[str, str] | None = None,
         out: TextIO = sys.stdout,
         stop_robot: Callable[[Sequence[StopTopic]], Any] | None = None,
+        write_neutral: Callable[[str, Mapping[str, Any]], str | None] | None = None,
     ) -> None:
         """``stop_robot(stop_topics)`` sends the zero commands (default: a :class:`ZeroPublisher`
-        made before the nodes start, in their domain); the lines it returns are reported."""
+        made before the nodes start, in their domain); the lines it returns are reported.
+        ``write_neutral(node, parameters)``: a gone node's board to neutral (default
+        :func:`~edgedrive.hardware.motors.neutral.neutral_for_node`)."""
         self.profile = profile
         self.env = dict(os.environ if env is None else env)
         self.out = out
@@ -229,6 +263,8 @@ class Launcher:
         self.zero: ZeroPublisher | None = None
         self.stop_robot = stop_robot or self._send_zero
         self.running: list[Running] = []
+        self.neutralised: list[Running] = []  # the nodes whose boards got neutral
+        self.write_neutral = write_neutral or _neutral_for_node
         self._tmp = tempfile.TemporaryDirectory(prefix="edgedrive-up-")
 
     def say(self, text: str) -> None:
@@ -309,6 +345,23 @@ class Launcher:
         for line in lines if isinstance(lines, list) else []:
             self.say(line)
 
+    def neutral(self, runs: Sequence[Running]) -> None:
+        """Neutral on the board of each of ``runs`` that drives one
+        (:func:`~edgedrive.hardware.motors.neutral.neutral_for_node`); each line reported, a
+        failure reported and never raised, so the other boards still get theirs."""
+        for run in runs:
+            self.neutralised.append(run)
+            try:
+                line = self.write_neutral(run.spec.node, run.spec.parameters)
+            except Exception as err:  # noqa: BLE001 - one board must not keep the others going
+                self.say(
+                    f"ERROR: {run.spec.name}: neutral not written to its board "
+                    f"({type(err).__name__}: {err}); set the ESC's own failsafe (docs/hardware.md)"
+                )
+                continue
+            if line:
+                self.say(f"{run.spec.name}: {line}")
+
     def _send_zero(self, stops: Sequence[StopTopic]) -> list[str]:
         if self.zero is None:  # the launcher did not run: nobody was driving
             return ["no stop publisher: the nodes were never started"]
@@ -338,6 +391,7 @@ class Launcher:
                     for r in ended:
                         self.say(f"{r.spec.name} exited with {r.exit_code}: stopping the robot")
                     self.send_stop("a node ended")
+                    self.neutral(ended)
                     status = 1
                     break
                 time.sleep(poll_s)
@@ -347,6 +401,10 @@ class Launcher:
             if status or killed:
                 names = ", ".join(r.spec.name for r in killed)
                 self.send_stop(f"{names} killed" if killed else "the others stopped")
+            # Every driver that is gone now (ended, stopped or killed) gets neutral written
+            # to its board: a crashed or killed one could not, and one that stopped cleanly
+            # has already, so writing it again costs nothing.
+            self.neutral([r for r in self.running if r not in self.neutralised])
             self.say("nodes:\n" + self.table())
             self._tmp.cleanup()
             if self.zero is not None:
@@ -354,14 +412,26 @@ class Launcher:
         return status
 
 
+def _neutral_for_node(node: str, parameters: Mapping[str, Any]) -> str | None:
+    from edgedrive.hardware.motors.neutral import neutral_for_node
+
+    return neutral_for_node(node, parameters)
+
+
 def zero_message(kind: str) -> Any:
-    """The zero command of a stop type: a zero Twist, or a CarCommand of steering 0 and
-    throttle 0 (stopped in edgedrive's [-1, 1] units) stamped now on the system clock, in
-    base_link."""
+    """The zero command of a stop type: a zero Twist, a zero TwistStamped or a CarCommand of
+    steering 0 and throttle 0 (stopped in edgedrive's [-1, 1] units), the stamped ones stamped
+    now on the system clock, in base_link."""
     if kind == "twist":
         from geometry_msgs.msg import Twist
 
         return Twist()
+    if kind == "twist_stamped":
+        from edgedrive.ros.msgs import rclpy_classes
+        from edgedrive.ros.velocity import twist_stamped_to_msg
+        from edgedrive.types import STOP
+
+        return twist_stamped_to_msg(time.time(), STOP, rclpy_classes())
     from edgedrive import messages as m
     from edgedrive.ros.msgs import rclpy_classes
     from edgedrive.types import CarCommand
@@ -451,11 +521,17 @@ def up(profile_name: str) -> int:
 
 
 def describe(profiles: Sequence[str] | None = None) -> list[tuple[str, str]]:
-    """(name, first comment line) of the built-in profiles."""
+    """(name, first comment line) of the built-in profiles; an older name (an alias) says
+    which profile it now is."""
     rows = []
     for name, path in sorted(builtin_profiles().items()):
         if profiles and name not in profiles:
             continue
+        if name in PROFILE_ALIASES:
+            rows.append((name, f"alias of {PROFILE_ALIASES[name]} (its older name)"))
+            continue
         first = next((ln for ln in path.read_text().splitlines() if ln.startswith("#")), "#")
-        rows.append((name, first.lstrip("# ").strip()))
+        aliases = [old for old, new in PROFILE_ALIASES.items() if new == name]
+        also = f" [also: {', '.join(aliases)}]" if aliases else ""
+        rows.append((name, first.lstrip("# ").strip() + also))
     return rows

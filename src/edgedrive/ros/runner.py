@@ -123,6 +123,9 @@ class NodeAdapter:
         self.telemetry = Telemetry()
         # Inputs used but changed (a clamped command): /diagnostics' count.<reason> keys.
         self.counts: Counter[str] = Counter()
+        # Motor command publishers and subscribers (ros/velocity_io.py): their type and any
+        # type mismatch on their topics go into /diagnostics.
+        self.velocity_ports: list[Any] = []
         self._diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", command_qos())
         self.node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
 
@@ -177,6 +180,14 @@ class NodeAdapter:
         msg.header.stamp = self.node.get_clock().now().to_msg()
         snap = self.telemetry.snapshot()
         snap.update({f"count.{k}": v for k, v in sorted(self.counts.items())})
+        warnings = []
+        for port in self.velocity_ports:  # a wrong command type is a WARN, never silence
+            warning = port.check()
+            if warning:
+                warnings.append(warning)
+            snap.update(port.values())
+        if warnings:
+            ok, message = False, "; ".join([*warnings, message] if message else warnings)
         msg.status = [diagnostic_status(self.node.get_fully_qualified_name(), snap, ok, message)]
         self._diag.publish(msg)
 

@@ -24,11 +24,27 @@ command until the next good one. Every command is clamped to ``max_linear`` (m/s
 ``max_angular`` (rad/s), the arc kept, and counted (``count.clamped`` in /diagnostics); the defaults
 are the OriginBot's limits (the simulator's default robot), each launch profile sets its
 robot's. Every timing and speed parameter has a bounded range (``ranges``): a value outside it,
-or NaN, refuses to start the node. On shutdown: a zero Twist.
+or NaN, refuses to start the node. On shutdown: a zero command.
+
+Command types (:mod:`edgedrive.ros.velocity`): ``cmd_type`` is what ``cmd_vel`` carries
+(``twist``, ``twist_stamped`` stamped with this node's clock in ``base_link``, or ``car``:
+CarCommand at ``max_linear`` / ``max_angular`` per unit); ``cmd_in_type`` is what
+``cmd_vel_in`` takes: ``auto`` (default: whichever of Twist and TwistStamped its publishers
+send, named in /diagnostics), ``twist`` or ``twist_stamped``. A listener on ``cmd_vel`` that
+wants another type, or a publisher on ``cmd_vel_in`` that sends one, is a WARN in /diagnostics.
+
+The base's hazards (``hazard_topic``, "" off; a TurtleBot 4's ``/hazard_detection``,
+irobot_create_msgs/HazardDetectionVector): a report holding one of ``hazard_stop`` (default
+``bump,cliff,wheel_drop``) publishes the zero command at once and stops every command until
+``hazard_hold`` s after the last such report, or until a report without one
+(:class:`~edgedrive.control.collision.HazardStop`). A report stamped more than
+``future_tolerance`` s ahead is counted (``dropped.hazard_future_stamp``) and not used; the
+hazards seen are counted in /diagnostics (``count.hazard.<type>``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -37,10 +53,13 @@ from typing import Any
 import numpy as np
 
 from edgedrive import messages as m
+from edgedrive.control.collision import HAZARD_TYPES
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity_io import VelocityPublisher, VelocitySubscriber
 from edgedrive.types import STOP, Twist
 
 #: The OriginBot's limits (sim/robots/originbot.yaml: 0.6 m/s wheels 0.11 m apart, so at most
@@ -60,6 +79,11 @@ class CollisionMonitorNode(NodeAdapter):
         "future_tolerance": 0.2,  # s a scan's stamp may be ahead of this node's clock
         "max_linear": DEFAULT_MAX_LINEAR,  # m/s: |linear.x| clamp
         "max_angular": DEFAULT_MAX_ANGULAR,  # rad/s: |angular.z| clamp
+        "cmd_type": "twist",  # cmd_vel: twist | twist_stamped | car
+        "cmd_in_type": "auto",  # cmd_vel_in: auto | twist | twist_stamped
+        "hazard_topic": "",  # irobot_create_msgs/HazardDetectionVector ("": none)
+        "hazard_stop": "bump,cliff,wheel_drop",  # the hazard types that stop the robot
+        "hazard_hold": 0.5,  # s a stopping hazard report holds the stop
     }
     ranges = {
         "cmd_timeout": Range(0.01, 10.0, "s"),
@@ -67,15 +91,20 @@ class CollisionMonitorNode(NodeAdapter):
         "future_tolerance": Range(0.0, 5.0, "s"),
         "max_linear": Range(0.01, 20.0, "m/s"),
         "max_angular": Range(0.01, 50.0, "rad/s"),
+        "hazard_hold": Range(0.0, 10.0, "s"),
     }
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from geometry_msgs.msg import Twist as TwistMsg
         from sensor_msgs.msg import LaserScan
         from std_msgs.msg import String
 
-        from edgedrive.control.collision import CollisionMonitor, load_collision_config
+        from edgedrive.control.collision import (
+            CollisionMonitor,
+            HazardStop,
+            load_collision_config,
+            parse_hazard_types,
+        )
 
         p = self.params
         self.monitor = CollisionMonitor(
@@ -85,10 +114,31 @@ class CollisionMonitorNode(NodeAdapter):
             future_tolerance_s=float(p["future_tolerance"]),
         )
         self.classes = rclpy_classes()
-        self.cmd_pub = self.node.create_publisher(TwistMsg, "cmd_vel", command_qos())
+        kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
+        self.cmd_pub = VelocityPublisher(
+            self, "cmd_vel", kind, float(p["max_linear"]), float(p["max_angular"])
+        )
         self.state_pub = self.node.create_publisher(String, "~/state", command_qos())
         self.node.create_subscription(LaserScan, "scan", self._on_scan, sensor_qos())
-        self.node.create_subscription(TwistMsg, "cmd_vel_in", self._on_cmd, command_qos())
+        self.cmd_in = VelocitySubscriber(
+            self,
+            "cmd_vel_in",
+            self._on_twist,
+            str(p["cmd_in_type"]),
+            where=f"{self.node.get_name()}: parameter cmd_in_type",
+        )
+        self.hazards: HazardStop | None = None
+        if p["hazard_topic"]:
+            from irobot_create_msgs.msg import HazardDetectionVector
+
+            where = f"{self.node.get_name()}: parameter hazard_stop"
+            self.hazards = HazardStop(
+                parse_hazard_types(str(p["hazard_stop"]), where), float(p["hazard_hold"])
+            )
+            # The Create 3 publishes its hazards best effort (sensor data QoS).
+            self.node.create_subscription(
+                HazardDetectionVector, str(p["hazard_topic"]), self._on_hazards, sensor_qos()
+            )
         self.node.create_timer(float(p["watchdog_period"]), self._watchdog)
         self.stamps = StampGuard(
             rearm_after_s=self.monitor.config.source_timeout_s,
@@ -97,9 +147,32 @@ class CollisionMonitorNode(NodeAdapter):
         self.last_cmd: float | None = None
         self.last_verdict: Any = None
         self.watchdog_stops = 0
+        self.hazard_stops = 0
 
     def publish(self, cmd: Twist) -> None:
-        self.cmd_pub.publish(m.twist_to_msg(cmd, self.classes))
+        self.cmd_pub.publish(cmd)
+
+    def _on_hazards(self, msg: Any) -> None:
+        now = self.now()
+        stamp = m.stamp_of(msg.header)
+        if stamp - now > float(self.params["future_tolerance"]):
+            self.telemetry.on_drop("hazard_future_stamp")
+            self.node.get_logger().warn(
+                f"hazard report dropped (future_stamp): stamp {stamp:.3f} s, this node's "
+                f"clock {now:.3f} s",
+                throttle_duration_sec=2,
+            )
+            return
+        types = [int(d.type) for d in msg.detections]
+        assert self.hazards is not None
+        for name in {n for n, v in HAZARD_TYPES.items() if v in types}:
+            self.counts[f"hazard.{name}"] += 1
+        if self.hazards.update(types, now):
+            self.hazard_stops += 1
+            self.publish(STOP)  # now, not at the next command
+            self.node.get_logger().warn(
+                f"stopped: {self.hazards.stop_reason(now)}", throttle_duration_sec=1
+            )
 
     def _on_scan(self, msg: Any) -> None:
         from edgedrive.control.collision import ScanRejected
@@ -125,11 +198,16 @@ class CollisionMonitorNode(NodeAdapter):
             if err.reason == "bad_scan" and self.last_cmd is not None:
                 self.publish(STOP)
 
-    def _on_cmd(self, msg: Any) -> None:
+    def _on_twist(self, cmd: Twist) -> None:
         t0 = time.perf_counter()
         self.telemetry.on_input()
         self.last_cmd = self.now()
-        verdict = self.monitor.step(m.twist_from_msg(msg), self.now())
+        verdict = self.monitor.step(cmd, self.now())
+        hazard = self.hazards.stop_reason(self.now()) if self.hazards is not None else None
+        if hazard is not None:
+            verdict = dataclasses.replace(
+                verdict, cmd=STOP, action="hazard", ratio=0.0, reason=hazard
+            )
         if verdict.clamped:
             self.counts["clamped"] += 1
             self.node.get_logger().warn(
@@ -163,7 +241,8 @@ class CollisionMonitorNode(NodeAdapter):
             return
         now = self.now()
         idle = not now - self.last_cmd <= float(self.params["cmd_timeout"])
-        if idle or self.monitor.stop_reason(now) is not None:  # stale, bad or no scan
+        hazard = self.hazards is not None and self.hazards.stop_reason(now) is not None
+        if idle or hazard or self.monitor.stop_reason(now) is not None:  # stale, bad or no scan
             self.watchdog_stops += 1
             self.publish(STOP)
 

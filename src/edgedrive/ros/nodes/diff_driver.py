@@ -2,20 +2,22 @@
 
 A thin adapter over :class:`~edgedrive.hardware.motors.diff.DiffDriver` (wheel mapping, trims,
 saturation, stop rules), with the car driver's parameters and stops (``calibration`` is a
-``diff`` file of ``edgedrive calibrate diff``) and ``cmd_type``: ``twist`` or
-``twist_stamped`` (what ``cmd_vel`` carries).
+``diff`` file of ``edgedrive calibrate diff``) and ``cmd_type`` (what ``cmd_vel`` carries,
+:mod:`edgedrive.ros.velocity`): ``auto`` (default: whichever of Twist and TwistStamped the
+topic's publishers send, named in /diagnostics as ``velocity.<topic>``), ``twist`` or
+``twist_stamped`` (that type only, subscribed at once; a publisher of the other type is a
+WARN in /diagnostics).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from edgedrive import messages as m
-from edgedrive.errors import UserError
 from edgedrive.ros.nodes.car_driver import CarDriverNode
-from edgedrive.ros.qos import command_qos
+from edgedrive.ros.velocity import AUTO
+from edgedrive.ros.velocity_io import VelocitySubscriber
 
-CMD_TYPES = ("twist", "twist_stamped")
+CMD_TYPES = (AUTO, "twist", "twist_stamped")
 
 
 class DiffDriverNode(CarDriverNode):
@@ -23,7 +25,7 @@ class DiffDriverNode(CarDriverNode):
 
     name = "diff_driver"
     kind = "diff"
-    defaults = {**CarDriverNode.defaults, "cmd_type": "twist"}
+    defaults = {**CarDriverNode.defaults, "cmd_type": AUTO}
 
     def make_driver(self, cal: Any, board: Any, timeout_s: float) -> Any:
         from edgedrive.hardware.motors.diff import DiffDriver
@@ -31,22 +33,8 @@ class DiffDriverNode(CarDriverNode):
         return DiffDriver(cal, board, timeout_s=timeout_s)
 
     def subscribe(self) -> None:
-        kind = str(self.params["cmd_type"])
-        if kind not in CMD_TYPES:
-            raise UserError(
-                f"diff_driver: cmd_type must be one of {', '.join(CMD_TYPES)}, got {kind!r}"
-            )
-        if kind == "twist":
-            from geometry_msgs.msg import Twist as TwistMsg
-
-            cls: Any = TwistMsg
-        else:
-            from geometry_msgs.msg import TwistStamped as cls
-        self.node.create_subscription(
-            cls,
-            "cmd_vel",
-            lambda msg: self.on_command(m.twist_from_msg(_twist(msg))),
-            command_qos(),
+        self.cmd_in = VelocitySubscriber(
+            self, "cmd_vel", self.on_command, str(self.params["cmd_type"])
         )
 
     def describe(self, cal: Any) -> str:
@@ -55,7 +43,3 @@ class DiffDriverNode(CarDriverNode):
             f"{cal.right.motor}, wheel base {cal.wheel_base_m:g} m, "
             f"{cal.max_wheel_speed_mps:g} m/s at full duty"
         )
-
-
-def _twist(msg: Any) -> Any:
-    return getattr(msg, "twist", msg)

@@ -4,9 +4,11 @@ Every 1/``rate`` s the node reads the device (:class:`~edgedrive.teleop.gamepad.
 hands the reading to :class:`~edgedrive.control.teleop.TeleopMux` (user mode) and publishes:
 
 - ``joy`` (sensor_msgs/Joy): the pad in the canonical SDL order (teleop/gamepad.py);
-- ``topic``: the mux's command, geometry_msgs/Twist (default ``cmd_vel``: throttle x
-  ``max_speed`` m/s, steering x ``max_turn`` rad/s) or with ``car`` edgedrive_msgs/CarCommand
-  (default ``cmd_car``);
+- ``topic``: the mux's command as ``cmd_type`` (:mod:`edgedrive.ros.velocity`): ``twist``
+  (default ``cmd_vel``: throttle x ``max_speed`` m/s, steering x ``max_turn`` rad/s),
+  ``twist_stamped`` (the same, stamped with this node's clock in ``base_link``) or ``car``
+  (edgedrive_msgs/CarCommand, default ``cmd_car``; ``car: true`` is the older form). A
+  listener there that wants another type is a WARN in /diagnostics;
 - ``~/actions`` (std_msgs/String): the recording buttons' actions (record_start, record_stop,
   record_toggle, new_session) for a recorder to carry out.
 
@@ -44,10 +46,12 @@ from edgedrive.control.teleop import TeleopMux, device_stop_held
 from edgedrive.control.teleop_input import DriveMode, TeleopAction
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.teleop.events import EvdevSource, ReplaySource
 from edgedrive.teleop.gamepad import GamepadMapping, GamepadReader, load_mapping
-from edgedrive.types import CarCommand, Twist
+from edgedrive.types import CarCommand
 
 #: The mode buttons' actions, in ``mode_buttons`` order.
 MODE_ACTIONS = (TeleopAction.MODE_USER, TeleopAction.MODE_LOCAL_ANGLE, TeleopAction.MODE_LOCAL)
@@ -90,8 +94,9 @@ class GamepadNode(NodeAdapter):
         "mapping": "",  # a mapping YAML file ("" = the preset)
         "device": "",  # /dev/input/eventN
         "replay": "",  # a recorded event file instead of a device
-        "topic": "",  # "" = cmd_vel, or cmd_car with car
-        "car": False,
+        "topic": "",  # "" = cmd_vel, or cmd_car for cmd_type car
+        "cmd_type": "",  # twist | twist_stamped | car ("": twist, or car with car: true)
+        "car": False,  # the older form of cmd_type: car
         "rate": 50.0,  # Hz
         "max_speed": 0.5,  # m/s at full throttle (Twist output)
         "max_turn": 1.5,  # rad/s at full steering (Twist output)
@@ -102,6 +107,12 @@ class GamepadNode(NodeAdapter):
         "silent_on_stop": False,  # nothing on topic while stopped (in front of a pilot)
         "estop_topic": "",  # std_msgs/Bool, True while E-stopped ("": none)
         "estop_any_stop": False,  # also hold it for the deadman, brake, a gone device, exit
+    }
+    ranges = {
+        "rate": Range(1.0, 500.0, "Hz"),
+        "max_speed": Range(0.01, 20.0, "m/s"),
+        "max_turn": Range(0.01, 50.0, "rad/s"),
+        "heartbeat_timeout": Range(0.01, 10.0, "s"),
     }
 
     def __init__(self, ctx: Any) -> None:
@@ -121,18 +132,14 @@ class GamepadNode(NodeAdapter):
         self.reader = GamepadReader(source, mapping)
         self.mux = TeleopMux(heartbeat_timeout_s=float(p["heartbeat_timeout"]))
         self.period = 1.0 / float(p["rate"])
-        self.car = bool(p["car"])
+        self.kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
+        self.car = self.kind is VelocityType.CAR
         self.classes = rclpy_classes()
         topic = str(p["topic"]) or ("cmd_car" if self.car else "cmd_vel")
-        if self.car:
-            if m.CAR_COMMAND not in self.classes:
-                raise RuntimeError("car:=true needs edgedrive_msgs built (see docs/ros.md)")
-            cls = self.classes[m.CAR_COMMAND]
-        else:
-            from geometry_msgs.msg import Twist as TwistMsg
-
-            cls = TwistMsg
-        self.cmd_pub = self.node.create_publisher(cls, topic, command_qos())
+        # A Twist type: throttle x max_speed m/s, steering x max_turn rad/s.
+        self.cmd_pub = VelocityPublisher(
+            self, topic, self.kind, float(p["max_speed"]), float(p["max_turn"])
+        )
         self.joy_pub = self.node.create_publisher(Joy, "joy", command_qos())
         self.action_pub = self.node.create_publisher(String, "~/actions", command_qos())
         self._joy_cls, self._str_cls = Joy, String
@@ -211,12 +218,7 @@ class GamepadNode(NodeAdapter):
             log.error(f"mode {mode}: refused by {self.params['pilot_node']}: {result.reason}")
 
     def publish(self, cmd: CarCommand) -> None:
-        if self.car:
-            self.cmd_pub.publish(m.car_to_msg(self.now(), cmd, self.classes))
-        else:
-            p = self.params
-            twist = Twist(cmd.throttle * float(p["max_speed"]), cmd.steering * float(p["max_turn"]))
-            self.cmd_pub.publish(m.twist_to_msg(twist, self.classes))
+        self.cmd_pub.publish(cmd)
 
     def on_stop(self) -> None:
         self.stopped = True

@@ -19,31 +19,48 @@ used, and it does not feed the watchdog: frames that keep coming from the past s
 after ``image_timeout``, and the next one is then followed again; one stamped more than
 ``future_tolerance`` s ahead of the node's clock (``future_stamp``) is dropped the same way, so
 that under sim time (where a frame's arrival may be its stamp) it cannot hold off the
-watchdog. Frames are checked before decoding: a frame larger than the camera's 960x544 px
+watchdog. Frames are checked before decoding: a frame larger than the camera profile's size
 (``too_large``: a JPEG header saying 16000x16000 would take 768 MB to decode), an empty or
 broken one, all count by reason and are answered with a zero Twist; the node lives on. Every
 timing parameter has a bounded range (``ranges``); a value outside, or NaN, refuses to start.
-On shutdown: a zero Twist.
+On shutdown: a zero command.
+
+**The camera** (``camera``: a profile name, the camera node's names, or a YAML file; default
+``originbot_x3``, 960x544): every frame must have its size, else it is refused
+(``dropped.wrong_size``, the log naming the size expected) and answered with a zero command.
+The line crop and the resize to the model's input come from it
+(:class:`~edgedrive.ros.camera_line.CameraLineDetector`), and so does the pursuit
+controller's back-projection: a ``steering: pursuit`` profile gets this camera in place of
+its own ``camera:`` (logged when they differ). The ``originbot_x3`` and bearing laws get the
+point in the contract frame's pixels, in which their gains are written.
+
+**Command type** (``cmd_type``, :mod:`edgedrive.ros.velocity`): ``twist`` (default),
+``twist_stamped`` (stamped with this node's clock in ``base_link``) or ``car`` (CarCommand,
+throttle 1 at ``max_linear`` m/s, steering 1 at ``max_angular`` rad/s). A listener on
+``cmd_vel`` that wants another type is a WARN in /diagnostics.
 """
 
 from __future__ import annotations
 
 import functools
 import time
+from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
 from edgedrive import messages as m
-from edgedrive.contract import FRAME_HEIGHT, FRAME_WIDTH
 from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.line import LineEstimate
 from edgedrive.perception.preprocess import to_bgr
+from edgedrive.ros.camera_line import CameraLineDetector, FrameSizeError
 from edgedrive.ros.msgs import rclpy_classes
-from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
+from edgedrive.ros.qos import image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.ros.watchdog import stop_when_stale
 from edgedrive.types import STOP, Image, Twist
 
@@ -75,6 +92,10 @@ class LineFollowerNode(NodeAdapter):
         "debug_image": False,
         "image_qos": "sensor",  # sensor (a camera's best effort) or reliable (a lock-step sim)
         "future_tolerance": 0.2,  # s a frame's stamp may be ahead of the node's clock
+        "camera": "originbot_x3",  # camera profile: frame size, crop, pursuit's back-projection
+        "cmd_type": "twist",  # cmd_vel: twist | twist_stamped | car
+        "max_linear": 0.6,  # m/s at throttle 1 (cmd_type car)
+        "max_angular": 10.9,  # rad/s at steering 1 (cmd_type car)
     }
     ranges = {
         "threshold": Range(0.0, 255.0, "grey level"),
@@ -82,23 +103,36 @@ class LineFollowerNode(NodeAdapter):
         "image_timeout": Range(0.01, 10.0, "s"),
         "watchdog_period": Range(0.005, 1.0, "s"),
         "future_tolerance": Range(0.0, 5.0, "s"),
+        "max_linear": Range(0.01, 20.0, "m/s"),
+        "max_angular": Range(0.01, 50.0, "rad/s"),
     }
-    #: The largest frame taken (w, h px): the seed's camera, until a camera profile parameter.
-    max_frame = (FRAME_WIDTH, FRAME_HEIGHT)
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from geometry_msgs.msg import Twist as TwistMsg
         from sensor_msgs.msg import CompressedImage
         from sensor_msgs.msg import Image as ImageMsg
 
-        from edgedrive.control.line import load_line_controller
+        from edgedrive.ros.robot_cameras import camera_source, load_robot_camera
 
         p = self.params
-        self.detector = self._detector(str(p["model"]), float(p["threshold"]), int(p["threads"]))
-        self.controller = load_line_controller(str(p["controller"]))
+        spec = load_robot_camera(str(p["camera"]))
+        self.max_frame = (spec.width, spec.height)
+        detector = self._detector(str(p["model"]), float(p["threshold"]), int(p["threads"]))
+        self.frames = CameraLineDetector(detector, spec)
+        self.detector = detector
+        self.controller, self.pursuit = self._controller(
+            str(p["controller"]), camera_source(str(p["camera"]))
+        )
         self.classes = rclpy_classes()
-        self.cmd_pub = self.node.create_publisher(TwistMsg, "cmd_vel", command_qos())
+        kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
+        self.cmd_pub = VelocityPublisher(
+            self, "cmd_vel", kind, float(p["max_linear"]), float(p["max_angular"])
+        )
+        top, bottom = self.frames.top, self.frames.bottom
+        self.node.get_logger().info(
+            f"camera {spec.name}: {spec.width}x{spec.height} px, line crop rows {top}..{bottom}; "
+            f"commands: {kind} on cmd_vel"
+        )
         self.debug_pub = (
             self.node.create_publisher(ImageMsg, "~/debug_image", sensor_qos())
             if p["debug_image"]
@@ -126,8 +160,28 @@ class LineFollowerNode(NodeAdapter):
             return ThresholdLineDetector(threshold=threshold)
         return OnnxLineDetector(model, threads=threads)
 
+    def _controller(self, name: str, camera: str) -> tuple[Any, bool]:
+        """The line controller, a pursuit one back-projecting through ``camera``; and whether
+        it is pursuit (it takes the estimate in the camera's pixels)."""
+        from edgedrive.config import load_yaml
+        from edgedrive.control import line as lc
+
+        key = lc.PROFILE_ALIASES.get(name, name)
+        path = lc.CONFIG_DIR / lc.PROFILES[key] if key in lc.PROFILES else Path(name)
+        if not path.is_file():
+            lc.load_line_controller(name)  # its error names the profiles and the file
+        config = lc.parse_line_config(load_yaml(path), str(path))
+        pursuit = isinstance(config, lc.PdLineConfig) and config.steering == "pursuit"
+        if pursuit and config.camera != camera:
+            self.node.get_logger().info(
+                f"controller {name}: back-projection through camera {camera} "
+                f"(the profile says {config.camera})"
+            )
+            config = config.model_copy(update={"camera": camera})
+        return lc.make_line_controller(config), pursuit
+
     def publish(self, cmd: Twist) -> None:
-        self.cmd_pub.publish(m.twist_to_msg(cmd, self.classes))
+        self.cmd_pub.publish(cmd)
 
     def _on_image(self, msg: Any) -> None:
         decode = functools.partial(m.image_from_msg, max_size=self.max_frame)
@@ -163,21 +217,29 @@ class LineFollowerNode(NodeAdapter):
         self.watchdog.arrived(now, stamp if self._sim_time else None)
         try:
             img = decode(msg)
-            est = self.detector.detect(img)
+            est_camera, est_contract = self.frames.detect(img)
         except (ValueError, cv2.error) as err:  # bad encoding, size or data: counted, a stop
-            reason = "too_large" if isinstance(err, FrameTooLarge) else reason
+            if isinstance(err, FrameTooLarge):
+                reason = "too_large"
+            elif isinstance(err, FrameSizeError):
+                reason = "wrong_size"
             self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             self.publish(STOP)
             return
-        self.publish(self.controller.step(est, img.stamp))
+        self.publish(self.controller.step(est_camera if self.pursuit else est_contract, img.stamp))
         if self.debug_pub is not None:
-            dbg = Image(stamp=img.stamp, data=draw_estimate(img, est), encoding="bgr8")
+            dbg = Image(stamp=img.stamp, data=draw_estimate(img, est_camera), encoding="bgr8")
             self.debug_pub.publish(m.image_to_msg(dbg, self.classes))
         self.telemetry.on_processed(time.perf_counter() - t0)
 
     def health(self) -> tuple[bool, str]:
-        return self.watchdog.health(self.now())
+        ok, message = self.watchdog.health(self.now())
+        wrong = self.telemetry.dropped.get("wrong_size", 0)
+        if ok and wrong and wrong >= self.telemetry.received:  # every frame so far refused
+            w, h = self.max_frame
+            return False, f"every frame refused: the camera profile expects {w}x{h} px"
+        return ok, message
 
     def on_stop(self) -> None:
         self.publish(STOP)

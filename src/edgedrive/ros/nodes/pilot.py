@@ -7,10 +7,12 @@ device, normalised, steering > 0 left). Each frame is one run of
 preprocessing comes from the file's metadata), then one step of
 :class:`~edgedrive.control.teleop.TeleopMux`, whose command goes out:
 
-* ``output: twist`` (a differential drive): a Twist on ``cmd_vel_in``, the collision monitor's
-  input, with ``linear.x = throttle * max_linear`` (m/s) and ``angular.z = steering *
-  max_angular`` (rad/s);
-* ``output: car`` (the Donkey car): edgedrive_msgs/CarCommand on ``cmd_car``. The collision
+* ``cmd_type: twist`` or ``twist_stamped`` (a differential drive; :mod:`edgedrive.ros.velocity`):
+  a Twist (TwistStamped: stamped with this node's clock in ``base_link``) on ``cmd_vel_in``, the
+  collision monitor's input, with ``linear.x = throttle * max_linear`` (m/s) and ``angular.z =
+  steering * max_angular`` (rad/s);
+* ``cmd_type: car`` (the Donkey car): edgedrive_msgs/CarCommand on ``cmd_car``. (``output:
+  twist|car``, the older name, is still accepted.) The collision
   monitor node speaks Twist, so for a car the node can run the core
   :class:`~edgedrive.control.collision.CollisionMonitor` itself: with ``collision_profile``
   (``front_sector``, ``zones`` or a YAML file) it subscribes ``scan`` and judges each command
@@ -73,11 +75,14 @@ from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity import car_to_twist as _car_to_twist
+from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.ros.watchdog import stop_when_stale
 from edgedrive.types import CarCommand, Twist
 
 CAR_STOP = CarCommand(0.0, 0.0)
-OUTPUTS = ("twist", "car")
+OUTPUTS = tuple(str(k) for k in VelocityType)
 #: A frame may be this many times the model's camera size on each side, the largest factor a
 #: JPEG decodes down by (a 1280x960 camera for a 160x120 model); a larger one is refused before
 #: decoding (a 960x544 model's frames stay under 7680x4352 px, 100 MB decoded).
@@ -150,7 +155,7 @@ def load_pilot(adapter: NodeAdapter, model: str, threads: int) -> Any:
 
 def car_to_twist(cmd: CarCommand, max_linear: float, max_angular: float) -> Twist:
     """A normalised car command as a differential drive's Twist (m/s, rad/s)."""
-    return Twist(linear_x=cmd.throttle * max_linear, angular_z=cmd.steering * max_angular)
+    return _car_to_twist(cmd, max_linear, max_angular)
 
 
 class PilotNode(NodeAdapter):
@@ -160,7 +165,8 @@ class PilotNode(NodeAdapter):
     defaults = {
         "model": "",  # a pilot ONNX file (`edgedrive export pilot`)
         "threads": 1,  # ONNX Runtime intra-op threads
-        "output": "twist",  # twist (cmd_vel_in) or car (cmd_car)
+        "cmd_type": "",  # twist | twist_stamped (cmd_vel_in) | car (cmd_car); "": twist
+        "output": "",  # the older name of cmd_type (twist or car)
         "max_linear": 0.3,  # m/s at throttle 1 (output twist)
         "max_angular": 2.0,  # rad/s at steering 1 (output twist)
         "mode": "local",  # user, local_angle or local; changeable while running
@@ -193,10 +199,7 @@ class PilotNode(NodeAdapter):
         p = self.params
         if not p["model"]:
             raise UserError("pilot: parameter model is empty; give a pilot ONNX file")
-        if p["output"] not in OUTPUTS:
-            raise UserError(
-                f"pilot: output must be one of {', '.join(OUTPUTS)}, got {p['output']!r}"
-            )
+        self.kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
         self.driver = load_pilot(self, str(p["model"]), int(p["threads"]))
         self.policy = None if self.driver.spec.has_throttle else throttle_policy(p)
         self.max_frame = max_frame_of(self.driver.spec)
@@ -210,13 +213,14 @@ class PilotNode(NodeAdapter):
         self.node.add_on_set_parameters_callback(self._on_params)
         self.classes = rclpy_classes()
         msgs = import_msgs().msg
-        self.car = p["output"] == "car"
-        if self.car:
-            self.cmd_pub = self.node.create_publisher(msgs.CarCommand, "cmd_car", command_qos())
-        else:
-            from geometry_msgs.msg import Twist as TwistMsg
-
-            self.cmd_pub = self.node.create_publisher(TwistMsg, "cmd_vel_in", command_qos())
+        self.car = self.kind is VelocityType.CAR
+        self.cmd_pub = VelocityPublisher(
+            self,
+            "cmd_car" if self.car else "cmd_vel_in",
+            self.kind,
+            float(p["max_linear"]),
+            float(p["max_angular"]),
+        )
         self.state_pub = self.node.create_publisher(String, "~/state", command_qos())
         frames = image_qos(str(p["image_qos"]))
         self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
@@ -237,8 +241,8 @@ class PilotNode(NodeAdapter):
         if p["collision_profile"]:
             if not self.car:
                 raise UserError(
-                    "pilot: collision_profile is for output car; with output twist, run the "
-                    "collision_monitor node on cmd_vel_in (the pilot profile does)"
+                    f"pilot: collision_profile is for cmd_type car; with cmd_type {self.kind}, "
+                    "run the collision_monitor node on cmd_vel_in (the pilot profile does)"
                 )
             from sensor_msgs.msg import LaserScan
 
@@ -369,13 +373,8 @@ class PilotNode(NodeAdapter):
     # --- outputs ---------------------------------------------------------------------------
 
     def publish(self, cmd: CarCommand) -> None:
-        p = self.params
-        if self.car:
-            cmd = self._guarded(cmd)
-            self.cmd_pub.publish(m.car_to_msg(max(self.now(), 0.0), cmd, self.classes))
-        else:
-            twist = car_to_twist(cmd, float(p["max_linear"]), float(p["max_angular"]))
-            self.cmd_pub.publish(m.twist_to_msg(twist, self.classes))
+        # A Twist type converts at max_linear / max_angular (VelocityPublisher's scales).
+        self.cmd_pub.publish(self._guarded(cmd) if self.car else cmd)
 
     def _guarded(self, cmd: CarCommand) -> CarCommand:
         """``cmd`` after the in-node collision monitor (unchanged when there is none)."""

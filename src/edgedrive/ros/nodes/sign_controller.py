@@ -20,7 +20,12 @@ stamp: ``/clock`` and the detections are two topics, and the frame may arrive fi
 
 Safety: stale odometry or no detections for the profile's timeouts put the controller in
 SAFE_STOP (zero); if the detector dies altogether no step runs, and the collision monitor's
-command watchdog stops the robot. On shutdown: a zero Twist.
+command watchdog stops the robot. On shutdown: a zero command.
+
+Command types (:mod:`edgedrive.ros.velocity`): ``cmd_type`` is what ``cmd_vel_in`` carries
+(``twist``, ``twist_stamped``, or ``car`` at ``max_linear`` m/s and ``max_angular`` rad/s per
+unit); ``base_cmd`` takes Twist or TwistStamped, whichever its publisher sends
+(``base_cmd_type: auto``), named in /diagnostics. Number parameters have ranges (``ranges``).
 """
 
 from __future__ import annotations
@@ -36,7 +41,9 @@ from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.nodes.sign_detector import detections_from_msg
 from edgedrive.ros.qos import command_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity_io import VelocityPublisher, VelocitySubscriber
 from edgedrive.types import STOP, Odometry, Twist
 
 
@@ -44,11 +51,21 @@ class SignControllerNode(NodeAdapter):
     """See the module docstring. Parameters: ``defaults``."""
 
     name = "sign_controller"
-    defaults = {"profile": "turtlebot4_yolo", "summary_file": ""}
+    defaults = {
+        "profile": "turtlebot4_yolo",
+        "summary_file": "",
+        "cmd_type": "twist",  # cmd_vel_in: twist | twist_stamped | car
+        "base_cmd_type": "auto",  # base_cmd: auto | twist | twist_stamped
+        "max_linear": 0.306,  # m/s at throttle 1 (cmd_type car): the TurtleBot 4's top speed
+        "max_angular": 2.62,  # rad/s at steering 1 (cmd_type car)
+    }
+    ranges = {
+        "max_linear": Range(0.01, 20.0, "m/s"),
+        "max_angular": Range(0.01, 50.0, "rad/s"),
+    }
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from geometry_msgs.msg import Twist as TwistMsg
         from nav_msgs.msg import Odometry as OdomMsg
         from std_msgs.msg import String
 
@@ -58,7 +75,11 @@ class SignControllerNode(NodeAdapter):
         self.controller = SignController(load_sign_config(str(self.params["profile"])))
         self.classes = rclpy_classes()
         msgs = import_msgs().msg
-        self.pub = self.node.create_publisher(TwistMsg, "cmd_vel_in", command_qos())
+        p = self.params
+        kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
+        self.pub = VelocityPublisher(
+            self, "cmd_vel_in", kind, float(p["max_linear"]), float(p["max_angular"])
+        )
         self.events_pub = self.node.create_publisher(String, "~/events", command_qos())
         self._sim_time = bool(self.node.get_parameter("use_sim_time").value)
         self._n_events = self._n_transitions = 0
@@ -66,7 +87,13 @@ class SignControllerNode(NodeAdapter):
             msgs.SignDetections, "detections", self._on_detections, command_qos()
         )
         self.node.create_subscription(OdomMsg, "odom", self._on_odom, command_qos())
-        self.node.create_subscription(TwistMsg, "base_cmd", self._on_base, command_qos())
+        self.base_in = VelocitySubscriber(
+            self,
+            "base_cmd",
+            self._on_base,
+            str(p["base_cmd_type"]),
+            where=f"{self.node.get_name()}: parameter base_cmd_type",
+        )
         self.node.create_subscription(
             String, "collision_monitor/state", self._on_state, command_qos()
         )
@@ -79,8 +106,8 @@ class SignControllerNode(NodeAdapter):
         except ValueError:
             self.telemetry.on_drop("bad_odom")
 
-    def _on_base(self, msg: Any) -> None:
-        self.base = m.twist_from_msg(msg)
+    def _on_base(self, cmd: Twist) -> None:
+        self.base = cmd
 
     def _on_state(self, msg: Any) -> None:
         try:
@@ -100,7 +127,7 @@ class SignControllerNode(NodeAdapter):
         cmd = self.controller.step(
             detections_from_msg(msg), odom, self.base, now=now, detections_stamp=stamp
         )
-        self.pub.publish(m.twist_to_msg(cmd, self.classes))
+        self.pub.publish(cmd)
         self._publish_events()
         self.telemetry.on_processed(time.perf_counter() - t0)
 
@@ -133,7 +160,7 @@ class SignControllerNode(NodeAdapter):
         return state != SignState.SAFE_STOP, str(state)
 
     def on_stop(self) -> None:
-        self.pub.publish(m.twist_to_msg(STOP, self.classes))
+        self.pub.publish(STOP)
         path = str(self.params["summary_file"])
         if path:
             tmp = Path(path).with_suffix(".partial")

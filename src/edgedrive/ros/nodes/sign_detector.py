@@ -15,11 +15,19 @@ So is a frame stamped more than ``future_tolerance`` s ahead of this node's cloc
 (``too_large``, refused from its header before decoding), an empty or broken one included:
 the node lives on. Number parameters have bounded ranges (``ranges``); a value outside, or
 NaN, refuses to start the node.
+
+Under load (8-35 ms a frame on a small CPU, against a 33 ms camera period) the newest frame
+wins: the subscription callback only checks the stamp and puts the frame in a one-frame
+mailbox (:class:`~edgedrive.ros.latest.LatestSlot`); a frame that replaces one not yet taken is
+counted as ``dropped.superseded`` in /diagnostics. Decoding and detection run in a worker
+thread on the newest frame, so detections never lag behind a queue of old frames. An
+unexpected error in the worker ends the node as a crash in a callback does (exit 1).
 """
 
 from __future__ import annotations
 
 import functools
+import threading
 import time
 from typing import Any
 
@@ -31,6 +39,7 @@ from edgedrive.errors import UserError
 from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.interfaces import import_msgs
+from edgedrive.ros.latest import LatestSlot
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos
 from edgedrive.ros.runner import NodeAdapter, Range
@@ -109,6 +118,13 @@ class SignDetectorNode(NodeAdapter):
         self.node.create_subscription(
             CompressedImage, "image_raw/compressed", self._on_jpeg, frames
         )
+        self.slot: LatestSlot[tuple[Any, Any, str, float]] = LatestSlot()
+        self._lock = threading.Lock()  # the telemetry, written by both threads
+        self._crash: BaseException | None = None
+        self._worker = threading.Thread(target=self._work, name="sign_detector", daemon=True)
+        self._worker.start()
+        # The worker's unexpected error is raised in the executor, where the runner stops.
+        self.node.create_timer(0.05, self._raise_crash)
 
     def _on_image(self, msg: Any) -> None:
         self._handle(msg, functools.partial(m.image_from_msg, max_size=self.max_frame), "bad_image")
@@ -119,12 +135,14 @@ class SignDetectorNode(NodeAdapter):
 
     def _handle(self, msg: Any, decode: Any, reason: str) -> None:
         t0 = time.perf_counter()
-        self.telemetry.on_input()
         stamp = m.stamp_of(msg.header)
         now = self.now()
-        why = self.stamps.check(stamp, now)
+        with self._lock:
+            self.telemetry.on_input()
+            why = self.stamps.check(stamp, now)
+            if why is not None:
+                self.telemetry.on_drop(why)
         if why is not None:
-            self.telemetry.on_drop(why)
             detail = (
                 f"{self.stamps.behind_s(stamp):.3f} s behind the last frame used"
                 if why == "out_of_order"
@@ -134,20 +152,51 @@ class SignDetectorNode(NodeAdapter):
                 f"frame dropped ({why}): stamp {detail}", throttle_duration_sec=2
             )
             return
+        if self.slot.put((msg, decode, reason, t0)):
+            with self._lock:  # the one waiting was never looked at: the newest frame wins
+                self.telemetry.on_drop("superseded")
+
+    def _work(self) -> None:
+        while not self.slot.closed:
+            item = self.slot.take(timeout_s=0.1)
+            if item is None:
+                continue
+            try:
+                self._detect(*item)
+            except BaseException as err:  # noqa: BLE001 - handed to the executor: a crash
+                self._crash = err
+                return
+
+    def _raise_crash(self) -> None:
+        if self._crash is not None:
+            raise RuntimeError(f"sign detector worker failed: {self._crash!r}") from self._crash
+
+    def _detect(self, msg: Any, decode: Any, reason: str, t0: float) -> None:
         try:
             img = decode(msg)
             bgr = to_bgr(img.data, img.encoding)
             dets = self.detector.detect(bgr)
         except (ValueError, cv2.error) as err:  # counted; no message, so the controller stops
             reason = "too_large" if isinstance(err, FrameTooLarge) else reason
-            self.telemetry.on_drop(reason)
+            with self._lock:
+                self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             return
         self.pub.publish(detections_to_msg(dets, msg.header, self.msgs))
         if self.debug_pub is not None:
             dbg = Image(stamp=img.stamp, data=draw_detections(bgr, dets), encoding="bgr8")
             self.debug_pub.publish(m.image_to_msg(dbg, self.classes))
-        self.telemetry.on_processed(time.perf_counter() - t0)
+        with self._lock:
+            self.telemetry.on_processed(time.perf_counter() - t0)
+
+    def publish_diagnostics(self) -> None:
+        with self._lock:
+            super().publish_diagnostics()
+
+    def close(self) -> None:
+        self.slot.close()
+        self._worker.join(timeout=2.0)
+        super().close()
 
 
 def detections_to_msg(dets: list[Detection], header: Any, msgs: Any) -> Any:

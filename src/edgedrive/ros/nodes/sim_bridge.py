@@ -4,8 +4,10 @@ Publishes, each step: ``/clock`` (rosgraph_msgs/Clock, the simulated time: run t
 nodes with ``use_sim_time``), ``image_raw`` (Image) or ``image_raw/compressed`` (JPEG),
 ``camera_info``, ``scan`` when the lidar has a new scan, ``odom`` (odom -> base_link; there is
 no ``/tf``: tf2_msgs is not on PyPI, and the odometry message carries the same pose) and,
-when edgedrive_msgs is built, ``sim/ground_truth``. Subscribes ``cmd_vel`` (Twist), or for a
-car robot (``donkey``) ``cmd_car`` (edgedrive_msgs/CarCommand).
+when edgedrive_msgs is built, ``sim/ground_truth``. Subscribes ``cmd_vel`` (Twist, or with
+``cmd_type: twist_stamped`` TwistStamped, as a Create 3 on Jazzy takes it), or for a car robot
+(``donkey``) ``cmd_car`` (edgedrive_msgs/CarCommand). ``camera`` takes the camera node's
+profile names (:mod:`edgedrive.ros.robot_cameras`). Number parameters have ranges.
 
 Stepping (:class:`~edgedrive.sim.stepping.Stepper`): in lock-step (``lockstep: true``), each
 step waits for the first command after the last frame, or ``reply_timeout`` s of wall time
@@ -45,7 +47,7 @@ from edgedrive import messages as m
 from edgedrive.errors import UserError
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.sim.stepping import Stepper
 from edgedrive.types import STOP, CarCommand
 
@@ -80,6 +82,16 @@ class SimBridgeNode(NodeAdapter):
         "lidar_mount": "",  # a collision profile or YAML whose lidar mounting the sim uses
         "sign_oracle": False,  # publish detections from the sign truth
         "render": True,  # False: no camera frames (with sign_oracle, nothing needs them)
+        "cmd_type": "",  # cmd_vel: twist or twist_stamped ("": twist; a car takes car)
+    }
+    ranges = {
+        "seed": Range(0, 2**31 - 1),
+        "jpeg_quality": Range(1, 100),
+        "reply_timeout": Range(0.01, 60.0, "s"),
+        "rate_factor": Range(0.01, 100.0),
+        "command_timeout": Range(0.01, 10.0, "s"),
+        "laps": Range(0, 1000),
+        "max_sim_time": Range(0.0, 86400.0, "s"),
     }
 
     def __init__(self, ctx: Any) -> None:
@@ -90,6 +102,8 @@ class SimBridgeNode(NodeAdapter):
         from sensor_msgs.msg import CameraInfo, CompressedImage, LaserScan
         from sensor_msgs.msg import Image as ImageMsg
 
+        from edgedrive.ros.robot_cameras import load_robot_camera
+        from edgedrive.ros.velocity import VelocityType, resolve_cmd_type, twist_of
         from edgedrive.sim.simulator import Simulator
 
         p = self.params
@@ -101,7 +115,7 @@ class SimBridgeNode(NodeAdapter):
         self.sim = Simulator(
             sc.world if sc else p["world"],
             robot=p["robot"],
-            camera=p["camera"],
+            camera=load_robot_camera(str(p["camera"])),
             lidar=_lidar(str(p["lidar_mount"])) if p["lidar_mount"] else None,
             condition=sc.condition if sc else p["condition"],
             seed=int(p["seed"]),
@@ -157,7 +171,20 @@ class SimBridgeNode(NodeAdapter):
                 m.car_from_msg,
             )
         else:
-            cmd_type, cmd_name, self._from_msg = TwistMsg, "cmd_vel", m.twist_from_msg
+            kind = resolve_cmd_type(
+                self.node.get_name(),
+                p,
+                VelocityType.TWIST,
+                (VelocityType.TWIST, VelocityType.TWIST_STAMPED),
+            )
+            if kind is VelocityType.TWIST_STAMPED:
+                cmd_type, cmd_name, self._from_msg = (
+                    self.classes[m.TWIST_STAMPED],
+                    "cmd_vel",
+                    twist_of,
+                )
+            else:
+                cmd_type, cmd_name, self._from_msg = TwistMsg, "cmd_vel", m.twist_from_msg
         self.node.create_subscription(cmd_type, cmd_name, self._on_cmd, command_qos())
         # The lock-step peer: whoever answers the frames (the detections' reader with the oracle).
         peer = self.det_pub if self.det_pub is not None else self.image_pub

@@ -2,9 +2,12 @@
 
 Reads raw stdin (:class:`~edgedrive.teleop.terminal.RawTerminal`, restored when the node
 ends), feeds :class:`~edgedrive.teleop.keyboard.KeyboardTeleop` and publishes, every
-1/``rate`` s, geometry_msgs/Twist on ``topic`` (default ``cmd_vel``) or, with ``car``,
-edgedrive_msgs/CarCommand (default topic ``cmd_car``). Parameters: ``defaults`` (speeds in m/s
-and rad/s, timeout in s).
+1/``rate`` s, the command on ``topic`` as ``cmd_type`` (:mod:`edgedrive.ros.velocity`):
+``twist`` (default, topic ``cmd_vel``), ``twist_stamped`` (stamped with this node's clock in
+``base_link``, topic ``cmd_vel``) or ``car`` (edgedrive_msgs/CarCommand, topic ``cmd_car``;
+``car: true`` is the older form). Parameters: ``defaults`` (speeds in m/s and rad/s, timeout in
+s), each number with its range (``ranges``). A listener on ``topic`` that wants another type is
+a WARN in /diagnostics.
 
 **Stopped** means no motion: before the first movement key, after ``k`` or any other key, the
 key timeout, and quit (Ctrl-C, Ctrl-D, stdin closed). ``on_stop`` says what ``topic`` gets
@@ -27,13 +30,13 @@ import signal
 import threading
 from typing import Any
 
-from edgedrive import messages as m
 from edgedrive.config import ConfigError
 from edgedrive.control.teleop import ON_STOP_CHOICES, silent_on_stop
 from edgedrive.ros.estop import EstopPublisher, optional_topic
 from edgedrive.ros.msgs import rclpy_classes
-from edgedrive.ros.qos import command_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
+from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.teleop.keyboard import DEFAULT_KEY_TIMEOUT_S, KeyboardTeleop
 from edgedrive.teleop.terminal import RawTerminal
 from edgedrive.types import CarCommand, Twist
@@ -45,8 +48,9 @@ class TeleopKeyboardNode(NodeAdapter):
 
     name = "teleop_keyboard"
     defaults = {
-        "topic": "",  # "" = cmd_vel, or cmd_car with car
-        "car": False,
+        "topic": "",  # "" = cmd_vel, or cmd_car for cmd_type car
+        "cmd_type": "",  # twist | twist_stamped | car ("": twist, or car with car: true)
+        "car": False,  # the older form of cmd_type: car
         "rate": 20.0,  # Hz
         "speed": 0.2,  # m/s
         "turn": 1.0,  # rad/s
@@ -57,12 +61,21 @@ class TeleopKeyboardNode(NodeAdapter):
         "on_stop": "auto",  # auto | zero | silent: what topic gets while stopped and on exit
         "estop_topic": "/estop/keyboard",  # std_msgs/Bool, True while stopped ("none": off)
     }
+    ranges = {
+        "rate": Range(1.0, 200.0, "Hz"),
+        "speed": Range(0.0, 20.0, "m/s"),
+        "turn": Range(0.0, 50.0, "rad/s"),
+        "max_speed": Range(0.01, 20.0, "m/s"),
+        "max_turn": Range(0.01, 50.0, "rad/s"),
+        "fd": Range(0, 65535),
+    }
 
     def __init__(self, ctx: Any, stop: threading.Event | None = None) -> None:
         super().__init__(ctx)
         p = self.params
         self.stop = stop
-        self.car = bool(p["car"])
+        self.kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
+        self.car = self.kind is VelocityType.CAR
         self.core = KeyboardTeleop(
             speed=float(p["speed"]),
             turn=float(p["turn"]),
@@ -72,14 +85,6 @@ class TeleopKeyboardNode(NodeAdapter):
         )
         self.classes = rclpy_classes()
         topic = str(p["topic"]) or ("cmd_car" if self.car else "cmd_vel")
-        if self.car:
-            if m.CAR_COMMAND not in self.classes:
-                raise RuntimeError("car:=true needs edgedrive_msgs built (see docs/ros.md)")
-            msg_cls = self.classes[m.CAR_COMMAND]
-        else:
-            from geometry_msgs.msg import Twist as TwistMsg
-
-            msg_cls = TwistMsg
         on_stop = str(p["on_stop"])
         if on_stop not in ON_STOP_CHOICES:
             raise ConfigError(
@@ -90,9 +95,11 @@ class TeleopKeyboardNode(NodeAdapter):
         self.silent_ticks = 0  # ticks that sent nothing because the keyboard was stopped
         estop_topic = optional_topic(p["estop_topic"])
         self.estop = EstopPublisher(self.node, estop_topic) if estop_topic else None
-        self.pub = self.node.create_publisher(msg_cls, topic, command_qos())
+        self.pub = VelocityPublisher(
+            self, topic, self.kind, float(p["max_speed"]), float(p["max_turn"])
+        )
         self.node.get_logger().info(
-            f"commands on {topic}; while stopped and on exit: "
+            f"{self.kind} commands on {topic}; while stopped and on exit: "
             f"{'nothing' if self.silent else 'zeros'} (on_stop {on_stop}); "
             + (f"the stop held on {estop_topic}" if estop_topic else "no E-stop topic")
         )
@@ -127,11 +134,7 @@ class TeleopKeyboardNode(NodeAdapter):
                 signal.raise_signal(signal.SIGINT)
 
     def publish_command(self, now: float) -> None:
-        if self.car:
-            cmd = self.core.car_command(now)
-            self.pub.publish(m.car_to_msg(now, cmd, self.classes))
-        else:
-            self.pub.publish(m.twist_to_msg(self.core.twist(now), self.classes))
+        self.pub.publish(self.core.car_command(now) if self.car else self.core.twist(now))
 
     def on_stop(self) -> None:
         self.stopped = True
@@ -143,11 +146,7 @@ class TeleopKeyboardNode(NodeAdapter):
         )
         if self.silent:  # a zero would be a live human to a pilot in local mode
             return
-        now = self.now()
-        if self.car:
-            self.pub.publish(m.car_to_msg(now, CarCommand(0.0, 0.0), self.classes))
-        else:
-            self.pub.publish(m.twist_to_msg(Twist(0.0, 0.0), self.classes))
+        self.pub.publish(CarCommand(0.0, 0.0) if self.car else Twist(0.0, 0.0))
 
     def close(self) -> None:
         self.term.restore()

@@ -1,15 +1,27 @@
-# A real Donkey car with a human in the loop: a gamepad (hold L2 to drive, circle E-stop on /estop/gamepad, start releases it; d-pad down/left/up: user/local_angle/local) feeding the pilot's mux on teleop; the pilot on the camera's /camera/image_raw puts edgedrive_msgs/CarCommand on /cmd_car for the car's motor driver. docs/pilot_robot.md, "On a real car".
-# A node that dies: a zero CarCommand (steering 0, throttle 0) for the car's motor driver.
+# A real Donkey car with a human in the loop: the camera node, a gamepad (hold L2 to drive, circle E-stop on /estop/gamepad, start releases it; d-pad down/left/up: user/local_angle/local) feeding the pilot's mux on teleop, the pilot putting edgedrive_msgs/CarCommand on /cmd_car, and the car driver on the PCA9685. Also loads as pilot-robot. docs/robots.md, "Donkey car".
+# Everything runs here: no robot driver is needed beyond the I2C bus and the camera.
+# Calibrate the car first: `edgedrive calibrate car car.yaml` (docs/hardware.md), and set the
+# ESC's own failsafe.
+# A node that dies: a zero CarCommand (steering 0, throttle 0) on /cmd_car, and the launcher
+# writes neutral to the PCA9685 of a car driver that ended or was killed (the board keeps its
+# last pulse otherwise).
 # Never teleop here: the pilot takes every teleop message as a live human.
 stop_topics:
   - {topic: /cmd_car, type: car}
 nodes:
+  - name: camera
+    node: camera
+    parameters:
+      source: /dev/video0  # a USB camera; a Pi CSI camera: picamera2
+      camera: donkey_160x120  # the size the pilot was trained on
+      output: raw
+    remap: {image_raw: /camera/image_raw, camera_info: /camera/camera_info}
   - name: gamepad
     node: gamepad
     parameters:
       preset: ps3  # or ps4, xbox, f710, or custom with mapping: FILE
       device: /dev/input/event0  # yours: `edgedrive teleop gamepad` lists the devices
-      car: true
+      cmd_type: car
       topic: teleop  # the pilot's human input and heartbeat
       rate: 50.0
       deadman: lefttrigger  # L2: released, the car stops in every mode
@@ -26,7 +38,7 @@ nodes:
     node: pilot
     parameters:
       model: runs/pilot/model.onnx
-      output: car
+      cmd_type: car
       mode: local_angle  # the pilot steers, the human's throttle (the safest pilot mode)
       ai_throttle_mult: 1.0  # local: the pilot's throttle times this
       max_throttle: 0.5  # |throttle| limit in every mode; raise it once the car behaves
@@ -40,3 +52,11 @@ nodes:
       # collision_profile: front_sector
     # A JPEG camera: remap image_raw/compressed to /camera/image_raw/compressed instead.
     remap: {image_raw: /camera/image_raw}
+  - name: car_driver
+    node: car_driver
+    parameters:
+      calibration: car.yaml  # the absolute path of yours (`edgedrive calibrate car`)
+      cmd_timeout: 0.25  # s without a command -> neutral
+      # The same stop inputs as the pilot: an E-stop reaches the board even if the pilot hangs.
+      estop_topics: /estop,/estop/gamepad,/estop/web
+    remap: {cmd_car: /cmd_car}

@@ -1,7 +1,7 @@
-# The simulator as a robot (lock-step, the Donkey camera on a differential drive; for the Donkey car itself set the sim's robot: donkey and the pilot's output: car with a collision_profile), a pilot (set model to yours from `edgedrive export pilot`) and the collision monitor before the motors.
+# The simulator as a robot (lock-step, the Donkey camera on a differential drive; for the Donkey car itself set the sim's robot: donkey and the pilot's cmd_type: car with a collision_profile), a pilot (set model to yours from `edgedrive export pilot`) and the collision monitor before the motors.
 use_sim_time: true
 # A node that dies: a zero command for the differential drive and, once the sim is the
-# Donkey car (robot: donkey, output: car), for the car.
+# Donkey car (robot: donkey, cmd_type: car), for the car.
 stop_topics:
   - {topic: /cmd_vel, type: twist}
   - {topic: /cmd_car, type: car}
@@ -14,7 +14,7 @@ nodes:
     # No human in the loop here: teleop_required false. Never on a robot.
     parameters:
       model: runs/pilot/model.onnx
-      output: twist
+      cmd_type: twist  # twist | twist_stamped | car (with the sim robot donkey)
       mode: local
       teleop_required: false
       image_qos: reliable
