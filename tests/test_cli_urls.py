@@ -32,7 +32,7 @@ from test_cli_help import leaf_parsers  # noqa: E402
 #   local    the local side of a transfer (storage push/pull): a URL there is an error
 #   gap      not wired yet (the owner named in GAPS); xfail(strict) until it is
 PATHS: dict[str, dict[str, str]] = {
-    "demo": {"--out": "out"},
+    "demo": {"--out": "out", "--world": "in", "--eval-world": "in"},
     "sim": {"--world": "in", "--out": "out"},
     "world from-photos": {"photos": "in", "--out": "out"},
     "world marker": {"--out": "refused"},

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from edgedrive.cli.common import COUNT, POSITIVE_INT, SEED_HELP, verb
+from edgedrive.cli.common import COUNT, POSITIVE_INT, SEED_HELP, split_list, verb
+from edgedrive.errors import UserError
 
 DEFAULT_DEMO_OUT = "runs/demo"
 
@@ -13,6 +14,12 @@ DEFAULT_DEMO_OUT = "runs/demo"
 def _cmd_demo(a: argparse.Namespace) -> int:
     from edgedrive.storage.paths import output_folder
 
+    if (a.world or a.eval_world) and a.scenario != "line":
+        raise UserError("--world and --eval-world are for the line demo (edgedrive demo line)")
+    for w in split_list(a.world or "") + split_list(a.eval_world or ""):
+        from edgedrive.sim.world import load_world
+
+        load_world(w)  # a missing file or a bad world fails now, not after the recording
     if a.scenario == "signs" and a.out == DEFAULT_DEMO_OUT:
         a.out = "runs/demo_signs"
     # An s3:// or gs:// --out: the demo writes a staging folder, uploaded when it ends.
@@ -35,6 +42,11 @@ def _run_demo(a: argparse.Namespace, out: str) -> int:
     plan = QUICK if a.quick else DemoPlan()
     if a.laps is not None:
         plan = dataclasses.replace(plan, laps=a.laps)
+    if a.world is not None:  # the user's own floor: train and drive on it
+        worlds = tuple(split_list(a.world))
+        plan = dataclasses.replace(plan, train_worlds=worlds, eval_world=a.eval_world or worlds[0])
+    elif a.eval_world is not None:
+        plan = dataclasses.replace(plan, eval_world=a.eval_world)
     run_demo(out, plan=plan, jobs=a.jobs, seed=a.seed)
     return 0
 
@@ -85,6 +97,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--jobs", type=POSITIVE_INT, default=2, help="processes for recording and closed loop"
+    )
+    s.add_argument(
+        "--world",
+        default=None,
+        help="line: the world(s) to record and train on, comma-separated names or YAML files "
+        "(`edgedrive world from-photos` makes one of your own floor); the closed loop then "
+        "drives the first of them (default: the built-in training worlds)",
+    )
+    s.add_argument(
+        "--eval-world",
+        default=None,
+        help="line: the world the closed loop drives (default: the first --world, else test_track)",
     )
     s.add_argument("--seed", type=COUNT, default=0, help=SEED_HELP)
     s.set_defaults(func=_cmd_demo)

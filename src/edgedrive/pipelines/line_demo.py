@@ -130,7 +130,8 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
             for j, c in enumerate(plan.train_conditions):
                 kws.append(
                     dict(
-                        out=out / "bags" / f"{w}_{c}",
+                        # A world file's stem: a path as w would put the bag beside the file.
+                        out=out / "bags" / f"{Path(w).stem}_{c}",
                         world=w,
                         driver="wander",
                         duration_s=plan.record_seconds,
