@@ -311,3 +311,26 @@ def test_stop_topics_take_twist_stamped_and_the_nodes_spellings():
     assert StopTopic(topic="/cmd_vel", type="stamped").type == "twist_stamped"
     with pytest.raises(ValueError, match="type"):
         StopTopic(topic="/cmd_vel", type="ackermann")
+
+
+@pytest.mark.parametrize(
+    "node", ["gamepad", "teleop_keyboard", "sign_controller", "sim_bridge", "camera"]
+)
+def test_every_number_parameter_of_these_nodes_has_a_range(node):
+    """A rate of 1e9 Hz or a max_speed of 1e308 m/s refuses to start the node, named."""
+    from edgedrive.ros.nodes import resolve
+    from edgedrive.ros.runner import check_parameter, range_of
+
+    cls = resolve(node)
+    numbers = {
+        k: v
+        for k, v in cls.defaults.items()
+        if isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
+    assert numbers, node
+    for key, default in numbers.items():
+        bound = range_of(key, cls.ranges)
+        assert bound is not None, (node, key)
+        check_parameter(node, key, default, default, bound)  # the default lies inside
+        with pytest.raises(UserError, match=rf"{node}: parameter {key} must be"):
+            check_parameter(node, key, default, type(default)(bound.hi * 2 + 1), bound)
