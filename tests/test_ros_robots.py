@@ -546,3 +546,44 @@ def test_the_sign_detector_works_on_the_newest_frame_and_counts_the_rest(tmp_pat
         finally:
             release.set()
             node.close()
+
+
+def test_a_frame_that_fits_no_profile_is_refused_naming_the_size_expected():
+    """The line follower given the JetBot's camera and sent 960x544 frames: each one is
+    counted (dropped.wrong_size) and answered with a zero, and /diagnostics says why."""
+    from geometry_msgs.msg import Twist as TwistMsg
+    from sensor_msgs.msg import Image as ImageMsg
+
+    from edgedrive.ros.qos import sensor_qos
+
+    line = start("line_follower", "camera:=jetbot_224")
+
+    def run(p: Probe) -> None:
+        cmds: list = []
+        p.sub(TwistMsg, "cmd_vel", cmds)
+        image = p.pub(ImageMsg, "image_raw", sensor_qos())
+
+        def refused() -> bool:
+            st = p.diag.get("/line_follower")
+            return st is not None and "camera profile jetbot_224 expects 224x224 px" in st.message
+
+        # Larger than the profile: refused from the header, before decoding; smaller: after.
+        for size, reason in (((960, 544), "too_large"), ((160, 120), "wrong_size")):
+            frame = line_image(*size)
+            feed = lambda f=frame: image.publish(frame_msg(p, f))  # noqa: E731
+
+            def counted(reason: str = reason) -> bool:
+                return int(p.values("/line_follower").get(f"dropped.{reason}", "0")) > 0
+
+            assert p.spin_until(lambda c=counted: refused() and c(), 90, feed), p.values(
+                "/line_follower"
+            )
+        assert cmds and all(c.linear.x == 0.0 and c.angular.z == 0.0 for c in cmds)
+
+    try:
+        with_probe(run)
+    finally:
+        rc, out = stop_node(line)
+    assert rc == 0, out[-2000:]
+    # The log is throttled to one line per 2 s: the first refusal's is there.
+    assert "frame dropped (too_large): " in out and "expected at most 224x224 px" in out

@@ -235,10 +235,14 @@ class LineFollowerNode(NodeAdapter):
 
     def health(self) -> tuple[bool, str]:
         ok, message = self.watchdog.health(self.now())
-        wrong = self.telemetry.dropped.get("wrong_size", 0)
+        dropped = self.telemetry.dropped
+        wrong = dropped.get("wrong_size", 0) + dropped.get("too_large", 0)
         if ok and wrong and wrong >= self.telemetry.received:  # every frame so far refused
             w, h = self.max_frame
-            return False, f"every frame refused: the camera profile expects {w}x{h} px"
+            return False, (
+                f"every frame refused: camera profile {self.frames.spec.name} expects {w}x{h} "
+                f"px (set the camera parameter to this camera's profile)"
+            )
         return ok, message
 
     def on_stop(self) -> None:
