@@ -91,7 +91,13 @@ def page(browser, app):
 def test_page_shows_frames_and_keys_drive_the_server_command(app, page):
     session, _ = app
     page.wait_for_function("Number(document.getElementById('camera').dataset.frames || 0) > 3")
-    assert page.evaluate("document.getElementById('camera').naturalWidth") == 160
+    # dataset.frames counts the frames received, and each new src sets naturalWidth to 0 until
+    # that frame is decoded, which a loaded machine does later than the next read (and the
+    # next frame may come first): the width is read in the same evaluation that sees a frame.
+    width = page.wait_for_function(
+        "(() => document.getElementById('camera').naturalWidth || false)()"
+    ).json_value()
+    assert width == 160
     page.wait_for_function("document.getElementById('topdown').naturalWidth > 0")
     for key in ("i", "i", "i", "j", "j"):
         page.keyboard.press(key)
