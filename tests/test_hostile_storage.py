@@ -125,3 +125,21 @@ def test_a_hand_damaged_manifest_entry_is_one_line_naming_the_url_and_entry(
     assert rc == 1 and why in err and "a bug" not in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "back").exists()
+
+
+def test_an_unfinished_recording_is_not_pushed_as_a_whole_one(tmp_path, bucket, capsys):
+    """A recording killed before its writer closed the file: the MCAP has no end magic. Pushed
+    as it is, a reader would take the cut-off file for the whole recording."""
+    from edgedrive.cli import main
+
+    src = tmp_path / "killed"
+    src.mkdir()
+    (src / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    (src / "killed_0.mcap").write_bytes(b"\x89MCAP0\r\n" + b"chunk" * 100 + b"\x89MCAP0\r\n")
+    (src / "killed_1.mcap").write_bytes(b"\x89MCAP0\r\n" + b"chunk" * 100)  # still being written
+    assert main(["storage", "push", str(src), f"{bucket}/killed"]) == 1
+    err = capsys.readouterr().err
+    assert "killed_1.mcap is unfinished MCAP" in err and "edgedrive bag recover" in err
+    assert "killed_0.mcap" not in err
+    loc = remote(f"{bucket}/killed")
+    assert not loc.fs.exists(loc.path)  # nothing sent: the check runs before any upload

@@ -102,6 +102,23 @@ def _read_journal(path: Path) -> dict[str, dict]:
     return done
 
 
+#: MCAP's magic bytes, which a finished file also ends with (the writer closed it).
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _finished_mcap(path: Path) -> bool:
+    """False for an ``.mcap`` file that does not end with MCAP's magic (its writer never
+    closed it); True for a finished one and for any other file."""
+    if path.suffix != ".mcap":
+        return True
+    with path.open("rb") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() < 2 * len(_MCAP_MAGIC):
+            return False
+        f.seek(-len(_MCAP_MAGIC), os.SEEK_END)
+        return f.read() == _MCAP_MAGIC
+
+
 def upload_tree(
     local_dir: str | Path,
     url: str,
@@ -119,6 +136,14 @@ def upload_tree(
     if not root.is_dir():
         raise StorageError(f"{root}: not a folder; nothing to upload")
     dest = remote(url)
+    unfinished = [rel for rel in _local_files(root) if not _finished_mcap(root / rel)]
+    if unfinished:
+        raise StorageError(
+            f"{root}: {', '.join(unfinished[:3])}{' ...' if len(unfinished) > 3 else ''} "
+            f"{'is' if len(unfinished) == 1 else 'are'} unfinished MCAP (a recording that was "
+            f"killed); run `edgedrive bag recover {root}` and push the recovered folder, so "
+            "that no reader takes a cut-off file for a whole one"
+        )
     t0 = time.perf_counter()
     report = TransferReport(dest.url)
     journal = _journal_path(dest.url)
