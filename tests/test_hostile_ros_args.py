@@ -85,3 +85,33 @@ def test_rcl_parse_errors_become_one_line(text, line) -> None:
 
 def test_other_rcl_errors_are_not_taken_for_the_users() -> None:
     assert rcl_error_message(RuntimeError("failed to create node: rcl_node_init failed")) is None
+
+
+def test_every_node_has_a_help_listing_its_parameters(capsys) -> None:
+    """`edgedrive node NAME --help` crashed with UnknownROSArgsError; it lists each parameter's
+    type, default and range, read from the node class (no ROS started)."""
+    pytest.importorskip("rclpy")
+    from edgedrive.cli import main
+    from edgedrive.ros.nodes import NODES, resolve
+
+    for name in NODES:
+        assert main(["node", name, "--help"]) == 0, name
+        out = capsys.readouterr().out
+        assert out.startswith(f"edgedrive node {name}: "), out[:200]
+        for key in resolve(name).defaults:
+            assert f"  {key} " in out, (name, key)
+    assert main(["node", "line_follower", "-h"]) == 0
+    out = capsys.readouterr().out
+    assert "image_timeout" in out and "default 0.25, range [0.01, 10] s" in out
+
+
+def test_a_bad_remap_given_to_a_node_is_one_line_before_ros_starts(tmp_path, capsys) -> None:
+    pytest.importorskip("rclpy")
+    from edgedrive.cli import main
+
+    assert main(["node", "line_follower", "--ros-args", "-r", "image_raw"]) == 1
+    err = capsys.readouterr().err
+    assert "-r 'image_raw': no ':='" in err and "Traceback" not in err
+    missing = tmp_path / "nope.yaml"
+    assert main(["node", "line_follower", "--ros-args", "--params-file", str(missing)]) == 1
+    assert f"--params-file {missing}: not found" in capsys.readouterr().err

@@ -10,7 +10,7 @@ from edgedrive.errors import UserError
 
 def _cmd_node(a: argparse.Namespace) -> int:
     from edgedrive.ros.nodes import NODES, resolve
-    from edgedrive.ros.runner import run_node
+    from edgedrive.ros.runner import node_help, run_node
 
     if a.list:
         for name, target in sorted(NODES.items()):
@@ -19,6 +19,9 @@ def _cmd_node(a: argparse.Namespace) -> int:
     if not a.name:
         raise UserError("give a node name (see `edgedrive node --list`) or module:Class")
     cls = resolve(a.name)
+    if any(x in ("-h", "--help") for x in a.ros_args):
+        print(node_help(a.name, cls))
+        return 0
     return run_node(cls, a.ros_args)
 
 

@@ -18,6 +18,7 @@ the range; a later ``ros2 param set`` outside it is refused the same way.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import sys
@@ -198,6 +199,27 @@ class NodeAdapter:
         self.node.destroy_node()
 
 
+def node_help(name: str, cls: type[NodeAdapter]) -> str:
+    """``edgedrive node NAME --help``: what the node is, and each parameter's type, default and
+    range, from the class alone (no ROS started)."""
+    doc = (cls.__doc__ or "").strip()
+    if not doc or doc.startswith("See the module"):
+        doc = (sys.modules[cls.__module__].__doc__ or "").strip()
+    doc = doc.split("\n\n")[0]
+    lines = [f"edgedrive node {name}: " + " ".join(doc.split())]
+    lines.append("parameters (--ros-args -p NAME:=VALUE, or --params-file FILE):")
+    width = max((len(k) for k in cls.defaults), default=0)
+    for key, default in cls.defaults.items():
+        bound = range_of(key, cls.ranges)
+        kind = _kind(default).removeprefix("a ").removeprefix("an ")
+        text = f"  {key:<{width}}  {kind:<7}  default {default!r}"
+        lines.append(text + (f", range {bound}" if bound is not None else ""))
+    if not cls.defaults:
+        lines.append("  (none)")
+    lines.append("topics are renamed with -r FROM:=TO (docs/ros.md lists each node's topics)")
+    return "\n".join(lines)
+
+
 def _ros_args(argv: Sequence[str]) -> list[str]:
     """``argv`` as rclpy takes it: everything is ROS arguments (remaps, parameters)."""
     argv = list(argv)
@@ -210,12 +232,28 @@ def run_node(
     domain_id: int | None = None,
     stop: threading.Event | None = None,
 ) -> int:
-    """Run one node until SIGINT/SIGTERM (or ``stop`` is set); 0, or 1 after a crash."""
+    """Run one node until SIGINT/SIGTERM (or ``stop`` is set); 0, or 1 after a crash.
+
+    A mistyped ROS argument (a remap without ``:=``, a missing params file) is a UserError
+    naming it before rclpy starts; one rcl refuses anyway becomes the same kind of line.
+    """
+    from edgedrive.ros_args import check_ros_args, rcl_error_message
+
+    check_ros_args(_ros_args(argv))
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-    with ros_context(_ros_args(argv), domain_id=domain_id, own_signals=True) as ctx:
+    with contextlib.ExitStack() as stack:
+        try:
+            ctx = stack.enter_context(
+                ros_context(_ros_args(argv), domain_id=domain_id, own_signals=True)
+            )
+        except Exception as err:  # rcl's own parse errors (RCLError) read as a bug otherwise
+            message = rcl_error_message(err)
+            if message is None:
+                raise
+            raise UserError(message) from None
         from rclpy.executors import SingleThreadedExecutor
 
         adapter = factory(ctx)
