@@ -298,11 +298,6 @@ def profile_models() -> list[tuple[str, str, str]]:
     return out
 
 
-@pytest.mark.xfail(
-    reason="the pilot profiles in ros/profiles/ name runs/pilot/model.onnx; export pilot writes "
-    "pilot.onnx (the ROS engineer's files; see issue 28's report)",
-    strict=False,
-)
 def test_the_profiles_default_models_are_what_the_readme_writes() -> None:
     paths = collect(EXAMPLES)
     found = profile_models()

@@ -10,7 +10,7 @@ The ros2-launch replacement for an install without ``launch_ros``. A profile nam
         parameters: {world: oval, lockstep: true}
       - name: line_follower
         node: line_follower
-        parameters: {model: runs/demo/models/line.int8.onnx}
+        parameters: {model: runs/demo/model/model.int8.onnx}
         remap: {image_raw: /camera/image_raw}
 
 Each node runs as ``python -c NODE_ENTRY node NODE --ros-args ...`` with a parameter file

@@ -312,19 +312,11 @@ class SimBridgeNode(NodeAdapter):
     def _camera_info(self, stamp: float, frame_id: str) -> Any:
         from sensor_msgs.msg import CameraInfo
 
-        spec = self.sim.camera.spec
-        cx, cy = spec.principal_point
-        k = [spec.fx, 0.0, cx, 0.0, spec.fy, cy, 0.0, 0.0, 1.0]
-        return CameraInfo(
-            header=m.header(stamp, frame_id, self.classes),
-            width=spec.width,
-            height=spec.height,
-            distortion_model="plumb_bob",
-            d=[0.0] * 5,
-            k=k,
-            r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p=[spec.fx, 0.0, cx, 0.0, 0.0, spec.fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        )
+        from edgedrive.camera import camera_info_fields
+
+        # The same fields as the camera node's: the simulated lens's distortion included.
+        fields = camera_info_fields(self.sim.camera.spec)
+        return CameraInfo(header=m.header(stamp, frame_id, self.classes), **fields)
 
     def summary(self) -> dict[str, Any]:
         t = self.obs.truth

@@ -37,7 +37,7 @@ nodes:
   - name: pilot
     node: pilot
     parameters:
-      model: runs/pilot/model.onnx
+      model: runs/pilot/pilot.onnx
       cmd_type: car
       mode: local_angle  # the pilot steers, the human's throttle (the safest pilot mode)
       ai_throttle_mult: 1.0  # local: the pilot's throttle times this

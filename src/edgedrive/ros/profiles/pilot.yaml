@@ -13,7 +13,7 @@ nodes:
     node: pilot
     # No human in the loop here: teleop_required false. Never on a robot.
     parameters:
-      model: runs/pilot/model.onnx
+      model: runs/pilot/pilot.onnx
       cmd_type: twist  # twist | twist_stamped | car (with the sim robot donkey)
       mode: local
       teleop_required: false
