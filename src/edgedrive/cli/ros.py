@@ -40,7 +40,12 @@ def _cmd_up(a: argparse.Namespace) -> int:
         for name, text in describe():
             print(f"  {name:14s} {text}")
         return 0 if a.list else 2
-    return up(a.profile)
+    if a.show:
+        from edgedrive.ros.launch import show
+
+        print(show(a.profile), end="")
+        return 0
+    return up(a.profile, a.param)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -63,7 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         sub,
         "up",
         "start a set of ROS 2 nodes from a launch profile, watch them, stop them together",
-        "edgedrive up line\nedgedrive up my_robot.yaml\nedgedrive up --list",
+        "edgedrive up line\nedgedrive up line -p line.threshold:=60\n"
+        "edgedrive up --show line > my_robot.yaml\nedgedrive up my_robot.yaml\nedgedrive up --list",
         description="Start the nodes of a launch profile (built in, a YAML file, or its s3:// "
         "or gs:// URL) as processes with their parameters and remaps, and print their output "
         "prefixed by name. Ctrl-C "
@@ -77,6 +83,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a built-in profile (see --list), a YAML file or its s3:// or gs:// URL",
     )
     s.add_argument("--list", action="store_true", help="list the built-in profiles")
+    s.add_argument(
+        "--show",
+        action="store_true",
+        help="print the profile's YAML (to copy and edit), run nothing",
+    )
+    s.add_argument(
+        "-p",
+        dest="param",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM:=VALUE",
+        help="set a node's parameter for this run, e.g. -p line.threshold:=60 (repeatable; "
+        "default: the profile's own)",
+    )
     g = s.add_argument_group("start on boot (a systemd unit; docs/robot_install.md)")
     x = g.add_mutually_exclusive_group()
     x.add_argument(

@@ -509,9 +509,46 @@ class ZeroPublisher:
         self._exit.close()
 
 
-def up(profile_name: str) -> int:
-    """Run a profile until Ctrl-C or SIGTERM; 0 on a clean stop, 1 when a node died."""
+def with_overrides(profile: LaunchProfile, overrides: Sequence[str]) -> LaunchProfile:
+    """``profile`` with ``NODE.PARAM:=VALUE`` parameter overrides (VALUE read as YAML: 45,
+    0.5, true, a string); a node the profile lacks or a malformed override is a ConfigError
+    naming it and the profile's nodes."""
+    if not overrides:
+        return profile
+    names = [n.name for n in profile.nodes]
+    data = profile.model_dump()
+    for text in overrides:
+        key, sep, value = text.partition(":=")
+        node, dot, param = key.partition(".")
+        if not (sep and dot and node and param):
+            raise ConfigError(
+                f"-p {text!r}: expected NODE.PARAM:=VALUE (e.g. -p line.threshold:=45)"
+            )
+        if node not in names:
+            raise ConfigError(
+                f"-p {text!r}: no node {node!r} in the profile (nodes: {', '.join(names)})"
+            )
+        try:
+            parsed = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError:
+            parsed = value
+        data["nodes"][names.index(node)]["parameters"][param] = parsed
+    return validate(LaunchProfile, data, source="the profile with its -p overrides")
+
+
+def show(profile_name: str) -> str:
+    """The YAML text of a profile, to copy and edit (a built-in one, or a file)."""
+    builtin = builtin_profiles()
+    path = builtin.get(str(profile_name)) or Path(profile_name)
+    load_profile(profile_name)  # the same errors as `up`: an unknown name lists the built-in ones
+    return path.read_text(encoding="utf-8")
+
+
+def up(profile_name: str, overrides: Sequence[str] = ()) -> int:
+    """Run a profile until Ctrl-C or SIGTERM; 0 on a clean stop, 1 when a node died.
+    ``overrides``: ``NODE.PARAM:=VALUE`` parameters (:func:`with_overrides`)."""
     name, profile = load_profile(profile_name)
+    profile = with_overrides(profile, overrides)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

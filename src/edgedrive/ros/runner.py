@@ -35,6 +35,8 @@ from edgedrive.ros.qos import command_qos
 from edgedrive.ros.telemetry import Telemetry, diagnostic_status
 
 DIAGNOSTICS_PERIOD_S = 1.0
+#: Wall seconds between a node's status lines on stderr (and one at the end).
+STATUS_PERIOD_S = 5.0
 FLUSH_S = 0.2  # after the stop is published: time for reliable QoS to deliver it
 
 
@@ -173,6 +175,32 @@ class NodeAdapter:
         """(ok, message) for the diagnostics; subclasses say what is wrong."""
         return True, ""
 
+    def status_extra(self) -> str:
+        """What this kind of node adds to its status line (the simulator: laps, cross-track)."""
+        return ""
+
+    def status_line(self) -> str:
+        """One line of what the node is doing: inputs in, used, dropped by reason, its health
+        (printed every :data:`STATUS_PERIOD_S` and at the end, so a run is never silent)."""
+        snap = self.telemetry.snapshot()
+        dropped = snap["dropped"]
+        drops = sum(dropped.values())
+        text = f"in {snap['received']}, used {snap['processed']} ({snap['rate_hz']:.1f} Hz)"
+        if drops:
+            text += (
+                f", dropped {drops} ("
+                + ", ".join(f"{k} {v}" for k, v in sorted(dropped.items()))
+                + ")"
+            )
+        counted = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
+        if counted:
+            text += f", {counted}"
+        extra = self.status_extra()
+        if extra:
+            text += f"; {extra}"
+        ok, message = self.health()
+        return f"{text}; {'OK' if ok else 'WARN: ' + message}"
+
     def publish_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -260,9 +288,14 @@ def run_node(
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(adapter.node)
         status = 0
+        name = adapter.node.get_name()
+        next_status = time.monotonic() + STATUS_PERIOD_S
         try:
             while not stop.is_set() and ctx.ok():
                 executor.spin_once(timeout_sec=0.05)
+                if time.monotonic() >= next_status:  # wall time: lock-step sim time may crawl
+                    next_status += STATUS_PERIOD_S
+                    print(f"[status] {name}: {adapter.status_line()}", file=sys.stderr, flush=True)
         except Exception as err:  # a bug in a callback: stop the robot, then report it
             print(f"{adapter.node.get_name()}: crashed: {err!r}", file=sys.stderr)
             import traceback
@@ -278,5 +311,6 @@ def run_node(
                 except Exception:  # the crashed callback again: the stop is out, keep flushing
                     status = 1
             executor.shutdown()
+            print(f"[final] {name}: {adapter.status_line()}", file=sys.stderr, flush=True)
             adapter.close()
     return status

@@ -318,6 +318,16 @@ class SimBridgeNode(NodeAdapter):
         fields = camera_info_fields(self.sim.camera.spec)
         return CameraInfo(header=m.header(stamp, frame_id, self.classes), **fields)
 
+    def status_extra(self) -> str:
+        t = self.obs.truth if getattr(self, "obs", None) is not None else None
+        if t is None or not self.cte:
+            return "not stepped yet"
+        cte = np.asarray(self.cte[-3000:], dtype=float)  # the last 3000 steps (100 s at 30 Hz)
+        return (
+            f"laps {t.laps}, cross-track mean {100 * cte.mean():.1f} cm, max "
+            f"{100 * cte.max():.1f} cm"
+        )
+
     def summary(self) -> dict[str, Any]:
         t = self.obs.truth
         cte = np.asarray(self.cte, dtype=float)

@@ -6,4 +6,6 @@ nodes:
     parameters: {world: oval, condition: nominal, lockstep: true}
   - name: line_follower
     node: line_follower
-    parameters: {model: threshold, controller: pursuit, image_qos: reliable}
+    # threshold 45: tuned once on nominal light (edgedrive.eval.line_eval.tuned_threshold),
+    # as eval does; the node's own default (100) loses the oval's line within 25 s.
+    parameters: {model: threshold, threshold: 45, controller: pursuit, image_qos: reliable}
