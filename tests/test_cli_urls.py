@@ -137,7 +137,7 @@ NOT_PATHS: dict[str, set[str]] = {
     "eval signs": {"--conf", "--threads", "--duration", "--expect", "--detect-every",
                    "--sign-profile", "--seed", "--jobs", "--ray-address", "--require"},
     "check model": {"--threads"},
-    "up": {"--service-user"},
+    "up": {"--service-user", "-p"},
     "view": {"--host", "--port", "--ros-args"},
     "camera test": {"--fps", "--frames", "--height", "--rate", "--seconds", "--timeout", "--width"},
     "calibrate car": {"--bus", "--set"},

@@ -68,8 +68,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         sub,
         "up",
         "start a set of ROS 2 nodes from a launch profile, watch them, stop them together",
-        "edgedrive up line\nedgedrive up line -p line.threshold:=60\n"
-        "edgedrive up --show line > my_robot.yaml\nedgedrive up my_robot.yaml\nedgedrive up --list",
+        "edgedrive up line\nedgedrive up line -p line_follower.threshold:=60\n"
+        "edgedrive up --show line\nedgedrive up my_robot.yaml\nedgedrive up --list",
         description="Start the nodes of a launch profile (built in, a YAML file, or its s3:// "
         "or gs:// URL) as processes with their parameters and remaps, and print their output "
         "prefixed by name. Ctrl-C "
@@ -94,8 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="NODE.PARAM:=VALUE",
-        help="set a node's parameter for this run, e.g. -p line.threshold:=60 (repeatable; "
-        "default: the profile's own)",
+        help="set a node's parameter for this run, e.g. -p line_follower.threshold:=60 "
+        "(repeatable) (default: the profile's own)",
     )
     g = s.add_argument_group("start on boot (a systemd unit; docs/robot_install.md)")
     x = g.add_mutually_exclusive_group()

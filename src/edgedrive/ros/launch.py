@@ -522,7 +522,7 @@ def with_overrides(profile: LaunchProfile, overrides: Sequence[str]) -> LaunchPr
         node, dot, param = key.partition(".")
         if not (sep and dot and node and param):
             raise ConfigError(
-                f"-p {text!r}: expected NODE.PARAM:=VALUE (e.g. -p line.threshold:=45)"
+                f"-p {text!r}: expected NODE.PARAM:=VALUE (e.g. -p line_follower.threshold:=45)"
             )
         if node not in names:
             raise ConfigError(
