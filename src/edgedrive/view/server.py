@@ -9,6 +9,7 @@ warning as the web apps (:func:`edgedrive.web.server.network_warning`).
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Any
 
 from edgedrive.errors import UserError
@@ -25,6 +26,10 @@ BACKLOG = 256
 def view_warning(host: str, port: int) -> str | None:
     """The network warning for the view at ``host:port`` (None on loopback)."""
     return network_warning(host, port, what="the live view", risk=VIEW_RISK)
+
+
+#: How long :meth:`ViewServer.stop` waits for the SDK's server to stop, s.
+STOP_TIMEOUT_S = 2.0
 
 
 class ViewServer:
@@ -80,11 +85,23 @@ class ViewServer:
     def running(self) -> bool:
         return self._server is not None
 
-    def stop(self) -> None:
-        """Stop serving (idempotent); clients see the connection close."""
-        if self._server is not None:
-            self._server.stop()
-            self._server = None
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> None:
+        """Stop serving (idempotent); clients see the connection close. The SDK's stop can
+        wait without end for a client that is being sent to (seen with a subscribed client
+        at 100+ messages/s): it runs in a thread of its own, and after ``timeout_s`` the
+        caller goes on (the process's exit closes the socket)."""
+        server, self._server = self._server, None
+        if server is None:
+            return
+        done = threading.Thread(target=server.stop, name="view-stop", daemon=True)
+        done.start()
+        done.join(timeout_s)
+        if done.is_alive():
+            print(
+                f"edgedrive view: the server did not stop within {timeout_s:g} s; "
+                "leaving it to the process's exit",
+                file=sys.stderr,
+            )
 
     def __enter__(self) -> ViewServer:
         return self.start()
