@@ -258,8 +258,9 @@ def test_a_type_mismatch_is_a_warning_in_diagnostics():
             st = p.diag.get(node)
             return st is not None and st.level == DiagnosticStatus.WARN and text in st.message
 
+        # Until discovery names it, the listener is "a subscriber (node not yet known)".
         assert p.spin_until(
-            lambda: warned("/line_follower", "TYPE MISMATCH on /robot/cmd_vel"), 90, feed
+            lambda: warned("/line_follower", "/robot_probe listens for"), 90, feed
         ), p.diag.get("/line_follower")
         msg = p.diag["/line_follower"].message
         assert (
@@ -465,12 +466,10 @@ def _sim_run(profile_name: str, keep: tuple[str, ...], sim: dict, remap: dict, t
         runner.join(timeout=60)
     assert summary.exists(), out.getvalue()[-4000:]
     assert status == [0], out.getvalue()[-4000:]
-    steps = np.diff(np.asarray(poses), axis=0)
-    return {
-        **json.loads(summary.read_text()),
-        "driven_m": float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
-        "log": out.getvalue(),
-    }
+    # The simulator's own path length: a probe on /odom can miss a 5-s lock-step run that
+    # ends before its subscription is matched (seen on an idle machine: no pose at all).
+    result = json.loads(summary.read_text())
+    return {**result, "driven_m": result["distance_m"], "poses": len(poses), "log": out.getvalue()}
 
 
 def test_tb4_line_drives_the_simulated_turtlebot4_with_stamped_commands(tmp_path):

@@ -188,7 +188,11 @@ def mismatched_listeners(ours: str, subscribers: Iterable[tuple[str, str]]) -> d
 
 def mismatch_warning(topic: str, ours: str, others: Mapping[str, list[str]]) -> str:
     """The /diagnostics line for a publisher whose topic's listeners want another type."""
-    who = "; ".join(f"{node} listens for {', '.join(types)}" for node, types in others.items())
+
+    def name(node: str) -> str:  # DDS names a node only once its discovery has finished
+        return "a subscriber (node not yet known)" if "_NODE_NAME_UNKNOWN_" in node else node
+
+    who = "; ".join(f"{name(n)} listens for {', '.join(types)}" for n, types in others.items())
     want = {t for types in others.values() for t in types}
     fix = ""
     if len(want) == 1 and (kind := kind_of_type_name(next(iter(want)))) is not None:

@@ -199,6 +199,8 @@ class SimBridgeNode(NodeAdapter):
         self._handshake_wall = -math.inf
         self._peers_since: float | None = None
         self.cte: list[float] = []
+        self.distance_m = 0.0  # the path the robot drove, m
+        self._last_xy: tuple[float, float] | None = None
         self.steps = 0
         self.finished = False
         # The bridge makes simulated time: its own loop runs on a steady clock even under
@@ -266,6 +268,9 @@ class SimBridgeNode(NodeAdapter):
     def _score(self, obs: Any) -> None:
         t = obs.truth
         self.cte.append(abs(t.cross_track_error_m))
+        if self._last_xy is not None:
+            self.distance_m += math.hypot(t.pose.x - self._last_xy[0], t.pose.y - self._last_xy[1])
+        self._last_xy = (t.pose.x, t.pose.y)
         self.min_clearance = min(self.min_clearance, float(t.clearance_m))
         sc = self.scenario
         if sc is not None and self.checkpoints < len(sc.checkpoints):
@@ -348,6 +353,7 @@ class SimBridgeNode(NodeAdapter):
             "checkpoints_total": len(self.scenario.checkpoints) if self.scenario else 0,
             "halts": self.halts,
             "driven": self._driven,  # any command that was not a stop
+            "distance_m": self.distance_m,
         }
 
     def finish(self) -> None:
