@@ -29,6 +29,7 @@ from edgedrive.data.dataset import (
     ImageFileError,
     LabelError,
     Problem,
+    load_json,
     read_image_bgr,
     safe_path,
 )
@@ -249,6 +250,23 @@ class ItemBuffer:
 
 
 SessionSpec = str | Callable[[Path], str] | None
+
+
+def read_json_object(path: Path, max_bytes: int, kind: str, name: str) -> dict[str, Any]:
+    """The JSON object in ``path``, a metadata file of a folder format; a missing, oversized,
+    unparsable or non-object file is a UserError naming it (``kind``: "a LeRobot dataset",
+    what the folder is not then; ``name``: what the file should have been)."""
+    if not path.is_file():
+        raise UserError(f"{path}: file not found (not {kind})")
+    if path.stat().st_size > max_bytes:
+        raise UserError(f"{path}: larger than {max_bytes} bytes; not {name}")
+    try:
+        doc = load_json(path.read_bytes())
+    except ValueError as err:
+        raise UserError(f"{path}: not valid JSON: {err}") from None
+    if not isinstance(doc, dict):
+        raise UserError(f"{path}: expected a JSON object, got {type(doc).__name__}")
+    return doc
 
 
 def is_macos_metadata(name: str) -> bool:

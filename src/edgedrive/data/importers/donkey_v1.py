@@ -35,7 +35,14 @@ from edgedrive.data.dataset import (
     safe_name,
     safe_path,
 )
-from edgedrive.data.importers.common import Item, Quirk, SessionSpec, _session_of, _short
+from edgedrive.data.importers.common import (
+    Item,
+    Quirk,
+    SessionSpec,
+    _session_of,
+    _short,
+    read_json_object,
+)
 from edgedrive.errors import UserError
 
 _RECORD = re.compile(r"^record_([0-9]+)\.json$")
@@ -48,16 +55,7 @@ def read_tub_meta(tub: str | Path) -> dict[str, Any]:
     """``meta.json`` of a tub v1 as a dict with ``inputs`` and ``types`` lists (and ``start``
     when it is a number); raises a UserError naming the file and field."""
     p = safe_path(tub, "meta.json")
-    if not p.is_file():
-        raise UserError(f"{p}: file not found (not a DonkeyCar tub v1)")
-    if p.stat().st_size > _MAX_META_BYTES:
-        raise UserError(f"{p}: larger than {_MAX_META_BYTES} bytes; not a tub meta.json")
-    try:
-        meta = load_json(p.read_bytes())
-    except ValueError as err:
-        raise UserError(f"{p}: not valid JSON: {err}") from None
-    if not isinstance(meta, dict):
-        raise UserError(f"{p}: expected a JSON object, got {type(meta).__name__}")
+    meta = read_json_object(p, _MAX_META_BYTES, "a DonkeyCar tub v1", "a tub meta.json")
     for key in ("inputs", "types"):
         val = meta.get(key, [])
         if not isinstance(val, list) or not all(isinstance(v, str) for v in val):

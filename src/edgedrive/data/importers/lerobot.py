@@ -38,7 +38,6 @@ from edgedrive.data.dataset import (
     Problem,
     Task,
     check_label,
-    load_json,
     safe_path,
 )
 from edgedrive.data.importers.common import (
@@ -49,6 +48,7 @@ from edgedrive.data.importers.common import (
     _drain,
     _session_of,
     _short,
+    read_json_object,
 )
 from edgedrive.errors import UserError
 
@@ -82,16 +82,7 @@ def parquet() -> Any:
 def read_info(root: str | Path) -> dict[str, Any]:
     """``meta/info.json`` of a v3 dataset, checked for what the import needs."""
     p = safe_path(root, INFO_PATH)
-    if not p.is_file():
-        raise UserError(f"{p}: file not found (not a LeRobot dataset)")
-    if p.stat().st_size > _MAX_INFO_BYTES:
-        raise UserError(f"{p}: larger than {_MAX_INFO_BYTES} bytes; not a LeRobot info.json")
-    try:
-        info = load_json(p.read_bytes())
-    except ValueError as err:
-        raise UserError(f"{p}: not valid JSON: {err}") from None
-    if not isinstance(info, dict):
-        raise UserError(f"{p}: expected a JSON object, got {type(info).__name__}")
+    info = read_json_object(p, _MAX_INFO_BYTES, "a LeRobot dataset", "a LeRobot info.json")
     version = info.get("codebase_version")
     if not (isinstance(version, str) and version.startswith("v3")):
         raise UserError(
