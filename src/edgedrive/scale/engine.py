@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -118,7 +118,6 @@ def iter_episodes(
     with ray_session(address, num_cpus=jobs) as ray:
         task = ray.remote(num_cpus=1)(fn)
         refs = [task.remote(x) for x in items]
-        finished = False
         try:
             for ref in refs:
                 try:
@@ -128,12 +127,26 @@ def iter_episodes(
                     if isinstance(cause, BaseException):
                         raise cause from None
                     raise
-            finished = True
-        finally:
-            if not finished:  # an error or Ctrl-C: no task is left running on the cluster
-                for ref in refs:
-                    with suppress(Exception):
-                        ray.cancel(ref, force=True)
+        except Exception:
+            _drain(ray, refs)
+            raise
+
+
+def _drain(ray: Any, refs: list[Any]) -> None:
+    """Wait for the tasks still running after one failed, so none is left on the cluster.
+
+    Not ``ray.cancel``: in Ray 2.61 a cancel that races the task's own reply aborts the
+    driver process (RAY_CHECK "Tried to complete task that was not pending", seen in this
+    project's CI; ray-project/ray#54527). Ctrl-C is left to Ray, whose shutdown of a local
+    session ends its workers."""
+    _, pending = ray.wait(refs, num_returns=len(refs), timeout=0)
+    if pending:
+        print(
+            f"edgedrive: a Ray task failed; waiting for the {len(pending)} still running "
+            "before reporting it",
+            file=sys.stderr,
+        )
+        ray.wait(pending, num_returns=len(pending))
 
 
 def run_episodes(
