@@ -42,8 +42,8 @@ def main() -> None:
     p.add_argument("--batch-size", type=int, default=24)
     p.add_argument("--images", type=int, default=480)
     a = p.parse_args()
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
     from edgedrive.learn.pilot.train import write_synthetic_drive_dataset
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
 
     write = write_synthetic_line_dataset if a.trainer == "line" else write_synthetic_drive_dataset
     # The pilot's rate key; the line trainer's is train_images_per_s.

@@ -32,7 +32,7 @@ README = ROOT / "README.md"
 PROFILES = ROOT / "src" / "edgedrive" / "ros" / "profiles"
 
 # Checkpoint names of the trainers (their modules import torch, which may be missing here).
-LINE_CHECKPOINT = "model.pt"  # edgedrive.learn.train_line.CHECKPOINT_NAME
+LINE_CHECKPOINT = "model.pt"  # edgedrive.learn.line.train.CHECKPOINT_NAME
 PILOT_CHECKPOINT = "model.pt"  # edgedrive.learn.pilot.train.CHECKPOINT_NAME
 SIGNS_CHECKPOINT = "detector.pt"  # edgedrive.cli.signs_learn.CHECKPOINT_NAME
 

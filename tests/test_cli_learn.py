@@ -8,7 +8,7 @@ from edgedrive.cli import main  # noqa: E402
 
 
 def test_train_then_export_with_int8(tmp_path, capsys):
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
 
     data = tmp_path / "ds"
     write_synthetic_line_dataset(data, 60, seed=0, val_fraction=0.3)
@@ -40,7 +40,7 @@ def test_train_then_export_with_int8(tmp_path, capsys):
 
 
 def test_export_int8_without_data_is_a_clear_error(tmp_path, capsys):
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
 
     data = tmp_path / "ds"
     write_synthetic_line_dataset(data, 30, seed=0, val_fraction=0.3)

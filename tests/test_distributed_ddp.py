@@ -143,7 +143,7 @@ def test_torchrun_two_processes_follow_one_and_survive_a_killed_worker(
     8, so the curves agree to 25% per epoch (validation MSE; 0.4-4% measured), not to
     rounding (the exact-equality test above has no BatchNorm)."""
     from edgedrive.cli import main
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
 
     data = write_synthetic_line_dataset(tmp_path / "ds", n=48, seed=0)
     # The group of one runs in this process (what `torchrun --nproc-per-node 1` runs).

@@ -12,8 +12,9 @@ torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 
 from edgedrive import contract  # noqa: E402
-from edgedrive.learn import export, latency, models, quantize, train_line, x3_toolchain  # noqa: E402
+from edgedrive.learn import export, latency, models, quantize, x3_toolchain  # noqa: E402
 from edgedrive.learn.configs import TrainLineConfig  # noqa: E402
+from edgedrive.learn.line import train as train_line  # noqa: E402
 from edgedrive.perception import preprocess as pp  # noqa: E402
 from edgedrive.runconfig import build_config  # noqa: E402
 

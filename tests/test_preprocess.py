@@ -136,7 +136,7 @@ def test_preprocess_module_does_not_import_torch() -> None:
 
 def _training_input(image_file: Path, spec: pp.InputSpec) -> np.ndarray:
     """What training feeds the network for this file, with augmentation off."""
-    from edgedrive.learn.train_line import LineSample, LineTorchDataset
+    from edgedrive.learn.line.train import LineSample, LineTorchDataset
 
     sample = LineSample("t", image_file, 480.0, 112.0, "train", "s")
     ds = LineTorchDataset([sample], spec, images=None, augment=False)
@@ -226,7 +226,7 @@ def test_lookup_normalization_matches_training_torch() -> None:
     pytest.importorskip("torch")
     import torch
 
-    from edgedrive.learn.train_line import normalize_torch
+    from edgedrive.learn.line.train import normalize_torch
 
     for spec in (pp.RESNET18_224_SPEC, pp.FAST_SPEC):
         levels = torch.arange(256, dtype=torch.uint8).repeat(3, 1).view(3, 1, 256)

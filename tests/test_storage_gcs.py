@@ -55,7 +55,7 @@ def test_folder_round_trip_and_missing_bucket(gs, tmp_path) -> None:
 def test_dataset_shard_through_the_cache(gs, tmp_path) -> None:
     pytest.importorskip("torch")
     from edgedrive.data.dataset import Dataset
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
 
     ds = write_synthetic_line_dataset(tmp_path / "ds", n=8)
     write_shard(ds, f"{gs}/datasets/line", writer="robot1")

@@ -97,7 +97,7 @@ def test_interrupted_upload_resumes_after_the_connection_comes_back(s3, tmp_path
 
 
 def _dataset(root: Path, n: int, seed: int, prefix: str) -> Path:
-    from edgedrive.learn.train_line import write_synthetic_line_dataset
+    from edgedrive.learn.line.train import write_synthetic_line_dataset
 
     write_synthetic_line_dataset(root, n=n, seed=seed)
     # Distinct sessions and ids per writer, as two machines' recordings have.

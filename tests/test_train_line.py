@@ -10,8 +10,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from edgedrive.learn import models, train_line  # noqa: E402
+from edgedrive.learn import models  # noqa: E402
 from edgedrive.learn.configs import TrainLineConfig  # noqa: E402
+from edgedrive.learn.line import train as train_line  # noqa: E402
 from edgedrive.runconfig import build_config  # noqa: E402
 
 pytestmark = pytest.mark.train

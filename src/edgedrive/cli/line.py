@@ -32,7 +32,7 @@ def _cmd_train_line(a: argparse.Namespace) -> int:
 
     cfg = with_local_weights(config_from_args(TrainLineConfig, a))  # --weights may be a URL
     configure_threads()  # before torch is imported
-    from edgedrive.learn.train_line import train_line
+    from edgedrive.learn.line.train import train_line
     from edgedrive.storage.paths import input_dataset, training_output
 
     # --data and --out may be s3:// or gs:// URLs; under torchrun rank 0 alone uploads.

@@ -17,9 +17,9 @@ from pydantic import Field, field_validator, model_validator
 from edgedrive.config import StrictModel
 from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_IGNORE_REASONS
 
-#: Training losses of the line model (``learn.train_line.LOSSES``), on the normalized point.
+#: Training losses of the line model (``learn.line.train.LOSSES``), on the normalized point.
 LINE_LOSSES = ("mse", "l1", "smooth_l1")
-#: Photometric augmentations of the line model (``learn.train_line.JITTERS``).
+#: Photometric augmentations of the line model (``learn.line.train.JITTERS``).
 LINE_AUGMENTS = ("seed", "wide")
 
 DetectorArch = Literal["fcos_cls", "fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
@@ -32,7 +32,7 @@ def _one_of(value: str, allowed: tuple[str, ...]) -> str:
 
 
 class TrainLineConfig(StrictModel):
-    """A line-point model's training run (``learn.train_line.train_line``)."""
+    """A line-point model's training run (``learn.line.train.train_line``)."""
 
     #: "fast" (linecnn at 160x64) or "resnet18" (the seed's, 224x224); ``learn.models``.
     model: str = "fast"
@@ -43,7 +43,7 @@ class TrainLineConfig(StrictModel):
     lr_schedule: Literal["constant", "cosine"] = "cosine"
     #: Random horizontal flip, the label's x mirrored.
     hflip: bool = False
-    #: "seed" (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (``learn.train_line.JITTERS``).
+    #: "seed" (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (``learn.line.train.JITTERS``).
     augment: str = "wide"
     #: The training loss on the normalized point; validation always reports the MSE.
     loss: str = "smooth_l1"

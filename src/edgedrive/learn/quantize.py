@@ -339,7 +339,7 @@ def dataset_images(
 
     Returns (uint8 RGB (N, H, W, 3), float32 (N, 3, H, W)); an evenly spread, seeded pick.
     """
-    from edgedrive.learn.train_line import load_rgb, read_line_samples
+    from edgedrive.learn.line.train import load_rgb, read_line_samples
 
     samples = [s for s in read_line_samples(data_dir) if s.split == split]
     if not samples:

@@ -42,7 +42,7 @@ class DemoPlan:
     train_conditions: tuple[str, ...] = TRAIN_CONDITIONS
     eval_world: str = EVAL_WORLD
     model: str = "fast"
-    augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.train_line.JITTERS
+    augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.line.train.JITTERS
     # The seed's MSE is pulled by the few ambiguous frames where the line leaves the image at
     # its edge; smooth L1 is quadratic only within 4.8 px (docs/models.md). "mse" is the seed's.
     loss: str = "smooth_l1"
@@ -114,7 +114,7 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
     from edgedrive.learn.runtime import configure_threads
 
     configure_threads()  # before the training step imports torch
-    from edgedrive.learn.train_line import train_line
+    from edgedrive.learn.line.train import train_line
 
     timer = StepTimer()
     timings = timer.seconds

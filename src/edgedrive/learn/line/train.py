@@ -556,7 +556,7 @@ def write_synthetic_line_dataset(
         split_overrides=splits,
         overwrite=True,
         jpeg_quality=90,
-        created_by="edgedrive.learn.train_line.write_synthetic_line_dataset",
+        created_by="edgedrive.learn.line.train.write_synthetic_line_dataset",
         notes="synthetic",
     ) as writer:
         for i in range(n):
