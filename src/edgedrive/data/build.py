@@ -12,7 +12,8 @@ gap, which are the user's or the split's choice).
 
 Splits are per session (one bag is one session, named by its folder; bags whose folders share
 a name are told apart by their parent folders, ``day1_run`` and ``day2_run``, and the report
-says so). When no session lands in
+says so). Sessions named in val (``split_overrides``, ``--val-session``) are the val set and
+every other session is train. When no session lands in
 val by its name's hash, or every one does (one bag lands wholly in train or in val), the
 longest session is split by time
 instead: its last ``val_fraction`` becomes a session of its own, ``<name>-tail``, in val, after
@@ -243,6 +244,26 @@ def _time_split(
     return longest, t_val - gap, t_val, note
 
 
+def _others_to_train(
+    plans: list[_BagPlan], val_fraction: float, overrides: dict[str, str], report: ImportReport
+) -> None:
+    """Sessions named in val (``--val-session``) are the val set: every other session is
+    fixed in train (added to ``overrides``). Left to their names' hash, some could land in val
+    as well, and with few bags train came out empty (two bags, ``--val-session`` naming one,
+    the other hashing to val: both in val). The report names the sessions so moved."""
+    if not any(v == "val" for v in overrides.values()):
+        return
+    rest = [p.session for p in plans if p.session not in overrides]
+    moved = [s for s in rest if split_for_session(s, val_fraction) != "train"]
+    overrides.update({s: "train" for s in rest})
+    if moved:
+        report.notes.append(
+            f"--val-session names the val sessions, so {', '.join(moved)} (in val by "
+            f"name at --val-fraction {val_fraction:g}) {'is' if len(moved) == 1 else 'are'} "
+            "in train"
+        )
+
+
 def build_from_bags(
     bags: Sequence[str | Path],
     out: str | Path,
@@ -306,6 +327,7 @@ def build_from_bags(
             report.notes.append(
                 f"{p.path} was interrupted ({p.interrupted}): session {p.session} is incomplete"
             )
+    _others_to_train(plans, val_fraction, overrides, report)
     cut = _time_split(plans, val_fraction, overrides, val_gap_s)
     if cut is not None:
         overrides[cut[0].session] = "train"
