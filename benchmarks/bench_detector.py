@@ -24,21 +24,21 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from edgedrive.learn.sign_synth import LIGHTING, SynthConfig, SynthStats, render_scene
+from edgedrive.learn.signs.synth import LIGHTING, SynthConfig, SynthStats, render_scene
 from edgedrive.perception.detector import OnnxSignDetector
 
 
 def _untrained_model(tmp: Path) -> Path:
     import torch
 
-    from edgedrive.learn.detector.model import (
+    from edgedrive.learn.signs.model import (
         DEFAULT_ARCH,
         INPUT_SIZES,
         build_detector,
         save_detector_checkpoint,
     )
-    from edgedrive.learn.detector.onnx_export import export_detector_onnx
-    from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH
+    from edgedrive.learn.signs.onnx_export import export_detector_onnx
+    from edgedrive.learn.signs.synth import IMAGE_HEIGHT, IMAGE_WIDTH
     from edgedrive.signs import SIGN_CLASSES
 
     torch.manual_seed(0)

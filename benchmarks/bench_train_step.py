@@ -23,8 +23,8 @@ from collections.abc import Callable
 
 import torch
 
-from edgedrive.learn.detector.model import box_stage, build_detector
-from edgedrive.learn.detector.train_classifier import classifier_bf16_default
+from edgedrive.learn.signs.model import box_stage, build_detector
+from edgedrive.learn.signs.train_classifier import classifier_bf16_default
 
 
 def training_steps() -> tuple[Callable[[bool], None], Callable[[bool], None]]:

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.train
 
 @pytest.fixture(scope="module")
 def signs_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
 
     out = tmp_path_factory.mktemp("signs")
     generate_sign_dataset(
@@ -76,8 +76,8 @@ def test_export_signs_int8_needs_data(tmp_path, capsys):
 
 
 def test_samples_of_another_size_are_fitted_to_the_model():
-    from edgedrive.learn.detector.samples import fitted_to_model
-    from edgedrive.learn.sign_synth import BoxSample, IgnoredBox, SignBox
+    from edgedrive.learn.signs.samples import fitted_to_model
+    from edgedrive.learn.signs.synth import BoxSample, IgnoredBox, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(2, 60, 30, 120, 90),),

@@ -12,7 +12,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
-from edgedrive.learn.sign_synth import (
+from edgedrive.learn.signs.synth import (
     HELDOUT_LIGHTING,
     IMAGE_HEIGHT,
     IMAGE_WIDTH,
@@ -288,8 +288,8 @@ def _cfg(**kw):
 
 @pytest.mark.train
 def test_flip_swaps_direction_classes(tiny_dataset):
-    from edgedrive.learn.detector.augment import flippable, to_target
-    from edgedrive.learn.sign_synth import BoxSample, SignBox
+    from edgedrive.learn.signs.augment import flippable, to_target
+    from edgedrive.learn.signs.synth import BoxSample, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_turn"), 10, 5, 30, 25),)
@@ -307,8 +307,8 @@ def test_flip_swaps_direction_classes(tiny_dataset):
 
 @pytest.mark.train
 def test_one_class_targets_count_tiny_ignored_signs():
-    from edgedrive.learn.detector.augment import to_target
-    from edgedrive.learn.sign_synth import BoxSample, IgnoredBox, SignBox
+    from edgedrive.learn.signs.augment import to_target
+    from edgedrive.learn.signs.synth import BoxSample, IgnoredBox, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("stop"), 10, 5, 30, 25),),
@@ -328,8 +328,8 @@ def test_one_class_targets_count_tiny_ignored_signs():
 
 @pytest.mark.train
 def test_augment_batch_flips_image_and_swaps_class(tmp_path):
-    from edgedrive.learn.detector.augment import Augment
-    from edgedrive.learn.sign_synth import BoxSample, SignBox
+    from edgedrive.learn.signs.augment import Augment
+    from edgedrive.learn.signs.synth import BoxSample, SignBox
 
     rgb = np.zeros((150, 300, 3), np.uint8)
     rgb[:, :10] = 200  # a bright stripe on the left edge
@@ -351,7 +351,7 @@ def test_augment_batch_flips_image_and_swaps_class(tmp_path):
 
 @pytest.mark.train
 def test_photometric_ranges_and_determinism():
-    from edgedrive.learn.detector.augment import Photometric
+    from edgedrive.learn.signs.augment import Photometric
 
     x = torch.rand(8, 3, 30, 60, generator=torch.Generator().manual_seed(0))
     a = Photometric(np.random.default_rng(1))(x.clone())
@@ -374,7 +374,7 @@ def test_photometric_ranges_and_determinism():
 
 @pytest.mark.train
 def test_tiny_backbone_levels_and_builder_errors():
-    from edgedrive.learn.detector.model import ARCHS, DEFAULT_ARCH, TinyFPNBackbone, build_detector
+    from edgedrive.learn.signs.model import ARCHS, DEFAULT_ARCH, TinyFPNBackbone, build_detector
 
     bb = TinyFPNBackbone().eval()
     with torch.no_grad():
@@ -392,7 +392,7 @@ def test_tiny_backbone_levels_and_builder_errors():
 @pytest.mark.train
 @pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
 def test_checkpoint_round_trip(tmp_path, arch):
-    from edgedrive.learn.detector.model import (
+    from edgedrive.learn.signs.model import (
         build_detector,
         load_detector_checkpoint,
         save_detector_checkpoint,
@@ -420,10 +420,10 @@ def test_checkpoint_round_trip(tmp_path, arch):
 @pytest.mark.train
 @pytest.mark.parametrize("arch", ["fcos_cls", "fcos_tiny"])
 def test_train_export_and_onnx_matches_torch(tiny_dataset, tmp_path, arch):
-    from edgedrive.learn.detector.evaluate import evaluate_onnx
-    from edgedrive.learn.detector.model import box_stage, load_detector_checkpoint
-    from edgedrive.learn.detector.onnx_export import export_detector_onnx
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.evaluate import evaluate_onnx
+    from edgedrive.learn.signs.model import box_stage, load_detector_checkpoint
+    from edgedrive.learn.signs.onnx_export import export_detector_onnx
+    from edgedrive.learn.signs.train import train_detector
 
     torch.set_num_threads(1)
     metrics = train_detector(tiny_dataset, tmp_path, _cfg(epochs=1, batch_size=6, arch=arch))
@@ -488,7 +488,7 @@ def _check_detector_selfcheck(onnx_path: Path, data: Path, tmp_path: Path) -> No
 @pytest.mark.slow
 @pytest.mark.train
 def test_training_reduces_the_loss(tiny_dataset, tmp_path):
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.train import train_detector
 
     m = train_detector(tiny_dataset, tmp_path, _cfg(epochs=12, batch_size=6, log_every=1, lr=2e-3))
     losses = [h["loss"] for h in m["history"]]
@@ -508,7 +508,7 @@ TWO_STAGE_META = {
 
 @pytest.mark.train
 def test_two_stage_checkpoint_keeps_its_fpn_levels(tmp_path):
-    from edgedrive.learn.detector.model import (
+    from edgedrive.learn.signs.model import (
         BOX_LEVELS,
         build_detector,
         load_detector_checkpoint,
@@ -549,7 +549,7 @@ def _assigned_strides(model, box: list[float]) -> set[int]:
     [(1.0, [{4}, {4}, {8}]), (0.5, [{4}, {8}, {16}])],
 )
 def test_box_anchor_scale_spreads_signs_over_the_fpn_levels(scale, expected):
-    from edgedrive.learn.detector.model import build_detector
+    from edgedrive.learn.signs.model import build_detector
 
     torch.manual_seed(0)
     m = build_detector("fcos_cls", box_anchor_scale=scale)
@@ -562,7 +562,7 @@ def test_box_anchor_scale_spreads_signs_over_the_fpn_levels(scale, expected):
 
 
 def test_box_anchor_scale_must_give_even_anchor_sizes():
-    from edgedrive.learn.detector.model import build_detector
+    from edgedrive.learn.signs.model import build_detector
 
     with pytest.raises(ValueError, match="even integer"):
         build_detector("fcos_cls", box_anchor_scale=0.3)
@@ -570,7 +570,7 @@ def test_box_anchor_scale_must_give_even_anchor_sizes():
 
 @pytest.mark.train
 def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_path):
-    from edgedrive.learn.detector.model import (
+    from edgedrive.learn.signs.model import (
         BOX_ANCHOR_SCALE,
         build_detector,
         load_detector_checkpoint,
@@ -595,9 +595,9 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
 @pytest.mark.train
 @pytest.mark.parametrize("bf16", [False, True])
 def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_dataset, bf16):
-    from edgedrive.learn.detector.schedule import Limit
-    from edgedrive.learn.detector.train_classifier import classifier_bf16_default, fit_classifier
-    from edgedrive.learn.sign_classifier import SignClassifier
+    from edgedrive.learn.signs.classifier import SignClassifier
+    from edgedrive.learn.signs.schedule import Limit
+    from edgedrive.learn.signs.train_classifier import classifier_bf16_default, fit_classifier
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -628,8 +628,8 @@ def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_da
 @pytest.mark.parametrize("arch", ["ssd_tiny", "ssdlite", "fcos", "retinanet"])
 def test_the_comparison_architectures_still_build_and_detect(arch):
     """The alternatives docs/detector.md measures against: built, run, and give boxes."""
-    from edgedrive.learn.detector.alternatives import ALTERNATIVE_INPUT_SIZES
-    from edgedrive.learn.detector.model import INPUT_SIZES, build_detector
+    from edgedrive.learn.signs.alternatives import ALTERNATIVE_INPUT_SIZES
+    from edgedrive.learn.signs.model import INPUT_SIZES, build_detector
 
     assert INPUT_SIZES[arch] == ALTERNATIVE_INPUT_SIZES[arch]
     torch.manual_seed(0)

@@ -23,7 +23,7 @@ SLOW_TICK_S = 30.0
 
 @pytest.fixture(scope="module")
 def budget_data(tmp_path_factory) -> Path:
-    from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
 
     out = tmp_path_factory.mktemp("signs_budget")
     generate_sign_dataset(
@@ -43,7 +43,7 @@ def _cfg(**kw):
 def _slow_machine(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make training look (and be) slow: the training clock gains SLOW_TICK_S at every reading,
     and every box-stage batch sleeps a little."""
-    from edgedrive.learn.detector import augment, schedule, train, train_classifier
+    from edgedrive.learn.signs import augment, schedule, train, train_classifier
 
     t = [0.0]
 
@@ -73,7 +73,7 @@ def _differing(a: dict, b: dict) -> list[str]:
 
 
 def test_a_step_budget_gives_the_same_weights_on_a_slow_machine(budget_data, tmp_path, monkeypatch):
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.train import train_detector
 
     quick = train_detector(budget_data, tmp_path / "quick", _cfg())
     with monkeypatch.context() as m:
@@ -101,7 +101,7 @@ def test_a_step_budget_gives_the_same_weights_on_a_slow_machine(budget_data, tmp
 def test_a_time_budget_on_the_same_slow_machine_trains_less(budget_data, tmp_path, monkeypatch):
     """What the step budget guards against: with a time budget the slow clock cuts training
     short, and the record says the model depends on the load."""
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.train import train_detector
 
     _slow_machine(monkeypatch)
     # 3 ticks of the slow clock: the box stage's 70% is over before its 3 steps.
@@ -111,7 +111,7 @@ def test_a_time_budget_on_the_same_slow_machine_trains_less(budget_data, tmp_pat
 
 
 def test_the_wall_clock_cap_stops_warns_and_is_recorded(budget_data, tmp_path, monkeypatch, capsys):
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.train import train_detector
 
     _slow_machine(monkeypatch)
     m = train_detector(budget_data, tmp_path, _cfg(max_train_s=1.5 * SLOW_TICK_S))

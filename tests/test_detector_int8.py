@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset  # noqa: E402
+from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset  # noqa: E402
 from edgedrive.signs import SIGN_CLASSES  # noqa: E402
 
 
@@ -17,12 +17,12 @@ from edgedrive.signs import SIGN_CLASSES  # noqa: E402
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A tiny dataset, and a randomly initialised fcos_cls exported twice: with the model's
     box floor (no box on a blank frame) and with floor 0 (boxes on every frame)."""
-    from edgedrive.learn.detector.model import (
+    from edgedrive.learn.signs.model import (
         build_detector,
         checkpoint_meta,
         save_detector_checkpoint,
     )
-    from edgedrive.learn.detector.onnx_export import export_detector_onnx
+    from edgedrive.learn.signs.onnx_export import export_detector_onnx
 
     out = tmp_path_factory.mktemp("det_int8")
     data = out / "data"
@@ -49,7 +49,7 @@ def _boxes(path: Path, x: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("variant", ["floor", "all"])
 def test_int8_detector_runs_with_and_without_boxes(exported, tmp_path, variant):
-    from edgedrive.learn.detector.quantize import quantize_detector
+    from edgedrive.learn.signs.quantize import quantize_detector
 
     fp32 = exported[variant]
     report = quantize_detector(

@@ -233,7 +233,7 @@ def test_torchrun_signs_two_processes_finish_and_rank_0_alone_writes(tmp_path) -
     """`train signs` (fcos_cls: the box stage, then the crop classifier) with 2 processes
     of 3 images each: it finishes, metrics.json says 2 processes on gloo, each step took the
     global batch of 6, and rank 0 alone wrote the run (one report, the expected files)."""
-    from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
 
     data = tmp_path / "signs"
     generate_sign_dataset(
@@ -270,7 +270,7 @@ def test_torchrun_signs_resumes_after_a_killed_worker_as_if_uninterrupted(tmp_pa
     (--max-restarts 3) restarts the group, which goes on from last.pt: no box epoch is
     trained twice (rank 0 prints each once), rank 0 alone reports, and every rank's random
     state came back with it, so the weights equal an uninterrupted run's (docs/scaling.md)."""
-    from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
 
     data = tmp_path / "signs"
     generate_sign_dataset(
@@ -313,11 +313,11 @@ def test_crop_classifier_resumes_mid_stage_as_if_uninterrupted(tmp_path) -> None
 
     import numpy as np
 
-    from edgedrive.learn.detector.samples import read_training_samples
-    from edgedrive.learn.detector.schedule import Limit
-    from edgedrive.learn.detector.train_classifier import fit_classifier, rng_state
-    from edgedrive.learn.sign_classifier import SignClassifier
-    from edgedrive.learn.sign_synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.classifier import SignClassifier
+    from edgedrive.learn.signs.samples import read_training_samples
+    from edgedrive.learn.signs.schedule import Limit
+    from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
+    from edgedrive.learn.signs.train_classifier import fit_classifier, rng_state
 
     data = tmp_path / "signs"
     generate_sign_dataset(data, n_train=4, n_val=0, n_test=0, seed=3,

@@ -78,7 +78,7 @@ def test_offline_scores_a_dataset_by_class_name(tmp_path, model, capsys):
 
 def test_the_demos_evaluation_takes_an_ultralytics_model(tmp_path, model):
     # evaluate_onnx (the signs demo's step 3) opens the file through open_sign_detector.
-    from edgedrive.learn.detector.evaluate import evaluate_onnx
+    from edgedrive.learn.signs.evaluate import evaluate_onnx
 
     img = np.full((320, 320, 3), 120, np.uint8)
     stop = sign_index("stop")

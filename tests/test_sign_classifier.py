@@ -11,14 +11,14 @@ pytestmark = pytest.mark.train
 
 
 def test_square_rois_keep_the_centre_and_cover_the_longer_side():
-    from edgedrive.learn.sign_classifier import square_rois
+    from edgedrive.learn.signs.classifier import square_rois
 
     r = square_rois(torch.tensor([[10.0, 20.0, 30.0, 60.0]]), margin=1.5)
     assert torch.allclose(r, torch.tensor([[-10.0, 10.0, 50.0, 70.0]]))
 
 
 def test_crop_reads_the_box_and_zero_outside():
-    from edgedrive.learn.sign_classifier import CROP_PX, crop
+    from edgedrive.learn.signs.classifier import CROP_PX, crop
 
     img = torch.zeros(1, 3, 40, 80)
     img[:, :, 8:24, 40:56] = 1.0  # a 16x16 white square
@@ -36,7 +36,7 @@ def test_crop_reads_the_box_and_zero_outside():
 
 
 def test_classifier_outputs_one_logit_per_class_plus_background():
-    from edgedrive.learn.sign_classifier import CROP_PX, SignClassifier
+    from edgedrive.learn.signs.classifier import CROP_PX, SignClassifier
 
     clf = SignClassifier(10).eval()
     with torch.no_grad():
@@ -45,7 +45,7 @@ def test_classifier_outputs_one_logit_per_class_plus_background():
 
 
 def test_crop_norm_takes_brightness_and_contrast_out():
-    from edgedrive.learn.sign_classifier import CROP_PX, SignClassifier
+    from edgedrive.learn.signs.classifier import CROP_PX, SignClassifier
 
     torch.manual_seed(0)
     x = 0.2 + 0.6 * torch.rand(4, 3, CROP_PX, CROP_PX)  # std ~0.17, far above the floor
@@ -64,7 +64,7 @@ def test_crop_norm_takes_brightness_and_contrast_out():
 
 
 def test_fit_calibration_recovers_a_known_logistic_model():
-    from edgedrive.learn.sign_classifier import fit_calibration
+    from edgedrive.learn.signs.classifier import fit_calibration
 
     rng = np.random.default_rng(0)
     s = rng.uniform(0.02, 0.98, 20000)
@@ -79,14 +79,14 @@ def test_fit_calibration_recovers_a_known_logistic_model():
 
 
 def test_fit_calibration_refuses_data_without_right_and_wrong_detections():
-    from edgedrive.learn.sign_classifier import fit_calibration
+    from edgedrive.learn.signs.classifier import fit_calibration
 
     with pytest.raises(ValueError, match="both right and wrong"):
         fit_calibration(np.full(20, 0.5), np.full(20, 0.5), np.zeros(20, dtype=bool))
 
 
 def test_calibrated_confidence_increases_with_both_scores():
-    from edgedrive.learn.detector.model import build_detector
+    from edgedrive.learn.signs.model import build_detector
 
     m = build_detector("fcos_cls")
     m.calibration.copy_(torch.tensor([1.5, 0.8, -0.3]))
@@ -96,7 +96,7 @@ def test_calibrated_confidence_increases_with_both_scores():
 
 
 def test_fit_calibration_stays_finite_on_separable_data():
-    from edgedrive.learn.sign_classifier import fit_calibration
+    from edgedrive.learn.signs.classifier import fit_calibration
 
     rng = np.random.default_rng(1)
     s = rng.uniform(0.01, 0.99, 3000)

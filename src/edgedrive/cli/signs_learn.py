@@ -42,7 +42,7 @@ def _cmd_train_signs(a: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--resume: no {CHECKPOINT_NAME} in {a.out} to resume from")
     data = [d for item in a.data for d in split_list(item)]
     configure_threads()  # before torch is imported
-    from edgedrive.learn.detector.train import train_detector
+    from edgedrive.learn.signs.train import train_detector
 
     # --data and --out may be s3:// or gs:// URLs; under torchrun rank 0 alone writes and uploads.
     with training_output(a.out) as out:

@@ -74,7 +74,7 @@ class TrainLineConfig(StrictModel):
 
 
 class TrainDetectorConfig(StrictModel):
-    """A sign detector's training run (``learn.detector.train.train_detector``).
+    """A sign detector's training run (``learn.signs.train.train_detector``).
 
     Each stage stops at the first of its limits: ``box_steps`` (the box stage, or the whole
     one-stage model) or ``classifier_steps`` (``fcos_cls``'s crop classifier), ``epochs`` per
@@ -119,7 +119,7 @@ class TrainDetectorConfig(StrictModel):
     #: metrics ignore detections on them. The default is every reason but ``hidden``.
     box_sign_reasons: tuple[str, ...] = SIGN_IGNORE_REASONS
     #: Train the crop classifier under bfloat16 autocast; None: where it is faster
-    #: (``learn.detector.train_classifier.classifier_bf16_default``).
+    #: (``learn.signs.train_classifier.classifier_bf16_default``).
     classifier_bf16: bool | None = None
 
     @model_validator(mode="after")

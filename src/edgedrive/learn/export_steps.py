@@ -117,12 +117,12 @@ def export_sign_model(
 
     With ``data`` (a boxes dataset) the self-check's reference frames (its val images with the
     most signs) are stored in the model. ``int8`` (needs ``data``): INT8 through the
-    detector's gate (:mod:`edgedrive.learn.detector.quantize`), beside ``out`` as
+    detector's gate (:mod:`edgedrive.learn.signs.quantize`), beside ``out`` as
     ``.int8.onnx``; a rejected model is reported in ``int8_rejected``, not raised.
     """
-    from edgedrive.learn.detector.onnx_export import export_detector_onnx
     from edgedrive.learn.export import embed_detector_selfcheck
     from edgedrive.learn.latency import latency_table
+    from edgedrive.learn.signs.onnx_export import export_detector_onnx
 
     if int8 and data is None:
         raise UserError("--int8 needs --data DATASET (calibration and the accuracy gate)")
@@ -131,7 +131,7 @@ def export_sign_model(
         n = embed_detector_selfcheck(res.fp32, data)
         res.notes.append(f"self-check: {n} reference frames stored")
     if int8:
-        from edgedrive.learn.detector.quantize import DetectorGateError, quantize_detector
+        from edgedrive.learn.signs.quantize import DetectorGateError, quantize_detector
 
         try:
             res.int8_report = quantize_detector(res.fp32, int8_path_for(out), data)

@@ -1,6 +1,6 @@
 """Robot-side road-sign detector: ONNX Runtime, numpy and OpenCV only (no torch).
 
-The model (``edgedrive.learn.detector.export_detector_onnx``) takes one RGB float32 image in
+The model (``edgedrive.learn.signs.onnx_export``) takes one RGB float32 image in
 [0, 1], NCHW, at the size stored in its metadata (300x150 px for the turtlebot4_yolo camera), and does resizing,
 normalization, box decoding and per-class NMS in the graph.
 

@@ -7,7 +7,7 @@ exporter stores a :class:`Reference` under the ONNX metadata key :data:`METADATA
 :func:`check_session` reruns it on this CPU and compares, with the tolerance stored beside them:
 
 * ``kind="line"`` (``edgedrive.learn.quantize``): the line points, in 960x544 frame px;
-* ``kind="detections"`` (``edgedrive.learn.detector``): the sign detections, matched by class,
+* ``kind="detections"`` (``edgedrive.learn.signs``): the sign detections, matched by class,
   their box corners in the model's image px and their scores;
 * ``kind="pilot"`` (``edgedrive.learn.pilot``): the pilot's outputs (steering, throttle), in
   normalised units, each compared on its own; an INT8 pilot's outputs must also stay within

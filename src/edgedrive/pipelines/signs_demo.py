@@ -3,7 +3,7 @@
 1. build the sign-detection data from simulator scenes (:mod:`edgedrive.data.sign_data`):
    train/val scenes under training conditions, test scenes under held-out conditions; export it
    to YOLO format too;
-2. train the detector (:func:`edgedrive.learn.detector.train.train_detector`) for a fixed
+2. train the detector (:func:`edgedrive.learn.signs.train.train_detector`) for a fixed
    number of steps (``TrainDetectorConfig``'s defaults, about 15 minutes on 2 idle cores;
    ``quick``: :data:`QUICK_STEPS`, under a minute), so that a seed gives the same model however
    busy the machine is, and export it to ONNX;
@@ -114,9 +114,9 @@ def _run_signs_demo(
     from edgedrive.learn.runtime import configure_threads
 
     configure_threads()  # before the training step imports torch
-    from edgedrive.learn.detector.evaluate import evaluate_onnx
-    from edgedrive.learn.detector.train import train_detector
     from edgedrive.learn.export_steps import export_sign_model
+    from edgedrive.learn.signs.evaluate import evaluate_onnx
+    from edgedrive.learn.signs.train import train_detector
     from edgedrive.perception.yolo_onnx import open_sign_detector
 
     timer = StepTimer()

@@ -3,7 +3,7 @@
 :func:`draw_sign_face` returns a square BGRA uint8 image whose alpha is the sign's shape. The
 simulator pastes it on a vertical plane of :data:`SIGN_SIZE_M` x :data:`SIGN_SIZE_M` whose bottom
 edge is :data:`SIGN_POST_HEIGHT_M` above the floor; the synthetic compositor
-(``edgedrive.learn.sign_synth``) uses the same faces.
+(``edgedrive.learn.signs.synth``) uses the same faces.
 
 The seed's detector confused left and right U-turns 25% of the time, so direction-bearing
 classes are made as distinct as a shape can be:

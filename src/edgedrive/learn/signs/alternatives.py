@@ -1,6 +1,6 @@
 """Detector architectures kept for comparison only: never the default, not used by any pipeline.
 
-``ssd_tiny`` (SSD on :class:`~edgedrive.learn.detector.model.TinyFPNBackbone`), ``ssdlite``
+``ssd_tiny`` (SSD on :class:`~edgedrive.learn.signs.model.TinyFPNBackbone`), ``ssdlite``
 (SSDlite, MobileNetV3-Large) and ``fcos`` / ``retinanet`` (MobileNetV3-Large FPN) are the
 architectures docs/detector.md measures the default against; they stay buildable (and
 trainable through ``TrainDetectorConfig.arch``) so those measurements can be repeated.
@@ -18,7 +18,7 @@ from torchvision.models.detection.backbone_utils import mobilenet_backbone
 from torchvision.models.detection.ssd import SSD, SSDHead
 from torchvision.models.detection.transform import GeneralizedRCNNTransform
 
-from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH
+from edgedrive.learn.signs.synth import IMAGE_HEIGHT, IMAGE_WIDTH
 
 #: Network input (width, height) px of each alternative.
 ALTERNATIVE_INPUT_SIZES: Final[dict[str, tuple[int, int]]] = {
@@ -37,7 +37,7 @@ SSD_TINY_RATIOS: Final = (1.0, 1.4)
 def build_alternative(arch: str, n: int, w: int, h: int) -> nn.Module:
     """A randomly initialised ``arch`` detector for ``n`` network classes (background
     included) at (w, h) px input."""
-    from edgedrive.learn.detector.model import TinyFPNBackbone
+    from edgedrive.learn.signs.model import TinyFPNBackbone
 
     if arch == "ssd_tiny":
         bb = TinyFPNBackbone(fpn_channels=SSD_TINY_FPN_CHANNELS)

@@ -2,7 +2,7 @@
 
 :func:`train_detector` trains the box stage (AdamW, warm-up and cosine, gradient clipping),
 then for ``fcos_cls`` the crop classifier (:mod:`.train_classifier`), calibrates the
-confidence on val (:mod:`edgedrive.learn.sign_classifier`), and writes the checkpoint, the
+confidence on val (:mod:`edgedrive.learn.signs.classifier`), and writes the checkpoint, the
 metrics on val and test, the confusion matrices and the config.
 """
 
@@ -24,26 +24,26 @@ from edgedrive.errors import UserError
 from edgedrive.eval.detection_metrics import box_iou, ignored_predictions
 from edgedrive.learn import distributed as ddp
 from edgedrive.learn.configs import TrainDetectorConfig
-from edgedrive.learn.detector.augment import Augment
-from edgedrive.learn.detector.evaluate import evaluate_split, predict_torch
-from edgedrive.learn.detector.model import (
+from edgedrive.learn.distributed import DistContext
+from edgedrive.learn.signs.augment import Augment
+from edgedrive.learn.signs.classifier import TwoStageSignDetector, fit_calibration
+from edgedrive.learn.signs.evaluate import evaluate_split, predict_torch
+from edgedrive.learn.signs.model import (
     box_stage,
     build_detector,
     checkpoint_meta,
     load_detector_checkpoint,
     save_detector_checkpoint,
 )
-from edgedrive.learn.detector.samples import as_input, gt_of, load_rgb, read_training_samples
-from edgedrive.learn.detector.schedule import Limit, lr_at, now
-from edgedrive.learn.detector.train_classifier import (
+from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb, read_training_samples
+from edgedrive.learn.signs.schedule import Limit, lr_at, now
+from edgedrive.learn.signs.synth import BoxSample
+from edgedrive.learn.signs.train_classifier import (
     classifier_bf16_default,
     fit_classifier,
     rng_state,
     set_rng_state,
 )
-from edgedrive.learn.distributed import DistContext
-from edgedrive.learn.sign_classifier import TwoStageSignDetector, fit_calibration
-from edgedrive.learn.sign_synth import BoxSample
 
 CHECKPOINT_NAME = "detector.pt"
 METRICS_NAME = "metrics.json"

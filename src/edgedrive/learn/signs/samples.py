@@ -19,7 +19,7 @@ import torch
 
 from edgedrive.errors import UserError
 from edgedrive.eval.detection_metrics import ImageBoxes
-from edgedrive.learn.sign_synth import (
+from edgedrive.learn.signs.synth import (
     IMAGE_HEIGHT,
     IMAGE_WIDTH,
     BoxSample,

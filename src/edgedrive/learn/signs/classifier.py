@@ -122,7 +122,7 @@ class TwoStageSignDetector(nn.Module):
     ``forward(images)`` (a list of (3, H, W) RGB tensors in [0, 1]) returns one dict per image
     with ``boxes`` (N, 4) xyxy px, ``scores`` (N,) calibrated confidence and ``labels`` (N,)
     = class id + 1 (torchvision's convention), N <= ``max_crops``. Training of the two parts is
-    separate (``edgedrive.learn.detector.train_detector``).
+    separate (``edgedrive.learn.signs.train_detector``).
     """
 
     def __init__(self, detector: nn.Module, classifier: SignClassifier, max_crops: int = MAX_CROPS):

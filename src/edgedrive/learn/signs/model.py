@@ -3,10 +3,10 @@
 The default (``arch="fcos_cls"``) is two stages: a one-class torchvision FCOS (anchor-free;
 its own head with GroupNorm, focal/GIoU/centerness losses, target assignment and NMS) on
 :class:`TinyFPNBackbone` proposes sign boxes, and a crop classifier
-(:mod:`edgedrive.learn.sign_classifier`) names them. ``"fcos_tiny"`` is the same FCOS with
+(:mod:`edgedrive.learn.signs.classifier`) names them. ``"fcos_tiny"`` is the same FCOS with
 ten classes and no classifier. Both take seed 002's 300x150 px images at their native size
 and are built with random weights (nothing is downloaded). The architectures kept only for
-comparison are in :mod:`edgedrive.learn.detector.alternatives`; docs/detector.md has the
+comparison are in :mod:`edgedrive.learn.signs.alternatives`; docs/detector.md has the
 measurements behind every choice.
 
 The checkpoint is a plain dict of tensors and primitives (``torch.load(weights_only=True)``):
@@ -31,8 +31,8 @@ from torchvision.ops import FeaturePyramidNetwork
 
 from edgedrive.errors import UserError
 from edgedrive.learn.configs import DetectorArch
-from edgedrive.learn.detector.alternatives import ALTERNATIVE_INPUT_SIZES, build_alternative
-from edgedrive.learn.sign_classifier import (
+from edgedrive.learn.signs.alternatives import ALTERNATIVE_INPUT_SIZES, build_alternative
+from edgedrive.learn.signs.classifier import (
     DEFAULT_CLASSIFIER_NORM,
     MAX_CROPS,
     ClassifierNorm,
@@ -40,7 +40,7 @@ from edgedrive.learn.sign_classifier import (
     TwoStageSignDetector,
     conv_bn_relu,
 )
-from edgedrive.learn.sign_synth import IMAGE_HEIGHT, IMAGE_WIDTH
+from edgedrive.learn.signs.synth import IMAGE_HEIGHT, IMAGE_WIDTH
 from edgedrive.signs import SIGN_CLASSES
 
 Arch = DetectorArch

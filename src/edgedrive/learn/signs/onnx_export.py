@@ -16,12 +16,12 @@ from typing import Final
 import torch
 from torch import nn
 
-from edgedrive.learn.detector.model import (
+from edgedrive.learn.signs.classifier import TwoStageSignDetector
+from edgedrive.learn.signs.model import (
     CHECKPOINT_FORMAT,
     box_stage,
     load_detector_checkpoint,
 )
-from edgedrive.learn.sign_classifier import TwoStageSignDetector
 
 DEFAULT_OPSET: Final = 17
 ONNX_INPUT: Final = "input"

@@ -1,7 +1,7 @@
 """The crop classifier's training: crops of jittered boxes and of background, and its loop.
 
 The crops are cut with the same ``roi_align`` as at run time
-(:func:`edgedrive.learn.sign_classifier.crop`), around perturbed copies of each labelled box
+(:func:`edgedrive.learn.signs.classifier.crop`), around perturbed copies of each labelled box
 (what an imperfect box stage proposes) and around random background patches.
 """
 
@@ -18,12 +18,12 @@ from torch import nn
 
 from edgedrive.errors import UserError
 from edgedrive.learn import distributed as ddp
-from edgedrive.learn.detector.augment import Photometric
-from edgedrive.learn.detector.samples import as_input, ignored_xyxy, load_rgb, xyxy
-from edgedrive.learn.detector.schedule import Limit, lr_at, now
 from edgedrive.learn.distributed import DistContext
-from edgedrive.learn.sign_classifier import SignClassifier, crop, square_rois
-from edgedrive.learn.sign_synth import BoxSample
+from edgedrive.learn.signs.augment import Photometric
+from edgedrive.learn.signs.classifier import SignClassifier, crop, square_rois
+from edgedrive.learn.signs.samples import as_input, ignored_xyxy, load_rgb, xyxy
+from edgedrive.learn.signs.schedule import Limit, lr_at, now
+from edgedrive.learn.signs.synth import BoxSample
 from edgedrive.signs import MIRROR_SYMMETRIC, flip_permutation
 
 

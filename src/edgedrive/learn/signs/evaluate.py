@@ -20,8 +20,8 @@ from edgedrive.eval.detection_metrics import (
     recall_by_height,
     save_confusion_png,
 )
-from edgedrive.learn.detector.samples import as_input, gt_of, load_rgb
-from edgedrive.learn.sign_synth import BoxSample, read_boxes_dataset
+from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb
+from edgedrive.learn.signs.synth import BoxSample, read_boxes_dataset
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 
