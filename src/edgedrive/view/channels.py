@@ -224,7 +224,8 @@ def line_annotations(
     points: Iterable[LinePoint] = (),
 ) -> Any:
     """The crop band (rows top..bottom of the frame) outlined, and each finite line point as a
-    circle with its label: ground truth green, an estimate cyan."""
+    circle with its label: ground truth green, an estimate cyan. A point with a non-finite
+    coordinate (a lost line) is ``<label>: lost`` written inside the band's top-left corner."""
     fm = _fm()
     ts = timestamp(stamp_s)
     top, bottom = crop_rows
@@ -242,10 +243,22 @@ def line_annotations(
         thickness=2.0,
     )
     circles, texts = [], []
+    lost = 0
     for p in points:
-        if not (math.isfinite(p.x_px) and math.isfinite(p.y_px)):
-            continue
         color = _color(_GREEN if p.label == "truth" else _CYAN)
+        if not (math.isfinite(p.x_px) and math.isfinite(p.y_px)):
+            texts.append(
+                fm.TextAnnotation(
+                    timestamp=ts,
+                    position=fm.Point2(x=8.0, y=float(top) + 20.0 + 18.0 * lost),
+                    text=f"{p.label}: lost",
+                    font_size=14.0,
+                    text_color=color,
+                    background_color=_color((0, 0, 0, 0.5)),
+                )  # fmt: skip
+            )
+            lost += 1
+            continue
         x, y = float(p.x_px), float(p.y_px) + top
         pos = fm.Point2(x=x, y=y)
         circles.append(

@@ -7,6 +7,16 @@ Subscribes ``image_raw`` (sensor_msgs/Image: bgr8, rgb8, mono8 or nv12) and
 with the frame's stamp, and publishes ``cmd_vel`` (Twist). With ``debug_image``, also
 ``~/debug_image`` with the line point drawn.
 
+**Its estimate** (for the live view, a recorder, a plot), after each command:
+``line/estimate`` (geometry_msgs/PointStamped, reliable, depth 10): the header is the frame's
+stamp and frame_id; ``point.x``, ``point.y`` the line point in pixels of the frame received
+(x right, y down from its top-left corner; the camera profile's size), NaN both when the line
+is lost; ``point.z`` the detector's confidence in [0, 1] (0 when lost): no standard message
+has a 2-D image point with a score, and PointStamped plots in any ROS tool. A frame that is
+dropped or refused has no estimate. ``line/crop`` (sensor_msgs/RegionOfInterest, reliable,
+transient local: a subscriber that joins later still gets it), once at start: the rows the
+detector sees, ``y_offset`` its top row and ``height`` its rows, the frame's full width.
+
 Safety: when no frame has arrived for ``image_timeout`` s since the last one (the publisher
 died, the camera stalled), a zero Twist every ``watchdog_period`` s. Both are on the node's
 clock: wall time on a robot; simulated time under ``use_sim_time``, so that a lock-step
@@ -56,13 +66,41 @@ from edgedrive.perception.line import LineEstimate
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.camera_line import CameraLineDetector, FrameSizeError
 from edgedrive.ros.msgs import rclpy_classes
-from edgedrive.ros.qos import image_qos, sensor_qos
+from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
 from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
 from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.ros.watchdog import stop_when_stale
 from edgedrive.types import STOP, Image, Twist
+
+
+def estimate_to_msg(stamp_s: float, frame_id: str, est: LineEstimate, classes: Any) -> Any:
+    """geometry_msgs/PointStamped of an estimate in the frame's pixels (module docstring)."""
+    from geometry_msgs.msg import Point, PointStamped
+
+    nan = float("nan")
+    x, y = (nan, nan) if est.lost else (float(est.x_px), float(est.y_px))
+    conf = 0.0 if est.lost else float(est.confidence)
+    return PointStamped(header=m.header(stamp_s, frame_id, classes), point=Point(x=x, y=y, z=conf))
+
+
+def estimate_from_msg(msg: Any) -> tuple[float, float, float, float]:
+    """(stamp s, x px, y px, confidence) of a ``line/estimate`` message; x, y NaN when lost."""
+    p = msg.point
+    return m.stamp_of(msg.header), float(p.x), float(p.y), float(p.z)
+
+
+def crop_qos() -> Any:
+    """``line/crop``'s QoS: reliable, transient local, depth 1 (a latched value)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def draw_estimate(img: Image, est: LineEstimate) -> np.ndarray:
@@ -137,6 +175,16 @@ class LineFollowerNode(NodeAdapter):
             self.node.create_publisher(ImageMsg, "~/debug_image", sensor_qos())
             if p["debug_image"]
             else None
+        )
+        from geometry_msgs.msg import PointStamped
+        from sensor_msgs.msg import RegionOfInterest
+
+        self.estimate_pub = self.node.create_publisher(PointStamped, "line/estimate", command_qos())
+        self.crop_pub = self.node.create_publisher(RegionOfInterest, "line/crop", crop_qos())
+        self.crop_pub.publish(
+            RegionOfInterest(
+                x_offset=0, y_offset=int(top), height=int(bottom - top), width=int(spec.width)
+            )
         )
         frames = image_qos(str(p["image_qos"]))
         self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
@@ -228,6 +276,10 @@ class LineFollowerNode(NodeAdapter):
             self.publish(STOP)
             return
         self.publish(self.controller.step(est_camera if self.pursuit else est_contract, img.stamp))
+        # After the command, so that it costs the robot's reaction nothing.
+        self.estimate_pub.publish(
+            estimate_to_msg(img.stamp, msg.header.frame_id, est_camera, self.classes)
+        )
         if self.debug_pub is not None:
             dbg = Image(stamp=img.stamp, data=draw_estimate(img, est_camera), encoding="bgr8")
             self.debug_pub.publish(m.image_to_msg(dbg, self.classes))

@@ -2,16 +2,25 @@
 
 Subscribes ``image_raw`` (Image, JPEG-encoded here) and ``image_raw/compressed`` (passed
 through as it is), ``detections`` (edgedrive_msgs/SignDetections), ``sim/ground_truth`` (its
-line point), ``scan``, ``odom``, ``cmd_vel_in`` and ``cmd_vel`` (the commands into and out of
+line point), ``line/estimate`` and ``line/crop`` (the line follower's estimate and crop,
+:mod:`edgedrive.ros.nodes.line_follower`), ``scan``, ``odom``, ``cmd_vel_in`` and ``cmd_vel`` (the commands into and out of
 the collision monitor), ``collision_monitor/state`` (its JSON) and ``/diagnostics``; serves
 them with :class:`~edgedrive.view.channels.ViewChannels` on a foxglove-sdk WebSocket at
 ``host``:``port`` (127.0.0.1:8765; port 0 picks a free one; the URL is printed on stdout).
 ``world`` (a world name or YAML, empty for none) is drawn as the map, moving obstacles where
 their motion puts them on this node's clock; ``camera`` (a camera profile) gives the
-line-follower crop outlined on the image; ``collision_profile`` the zones drawn around the
+line-follower crop outlined on the image until the line follower's own ``line/crop`` arrives;
+``collision_profile`` the zones drawn around the
 robot and the lidar's mounting (base_link -> laser).
 
-Every subscription is best effort, so it matches reliable and best-effort publishers alike and
+The line channel (``/camera/line``) is drawn from each line estimate, stamped with the frame
+it was made on, the estimate cyan (``line 0.93``: its confidence; ``line: lost`` when lost),
+the latest ground truth green beside it; while no estimate has come for
+:data:`ESTIMATE_FRESH_S`, it is drawn with each camera frame (the crop and the ground truth),
+as before a line follower runs. At most ``max_image_rate`` line messages a second go out.
+
+Every subscription but ``line/crop``'s (reliable, transient local, as it is published) is
+best effort, so it matches reliable and best-effort publishers alike and
 never slows a publisher down; at most ``max_image_rate`` frames a second are encoded, and
 nothing is converted for a channel no client watches. A message that cannot be converted is
 counted by reason (``/diagnostics``'s ``dropped.*``) and skipped. The node commands nothing:
@@ -33,6 +42,9 @@ from edgedrive.view.server import ViewServer
 
 MAP_PERIOD_S = 1.0  # static map re-sent for clients that join late
 MOVING_PERIOD_S = 0.1
+#: s after the last line estimate during which the camera frames no longer draw the line
+#: channel (the estimates do): a follower that stops is seen as gone, not frozen.
+ESTIMATE_FRESH_S = 1.0
 
 
 def _best_effort(depth: int) -> Any:
@@ -112,6 +124,9 @@ class ViewBridgeNode(NodeAdapter):
         self._frame_period = 1.0 / float(p["max_image_rate"])
         self._next_frame = 0.0
         self._truth: LinePoint | None = None
+        self._next_line = 0.0
+        self._last_estimate: float | None = None  # monotonic s of the last line estimate
+        self.line_crop_source = f"camera profile {p['camera']}"
         self._laser_frame = "laser"
         self._active: list[str] = []
 
@@ -134,6 +149,13 @@ class ViewBridgeNode(NodeAdapter):
         else:
             sub(msgs.SignDetections, "detections", self._on_detections, rest)
             sub(msgs.GroundTruth, "sim/ground_truth", self._on_truth, rest)
+        from geometry_msgs.msg import PointStamped
+        from sensor_msgs.msg import RegionOfInterest
+
+        from edgedrive.ros.nodes.line_follower import crop_qos
+
+        sub(PointStamped, "line/estimate", self._on_estimate, rest)
+        sub(RegionOfInterest, "line/crop", self._on_crop, crop_qos())
         self.node.create_timer(MAP_PERIOD_S, self._send_map)
         if self.map is not None and self.map.has_moving:
             self.node.create_timer(MOVING_PERIOD_S, self._send_moving)
@@ -151,8 +173,54 @@ class ViewBridgeNode(NodeAdapter):
         return True
 
     def _line(self, stamp: float) -> None:
+        """The line channel with a camera frame, unless the estimates draw it."""
+        fresh = self._last_estimate is not None and (
+            time.monotonic() - self._last_estimate < ESTIMATE_FRESH_S
+        )
+        if fresh:
+            return
         pts = [self._truth] if self._truth is not None else []
         self.channels.log_line(stamp, self.crop_rows, self.width, pts)
+
+    def _on_estimate(self, msg: Any) -> None:
+        from edgedrive.ros.nodes.line_follower import estimate_from_msg
+
+        t0 = time.perf_counter()
+        self.telemetry.on_input()
+        self._last_estimate = time.monotonic()
+        if not self.channels.wanted("line"):
+            return
+        now = time.monotonic()
+        if now < self._next_line:
+            return
+        self._next_line = now + self._frame_period
+        stamp, x, y, confidence = estimate_from_msg(msg)
+        top = self.crop_rows[0]
+        lost = not (math.isfinite(x) and math.isfinite(y))
+        label = "line" if lost else f"line {confidence:.2f}"
+        # The view's line points are in crop pixels; the estimate is in the frame's.
+        pts = [LinePoint(x, y - top, label)]
+        if self._truth is not None:
+            pts.insert(0, self._truth)
+        self.channels.log_line(stamp, self.crop_rows, self.width, pts)
+        self._done(t0)
+
+    def _on_crop(self, msg: Any) -> None:
+        self.telemetry.on_input()
+        top, height, width = int(msg.y_offset), int(msg.height), int(msg.width)
+        if height <= 0 or width <= 0:
+            self.telemetry.on_drop("bad_crop")
+            self.node.get_logger().warn(f"line/crop skipped: {width}x{height} px")
+            return
+        crop = (top, top + height)
+        if (crop, width) != (self.crop_rows, self.width):
+            self.node.get_logger().info(
+                f"line crop rows {crop[0]}..{crop[1]} of {width} px, from line/crop "
+                f"({self.line_crop_source} said {self.crop_rows[0]}..{self.crop_rows[1]} "
+                f"of {self.width} px)"
+            )
+        self.crop_rows, self.width = crop, width
+        self.line_crop_source = "line/crop"
 
     def _on_image(self, msg: Any) -> None:
         t0 = time.perf_counter()
