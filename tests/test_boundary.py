@@ -70,3 +70,105 @@ def test_the_hardware_drivers_import_no_ros_sim_or_training():
     """Cameras and motor drivers are plain classes; the nodes in edgedrive.ros wire them."""
     forbidden = ("rclpy", "edgedrive.ros", "edgedrive.sim", "edgedrive.learn", "torch")
     assert _offenders("hardware", forbidden) == []
+
+
+# The training code, one package per model kind (docs/architecture.md, "Model kinds").
+MODEL_KINDS = ("line", "pilot", "signs")
+
+#: The modules that stay at edgedrive.learn because more than one kind uses them (or, for
+#: models/export/quantize/x3_toolchain, the line model's export path that the others reuse).
+#: A module for one kind goes into learn/<kind>/, not here.
+LEARN_SHARED = {
+    "__init__.py",
+    "configs.py",
+    "distributed.py",
+    "export.py",
+    "export_steps.py",
+    "int8_rewrites.py",
+    "latency.py",
+    "models.py",
+    "plots.py",
+    "quantize.py",
+    "quiet_export.py",
+    "runtime.py",
+    "x3_toolchain.py",
+}
+
+#: The packages outside learn/ that may import it: the CLI verbs and the demos.
+LEARN_USERS = ("cli", "pipelines")
+
+#: The code that runs on the robot, where torch is not installed (a robot installs the
+#: runtime extra: onnxruntime, numpy, OpenCV).
+ROBOT_SIDE = (
+    "perception",
+    "control",
+    "hardware",
+    "teleop",
+    "ros",
+    "camera.py",
+    "contract.py",
+    "geometry.py",
+    "messages.py",
+    "signs.py",
+    "types.py",
+)
+
+
+def _src():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[1] / "src" / "edgedrive"
+
+
+def _importers(paths, forbidden: tuple[str, ...]) -> list[str]:
+    """'file imports module' for each import of a forbidden module (or below it) in paths."""
+    src = _src()
+    return [
+        f"{p.relative_to(src)} imports {m}"
+        for p in sorted(paths)
+        for m in sorted(_imports(p))
+        if any(m == f or m.startswith(f + ".") for f in forbidden)
+    ]
+
+
+def test_learn_holds_one_package_per_model_kind_and_the_shared_modules():
+    learn = _src() / "learn"
+    for kind in MODEL_KINDS:
+        assert (learn / kind / "__init__.py").is_file(), f"learn/{kind}/ is not a package"
+        assert (learn / kind / "train.py").is_file(), f"learn/{kind}/ has no train.py"
+    assert (learn / "pilot" / "dagger.py").is_file()
+    top = {p.name for p in learn.iterdir() if p.suffix == ".py"}
+    packages = {p.name for p in learn.iterdir() if (p / "__init__.py").is_file()}
+    assert top - LEARN_SHARED == set(), "a module for one model kind belongs in learn/<kind>/"
+    assert packages == set(MODEL_KINDS)
+
+
+def test_each_model_kind_imports_no_other_kind():
+    learn = _src() / "learn"
+    for kind in MODEL_KINDS:
+        others = tuple(f"edgedrive.learn.{k}" for k in MODEL_KINDS if k != kind)
+        assert _importers((learn / kind).rglob("*.py"), others) == [], kind
+
+
+def test_only_the_cli_and_the_pipelines_import_learn():
+    """The training extra (torch) stays optional: no library module outside learn/ needs it."""
+    src = _src()
+    outside = [
+        p for p in src.rglob("*.py") if p.relative_to(src).parts[0] not in ("learn", *LEARN_USERS)
+    ]
+    assert len(outside) > 100  # the walk found the tree
+    assert _importers(outside, ("edgedrive.learn",)) == []
+
+
+def test_the_robot_side_imports_no_torch_and_no_training_code():
+    """Every import statement (function-level ones too), not only what an import loads."""
+    src = _src()
+    paths = [
+        p
+        for name in ROBOT_SIDE
+        for p in ((src / name).rglob("*.py") if (src / name).is_dir() else [src / name])
+    ]
+    assert all(p.is_file() for p in paths)
+    assert any(p.relative_to(src).parts[0] == "ros" for p in paths)
+    forbidden = ("torch", "torchvision", "edgedrive.learn")
+    assert _importers(paths, forbidden) == []
