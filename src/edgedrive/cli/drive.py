@@ -8,6 +8,7 @@ import threading
 from pathlib import Path
 
 from edgedrive.cli.common import CONDITION_HELP, SEED_HELP, WORLD_HELP, number, verb
+from edgedrive.cli.teleop import add_cmd_type, cmd_type_of
 from edgedrive.control.teleop import ON_STOP_CHOICES, silent_on_stop
 from edgedrive.errors import UserError
 
@@ -111,6 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="--ros: publish edgedrive_msgs/CarCommand (a car) instead of a Twist",
     )
+    add_cmd_type(p, "--cmd-topic", "--ros: ")
     p.add_argument(
         "--max-speed",
         type=number(float, 0.0, 20.0, above=True),
@@ -168,7 +170,8 @@ def _cmd_drive(a: argparse.Namespace) -> int:
         silent = silent_on_stop(a.on_stop, a.cmd_topic)
         estop_topic = None if a.estop_topic.lower() == "none" else a.estop_topic
         source = RosSource(
-            a.image_topic, a.cmd_topic, car=a.car, max_speed=a.max_speed, max_turn=a.max_turn,
+            a.image_topic, a.cmd_topic, cmd_type=cmd_type_of(a), max_speed=a.max_speed,
+            max_turn=a.max_turn,
             estop_topic=estop_topic, silent_on_stop=silent,
         )  # fmt: skip
         print(

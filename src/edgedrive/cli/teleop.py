@@ -9,9 +9,39 @@ import time
 from edgedrive.cli.common import number, verb
 from edgedrive.control.teleop import ON_STOP_CHOICES
 from edgedrive.errors import UserError
+from edgedrive.ros.velocity import VelocityType
 
 RATE = number(float, 0.0, 1000.0, above=True)
 SPEED = number(float, 0.0, 20.0, above=True)
+
+
+#: ``--cmd-type``'s choices: the nodes' ``cmd_type`` values (:mod:`edgedrive.ros.velocity`,
+#: ROS-free), no other spelling.
+CMD_TYPE_CHOICES: tuple[str, ...] = tuple(str(k) for k in VelocityType)
+
+
+def add_cmd_type(
+    p: argparse.ArgumentParser, topic: str = "--topic", prefix: str = "", flag: str = "--car"
+) -> None:
+    """``--cmd-type {twist,twist_stamped,car}`` on ``p``: what ``topic`` carries, beside the
+    older ``flag`` (= car); ``prefix`` starts the help (``--ros: ``)."""
+    p.add_argument(
+        "--cmd-type",
+        choices=CMD_TYPE_CHOICES,
+        default=None,
+        help=f"{prefix}what {topic} carries: twist (geometry_msgs/Twist), twist_stamped "
+        "(geometry_msgs/TwistStamped, stamped with the node's clock in base_link: a Create 3 "
+        f"on Jazzy, Nav2) or car (edgedrive_msgs/CarCommand; {flag} is the older form) "
+        f"(default: twist, or car with {flag})",
+    )
+
+
+def cmd_type_of(a: argparse.Namespace, flag: str = "--car") -> str:
+    """``--cmd-type``, else ``car`` with the older ``flag`` (``a.car``), else ``twist``; the two
+    given and disagreeing is a UserError naming both."""
+    if a.cmd_type and a.car and a.cmd_type != "car":
+        raise UserError(f"{flag} and --cmd-type {a.cmd_type} disagree: give --cmd-type only")
+    return a.cmd_type or ("car" if a.car else "twist")
 
 
 def _ros_params(params: dict[str, object]) -> list[str]:
@@ -30,6 +60,7 @@ def _ros_params(params: dict[str, object]) -> list[str]:
 
 
 def _cmd_keyboard(a: argparse.Namespace) -> int:
+    a.cmd_type = cmd_type_of(a)
     if a.ros:
         import threading
 
@@ -39,7 +70,7 @@ def _cmd_keyboard(a: argparse.Namespace) -> int:
         stop = threading.Event()
         params = {
             "topic": a.topic or "",
-            "car": a.car,
+            "cmd_type": a.cmd_type,
             "rate": a.rate,
             "speed": a.speed,
             "turn": a.turn,
@@ -69,7 +100,7 @@ def _keyboard_local(a: argparse.Namespace) -> int:
                 if k is not None:
                     core.key("\x04" if k == EOF else k, now)
                     core.drain(term.read_key, now)
-                if a.car:
+                if a.cmd_type == "car":
                     c = core.car_command(now)
                     shown = f"steering {c.steering:+.2f} throttle {c.throttle:+.2f}"
                 else:
@@ -119,6 +150,7 @@ def _cmd_gamepad(a: argparse.Namespace) -> int:
     if a.replay:  # an s3:// or gs:// recording fetched, hash-checked
         a.replay = str(input_file(a.replay))
     mapping = _mapping(a)  # a bad mapping fails before any device is touched
+    a.cmd_type = cmd_type_of(a)
     if not a.device and not a.replay:
         found = events.list_devices()
         if not found:
@@ -142,7 +174,7 @@ def _cmd_gamepad(a: argparse.Namespace) -> int:
             "device": a.device or "",
             "replay": a.replay or "",
             "topic": a.topic or "",
-            "car": a.car,
+            "cmd_type": a.cmd_type,
             "rate": a.rate,
         }
         if a.deadzone is not None or a.max_throttle is not None or a.deadman:
@@ -219,19 +251,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "keyboard",
         "teleop_twist_keyboard's keys on this terminal (works over ssh)",
         "edgedrive teleop keyboard --ros\nedgedrive teleop keyboard --ros --car --topic /cmd_car\n"
+        "edgedrive teleop keyboard --ros --cmd-type twist_stamped   # a Create 3 on Jazzy\n"
         "edgedrive teleop keyboard --ros --car --topic /teleop   # in front of a pilot node",
         description="u i o / j k l / m , . move, k or any other key stops, q/z w/x e/c change "
         "the speeds, Ctrl-C or Ctrl-D quits. With --ros, publishes geometry_msgs/Twist (or "
-        "edgedrive_msgs/CarCommand with --car) at --rate Hz; while stopped and on exit (Ctrl-C, "
+        "the --cmd-type given: TwistStamped, or edgedrive_msgs/CarCommand) at --rate Hz; while stopped and on exit (Ctrl-C, "
         "Ctrl-D, SIGTERM, stdin closed) zero commands, or nothing in front of a pilot node "
         "(--on-stop), and the stop held on --estop-topic. No key for --key-timeout s stops "
         "the motion (hold a key down to keep moving). Without --ros it shows the commands only.",
     )
     s.add_argument("--ros", action="store_true", help="publish over ROS 2 (the ros extra)")
     s.add_argument(
-        "--topic", default=None, help="command topic (default: /cmd_vel, or /cmd_car with --car)"
+        "--topic", default=None, help="command topic (default: /cmd_vel, or /cmd_car for car)"
     )
     s.add_argument("--car", action="store_true", help="send edgedrive_msgs/CarCommand")
+    add_cmd_type(s)
     s.add_argument("--rate", type=RATE, default=20.0, help="commands per s")
     s.add_argument("--speed", type=SPEED, default=0.2, help="starting linear speed, m/s")
     s.add_argument("--turn", type=SPEED, default=1.0, help="starting angular speed, rad/s")
@@ -308,9 +342,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--show", action="store_true", help="print every axis and button as mapped")
     s.add_argument("--ros", action="store_true", help="publish over ROS 2 (the ros extra)")
     s.add_argument(
-        "--topic", default=None, help="command topic (default: /cmd_vel, or /cmd_car with --car)"
+        "--topic", default=None, help="command topic (default: /cmd_vel, or /cmd_car for car)"
     )
     s.add_argument("--car", action="store_true", help="send edgedrive_msgs/CarCommand")
+    add_cmd_type(s)
     s.add_argument("--rate", type=RATE, default=50.0, help="readings per s")
     s.add_argument(
         "--deadzone",

@@ -1,10 +1,12 @@
 """The drive app on a ROS 2 robot: the mux's command published, the camera subscribed.
 
 A thin adapter (:class:`RosSource`, the same shape as :class:`~edgedrive.web.sources.SimSource`):
-each :meth:`RosSource.step` publishes the command on ``cmd_topic`` (a Twist, throttle x
-``max_speed`` m/s and steering x ``max_turn`` rad/s, or with ``car`` an
-edgedrive_msgs/CarCommand) and returns the newest frame from ``image_topic`` (a topic ending
-in ``/compressed`` is read as CompressedImage). A frame older than ``image_timeout_s`` is not
+each :meth:`RosSource.step` publishes the command on ``cmd_topic`` as ``cmd_type``, the one
+velocity type choice of :mod:`edgedrive.ros.velocity`: ``twist`` (throttle x ``max_speed`` m/s
+and steering x ``max_turn`` rad/s), ``twist_stamped`` (the same, stamped with the node's clock
+in ``base_link``) or ``car`` (edgedrive_msgs/CarCommand; ``car=True`` is the older form), and
+returns the newest frame from ``image_topic`` (a topic ending in ``/compressed`` is read as
+CompressedImage). A frame older than ``image_timeout_s`` is not
 handed on (the frame's image is None), so a pilot never drives on a dead camera: the mux stops
 in a pilot mode. ROS starts through :func:`edgedrive.ros.context.ros_context`, so discovery
 stays on this host unless the user chose a range.
@@ -31,6 +33,7 @@ from typing import Any
 
 from edgedrive import messages as m
 from edgedrive.ros.context import ros_context
+from edgedrive.ros.velocity import VelocityType, resolve_cmd_type, velocity_to_msg
 from edgedrive.types import CarCommand, Image, Twist
 from edgedrive.web.sources import Frame, car_to_twist
 
@@ -43,6 +46,7 @@ class RosSource:
         image_topic: str = "/image_raw",
         cmd_topic: str = "/cmd_vel",
         *,
+        cmd_type: VelocityType | str | None = None,
         car: bool = False,
         max_speed: float = 0.3,
         max_turn: float = 1.5,
@@ -56,9 +60,13 @@ class RosSource:
         from edgedrive.ros.msgs import message_class, rclpy_classes
         from edgedrive.ros.qos import command_qos, sensor_qos
 
-        self.name = f"ROS 2: {image_topic} -> {cmd_topic}"
+        # An unknown cmd_type, or car=True beside another, fails before ROS starts.
+        self.kind = resolve_cmd_type(
+            "drive", {"cmd_type": cmd_type or "", "car": car}, VelocityType.TWIST
+        )
+        self.name = f"ROS 2: {image_topic} -> {cmd_topic} ({self.kind})"
         self.period_s = period_s
-        self.is_car = car
+        self.is_car = self.kind is VelocityType.CAR
         self.max_speed, self.max_turn = max_speed, max_turn
         self.image_timeout_s = image_timeout_s
         self.silent_on_stop = silent_on_stop
@@ -71,12 +79,13 @@ class RosSource:
 
         self.classes = rclpy_classes()
         self.node = rclpy.create_node("edgedrive_drive", context=ctx)
-        if car and m.CAR_COMMAND not in self.classes:
+        if self.is_car and m.CAR_COMMAND not in self.classes:
             self.close()
             raise UserError(
-                "--car needs edgedrive_msgs/CarCommand, which is not built: run tools/build-msgs"
+                "cmd_type car (--cmd-type car, --car) needs edgedrive_msgs/CarCommand, which is "
+                "not built: run tools/build-msgs"
             )
-        cmd_cls = self.classes[m.CAR_COMMAND] if car else self.classes[m.TWIST]
+        cmd_cls = self.classes[self.kind.type_name]
         self.pub = self.node.create_publisher(cmd_cls, cmd_topic, command_qos())
         self.estop_pub = None
         if estop_topic:
@@ -119,11 +128,9 @@ class RosSource:
         if self.silent_on_stop and self.stopped:
             self.silent_steps += 1
             return
-        sent = self.command(cmd)
-        if isinstance(sent, CarCommand):
-            self.pub.publish(m.car_to_msg(time.time(), sent, self.classes))
-        else:
-            self.pub.publish(m.twist_to_msg(sent, self.classes))
+        sent = self.command(cmd)  # already this topic's kind: no scales needed below
+        stamp = self.node.get_clock().now().nanoseconds * 1e-9
+        self.pub.publish(velocity_to_msg(self.kind, stamp, sent, self.classes))
 
     def _frame(self) -> Frame:
         with self._lock:
