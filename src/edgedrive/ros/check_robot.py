@@ -228,7 +228,7 @@ class Expected:
     publishes: bool
     nodes: tuple[str, ...]
     port: Port
-    sender_params: tuple[str, ...] = ()  # takes: "node.cmd_type" to change on a mismatch
+    sender_params: tuple[str, ...] = ()  # takes: the nodes whose cmd_type sets its type
     group: str = ""  # alternatives (raw or compressed frames): the raw topic of the group
 
     @property
@@ -311,7 +311,7 @@ def profile_needs(profile: LaunchProfile) -> Needs:
                 key = f"out:{topic}"
                 old = needed.get(key)
                 nodes = (*old.nodes, name) if old else (name,)
-                params = (*(old.sender_params if old else ()), f"{name}.cmd_type")
+                params = (*(old.sender_params if old else ()), name)
                 needed[key] = Expected(topic, port.types, False, nodes, port, params)
                 motor.append(topic)
     for spec in profile.nodes:  # the simulator's command topics are motor topics too
@@ -446,7 +446,10 @@ class RobotCheck:
     ``clock`` names the clock the stamps were compared with, for the messages."""
 
     def __init__(
-        self, needs: Needs, tolerances: Tolerances | None = None, clock: str = "this machine's"
+        self,
+        needs: Needs,
+        tolerances: Tolerances | None = None,
+        clock: str = "this machine's clock",
     ) -> None:
         self.needs = needs
         self.tol = tolerances or Tolerances()
@@ -586,7 +589,7 @@ class RobotCheck:
             kinds = {kind_of_type_name(t) for t in want}
             if len(kinds) == 1 and None not in kinds:
                 kind = next(iter(kinds))
-                params = ", ".join(e.sender_params) or "the node"
+                params = ", ".join(e.sender_params) or "the node sending it"
                 fix = f"set cmd_type: {kind} on {params} (and type: {kind} in stop_topics)"
             return Verdict(
                 check,
@@ -601,12 +604,15 @@ class RobotCheck:
         offset = statistics.median(st.offsets)
         ahead = e.port.future_s
         check = f"stamps {e.topic}"
-        where = f"median of {len(st.offsets)}, against {self.clock} clock"
+        where = f"median of {len(st.offsets)}, against {self.clock}"
         if offset < -self.tol.stamp_behind_s:
+            never = ""
+            if -offset > 86400:  # days: the robot's clock was never set (no NTP, no RTC)
+                never = f", {-offset / 86400:.0f} days: the robot's clock was never set"
             return Verdict(
                 check,
                 False,
-                f"{-offset:.3f} s behind ({where}; tolerance {self.tol.stamp_behind_s:g} s)",
+                f"{-offset:.3f} s behind{never} ({where}; tolerance {self.tol.stamp_behind_s:g} s)",
                 "sync the clocks of the robot and this machine (chrony or NTP on both; a "
                 "Raspberry Pi has no battery clock), or find the latency (ros2 topic delay)",
             )
@@ -998,7 +1004,10 @@ def dry_run(
     names = {f"/{s.namespace.strip('/')}/{s.name}".replace("//", "/") for s in run_profile.nodes}
     leaks: set[str] = set()
     runner.start()
-    say(f"dry run: {len(run_profile.nodes)} nodes, commands to {', '.join(moved.values())}")
+    say(
+        f"dry run: {', '.join(s.name for s in run_profile.nodes)} started, their commands to "
+        f"{', '.join(moved.values())} (no motor listens there)"
+    )
     try:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and runner.is_alive():
@@ -1071,11 +1080,11 @@ def dry_run_verdicts(result: DryRunResult, commands: int = 3) -> list[Verdict]:
 
 def _needs_lines(needs: Needs) -> list[str]:
     lines = []
-    for e in needs.expected:
-        what = "publish" if e.publishes else "take"
-        lines.append(
-            f"  the robot must {what} {e.topic} ({_names(e.types)}) for {', '.join(e.nodes)}"
-        )
+    for group in RobotCheck(needs).groups():
+        first = group[0]
+        what = "publish" if first.publishes else "take"
+        topics = " or ".join(f"{e.topic} ({_names(e.types)})" for e in group)
+        lines.append(f"  the robot must {what} {topics} for {', '.join(first.nodes)}")
     return lines
 
 
@@ -1104,7 +1113,7 @@ def check_robot(
     profile = rename_topics(with_overrides(profile, overrides), parse_renames(renames))
     needs = profile_needs(profile)
     sim = profile.use_sim_time if use_sim_time is None else use_sim_time
-    clock = "/clock's (simulated time)" if sim else "this machine's"
+    clock = "the simulated /clock" if sim else "this machine's clock"
     checker = RobotCheck(needs, tolerances, clock=clock)
     say(f"check robot: profile {name}, {len(profile.nodes)} nodes; listening up to {timeout_s:g} s")
     for line in _needs_lines(needs):
