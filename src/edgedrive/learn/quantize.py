@@ -107,16 +107,18 @@ def rejected_path(out_path: str | Path) -> Path:
     return p.with_name(stem + ".rejected.onnx")
 
 
-class _Reader:
-    """ONNX Runtime CalibrationDataReader over (N, 3, H, W) float32 images, one per call."""
+class CalibrationReader:
+    """ONNX Runtime's CalibrationDataReader over (N, 3, H, W) images: one float32 frame per
+    call, fed to the model's input ``input_name``. Every kind's INT8 calibration uses it."""
 
-    def __init__(self, images: np.ndarray) -> None:
+    def __init__(self, images: np.ndarray, input_name: str = ONNX_INPUT_NAME) -> None:
         self._images = images
+        self._input_name = input_name
         self._it: Iterator[np.ndarray] = iter(images)
 
     def get_next(self) -> dict[str, np.ndarray] | None:
         x = next(self._it, None)
-        return None if x is None else {ONNX_INPUT_NAME: x[None].astype(np.float32)}
+        return None if x is None else {self._input_name: x[None].astype(np.float32)}
 
     def rewind(self) -> None:
         self._it = iter(self._images)
@@ -249,7 +251,7 @@ def quantize_int8(
         quantize_static(
             str(prepped),
             str(tmp_out),
-            _Reader(calib),
+            CalibrationReader(calib),
             quant_format=QuantFormat.QDQ,
             per_channel=per_channel,
             activation_type=QuantType.QUInt8,

@@ -74,23 +74,6 @@ class PilotInt8Report:
         return asdict(self)
 
 
-class _Reader:
-    """CalibrationDataReader over (N, 3, H, W) float32 inputs, one frame per call."""
-
-    def __init__(self, x: np.ndarray) -> None:
-        self._x = x
-        self._i = 0
-
-    def get_next(self) -> dict[str, np.ndarray] | None:
-        if self._i >= len(self._x):
-            return None
-        self._i += 1
-        return {INPUT_NAME: self._x[self._i - 1 : self._i]}
-
-    def rewind(self) -> None:
-        self._i = 0
-
-
 def _run(path: str | Path, x: np.ndarray) -> np.ndarray:
     from edgedrive.learn.export import ort_session
 
@@ -124,7 +107,7 @@ def quantize_pilot(
         space_to_depth_stem,
     )
     from edgedrive.learn.pilot.export import embed_pilot_selfcheck
-    from edgedrive.learn.quantize import rejected_path, selfcheck_frames
+    from edgedrive.learn.quantize import CalibrationReader, rejected_path, selfcheck_frames
     from edgedrive.perception.selfcheck import METADATA_KEY as SELFCHECK_KEY
 
     if weight_bits not in WEIGHT_RANGE:
@@ -140,7 +123,7 @@ def quantize_pilot(
         quantize_static(
             str(prepped),
             str(tmp),
-            _Reader(np.ascontiguousarray(calibration, dtype=np.float32)),
+            CalibrationReader(np.ascontiguousarray(calibration, dtype=np.float32), INPUT_NAME),
             quant_format=QuantFormat.QDQ,
             per_channel=False,
             activation_type=QuantType.QUInt8,

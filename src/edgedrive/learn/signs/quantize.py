@@ -148,7 +148,7 @@ def quantize_detector(
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
     from edgedrive.learn.export import embed_detector_selfcheck, ort_session
-    from edgedrive.learn.quantize import _Reader
+    from edgedrive.learn.quantize import CalibrationReader
     from edgedrive.perception.detector import OnnxSignDetector
 
     onnx_path, out_path = Path(onnx_path), Path(out_path)
@@ -163,7 +163,7 @@ def quantize_detector(
         quantize_static(
             str(onnx_path),
             str(tmp_out),
-            _Reader(calib[:, 0]),
+            CalibrationReader(calib[:, 0]),
             quant_format=QuantFormat.QDQ,
             op_types_to_quantize=["Conv"],
             nodes_to_quantize=convs,
