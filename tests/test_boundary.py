@@ -172,3 +172,53 @@ def test_the_robot_side_imports_no_torch_and_no_training_code():
     assert any(p.relative_to(src).parts[0] == "ros" for p in paths)
     forbidden = ("torch", "torchvision", "edgedrive.learn")
     assert _importers(paths, forbidden) == []
+
+
+#: Imports that cross the layers today (docs/architecture.md, "Known exceptions"). The tests
+#: below fail on any new one; delete an entry when its import goes.
+LEARN_IMPORTS_EVAL_TODAY = {
+    "learn/pilot/dagger.py imports edgedrive.eval.interventions",
+    "learn/pilot/dagger.py imports edgedrive.eval.pilot_eval",
+    "learn/signs/evaluate.py imports edgedrive.eval.detection_metrics",
+    "learn/signs/quantize.py imports edgedrive.eval.detection_metrics",
+    "learn/signs/samples.py imports edgedrive.eval.detection_metrics",
+    "learn/signs/train.py imports edgedrive.eval.detection_metrics",
+}
+PRIVATE_IMPORTS_TODAY = {
+    "ros/live_record.py imports edgedrive.data.bag.writer._BagWriter",
+    "ros/live_record.py imports edgedrive.data.bag.writer._Channel",
+    "ros/live_record.py imports edgedrive.data.bag.writer._msgdef",
+}
+
+
+def test_learn_imports_no_eval_beyond_the_known_imports():
+    """Training must not need the evaluation code; the shared pieces move below both."""
+    got = _importers((_src() / "learn").rglob("*.py"), ("edgedrive.eval",))
+    assert set(got) - LEARN_IMPORTS_EVAL_TODAY == set()
+
+
+def _private_imports(paths) -> list[str]:
+    """'file imports module._name' for each private name taken from another top-level package."""
+    import ast
+
+    src = _src()
+    found = []
+    for p in sorted(paths):
+        own = p.relative_to(src).parts[0].removesuffix(".py")
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if not (isinstance(node, ast.ImportFrom) and node.module and not node.level):
+                continue
+            parts = node.module.split(".")
+            if parts[0] != "edgedrive" or len(parts) < 2 or parts[1] == own:
+                continue
+            found += [
+                f"{p.relative_to(src)} imports {node.module}.{a.name}"
+                for a in node.names
+                if a.name.startswith("_") and not a.name.startswith("__")
+            ]
+    return found
+
+
+def test_no_package_takes_another_package_s_private_names_beyond_the_known_ones():
+    """A name another package needs is public API (or the code moves), not ``_name``."""
+    assert set(_private_imports(_src().rglob("*.py"))) - PRIVATE_IMPORTS_TODAY == set()
