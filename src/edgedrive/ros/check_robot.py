@@ -96,9 +96,10 @@ def _camera(params: Mapping[str, Any], default: str | None) -> CameraSpec | None
 def _image_ports(
     p: Mapping[str, Any], camera: CameraSpec | None, timeout: float | None, future: float
 ) -> list[Port]:
-    rate = camera.rate_hz / 2 if camera is not None else None
+    # Half the camera's rate; without a camera profile, frames must at least flow (1 Hz).
+    rate = camera.rate_hz / 2 if camera is not None else 1.0
     if timeout:
-        rate = max(rate or 0.0, 1.0 / timeout)
+        rate = max(rate, 1.0 / timeout)
     common = dict(
         sends=False,
         min_rate_hz=rate,
@@ -450,10 +451,13 @@ class RobotCheck:
         needs: Needs,
         tolerances: Tolerances | None = None,
         clock: str = "this machine's clock",
+        discovery: str = "",
     ) -> None:
+        """``discovery``: a hint for a topic not found (discovery kept on this host)."""
         self.needs = needs
         self.tol = tolerances or Tolerances()
         self.clock = clock
+        self.discovery = discovery
 
     def groups(self) -> list[list[Expected]]:
         """The robot's topics, alternatives (raw or compressed frames) together."""
@@ -511,7 +515,7 @@ class RobotCheck:
                 f"nobody publishes it ({who} needs {_names(e.types)})",
                 "start the robot's driver for it, check ROS_DOMAIN_ID and discovery "
                 '(docs/robots.md, "check robot"), or point the profile\'s remap at the topic '
-                "the driver uses (`ros2 topic list -t`; here: --topic OLD:=NEW)",
+                "the driver uses (`ros2 topic list -t`; here: --topic OLD:=NEW)" + self.discovery,
             )
         types = sorted({t for _, t in st.publishers})
         wrong = [t for t in types if t not in e.types]
@@ -574,7 +578,8 @@ class RobotCheck:
                 False,
                 f"nobody takes {who}'s {sends} commands: no motor driver listens",
                 "start the robot's base driver (the Create 3, originbot_base, ...), check "
-                "ROS_DOMAIN_ID and discovery, or remap the command to the topic it takes",
+                "ROS_DOMAIN_ID and discovery, or remap the command to the topic it takes"
+                + self.discovery,
             )
         by_node: dict[str, set[str]] = {}
         for node, type_name in st.subscribers:
@@ -1105,7 +1110,7 @@ def check_robot(
     """Every check of the module docstring on ``profile_name`` (a built-in profile, a file or
     URL, with ``-p`` ``overrides`` and ``--topic`` ``renames``); each line to ``say``; 0 when
     all pass, 1 otherwise. ``use_sim_time``: None takes the profile's."""
-    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.context import describe_discovery, ros_context
     from edgedrive.ros.launch import load_profile, with_overrides
 
     say = say or (lambda text: print(text, flush=True))
@@ -1126,11 +1131,34 @@ def check_robot(
             say(v.line())
 
     with ros_context(domain_id=domain_id) as ctx:
+        found = describe_discovery()
+        say(f"  DDS discovery: {found}")
+        if found.endswith("this host only"):
+            checker.discovery = (
+                "; discovery is kept on this host: from a PC, export "
+                "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET (Humble: ROS_LOCALHOST_ONLY=0), or "
+                "ROS_DISCOVERY_SERVER as the robot uses"
+            )
         probe = TopicProbe(ctx, needs, use_sim_time=sim)
         try:
+            t0 = time.monotonic()
             stats = probe.listen(timeout_s)
+            say(f"  listened {time.monotonic() - t0:.1f} s")
+            clock_seen = probe.now() > 0.0
         finally:
             probe.close()
+        if sim and not clock_seen:
+            report(
+                [
+                    Verdict(
+                        "clock /clock",
+                        False,
+                        "use_sim_time, but no /clock arrived: no stamp or rate could be measured",
+                        "start the simulator, or on a real robot drop use_sim_time from the "
+                        "profile (and --use-sim-time)",
+                    )
+                ]
+            )
         report(checker.verdicts(stats))
         report(model_verdict(use, threads) for use in needs.models)
         if dry:
