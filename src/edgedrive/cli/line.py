@@ -24,6 +24,8 @@ from edgedrive.cli.common import (
 )
 from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES
 
+DEFAULT_WORLD = "test_track"  # closed-loop eval line's world when --world is not given
+
 
 def _cmd_train_line(a: argparse.Namespace) -> int:
     from edgedrive.cli.weights import with_local_weights
@@ -104,16 +106,62 @@ def _export_outputs(a: argparse.Namespace) -> list[Path]:
     return [out, out.with_name(out.stem + ".int8.onnx"), out.parent / "x3"]
 
 
+def _check_require(a: argparse.Namespace, metrics: dict, mode: str) -> None:
+    """--require names of the other mode (closed loop or --data) are an error naming them."""
+    from edgedrive.errors import UserError
+
+    wrong = sorted(set(getattr(a, "require", None) or {}) - set(metrics))
+    if wrong:
+        raise UserError(
+            f"--require {', '.join(wrong)}: not a metric of {mode}; its metrics: "
+            + ", ".join(metrics)
+        )
+
+
+def _cmd_eval_offline(a: argparse.Namespace) -> int:
+    from edgedrive.eval.line_offline import (
+        LINE_OFFLINE_METRICS,
+        THRESHOLD,
+        format_lines,
+        score_offline,
+        verdict_values,
+    )
+    from edgedrive.storage.paths import input_dataset, output_folder
+
+    _check_require(a, LINE_OFFLINE_METRICS, "eval line --data (offline)")
+    models, _ = fetch_models(a.model, {THRESHOLD})
+    with output_folder(a.out) as out:
+        rep = score_offline(
+            models, input_dataset(a.data), out, split=a.split, camera=a.camera,
+            threshold=a.threshold, worst=a.worst,
+        )  # fmt: skip
+    for line in format_lines(rep):
+        print(line)
+    print(f"wrote {a.out}/results.json, predictions_*.csv and worst_*.png")
+    return print_verdict(verdict_values(rep), a, LINE_OFFLINE_METRICS)
+
+
 def _cmd_eval(a: argparse.Namespace) -> int:
+    from edgedrive.errors import UserError
+
+    if a.data is not None:
+        if a.world is not None:
+            raise UserError(
+                "--data and --world: give one; --data scores the model on a dataset's "
+                "labelled frames, --world drives it in the simulator"
+            )
+        return _cmd_eval_offline(a)
     from edgedrive.eval.line_eval import THRESHOLD, evaluate
+    from edgedrive.eval.require import LINE_METRICS
     from edgedrive.storage.paths import output_folder
 
+    _check_require(a, LINE_METRICS, "closed-loop eval line")
     # Models and --out may be s3:// or gs:// URLs: models fetched (hash-checked), the report
     # folder written locally and uploaded at the end.
     models, sources = fetch_models(a.model, {THRESHOLD})
     with output_folder(a.out) as out:
         results = evaluate(
-            split_list(a.world),
+            split_list(a.world or DEFAULT_WORLD),
             models,
             split_list(a.conditions),
             split_list(a.controller),
@@ -125,7 +173,6 @@ def _cmd_eval(a: argparse.Namespace) -> int:
             address=a.ray_address,
             model_sources=sources,
         )
-    from edgedrive.eval.require import LINE_METRICS
 
     ok = sum(r.laps_completed for r in results)
     total = sum(r.laps_attempted for r in results)
@@ -306,21 +353,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         group(sub, "eval"),
         "line",
-        "closed-loop line following in the simulator, scored against ground truth",
+        "closed-loop line following in the simulator, scored against ground truth; or, with "
+        "--data, a line model on a dataset's labelled frames",
         "edgedrive eval line --model runs/line/model.int8.onnx,threshold --conditions dim,bright "
         "--laps 3 --out runs/eval\n"
         "edgedrive eval line --model s3://models/line-onnx/model.int8.onnx --conditions dim,bright "
-        "--engine ray --out s3://models/eval1",
+        "--engine ray --out s3://models/eval1\n"
+        "edgedrive eval line --model runs/line/model.onnx --data runs/real_ds --split all "
+        "--require px_p95=40 --out runs/eval_real",
         description="Drive every (world, model, condition, controller) combination for --laps laps "
         "and write results.json, trajectories.png and a camera GIF with the predicted (red) and "
         "true (green) line points. A lap fails beyond 0.15 m from the line or after 5 s without "
         "progress; the next lap then starts from a reset pose. Every name and file is checked "
-        "before the first run.",
+        "before the first run. With --data DATASET it scores the model offline instead, frame "
+        "by frame on a line dataset's labelled frames (real or simulated): mean, P95 and max "
+        "error in px of the 960-px frame, per session and per condition, beside the threshold "
+        "baseline, the worst frames drawn in worst_*.png; frames without a label or unreadable "
+        "are counted, never dropped (results.json, predictions_*.csv; docs/line_eval.md).",
     )
     s.add_argument(
         "--world",
-        default="test_track",
-        help="world name(s) or YAML file(s), comma-separated (see `edgedrive worlds`)",
+        default=None,
+        help=f"world name(s) or YAML file(s), comma-separated (see `edgedrive worlds`) "
+        f"(default: {DEFAULT_WORLD}; not with --data)",
     )
     s.add_argument(
         "--model",
@@ -347,9 +402,36 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     add_engine_flags(s, "runs")
     s.add_argument("--out", default="runs/eval", help="output folder (or s3://, gs:// URL)")
+    s.add_argument(
+        "--data",
+        default=None,
+        metavar="DATASET",
+        help="score offline on this line dataset (folder or URL; `dataset build`, the label "
+        "app, `dataset import`) instead of driving the simulator; --laps, --conditions, "
+        "--controller and the engine flags are then unused (default: none, closed loop)",
+    )
+    s.add_argument("--split", default="val",
+                   help="--data: the split scored, train/val/test or all (default: val)")  # fmt: skip
+    s.add_argument(
+        "--camera",
+        default="originbot_x3",
+        help="--data: the camera profile (name or YAML) whose frames, or line crops, the "
+        "images that are not the 960x224 crop are",
+    )
+    s.add_argument(
+        "--threshold",
+        type=number(float, 0.0, 255.0),
+        default=None,
+        help="--data: the threshold baseline's grey level (default: tuned with labels on the "
+        "train split's frames, nominal light first)",
+    )
+    s.add_argument("--worst", type=COUNT, default=8,
+                   help="--data: worst frames drawn per model (default: 8)")  # fmt: skip
+    from edgedrive.eval.line_offline import LINE_OFFLINE_METRICS
     from edgedrive.eval.require import LINE_METRICS
 
-    add_require(s, LINE_METRICS)
+    # One --require for both modes; a name of the other mode is refused when it runs.
+    add_require(s, {**LINE_METRICS, **LINE_OFFLINE_METRICS})
     s.set_defaults(func=_cmd_eval, outputs=local_outputs)
 
     # -- check -------------------------------------------------------------------------------
