@@ -32,7 +32,13 @@ def _cmd_up(a: argparse.Namespace) -> int:
     for flag, value in (("--ros-setup", a.ros_setup), ("--workdir", a.workdir)):
         refuse_url(value, flag, "it is a path on the robot, written into its systemd unit",
                    "give the robot's own path")  # fmt: skip
+    view = _view_address(a)
     if a.install_service or a.uninstall_service:
+        if view is not None:
+            raise UserError(
+                "--view: a live view is for a run in this terminal, not a boot service (add a "
+                "view_bridge node to the profile to serve one from the service)"
+            )
         from edgedrive.ros.service import run_from_args
 
         return run_from_args(a)
@@ -43,9 +49,20 @@ def _cmd_up(a: argparse.Namespace) -> int:
     if a.show:
         from edgedrive.ros.launch import show
 
-        print(show(a.profile), end="")
+        print(show(a.profile, a.param, view), end="")
         return 0
-    return up(a.profile, a.param)
+    return up(a.profile, a.param, view)
+
+
+def _view_address(a: argparse.Namespace) -> tuple[str, int] | None:
+    """(host, port) of ``up --view``, or None; --view-host/--view-port without it: an error."""
+    from edgedrive.web.server import LOOPBACK
+
+    if not a.view:
+        if a.view_host is not None or a.view_port is not None:
+            raise UserError("--view-host and --view-port go with --view")
+        return None
+    return a.view_host or LOOPBACK, 8765 if a.view_port is None else a.view_port
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,7 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "up",
         "start a set of ROS 2 nodes from a launch profile, watch them, stop them together",
         "edgedrive up line\nedgedrive up line -p line_follower.threshold:=60\n"
-        "edgedrive up --show line\nedgedrive up my_robot.yaml\nedgedrive up --list",
+        "edgedrive up --show line\nedgedrive up line --view\nedgedrive up my_robot.yaml\n"
+        "edgedrive up --list",
         description="Start the nodes of a launch profile (built in, a YAML file, or its s3:// "
         "or gs:// URL) as processes with their parameters and remaps, and print their output "
         "prefixed by name. Ctrl-C "
@@ -96,6 +114,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NODE.PARAM:=VALUE",
         help="set a node's parameter for this run, e.g. -p line_follower.threshold:=60 "
         "(repeatable) (default: the profile's own)",
+    )
+    from edgedrive.cli.view import HOST_HELP, PORT
+
+    s.add_argument(
+        "--view",
+        action="store_true",
+        help="also run view_bridge: the nodes' topics live in Foxglove on ws://127.0.0.1:8765 "
+        "(the view extra; docs/view.md); with --show, print the profile with it",
+    )
+    s.add_argument("--view-host", default=None, help="with --view: " + HOST_HELP)
+    s.add_argument(
+        "--view-port",
+        type=PORT,
+        default=None,
+        help="with --view: WebSocket port (0: a free one, printed) (default: 8765)",
     )
     g = s.add_argument_group("start on boot (a systemd unit; docs/robot_install.md)")
     x = g.add_mutually_exclusive_group()

@@ -536,18 +536,85 @@ def with_overrides(profile: LaunchProfile, overrides: Sequence[str]) -> LaunchPr
     return validate(LaunchProfile, data, source="the profile with its -p overrides")
 
 
-def show(profile_name: str) -> str:
-    """The YAML text of a profile, to copy and edit (a built-in one, or a file)."""
+#: The node ``up --view`` adds, and the topics it reads that a profile may remap: each takes
+#: the remap of the first node that has one (a collision monitor's first for the commands and
+#: the scan: ``cmd_vel`` is what leaves the monitor, not what goes in).
+VIEW_NODE = "view_bridge"
+_VIEW_TOPICS = ("image_raw", "image_raw/compressed", "detections", "sim/ground_truth",
+                "line/estimate", "line/crop", "scan", "odom", "cmd_vel_in", "cmd_vel",
+                "collision_monitor/state")  # fmt: skip
+_MONITOR_TOPICS = ("scan", "cmd_vel_in", "cmd_vel")
+
+
+def with_view(profile: LaunchProfile, host: str, port: int) -> LaunchProfile:
+    """``profile`` and a ``view_bridge`` node serving ``host:port``
+    (:mod:`edgedrive.ros.nodes.view_bridge`), set from the profile's own nodes: the camera
+    of the first node with a ``camera`` parameter (the crop until the line follower's
+    ``line/crop`` comes), a sim bridge's world as the map, a collision monitor's profile for
+    the zones, and the remaps of the topics it reads (:data:`_VIEW_TOPICS`). A profile that
+    already runs a view_bridge is a ConfigError (two would want one port)."""
+    have = [n.name for n in profile.nodes if VIEW_NODE in (n.node, n.name)]
+    if have:
+        raise ConfigError(
+            f"--view: the profile already runs {VIEW_NODE} (node {have[0]}): drop --view, or "
+            f"set its port with -p {have[0]}.port:=N"
+        )
+    params: dict[str, Any] = {"host": host, "port": int(port)}
+    camera = next((n.parameters["camera"] for n in profile.nodes
+                   if isinstance(n.parameters.get("camera"), str)), None)  # fmt: skip
+    if camera:
+        params["camera"] = camera
+    sim = next((n.parameters for n in profile.nodes if n.node == "sim_bridge"), None)
+    if sim is not None:  # the map: the world it drives (sim_bridge's default oval)
+        scenario = sim.get("scenario")
+        if isinstance(scenario, str) and scenario:
+            params["scenario"] = scenario
+        elif isinstance(sim.get("world", "oval"), str):
+            params["world"] = sim.get("world", "oval")
+    monitors = [n for n in profile.nodes if n.node == "collision_monitor"]
+    if monitors and isinstance(monitors[0].parameters.get("profile"), str):
+        params["collision_profile"] = monitors[0].parameters["profile"]
+    remap = {}
+    for topic in _VIEW_TOPICS:
+        nodes = monitors if monitors and topic in _MONITOR_TOPICS else profile.nodes
+        target = next((n.remap[topic] for n in nodes if topic in n.remap), topic)
+        if target != topic:
+            remap[topic] = target
+    node = NodeSpec(name=VIEW_NODE, node=VIEW_NODE, parameters=params, remap=remap)
+    return profile.model_copy(update={"nodes": [*profile.nodes, node]})
+
+
+def show(
+    profile_name: str, overrides: Sequence[str] = (), view: tuple[str, int] | None = None
+) -> str:
+    """The YAML text of a profile, to copy and edit (a built-in one, or a file); with
+    ``view`` (host, port: ``up --view``), the profile with the view node added, as YAML
+    written from the parsed profile (the file's comments are not in it)."""
     builtin = builtin_profiles()
     path = builtin.get(str(profile_name)) or Path(profile_name)
-    load_profile(profile_name)  # the same errors as `up`: an unknown name lists the built-in ones
-    return path.read_text(encoding="utf-8")
+    name, profile = load_profile(profile_name)  # up's errors: an unknown name lists them
+    if view is None:
+        return path.read_text(encoding="utf-8")
+    profile = with_overrides(with_view(profile, *view), overrides)
+    data = profile.model_dump(mode="json", exclude_defaults=True)
+    head = (
+        f"# profile {name} as `up --view` runs it, {VIEW_NODE} added (docs/view.md).\n"
+        "# Written from the parsed profile, without the file's comments\n"
+        f"# (`edgedrive up --show {profile_name}` prints the file).\n"
+    )
+    return head + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
 
 
-def up(profile_name: str, overrides: Sequence[str] = ()) -> int:
+def up(
+    profile_name: str, overrides: Sequence[str] = (), view: tuple[str, int] | None = None
+) -> int:
     """Run a profile until Ctrl-C or SIGTERM; 0 on a clean stop, 1 when a node died.
-    ``overrides``: ``NODE.PARAM:=VALUE`` parameters (:func:`with_overrides`)."""
+    ``overrides``: ``NODE.PARAM:=VALUE`` parameters (:func:`with_overrides`); ``view``:
+    (host, port) of a view_bridge node added to the set (:func:`with_view`), before the
+    overrides, so that ``-p view_bridge.max_image_rate:=10`` reaches it."""
     name, profile = load_profile(profile_name)
+    if view is not None:
+        profile = with_view(profile, *view)
     profile = with_overrides(profile, overrides)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

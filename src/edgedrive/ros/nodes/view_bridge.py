@@ -8,7 +8,8 @@ the collision monitor), ``collision_monitor/state`` (its JSON) and ``/diagnostic
 them with :class:`~edgedrive.view.channels.ViewChannels` on a foxglove-sdk WebSocket at
 ``host``:``port`` (127.0.0.1:8765; port 0 picks a free one; the URL is printed on stdout).
 ``world`` (a world name or YAML, empty for none) is drawn as the map, moving obstacles where
-their motion puts them on this node's clock; ``camera`` (a camera profile) gives the
+their motion puts them on this node's clock (``scenario``: a closed-loop sign scenario's world,
+as the sim bridge's parameter of that name); ``camera`` (a camera profile) gives the
 line-follower crop outlined on the image until the line follower's own ``line/crop`` arrives;
 ``collision_profile`` the zones drawn around the
 robot and the lidar's mounting (base_link -> laser).
@@ -78,6 +79,7 @@ class ViewBridgeNode(NodeAdapter):
         "host": "127.0.0.1",
         "port": 8765,
         "world": "",
+        "scenario": "",  # a sign scenario (sim_bridge's parameter): its world is the map
         "camera": "originbot_x3",
         "collision_profile": "front_sector",
         "jpeg_quality": 80,
@@ -98,10 +100,11 @@ class ViewBridgeNode(NodeAdapter):
         from sensor_msgs.msg import Image as ImageMsg
         from std_msgs.msg import String
 
-        from edgedrive.camera import Camera, load_camera
+        from edgedrive.camera import Camera
+        from edgedrive.ros.robot_cameras import load_robot_camera
 
         p = self.params
-        cam = Camera(load_camera(str(p["camera"])))
+        cam = Camera(load_robot_camera(str(p["camera"])))  # the line follower's names too
         self.crop_rows, self.width = cam.line_crop_rows(), cam.width
         self.zones = None
         self.lidar: tuple[float, float, float] | None = None
@@ -112,7 +115,11 @@ class ViewBridgeNode(NodeAdapter):
             mount = self.zones.lidar
             self.lidar = (mount.x_m, mount.y_m, math.radians(mount.yaw_deg))
         self.map: WorldMap | None = None
-        if p["world"]:
+        if p["scenario"]:
+            from edgedrive.ros.nodes.sim_bridge import _scenario
+
+            self.map = WorldMap(_scenario(str(p["scenario"])).world)
+        elif p["world"]:
             from edgedrive.sim.world import load_world
 
             self.map = WorldMap(load_world(str(p["world"])))
