@@ -245,28 +245,28 @@ def test_a_models_self_check_runs_on_this_cpu(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def sim_robot():
+def sim_robot(tmp_path_factory):
     """The simulator as a JetBot-sized robot in real time: 224x224 frames and camera_info on
     /camera, a base that takes TwistStamped on /cmd_vel (as a Create 3 on Jazzy)."""
-    from ros_support import skip_reason, start_node, stop_node
+    from ros_support import node_env, skip_reason, stop_node
 
     why = skip_reason()
     if why:
         pytest.skip(why)
-    proc = subprocess.Popen(
-        [
-            sys.executable, "-m", "edgedrive.cli", "node", "sim_bridge", "--ros-args",
-            "-p", "camera:=jetbot_224", "-p", "lockstep:=false",
-            "-p", "wait_for_subscribers:=false", "-p", "cmd_type:=twist_stamped",
-            "-p", "image_qos:=sensor",
-            "-r", "image_raw:=/camera/image_raw", "-r", "camera_info:=/camera/camera_info",
-        ],
-        env=__import__("ros_support").node_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )  # fmt: skip
-    del start_node
+    log = tmp_path_factory.mktemp("sim") / "sim_bridge.log"
+    with log.open("w") as out:  # a file, not a pipe nobody reads: the node never blocks on it
+        proc = subprocess.Popen(
+            [
+                sys.executable, "-m", "edgedrive.cli", "node", "sim_bridge", "--ros-args",
+                "-p", "camera:=jetbot_224", "-p", "lockstep:=false",
+                "-p", "wait_for_subscribers:=false", "-p", "cmd_type:=twist_stamped",
+                "-p", "image_qos:=sensor",
+                "-r", "image_raw:=/camera/image_raw", "-r", "camera_info:=/camera/camera_info",
+            ],
+            env=node_env(),
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )  # fmt: skip
     yield proc
     stop_node(proc)
 
@@ -335,13 +335,15 @@ def test_faults_each_fail_naming_what_is_wrong(sim_robot, tmp_path):
 def test_stale_stamps_fail_naming_the_topic(sim_robot, tmp_path):
     """The simulator's stamps start at 0: against this machine's clock they are a robot whose
     clock never synced (a Raspberry Pi without NTP)."""
+    from ros_support import node_env
+
     proc = subprocess.run(
         [
             sys.executable, "-m", "edgedrive.cli", "check", "robot",
             _profile_file(tmp_path, use_sim_time=False), "--no-dry-run", "--timeout", "30",
             "--rate-fraction", "0.2",
         ],
-        env=__import__("ros_support").node_env(),
+        env=node_env(),
         capture_output=True,
         text=True,
         timeout=120,
@@ -350,3 +352,68 @@ def test_stale_stamps_fail_naming_the_topic(sim_robot, tmp_path):
     assert "FAIL  stamps /camera/image_raw:" in proc.stdout and " s behind" in proc.stdout
     assert "sync the clocks" in proc.stdout
     assert "PASS  topic /camera/image_raw" in proc.stdout
+
+
+class _Lagging:
+    """A relay that republishes the simulator's frames and camera_info under /late, each
+    stamped ``lag_s`` earlier: a robot whose clock is behind this machine's by that much."""
+
+    def __init__(self, lag_s: float) -> None:
+        import threading
+
+        from ros_support import domain_id
+
+        self.lag_ns = int(lag_s * 1e9)
+        self.ready = threading.Event()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, args=(domain_id(),), daemon=True)
+        self.thread.start()
+
+    def _shift(self, pub, msg) -> None:
+        ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec - self.lag_ns
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(ns, 0), 1_000_000_000)
+        pub.publish(msg)
+
+    def _run(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import CameraInfo
+        from sensor_msgs.msg import Image as ImageMsg
+
+        from edgedrive.ros.context import ros_context
+        from edgedrive.ros.qos import sensor_qos
+
+        with ros_context(domain_id=domain) as ctx:
+            node = rclpy.create_node("lagging_camera", context=ctx)
+            for cls, name in ((ImageMsg, "image_raw"), (CameraInfo, "camera_info")):
+                pub = node.create_publisher(cls, f"/late/{name}", sensor_qos())
+                node.create_subscription(
+                    cls, f"/camera/{name}", lambda msg, p=pub: self._shift(p, msg), sensor_qos()
+                )
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            self.ready.set()
+            while not self.stop.is_set():
+                ex.spin_once(timeout_sec=0.05)
+            ex.shutdown()
+            node.destroy_node()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=10)
+
+
+@pytest.mark.ros
+def test_stamps_seconds_behind_the_clock_fail_and_the_healthy_topic_passes(sim_robot, tmp_path):
+    """Frames relayed with stamps 2 s old: the stamp line fails naming the topic and the lag;
+    everything else about the topic still passes."""
+    lagging = _Lagging(2.0)
+    try:
+        assert lagging.ready.wait(30)
+        code, text = _check(_profile_file(tmp_path), renames=["/camera/image_raw:=/late/image_raw"])
+    finally:
+        lagging.close()
+    assert code == 1, text
+    assert "FAIL  stamps /late/image_raw: 2.0" in text and "s behind (median of" in text, text
+    assert "PASS  topic /late/image_raw" in text and "PASS  camera /late/image_raw" in text
+    assert "PASS  camera_info /late/camera_info" in text
