@@ -121,11 +121,11 @@ def _line_frame(w: int, h: int, col: int) -> Image:
 
 @pytest.mark.parametrize("camera", ["jetbot_224", "oakd_preview", "donkey_160x120"])
 def test_a_camera_of_another_size_gives_the_line_in_its_own_pixels(camera):
+    from edgedrive.camera import load_camera
     from edgedrive.perception.line import ThresholdLineDetector
     from edgedrive.ros.camera_line import CameraLineDetector, FrameSizeError
-    from edgedrive.ros.robot_cameras import load_robot_camera
 
-    spec = load_robot_camera(camera)
+    spec = load_camera(camera)
     det = CameraLineDetector(ThresholdLineDetector(threshold=100.0), spec)
     col = spec.width // 3
     est_camera, est_contract = det.detect(_line_frame(spec.width, spec.height, col))
@@ -155,12 +155,12 @@ def test_at_960x544_the_estimate_is_the_detectors_own():
 def test_an_onnx_model_reads_another_cameras_crop_resized_to_its_input(tmp_path):
     """A model whose output is the mean column of dark pixels, as the contract's xn: the
     node's crop and resize for a 224x224 camera give the line's column back."""
+    from edgedrive.camera import load_camera
     from edgedrive.perception.line import OnnxLineDetector
     from edgedrive.ros.camera_line import CameraLineDetector
-    from edgedrive.ros.robot_cameras import load_robot_camera
 
     model = dark_column_line_model(tmp_path / "line.onnx")
-    spec = load_robot_camera("jetbot_224")
+    spec = load_camera("jetbot_224")
     det = CameraLineDetector(OnnxLineDetector(model), spec)
     est, _ = det.detect(_line_frame(224, 224, 150))
     assert abs(est.x_px - 149.5) < 3.0, est
@@ -171,17 +171,17 @@ def test_an_onnx_model_reads_another_cameras_crop_resized_to_its_input(tmp_path)
 def test_pursuit_through_the_cameras_profile_follows_the_line(camera, robot):
     """Closed loop in the simulator: the threshold baseline on the camera's own frames and
     the pursuit controller back-projecting through the same profile stay on the oval."""
+    from edgedrive.camera import load_camera
     from edgedrive.config import load_yaml
     from edgedrive.control import line as lc
     from edgedrive.perception.line import ThresholdLineDetector
     from edgedrive.ros.camera_line import CameraLineDetector
-    from edgedrive.ros.robot_cameras import camera_source, load_robot_camera
     from edgedrive.sim.simulator import Simulator
 
-    spec = load_robot_camera(camera)
+    spec = load_camera(camera)
     sim = Simulator("oval", robot=robot, camera=spec, condition="nominal", seed=0)
     config = lc.parse_line_config(load_yaml(lc.CONFIG_DIR / lc.PROFILES["pursuit"]))
-    ctrl = lc.make_line_controller(config.model_copy(update={"camera": camera_source(camera)}))
+    ctrl = lc.make_line_controller(config.model_copy(update={"camera": camera}))
     det = CameraLineDetector(ThresholdLineDetector(threshold=100.0), spec)
     obs = sim.reset()
     start = obs.truth.progress_m

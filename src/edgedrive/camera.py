@@ -105,7 +105,13 @@ class CameraSpec(StrictModel):
 
 
 CAMERA_DIR = Path(__file__).resolve().parent / "cameras"
-CAMERA_PROFILES = ("originbot_x3", "turtlebot4_yolo", "donkey_160x120")
+CAMERA_PROFILES = (
+    "originbot_x3",
+    "turtlebot4_yolo",
+    "donkey_160x120",
+    "jetbot_224",
+    "oakd_preview",
+)
 #: Older profile names, still accepted.
 CAMERA_ALIASES: dict[str, str] = {"seed000": "originbot_x3", "seed002": "turtlebot4_yolo"}
 
@@ -113,9 +119,10 @@ CAMERA_ALIASES: dict[str, str] = {"seed000": "originbot_x3", "seed002": "turtleb
 def load_camera(name_or_path: str | Path) -> CameraSpec:
     """A camera profile by name or a YAML file.
 
-    Profiles: ``originbot_x3`` (960x544, the line follower's camera), ``turtlebot4_yolo``
-    (300x150, the sign detector's camera) and ``donkey_160x120`` (a Donkey car's, for pilots);
-    the names in :data:`CAMERA_ALIASES` also work. A file may be an ``s3://``/``gs://`` URL of a
+    Profiles (``cameras/NAME.yaml``): ``originbot_x3`` (960x544, the line follower's camera),
+    ``turtlebot4_yolo`` (300x150, the sign detector's camera), ``donkey_160x120`` (a Donkey
+    car's, for pilots), ``jetbot_224`` (a JetBot's 224x224 CSI camera) and ``oakd_preview`` (a
+    TurtleBot 4's OAK-D preview, 250x250); the names in :data:`CAMERA_ALIASES` also work. A file may be an ``s3://``/``gs://`` URL of a
     YAML file in an uploaded folder (fetched and hash-checked by ``load_yaml``).
     """
     source = str(name_or_path)  # not a Path: that would fold a URL's // into /
