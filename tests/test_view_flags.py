@@ -136,3 +136,42 @@ def test_up_line_view_serves_the_drive_and_the_line_estimate():
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+def test_drive_view_serves_each_step_of_the_drive_page_s_simulator():
+    """drive --view's source: every step's frame reaches the client, with the command the
+    drive loop chose on it (a differential robot's Twist), in lock-step with the client."""
+    pytest.importorskip("foxglove")
+    from edgedrive.types import CarCommand
+    from edgedrive.view.drive import ViewedSimSource
+    from edgedrive.view.server import ViewServer
+    from view_support import ViewClient
+
+    with ViewServer(port=0) as server:
+        source = ViewedSimSource("oval", "originbot", "donkey_160x120", server=server)
+        client = ViewClient(server.port)
+        try:
+            want = ("camera", "cmd_in", "odom")
+            ok = client.wait_for(lambda c: all(source.view.channels.wanted(k) for k in want), 30)
+            assert ok, client.topics()
+            source.first()
+            steps = 6
+            for i in range(steps):
+                source.step(CarCommand(steering=0.2, throttle=0.5))
+                n = i + 1
+                assert client.wait_for(lambda c, n=n: len(c.messages["/camera/image"]) >= n, 30)
+            assert client.wait_for(lambda c: len(c.messages["/cmd_vel/in"]) >= steps, 30)
+            twist = source.command(CarCommand(steering=0.2, throttle=0.5))
+            got = client.messages["/cmd_vel/in"][-1]
+            assert got["linear_x"] == pytest.approx(twist.linear_x)
+            assert got["angular_z"] == pytest.approx(twist.angular_z)
+            assert len(client.messages["/camera/image"]) == steps  # one per step, none extra
+        finally:
+            source.close()
+            client.close()
+
+
+def test_drive_view_with_ros_points_to_edgedrive_view(capsys):
+    pytest.importorskip("starlette")
+    assert main(["drive", "--ros", "--view"]) == 1
+    assert "run `edgedrive view` beside this" in capsys.readouterr().err

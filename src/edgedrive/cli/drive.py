@@ -89,6 +89,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.5,
         help="s without a page message before the robot stops",
     )
+    from edgedrive.cli.view import HOST_HELP, PORT
+
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="also serve the simulated drive live to Foxglove on ws://127.0.0.1:8765 (the view "
+        "extra; docs/view.md); with --ros, run `edgedrive view` beside it instead",
+    )
+    p.add_argument("--view-host", default=None, help="with --view: " + HOST_HELP)
+    p.add_argument(
+        "--view-port",
+        type=PORT,
+        default=8765,
+        help="with --view: WebSocket port (0: a free one, printed)",
+    )
     p.add_argument("--image-topic", default="/image_raw", help="--ros: camera topic")
     p.add_argument("--cmd-topic", default="/cmd_vel", help="--ros: command topic")
     p.add_argument(
@@ -164,6 +179,12 @@ def _cmd_drive(a: argparse.Namespace) -> int:
     warning = network_warning(host, a.port)
     if warning:
         print(warning, file=sys.stderr)
+    view_server = None
+    if a.view and a.ros:
+        raise UserError(
+            "--view with --ros: the robot's topics are on the ROS graph; run `edgedrive view` "
+            "beside this (docs/view.md)"
+        )
     if a.ros:
         from edgedrive.web.ros_source import RosSource
 
@@ -183,7 +204,19 @@ def _cmd_drive(a: argparse.Namespace) -> int:
     else:
         from edgedrive.web.sources import SimSource
 
-        source = SimSource(a.world, a.robot, a.camera, a.condition, a.seed)
+        if a.view:  # the drive also in Foxglove (edgedrive.view.drive), no ROS
+            from edgedrive.cli.view import OPEN_HINT
+            from edgedrive.view.drive import ViewedSimSource
+            from edgedrive.view.server import ViewServer
+
+            view_server = ViewServer(a.view_host or LOOPBACK, a.view_port).start()
+            url = view_server.url
+            print(f"edgedrive drive: live view on {url}; " + OPEN_HINT.format(url=url))
+            source = ViewedSimSource(
+                a.world, a.robot, a.camera, a.condition, a.seed, server=view_server
+            )
+        else:
+            source = SimSource(a.world, a.robot, a.camera, a.condition, a.seed)
         camera = source.camera
     pilot, steering_only = _pilot(a.model, camera)
     recorder = None
@@ -222,6 +255,8 @@ def _cmd_drive(a: argparse.Namespace) -> int:
     finally:
         stop.set()
         loop.join(timeout=5.0)
+        if view_server is not None:  # after the loop: its last step still had a server
+            view_server.stop()
         for s in recorder.sessions if recorder else []:
             print(
                 f"session {s.name}: {s.frames} frames in {s.path}"

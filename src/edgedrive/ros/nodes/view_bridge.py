@@ -116,9 +116,14 @@ class ViewBridgeNode(NodeAdapter):
             self.lidar = (mount.x_m, mount.y_m, math.radians(mount.yaw_deg))
         self.map: WorldMap | None = None
         if p["scenario"]:
-            from edgedrive.ros.nodes.sim_bridge import _scenario
+            from edgedrive.eval.sign_scenario_defs import all_scenarios
 
-            self.map = WorldMap(_scenario(str(p["scenario"])).world)
+            found = {sc.name: sc.world for sc in all_scenarios()}
+            if p["scenario"] not in found:
+                raise UserError(
+                    f"scenario: expected one of {', '.join(found)}, got {p['scenario']!r}"
+                )
+            self.map = WorldMap(found[p["scenario"]])
         elif p["world"]:
             from edgedrive.sim.world import load_world
 
