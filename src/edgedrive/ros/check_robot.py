@@ -392,6 +392,7 @@ class TopicStats:
     size: tuple[int, int] | None = None
     encoding: str = ""
     info: tuple[float, ...] | None = None
+    note: str = ""  # why its messages could not be read here
 
     @property
     def count(self) -> int:
@@ -534,17 +535,18 @@ class RobotCheck:
         want = e.port.min_rate_hz
         if want is None:
             got = f", {st.count} messages" if st.count else ", no message while listening"
-            return Verdict(check, True, f"{_names(types)} published{got} (no rate required)")
+            return Verdict(
+                check, True, f"{_names(types)} published{got} (no rate required){st.note}"
+            )
         want *= self.tol.rate_fraction
         if rate is None:
             return Verdict(
                 check,
                 False,
                 f"{_names(types)} has a publisher but only {st.count} messages arrived "
-                f"(at least {MIN_SAMPLES} needed at >= {want:.1f} Hz)",
-                "the driver is stalled or its QoS does not match (ros2 topic hz; a "
-                "best-effort camera with a reliable reader gets nothing); listen longer with "
-                "--timeout",
+                f"(at least {MIN_SAMPLES} needed at >= {want:.1f} Hz){st.note}",
+                f"the driver is stalled, or publishes only now and then (ros2 topic hz "
+                f"{e.topic}); listen longer with --timeout",
             )
         if rate < want:
             return Verdict(
@@ -841,7 +843,14 @@ class TopicProbe:
             history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT
         )
         self.subscribed[topic] = type_name
-        cls = message_class(type_name)
+        try:
+            cls = message_class(type_name)
+        except ImportError as err:  # a robot's own type not built here (irobot_create_msgs)
+            self.stats[topic].note = (
+                f"; its messages are not read here: {_short(type_name)} does not import "
+                f"({err}); tools/build-msgs builds edgedrive's copy"
+            )
+            return
         self.node.create_subscription(cls, topic, lambda msg, t=topic: self._on(t, msg), qos)
 
     def _on(self, topic: str, msg: Any) -> None:
@@ -879,6 +888,8 @@ class TopicProbe:
                 if not any(c.info is not None for c in cams):
                     return False
                 continue
+            if st.publishers and not any(t in e.types for _, t in st.publishers):
+                continue  # only publishers of another type: a mismatch, nothing to wait for
             if e.port.min_rate_hz is None:
                 if not st.publishers:
                     return False
@@ -898,6 +909,9 @@ class TopicProbe:
                     break
             self.ex.spin_once(timeout_sec=0.01)
         self._graph()
+        self.nodes = {
+            f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
+        }
         return self.stats
 
     def close(self) -> None:
@@ -1006,7 +1020,7 @@ def dry_run(
     stop = threading.Event()
     status: list[int] = []
     runner = threading.Thread(target=lambda: status.append(launcher.run(stop)), daemon=True)
-    names = {f"/{s.namespace.strip('/')}/{s.name}".replace("//", "/") for s in run_profile.nodes}
+    names = _node_names(run_profile)
     leaks: set[str] = set()
     runner.start()
     say(
@@ -1083,6 +1097,11 @@ def dry_run_verdicts(result: DryRunResult, commands: int = 3) -> list[Verdict]:
 # --- the whole check -----------------------------------------------------------------------
 
 
+def _node_names(profile: LaunchProfile) -> set[str]:
+    """The fully qualified names the profile's nodes get (``/ns/name``)."""
+    return {f"/{s.namespace.strip('/')}/{s.name}".replace("//", "/") for s in profile.nodes}
+
+
 def _needs_lines(needs: Needs) -> list[str]:
     lines = []
     for group in RobotCheck(needs).groups():
@@ -1145,6 +1164,7 @@ def check_robot(
             stats = probe.listen(timeout_s)
             say(f"  listened {time.monotonic() - t0:.1f} s")
             clock_seen = probe.now() > 0.0
+            on_graph = set(getattr(probe, "nodes", set()))
         finally:
             probe.close()
         if sim and not clock_seen:
@@ -1171,6 +1191,18 @@ def check_robot(
                             f"not run: the topics of {', '.join(needs.unknown_nodes)} are not "
                             "known, so their commands cannot be kept off the motors",
                             "leave those nodes out of a copy of the profile for the check",
+                        )
+                    ]
+                )
+            elif running := sorted(on_graph & _node_names(profile)):
+                report(
+                    [
+                        Verdict(
+                            "dry run",
+                            False,
+                            f"not run: {', '.join(running)} already on the DDS graph (is "
+                            "`edgedrive up` running this profile?)",
+                            "stop it, then run the check again (or --no-dry-run)",
                         )
                     ]
                 )
