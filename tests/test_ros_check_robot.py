@@ -76,6 +76,31 @@ def test_the_dry_run_profile_leaves_out_the_drivers_and_moves_every_motor_comman
     assert monitor.remap["cmd_vel_in"] == "/line_follower/cmd_vel"  # inside: untouched
 
 
+def test_every_edgedrive_node_has_its_topics_known_to_the_check():
+    """A node added without its topics in node_ports would be unknown: the dry run would
+    refuse every profile that has it."""
+    from edgedrive.ros.check_robot import node_ports
+    from edgedrive.ros.launch import NodeSpec
+    from edgedrive.ros.nodes import NODES
+
+    for name in NODES:
+        spec = NodeSpec(
+            name="n", node=name, parameters={"model": "m.onnx"} if name == "pilot" else {}
+        )
+        assert node_ports(spec) is not None, name
+
+
+def test_a_node_of_your_own_is_a_fail_naming_it():
+    profile = validate(
+        LaunchProfile,
+        {"nodes": [{"name": "mine", "node": "my_pkg.nodes:Mine"}]},
+    )
+    needs = profile_needs(profile)
+    assert needs.unknown_nodes == ["mine"]
+    lines = [v.line() for v in RobotCheck(needs).verdicts({})]
+    assert any(line.startswith("FAIL  node mine: its topics are not known") for line in lines)
+
+
 # --- verdicts from measured stats (no ROS) -------------------------------------------------
 
 

@@ -195,7 +195,9 @@ def node_ports(spec: NodeSpec) -> list[Port] | None:
             Port("cmd_vel", TWISTS, sends=False, command=True),
             Port("cmd_car", (m.CAR_COMMAND,), sends=False, command=True),
         ]
-    return []  # view_bridge, predict_service: no motor command, nothing needed of the robot
+    if kind in ("view_bridge", "predict_service"):
+        return []  # no motor command, and nothing they need stops the robot
+    return None  # a node added since: unknown here, so the dry run will not run it
 
 
 def _scan_port(profile: str, future: float) -> Port:
