@@ -124,10 +124,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "edgedrive view --layout edgedrive.json",
         description="Run the view_bridge node: it subscribes to the robot's topics (camera, "
         "detections, scan, odom, cmd_vel_in and cmd_vel, the collision monitor's state, "
-        "/diagnostics, sim/ground_truth) and serves them to Foxglove on a WebSocket, "
+        "/diagnostics, sim/ground_truth, the line follower's line/estimate and line/crop) and serves them to Foxglove on a WebSocket, "
         "127.0.0.1:8765 by default, until Ctrl-C. In Foxglove: Open connection -> Foxglove "
         "WebSocket -> ws://127.0.0.1:8765. --layout FILE writes the matching layout and exits. "
-        "`edgedrive sim --view` serves the simulator with no ROS at all. docs/view.md.",
+        "`edgedrive sim --view` serves the simulator with no ROS at all; `edgedrive up PROFILE "
+        "--view` runs this node with a profile's. docs/view.md.",
     )
     s.add_argument("--host", default=None, help=HOST_HELP)
     s.add_argument("--port", type=PORT, default=8765, help="WebSocket port (0: a free one)")

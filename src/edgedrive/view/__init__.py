@@ -3,7 +3,8 @@
 :mod:`edgedrive.view.channels` turns edgedrive types into Foxglove messages (ROS-free: the
 simulator loop and the ROS bridge node share it); :mod:`edgedrive.view.server` serves them on
 127.0.0.1:8765 by default; :mod:`edgedrive.view.layout` is the saved Foxglove layout for the
-channels; :mod:`edgedrive.view.sim` is the simulator loop's hook (``edgedrive sim --view``).
+channels; :mod:`edgedrive.view.sim` is the simulator loop's hook (``edgedrive sim --view``),
+:mod:`edgedrive.view.drive` the drive page's (``edgedrive drive --view``).
 The ``view`` extra (``pip install 'edgedrive[view]'``) installs foxglove-sdk. docs/view.md.
 """
 
