@@ -269,31 +269,76 @@ def test_a_models_self_check_runs_on_this_cpu(tmp_path):
 # --- over DDS, the simulator as the robot ------------------------------------------------
 
 
+SIMS = {
+    # A JetBot-sized robot: 224x224 frames and camera_info on /camera, a base that takes
+    # TwistStamped on /cmd_vel (as a Create 3 on Jazzy).
+    "jetbot": (
+        "camera:=jetbot_224", "cmd_type:=twist_stamped",
+        "-r", "image_raw:=/camera/image_raw", "-r", "camera_info:=/camera/camera_info",
+    ),
+    # A TurtleBot 4: the OAK-D preview's topics, the lidar mounted as front_sector, TwistStamped.
+    "tb4": (
+        "robot:=turtlebot4", "camera:=oakd_preview", "lidar_mount:=front_sector",
+        "cmd_type:=twist_stamped",
+        "-r", "image_raw:=/oakd/rgb/preview/image_raw",
+        "-r", "camera_info:=/oakd/rgb/preview/camera_info",
+    ),
+}  # fmt: skip
+
+
+class SimRobots:
+    """The simulator as the robot, in real time, one at a time in this worker's domain (two
+    would share /clock and /cmd_vel): :meth:`get` stops another kind before it starts one."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.kind = ""
+        self.proc: subprocess.Popen | None = None
+
+    def get(self, kind: str) -> subprocess.Popen:
+        from ros_support import node_env
+
+        if self.kind == kind and self.proc is not None and self.proc.poll() is None:
+            return self.proc
+        self.close()
+        args: list[str] = []
+        for a in ("lockstep:=false", "wait_for_subscribers:=false", "image_qos:=sensor",
+                  *SIMS[kind]):  # fmt: skip
+            args += [a] if a == "-r" or a.startswith(("image_raw:", "camera_info:")) else ["-p", a]
+        # A file, not a pipe nobody reads: the node never blocks on its log.
+        with (self.folder / f"sim_{kind}.log").open("w") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "edgedrive.cli", "node", "sim_bridge", "--ros-args", *args],
+                env=node_env(),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+        self.kind = kind
+        return self.proc
+
+    def close(self) -> None:
+        from ros_support import stop_node
+
+        if self.proc is not None:
+            stop_node(self.proc)
+        self.proc, self.kind = None, ""
+
+
 @pytest.fixture(scope="module")
-def sim_robot(tmp_path_factory):
-    """The simulator as a JetBot-sized robot in real time: 224x224 frames and camera_info on
-    /camera, a base that takes TwistStamped on /cmd_vel (as a Create 3 on Jazzy)."""
-    from ros_support import node_env, skip_reason, stop_node
+def sims(tmp_path_factory):
+    from ros_support import skip_reason
 
     why = skip_reason()
     if why:
         pytest.skip(why)
-    log = tmp_path_factory.mktemp("sim") / "sim_bridge.log"
-    with log.open("w") as out:  # a file, not a pipe nobody reads: the node never blocks on it
-        proc = subprocess.Popen(
-            [
-                sys.executable, "-m", "edgedrive.cli", "node", "sim_bridge", "--ros-args",
-                "-p", "camera:=jetbot_224", "-p", "lockstep:=false",
-                "-p", "wait_for_subscribers:=false", "-p", "cmd_type:=twist_stamped",
-                "-p", "image_qos:=sensor",
-                "-r", "image_raw:=/camera/image_raw", "-r", "camera_info:=/camera/camera_info",
-            ],
-            env=node_env(),
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )  # fmt: skip
-    yield proc
-    stop_node(proc)
+    robots = SimRobots(tmp_path_factory.mktemp("sims"))
+    yield robots
+    robots.close()
+
+
+@pytest.fixture
+def sim_robot(sims):
+    return sims.get("jetbot")
 
 
 def _profile_file(tmp_path: Path, use_sim_time: bool = True, **line: object) -> str:
@@ -442,3 +487,33 @@ def test_stamps_seconds_behind_the_clock_fail_and_the_healthy_topic_passes(sim_r
     assert "FAIL  stamps /late/image_raw: 2.0" in text and "s behind (median of" in text, text
     assert "PASS  topic /late/image_raw" in text and "PASS  camera /late/image_raw" in text
     assert "PASS  camera_info /late/camera_info" in text
+
+
+@pytest.mark.ros
+def test_tb4_line_passes_against_the_simulated_turtlebot4(sims):
+    """The built-in tb4-line profile, the simulator as the TurtleBot 4 and a publisher of the
+    Create 3's hazards: every topic, the camera, the stamps and the dry run pass."""
+    import rclpy
+    from irobot_create_msgs.msg import HazardDetectionVector
+
+    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.qos import sensor_qos
+    from ros_support import domain_id
+
+    sims.get("tb4")
+    with ros_context(domain_id=domain_id()) as ctx:
+        node = rclpy.create_node("create3_hazards", context=ctx)
+        node.create_publisher(HazardDetectionVector, "/hazard_detection", sensor_qos())
+        try:
+            code, text = _check("tb4-line", use_sim_time=True, dry=True)
+        finally:
+            node.destroy_node()
+    assert "PASS  topic /oakd/rgb/preview/image_raw: sensor_msgs/Image at" in text, text
+    assert "PASS  camera /oakd/rgb/preview/image_raw: 250x250 px, as profile oakd_preview" in text
+    assert "PASS  topic /scan: sensor_msgs/LaserScan at" in text
+    assert (
+        "PASS  topic /hazard_detection: irobot_create_msgs/HazardDetectionVector published" in text
+    )
+    assert "PASS  topic /cmd_vel: geometry_msgs/TwistStamped taken by /sim_bridge" in text
+    assert f"PASS  dry run {DRY_RUN_NS}/cmd_vel:" in text and "(stamped" in text
+    assert code == 0, text

@@ -1139,6 +1139,8 @@ def check_robot(
     profile = rename_topics(with_overrides(profile, overrides), parse_renames(renames))
     needs = profile_needs(profile)
     sim = profile.use_sim_time if use_sim_time is None else use_sim_time
+    if sim and not profile.use_sim_time:  # a simulator as the robot: its nodes follow /clock too
+        profile = profile.model_copy(update={"use_sim_time": True})
     clock = "the simulated /clock" if sim else "this machine's clock"
     checker = RobotCheck(needs, tolerances, clock=clock)
     say(f"check robot: profile {name}, {len(profile.nodes)} nodes; listening up to {timeout_s:g} s")
