@@ -91,10 +91,14 @@ def test_the_line_estimate_reaches_the_view_as_annotations_of_the_frame():
                 pub.publish(m.image_to_msg(Image(t, frame, frame_id="oakd"), classes))
                 ex.spin_once(timeout_sec=0.03)
 
-            # Found: keep sending (discovery takes a while) until the client has three.
-            ok = client.wait_for(
-                lambda c: send(with_line) or len(_estimates(c, lost=False)) >= 3, LIMIT_S
-            )
+            def found_both(c: ViewClient) -> bool:
+                send(with_line)
+                ros_side = crops and any(math.isfinite(p.point.x) for p in got)
+                return bool(ros_side) and len(_estimates(c, lost=False)) >= 3
+
+            # Found: keep sending (discovery takes a while) until the client has three and this
+            # node has the follower's own messages too.
+            ok = client.wait_for(found_both, LIMIT_S)
             assert ok, ({t: len(v) for t, v in client.messages.items()}, "".join(lines))
             found = _estimates(client, lost=False)[-1]
             ok = client.wait_for(lambda c: send(blank) or len(_estimates(c, lost=True)) >= 2, 60)

@@ -62,6 +62,10 @@ def _view_address(a: argparse.Namespace) -> tuple[str, int] | None:
         if a.view_host is not None or a.view_port is not None:
             raise UserError("--view-host and --view-port go with --view")
         return None
+    if not a.show:  # here, not as a node that dies at start and stops the others
+        from edgedrive.view import require_sdk
+
+        require_sdk()
     return a.view_host or LOOPBACK, 8765 if a.view_port is None else a.view_port
 
 
