@@ -135,6 +135,10 @@ def test_unusable_frames_are_counted_never_dropped(line, tmp_path, capsys):
     keep[1] = dict(keep[1], label={"x": 2000.0, "y": 112.0})  # outside the 960x224 image
     (sub / "samples.jsonl").write_text("".join(json.dumps(s) + "\n" for s in keep))
     (sub / keep[2]["image"]).write_bytes(b"not a jpeg")  # unreadable
+    # The label app counts the frames it saved without a point in the header.
+    header = json.loads((sub / "dataset.json").read_text())
+    header["labelling"] = {"labelled": len(keep), "no_line": 3, "skipped": 1, "unlabelled": 0}
+    (sub / "dataset.json").write_text(json.dumps(header))
     capsys.readouterr()
     rc = _eval(sub, model, tmp_path / "ev")
     out = capsys.readouterr().out
@@ -146,7 +150,9 @@ def test_unusable_frames_are_counted_never_dropped(line, tmp_path, capsys):
     assert f["scored"] == len(keep) - 1 - 1 - n_last
     assert f["in_split"] == len(keep) - 1  # the line with the bad label is in no split
     assert "not scored: unreadable: corrupt_image: 1" in out
+    assert f["label_log_without_point"] == {"no_line": 3, "skipped": 1, "unlabelled": 0}
     assert "label_outside_image): 1" in out and "not scored: excluded: x1" in out
+    assert "saved as no_line: 3" in out and "saved as skipped: 1" in out
 
 
 def test_other_camera_frames_are_scored_in_contract_pixels(line, tmp_path):
