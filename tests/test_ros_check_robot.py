@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -517,3 +518,30 @@ def test_tb4_line_passes_against_the_simulated_turtlebot4(sims):
     assert "PASS  topic /cmd_vel: geometry_msgs/TwistStamped taken by /sim_bridge" in text
     assert f"PASS  dry run {DRY_RUN_NS}/cmd_vel:" in text and "(stamped" in text
     assert code == 0, text
+
+
+@pytest.mark.ros
+def test_the_dry_run_is_refused_while_the_profile_already_runs(sim_robot, tmp_path):
+    """A line_follower already on the graph (`edgedrive up` running the profile): the dry run
+    would start a second one, and the first drives. The check refuses it with a FAIL line."""
+    import rclpy
+
+    from edgedrive.ros.context import ros_context
+    from ros_support import domain_id, start_node, stop_node
+
+    running = start_node("line_follower", "camera:=jetbot_224")
+    try:
+        with ros_context(domain_id=domain_id()) as ctx:
+            node = rclpy.create_node("graph_watch", context=ctx)
+            end = time.monotonic() + 60  # a bound for a loaded machine, not a wait
+            while "line_follower" not in node.get_node_names() and time.monotonic() < end:
+                time.sleep(0.05)
+            seen = "line_follower" in node.get_node_names()
+            node.destroy_node()
+        assert seen, "the running line_follower never appeared on the graph"
+        code, text = _check(_profile_file(tmp_path), dry=True)
+    finally:
+        stop_node(running)
+    assert code == 1, text
+    assert "FAIL  dry run: not run: /line_follower already on the DDS graph" in text, text
+    assert "dry run: line_follower started" not in text
