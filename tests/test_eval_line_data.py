@@ -201,6 +201,9 @@ def test_require_and_flags(line, tmp_path, capsys):
     assert "--require laps: not a metric of eval line --data" in capsys.readouterr().err
     assert _eval(sub, model, tmp_path / "d", "--world", "oval") == 1
     assert "--data and --world: give one" in capsys.readouterr().err
+    # A checkpoint is refused before the dataset is read, with the export command.
+    assert _eval(sub, model.parent / "run" / "model.pt", tmp_path / "e") == 1
+    assert "PyTorch checkpoint" in capsys.readouterr().err
 
 
 def test_scoring_imports_no_torch(line, tmp_path):

@@ -293,6 +293,19 @@ def _tune(ds: Any, geometry: _Geometry, pool: list[Any]) -> tuple[float, int, Co
     return float(tune_threshold(crops, xs)), len(crops), skipped
 
 
+def _check_models(models: list[str]) -> None:
+    """Refuse what is not an ONNX line model (a checkpoint with the export command to run)
+    before the dataset is read."""
+    from edgedrive.perception.onnx import check_model_file
+
+    for m in models:
+        if m != THRESHOLD:
+            export = (
+                f"`edgedrive export line --checkpoint {m} --out {Path(m).with_suffix('.onnx')}`"
+            )
+            check_model_file(m, "--model", expect="line", export=export)
+
+
 def _stem(model: str) -> str:
     return Path(model).name.removesuffix(".onnx").replace(".", "_") if model != THRESHOLD else model
 
@@ -336,6 +349,7 @@ def score_offline(
         raise UserError(f"--worst: expected >= 0, got {worst}")
     if threshold is not None and not 0 <= threshold <= 255:
         raise UserError(f"--threshold: expected a grey level in [0, 255], got {threshold}")
+    _check_models(models)
     geometry = _Geometry.of(camera)
     ds, samples, index_problems, excluded = _open(data, split)
     if not samples:
