@@ -100,11 +100,10 @@ class ViewBridgeNode(NodeAdapter):
         from sensor_msgs.msg import Image as ImageMsg
         from std_msgs.msg import String
 
-        from edgedrive.camera import Camera
-        from edgedrive.ros.robot_cameras import load_robot_camera
+        from edgedrive.camera import Camera, load_camera
 
         p = self.params
-        cam = Camera(load_robot_camera(str(p["camera"])))  # the line follower's names too
+        cam = Camera(load_camera(str(p["camera"])))  # every profile, oakd_preview's too
         self.crop_rows, self.width = cam.line_crop_rows(), cam.width
         self.zones = None
         self.lidar: tuple[float, float, float] | None = None
