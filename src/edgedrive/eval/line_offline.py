@@ -230,9 +230,10 @@ def _open(data: str | Path, split: str) -> tuple[Any, list[Any], Counter, dict[s
     header = parse_header(root / HEADER_FILE, None)  # a bad header is an error naming it
     assert header is not None
     if header.task != "line":
+        other = {"drive": "eval pilot --data", "boxes": "eval signs --data"}[header.task]
         raise UserError(
             f"{root}: task: expected 'line' (labelled line points), got {header.task!r}; "
-            "a drive dataset is scored by `edgedrive eval pilot --data`"
+            f"a {header.task} dataset is scored by `edgedrive {other}`"
         )
     problems: list[Problem] = []
     samples = parse_samples(root, header, problems)
@@ -242,9 +243,8 @@ def _open(data: str | Path, split: str) -> tuple[Any, list[Any], Counter, dict[s
     parts = excl.partition(samples, in_force)
     ds = Dataset(root, header, parts.kept, parts.excluded, in_force)
     scored = list(ds) if split == "all" else ds.split(split)
-    excluded = Counter(
-        x for s, x in ds.excluded if split == "all" or s.split == split
-    )  # by exclusion id
+    # Counted by the id of the exclusion that covers them.
+    excluded = Counter(x for s, x in ds.excluded if split == "all" or s.split == split)
     return ds, scored, Counter(p.reason for p in problems), dict(excluded)
 
 
