@@ -189,6 +189,31 @@ def test_other_camera_frames_are_scored_in_contract_pixels(line, tmp_path):
     )
 
 
+def test_camera_frames_score_as_their_crops(line, tmp_path):
+    """The crops put back into 960x544 camera frames (labels in frame rows) score exactly as
+    the crops: the line follower's own crop rows take them out again."""
+    ds, model = line
+    keep = _pick(ds, 2)
+    crops = _subset(ds, tmp_path / "crops", keep)
+    frames = _subset(ds, tmp_path / "frames", [])
+    rows = []
+    for s in keep:
+        frame = np.full((544, 960, 3), 255, np.uint8)  # outside the crop: never read
+        frame[160:384] = cv2.imread(str(ds / s["image"]))
+        cv2.imwrite(str(frames / s["image"]).replace(".jpg", ".png"), frame)
+        lab = {"x": s["label"]["x"], "y": s["label"]["y"] + 160}
+        img = s["image"].replace(".jpg", ".png")
+        rows.append(dict(s, image=img, label=lab, width=960, height=544))
+    (frames / "samples.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert _eval(crops, model, tmp_path / "ev_crops") == 0
+    assert _eval(frames, model, tmp_path / "ev_frames") == 0
+    a = json.loads((tmp_path / "ev_crops" / "results.json").read_text())
+    b = json.loads((tmp_path / "ev_frames" / "results.json").read_text())
+    assert b["frames"]["image_kinds"] == {"camera": len(keep)}
+    for ma, mb in zip(a["models"], b["models"], strict=True):
+        assert mb["overall"] == pytest.approx(ma["overall"], abs=1e-9)
+
+
 def test_require_and_flags(line, tmp_path, capsys):
     ds, model = line
     sub = _subset(ds, tmp_path / "ds", _pick(ds, 2))
