@@ -105,7 +105,7 @@ def test_a_node_of_your_own_is_a_fail_naming_it():
 # --- verdicts from measured stats (no ROS) -------------------------------------------------
 
 
-def _robot_profile(**line: object) -> LaunchProfile:
+def _robot_profile(stop_type: str = "twist_stamped", **line: object) -> LaunchProfile:
     params = {
         "model": "threshold",
         "camera": "jetbot_224",
@@ -116,7 +116,7 @@ def _robot_profile(**line: object) -> LaunchProfile:
     return validate(
         LaunchProfile,
         {
-            "stop_topics": [{"topic": "/cmd_vel", "type": "twist_stamped"}],
+            "stop_topics": [{"topic": "/cmd_vel", "type": stop_type}],
             "nodes": [
                 {
                     "name": "line_follower",
@@ -185,6 +185,18 @@ def test_twist_where_the_robot_takes_twist_stamped_is_a_type_mismatch_with_the_f
         "/base takes geometry_msgs/TwistStamped"
     ) in text
     assert "set cmd_type: twist_stamped on line_follower (and type" in text
+
+
+def test_a_stop_topic_of_another_type_than_the_robot_takes_fails():
+    """The zero the launcher sends when a node dies must reach the base too."""
+    text = "\n".join(_lines(_healthy_stats(), stop_type="twist"))
+    assert "PASS  topic /cmd_vel: geometry_msgs/TwistStamped taken by /base" in text
+    assert (
+        "FAIL  stop topic /cmd_vel: TYPE MISMATCH: the profile sends geometry_msgs/Twist, but "
+        "/base takes geometry_msgs/TwistStamped"
+    ) in text
+    assert "set type: twist_stamped on /cmd_vel in the profile's stop_topics" in text
+    assert "stop topic" not in "\n".join(_lines(_healthy_stats()))  # agreeing: no extra line
 
 
 def test_a_wrongly_typed_publisher_is_a_type_mismatch():

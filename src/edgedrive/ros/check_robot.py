@@ -54,6 +54,8 @@ TWISTS = (m.TWIST, m.TWIST_STAMPED)
 DRY_RUN_NS = "/edgedrive_check"
 #: Nodes that drive motors: the dry run leaves them out.
 DRIVER_NODES = ("car_driver", "diff_driver")
+#: Who needs a robot-taken topic that only the launcher's ``stop_topics`` send.
+STOP_TOPICS = "stop_topics"
 #: The smallest number of messages a rate or a gap is judged on.
 MIN_SAMPLES = 5
 
@@ -324,9 +326,14 @@ def profile_needs(profile: LaunchProfile) -> Needs:
         topic = stop.topic if stop.topic.startswith("/") else f"/{stop.topic}"
         motor.append(topic)
         kind = TYPE_NAMES[VelocityType(stop.type)]
-        if topic not in taken and f"out:{topic}" not in needed:
+        if topic in taken:
+            continue
+        node_out = needed.get(f"out:{topic}")
+        if node_out is None or kind not in node_out.types:
+            # The launcher's zero goes out as this type: the robot must take it too, or a
+            # node that dies leaves the last command standing.
             port = Port(topic, (kind,), sends=True, command=True)
-            needed[f"out:{topic}"] = Expected(topic, (kind,), False, ("stop_topics",), port)
+            needed[f"stop:{topic}"] = Expected(topic, (kind,), False, (STOP_TOPICS,), port)
     models = []
     for spec in profile.nodes:
         kind = MODEL_KINDS.get(spec.node)
@@ -466,7 +473,8 @@ class RobotCheck:
         """The robot's topics, alternatives (raw or compressed frames) together."""
         out: dict[str, list[Expected]] = {}
         for e in self.needs.expected:
-            out.setdefault(f"{e.group or e.topic}:{e.publishes}", []).append(e)
+            who = "" if e.publishes else ",".join(e.nodes)  # a node's and the stop's apart
+            out.setdefault(f"{e.group or e.topic}:{e.publishes}:{who}", []).append(e)
         return list(out.values())
 
     def verdicts(self, stats: Mapping[str, TopicStats]) -> list[Verdict]:
@@ -573,14 +581,15 @@ class RobotCheck:
         )
 
     def taken_verdict(self, e: Expected, st: TopicStats) -> Verdict:
-        check = f"topic {e.topic}"
+        stop = e.nodes == (STOP_TOPICS,)
+        check = f"stop topic {e.topic}" if stop else f"topic {e.topic}"
         sends = _names(e.types)
-        who = ", ".join(e.nodes)
+        who = "the launcher's zero" if stop else f"{', '.join(e.nodes)}'s"
         if not st.subscribers:
             return Verdict(
                 check,
                 False,
-                f"nobody takes {who}'s {sends} commands: no motor driver listens",
+                f"nobody takes {who} {sends} commands: no motor driver listens",
                 "start the robot's base driver (the Create 3, originbot_base, ...), check "
                 "ROS_DOMAIN_ID and discovery, or remap the command to the topic it takes"
                 + self.discovery,
@@ -600,6 +609,11 @@ class RobotCheck:
                 kind = next(iter(kinds))
                 params = ", ".join(e.sender_params) or "the node sending it"
                 fix = f"set cmd_type: {kind} on {params} (and type: {kind} in stop_topics)"
+                if stop:
+                    fix = (
+                        f"set type: {kind} on {e.topic} in the profile's stop_topics: the zero "
+                        "sent when a node dies must reach the robot"
+                    )
             return Verdict(
                 check,
                 False,
@@ -999,7 +1013,7 @@ def dry_run(
 
     run_profile, moved = dry_run_profile(profile, needs)
     skipped = [s.name for s in profile.nodes if s.node in DRIVER_NODES]
-    types = {e.topic: e.types[0] for e in needs.expected if not e.publishes}
+    types: dict[str, str] = {}  # what the nodes send on each motor topic
     for spec in profile.nodes:
         for port in node_ports(spec) or []:
             topic = resolve_topic(spec, port.name)
