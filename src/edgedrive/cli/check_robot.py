@@ -103,5 +103,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=30.0,
         help="longest the dry run waits for commands, s (nodes loading models take a while)",
     )
-    s.add_argument("--threads", type=c.POSITIVE_INT, default=1, help="ONNX Runtime threads")
+    s.add_argument(
+        "--threads",
+        type=c.POSITIVE_INT,
+        default=1,
+        help="ONNX Runtime threads for a model whose node sets none",
+    )
     s.set_defaults(func=_cmd_check_robot)

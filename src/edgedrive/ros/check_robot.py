@@ -250,6 +250,7 @@ class ModelUse:
     node: str
     path: str
     kind: str
+    threads: int | None = None  # the node's ONNX Runtime threads, if its profile sets them
 
 
 @dataclass
@@ -339,7 +340,8 @@ def profile_needs(profile: LaunchProfile) -> Needs:
         kind = MODEL_KINDS.get(spec.node)
         path = str(spec.parameters.get("model", ""))
         if kind and path and path != "threshold":
-            models.append(ModelUse(spec.name, path, kind))
+            threads = spec.parameters.get("threads")
+            models.append(ModelUse(spec.name, path, kind, int(threads) if threads else None))
     return Needs(
         expected=list(needed.values()),
         models=models,
@@ -737,7 +739,9 @@ class RobotCheck:
 
 
 def model_verdict(use: ModelUse, threads: int = 1) -> Verdict:
-    """Load ``use``'s model as its node would and run its stored self-check on this CPU."""
+    """Load ``use``'s model as its node would (with the node's ``threads``, else
+    ``threads``) and run its stored self-check on this CPU."""
+    threads = use.threads or threads
     from edgedrive.errors import UserError
     from edgedrive.perception.onnx import check_model_file, open_session
     from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
