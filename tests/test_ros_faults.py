@@ -172,3 +172,49 @@ def test_a_stale_scan_stops_the_robot_and_nan_ranges_never_crash_the_monitor():
     finally:
         code, out = stop_node(proc)
     assert code == 0, out
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="runner.run_node spins FLUSH_S after on_stop with the subscriptions alive, so a "
+    "frame still coming is answered after the stop; fixed by destroying the node's "
+    "subscriptions before on_stop (then remove this mark)",
+)
+def test_sigterm_while_the_camera_still_streams_leaves_the_stop_as_the_last_command():
+    """A camera does not stop with the line follower: frames keep coming while the node shuts
+    down, and none of them may be answered after its stop."""
+    proc = start_node("line_follower", "controller:=pd")
+    sent: list[bool] = []
+
+    def run(h: Harness) -> None:
+        assert h.spin_until(lambda: _moving(h, 0.0), WAIT_S, h.send_frame, hz=100), h.log[-3:]
+        t_term = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        sent.append(True)
+        assert h.spin_until(lambda: proc.poll() is not None, WAIT_S, h.send_frame, hz=100)
+
+        def stop_in() -> int | None:  # index of the first zero since SIGTERM
+            return next(
+                (i for i, (tt, c) in enumerate(h.log) if tt >= t_term and c == Twist(0.0, 0.0)),
+                None,
+            )
+
+        assert h.spin_until(lambda: stop_in() is not None, WAIT_S), "no stop after SIGTERM"
+        # Commands still in flight from the gone node arrive within a few ms; wait until none
+        # has come for 0.5 s (a bound on their delivery, not on the node).
+        quiet = {"n": len(h.log), "since": time.monotonic()}
+
+        def settled() -> bool:
+            if len(h.log) != quiet["n"]:
+                quiet.update(n=len(h.log), since=time.monotonic())
+            return time.monotonic() - quiet["since"] >= 0.5
+
+        h.spin_until(settled, 10.0)
+        after = [c for _, c in h.log[stop_in() :] if c != Twist(0.0, 0.0)]
+        assert after == [], f"{len(after)} commands after the stop, the last {after[-1]}"
+
+    try:
+        with_harness(run)
+    finally:
+        code, out = stop_node(proc, sig=None if sent else signal.SIGTERM)
+    assert code == 0, out
