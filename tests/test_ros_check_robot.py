@@ -557,3 +557,15 @@ def test_the_dry_run_is_refused_while_the_profile_already_runs(sim_robot, tmp_pa
     assert code == 1, text
     assert "FAIL  dry run: not run: /line_follower already on the DDS graph" in text, text
     assert "dry run: line_follower started" not in text
+
+
+@pytest.mark.ros
+def test_a_missing_model_fails_its_line_and_the_dry_run_shows_the_node_dying(sim_robot, tmp_path):
+    missing = tmp_path / "line.onnx"
+    code, text = _check(
+        _profile_file(tmp_path), overrides=[f"line_follower.model:={missing}"], dry=True
+    )
+    assert code == 1, text
+    assert f"FAIL  model line_follower: line_follower.model {missing}: no such" in text, text
+    assert "FAIL  dry run nodes: line_follower exited with 1" in text
+    assert "last lines: [line_follower]" in text and "line.onnx" in text.split("dry run nodes")[1]

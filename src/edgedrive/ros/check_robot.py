@@ -746,7 +746,7 @@ def model_verdict(use: ModelUse, threads: int = 1) -> Verdict:
     from edgedrive.perception.onnx import check_model_file, open_session
     from edgedrive.perception.selfcheck import cpu_description, run_reference, stored_reference
 
-    check = f"model {use.node} {use.path}"
+    check = f"model {use.node}"
     try:
         check_model_file(use.path, flag=f"{use.node}.model", expect=use.kind)  # type: ignore[arg-type]
         session = open_session(use.path, threads=threads, expect=use.kind)  # type: ignore[arg-type]
@@ -763,7 +763,8 @@ def model_verdict(use: ModelUse, threads: int = 1) -> Verdict:
         return Verdict(
             check,
             True,
-            f"loads; no self-check reference stored, nothing to compare on {cpu_description()}",
+            f"{use.path} loads; no self-check reference stored, nothing to compare on "
+            f"{cpu_description()}",
         )
     result = run_reference(session, ref)
     return Verdict(
@@ -1049,8 +1050,12 @@ def dry_run(
     )
     try:
         end = time.monotonic() + timeout_s
+        next_graph = 0.0
         while time.monotonic() < end and runner.is_alive():
             ex.spin_once(timeout_sec=0.02)
+            if time.monotonic() < next_graph:
+                continue
+            next_graph = time.monotonic() + 0.1
             for real in needs.motor_topics:
                 for info in node.get_publishers_info_by_topic(real):
                     if _endpoint(info) in names:
@@ -1063,12 +1068,16 @@ def dry_run(
         with contextlib.suppress(Exception):
             ex.shutdown()
             node.destroy_node()
-    ended = [
-        f"{r.spec.name} exited with {r.exit_code}"
-        for r in launcher.running
-        if r.exit_code not in (None, 0) and status == [1]
-    ]
-    return DryRunResult(seen, ended, sorted(leaks), skipped, out.getvalue())
+    gone = [r for r in launcher.running if r.exit_code not in (None, 0) and status == [1]]
+    ended = [f"{r.spec.name} exited with {r.exit_code}" for r in gone]
+    # Their own last lines (the launcher prefixes each node's output with its name).
+    prefixes = tuple(f"[{r.spec.name}] " for r in gone)
+    log = "\n".join(
+        ln
+        for ln in out.getvalue().splitlines()
+        if ln.startswith(prefixes) and "] edgedrive ros: " not in ln  # not the DDS set-up lines
+    )
+    return DryRunResult(seen, ended, sorted(leaks), skipped, log or out.getvalue())
 
 
 def dry_run_verdicts(result: DryRunResult, commands: int = 3) -> list[Verdict]:
