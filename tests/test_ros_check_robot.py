@@ -208,6 +208,18 @@ def test_a_wrongly_typed_publisher_is_a_type_mismatch():
     )
 
 
+def test_a_best_effort_camera_read_reliably_is_a_qos_mismatch():
+    stats = _healthy_stats()
+    stats["/camera/image_raw"].best_effort = ["/camera"]
+    assert "PASS  topic /camera/image_raw" in "\n".join(_lines(stats))  # image_qos: sensor
+    text = "\n".join(_lines(stats, image_qos="reliable"))
+    assert (
+        "FAIL  topic /camera/image_raw: QoS MISMATCH: /camera publishes best effort; "
+        "line_follower reads it reliably (image_qos: reliable)"
+    ) in text
+    assert "set image_qos: sensor" in text
+
+
 def test_stale_and_future_stamps_fail_and_a_small_offset_passes():
     stale = "\n".join(_lines(_healthy_stats(offset_s=-0.8)))
     assert "FAIL  stamps /camera/image_raw: 0.800 s behind" in stale and "chrony" in stale
@@ -407,6 +419,10 @@ def test_faults_each_fail_naming_what_is_wrong(sim_robot, tmp_path):
         "FAIL  topic /cmd_vel: TYPE MISMATCH: the profile sends geometry_msgs/Twist, but " in text
     )
     assert "takes geometry_msgs/TwistStamped" in text
+    # The node reading the best-effort camera reliably (it would get no frame at all).
+    code, text = _check(profile, overrides=["line_follower.image_qos:=reliable"])
+    assert code == 1, text
+    assert "FAIL  topic /camera/image_raw: QoS MISMATCH: /sim_bridge publishes best effort" in text
     # A camera at the wrong size for the node's camera profile.
     code, text = _check(profile, overrides=["line_follower.camera:=oakd_preview"])
     assert code == 1 and "FAIL  camera /camera/image_raw: frames are 224x224 px" in text, text

@@ -78,6 +78,7 @@ class Port:
     future_s: float | None = None  # how far ahead of the clock a stamp may be
     stamped: bool = False
     group: str = ""  # inputs of one group: any one of them is enough (image_raw or compressed)
+    reliable: str = ""  # an input read reliably: the parameter that says so (none: best effort)
 
 
 def _velocity_types(value: Any, where: str, default: VelocityType) -> tuple[str, ...]:
@@ -111,6 +112,8 @@ def _image_ports(
         future_s=future,
         stamped=True,
         group="image",
+        # A reliable reader gets nothing from a best-effort writer (most camera drivers).
+        reliable="image_qos: reliable" if str(p.get("image_qos", "sensor")) == "reliable" else "",
     )
     return [
         Port("image_raw", (m.IMAGE,), **common),  # type: ignore[arg-type]
@@ -167,7 +170,7 @@ def node_ports(spec: NodeSpec) -> list[Port] | None:
         out = _velocity_types(p.get("cmd_type"), where, VelocityType.TWIST)
         return [
             Port("detections", (SIGN_DETECTIONS,), sends=False),
-            Port("odom", (ODOMETRY,), sends=False, min_rate_hz=5.0, stamped=True),
+            Port("odom", (ODOMETRY,), False, min_rate_hz=5.0, stamped=True, reliable="its QoS"),
             Port("cmd_vel_in", out, sends=True, command=True),
         ]
     if kind == "camera":
@@ -404,6 +407,7 @@ class TopicStats:
     encoding: str = ""
     info: tuple[float, ...] | None = None
     note: str = ""  # why its messages could not be read here
+    best_effort: list[str] = field(default_factory=list)  # publishers that offer best effort
 
     @property
     def count(self) -> int:
@@ -542,6 +546,16 @@ class RobotCheck:
                 False,
                 f"TYPE MISMATCH: {pubs}; {who} takes {_names(e.types)}",
                 fix,
+            )
+        if e.port.reliable and st.best_effort:
+            return Verdict(
+                check,
+                False,
+                f"QoS MISMATCH: {', '.join(st.best_effort)} publishes best effort; {who} reads "
+                f"it reliably ({e.port.reliable}) and gets nothing",
+                "set image_qos: sensor on the node (best effort, as camera drivers publish)"
+                if e.port.reliable.startswith("image_qos")
+                else "make the driver publish reliably",
             )
         rate, gap = st.rate_hz(), st.max_gap_s()
         want = e.port.min_rate_hz
@@ -833,10 +847,16 @@ class TopicProbe:
 
     def _graph(self) -> None:
         for topic, st in self.stats.items():
-            st.publishers = [
-                (_endpoint(i), i.topic_type)
-                for i in self.node.get_publishers_info_by_topic(topic)
-                if _endpoint(i) != self.me
+            from rclpy.qos import ReliabilityPolicy
+
+            pubs = [
+                i for i in self.node.get_publishers_info_by_topic(topic) if _endpoint(i) != self.me
+            ]
+            st.publishers = [(_endpoint(i), i.topic_type) for i in pubs]
+            st.best_effort = [
+                _endpoint(i)
+                for i in pubs
+                if i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
             ]
             st.subscribers = [
                 (_endpoint(i), i.topic_type)
