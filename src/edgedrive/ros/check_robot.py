@@ -1157,7 +1157,12 @@ def _needs_lines(needs: Needs) -> list[str]:
         first = group[0]
         what = "publish" if first.publishes else "take"
         topics = " or ".join(f"{e.topic} ({_names(e.types)})" for e in group)
-        lines.append(f"  the robot must {what} {topics} for {', '.join(first.nodes)}")
+        who = (
+            "the launcher's zero command"
+            if first.nodes == (STOP_TOPICS,)
+            else ", ".join(first.nodes)
+        )
+        lines.append(f"  the robot must {what} {topics} for {who}")
     return lines
 
 
@@ -1190,7 +1195,8 @@ def check_robot(
         profile = profile.model_copy(update={"use_sim_time": True})
     clock = "the simulated /clock" if sim else "this machine's clock"
     checker = RobotCheck(needs, tolerances, clock=clock)
-    say(f"check robot: profile {name}, {len(profile.nodes)} nodes; listening up to {timeout_s:g} s")
+    n = len(profile.nodes)
+    say(f"check robot: profile {name}, {n} node{'s' * (n != 1)}; listening up to {timeout_s:g} s")
     for line in _needs_lines(needs):
         say(line)
     verdicts: list[Verdict] = []
