@@ -98,31 +98,58 @@ def _close(*fds: int) -> None:
             os.close(fd)
 
 
+WAIT_S = 60.0  # a bound for a loaded 2-core machine: every wait ends once its state is there
+
+
+def _held_until(h: Listener, master: int, key: bytes, pred) -> float | None:
+    """A key held down (a repeat per spin) until ``pred()``, or WAIT_S s: when the last repeat
+    was written (monotonic s), or None if ``pred()`` never held."""
+    end, last = time.monotonic() + WAIT_S, None
+    while not pred() and time.monotonic() < end:
+        os.write(master, key)
+        last = time.monotonic()
+        h.spin(0.05, until=pred)
+    return last if pred() else None
+
+
+def _first_zero(log: list[tuple[float, Twist]], since: float) -> float | None:
+    """When the first zero Twist since ``since`` arrived (monotonic s), or None."""
+    return next((t for t, c in log if t >= since and c == Twist(0.0, 0.0)), None)
+
+
 def test_keyboard_node_drives_times_out_and_stops_on_sigterm_with_the_terminal_restored():
     proc, master, slave = _keyboard("--rate", "20", "--key-timeout", "0.5")
     before = termios.tcgetattr(slave)[3]
 
     def run(h: Listener) -> None:
-        h.spin(15.0, until=lambda: len(h.twists) > 5)
+        h.spin(WAIT_S, until=lambda: len(h.twists) > 5)
         assert h.twists, "no Twist from the keyboard node"
         assert termios.tcgetattr(slave)[3] != before  # raw mode
         assert all(t == Twist(0.0, 0.0) for _, t in h.twists), "moved before a key"
-        # Held i: repeats every 50 ms for 1 s.
-        for _ in range(20):
-            os.write(master, b"i")
-            h.spin(0.05)
-        assert h.twists[-1][1] == Twist(0.2, 0.0)
-        t_release = time.monotonic()
-        h.spin(1.2)
-        first_zero = next(t for t, c in h.twists if t > t_release and c == Twist(0.0, 0.0))
-        assert 0.3 <= first_zero - t_release <= 0.5 + 0.35, first_zero - t_release
+        # Held i: forward at the starting speed.
+        forward = lambda: h.twists[-1][1] == Twist(0.2, 0.0)  # noqa: E731
+        last_key = _held_until(h, master, b"i", forward)
+        assert last_key is not None, h.twists[-3:]
+        h.spin(WAIT_S, until=lambda: _first_zero(h.twists, last_key) is not None)
+        first_zero = _first_zero(h.twists, last_key)
+        assert first_zero is not None, "the key timeout never stopped it"
+        # The rule's timing (no key for key_timeout s stops) is tested on an injected clock in
+        # test_teleop_keyboard.py; over DDS the delay is scheduling's business: printed only.
+        print(f"last key -> first zero after {first_zero - last_key:.3f} s (key timeout 0.5)")
+        t = time.monotonic()
         os.write(master, b"ql")  # faster, then turn right: it turns, then SIGTERM
-        h.spin(0.3)
-        assert h.twists[-1][1] == Twist(0.0, pytest.approx(-1.1))
+        h.spin(
+            WAIT_S,
+            until=lambda: any(
+                tt >= t and c == Twist(0.0, pytest.approx(-1.1)) for tt, c in h.twists
+            ),
+        )
+        assert any(tt >= t and c == Twist(0.0, pytest.approx(-1.1)) for tt, c in h.twists), (
+            h.twists[-3:]
+        )
         proc.send_signal(signal.SIGTERM)
-        h.spin(1.5, until=lambda: proc.poll() is not None)
-        h.spin(0.3)
-        assert h.twists[-1][1] == Twist(0.0, 0.0), h.twists[-3:]
+        h.spin(WAIT_S, until=lambda: proc.poll() is not None and h.twists[-1][1] == Twist(0.0, 0.0))
+        assert proc.poll() is not None and h.twists[-1][1] == Twist(0.0, 0.0), h.twists[-3:]
 
     try:
         _with_listener(run)
@@ -140,17 +167,24 @@ def test_keyboard_node_car_commands_and_ctrl_c_quits_with_a_stop():
     proc, master, slave = _keyboard("--car", "--rate", "20")
 
     def run(h: Listener) -> None:
-        h.spin(15.0, until=lambda: len(h.cars) > 5)
-        for _ in range(10):
-            os.write(master, b"u")
-            h.spin(0.05)
-        c = h.cars[-1][1]
-        assert (c.throttle, c.steering) == (pytest.approx(0.2), pytest.approx(0.5))
+        def last_is(throttle: float, steering: float) -> bool:
+            c = h.cars[-1][1] if h.cars else None
+            return c is not None and (c.throttle, c.steering) == (
+                pytest.approx(throttle),
+                pytest.approx(steering),
+            )
+
+        h.spin(WAIT_S, until=lambda: len(h.cars) > 5)
+        assert h.cars, "no CarCommand from the keyboard node"
+        # Held u: forward left, throttle 0.2 (the speed over max_speed 1) and steering 0.5.
+        assert _held_until(h, master, b"u", lambda: last_is(0.2, 0.5)) is not None, h.cars[-3:]
         os.write(master, b"\x03")
-        h.spin(2.0, until=lambda: proc.poll() is not None)
-        h.spin(0.3)
-        last = h.cars[-1][1]
-        assert (last.throttle, last.steering) == (0.0, 0.0)
+
+        def quit_with_a_stop() -> bool:
+            return proc.poll() is not None and last_is(0.0, 0.0)
+
+        h.spin(WAIT_S, until=quit_with_a_stop)
+        assert quit_with_a_stop(), (proc.poll(), h.cars[-3:])
 
     try:
         _with_listener(run)
