@@ -184,7 +184,7 @@ def test_twist_where_the_robot_takes_twist_stamped_is_a_type_mismatch_with_the_f
         "FAIL  topic /cmd_vel: TYPE MISMATCH: the profile sends geometry_msgs/Twist, but "
         "/base takes geometry_msgs/TwistStamped"
     ) in text
-    assert "set cmd_type: twist_stamped on line_follower (and type" in text
+    assert "-> set cmd_type: twist_stamped on line_follower\n" in text + "\n"
 
 
 def test_a_stop_topic_of_another_type_than_the_robot_takes_fails():

@@ -624,7 +624,7 @@ class RobotCheck:
             if len(kinds) == 1 and None not in kinds:
                 kind = next(iter(kinds))
                 params = ", ".join(e.sender_params) or "the node sending it"
-                fix = f"set cmd_type: {kind} on {params} (and type: {kind} in stop_topics)"
+                fix = f"set cmd_type: {kind} on {params}"
                 if stop:
                     fix = (
                         f"set type: {kind} on {e.topic} in the profile's stop_topics: the zero "
