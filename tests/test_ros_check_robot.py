@@ -102,6 +102,19 @@ def test_a_node_of_your_own_is_a_fail_naming_it():
     assert any(line.startswith("FAIL  node mine: its topics are not known") for line in lines)
 
 
+def test_topic_renames_move_a_profile_topic_and_a_bad_one_names_the_flag():
+    from edgedrive.config import ConfigError
+    from edgedrive.ros.check_robot import parse_renames, rename_topics
+
+    _, tb4 = load_profile("tb4-line")
+    moved = rename_topics(tb4, parse_renames(["/scan:=/robot1/scan"]))
+    monitor = next(n for n in moved.nodes if n.name == "collision_monitor")
+    assert monitor.remap["scan"] == "/robot1/scan"
+    assert "/robot1/scan" in {e.topic for e in profile_needs(moved).expected}
+    with pytest.raises(ConfigError, match=r"--topic 'scan=/x': expected /OLD:=/NEW"):
+        parse_renames(["scan=/x"])
+
+
 # --- verdicts from measured stats (no ROS) -------------------------------------------------
 
 
