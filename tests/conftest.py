@@ -7,6 +7,13 @@ predictable. Set before torch or cv2 is imported by any test module.
 """
 
 import os
+import signal
+
+# A suite started in the background of a script (`make test &`, nohup) inherits SIGINT ignored,
+# and so would every process a test starts: the tests that stop a recorder or a node with Ctrl-C
+# would then wait in vain. Restored here, for the workers and their children.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
