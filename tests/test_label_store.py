@@ -223,3 +223,15 @@ def test_train_line_and_train_signs_read_a_labelled_folder_as_it_is(tmp_path):
         == 0
     )
     assert (out / "signs" / "detector.pt").is_file()
+
+
+def test_a_session_pinned_to_val_puts_the_unpinned_ones_in_train(tmp_path) -> None:
+    # As `dataset build --val-session`: left to its name's hash, the only other session could
+    # land in val too, and train would be empty.
+    from edgedrive.data.dataset.splits import split_for_session
+
+    hashed_val = next(f"s{i}" for i in range(1000) if split_for_session(f"s{i}", 0.1) == "val")
+    assert LabelStore(tmp_path / "a", "line").split_of(hashed_val) == "val"
+    st = LabelStore(tmp_path / "b", "line", split_overrides={"pinned": "val"})
+    assert st.split_of("pinned") == "val"
+    assert st.split_of(hashed_val) == "train"

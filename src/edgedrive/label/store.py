@@ -180,7 +180,9 @@ class LabelStore:
     boxes in image px). Reopening a folder that holds a log continues it (same task and
     classes, else :class:`UserError`); a folder holding anything else is refused as every
     edgedrive output is (:func:`edgedrive.outputs.check_output_dir`). ``split_overrides``
-    pins sessions to a split; the others are split by the session hash (docs/dataset-format.md).
+    pins sessions to a split; the others are split by the session hash (docs/dataset-format.md),
+    except that once a session is pinned to val, every unpinned one is train (as ``dataset
+    build --val-session`` does: left to the hash, the only other session could land in val too).
     Thread-safe: the server calls it from its worker threads.
     """
 
@@ -411,6 +413,8 @@ class LabelStore:
     def split_of(self, session: str) -> str:
         if session in self.overrides:
             return self.overrides[session]
+        if "val" in self.overrides.values():
+            return "train"
         return split_for_session(session, self.val_fraction, 0.0, DEFAULT_SALT)
 
     def save(
