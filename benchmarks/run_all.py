@@ -47,6 +47,7 @@ BENCHES: dict[str, Bench] = {
     "bench_ros_latency.py": Bench(ros=True),
     "bench_ros_record.py": Bench(ros=True),
     "bench_predict_service.py": Bench(ros=True),
+    "bench_check_robot.py": Bench(ros=True),
 }
 
 
