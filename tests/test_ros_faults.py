@@ -174,12 +174,6 @@ def test_a_stale_scan_stops_the_robot_and_nan_ranges_never_crash_the_monitor():
     assert code == 0, out
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="runner.run_node spins FLUSH_S after on_stop with the subscriptions alive, so a "
-    "frame still coming is answered after the stop; fixed by destroying the node's "
-    "subscriptions before on_stop (then remove this mark)",
-)
 def test_sigterm_while_the_camera_still_streams_leaves_the_stop_as_the_last_command():
     """A camera does not stop with the line follower: frames keep coming while the node shuts
     down, and none of them may be answered after its stop."""

@@ -303,6 +303,10 @@ def run_node(
             traceback.print_exc()
             status = 1
         finally:
+            # No input is answered after the stop: frames still arriving during the flush
+            # below were answered with moving commands after it (tests/test_ros_faults.py).
+            for sub in list(adapter.node.subscriptions):
+                adapter.node.destroy_subscription(sub)
             adapter.on_stop()
             t_end = time.monotonic() + FLUSH_S
             while time.monotonic() < t_end and ctx.ok():
