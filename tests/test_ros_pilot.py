@@ -134,9 +134,16 @@ def test_pilot_drives_in_local_follows_the_human_in_user_and_stops_on_every_faul
         assert states[-1]["mode"] == "user"
 
         # A frame that cannot be read: counted, answered with a stop, no crash.
+        # (A command for an earlier frame may still be on its way: from the first zero on.)
         n = len(log)
-        h.spin(0.3, lambda: h.send_raw_frame("bgr8", 120, 160, 480, bytes(100)))
-        assert log[n:] and all(c == Twist(0.0, 0.0) for _, c in log[n:])
+
+        def since_first_zero() -> list[Twist]:
+            k = next((i for i in range(n, len(log)) if log[i][1] == Twist(0.0, 0.0)), None)
+            return [] if k is None else [c for _, c in log[k:]]
+
+        bad = lambda: h.send_raw_frame("bgr8", 120, 160, 480, bytes(100))  # noqa: E731
+        assert h.spin_until(lambda: len(since_first_zero()) >= 5, 30.0, bad), log[n:][-3:]
+        assert all(c == Twist(0.0, 0.0) for c in since_first_zero()), since_first_zero()
 
         # The camera dies: the watchdog stops the robot within image_timeout + a period.
         h.spin(0.5, both)
@@ -174,7 +181,7 @@ def test_a_nan_pilot_gives_the_zero_car_command(tmp_path):
         h.node.create_subscription(
             msgs.CarCommand, "cmd_car", lambda c: got.append(m.car_from_msg(c)), command_qos()
         )
-        h.spin(5.0, lambda: h.send_frame(line_frame()))
+        h.spin_until(lambda: len(got) > 10, 60.0, lambda: h.send_frame(line_frame()))
 
     try:
         with_harness(run)

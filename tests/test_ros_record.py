@@ -112,13 +112,17 @@ def test_a_live_recording_to_a_bucket_uploads_each_file_while_it_goes_on(
     with moto_bucket(monkeypatch, tmp_path, "fleet"):
         sim = _sim()
         try:
-            rec = _record(url, "--duration", "7", "--max-bag-duration", "1")
+            # Until three files are in the bucket (a bound, not a time the test needs: under
+            # load discovery alone can take seconds), then stopped as a user would.
+            rec = _record(url, "--max-bag-duration", "1")
             loc, early = remote(url), set()
-            while rec.poll() is None:
+            t_end = time.monotonic() + 120
+            while rec.poll() is None and len(early) < 3 and time.monotonic() < t_end:
                 if loc.fs.exists(loc.path):
                     loc.fs.invalidate_cache()
                     early |= {n for n in loc.fs.ls(loc.path, detail=False) if n.endswith(".mcap")}
                 time.sleep(0.3)
+            rec.send_signal(signal.SIGTERM)
             out, _ = rec.communicate(timeout=60)
         finally:
             stop_node(sim)
@@ -128,8 +132,7 @@ def test_a_live_recording_to_a_bucket_uploads_each_file_while_it_goes_on(
         download_tree(url, tmp_path / "back")
         info = bag_info(tmp_path / "back")
         assert info["topics"]["/image_raw"]["count"] >= 30 and not info["damaged"]
-        # Split every 1 s of messages: the span, not the 7 s asked, sets the count (under load
-        # discovery takes seconds of the recording's time before the first message).
+        # Split every 1 s of messages: the span sets the count.
         files = len(list((tmp_path / "back").glob("*.mcap")))
         assert files >= max(2, int(info["duration_s"])), (files, info["duration_s"])
         assert not staging_dir(url).exists()
