@@ -37,7 +37,7 @@ place that decides what a sign in view is; the simulator's
    shape is visible it is background too (counted ``hidden``, listed as ignored); else the sign is
    recognisable but not a label: an ignore region counted and listed by its reason
    (``ignore_occluded``, ``ignore_truncated``, ``ignore_oblique``), the frame kept
-   (``ignore_policy="keep"``, the default). ``edgedrive.learn.detector`` teaches its box stage
+   (``ignore_policy="keep"``, the default). ``edgedrive.learn.signs`` teaches its box stage
    that these are signs, so the frame teaches nothing wrong. For a trainer whose losses have
    no ignore regions (a frame's unlabeled pixels are all background to them, and it would
    learn that a half-visible stop sign is background), ``ignore_policy="drop"`` drops such
