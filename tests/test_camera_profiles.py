@@ -1,6 +1,6 @@
 """Camera profiles live in one place: every one is a file in ``src/edgedrive/cameras/`` named in
-``CAMERA_PROFILES`` and loaded by ``edgedrive.camera.load_camera`` without ROS; the older
-``edgedrive.ros.robot_cameras`` is an alias of it."""
+``CAMERA_PROFILES`` and loaded by ``edgedrive.camera.load_camera`` without ROS.
+"""
 
 from __future__ import annotations
 
@@ -60,15 +60,3 @@ def test_an_unknown_camera_names_every_profile():
     with pytest.raises(ConfigError, match="unknown camera 'jetbot'") as err:
         load_camera("jetbot")
     assert all(name in str(err.value) for name in CAMERA_PROFILES)
-
-
-def test_the_older_robot_cameras_module_is_an_alias():
-    from edgedrive.ros import robot_cameras as rc
-
-    assert rc.ROBOT_CAMERA_DIR == CAMERA_DIR
-    assert set(rc.ROBOT_CAMERAS) <= set(CAMERA_PROFILES)
-    for name in CAMERA_PROFILES:
-        assert rc.load_robot_camera(name) == load_camera(name)
-        assert load_camera(rc.camera_source(name)) == load_camera(name)
-    with pytest.raises(ConfigError, match="unknown camera"):
-        rc.load_robot_camera("jetbot")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from edgedrive.camera import camera_info_fields
+from edgedrive.camera import camera_info_fields, load_camera
 from edgedrive.config import validate
 from edgedrive.ros.check_robot import (
     DRY_RUN_NS,
@@ -27,7 +27,6 @@ from edgedrive.ros.check_robot import (
     verdict_line,
 )
 from edgedrive.ros.launch import LaunchProfile, load_profile
-from edgedrive.ros.robot_cameras import load_robot_camera
 
 IMAGE = "sensor_msgs/msg/Image"
 TWIST = "geometry_msgs/msg/Twist"
@@ -143,7 +142,7 @@ def _robot_profile(stop_type: str = "twist_stamped", **line: object) -> LaunchPr
 
 
 def _healthy_stats(rate_hz: float = 30.0, offset_s: float = -0.02) -> dict[str, TopicStats]:
-    spec = load_robot_camera("jetbot_224")
+    spec = load_camera("jetbot_224")
     k = camera_info_fields(spec)["k"]
     times = [i / rate_hz for i in range(40)]
     image = TopicStats(

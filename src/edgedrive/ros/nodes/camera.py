@@ -26,12 +26,11 @@ import time
 from typing import Any
 
 from edgedrive import messages as m
-from edgedrive.camera import CameraSpec
+from edgedrive.camera import CameraSpec, load_camera
 from edgedrive.errors import UserError
 from edgedrive.hardware.cameras import Backoff, CameraPump, Frame, SourceOptions, open_source
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import image_qos
-from edgedrive.ros.robot_cameras import load_robot_camera
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.types import Image
 
@@ -120,7 +119,7 @@ class CameraNode(NodeAdapter):
         self.output = str(p["output"])
         if self.output not in OUTPUTS:
             raise UserError(f"output: expected one of {', '.join(OUTPUTS)}, got {self.output!r}")
-        self.spec = load_robot_camera(str(p["camera"]))
+        self.spec = load_camera(str(p["camera"]))
         self.frame_id = str(p["frame_id"])
         self.quality = int(p["jpeg_quality"])
         self.classes = rclpy_classes()

@@ -150,17 +150,15 @@ class LineFollowerNode(NodeAdapter):
         from sensor_msgs.msg import CompressedImage
         from sensor_msgs.msg import Image as ImageMsg
 
-        from edgedrive.ros.robot_cameras import camera_source, load_robot_camera
+        from edgedrive.camera import load_camera
 
         p = self.params
-        spec = load_robot_camera(str(p["camera"]))
+        spec = load_camera(str(p["camera"]))
         self.max_frame = (spec.width, spec.height)
         detector = self._detector(str(p["model"]), float(p["threshold"]), int(p["threads"]))
         self.frames = CameraLineDetector(detector, spec)
         self.detector = detector
-        self.controller, self.pursuit = self._controller(
-            str(p["controller"]), camera_source(str(p["camera"]))
-        )
+        self.controller, self.pursuit = self._controller(str(p["controller"]), str(p["camera"]))
         self.classes = rclpy_classes()
         kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
         self.cmd_pub = VelocityPublisher(

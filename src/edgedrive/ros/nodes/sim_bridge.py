@@ -7,7 +7,7 @@ no ``/tf``: tf2_msgs is not on PyPI, and the odometry message carries the same p
 when edgedrive_msgs is built, ``sim/ground_truth``. Subscribes ``cmd_vel`` (Twist, or with
 ``cmd_type: twist_stamped`` TwistStamped, as a Create 3 on Jazzy takes it), or for a car robot
 (``donkey``) ``cmd_car`` (edgedrive_msgs/CarCommand). ``camera`` takes the camera node's
-profile names (:mod:`edgedrive.ros.robot_cameras`). Number parameters have ranges.
+profile names (:data:`edgedrive.camera.CAMERA_PROFILES`). Number parameters have ranges.
 
 Stepping (:class:`~edgedrive.sim.stepping.Stepper`): in lock-step (``lockstep: true``), each
 step waits for the first command after the last frame, or ``reply_timeout`` s of wall time
@@ -102,7 +102,7 @@ class SimBridgeNode(NodeAdapter):
         from sensor_msgs.msg import CameraInfo, CompressedImage, LaserScan
         from sensor_msgs.msg import Image as ImageMsg
 
-        from edgedrive.ros.robot_cameras import load_robot_camera
+        from edgedrive.camera import load_camera
         from edgedrive.ros.velocity import VelocityType, resolve_cmd_type, twist_of
         from edgedrive.sim.simulator import Simulator
 
@@ -115,7 +115,7 @@ class SimBridgeNode(NodeAdapter):
         self.sim = Simulator(
             sc.world if sc else p["world"],
             robot=p["robot"],
-            camera=load_robot_camera(str(p["camera"])),
+            camera=load_camera(str(p["camera"])),
             lidar=_lidar(str(p["lidar_mount"])) if p["lidar_mount"] else None,
             condition=sc.condition if sc else p["condition"],
             seed=int(p["seed"]),
