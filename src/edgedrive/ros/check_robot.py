@@ -52,6 +52,10 @@ SIGN_DETECTIONS = "edgedrive_msgs/msg/SignDetections"
 TWISTS = (m.TWIST, m.TWIST_STAMPED)
 #: The dry run's motor commands go under this namespace, where no motor listens.
 DRY_RUN_NS = "/edgedrive_check"
+#: The probe's graph has settled when no node came or went for GRAPH_SETTLE_S (s), and at
+#: least GRAPH_MIN_S (s) after it started listening.
+GRAPH_SETTLE_S = 1.0
+GRAPH_MIN_S = 2.0
 #: Nodes that drive motors: the dry run leaves them out.
 DRIVER_NODES = ("car_driver", "diff_driver")
 #: Who needs a robot-taken topic that only the launcher's ``stop_topics`` send.
@@ -90,10 +94,10 @@ def _velocity_types(value: Any, where: str, default: VelocityType) -> tuple[str,
 
 
 def _camera(params: Mapping[str, Any], default: str | None) -> CameraSpec | None:
-    from edgedrive.ros.robot_cameras import load_robot_camera
+    from edgedrive.camera import load_camera
 
     name = params.get("camera", default)
-    return load_robot_camera(str(name)) if name else None
+    return load_camera(str(name)) if name else None
 
 
 def _image_ports(
@@ -939,21 +943,31 @@ class TopicProbe:
         return True
 
     def listen(self, timeout_s: float, samples: int = 30) -> dict[str, TopicStats]:
-        """Spin until :meth:`done` or ``timeout_s`` wall s; the stats by topic."""
-        end = time.monotonic() + timeout_s
+        """Spin until :meth:`done` and the graph has settled, or ``timeout_s`` wall s; the
+        stats by topic. Settled: no node came or went for :data:`GRAPH_SETTLE_S`, and at least
+        :data:`GRAPH_MIN_S` since the start; the dry run's "already running" guard reads the
+        nodes, and a loaded machine discovers a participant after its topics are measured."""
+        t0 = time.monotonic()
+        end = t0 + timeout_s
         next_graph = 0.0
+        names, changed = self._node_names(), t0
         while time.monotonic() < end:
-            if time.monotonic() >= next_graph:
+            now = time.monotonic()
+            if now >= next_graph:
                 self._graph()
-                next_graph = time.monotonic() + 0.1
-                if self.done(samples):
+                next_graph = now + 0.1
+                if (seen := self._node_names()) != names:
+                    names, changed = seen, now
+                settled = now - changed >= GRAPH_SETTLE_S and now - t0 >= GRAPH_MIN_S
+                if settled and self.done(samples):
                     break
             self.ex.spin_once(timeout_sec=0.01)
         self._graph()
-        self.nodes = {
-            f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()
-        }
+        self.nodes = self._node_names()
         return self.stats
+
+    def _node_names(self) -> set[str]:
+        return {f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
 
     def close(self) -> None:
         self.ex.shutdown()
