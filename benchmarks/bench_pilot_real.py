@@ -11,10 +11,12 @@ with the trainer's defaults and prints val steering MAE beside:
   (a model trained on an L1-like loss that learns nothing predicts the median);
 * DonkeyCar's own training of its default model (``default_n_linear(2)``, MSE, Adam 1e-3,
   batch 128, early stopping 5 with min delta 0.0005, the best epoch kept, frames scaled to
-  0..1) on the same frames, run in DonkeyCar's own venv given with ``--donkey-python``
-  (``python3.11 -m venv /tmp/donkey-venv && /tmp/donkey-venv/bin/pip install
-  donkeycar==5.3.0 tensorflow-cpu``; donkeycar 5.3.0 requires numpy < 2). Without it that
-  column is skipped and the reason printed.
+  0..1) on the same frames, run in DonkeyCar's own venv given with ``--donkey-python``:
+  ``python3.11 -m venv /tmp/donkey-venv && /tmp/donkey-venv/bin/pip install donkeycar==5.3.0
+  tensorflow-cpu && /tmp/donkey-venv/bin/pip install 'numpy>=2,<2.4'``. The second step
+  overrides donkeycar's own ``numpy<2`` pin (pip warns): tensorflow-cpu 2.22's wheels need
+  NumPy 2's C API, and building and fitting ``default_n_linear`` works with it. Without that
+  venv the column is skipped and the reason printed. ``--archs ''`` runs that column alone.
 
     nice .venv/bin/python benchmarks/bench_pilot_real.py --out /tmp/bench_pilot_real
     nice .venv/bin/python benchmarks/bench_pilot_real.py --archs donkey --set shadows=false
@@ -144,11 +146,15 @@ def donkeycar_column(ds: Path, out: Path, python: str | None, seed: int) -> dict
     np.savez(npz, **arrays)
     script.write_text(DONKEY_FIT, encoding="utf-8")
     t0 = time.perf_counter()
+    env = {**os.environ, "TF_CPP_MIN_LOG_LEVEL": "2"}  # TensorFlow's C++ log off stderr
     run = subprocess.run([python, str(script), str(npz), str(res), str(seed)], check=False,
-                         capture_output=True, text=True)  # fmt: skip
+                         capture_output=True, text=True, env=env)  # fmt: skip
     npz.unlink()
     if run.returncode:
-        return {"skipped": f"DonkeyCar's fit failed: {run.stderr.strip()[-400:]}"}
+        # The error, not the log lines TensorFlow and absl print after it.
+        noise = ("I0000", "W0000", "WARNING: All log messages")
+        err = [ln for ln in run.stderr.splitlines() if ln.strip() and not ln.startswith(noise)]
+        return {"skipped": "DonkeyCar's fit failed: " + "\n".join(err[-6:])[-600:]}
     return {**json.loads(res.read_text()), "seconds": time.perf_counter() - t0}
 
 
@@ -204,7 +210,7 @@ def main() -> None:
     overrides = {k: _value(v) for k, v in overrides.items()}
     rows = []
     for seed in [int(s) for s in a.seeds.split(",")]:
-        for arch in a.archs.split(","):
+        for arch in [x for x in a.archs.split(",") if x]:
             run = a.out / f"run_{arch}_s{seed}"
             kw = {"data": [str(ds)], "arch": arch, "seed": seed, **overrides}
             if a.epochs:
