@@ -243,6 +243,13 @@ def test_stale_and_future_stamps_fail_and_a_small_offset_passes():
     )
 
 
+def test_frames_that_carry_no_stamp_fail():
+    stats = _healthy_stats()
+    stats["/camera/image_raw"].offsets = []  # every header stamp was 0
+    text = "\n".join(_lines(stats))
+    assert "FAIL  stamps /camera/image_raw: none of 40 messages is stamped" in text, text
+
+
 def test_a_slow_camera_and_a_long_gap_fail_against_the_nodes_needs():
     slow = "\n".join(_lines(_healthy_stats(rate_hz=10.0)))
     assert "FAIL  topic /camera/image_raw: sensor_msgs/Image at 10.0 Hz, below the 15.0 Hz" in slow
@@ -482,8 +489,11 @@ class _Lagging:
 
     def _shift(self, pub, msg) -> None:
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec - self.lag_ns
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(ns, 0), 1_000_000_000)
+        if ns <= 0:  # the simulator's clock is not lag_s old yet: a stamp would be 0
+            return
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         pub.publish(msg)
+        self.ready.set()
 
     def _run(self, domain: int) -> None:
         import rclpy
@@ -503,7 +513,6 @@ class _Lagging:
                 )
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(node)
-            self.ready.set()
             while not self.stop.is_set():
                 ex.spin_once(timeout_sec=0.05)
             ex.shutdown()

@@ -521,6 +521,16 @@ class RobotCheck:
             return out
         if chosen.port.stamped and st.offsets:
             out.append(self.stamp_verdict(chosen, st))
+        elif chosen.port.stamped and st.count:
+            out.append(
+                Verdict(
+                    f"stamps {chosen.topic}",
+                    False,
+                    f"none of {st.count} messages is stamped (header stamp 0): "
+                    f"{', '.join(chosen.nodes)} cannot tell a stale one",
+                    "make the driver stamp each message with its capture time",
+                )
+            )
         if chosen.port.group == "image":
             out.extend(self.camera_verdicts(chosen, st, stats.get(chosen.camera_info)))
         return out
