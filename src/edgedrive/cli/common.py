@@ -175,6 +175,19 @@ def add_require(parser: argparse.ArgumentParser, metrics: dict[str, Any]) -> Non
     )
 
 
+def check_require(a: argparse.Namespace, metrics: dict[str, Any], mode: str) -> None:
+    """``--require`` names that are not metrics of ``mode`` (a verb with two modes, closed
+    loop and ``--data``, takes every name at parse time): an error naming them."""
+    from edgedrive.errors import UserError
+
+    wrong = sorted(set(getattr(a, "require", None) or {}) - set(metrics))
+    if wrong:
+        raise UserError(
+            f"--require {', '.join(wrong)}: not a metric of {mode}; its metrics: "
+            + ", ".join(metrics)
+        )
+
+
 def print_verdict(
     values: dict[str, float | None], a: argparse.Namespace, metrics: dict[str, Any]
 ) -> int:

@@ -12,6 +12,7 @@ from edgedrive.cli.common import (
     SEED_HELP,
     add_config_file,
     add_require,
+    check_require,
     config_arg,
     config_from_args,
     fetch_models,
@@ -106,18 +107,6 @@ def _export_outputs(a: argparse.Namespace) -> list[Path]:
     return [out, out.with_name(out.stem + ".int8.onnx"), out.parent / "x3"]
 
 
-def _check_require(a: argparse.Namespace, metrics: dict, mode: str) -> None:
-    """--require names of the other mode (closed loop or --data) are an error naming them."""
-    from edgedrive.errors import UserError
-
-    wrong = sorted(set(getattr(a, "require", None) or {}) - set(metrics))
-    if wrong:
-        raise UserError(
-            f"--require {', '.join(wrong)}: not a metric of {mode}; its metrics: "
-            + ", ".join(metrics)
-        )
-
-
 def _cmd_eval_offline(a: argparse.Namespace) -> int:
     from edgedrive.eval.line_offline import (
         LINE_OFFLINE_METRICS,
@@ -128,7 +117,7 @@ def _cmd_eval_offline(a: argparse.Namespace) -> int:
     )
     from edgedrive.storage.paths import input_dataset, output_folder
 
-    _check_require(a, LINE_OFFLINE_METRICS, "eval line --data (offline)")
+    check_require(a, LINE_OFFLINE_METRICS, "eval line --data (offline)")
     models, _ = fetch_models(a.model, {THRESHOLD})
     with output_folder(a.out) as out:
         rep = score_offline(
@@ -155,7 +144,7 @@ def _cmd_eval(a: argparse.Namespace) -> int:
     from edgedrive.eval.require import LINE_METRICS
     from edgedrive.storage.paths import output_folder
 
-    _check_require(a, LINE_METRICS, "closed-loop eval line")
+    check_require(a, LINE_METRICS, "closed-loop eval line")
     # Models and --out may be s3:// or gs:// URLs: models fetched (hash-checked), the report
     # folder written locally and uploaded at the end.
     models, sources = fetch_models(a.model, {THRESHOLD})

@@ -10,6 +10,7 @@ from edgedrive.cli.common import (
     CONDITION_HELP,
     POSITIVE_INT,
     add_require,
+    check_require,
     fetch_models,
     group,
     local_outputs,
@@ -57,18 +58,6 @@ def _throttle(a: argparse.Namespace) -> dict | None:
     return {"policy": "curvature", "max_throttle": a.throttle_max, "min_throttle": a.throttle_min}
 
 
-def _check_require(a: argparse.Namespace, metrics: dict, mode: str) -> None:
-    """--require names of the other mode (closed loop or --data) are an error naming them."""
-    from edgedrive.errors import UserError
-
-    wrong = sorted(set(getattr(a, "require", None) or {}) - set(metrics))
-    if wrong:
-        raise UserError(
-            f"--require {', '.join(wrong)}: not a metric of {mode}; its metrics: "
-            + ", ".join(metrics)
-        )
-
-
 def _cmd_eval_pilot_offline(a: argparse.Namespace) -> int:
     from edgedrive.errors import UserError
     from edgedrive.eval.pilot_offline import (
@@ -79,7 +68,7 @@ def _cmd_eval_pilot_offline(a: argparse.Namespace) -> int:
     )
     from edgedrive.storage.paths import input_dataset, output_folder
 
-    _check_require(a, PILOT_OFFLINE_METRICS, "eval pilot --data (offline)")
+    check_require(a, PILOT_OFFLINE_METRICS, "eval pilot --data (offline)")
     if any(m in ("expert", "wander") for m in split_list(a.model)):
         raise UserError("--model expert/wander drive the simulator; --data scores ONNX files")
     models, _ = fetch_models(a.model, ())
@@ -99,7 +88,7 @@ def _cmd_eval_pilot(a: argparse.Namespace) -> int:
 
     if a.data is not None:
         return _cmd_eval_pilot_offline(a)
-    _check_require(a, PILOT_METRICS, "closed-loop eval pilot")
+    check_require(a, PILOT_METRICS, "closed-loop eval pilot")
     from edgedrive.storage.paths import output_folder
 
     # Models and --out may be s3:// or gs:// URLs: models fetched (hash-checked), the report
