@@ -15,17 +15,9 @@ import yaml
 
 from edgedrive.camera import camera_info_fields, load_camera
 from edgedrive.config import validate
-from edgedrive.ros.check_robot import (
-    DRY_RUN_NS,
-    DryRunResult,
-    RobotCheck,
-    Tolerances,
-    TopicStats,
-    dry_run_profile,
-    dry_run_verdicts,
-    profile_needs,
-    verdict_line,
-)
+from edgedrive.ros.check.dry_run import DRY_RUN_NS, DryRunResult, dry_run_profile, dry_run_verdicts
+from edgedrive.ros.check.needs import profile_needs
+from edgedrive.ros.check.verdicts import RobotCheck, Tolerances, TopicStats, verdict_line
 from edgedrive.ros.launch import LaunchProfile, load_profile
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -79,7 +71,7 @@ def test_the_dry_run_profile_leaves_out_the_drivers_and_moves_every_motor_comman
 def test_every_edgedrive_node_has_its_topics_known_to_the_check():
     """A node added without its topics in node_ports would be unknown: the dry run would
     refuse every profile that has it."""
-    from edgedrive.ros.check_robot import node_ports
+    from edgedrive.ros.check.needs import node_ports
     from edgedrive.ros.launch import NodeSpec
     from edgedrive.ros.nodes import NODES
 
@@ -103,7 +95,7 @@ def test_a_node_of_your_own_is_a_fail_naming_it():
 
 def test_topic_renames_move_a_profile_topic_and_a_bad_one_names_the_flag():
     from edgedrive.config import ConfigError
-    from edgedrive.ros.check_robot import parse_renames, rename_topics
+    from edgedrive.ros.check.needs import parse_renames, rename_topics
 
     _, tb4 = load_profile("tb4-line")
     moved = rename_topics(tb4, parse_renames(["/scan:=/robot1/scan"]))
@@ -296,14 +288,16 @@ def test_the_dry_run_verdicts():
 
 
 def test_a_model_that_is_missing_fails_its_line(tmp_path):
-    from edgedrive.ros.check_robot import ModelUse, model_verdict
+    from edgedrive.ros.check.needs import ModelUse
+    from edgedrive.ros.check.verdicts import model_verdict
 
     v = model_verdict(ModelUse("pilot", str(tmp_path / "none.onnx"), "pilot"))
     assert not v.passed and "none.onnx" in v.detail and "copy the exported" in v.fix
 
 
 def test_a_models_self_check_runs_on_this_cpu(tmp_path):
-    from edgedrive.ros.check_robot import ModelUse, model_verdict
+    from edgedrive.ros.check.needs import ModelUse
+    from edgedrive.ros.check.verdicts import model_verdict
     from pilot_models import line_pilot
 
     v = model_verdict(ModelUse("pilot", str(line_pilot(tmp_path / "p.onnx")), "pilot"))
@@ -398,7 +392,7 @@ LOADED = Tolerances(rate_fraction=0.2)
 
 
 def _check(profile: str, **kwargs) -> tuple[int, str]:
-    from edgedrive.ros.check_robot import check_robot
+    from edgedrive.ros.check.run import check_robot
     from ros_support import domain_id, node_env
 
     lines: list[str] = []

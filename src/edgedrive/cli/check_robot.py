@@ -11,7 +11,8 @@ NON_NEGATIVE = c.number(float, 0.0)
 
 
 def _cmd_check_robot(a: argparse.Namespace) -> int:
-    from edgedrive.ros.check_robot import Tolerances, check_robot
+    from edgedrive.ros.check.run import check_robot
+    from edgedrive.ros.check.verdicts import Tolerances
 
     tol = Tolerances(
         stamp_behind_s=a.stamp_tolerance,
