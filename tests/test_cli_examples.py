@@ -218,6 +218,11 @@ def collect(examples: list[Example]) -> Paths:
             if path[1] in ckpt:
                 paths.written[out] = f"run:{path[1]}"
                 paths.written[f"{out}/{ckpt[path[1]]}"] = f"checkpoint:{path[1]}"
+        if path == ("demo",) and out:  # the demo's files, under its --out
+            default = {"line": "runs/demo", "signs": "runs/demo_signs", "pilot": "runs/demo_pilot"}
+            base = default[a.scenario]
+            for f, kind in DEMO_FILES[a.scenario].items():
+                paths.written[out.rstrip("/") + f[len(base) :]] = kind
         if path[:1] == ("export",) and out:
             paths.written.update(_model_files(out, path[1], a))
             src = a.run if path[1] == "pilot" else a.checkpoint
