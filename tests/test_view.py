@@ -220,10 +220,11 @@ def test_the_layout_shows_the_view_channels(tmp_path: Path):
 @pytest.mark.slow
 def test_sim_view_shows_a_drive_and_ends_with_it(tmp_path: Path):
     """``edgedrive sim --view``: the drive waits for the client, every channel arrives, and the
-    connection closes when the run ends (exit 0). Paced at twice real time: as fast as the CPU
-    allows, a loaded machine's client fell behind and the server dropped every camera frame."""
+    connection closes when the run ends (exit 0). Paced at real time, as a user watches it:
+    faster, a loaded machine's client fell behind and the server, which drops a slow client's
+    oldest messages, dropped every camera frame (0 of 822 at 2x, load 7-9)."""
     cmd = [sys.executable, "-m", "edgedrive.cli", "sim", "--world", "oval", "--laps", "1",
-           "--view", "--view-port", "0", "--view-speed", "2", "--view-wait", "120",
+           "--view", "--view-port", "0", "--view-speed", "1", "--view-wait", "120",
            "--out", str(tmp_path / "sim")]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
