@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -29,9 +30,19 @@ def test_detections_of_each_frame_come_out_with_its_header(tmp_path):
         msgs = import_msgs().msg
         h.node.create_subscription(msgs.SignDetections, "detections", got.append, command_qos())
         frame = np.full((150, 300, 3), 128, np.uint8)
-        h.spin(5.0, lambda: h.send_frame(frame))
+        assert h.spin_until(lambda: len(got) >= 10, 60.0, lambda: h.send_frame(frame)), got
+        quiet = {"n": -1, "since": 0.0}
+
+        def settled() -> bool:  # no message for 0.5 s: none still on its way
+            if len(got) != quiet["n"]:
+                quiet.update(n=len(got), since=time.monotonic())
+            return time.monotonic() - quiet["since"] >= 0.5
+
+        h.spin_until(settled, 30.0)
         n_good = len(got)
         h.spin(0.5, lambda: h.send_raw_frame("bgr8", 150, 300, 900, bytes(100)))
+        quiet["n"] = -1
+        h.spin_until(settled, 30.0)
         assert len(got) == n_good  # a frame that cannot be read gets no message
 
     try:
