@@ -55,8 +55,7 @@ def test_the_line_estimate_reaches_the_view_as_annotations_of_the_frame():
 
     from edgedrive.ros.context import ros_context
     from edgedrive.ros.msgs import rclpy_classes
-    from edgedrive.ros.nodes.line_follower import crop_qos
-    from edgedrive.ros.qos import command_qos, sensor_qos
+    from edgedrive.ros.qos import command_qos, latched_qos, sensor_qos
 
     follower = start_node(
         "line_follower", "camera:=oakd_preview", "model:=threshold", "image_timeout:=5.0"
@@ -79,7 +78,7 @@ def test_the_line_estimate_reaches_the_view_as_annotations_of_the_frame():
             got: list = []
             crops: list = []
             node.create_subscription(PointStamped, "line/estimate", got.append, command_qos())
-            node.create_subscription(RegionOfInterest, "line/crop", crops.append, crop_qos())
+            node.create_subscription(RegionOfInterest, "line/crop", crops.append, latched_qos())
             with_line = np.full((SIZE, SIZE, 3), 200, np.uint8)
             with_line[:, int(LINE_X) - 5 : int(LINE_X) + 5] = 30
             blank = np.full((SIZE, SIZE, 3), 200, np.uint8)

@@ -18,14 +18,9 @@ from typing import Any
 
 def estop_qos() -> Any:
     """Reliable, transient local, depth 1: the current E-stop state, kept for late joiners."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from edgedrive.ros.qos import latched_qos
 
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=1,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    return latched_qos()
 
 
 def topic_list(value: Any) -> list[str]:

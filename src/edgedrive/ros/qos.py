@@ -54,6 +54,19 @@ def image_qos(kind: str) -> Any:
 RECORD_DEPTH = 30
 
 
+def latched_qos() -> Any:
+    """A state, not a stream: reliable, transient local, keep the last 1, so a subscriber that
+    joins later still gets the current value (the E-stop, the line follower's crop)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
 def recording_qos(offered: list[Any]) -> Any:
     """What ``record --ros`` subscribes a topic with, from the publishers' offered profiles
     (``Node.get_publishers_info_by_topic``'s ``qos_profile``), as rosbag2 adapts its own:

@@ -66,7 +66,7 @@ from edgedrive.perception.line import LineEstimate
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.camera_line import CameraLineDetector, FrameSizeError
 from edgedrive.ros.msgs import rclpy_classes
-from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
+from edgedrive.ros.qos import command_qos, image_qos, latched_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.ros.stamps import StampGuard
 from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
@@ -89,18 +89,6 @@ def estimate_from_msg(msg: Any) -> tuple[float, float, float, float]:
     """(stamp s, x px, y px, confidence) of a ``line/estimate`` message; x, y NaN when lost."""
     p = msg.point
     return m.stamp_of(msg.header), float(p.x), float(p.y), float(p.z)
-
-
-def crop_qos() -> Any:
-    """``line/crop``'s QoS: reliable, transient local, depth 1 (a latched value)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=1,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
 
 
 def draw_estimate(img: Image, est: LineEstimate) -> np.ndarray:
@@ -178,7 +166,7 @@ class LineFollowerNode(NodeAdapter):
         from sensor_msgs.msg import RegionOfInterest
 
         self.estimate_pub = self.node.create_publisher(PointStamped, "line/estimate", command_qos())
-        self.crop_pub = self.node.create_publisher(RegionOfInterest, "line/crop", crop_qos())
+        self.crop_pub = self.node.create_publisher(RegionOfInterest, "line/crop", latched_qos())
         self.crop_pub.publish(
             RegionOfInterest(
                 x_offset=0, y_offset=int(top), height=int(bottom - top), width=int(spec.width)

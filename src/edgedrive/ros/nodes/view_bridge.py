@@ -163,10 +163,10 @@ class ViewBridgeNode(NodeAdapter):
         from geometry_msgs.msg import PointStamped
         from sensor_msgs.msg import RegionOfInterest
 
-        from edgedrive.ros.nodes.line_follower import crop_qos
+        from edgedrive.ros.qos import latched_qos
 
         sub(PointStamped, "line/estimate", self._on_estimate, rest)
-        sub(RegionOfInterest, "line/crop", self._on_crop, crop_qos())
+        sub(RegionOfInterest, "line/crop", self._on_crop, latched_qos())
         self.node.create_timer(MAP_PERIOD_S, self._send_map)
         if self.map is not None and self.map.has_moving:
             self.node.create_timer(MOVING_PERIOD_S, self._send_moving)
