@@ -89,20 +89,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.5,
         help="s without a page message before the robot stops",
     )
-    from edgedrive.cli.view import HOST_HELP, PORT
+    from edgedrive.cli.view import add_view_flags
 
-    p.add_argument(
-        "--view",
-        action="store_true",
-        help="also serve the simulated drive live to Foxglove on ws://127.0.0.1:8765 (the view "
+    add_view_flags(
+        p,
+        "also serve the simulated drive live to Foxglove on ws://127.0.0.1:8765 (the view "
         "extra; docs/view.md); with --ros, run `edgedrive view` beside it instead",
-    )
-    p.add_argument("--view-host", default=None, help="with --view: " + HOST_HELP)
-    p.add_argument(
-        "--view-port",
-        type=PORT,
-        default=8765,
-        help="with --view: WebSocket port (0: a free one, printed)",
     )
     p.add_argument("--image-topic", default="/image_raw", help="--ros: camera topic")
     p.add_argument("--cmd-topic", default="/cmd_vel", help="--ros: command topic")

@@ -119,20 +119,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="set a node's parameter for this run, e.g. -p line_follower.threshold:=60 "
         "(repeatable) (default: the profile's own)",
     )
-    from edgedrive.cli.view import HOST_HELP, PORT
+    from edgedrive.cli.view import add_view_flags
 
-    s.add_argument(
-        "--view",
-        action="store_true",
-        help="also run view_bridge: the nodes' topics live in Foxglove on ws://127.0.0.1:8765 "
+    add_view_flags(
+        s,
+        "also run view_bridge: the nodes' topics live in Foxglove on ws://127.0.0.1:8765 "
         "(the view extra; docs/view.md); with --show, print the profile with it",
-    )
-    s.add_argument("--view-host", default=None, help="with --view: " + HOST_HELP)
-    s.add_argument(
-        "--view-port",
-        type=PORT,
-        default=None,
-        help="with --view: WebSocket port (0: a free one, printed) (default: 8765)",
+        port=None,
     )
     g = s.add_argument_group("start on boot (a systemd unit; docs/robot_install.md)")
     x = g.add_mutually_exclusive_group()

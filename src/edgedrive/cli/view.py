@@ -27,17 +27,26 @@ OPEN_HINT = (
 )
 
 
+def add_view_flags(s: argparse.ArgumentParser, view_help: str, port: int | None = 8765) -> None:
+    """``--view``, ``--view-host`` and ``--view-port`` on a verb. ``port`` None: the port is
+    None when not given (``up`` refuses --view-port without --view), 8765 meant."""
+    s.add_argument("--view", action="store_true", help=view_help)
+    s.add_argument("--view-host", default=None, help="with --view: " + HOST_HELP)
+    s.add_argument(
+        "--view-port",
+        type=PORT,
+        default=port,
+        help="with --view: WebSocket port (0: a free one, printed)"
+        + (" (default: 8765)" if port is None else ""),
+    )
+
+
 def add_sim_view_flags(s: argparse.ArgumentParser) -> None:
     """``--view`` and its settings on ``edgedrive sim``."""
-    s.add_argument(
-        "--view",
-        action="store_true",
-        help="serve the drive live to Foxglove (the view extra; no ROS needed): camera, "
+    add_view_flags(
+        s,
+        "serve the drive live to Foxglove (the view extra; no ROS needed): camera, "
         "line point, signs, scan, odometry and path, commands, collision zones, map",
-    )
-    s.add_argument("--view-host", default=None, help=HOST_HELP)
-    s.add_argument(
-        "--view-port", type=PORT, default=8765, help="WebSocket port (0: a free one, printed)"
     )
     s.add_argument(
         "--view-speed",
