@@ -102,7 +102,9 @@ def test_pilot_drives_in_local_follows_the_human_in_user_and_stops_on_every_faul
         def last_since(t: float) -> list[Twist]:
             return [c for tt, c in log if tt >= t]
 
-        h.spin(6.0, both)  # discovery, then frames and the human's stream at 30 Hz
+        # Discovery, the E-stop wait, then frames and the human's stream at 30 Hz.
+        h.spin_until(lambda: any(c.linear_x > 0 for _, c in log), 60, both)
+        h.spin(0.7, both)
         recent = last_since(time.monotonic() - 0.5)
         assert recent, f"no command from the pilot: {log[-3:]}"
         # local: the pilot steers towards the line on the left, at the constant throttle
@@ -220,7 +222,12 @@ def test_a_car_pilot_with_a_collision_profile_stops_for_an_obstacle_and_a_stale_
         def since(t: float) -> list[CarCommand]:
             return [c for tt, c in got if tt >= t]
 
-        h.spin(5.0, lambda: (h.send_frame(line_frame()), h.send_scan()))
+        def clear_road() -> None:
+            h.send_frame(line_frame())
+            h.send_scan()
+
+        h.spin_until(lambda: any(c.throttle > 0 for _, c in got), 60, clear_road)
+        h.spin(0.7, clear_road)
         clear = since(time.monotonic() - 0.5)
         assert clear and all(c.throttle == pytest.approx(THROTTLE) for c in clear), clear[-3:]
         t = time.monotonic()
@@ -506,7 +513,7 @@ def test_estop_stops_the_pilot_at_once_in_every_mode_holds_and_releases(tmp_path
         def since(t: float) -> list[CarCommand]:
             return [c for tt, c in got if tt >= t]
 
-        h.spin(6.0, both)  # discovery
+        h.spin_until(lambda: any(c.throttle > 0.2 for _, c in got), 60, both)  # discovery
         params = AsyncParameterClient(h.node, "/pilot")
         assert params.wait_for_services(timeout_sec=10)
         for mode in ("local", "local_angle", "user", "local", "local"):

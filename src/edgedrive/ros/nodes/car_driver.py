@@ -5,7 +5,9 @@ mapping, arming, limits, reverse and the stop rules). Parameters: ``calibration`
 YAML of ``edgedrive calibrate car``), ``bus`` ("" for the file's; a number or ``sim:PATH``),
 ``cmd_timeout`` (s without a command -> neutral; 0.25), ``tick_period`` (s between stale
 checks), ``estop_topics`` (std_msgs/Bool, comma-separated, :mod:`edgedrive.ros.estop`'s QoS;
-True on any holds neutral). SIGINT, SIGTERM and a crash in a callback end in ``on_stop``:
+True on any holds neutral; commands are refused, counted as ``estop_waiting``, while a topic's
+state may still be on its way: ``estop_wait`` s from the first command and from a topic's
+first publisher, :class:`~edgedrive.ros.estop.UnheardEstops`). SIGINT, SIGTERM and a crash in a callback end in ``on_stop``:
 neutral. A SIGKILL cannot be answered here: the board keeps its last pulse, so the launcher
 writes neutral itself (:func:`edgedrive.hardware.motors.neutral.neutral_for_node`).
 Times are this node's clock. Refused and held commands are counted in /diagnostics.
@@ -17,9 +19,10 @@ import time
 from typing import Any
 
 from edgedrive import messages as m
+from edgedrive.ros.estop import ESTOP_WAIT_S
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.qos import command_qos
-from edgedrive.ros.runner import NodeAdapter
+from edgedrive.ros.runner import NodeAdapter, Range
 
 
 class CarDriverNode(NodeAdapter):
@@ -33,14 +36,14 @@ class CarDriverNode(NodeAdapter):
         "cmd_timeout": 0.25,  # s without a command -> neutral
         "tick_period": 0.02,  # s between stale-input checks
         "estop_topics": "estop",  # std_msgs/Bool stop inputs, comma-separated ("": none)
+        "estop_wait": ESTOP_WAIT_S,  # s to wait for an E-stop topic's latched state at start
     }
+    ranges = {"estop_wait": Range(0.0, 10.0, "s")}
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from std_msgs.msg import Bool
-
         from edgedrive.hardware.motors.node_support import EstopHolders, open_driver_board
-        from edgedrive.ros.estop import estop_qos, topic_list
+        from edgedrive.ros.estop import subscribe_estops, topic_list
 
         p = self.params
         cal, board = open_driver_board(self.name, p["calibration"], self.kind, p["bus"])
@@ -48,10 +51,9 @@ class CarDriverNode(NodeAdapter):
         self.driver.start(self.now())
         self.estops = EstopHolders()
         self.subscribe()
-        for topic in topic_list(p["estop_topics"]):
-            self.node.create_subscription(
-                Bool, topic, lambda msg, t=topic: self._on_estop(t, msg), estop_qos()
-            )
+        self.unheard = subscribe_estops(
+            self.node, topic_list(p["estop_topics"]), self._on_estop, float(p["estop_wait"])
+        )
         self.node.create_timer(float(p["tick_period"]), lambda: self.driver.tick(self.now()))
         self.node.get_logger().info(f"{board.name}: {self.describe(cal)}")
 
@@ -84,6 +86,9 @@ class CarDriverNode(NodeAdapter):
 
         t0 = time.perf_counter()
         self.telemetry.on_input()
+        if self.unheard.waiting():  # a stop held before this node started may be on its way
+            self.telemetry.on_drop("estop_waiting")
+            return
         before = self.driver.counts.copy()
         if self.driver.command(cmd, self.now()):
             self.telemetry.on_processed(time.perf_counter() - t0)

@@ -38,7 +38,11 @@ local, so a node started late sees a held stop at once). True on any of them pub
 command in that callback, not on the next frame, and the car stays stopped in every mode, frames
 and teleop messages notwithstanding, until every topic that said True says False (the mux's
 :meth:`~edgedrive.control.teleop.TeleopMux.hold_estop`). The count and the holders are in
-/diagnostics' message and ``~/state`` (``estops``, ``estop_by``).
+/diagnostics' message and ``~/state`` (``estops``, ``estop_by``). A stop held before this
+node started reaches it only after discovery, and frames can come first, so the node sends
+the zero command while a topic's state may still be on its way (``estop_wait`` s from the
+first frame, and from a topic's first publisher: :class:`~edgedrive.ros.estop.UnheardEstops`;
+``~/state``'s ``estop_waiting``).
 
 Start-up: the model's self-check (``perception.selfcheck``) runs when the node loads it; a
 model whose stored reference frames come out differently on this CPU is refused, logged and
@@ -71,6 +75,7 @@ from edgedrive import messages as m
 from edgedrive.control.teleop_input import DriveMode, TeleopInput
 from edgedrive.errors import UserError
 from edgedrive.perception.jpeg import FrameTooLarge
+from edgedrive.ros.estop import ESTOP_WAIT_S
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
@@ -101,6 +106,7 @@ PILOT_RANGES = {
     "image_timeout": Range(0.01, 10.0, "s"),
     "watchdog_period": Range(0.005, 1.0, "s"),
     "future_tolerance": Range(0.0, 5.0, "s"),
+    "estop_wait": Range(0.0, 10.0, "s"),
 }
 
 
@@ -182,6 +188,7 @@ class PilotNode(NodeAdapter):
         "image_qos": "sensor",  # sensor (a camera's best effort) or reliable (a lock-step sim)
         "collision_profile": "",  # output car: a collision profile judged in this node ("": off)
         "estop_topics": "estop",  # std_msgs/Bool stop inputs, comma-separated ("": none)
+        "estop_wait": ESTOP_WAIT_S,  # s to wait for an E-stop topic's latched state at start
         "future_tolerance": 0.2,  # s a scan's stamp may be ahead (collision_profile)
     }
     ranges = PILOT_RANGES
@@ -228,15 +235,12 @@ class PilotNode(NodeAdapter):
             CompressedImage, "image_raw/compressed", self._on_jpeg, frames
         )
         self.node.create_subscription(msgs.CarCommand, "teleop", self._on_teleop, command_qos())
-        from std_msgs.msg import Bool
-
-        from edgedrive.ros.estop import estop_qos, topic_list
+        from edgedrive.ros.estop import subscribe_estops, topic_list
 
         self.estop_topics = topic_list(p["estop_topics"])
-        for topic in self.estop_topics:
-            self.node.create_subscription(
-                Bool, topic, lambda msg, t=topic: self._on_estop(t, msg), estop_qos()
-            )
+        self.unheard = subscribe_estops(
+            self.node, self.estop_topics, self._on_estop, float(p["estop_wait"])
+        )
         self.monitor = self.last_verdict = None
         if p["collision_profile"]:
             if not self.car:
@@ -356,8 +360,11 @@ class PilotNode(NodeAdapter):
         if not self.teleop_required:
             self.mux.human(TeleopInput(0.0, 0.0, now, source="teleop_not_required"))
         cmd = self.mux.step(self._pilot_command(out, now), now)
+        waiting = self.unheard.waiting()
+        if waiting:  # a stop held before this node started may still be on its way
+            cmd = CAR_STOP
         self.publish(cmd)
-        self._publish_state(out)
+        self._publish_state(out, waiting)
         self.telemetry.on_processed(time.perf_counter() - t0)
 
     def _pilot_command(self, out: Any, now: float) -> CarCommand:
@@ -388,12 +395,13 @@ class PilotNode(NodeAdapter):
             return CAR_STOP
         return CarCommand(cmd.steering, cmd.throttle * verdict.ratio)
 
-    def _publish_state(self, out: Any) -> None:
+    def _publish_state(self, out: Any, waiting: list[str]) -> None:
         from std_msgs.msg import String
 
         state = {
             "stamp": self.now(),
             **self.mux.state(),
+            "estop_waiting": waiting,
             "pilot_steering": out.steering,
             "pilot_throttle": out.throttle,
             "pilot_valid": out.valid,
@@ -411,6 +419,8 @@ class PilotNode(NodeAdapter):
         reason = str(self.mux.reason)
         if self.mux.estopped:  # also between frames, before the mux's next step says so
             reason = f"estop (held by {', '.join(self.mux.holders())})"
+        elif self.unheard.start is not None and self.unheard.waiting():
+            reason = f"waiting for the E-stop state of {', '.join(self.unheard.waiting())}"
         estops = f"; E-stops since start: {self.mux.estops}"
         if reason:
             return False, f"stopped: {reason}{estops}"

@@ -38,7 +38,7 @@ from typing import Any
 from edgedrive import messages as m
 from edgedrive.errors import UserError
 from edgedrive.ros.runner import NodeAdapter, Range
-from edgedrive.view.channels import LinePoint, ViewChannels, WorldMap
+from edgedrive.view.channels import LinePoint, WorldMap
 from edgedrive.view.server import ViewServer
 
 MAP_PERIOD_S = 1.0  # static map re-sent for clients that join late
@@ -127,9 +127,11 @@ class ViewBridgeNode(NodeAdapter):
             from edgedrive.sim.world import load_world
 
             self.map = WorldMap(load_world(str(p["world"])))
-        self.server = ViewServer(str(p["host"]), int(p["port"]), name="edgedrive view_bridge")
+        self.server = ViewServer(
+            str(p["host"]), int(p["port"]), "edgedrive view_bridge", int(p["jpeg_quality"])
+        )
+        self.channels = self.server.channels
         self.server.start()
-        self.channels = ViewChannels(self.server.context, int(p["jpeg_quality"]))
         print(f"edgedrive view: serving {self.server.url}", flush=True)
         self.node.get_logger().info(f"serving the live view on {self.server.url}")
         self._frame_period = 1.0 / float(p["max_image_rate"])

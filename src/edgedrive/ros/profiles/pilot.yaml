@@ -17,6 +17,9 @@ nodes:
       cmd_type: twist  # twist | twist_stamped | car (with the sim robot donkey)
       mode: local
       teleop_required: false
+      # Nobody holds an E-stop before the simulator starts, and in lock-step the first wall
+      # second is most of a short run. On a robot keep the default (1 s).
+      estop_wait: 0.0
       image_qos: reliable
       max_linear: 0.3
       max_angular: 2.0
