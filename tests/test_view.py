@@ -245,7 +245,8 @@ def test_sim_view_shows_a_drive_and_ends_with_it(tmp_path: Path):
             proc.wait()
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
     got = {t: len(client.messages[t]) for t in TOPICS.values()}
-    assert all(n >= 1 for n in got.values()), got
+    assert all(n >= 1 for n in got.values()), (got, client.topics(), summary["view"], out)
+    assert summary["view"]["client_at_start"] is True
     # The drive waited for the client: no step before it subscribed. Frames are dropped only
     # if this client falls 256 messages behind (a loaded machine), never more than sent.
     assert got["/camera/image"] <= summary["steps"]

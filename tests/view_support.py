@@ -79,6 +79,8 @@ class ViewClient:
         new = []
         for c in channels:
             cid = c["id"]
+            if cid in self.channels:  # advertised again: one subscription per channel
+                continue
             self.channels[cid] = c
             if c["encoding"] == "protobuf":
                 self.decoders[cid] = _protobuf_class(c["schemaName"], c["schema"])

@@ -50,7 +50,8 @@ def run_sim_demo(
     """The expert drives ``world`` (a built-in name, a YAML path or a spec) for ``laps`` laps;
     writes the pictures and ``summary.json`` under ``out`` and returns the summary. ``view``
     (``edgedrive sim --view``: :class:`edgedrive.view.sim.SimView`) is called with the simulator
-    and gets ``step(obs, cmd)`` for each step and ``close()`` at the end."""
+    and gets ``step(obs, cmd)`` for each step, ``close()`` at the end and ``report()`` for the
+    summary's ``view``."""
     if laps < 1:
         raise ValueError(f"laps must be >= 1 (got {laps})")
     # The world and the condition are loaded (and checked) before anything is written.
@@ -110,5 +111,7 @@ def run_sim_demo(
         "max_abs_cross_track_error_m": float(np.max(np.abs(cte))),
         "files": ["topdown.png", "conditions.png", "camera.gif"],
     }
+    if sim_view is not None:
+        summary["view"] = sim_view.report()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

@@ -1,7 +1,9 @@
 """The view's WebSocket server: foxglove-sdk's, on its own context, loopback by default.
 
 Each :class:`ViewServer` has a ``foxglove.Context`` of its own, so two servers in one process
-(tests, a benchmark) never share channels. ``port=0`` lets the OS pick a free port
+(tests, a benchmark) never share channels, and its :class:`~edgedrive.view.channels.ViewChannels`
+are made with it, before it serves: a channel added while a client connects could be missed
+by that client's first advertise (seen once: a client got every channel but the camera). ``port=0`` lets the OS pick a free port
 (:attr:`ViewServer.port` says which). Any address that is not loopback prints the same
 warning as the web apps (:func:`edgedrive.web.server.network_warning`).
 """
@@ -14,6 +16,7 @@ from typing import Any
 
 from edgedrive.errors import UserError
 from edgedrive.view import require_sdk
+from edgedrive.view.channels import JPEG_QUALITY, ViewChannels
 from edgedrive.web.server import LOOPBACK, network_warning
 
 DEFAULT_PORT = 8765  # Foxglove's usual WebSocket port
@@ -33,10 +36,17 @@ STOP_TIMEOUT_S = 2.0
 
 
 class ViewServer:
-    """A Foxglove WebSocket server on ``host:port`` (``port=0``: a free one). Use as a context
-    manager, or :meth:`start` and :meth:`stop`; :attr:`context` is where channels go."""
+    """A Foxglove WebSocket server on ``host:port`` (``port=0``: a free one) and its
+    :attr:`channels` (``jpeg_quality``: the camera's). Use as a context manager, or
+    :meth:`start` and :meth:`stop`."""
 
-    def __init__(self, host: str = LOOPBACK, port: int = DEFAULT_PORT, name: str = "edgedrive"):
+    def __init__(
+        self,
+        host: str = LOOPBACK,
+        port: int = DEFAULT_PORT,
+        name: str = "edgedrive",
+        jpeg_quality: int = JPEG_QUALITY,
+    ) -> None:
         require_sdk()
         import foxglove
 
@@ -45,6 +55,8 @@ class ViewServer:
         self.host, self.name = host, name
         self.requested_port = int(port)
         self.context = foxglove.Context()
+        #: The view's channels on :attr:`context`, advertised to every client from its start.
+        self.channels = ViewChannels(self.context, jpeg_quality)
         self._server: Any = None
 
     def start(self, warn: bool = True) -> ViewServer:

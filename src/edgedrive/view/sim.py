@@ -18,7 +18,7 @@ from typing import Any
 
 from edgedrive.errors import UserError
 from edgedrive.types import CarCommand, Detection, Twist
-from edgedrive.view.channels import LinePoint, ViewChannels, WorldMap
+from edgedrive.view.channels import LinePoint, WorldMap
 from edgedrive.view.server import ViewServer
 
 MAP_PERIOD_S = 1.0  # wall s between re-sends of the static map (a client that joins late)
@@ -43,7 +43,7 @@ class SimView:
         if not (math.isfinite(speed) and speed >= 0):
             raise UserError(f"view speed must be a finite factor >= 0, got {speed!r}")
         self.sim, self.server, self.speed = sim, server, float(speed)
-        self.channels = ViewChannels(server.context)
+        self.channels = server.channels
         self.map = WorldMap(sim.world)
         spec = sim.lidar_spec
         self.lidar = (spec.x_m, spec.y_m, math.radians(spec.yaw_deg))
@@ -57,8 +57,8 @@ class SimView:
         self._active: list[str] = []
         self._t0: float | None = None
         self._next = {"map": 0.0, "moving": 0.0, "diag": 0.0}
-        if wait_s > 0:
-            self.wait_for_viewer(wait_s)
+        #: Whether a client watched from the first step (None: the drive did not wait).
+        self.client_at_start = self.wait_for_viewer(wait_s) if wait_s > 0 else None
         self._wall_start = time.monotonic()
 
     def wait_for_viewer(self, timeout_s: float) -> bool:
@@ -148,6 +148,11 @@ class SimView:
             time.sleep(wait)
         elif wait < -1.0:  # far behind (a slow machine): catch up by restarting the pacing
             self._t0 = now - stamp_s / self.speed
+
+    def report(self) -> dict[str, Any]:
+        """What the view sent, by channel key, for the run's summary: a client that falls
+        behind the server's backlog loses the oldest of these (the SDK drops them)."""
+        return {"client_at_start": self.client_at_start, "sent": dict(self.channels.sent)}
 
     def close(self) -> None:
         self.channels.close()
