@@ -44,7 +44,7 @@ demo: $(STAMP)
 test: $(STAMP) kernel-tools arm64-tools browser-tools gamepad-tools
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	EDGEDRIVE_STRICT_SKIPS=1 tools/loopback-only $(PY) -m pytest -n 2 --dist loadgroup -q
+	EDGEDRIVE_STRICT_SKIPS=1 tools/loopback-only $(PY) -m pytest -n 2 --dist loadgroup -q --durations=30
 
 # The kernel-path tests (tests/kernel_paths.py) emulate other CPUs with Debian's qemu-user-static:
 # installed here where root can; elsewhere those tests skip and say why.
