@@ -382,11 +382,11 @@ def test_sync_over_a_bag(tmp_path: Path) -> None:
 
 
 def test_recover_counts_undecodable_messages(tmp_path: Path) -> None:
-    from edgedrive.data.bag.writer import _BagWriter, _msgdef
+    from edgedrive.data.bag.writer import BagWriter, msgdef_text
 
-    w = _BagWriter(tmp_path / "raw", "none", 4096)
+    w = BagWriter(tmp_path / "raw", "none", 4096)
     ch = w.add_channel(
-        "/cmd_vel", bm.TWIST, _msgdef(bm.TWIST), bm.typestore().hash_rihs01(bm.TWIST)
+        "/cmd_vel", bm.TWIST, msgdef_text(bm.TWIST), bm.typestore().hash_rihs01(bm.TWIST)
     )
     w.write(ch, 1, b"\x00\x01\x00\x00\x01")  # a CDR header and one byte: far too short
     w.write(ch, 2, bm.typestore().serialize_cdr(bm.twist_to_msg(Twist(1.0, 2.0)), bm.TWIST))

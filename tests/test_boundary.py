@@ -184,11 +184,6 @@ LEARN_IMPORTS_EVAL_TODAY = {
     "learn/signs/samples.py imports edgedrive.eval.detection_metrics",
     "learn/signs/train.py imports edgedrive.eval.detection_metrics",
 }
-PRIVATE_IMPORTS_TODAY = {
-    "ros/live_record.py imports edgedrive.data.bag.writer._BagWriter",
-    "ros/live_record.py imports edgedrive.data.bag.writer._Channel",
-    "ros/live_record.py imports edgedrive.data.bag.writer._msgdef",
-}
 
 
 def test_learn_imports_no_eval_beyond_the_known_imports():
@@ -221,4 +216,4 @@ def _private_imports(paths) -> list[str]:
 
 def test_no_package_takes_another_package_s_private_names_beyond_the_known_ones():
     """A name another package needs is public API (or the code moves), not ``_name``."""
-    assert set(_private_imports(_src().rglob("*.py"))) - PRIVATE_IMPORTS_TODAY == set()
+    assert _private_imports(_src().rglob("*.py")) == []

@@ -222,10 +222,10 @@ def record_topics(
     queue_bytes: int = QUEUE_BYTES,
 ) -> LiveRecordSummary:
     """Record ``topics`` until ``duration_s`` (wall s; None: until SIGINT/SIGTERM or ``stop``)."""
-    from edgedrive.data.bag.writer import _BagWriter, _Channel
+    from edgedrive.data.bag.writer import BagChannel, BagWriter
 
     stop = stop or threading.Event()
-    bag = _BagWriter(
+    bag = BagWriter(
         out,
         compression,  # type: ignore[arg-type]
         chunk_size=8 << 20,
@@ -245,7 +245,7 @@ def record_topics(
         for sig in (signal.SIGINT, signal.SIGTERM):
             before[sig] = signal.signal(sig, on_signal)
     queues = TopicQueues(queue_bytes)
-    channels: dict[str, _Channel] = {}
+    channels: dict[str, BagChannel] = {}
     types: dict[str, str] = {}
     unknown: dict[str, str] = {}
     reliable: dict[str, bool] = {}
@@ -384,11 +384,11 @@ def message_schema(msgtype: str) -> tuple[str, str]:
     from rosbags.typesys import get_types_from_msg
 
     from edgedrive.data import bag_messages as bm
-    from edgedrive.data.bag.writer import _msgdef
+    from edgedrive.data.bag.writer import msgdef_text
 
     store = bm.typestore()
     if msgtype in store.fielddefs:
-        return _msgdef(msgtype), store.hash_rihs01(msgtype)
+        return msgdef_text(msgtype), store.hash_rihs01(msgtype)
     store = bm.build_typestore()  # a copy of its own: the shared one stays as it was
     texts: dict[str, str] = {}
     todo = [msgtype]

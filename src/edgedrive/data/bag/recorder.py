@@ -20,7 +20,7 @@ from edgedrive.data.bag.layout import (
     Compression,
     ImageFormat,
 )
-from edgedrive.data.bag.writer import _BagWriter, _Channel, _msgdef
+from edgedrive.data.bag.writer import BagChannel, BagWriter, msgdef_text
 from edgedrive.data.bag_messages import BagError
 from edgedrive.types import CarCommand, Image, LaserScan, Odometry, Twist
 
@@ -138,7 +138,7 @@ class BagRecorder:
             )
         self.config = cfg
         self.topics = {**bm.DEFAULT_TOPICS, **cfg.topics}
-        self._bag = _BagWriter(
+        self._bag = BagWriter(
             out_dir,
             cfg.compression,
             cfg.chunk_size,
@@ -147,7 +147,7 @@ class BagRecorder:
             split_seconds=cfg.split_seconds,
             on_file=on_file,
         )
-        self._channels: dict[str, _Channel] = {}
+        self._channels: dict[str, BagChannel] = {}
         self.dropped: Counter[str] = Counter()
         self.errors: list[str] = []
         self._t0 = time.monotonic()
@@ -194,12 +194,15 @@ class BagRecorder:
 
     # --- writing ---------------------------------------------------------------------------
 
-    def _channel(self, kind: str) -> _Channel:
+    def _channel(self, kind: str) -> BagChannel:
         ch = self._channels.get(kind)
         if ch is None:
             msgtype = bm.KIND_TYPES[kind]
             ch = self._bag.add_channel(
-                self.topics[kind], msgtype, _msgdef(msgtype), bm.typestore().hash_rihs01(msgtype)
+                self.topics[kind],
+                msgtype,
+                msgdef_text(msgtype),
+                bm.typestore().hash_rihs01(msgtype),
             )
             self._channels[kind] = ch
         return ch

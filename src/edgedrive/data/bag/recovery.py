@@ -22,7 +22,7 @@ from edgedrive.data.bag.layout import (
     RECOVERED_KEY,
     mcap_files,
 )
-from edgedrive.data.bag.writer import _BagWriter, _Channel
+from edgedrive.data.bag.writer import BagChannel, BagWriter
 from edgedrive.data.bag_messages import BagError
 
 log = logging.getLogger(__name__)
@@ -95,10 +95,10 @@ def recover(path: str | Path, out_dir: str | Path | None = None) -> RecoveryRepo
             if fh.read(8) != _MAGIC:
                 raise BagError(f"{f}: not an MCAP file (bad magic bytes); nothing to recover")
     existed = dst.is_dir()
-    out = _BagWriter(dst, "zstd", 4 * 2**20)
+    out = BagWriter(dst, "zstd", 4 * 2**20)
     report = RecoveryReport(out_dir=dst, files=[str(f) for f in files])
     decoders: dict[tuple[str, bytes], Any] = {}
-    channels: dict[str, _Channel] = {}
+    channels: dict[str, BagChannel] = {}
     counts: Counter[str] = Counter()
     bad: Counter[str] = Counter()
     foreign: Counter[str] = Counter()

@@ -30,7 +30,9 @@ from edgedrive.data.bag.layout import (
 from edgedrive.data.bag_messages import BagError
 
 
-class _Channel(NamedTuple):
+class BagChannel(NamedTuple):
+    """One topic of a :class:`BagWriter`'s bag: its MCAP channel id and its type."""
+
     id: int
     topic: str
     msgtype: str
@@ -53,7 +55,7 @@ class _FileStats:
         self.count += 1
 
 
-class _BagWriter:
+class BagWriter:
     """A rosbag2 directory of MCAP files, written from already serialized CDR messages.
 
     Without a split there is one file, ``<name>_0.mcap``. With ``split_bytes`` (file size) or
@@ -97,7 +99,7 @@ class _BagWriter:
         self.chunk_size = chunk_size
         self._chunk_ns = math.inf if math.isinf(chunk_seconds) else int(chunk_seconds * 1e9)
         self._chunk_first_ns: int | None = None
-        self.channels: dict[str, _Channel] = {}
+        self.channels: dict[str, BagChannel] = {}
         self._in_chunk: set[int] = set()
         self.custom_data: dict[str, str] = {}
         self.counts: Counter[str] = Counter()
@@ -155,13 +157,13 @@ class _BagWriter:
             and f.max_ns - f.min_ns >= self._split_ns
         )
 
-    def add_channel(self, topic: str, msgtype: str, msgdef: str, rihs01: str) -> _Channel:
+    def add_channel(self, topic: str, msgtype: str, msgdef: str, rihs01: str) -> BagChannel:
         if topic in self.channels:
             raise BagError(f"{self.dir}: topic {topic} registered twice")
         self._registered[topic] = (msgtype, msgdef, rihs01)
         cid = self._register(topic, msgtype, msgdef)
         self._cids[topic] = cid
-        ch = _Channel(cid, topic, msgtype, rihs01)
+        ch = BagChannel(cid, topic, msgtype, rihs01)
         self.channels[topic] = ch
         return ch
 
@@ -183,7 +185,7 @@ class _BagWriter:
         self._defs[cid] = rb.end()
         return cid
 
-    def write(self, ch: _Channel, log_ns: int, data: bytes | memoryview) -> None:
+    def write(self, ch: BagChannel, log_ns: int, data: bytes | memoryview) -> None:
         payload = bytes(data) if isinstance(data, memoryview) else data
         cid = self._cids[ch.topic]  # this file's id of the channel
         self._writer.add_message(
@@ -290,7 +292,7 @@ class _BagWriter:
             self._on_file(last)
 
 
-def _msgdef(msgtype: str) -> str:
+def msgdef_text(msgtype: str) -> str:
     """The ros2msg schema text of ``msgtype``; custom types keep their commented definition."""
     text, _ = bm.typestore().generate_msgdef(msgtype, ros_version=2)
     custom = bm.CUSTOM_MSGS.get(msgtype)
