@@ -136,7 +136,7 @@ def test_learn_holds_one_package_per_model_kind_and_the_shared_modules():
     for kind in MODEL_KINDS:
         assert (learn / kind / "__init__.py").is_file(), f"learn/{kind}/ is not a package"
         assert (learn / kind / "train.py").is_file(), f"learn/{kind}/ has no train.py"
-    assert (learn / "pilot" / "dagger.py").is_file()
+    assert (_src() / "pipelines" / "dagger.py").is_file()  # eval and training in turn
     top = {p.name for p in learn.iterdir() if p.suffix == ".py"}
     packages = {p.name for p in learn.iterdir() if (p / "__init__.py").is_file()}
     assert top - LEARN_SHARED == set(), "a module for one model kind belongs in learn/<kind>/"
@@ -174,22 +174,9 @@ def test_the_robot_side_imports_no_torch_and_no_training_code():
     assert _importers(paths, forbidden) == []
 
 
-#: Imports that cross the layers today (docs/architecture.md, "Known exceptions"). The tests
-#: below fail on any new one; delete an entry when its import goes.
-LEARN_IMPORTS_EVAL_TODAY = {
-    "learn/pilot/dagger.py imports edgedrive.eval.interventions",
-    "learn/pilot/dagger.py imports edgedrive.eval.pilot_eval",
-    "learn/signs/evaluate.py imports edgedrive.eval.detection_metrics",
-    "learn/signs/quantize.py imports edgedrive.eval.detection_metrics",
-    "learn/signs/samples.py imports edgedrive.eval.detection_metrics",
-    "learn/signs/train.py imports edgedrive.eval.detection_metrics",
-}
-
-
-def test_learn_imports_no_eval_beyond_the_known_imports():
+def test_learn_imports_no_eval():
     """Training must not need the evaluation code; the shared pieces move below both."""
-    got = _importers((_src() / "learn").rglob("*.py"), ("edgedrive.eval",))
-    assert set(got) - LEARN_IMPORTS_EVAL_TODAY == set()
+    assert _importers((_src() / "learn").rglob("*.py"), ("edgedrive.eval",)) == []
 
 
 def _private_imports(paths) -> list[str]:
@@ -214,6 +201,6 @@ def _private_imports(paths) -> list[str]:
     return found
 
 
-def test_no_package_takes_another_package_s_private_names_beyond_the_known_ones():
+def test_no_package_takes_another_package_s_private_names():
     """A name another package needs is public API (or the code moves), not ``_name``."""
     assert _private_imports(_src().rglob("*.py")) == []

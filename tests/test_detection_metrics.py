@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from edgedrive.eval.detection_metrics import (
+from edgedrive.detection_metrics import (
     ImageBoxes,
     average_precision,
     box_iou,

@@ -11,7 +11,7 @@ import pytest
 
 from edgedrive.data.dataset import Dataset
 from edgedrive.errors import UserError
-from edgedrive.learn.pilot.dagger import DaggerPlan, collect, run_dagger
+from edgedrive.pipelines.dagger import DaggerPlan, collect, run_dagger
 from edgedrive.sim.expert import PurePursuitExpert
 from edgedrive.sim.robots import load_robot
 from edgedrive.sim.world import load_world

@@ -109,7 +109,7 @@ def _dagger(a: argparse.Namespace, cfg: TrainPilotConfig) -> int:
     """``train pilot --dagger K``: behaviour cloning on --data, then K DAgger rounds with the
     default plan (rollouts and evaluation on oval, nominal light, the Donkey car);
     `train pilot-dagger` sets the worlds, conditions and the safety driver."""
-    from edgedrive.learn.pilot.dagger import DaggerPlan, format_iteration, run_dagger
+    from edgedrive.pipelines.dagger import DaggerPlan, format_iteration, run_dagger
     from edgedrive.storage.urls import is_remote
 
     if a.resume:

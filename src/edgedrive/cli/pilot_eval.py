@@ -281,7 +281,7 @@ def _fetched(value: str) -> str:
 def _cmd_dagger(a: argparse.Namespace) -> int:
     from edgedrive.cli.weights import with_local_weights
     from edgedrive.learn.pilot.config import TrainPilotConfig
-    from edgedrive.learn.pilot.dagger import DaggerPlan, format_iteration, run_dagger
+    from edgedrive.pipelines.dagger import DaggerPlan, format_iteration, run_dagger
     from edgedrive.runconfig import build_config
     from edgedrive.storage.paths import input_dataset, input_file, output_folder
 

@@ -218,7 +218,7 @@ def run_closed_loop(
     opens its own detector from ``detector_spec``; a scenario is a pure function of its
     world, seed and detector, so the results are the same.
     """
-    from edgedrive.eval.detection_metrics import save_confusion_png
+    from edgedrive.detection_metrics import save_confusion_png
     from edgedrive.progress import progress_bar
 
     scenarios = scenarios_for(world, duration_s, expect)

@@ -5,9 +5,9 @@ both mixed). Its class names are matched by name onto the detector's classes; a
 dataset class the detector does not have is reported with its box count and left out of the
 figures (a box of it can be neither found nor missed). Ignore regions (the samples'
 ``provenance.ignored`` boxes) are *don't care*: a detection on one is neither a hit nor a false
-alarm (:func:`edgedrive.eval.detection_metrics.ignored_predictions`).
+alarm (:func:`edgedrive.detection_metrics.ignored_predictions`).
 
-Figures (:func:`edgedrive.eval.detection_metrics.evaluate_detections`): mAP50 and mAP50-95 over
+Figures (:func:`edgedrive.detection_metrics.evaluate_detections`): mAP50 and mAP50-95 over
 every detection the model reports from confidence ``AP_CONF`` up (as COCO evaluates), and
 per-class precision and recall at the operating confidence ``conf`` (the sign controller's).
 Writes ``results.json`` and ``confusion.png`` (rows true class, columns predicted, the last
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from edgedrive.eval.detection_metrics import (
+from edgedrive.detection_metrics import (
     ImageBoxes,
     evaluate_detections,
     recall_by_height,

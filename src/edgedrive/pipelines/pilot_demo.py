@@ -209,9 +209,9 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
     from edgedrive.data.build import build_from_bags
     from edgedrive.eval.pilot_eval import evaluate_pilots
     from edgedrive.learn.pilot.config import TrainPilotConfig
-    from edgedrive.learn.pilot.dagger import DaggerPlan, run_dagger, stamp_model
     from edgedrive.learn.pilot.steps import export_pilot, train_pilot
     from edgedrive.parallel import process_pool
+    from edgedrive.pipelines.dagger import DaggerPlan, run_dagger, stamp_model
 
     timer = StepTimer()
     t = timer.seconds
@@ -445,7 +445,7 @@ def write_report(out: Path, s: dict) -> Path:
         f"| {_yes(v['speed_ratio'])} |"
         for m, v in s["verdict"].items()
     ]
-    from edgedrive.learn.pilot.dagger import iteration_table
+    from edgedrive.pipelines.dagger import iteration_table
 
     smoke = (
         "> **Smoke run (`edgedrive demo pilot --quick`)**: every stage ran on tiny data; its "

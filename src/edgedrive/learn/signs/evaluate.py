@@ -13,13 +13,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from edgedrive.errors import UserError
-from edgedrive.eval.detection_metrics import (
+from edgedrive.detection_metrics import (
     ImageBoxes,
     evaluate_detections,
     recall_by_height,
     save_confusion_png,
 )
+from edgedrive.errors import UserError
 from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb
 from edgedrive.learn.signs.synth import BoxSample, read_boxes_dataset
 from edgedrive.signs import CONTROLLER_CONFIDENCE

@@ -116,7 +116,7 @@ def compare_detections(
 ) -> tuple[int, int, int, np.ndarray]:
     """Greedy same-class IoU matches between two models' detections on the same images:
     (detections of a, of b, matched, each match's largest corner move in px)."""
-    from edgedrive.eval.detection_metrics import box_iou
+    from edgedrive.detection_metrics import box_iou
 
     n_a = n_b = 0
     moves: list[float] = []

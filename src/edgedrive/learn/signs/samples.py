@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import torch
 
+from edgedrive.detection_metrics import ImageBoxes
 from edgedrive.errors import UserError
-from edgedrive.eval.detection_metrics import ImageBoxes
 from edgedrive.learn.signs.synth import (
     IMAGE_HEIGHT,
     IMAGE_WIDTH,

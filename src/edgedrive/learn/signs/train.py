@@ -20,8 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.detection_metrics import box_iou, ignored_predictions
 from edgedrive.errors import UserError
-from edgedrive.eval.detection_metrics import box_iou, ignored_predictions
 from edgedrive.learn import distributed as ddp
 from edgedrive.learn.configs import TrainDetectorConfig
 from edgedrive.learn.distributed import DistContext
