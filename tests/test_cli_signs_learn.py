@@ -76,8 +76,8 @@ def test_export_signs_int8_needs_data(tmp_path, capsys):
 
 
 def test_samples_of_another_size_are_fitted_to_the_model():
+    from edgedrive.data.dataset.boxes import BoxSample, IgnoredBox, SignBox
     from edgedrive.learn.signs.samples import fitted_to_model
-    from edgedrive.learn.signs.synth import BoxSample, IgnoredBox, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(2, 60, 30, 120, 90),),

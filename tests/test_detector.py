@@ -12,6 +12,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
+from edgedrive.data.dataset.boxes import read_boxes_dataset
 from edgedrive.learn.signs.synth import (
     HELDOUT_LIGHTING,
     IMAGE_HEIGHT,
@@ -21,7 +22,6 @@ from edgedrive.learn.signs.synth import (
     SynthStats,
     generate_sign_dataset,
     label_from_alpha,
-    read_boxes_dataset,
     render_scene,
 )
 from edgedrive.perception.detector import OnnxSignDetector, nms_numpy
@@ -288,8 +288,8 @@ def _cfg(**kw):
 
 @pytest.mark.train
 def test_flip_swaps_direction_classes(tiny_dataset):
+    from edgedrive.data.dataset.boxes import BoxSample, SignBox
     from edgedrive.learn.signs.augment import flippable, to_target
-    from edgedrive.learn.signs.synth import BoxSample, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("left_turn"), 10, 5, 30, 25),)
@@ -307,8 +307,8 @@ def test_flip_swaps_direction_classes(tiny_dataset):
 
 @pytest.mark.train
 def test_one_class_targets_count_tiny_ignored_signs():
+    from edgedrive.data.dataset.boxes import BoxSample, IgnoredBox, SignBox
     from edgedrive.learn.signs.augment import to_target
-    from edgedrive.learn.signs.synth import BoxSample, IgnoredBox, SignBox
 
     s = BoxSample(
         "x", Path("x.jpg"), "train", "s", (SignBox(sign_index("stop"), 10, 5, 30, 25),),
@@ -328,8 +328,8 @@ def test_one_class_targets_count_tiny_ignored_signs():
 
 @pytest.mark.train
 def test_augment_batch_flips_image_and_swaps_class(tmp_path):
+    from edgedrive.data.dataset.boxes import BoxSample, SignBox
     from edgedrive.learn.signs.augment import Augment
-    from edgedrive.learn.signs.synth import BoxSample, SignBox
 
     rgb = np.zeros((150, 300, 3), np.uint8)
     rgb[:, :10] = 200  # a bright stripe on the left edge

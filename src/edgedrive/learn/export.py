@@ -75,7 +75,7 @@ def embed_detector_selfcheck(
     """
     import cv2
 
-    from edgedrive.learn.signs.synth import read_boxes_dataset
+    from edgedrive.data.dataset.boxes import read_boxes_dataset
     from edgedrive.perception.detector import OnnxSignDetector
     from edgedrive.perception.selfcheck import cpu_description, run_detections
 

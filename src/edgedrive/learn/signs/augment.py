@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from torchvision.transforms.v2 import functional as TF
 
+from edgedrive.data.dataset.boxes import BoxSample
 from edgedrive.learn.signs.samples import as_input, load_rgb
-from edgedrive.learn.signs.synth import BoxSample
 from edgedrive.signs import MIRROR_SYMMETRIC, flip_permutation
 
 

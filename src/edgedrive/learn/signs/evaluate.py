@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.data.dataset.boxes import BoxSample, read_boxes_dataset
 from edgedrive.detection_metrics import (
     ImageBoxes,
     evaluate_detections,
@@ -21,7 +22,6 @@ from edgedrive.detection_metrics import (
 )
 from edgedrive.errors import UserError
 from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb
-from edgedrive.learn.signs.synth import BoxSample, read_boxes_dataset
 from edgedrive.signs import CONTROLLER_CONFIDENCE
 
 

@@ -72,7 +72,7 @@ def _inputs(det: Any, data_dir: str | Path, split: str, n: int | None) -> np.nda
     """Up to ``n`` images of ``split`` as the runtime feeds them, (N, 1, 3, H, W)."""
     import cv2
 
-    from edgedrive.learn.signs.synth import read_boxes_dataset
+    from edgedrive.data.dataset.boxes import read_boxes_dataset
 
     _, samples = read_boxes_dataset(data_dir)
     chosen = [s for s in samples if s.split == split]

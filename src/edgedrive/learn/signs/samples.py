@@ -17,16 +17,10 @@ import cv2
 import numpy as np
 import torch
 
+from edgedrive.data.dataset.boxes import BoxSample, IgnoredBox, SignBox, read_boxes_dataset
 from edgedrive.detection_metrics import ImageBoxes
 from edgedrive.errors import UserError
-from edgedrive.learn.signs.synth import (
-    IMAGE_HEIGHT,
-    IMAGE_WIDTH,
-    BoxSample,
-    IgnoredBox,
-    SignBox,
-    read_boxes_dataset,
-)
+from edgedrive.learn.signs.synth import IMAGE_HEIGHT, IMAGE_WIDTH
 from edgedrive.signs import SIGN_CLASSES
 
 SPLITS = ("train", "val", "test")

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.data.dataset.boxes import BoxSample
 from edgedrive.detection_metrics import box_iou, ignored_predictions
 from edgedrive.errors import UserError
 from edgedrive.learn import distributed as ddp
@@ -37,7 +38,6 @@ from edgedrive.learn.signs.model import (
 )
 from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb, read_training_samples
 from edgedrive.learn.signs.schedule import Limit, lr_at, now
-from edgedrive.learn.signs.synth import BoxSample
 from edgedrive.learn.signs.train_classifier import (
     classifier_bf16_default,
     fit_classifier,

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from edgedrive.data.dataset.boxes import BoxSample
 from edgedrive.errors import UserError
 from edgedrive.learn import distributed as ddp
 from edgedrive.learn.distributed import DistContext
@@ -23,7 +24,6 @@ from edgedrive.learn.signs.augment import Photometric
 from edgedrive.learn.signs.classifier import SignClassifier, crop, square_rois
 from edgedrive.learn.signs.samples import as_input, ignored_xyxy, load_rgb, xyxy
 from edgedrive.learn.signs.schedule import Limit, lr_at, now
-from edgedrive.learn.signs.synth import BoxSample
 from edgedrive.signs import MIRROR_SYMMETRIC, flip_permutation
 
 
