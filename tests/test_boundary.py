@@ -204,3 +204,11 @@ def _private_imports(paths) -> list[str]:
 def test_no_package_takes_another_package_s_private_names():
     """A name another package needs is public API (or the code moves), not ``_name``."""
     assert _private_imports(_src().rglob("*.py")) == []
+
+
+def test_the_ros_nodes_and_the_view_import_no_eval():
+    """A node runs on the robot: the scenario worlds and the sign oracle it builds on live in
+    ``sim/`` and ``data/``, below the evaluation code."""
+    src = _src()
+    paths = [p for name in ("ros", "view") for p in (src / name).rglob("*.py")]
+    assert _importers(paths, ("edgedrive.eval",)) == []

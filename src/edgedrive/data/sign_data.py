@@ -81,6 +81,7 @@ from edgedrive.sim.world import (
     SignSpec,
     WorldSpec,
 )
+from edgedrive.types import Detection
 
 TRAIN_CONDITIONS: tuple[str, ...] = ("nominal", "warm", "cool", "textured", "noisy", "mixed")
 HELD_OUT_CONDITIONS: tuple[str, ...] = ("dim", "bright", "shadows", "spotlight")
@@ -167,6 +168,26 @@ def in_label_view(t: SignTruth, min_height_px: float = LABEL_MIN_HEIGHT_PX) -> b
         and t.visible_fraction >= LABEL_MIN_VISIBLE_FRACTION
         and t.height_px >= max(min_height_px, LABEL_MIN_HEIGHT_PX)
     )
+
+
+class OracleDetector:
+    """Ground-truth sign labels as detections (confidence 1.0), for tests without a model.
+
+    Takes the simulator's :class:`SignTruth` list; keeps the signs in label view
+    (:func:`~edgedrive.data.sign_data.in_label_view`) with a box at least ``min_height_px``
+    tall (default :data:`~edgedrive.data.sign_data.DETECTABLE_MIN_HEIGHT_PX`).
+    """
+
+    def __init__(self, min_height_px: float = DETECTABLE_MIN_HEIGHT_PX):
+        self.min_height_px = min_height_px
+
+    def from_truth(self, signs: Sequence[SignTruth]) -> list[Detection]:
+        out = []
+        for t in signs:
+            if in_label_view(t, self.min_height_px):
+                x1, y1, x2, y2 = t.box_xyxy
+                out.append(Detection(t.class_id, 1.0, x1, y1, x2, y2, SIGN_CLASSES[t.class_id]))
+        return out
 
 
 # The box rule's thresholds default to SignDataConfig's, the one place they are set.

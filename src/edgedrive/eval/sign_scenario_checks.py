@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edgedrive.control.sign_controller import SignState
-from edgedrive.eval.sign_scenario_defs import Scenario
+from edgedrive.sim.sign_scenario_defs import Scenario
 
 SPEED_TOL_MPS = 0.02
 SPEED_SETTLE_S = 1.5  # s after a speed sign before its ground speed is measured

@@ -1,6 +1,6 @@
 """Closed-loop sign runs: simulator -> detector -> sign controller -> collision monitor -> robot.
 
-:func:`run_scenario` drives one :class:`~edgedrive.eval.sign_scenario_defs.Scenario`. Every
+:func:`run_scenario` drives one :class:`~edgedrive.sim.sign_scenario_defs.Scenario`. Every
 simulated step the runner
 
 1. feeds a new lidar scan (when one is due) to the
@@ -42,7 +42,7 @@ import numpy as np
 
 from edgedrive.control.collision import CollisionMonitor, Verdict, load_collision_config
 from edgedrive.control.sign_controller import SignController, SignState, load_sign_config
-from edgedrive.data.sign_data import DETECTABLE_MIN_HEIGHT_PX, in_label_view
+from edgedrive.data.sign_data import OracleDetector
 from edgedrive.eval.sign_scenario_checks import (
     SPEED_SETTLE_S,
     SPEED_TOL_MPS,
@@ -50,7 +50,9 @@ from edgedrive.eval.sign_scenario_checks import (
     match_events,
     scenario_checks,
 )
-from edgedrive.eval.sign_scenario_defs import (
+from edgedrive.signs import SIGN_CLASSES
+from edgedrive.sim.lidar import LidarSpec
+from edgedrive.sim.sign_scenario_defs import (
     COURSE_CHECKPOINTS,
     COURSE_SIGNS,
     COURSE_START,
@@ -64,9 +66,6 @@ from edgedrive.eval.sign_scenario_defs import (
     sign_scenario,
     stale_scan_scenario,
 )
-from edgedrive.signs import SIGN_CLASSES
-from edgedrive.sim.lidar import LidarSpec
-from edgedrive.sim.objects import SignTruth
 from edgedrive.types import Detection, Twist
 
 __all__ = [
@@ -146,26 +145,6 @@ class PipelineLog:
 
 class Detector(Protocol):
     def detect(self, bgr: np.ndarray) -> list[Detection]: ...
-
-
-class OracleDetector:
-    """Ground-truth sign labels as detections (confidence 1.0), for tests without a model.
-
-    Takes the simulator's :class:`SignTruth` list; keeps the signs in label view
-    (:func:`~edgedrive.data.sign_data.in_label_view`) with a box at least ``min_height_px``
-    tall (default :data:`~edgedrive.data.sign_data.DETECTABLE_MIN_HEIGHT_PX`).
-    """
-
-    def __init__(self, min_height_px: float = DETECTABLE_MIN_HEIGHT_PX):
-        self.min_height_px = min_height_px
-
-    def from_truth(self, signs: Sequence[SignTruth]) -> list[Detection]:
-        out = []
-        for t in signs:
-            if in_label_view(t, self.min_height_px):
-                x1, y1, x2, y2 = t.box_xyxy
-                out.append(Detection(t.class_id, 1.0, x1, y1, x2, y2, SIGN_CLASSES[t.class_id]))
-        return out
 
 
 # ----------------------------------------------------------------------------- results

@@ -15,14 +15,14 @@ step waits for the first command after the last frame, or ``reply_timeout`` s of
 with the newest command, and STOP once that is ``command_timeout`` simulated s old.
 
 Sign runs. ``scenario`` names one of the closed-loop sign scenarios
-(:func:`~edgedrive.eval.sign_scenario_defs.all_scenarios`: ``sign_course``,
+(:func:`~edgedrive.sim.sign_scenario_defs.all_scenarios`: ``sign_course``,
 ``static_obstacle``, ``sign_stop``, ...): its world, start pose and condition replace ``world``
 and ``condition``, its duration is the default ``max_sim_time``, its checkpoints are counted in
 the summary, and scans stop at its ``stale_scan_after_s``. ``lidar_mount``: a collision
 profile (``front_sector``) or YAML file whose lidar mounting the simulated lidar takes, as the
 in-process scenario runner does. With ``sign_oracle``, each step also publishes
 ``detections`` (edgedrive_msgs/SignDetections with the frame's header) from the simulator's
-sign truth through :class:`~edgedrive.eval.sign_scenarios.OracleDetector`, so the sign nodes
+sign truth through :class:`~edgedrive.data.sign_data.OracleDetector`, so the sign nodes
 run without a trained detector; the lock-step peer is then the detections' subscriber, and
 ``render: false`` skips the camera (no ``image_raw``).
 
@@ -149,7 +149,7 @@ class SimBridgeNode(NodeAdapter):
             )
         self.oracle = self.det_pub = None
         if p["sign_oracle"]:
-            from edgedrive.eval.sign_scenarios import OracleDetector
+            from edgedrive.data.sign_data import OracleDetector
             from edgedrive.ros.interfaces import import_msgs
 
             self.oracle = OracleDetector()
@@ -373,7 +373,7 @@ class SimBridgeNode(NodeAdapter):
 
 def _scenario(name: str) -> Any:
     """The closed-loop sign scenario called ``name``; UserError lists them."""
-    from edgedrive.eval.sign_scenario_defs import all_scenarios
+    from edgedrive.sim.sign_scenario_defs import all_scenarios
 
     found = {sc.name: sc for sc in all_scenarios()}
     if name not in found:

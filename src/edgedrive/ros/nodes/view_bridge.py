@@ -115,7 +115,7 @@ class ViewBridgeNode(NodeAdapter):
             self.lidar = (mount.x_m, mount.y_m, math.radians(mount.yaw_deg))
         self.map: WorldMap | None = None
         if p["scenario"]:
-            from edgedrive.eval.sign_scenario_defs import all_scenarios
+            from edgedrive.sim.sign_scenario_defs import all_scenarios
 
             found = {sc.name: sc.world for sc in all_scenarios()}
             if p["scenario"] not in found:

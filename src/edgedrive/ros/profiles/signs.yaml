@@ -2,7 +2,7 @@
 # Nodes: sim (sim_bridge: /clock, scan, odom, detections) -> sign_controller (cmd_vel_in)
 # -> collision_monitor (cmd_vel) -> sim. For a trained detector instead of the oracle, use
 # signs-detector.yaml. scenario: sign_course, static_obstacle, sign_stop, ... (see
-# edgedrive.eval.sign_scenario_defs.all_scenarios).
+# edgedrive.sim.sign_scenario_defs.all_scenarios).
 use_sim_time: true
 nodes:
   - name: sim
