@@ -32,8 +32,8 @@ def main() -> None:
         bench_eval(a)
         return
     from edgedrive.data.record_config import RecordConfig
-    from edgedrive.scale import episode_grid, ray_session, record_episodes
-    from edgedrive.scale.engine import loopback_only
+    from edgedrive.episodes import loopback_only
+    from edgedrive.scale import Placement, episode_grid, ray_session, record_episodes
 
     cfg = RecordConfig(world="oval", duration_s=a.duration)
     eps = episode_grid(["oval"], ["nominal"], range(a.episodes))
@@ -41,7 +41,7 @@ def main() -> None:
           f"{a.episodes} episodes of {a.duration:g} s simulated, {a.jobs} at once")  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        local = record_episodes(Path(tmp) / "local", cfg, eps, engine="local", jobs=a.jobs)
+        local = record_episodes(Path(tmp) / "local", cfg, eps, Placement("local", a.jobs))
         t_local = time.perf_counter() - t0
         if not loopback_only():
             print(f"local pool: {t_local:.1f} s, {a.episodes / t_local:.2f} episodes/s")
@@ -51,7 +51,7 @@ def main() -> None:
         with ray_session(None, num_cpus=a.jobs):
             t_start = time.perf_counter() - t0
             t1 = time.perf_counter()
-            ray = record_episodes(Path(tmp) / "ray", cfg, eps, engine="ray", jobs=a.jobs)
+            ray = record_episodes(Path(tmp) / "ray", cfg, eps, Placement("ray", a.jobs))
             t_ray = time.perf_counter() - t1
         t_stop = time.perf_counter() - t0 - t_start - t_ray
     same = [x["digest"] for x in local] == [x["digest"] for x in ray]
@@ -65,9 +65,9 @@ def main() -> None:
 
 def bench_eval(a: argparse.Namespace) -> None:
     """Closed-loop runs (eval line's run_task, what `eval line` hands either engine)."""
+    from edgedrive.episodes import loopback_only
     from edgedrive.eval.line_eval import run_task, tuned_threshold
-    from edgedrive.scale import ray_session, run_episodes
-    from edgedrive.scale.engine import loopback_only
+    from edgedrive.scale import Placement, ray_session, run_episodes
     from edgedrive.sim.world import load_world
 
     world = load_world("oval")
@@ -78,7 +78,7 @@ def bench_eval(a: argparse.Namespace) -> None:
     print(f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load "
           f"{load:.1f}; {a.episodes} eval runs (oval, 1 lap, threshold), {a.jobs} at once")  # fmt: skip
     t0 = time.perf_counter()
-    local = run_episodes(run_task, runs, engine="local", jobs=a.jobs)
+    local = run_episodes(run_task, runs, Placement("local", a.jobs))
     t_local = time.perf_counter() - t0
     sim_s = sum(r.sim_time_s for r, _ in local)
     print(f"local pool: {t_local:.1f} s, {a.episodes / t_local:.2f} episodes/s "
@@ -90,7 +90,7 @@ def bench_eval(a: argparse.Namespace) -> None:
     with ray_session(None, num_cpus=a.jobs):
         t_start = time.perf_counter() - t0
         t1 = time.perf_counter()
-        ray = run_episodes(run_task, runs, engine="ray", jobs=a.jobs)
+        ray = run_episodes(run_task, runs, Placement("ray", a.jobs))
         t_ray = time.perf_counter() - t1
     t_stop = time.perf_counter() - t0 - t_start - t_ray
     print(f"ray tasks:  {t_ray:.1f} s, {a.episodes / t_ray:.2f} episodes/s "

@@ -68,7 +68,6 @@ def test_evaluate_writes_results_json(tmp_path):
         ["originbot_x3"],
         tmp_path,
         laps=1,
-        jobs=1,
         progress=False,
     )
     data = json.loads((tmp_path / "results.json").read_text())

@@ -14,8 +14,8 @@ import pytest
 pytest.importorskip("ray")
 
 from edgedrive.cli import main  # noqa: E402
-from edgedrive.scale import Episode, bag_digest, episode_grid, ray_session, run_episodes  # noqa: E402
-from edgedrive.scale.engine import loopback_only  # noqa: E402
+from edgedrive.episodes import loopback_only  # noqa: E402
+from edgedrive.scale import Episode, Placement, bag_digest, episode_grid, ray_session, run_episodes  # noqa: E402
 
 pytestmark = pytest.mark.skipif(
     not loopback_only(),
@@ -33,7 +33,7 @@ def ray_local():
 def test_ray_tasks_return_in_order(ray_local) -> None:
     # A library function: Ray workers import tasks by module, and tests/ is not on their path.
     paths = [f"d{i}/f{i}" for i in range(6)]
-    assert run_episodes(os.path.basename, paths, engine="ray") == [f"f{i}" for i in range(6)]
+    assert run_episodes(os.path.basename, paths, Placement("ray")) == [f"f{i}" for i in range(6)]
     assert ray_local.is_initialized()
 
 
@@ -57,7 +57,7 @@ def test_an_unknown_engine_is_refused() -> None:
     from edgedrive.errors import UserError
 
     with pytest.raises(UserError, match="expected one of local, ray"):
-        run_episodes(os.path.basename, ["a"], engine="dask")
+        run_episodes(os.path.basename, ["a"], Placement("dask"))
     assert Episode("oval", "dim", 2).name == "oval-dim-s2"
 
 
@@ -101,7 +101,7 @@ def test_a_ray_task_error_is_the_users_error(ray_local, two_bags, tmp_path, caps
     from edgedrive.errors import UserError
 
     with pytest.raises(UserError, match="strict import") as err:
-        build_from_bags(two_bags, tmp_path / "ds", every=1, strict=True, engine="ray",
+        build_from_bags(two_bags, tmp_path / "ds", every=1, strict=True, placement=Placement("ray"),
                         progress=False, val_gap_s=0.0, slop_s=0.2, task="drive")  # fmt: skip
     assert type(err.value).__module__.startswith("edgedrive")
     assert not Path(tmp_path / "ds").exists()

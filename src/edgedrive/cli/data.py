@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from edgedrive.cli.common import FRACTION, POSITIVE_INT, group, number, verb
+from edgedrive.cli.engine import placement_of
 from edgedrive.errors import UserError
 
 if TYPE_CHECKING:
@@ -107,8 +108,8 @@ def _cmd_dataset_build(a: argparse.Namespace) -> int:
 
             check_writable(shard_url)
         r = build_from_bags(
-            [str(p) for p in input_folders(sources)], a.out, **kw, engine=a.engine, jobs=a.jobs,
-            address=a.ray_address, sources=sources, shard_url=shard_url,
+            [str(p) for p in input_folders(sources)], a.out, **kw, placement=placement_of(a),
+            sources=sources, shard_url=shard_url,
         )  # fmt: skip
     print(r.summary())
     return 0

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from edgedrive.cli.common import POSITIVE_INT, split_list
 
@@ -41,21 +42,26 @@ def add_episode_flags(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def placement_of(a: argparse.Namespace) -> Any:
+    """The :class:`~edgedrive.episodes.Placement` of ``--engine``, ``--jobs``, ``--ray-address``."""
+    from edgedrive.episodes import Placement
+
+    return Placement(a.engine, a.jobs, a.ray_address)
+
+
 def wants_episodes(a: argparse.Namespace) -> bool:
     return a.episodes > 1 or a.engine != "local" or a.episode_conditions is not None
 
 
 def run_record_episodes(a: argparse.Namespace, cfg) -> int:
     """``record --episodes N [--engine ray]``: one bag per episode under --out."""
-    from edgedrive.scale.engine import episode_grid
+    from edgedrive.episodes import episode_grid
     from edgedrive.scale.record import record_episodes
 
     conditions = split_list(a.episode_conditions) if a.episode_conditions else [cfg.condition]
     seeds = range(cfg.seed, cfg.seed + a.episodes)
     episodes = episode_grid([cfg.world], conditions, seeds)
-    results = record_episodes(
-        a.out, cfg, episodes, engine=a.engine, jobs=a.jobs, address=a.ray_address
-    )
+    results = record_episodes(a.out, cfg, episodes, placement_of(a))
     for r in results:
         n = sum(r["messages"].values())
         print(

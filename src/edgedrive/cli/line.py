@@ -23,6 +23,7 @@ from edgedrive.cli.common import (
     split_list,
     verb,
 )
+from edgedrive.cli.engine import placement_of
 from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES
 
 DEFAULT_WORLD = "test_track"  # closed-loop eval line's world when --world is not given
@@ -157,9 +158,7 @@ def _cmd_eval(a: argparse.Namespace) -> int:
             out,
             laps=a.laps,
             seed=a.seed,
-            jobs=a.jobs,
-            engine=a.engine,
-            address=a.ray_address,
+            placement=placement_of(a),
             model_sources=sources,
         )
 

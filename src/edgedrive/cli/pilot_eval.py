@@ -19,6 +19,7 @@ from edgedrive.cli.common import (
     split_list,
     verb,
 )
+from edgedrive.cli.engine import placement_of
 
 POSITIVE = number(float, 0.0, above=True)
 
@@ -107,9 +108,7 @@ def _cmd_eval_pilot(a: argparse.Namespace) -> int:
             speed=a.speed,
             rule=_rule(a),
             throttle=_throttle(a),
-            jobs=a.jobs,
-            engine=a.engine,
-            address=a.ray_address,
+            placement=placement_of(a),
             model_sources=sources,
         )
     for m in rep["by_model"]:

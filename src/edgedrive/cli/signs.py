@@ -23,6 +23,7 @@ from edgedrive.cli.common import (
     split_list,
     verb,
 )
+from edgedrive.cli.engine import placement_of
 from edgedrive.errors import UserError
 
 MODEL_HELP = (
@@ -99,7 +100,7 @@ def _cmd_eval_signs(a: argparse.Namespace) -> int:
             res = run_closed_loop(
                 det, a.world, out, duration_s=cfg.duration, expect=expect, seed=cfg.seed,
                 detect_every=cfg.detect_every, sign_profile=cfg.sign_profile, model=a.model,
-                engine=a.engine, jobs=a.jobs, address=a.ray_address, detector_spec=spec,
+                placement=placement_of(a), detector_spec=spec,
             )  # fmt: skip
             print(format_closed_loop(res))
             metrics = SIGNS_CLOSED_LOOP_METRICS

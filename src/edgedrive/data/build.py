@@ -55,6 +55,7 @@ from edgedrive.data.dataset import (
 )
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.sync import ApproximateTimeSync, sync_messages
+from edgedrive.episodes import LOCAL, Placement
 from edgedrive.errors import UserError
 from edgedrive.perception.preprocess import crop
 from edgedrive.progress import progress_bar
@@ -281,9 +282,7 @@ def build_from_bags(
     val_gap_s: float = VAL_GAP_S,
     progress: bool = True,
     *,
-    engine: str = "local",
-    jobs: int = 1,
-    address: str | None = None,
+    placement: Placement = LOCAL,
     sources: Sequence[str] | None = None,
     shard_url: str | None = None,
 ) -> ImportReport:
@@ -293,8 +292,8 @@ def build_from_bags(
     are not the defaults (:data:`IMAGE_TOPICS`, :data:`COMMAND_TOPICS`); ``val_gap_s`` is the
     gap of a time split (see the module docstring).
 
-    By default the bags are read one after the other into one writer. With ``jobs`` > 1 or
-    ``engine="ray"``, each bag is one task (:func:`edgedrive.scale.iter_episodes`) that writes
+    By default the bags are read one after the other into one writer. Placed elsewhere
+    (``placement``: ``jobs`` > 1 or ``engine="ray"``), each bag is one task (:func:`edgedrive.episodes.iter_episodes`) that writes
     a part of its own, and the parts are merged into ``out`` in the bags' order, image files
     copied byte for byte: the same dataset as the serial build. With ``shard_url`` (a bucket
     dataset URL) each task uploads its part as a shard instead, and the shards are committed
@@ -333,7 +332,7 @@ def build_from_bags(
         overrides[cut[0].session] = "train"
         overrides[cut[0].session + TAIL_SUFFIX] = "val"
         report.notes.append(cut[3])
-    if engine != "local" or jobs > 1 or shard_url is not None:
+    if not placement.in_process or shard_url is not None:
         from edgedrive.data.build_parts import PartOptions, build_in_parts
 
         opts = PartOptions(
@@ -342,8 +341,8 @@ def build_from_bags(
         )  # fmt: skip
         return build_in_parts(
             plans, list(sources) if sources is not None else [str(b) for b in bags], opts,
-            report, out, overwrite=overwrite, shard_url=shard_url, engine=engine, jobs=jobs,
-            address=address, progress=progress,
+            report, out, overwrite=overwrite, shard_url=shard_url, placement=placement,
+            progress=progress,
         )  # fmt: skip
     writer = DatasetWriter(
         out,

@@ -25,6 +25,7 @@ from edgedrive.data.build import _BagPlan, _build_one, _nothing_usable
 from edgedrive.data.dataset import Dataset, DatasetWriter, Task
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.importers.common import ImportSkipError
+from edgedrive.episodes import LOCAL, Placement, iter_episodes
 from edgedrive.errors import UserError
 from edgedrive.progress import progress_bar
 
@@ -115,15 +116,11 @@ def build_in_parts(
     *,
     overwrite: bool = False,
     shard_url: str | None = None,
-    engine: str = "local",
-    jobs: int = 1,
-    address: str | None = None,
+    placement: Placement = LOCAL,
     progress: bool = True,
 ) -> ImportReport:
-    """Run :func:`build_part` for every bag on ``engine`` and merge the parts into ``out``
+    """Run :func:`build_part` for every bag where ``placement`` says and merge the parts into ``out``
     (or commit them to ``shard_url``); ``report`` (the plan's notes) gets every bag's counts."""
-    from edgedrive.scale.engine import iter_episodes
-
     if len(sources) != len(plans):
         raise ValueError(f"{len(sources)} sources for {len(plans)} bags")
     token = secrets.token_hex(4)
@@ -147,7 +144,7 @@ def build_in_parts(
     bar = progress_bar(total=len(jobs_), desc="dataset build", unit="bag", disable=not progress)
     try:
         results = []
-        for r in iter_episodes(build_part, jobs_, engine=engine, jobs=jobs, address=address):
+        for r in iter_episodes(build_part, jobs_, placement):
             results.append(r)
             bar.update(1)
         bar.close()

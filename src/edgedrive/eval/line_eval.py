@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from edgedrive.control.line import load_line_controller
+from edgedrive.episodes import LOCAL, Placement, iter_episodes
 from edgedrive.media import contact_sheet, write_gif, write_png
 from edgedrive.perception.line import (
     LineEstimate,
@@ -278,19 +279,17 @@ def evaluate(
     out: str | Path,
     laps: int = 10,
     seed: int = 0,
-    jobs: int = 1,
     gif: bool = True,
     progress: bool = True,
     *,
-    engine: str = "local",
-    address: str | None = None,
+    placement: Placement = LOCAL,
     model_sources: dict[str, str] | None = None,
 ) -> list[RunResult]:
     """Every combination; writes ``results.json``, ``trajectories.png`` and one camera GIF per
     (world, model) under ``out``.
 
-    Runs go one after another (``jobs`` 1), on ``jobs`` processes, or as Ray tasks
-    (``engine="ray"``, on the cluster at ``address``): :func:`edgedrive.scale.iter_episodes`.
+    Runs go where ``placement`` says: one after another (``jobs`` 1), on ``jobs`` processes, or
+    as Ray tasks (``engine="ray"``): :func:`edgedrive.episodes.iter_episodes`.
     A run is a pure function of its (world, model, condition, controller, seed), so every
     engine gives the same figures. ``model_sources`` maps a model's local path to the URL it
     came from, for tasks on machines that lack the file.
@@ -331,8 +330,6 @@ def evaluate(
                     )
                     if model_sources and m in model_sources:
                         jobs_kw[-1]["model_source"] = model_sources[m]
-    from edgedrive.scale.engine import iter_episodes
-
     results: list[RunResult] = []
     t0 = time.perf_counter()
     # Runs finish one by one (minutes each at 10 laps): the bar shows how many are left, and
@@ -344,7 +341,7 @@ def evaluate(
         disable=not progress,
     )
     try:
-        runs = iter_episodes(run_task, jobs_kw, engine=engine, jobs=jobs, address=address)
+        runs = iter_episodes(run_task, jobs_kw, placement)
         for kw, (r, gif_bytes) in zip(jobs_kw, runs, strict=True):
             if gif_bytes is not None:
                 Path(kw["gif_path"]).write_bytes(gif_bytes)
@@ -356,8 +353,8 @@ def evaluate(
     finally:
         bar.close()
     meta = {"laps": laps, "seed": seed, "wall_time_s": time.perf_counter() - t0}
-    if engine != "local":
-        meta["engine"] = engine
+    if placement.engine != "local":
+        meta["engine"] = placement.engine
     write_results(out, results, meta=meta)
     write_trajectories(out / "trajectories.png", results)
     return results

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from edgedrive.episodes import LOCAL, Placement, iter_episodes
 from edgedrive.errors import UserError
 from edgedrive.eval.interventions import Driver, InterventionMonitor, InterventionRule
 from edgedrive.eval.interventions import autonomy_score as _autonomy
@@ -418,23 +419,20 @@ def evaluate_pilots(
     speed: float | None = None,
     rule: InterventionRule | None = None,
     throttle: dict | None = None,
-    jobs: int = 1,
+    placement: Placement = LOCAL,
     progress: bool = True,
     labels: dict[str, str] | None = None,
-    engine: str = "local",
-    address: str | None = None,
     model_sources: dict[str, str] | None = None,
 ) -> dict:
     """Every (model, world, condition, seed) run; writes report.json and trajectories.png
     under ``out`` and returns the report (runs, and the aggregate per model and world).
 
     Every name and file is checked before the first run. ``labels`` names models in the
-    report (default: the file name). Runs go one after another (``jobs`` 1), on ``jobs``
-    processes, or as Ray tasks (``engine="ray"``, the cluster at ``address``), with the same
-    figures on each (:func:`edgedrive.scale.iter_episodes`); ``model_sources`` maps a model's
+    report (default: the file name). Runs go where ``placement`` says: one after another
+    (``jobs`` 1), on ``jobs`` processes, or as Ray tasks (``engine="ray"``), with the same
+    figures on each (:func:`edgedrive.episodes.iter_episodes`); ``model_sources`` maps a model's
     local path to the URL it came from, for tasks on other machines.
     """
-    from edgedrive.scale.engine import iter_episodes
     from edgedrive.sim.conditions import get_condition
 
     rule = rule or InterventionRule()
@@ -459,7 +457,7 @@ def evaluate_pilots(
     ]  # fmt: skip
     t0 = time.perf_counter()
     results: list[PilotRunResult] = []
-    for r in iter_episodes(run_one, runs, engine=engine, jobs=jobs, address=address):
+    for r in iter_episodes(run_one, runs, placement):
         if labels:
             r.model = labels.get(r.model, r.model)
         results.append(r)
@@ -474,7 +472,7 @@ def evaluate_pilots(
         "speed": speed,
         "throttle": throttle,
         "wall_time_s": time.perf_counter() - t0,
-        **({"engine": engine} if engine != "local" else {}),
+        **({"engine": placement.engine} if placement.engine != "local" else {}),
     }
     (out / "report.json").write_text(json.dumps(report, indent=2, default=_json_default))
     write_trajectories(out / "trajectories.png", results)

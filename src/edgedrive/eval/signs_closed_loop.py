@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from edgedrive.episodes import LOCAL, Placement, iter_episodes
 from edgedrive.eval import sign_scenarios as ss
 from edgedrive.geometry import wrap_angle
 from edgedrive.signs import SIGN_CLASSES, sign_index
@@ -206,15 +207,13 @@ def run_closed_loop(
     model: str = "",
     progress: bool = True,
     *,
-    engine: str = "local",
-    jobs: int = 1,
-    address: str | None = None,
+    placement: Placement = LOCAL,
     detector_spec: DetectorSpec | None = None,
 ) -> dict[str, Any]:
     """Drive the scenarios of ``world`` with ``detector``; write the results and pictures.
 
-    By default the scenarios run one after another with ``detector``. With ``jobs`` > 1 or
-    ``engine="ray"`` each scenario is a task (:func:`edgedrive.scale.iter_episodes`) that
+    By default the scenarios run one after another with ``detector``. Placed elsewhere
+    (``placement``: ``jobs`` > 1 or ``engine="ray"``) each scenario is a task (:func:`edgedrive.episodes.iter_episodes`) that
     opens its own detector from ``detector_spec``; a scenario is a pure function of its
     world, seed and detector, so the results are the same.
     """
@@ -224,7 +223,7 @@ def run_closed_loop(
     scenarios = scenarios_for(world, duration_s, expect)
     results = []
     bar = progress_bar(total=len(scenarios), desc="scenarios", unit="run", disable=not progress)
-    if engine == "local" and jobs <= 1:
+    if placement.in_process:
         for sc in scenarios:
             results.append(
                 ss.run_scenario(
@@ -233,14 +232,11 @@ def run_closed_loop(
             )
             bar.update(1)
     else:
-        from edgedrive.scale.engine import iter_episodes
-
         if detector_spec is None:
             raise ValueError("run_closed_loop: tasks need a detector_spec to open the detector")
         tasks = [ScenarioJob(sc, detector_spec, sign_profile, detect_every, seed)
                  for sc in scenarios]  # fmt: skip
-        for r in iter_episodes(run_scenario_task, tasks, engine=engine, jobs=jobs,
-                               address=address):  # fmt: skip
+        for r in iter_episodes(run_scenario_task, tasks, placement):
             results.append(r)
             bar.update(1)
     bar.close()

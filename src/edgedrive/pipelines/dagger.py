@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from edgedrive.episodes import Placement
 from edgedrive.errors import UserError
 from edgedrive.eval.interventions import Driver, InterventionRule
 from edgedrive.eval.pilot_eval import (
@@ -254,7 +255,8 @@ def run_dagger(
         rep = evaluate_pilots(
             [str(model)], list(plan.eval_worlds), list(plan.eval_conditions), it_dir / "eval",
             seeds=plan.eval_seeds, laps=plan.eval_laps, robot=plan.robot, camera=plan.camera,
-            speed=plan.speed, rule=plan.rule, throttle=plan.throttle, jobs=plan.jobs,
+            speed=plan.speed, rule=plan.rule, throttle=plan.throttle,
+            placement=Placement(jobs=plan.jobs),
             progress=False, labels={Path(model).name: f"dagger{k}"},
         )  # fmt: skip
         agg = rep["by_model"][0]

@@ -18,6 +18,7 @@ import platform
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from edgedrive.episodes import Placement
 from edgedrive.outputs import relocated, replaced_output
 from edgedrive.parallel import process_pool
 from edgedrive.pipelines.steps import StepTimer
@@ -217,7 +218,7 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
             out / "eval",
             laps=plan.laps,
             seed=seed,
-            jobs=jobs,
+            placement=Placement(jobs=jobs),
         )
     timer.total()
 

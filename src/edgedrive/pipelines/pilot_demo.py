@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from edgedrive.episodes import Placement
 from edgedrive.outputs import relocated, replaced_output
 from edgedrive.pipelines.steps import StepTimer
 
@@ -333,12 +334,13 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
         paths = {p.name: p for p in [*models.values(), *fp32.values()]}
         main_rep = evaluate_pilots(
             [str(paths[n]) for n in learnt], [eval_world], list(plan.eval_conditions),
-            out / "eval", laps=plan.laps, speed=plan.speed, jobs=jobs, progress=True,
+            out / "eval", laps=plan.laps, speed=plan.speed, placement=Placement(jobs=jobs),
+            progress=True,
             labels=learnt,
         )  # fmt: skip
         seed_rep = evaluate_pilots(
             [str(models["seed"])], [eval_world], list(plan.eval_conditions), out / "eval_seed",
-            laps=plan.seed_laps, speed=plan.speed, jobs=jobs, progress=True,
+            laps=plan.seed_laps, speed=plan.speed, placement=Placement(jobs=jobs), progress=True,
             labels={models["seed"].name: "seed"},
         )  # fmt: skip
     timer.total()

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from edgedrive.data.record_config import RecordConfig
-from edgedrive.scale.engine import Episode, run_episodes
+from edgedrive.episodes import LOCAL, Episode, Placement, run_episodes
 
 
 @dataclass(frozen=True)
@@ -77,10 +77,7 @@ def record_episodes(
     out: str | Path,
     cfg: RecordConfig,
     episodes: list[Episode],
-    *,
-    engine: str = "local",
-    jobs: int = 2,
-    address: str | None = None,
+    placement: Placement = LOCAL,
 ) -> list[dict[str, Any]]:
     """Record every episode into ``out/<episode name>``; the per-episode summaries, in order."""
     from edgedrive.storage.urls import is_remote
@@ -89,4 +86,4 @@ def record_episodes(
         Path(out).mkdir(parents=True, exist_ok=True)
     base = cfg.model_dump()
     jobs_ = [EpisodeJob(str(out), base, ep) for ep in episodes]
-    return run_episodes(record_episode, jobs_, engine=engine, jobs=jobs, address=address)
+    return run_episodes(record_episode, jobs_, placement)

@@ -25,6 +25,28 @@ R = TypeVar("R")
 
 
 @dataclass(frozen=True)
+class Placement:
+    """Where a job's tasks run: ``engine`` (local or ray), ``jobs`` (local processes, or a
+    local Ray's CPUs) and ``address`` (the Ray cluster; None: a Ray started here)."""
+
+    engine: str = "local"
+    jobs: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise UserError(f"--engine {self.engine!r}: expected one of {', '.join(ENGINES)}")
+
+    @property
+    def in_process(self) -> bool:
+        """Whether the tasks run one after another in this process (local, one job)."""
+        return self.engine == "local" and self.jobs <= 1
+
+
+LOCAL = Placement()
+
+
+@dataclass(frozen=True)
 class Episode:
     """One simulator episode: a world, an appearance condition and a seed."""
 
@@ -90,23 +112,17 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
 
 
 def iter_episodes(
-    fn: Callable[[T], R],
-    items: Sequence[T],
-    *,
-    engine: str = "local",
-    jobs: int = 2,
-    address: str | None = None,
+    fn: Callable[[T], R], items: Sequence[T], placement: Placement = LOCAL
 ) -> Iterator[R]:
     """``fn(item)`` for each item, yielded in the items' order as each is ready: serially
-    (``engine="local"``, ``jobs`` 1 or one item), on ``jobs`` spawned processes (local), or as
-    Ray tasks (``engine="ray"``; ``jobs`` caps a local Ray's CPUs). ``fn`` must be a
-    module-level function (pickled by reference). An error raised by ``fn`` in a Ray task is
-    raised here as itself (a UserError stays one), not wrapped in Ray's task error."""
-    if engine not in ENGINES:
-        raise UserError(f"--engine {engine!r}: expected one of {', '.join(ENGINES)}")
+    (local, ``jobs`` 1 or one item), on ``jobs`` spawned processes (local), or as Ray tasks
+    (``engine="ray"``; ``jobs`` caps a local Ray's CPUs). ``fn`` must be a module-level
+    function (pickled by reference). An error raised by ``fn`` in a Ray task is raised here as
+    itself (a UserError stays one), not wrapped in Ray's task error."""
     if not items:
         return
-    if engine == "local":
+    jobs = placement.jobs
+    if placement.engine == "local":
         from edgedrive.parallel import process_pool
 
         if jobs <= 1 or len(items) == 1:
@@ -115,7 +131,7 @@ def iter_episodes(
         with process_pool(min(jobs, len(items))) as pool:
             yield from pool.map(fn, items)
         return
-    with ray_session(address, num_cpus=jobs) as ray:
+    with ray_session(placement.address, num_cpus=jobs) as ray:
         task = ray.remote(num_cpus=1)(fn)
         refs = [task.remote(x) for x in items]
         try:
@@ -149,13 +165,6 @@ def _drain(ray: Any, refs: list[Any]) -> None:
         ray.wait(pending, num_returns=len(pending))
 
 
-def run_episodes(
-    fn: Callable[[T], R],
-    items: Sequence[T],
-    *,
-    engine: str = "local",
-    jobs: int = 2,
-    address: str | None = None,
-) -> list[R]:
+def run_episodes(fn: Callable[[T], R], items: Sequence[T], placement: Placement = LOCAL) -> list[R]:
     """``[fn(item) for item in items]``, run side by side (see :func:`iter_episodes`)."""
-    return list(iter_episodes(fn, items, engine=engine, jobs=jobs, address=address))
+    return list(iter_episodes(fn, items, placement))
