@@ -130,7 +130,7 @@ def bench_seed_torch(threads: int, frames, n: int, warmup: int):
     model.fc = torch.nn.Linear(512, 2)
     model.eval()
     box = (0, contract.CROP_TOP, contract.CROP_WIDTH, contract.CROP_BOTTOM)
-    size = (contract.SEED_INPUT_SIZE, contract.SEED_INPUT_SIZE)
+    size = (contract.LINE_INPUT_SIZE, contract.LINE_INPUT_SIZE)
 
     def step(frame, t):
         with torch.no_grad():
@@ -142,8 +142,8 @@ def bench_seed_torch(threads: int, frames, n: int, warmup: int):
         xn, yn = float(out[0]), float(out[1])
         x_px, _ = contract.norm_to_frame(xn, yn)
         return (
-            contract.SEED_LINEAR_X,
-            -(x_px - contract.SEED_CENTER_X_PX) / contract.SEED_GAIN_DIVISOR_PX,
+            contract.ORIGINBOT_LINEAR_X,
+            -(x_px - contract.ORIGINBOT_CENTER_X_PX) / contract.ORIGINBOT_GAIN_DIVISOR_PX,
         )
 
     return time_per_frame(step, frames, n, warmup), {"input": "224x224"}

@@ -46,7 +46,7 @@ def fp32_onnx(trained: dict, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_label_round_trip_file_name_to_pixels() -> None:
-    x, y = train_line.seed_name_to_crop("xy_412_112_6f1c2a3e-1d2b-11ee-9c3a-0242ac120002.jpg")
+    x, y = train_line.xy_name_to_crop("xy_412_112_6f1c2a3e-1d2b-11ee-9c3a-0242ac120002.jpg")
     assert (x, y) == (412.0, 112.0)
     xn, yn = contract.crop_to_norm(x, y)
     assert xn == pytest.approx((412 * 224 / 960 - 112) / 112)
@@ -54,9 +54,9 @@ def test_label_round_trip_file_name_to_pixels() -> None:
     assert contract.norm_to_crop(xn, yn) == pytest.approx((x, y))
     # The seed's runtime parser lands on the same point in the full frame.
     assert contract.norm_to_frame(xn, yn) == pytest.approx(contract.crop_to_frame(x, y))
-    assert contract.crop_to_norm(contract.SEED_CENTER_X_PX, 0)[0] == pytest.approx(0.0)
+    assert contract.crop_to_norm(contract.ORIGINBOT_CENTER_X_PX, 0)[0] == pytest.approx(0.0)
     with pytest.raises(ValueError, match="xy_XXX_YYY"):
-        train_line.seed_name_to_crop("frame_0001.jpg")
+        train_line.xy_name_to_crop("frame_0001.jpg")
 
 
 def test_model_registry_and_shapes() -> None:

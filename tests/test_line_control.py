@@ -232,7 +232,7 @@ def test_load_from_path_and_errors(tmp_path):
 def test_originbot_x3_profile_reads_contract_constants():
     ctrl = load_line_controller("originbot_x3")
     assert isinstance(ctrl, SeedLineController)
-    assert ctrl.config.center_x_px == contract.SEED_CENTER_X_PX
-    assert ctrl.config.gain_divisor_px == contract.SEED_GAIN_DIVISOR_PX
-    assert ctrl.config.linear_x_m_s == contract.SEED_LINEAR_X
+    assert ctrl.config.center_x_px == contract.ORIGINBOT_CENTER_X_PX
+    assert ctrl.config.gain_divisor_px == contract.ORIGINBOT_GAIN_DIVISOR_PX
+    assert ctrl.config.linear_x_m_s == contract.ORIGINBOT_LINEAR_X
     assert isinstance(pd().config, PdLineConfig)

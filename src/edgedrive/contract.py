@@ -3,8 +3,9 @@
 Every constant of the line-follower contract lives here once. Training (``edgedrive.learn``),
 ONNX export, the robot-side runtime (``edgedrive.perception``) and the simulator's ground
 truth all read it, so a change here changes all of them together (a mismatch between training
-and runtime breaks the robot silently). The ``SEED_*`` names are the original line follower's
-numbers (docs/models.md).
+and runtime breaks the robot silently). The ``LINE_*`` names are the line model's interface and
+the ``ORIGINBOT_*`` names the OriginBot line follower's control law, that write-up's numbers
+(docs/models.md).
 
 Conventions (the OriginBot X3 line follower's):
 
@@ -34,7 +35,7 @@ CROP_HEIGHT: Final = CROP_BOTTOM - CROP_TOP  # 224
 CROP_MID_ROW: Final = CROP_HEIGHT // 2  # 112: the row a label lies on, in crop pixels
 
 # The ResNet18 line model's input and the size its label normalization is written for.
-SEED_INPUT_SIZE: Final = 224
+LINE_INPUT_SIZE: Final = 224
 
 # ImageNet normalization (RGB order), used by torchvision training and by ONNX runtime.
 IMAGENET_MEAN: Final = (0.485, 0.456, 0.406)
@@ -45,16 +46,16 @@ VENDOR_MEAN_255: Final = (123.675, 116.28, 103.53)
 VENDOR_SCALE_255: Final = (0.0171248, 0.017507, 0.0174292)
 
 # The fixed control law (line profile originbot_x3): angular.z = -(x - 480) / 300 rad/s, linear.x = 0.1 m/s.
-SEED_CENTER_X_PX: Final = 480.0
-SEED_GAIN_DIVISOR_PX: Final = 300.0
-SEED_LINEAR_X: Final = 0.1
+ORIGINBOT_CENTER_X_PX: Final = 480.0
+ORIGINBOT_GAIN_DIVISOR_PX: Final = 300.0
+ORIGINBOT_LINEAR_X: Final = 0.1
 
 # The line model's ONNX interface.
 ONNX_INPUT_NAME: Final = "input"
 ONNX_OUTPUT_NAME: Final = "output"
-SEED_ONNX_OPSET: Final = 11
+LINE_ONNX_OPSET: Final = 11
 
-_HALF: Final = SEED_INPUT_SIZE / 2.0  # 112
+_HALF: Final = LINE_INPUT_SIZE / 2.0  # 112
 
 
 def crop_to_norm(x: float, y: float) -> tuple[float, float]:
@@ -62,21 +63,21 @@ def crop_to_norm(x: float, y: float) -> tuple[float, float]:
 
     Exactly the original ``get_x``/``get_y`` with ``width = height = 224``.
     """
-    xn = (x * SEED_INPUT_SIZE / CROP_WIDTH - _HALF) / _HALF
+    xn = (x * LINE_INPUT_SIZE / CROP_WIDTH - _HALF) / _HALF
     yn = ((CROP_HEIGHT - y) - _HALF) / _HALF
     return xn, yn
 
 
 def norm_to_crop(xn: float, yn: float) -> tuple[float, float]:
     """Normalized (xn, yn) back to crop pixels; the inverse of :func:`crop_to_norm`."""
-    x = (xn * _HALF + _HALF) * CROP_WIDTH / SEED_INPUT_SIZE
+    x = (xn * _HALF + _HALF) * CROP_WIDTH / LINE_INPUT_SIZE
     y = CROP_HEIGHT - (yn * _HALF + _HALF)
     return x, y
 
 
 def norm_to_frame(xn: float, yn: float) -> tuple[float, float]:
     """Normalized (xn, yn) to full-frame pixels (960x544), as the original runtime parser does."""
-    x = (xn * _HALF + _HALF) * FRAME_WIDTH / SEED_INPUT_SIZE
+    x = (xn * _HALF + _HALF) * FRAME_WIDTH / LINE_INPUT_SIZE
     y = CROP_HEIGHT - (yn * _HALF + _HALF) + (FRAME_HEIGHT // 2) - _HALF
     return x, y
 

@@ -91,9 +91,9 @@ class SeedLineConfig(StrictModel):
     override them only to experiment."""
 
     kind: Literal["seed"]
-    center_x_px: float = Field(contract.SEED_CENTER_X_PX, ge=0, le=contract.FRAME_WIDTH)
-    gain_divisor_px: float = Field(contract.SEED_GAIN_DIVISOR_PX, gt=0)
-    linear_x_m_s: float = Field(contract.SEED_LINEAR_X, ge=0)
+    center_x_px: float = Field(contract.ORIGINBOT_CENTER_X_PX, ge=0, le=contract.FRAME_WIDTH)
+    gain_divisor_px: float = Field(contract.ORIGINBOT_GAIN_DIVISOR_PX, gt=0)
+    linear_x_m_s: float = Field(contract.ORIGINBOT_LINEAR_X, ge=0)
 
 
 class PdLineConfig(StrictModel):

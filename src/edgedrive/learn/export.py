@@ -20,7 +20,7 @@ import onnx
 import onnxruntime as ort
 import torch
 
-from edgedrive.contract import ONNX_INPUT_NAME, ONNX_OUTPUT_NAME, SEED_ONNX_OPSET
+from edgedrive.contract import LINE_ONNX_OPSET, ONNX_INPUT_NAME, ONNX_OUTPUT_NAME
 from edgedrive.errors import UserError
 from edgedrive.learn.models import LABEL_CONVENTION, load_checkpoint
 from edgedrive.perception.onnx import open_session
@@ -171,7 +171,7 @@ def trace_to_onnx(
 def export_onnx(
     checkpoint: str | Path,
     out_path: str | Path,
-    opset: int = SEED_ONNX_OPSET,
+    opset: int = LINE_ONNX_OPSET,
     check: bool = True,
 ) -> Path:
     """Export a checkpoint (``model.pt``) to ONNX at ``opset`` (11 = the seed's) and verify it.

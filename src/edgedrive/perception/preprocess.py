@@ -39,7 +39,7 @@ from edgedrive.contract import (
     FRAME_WIDTH,
     IMAGENET_MEAN,
     IMAGENET_STD,
-    SEED_INPUT_SIZE,
+    LINE_INPUT_SIZE,
 )
 from edgedrive.errors import UserError
 
@@ -114,7 +114,7 @@ class InputSpec:
 
 
 #: The ResNet18 line model's input: the 960x224 crop squashed to 224x224.
-RESNET18_224_SPEC = InputSpec(SEED_INPUT_SIZE, SEED_INPUT_SIZE)
+RESNET18_224_SPEC = InputSpec(LINE_INPUT_SIZE, LINE_INPUT_SIZE)
 SEED_SPEC = RESNET18_224_SPEC  # the older name
 #: The fast default: 160x64 keeps 6 frame px per input column (the accuracy target is 19.2 px)
 #: at 1/5 of the 224x224 input's pixels; docs/models.md has the measurements.

@@ -59,14 +59,14 @@ CHECKPOINT_NAME = "model.pt"
 METRICS_NAME = "metrics.json"
 PLOT_NAME = "loss.png"
 
-_SEED_NAME = re.compile(r"^xy_(\d+)_(\d+)_.+\.(jpg|jpeg|png)$", re.IGNORECASE)
+_XY_NAME = re.compile(r"^xy_(\d+)_(\d+)_.+\.(jpg|jpeg|png)$", re.IGNORECASE)
 
 
-def seed_name_to_crop(name: str) -> tuple[float, float]:
-    """The seed's label in a file name ``xy_XXX_YYY_<uuid>.jpg`` -> (x, y) in crop px."""
-    m = _SEED_NAME.match(Path(name).name)
+def xy_name_to_crop(name: str) -> tuple[float, float]:
+    """The label in an OriginBot/JetBot file name ``xy_XXX_YYY_<uuid>.jpg`` -> (x, y) in crop px."""
+    m = _XY_NAME.match(Path(name).name)
     if not m:
-        raise UserError(f"{name}: not a seed label file name (expected xy_XXX_YYY_<uuid>.jpg)")
+        raise UserError(f"{name}: not an xy_ label file name (expected xy_XXX_YYY_<uuid>.jpg)")
     return float(m.group(1)), float(m.group(2))
 
 
