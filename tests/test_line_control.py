@@ -11,9 +11,9 @@ from edgedrive import contract
 from edgedrive.config import ConfigError
 from edgedrive.control.line import (
     LineController,
+    OriginBotLineController,
     PdLineConfig,
     PdLineController,
-    SeedLineController,
     load_line_controller,
 )
 from edgedrive.perception.line import LineEstimate
@@ -66,7 +66,7 @@ def test_originbot_x3_stops_on_lost_and_nan():
 
 
 def test_both_controllers_satisfy_the_protocol():
-    assert isinstance(SeedLineController(), LineController)
+    assert isinstance(OriginBotLineController(), LineController)
     assert isinstance(pd(), LineController)
 
 
@@ -223,7 +223,7 @@ def test_load_from_path_and_errors(tmp_path):
     with pytest.raises(ConfigError, match="min_linear_m_s"):
         load_line_controller(p)
     p.write_text(yaml.safe_dump({"kind": "pid"}))
-    with pytest.raises(ConfigError, match=r"kind: expected one of \['pd', 'seed'\]"):
+    with pytest.raises(ConfigError, match=r"kind: expected one of \['originbot', 'pd'\]"):
         load_line_controller(p)
     with pytest.raises(ConfigError, match="not a line-controller profile"):
         load_line_controller(tmp_path / "nope.yaml")
@@ -231,8 +231,24 @@ def test_load_from_path_and_errors(tmp_path):
 
 def test_originbot_x3_profile_reads_contract_constants():
     ctrl = load_line_controller("originbot_x3")
-    assert isinstance(ctrl, SeedLineController)
+    assert isinstance(ctrl, OriginBotLineController)
     assert ctrl.config.center_x_px == contract.ORIGINBOT_CENTER_X_PX
     assert ctrl.config.gain_divisor_px == contract.ORIGINBOT_GAIN_DIVISOR_PX
     assert ctrl.config.linear_x_m_s == contract.ORIGINBOT_LINEAR_X
     assert isinstance(pd().config, PdLineConfig)
+
+
+def test_old_kind_seed_and_profile_seed_still_load(tmp_path):
+    """Files written before the rename say ``kind: seed``; they load as ``kind: originbot``."""
+    law = {"center_x_px": 400.0, "gain_divisor_px": 200.0, "linear_x_m_s": 0.2}
+    p = tmp_path / "old.yaml"
+    p.write_text(yaml.safe_dump({"kind": "seed", **law}))
+    ctrl = load_line_controller(p)
+    assert isinstance(ctrl, OriginBotLineController)
+    assert ctrl.config.kind == "originbot"
+    assert ctrl.config.model_dump() == {"kind": "originbot", **law}
+    p.write_text(yaml.safe_dump({"kind": "originbot", **law}))
+    assert load_line_controller(p).config == ctrl.config
+    # The older profile name, too.
+    assert load_line_controller("seed").config == load_line_controller("originbot_x3").config
+    assert load_line_controller("originbot_x3").config.kind == "originbot"

@@ -6,8 +6,8 @@ time ``now`` in s; it gets a :class:`~edgedrive.types.Twist` (m/s, rad/s; REP 10
 command for the safety stage. ``reset()`` forgets the history (a new run). The profiles, all
 ROS-free classes:
 
-* ``"originbot_x3"`` (alias ``"seed"``; :class:`SeedLineController`, config ``kind: seed``): the
-  OriginBot X3 line follower's fixed law, ``angular.z = -(x - 480) / 300`` rad/s at
+* ``"originbot_x3"`` (alias ``"seed"``; :class:`OriginBotLineController`, config
+  ``kind: originbot``, older ``kind: seed`` still read): the OriginBot X3 line follower's fixed law, ``angular.z = -(x - 480) / 300`` rad/s at
   ``linear.x = 0.1`` m/s (constants in :mod:`edgedrive.contract`); a lost or non-finite
   estimate stops the robot at once.
 * ``"pd"`` (:class:`PdLineController`): PD on the bearing of the line point, speed lowered in
@@ -85,12 +85,12 @@ def _estimate_is_finite(est: LineEstimate) -> bool:
 # --------------------------------------------------------------------------------------------
 
 
-class SeedLineConfig(StrictModel):
-    """The fixed law (``kind: seed``): angular.z = -(x - center_x_px) / gain_divisor_px rad/s,
+class OriginBotLineConfig(StrictModel):
+    """The fixed law (``kind: originbot``): angular.z = -(x - center_x_px) / gain_divisor_px rad/s,
     linear.x = linear_x_m_s m/s. The defaults are the contract's constants (contract.py);
     override them only to experiment."""
 
-    kind: Literal["seed"]
+    kind: Literal["originbot"]
     center_x_px: float = Field(contract.ORIGINBOT_CENTER_X_PX, ge=0, le=contract.FRAME_WIDTH)
     gain_divisor_px: float = Field(contract.ORIGINBOT_GAIN_DIVISOR_PX, gt=0)
     linear_x_m_s: float = Field(contract.ORIGINBOT_LINEAR_X, ge=0)
@@ -144,8 +144,10 @@ class PdLineConfig(StrictModel):
         return self
 
 
-LineControllerConfig = SeedLineConfig | PdLineConfig
-_KINDS: dict[str, type[StrictModel]] = {"seed": SeedLineConfig, "pd": PdLineConfig}
+LineControllerConfig = OriginBotLineConfig | PdLineConfig
+_KINDS: dict[str, type[StrictModel]] = {"originbot": OriginBotLineConfig, "pd": PdLineConfig}
+#: Older config kinds, still read (YAML files written before the rename say ``kind: seed``).
+KIND_ALIASES: dict[str, str] = {"seed": "originbot"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,14 +155,14 @@ _KINDS: dict[str, type[StrictModel]] = {"seed": SeedLineConfig, "pd": PdLineConf
 # --------------------------------------------------------------------------------------------
 
 
-class SeedLineController:
+class OriginBotLineController:
     """The fixed law: angular.z = -(x - 480) / 300 rad/s, linear.x = 0.1 m/s.
 
     A lost or non-finite estimate gives STOP: a NaN command must never reach the motors.
     """
 
-    def __init__(self, config: SeedLineConfig | None = None) -> None:
-        self.config = config or SeedLineConfig(kind="seed")
+    def __init__(self, config: OriginBotLineConfig | None = None) -> None:
+        self.config = config or OriginBotLineConfig(kind="originbot")
         self.stats = ControlStats()
 
     def reset(self) -> None:
@@ -353,26 +355,32 @@ class PdLineController:
 
 
 def parse_line_config(data: Any, source: str = "<config>") -> LineControllerConfig:
-    """Validate a mapping into a line-controller config; the ``kind`` key picks the model."""
+    """Validate a mapping into a line-controller config; the ``kind`` key picks the model (an
+    older kind in :data:`KIND_ALIASES` is read as its new name)."""
     if not isinstance(data, dict):
         raise ConfigError(
             f"{source}: expected a mapping at the top level, got {type(data).__name__}"
         )
     kind = data.get("kind")
+    if isinstance(kind, str) and kind in KIND_ALIASES:
+        kind = KIND_ALIASES[kind]
+        data = {**data, "kind": kind}
     if not isinstance(kind, str) or kind not in _KINDS:
         got = "missing" if "kind" not in data else f"got {kind!r}"
         raise ConfigError(f"{source}: kind: expected one of {sorted(_KINDS)} ({got})")
     return validate(_KINDS[kind], data, source)  # type: ignore[return-value]
 
 
-def make_line_controller(config: LineControllerConfig) -> SeedLineController | PdLineController:
+def make_line_controller(
+    config: LineControllerConfig,
+) -> OriginBotLineController | PdLineController:
     """The controller for a validated config."""
-    if isinstance(config, SeedLineConfig):
-        return SeedLineController(config)
+    if isinstance(config, OriginBotLineConfig):
+        return OriginBotLineController(config)
     return PdLineController(config)
 
 
-def load_line_controller(name_or_path: str | Path) -> SeedLineController | PdLineController:
+def load_line_controller(name_or_path: str | Path) -> OriginBotLineController | PdLineController:
     """A controller from a built-in profile name (``originbot_x3``, ``pd``, ``pursuit``, or an
     alias in :data:`PROFILE_ALIASES`) or a YAML file path."""
     key = PROFILE_ALIASES.get(str(name_or_path), str(name_or_path))
