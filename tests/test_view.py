@@ -220,9 +220,10 @@ def test_the_layout_shows_the_view_channels(tmp_path: Path):
 @pytest.mark.slow
 def test_sim_view_shows_a_drive_and_ends_with_it(tmp_path: Path):
     """``edgedrive sim --view``: the drive waits for the client, every channel arrives, and the
-    connection closes when the run ends (exit 0). Paced at real time, as a user watches it:
-    faster, a loaded machine's client fell behind and the server, which drops a slow client's
-    oldest messages, dropped every camera frame (0 of 822 at 2x, load 7-9)."""
+    connection closes when the run ends (exit 0). Paced at real time, as a user watches it.
+    Twice (load 7-9, and in CI) a client got no camera frame while every line and scan message
+    arrived: the camera channel, made first, was added while the client connected and missed
+    its advertise. The server now makes its channels before it serves."""
     cmd = [sys.executable, "-m", "edgedrive.cli", "sim", "--world", "oval", "--laps", "1",
            "--view", "--view-port", "0", "--view-speed", "1", "--view-wait", "120",
            "--out", str(tmp_path / "sim")]  # fmt: skip
