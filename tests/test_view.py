@@ -222,8 +222,10 @@ def test_sim_view_shows_a_drive_and_ends_with_it(tmp_path: Path):
     """``edgedrive sim --view``: the drive waits for the client, every channel arrives, and the
     connection closes when the run ends (exit 0). Paced at real time, as a user watches it.
     Twice (load 7-9, and in CI) a client got no camera frame while every line and scan message
-    arrived: the camera channel, made first, was added while the client connected and missed
-    its advertise. The server now makes its channels before it serves."""
+    arrived, which a full backlog (it drops by count, across channels) does not explain; most
+    likely the camera channel, made first, was added while the client connected and missed its
+    advertise. The server now makes its channels before it serves, and the summary's
+    ``view.client_at_start`` tells the two apart."""
     cmd = [sys.executable, "-m", "edgedrive.cli", "sim", "--world", "oval", "--laps", "1",
            "--view", "--view-port", "0", "--view-speed", "1", "--view-wait", "120",
            "--out", str(tmp_path / "sim")]  # fmt: skip
