@@ -18,9 +18,9 @@ from edgedrive.learn.line import train as train_line  # noqa: E402
 from edgedrive.perception import preprocess as pp  # noqa: E402
 from edgedrive.runconfig import build_config  # noqa: E402
 
-# The seed's training choices (constant schedule, its ColorJitter, MSE): a 2-epoch run then
-# repeats the first 2 epochs of a 4-epoch one exactly.
-SEED_CHOICES = {"lr_schedule": "constant", "augment": "seed", "loss": "mse"}
+# The OriginBot write-up's training choices (constant schedule, its ColorJitter, MSE): a 2-epoch
+# run then repeats the first 2 epochs of a 4-epoch one exactly.
+ORIGINBOT_CHOICES = {"lr_schedule": "constant", "augment": "originbot", "loss": "mse"}
 
 pytestmark = pytest.mark.train
 torch.set_num_threads(1)
@@ -36,7 +36,7 @@ def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def trained(data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = tmp_path_factory.mktemp("run")
-    cfg = TrainLineConfig(epochs=4, batch_size=8, seed=0, **SEED_CHOICES)
+    cfg = TrainLineConfig(epochs=4, batch_size=8, seed=0, **ORIGINBOT_CHOICES)
     return train_line.train_line(data_dir, out, cfg, progress=False)
 
 
@@ -52,11 +52,34 @@ def test_label_round_trip_file_name_to_pixels() -> None:
     assert xn == pytest.approx((412 * 224 / 960 - 112) / 112)
     assert yn == pytest.approx(0.0)
     assert contract.norm_to_crop(xn, yn) == pytest.approx((x, y))
-    # The seed's runtime parser lands on the same point in the full frame.
+    # The OriginBot runtime parser lands on the same point in the full frame.
     assert contract.norm_to_frame(xn, yn) == pytest.approx(contract.crop_to_frame(x, y))
     assert contract.crop_to_norm(contract.ORIGINBOT_CENTER_X_PX, 0)[0] == pytest.approx(0.0)
     with pytest.raises(ValueError, match="xy_XXX_YYY"):
         train_line.xy_name_to_crop("frame_0001.jpg")
+
+
+def test_old_augment_name_seed_reads_as_originbot(tmp_path: Path) -> None:
+    """Configs and flags written before the rename say ``augment: seed``."""
+    from edgedrive.cli import build_parser
+    from edgedrive.cli.common import config_from_args
+
+    f = tmp_path / "old.yaml"
+    f.write_text("augment: seed\nepochs: 2\n")
+    assert build_config(TrainLineConfig, f).augment == "originbot"
+    assert TrainLineConfig(augment="seed") == TrainLineConfig(augment="originbot")
+    for given in ("seed", "originbot"):
+        a = build_parser().parse_args(["train", "line", "--data", "d", "--out", "r",
+                                       "--augment", given])  # fmt: skip
+        assert config_from_args(TrainLineConfig, a).augment == "originbot"
+    with pytest.raises(ValueError, match="originbot, wide"):
+        TrainLineConfig(augment="wild")
+    # The dataset's jitter takes the old name too, with the same ColorJitter.
+    samples = [train_line.LineSample("a", Path("x.jpg"), 480.0, 112.0, "train", "s")]
+    old = train_line.LineTorchDataset(samples, pp.FAST_SPEC, jitter="seed").jitter
+    new = train_line.LineTorchDataset(samples, pp.FAST_SPEC, jitter="originbot").jitter
+    assert repr(old) == repr(new)
+    assert "seed" not in train_line.JITTERS
 
 
 def test_model_registry_and_shapes() -> None:
@@ -115,7 +138,7 @@ def test_training_run(trained: dict) -> None:
 
 
 def test_training_is_reproducible(data_dir: Path, trained: dict, tmp_path: Path) -> None:
-    cfg = TrainLineConfig(epochs=2, batch_size=8, **SEED_CHOICES)
+    cfg = TrainLineConfig(epochs=2, batch_size=8, **ORIGINBOT_CHOICES)
     again = train_line.train_line(data_dir, tmp_path, cfg, progress=False)
     assert [h["train_loss"] for h in again["epochs"]] == [
         h["train_loss"] for h in trained["epochs"][:2]

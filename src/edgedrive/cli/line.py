@@ -24,7 +24,7 @@ from edgedrive.cli.common import (
     verb,
 )
 from edgedrive.cli.engine import placement_of
-from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES
+from edgedrive.learn.configs import LINE_AUGMENT_ALIASES, LINE_AUGMENTS, LINE_LOSSES
 
 DEFAULT_WORLD = "test_track"  # closed-loop eval line's world when --world is not given
 
@@ -203,7 +203,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         train,
         "line",
-        "train the line-point regressor (seed 000)",
+        "train the line-point regressor (the OriginBot line follower)",
         "edgedrive train line --data runs/ds --epochs 15 --hflip --out runs/line\n"
         "edgedrive train line --data s3://fleet/ds --out s3://models/line",
         description="Train a line-point model on a line dataset's train split and keep the "
@@ -223,7 +223,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         C,
         "model",
         "--model",
-        help="fast (linecnn at 160x64, the demo's) or resnet18 (the seed's, 224x224)",
+        help="fast (linecnn at 160x64, the demo's) or resnet18 (the OriginBot write-up's, "
+        "224x224; older name: seed)",
     )
     config_arg(s, C, "epochs", "--epochs", type=POSITIVE_INT, help="passes over the train split")
     config_arg(s, C, "batch_size", "--batch-size", type=POSITIVE_INT, help="images per step")
@@ -234,7 +235,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "lr_schedule",
         "--lr-schedule",
         choices=["constant", "cosine"],
-        help="constant (the seed's) or a cosine decay to 0 over the run",
+        help="constant (the OriginBot write-up's) or a cosine decay to 0 over the run",
     )
     config_arg(
         s,
@@ -249,8 +250,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         C,
         "augment",
         "--augment",
-        choices=list(LINE_AUGMENTS),
-        help="seed: ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness 0.25-1.9, contrast 0.5-1.5",
+        choices=[*LINE_AUGMENTS, *LINE_AUGMENT_ALIASES],
+        help="originbot (older name: seed): ColorJitter(0.3, 0.3, 0.3, 0.3); wide: brightness "
+        "0.25-1.9, contrast 0.5-1.5",
     )
     config_arg(
         s,
@@ -258,7 +260,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "loss",
         "--loss",
         choices=list(LINE_LOSSES),
-        help="training loss on the normalized point (mse is the seed's; smooth_l1 is "
+        help="training loss on the normalized point (mse is the OriginBot write-up's; smooth_l1 is "
         "less pulled by the few frames whose line leaves at the image edge)",
     )
     config_arg(

@@ -20,7 +20,9 @@ from edgedrive.signs import CONTROLLER_CONFIDENCE, SIGN_IGNORE_REASONS
 #: Training losses of the line model (``learn.line.train.LOSSES``), on the normalized point.
 LINE_LOSSES = ("mse", "l1", "smooth_l1")
 #: Photometric augmentations of the line model (``learn.line.train.JITTERS``).
-LINE_AUGMENTS = ("seed", "wide")
+LINE_AUGMENTS = ("originbot", "wide")
+#: Older augmentation names, still read (``seed``: the OriginBot write-up's ColorJitter).
+LINE_AUGMENT_ALIASES: dict[str, str] = {"seed": "originbot"}
 
 DetectorArch = Literal["fcos_cls", "fcos_tiny", "ssd_tiny", "ssdlite", "fcos", "retinanet"]
 
@@ -34,16 +36,19 @@ def _one_of(value: str, allowed: tuple[str, ...]) -> str:
 class TrainLineConfig(StrictModel):
     """A line-point model's training run (``learn.line.train.train_line``)."""
 
-    #: "fast" (linecnn at 160x64) or "resnet18" (the seed's, 224x224); ``learn.models``.
+    #: "fast" (linecnn at 160x64) or "resnet18" (the OriginBot write-up's, 224x224);
+    #: ``learn.models``.
     model: str = "fast"
     epochs: int = Field(15, ge=1)
     batch_size: int = Field(24, ge=1)
     lr: float = Field(1e-3, gt=0)
-    #: "constant" (the seed's) or "cosine" (per-batch decay from ``lr`` to 0 over the run).
+    #: "constant" (the OriginBot write-up's) or "cosine" (per-batch decay from ``lr`` to 0 over
+    #: the run).
     lr_schedule: Literal["constant", "cosine"] = "cosine"
     #: Random horizontal flip, the label's x mirrored.
     hflip: bool = False
-    #: "seed" (ColorJitter(0.3, 0.3, 0.3, 0.3)) or "wide" (``learn.line.train.JITTERS``).
+    #: "originbot" (its ColorJitter(0.3, 0.3, 0.3, 0.3); older name "seed") or "wide"
+    #: (``learn.line.train.JITTERS``).
     augment: str = "wide"
     #: The training loss on the normalized point; validation always reports the MSE.
     loss: str = "smooth_l1"
@@ -70,7 +75,7 @@ class TrainLineConfig(StrictModel):
     @field_validator("augment")
     @classmethod
     def _augment(cls, v: str) -> str:
-        return _one_of(v, LINE_AUGMENTS)
+        return _one_of(LINE_AUGMENT_ALIASES.get(v, v), LINE_AUGMENTS)
 
 
 class TrainDetectorConfig(StrictModel):

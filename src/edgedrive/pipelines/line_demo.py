@@ -43,9 +43,10 @@ class DemoPlan:
     train_conditions: tuple[str, ...] = TRAIN_CONDITIONS
     eval_world: str = EVAL_WORLD
     model: str = "fast"
-    augment: str = "wide"  # "seed" is ColorJitter(0.3, 0.3, 0.3, 0.3); see learn.line.train.JITTERS
-    # The seed's MSE is pulled by the few ambiguous frames where the line leaves the image at
-    # its edge; smooth L1 is quadratic only within 4.8 px (docs/models.md). "mse" is the seed's.
+    # "originbot": the OriginBot write-up's ColorJitter(0.3, 0.3, 0.3, 0.3); line.train.JITTERS
+    augment: str = "wide"
+    # The write-up's MSE is pulled by the few ambiguous frames where the line leaves the image at
+    # its edge; smooth L1 is quadratic only within 4.8 px (docs/models.md). "mse" is the write-up's.
     loss: str = "smooth_l1"
     # A smoke run checks that every stage runs; its data are too small for its figures to test
     # the claim, and its report says so at the top.

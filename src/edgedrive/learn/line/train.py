@@ -1,23 +1,23 @@
 """Train a line-point model on an edgedrive ``line`` dataset (docs/dataset-format.md).
 
-What it does, following seed 000 where the seed says something:
+What it does, following the OriginBot line follower's write-up where it says something:
 
-* targets are the seed's normalized point ``contract.crop_to_norm(x, y)`` (crop px -> [-1, 1]);
-* augmentation on the resized uint8 RGB image: ``augment="seed"`` is the seed's
-  ``ColorJitter(0.3, 0.3, 0.3, 0.3)``; ``augment="wide"`` widens the brightness range to
-  0.25..1.9 and contrast to 0.5..1.5 (exposure changes of a real room go far beyond +-30%);
-  an optional horizontal flip with ``xn -> -xn``; then the same normalization as the runtime
-  (``edgedrive.perception.preprocess``);
-* Adam, batch 24, a loss on the normalized point (:data:`LOSSES`: the seed's MSE, L1 or
+* targets are its normalized point ``contract.crop_to_norm(x, y)`` (crop px -> [-1, 1]);
+* augmentation on the resized uint8 RGB image: ``augment="originbot"`` (older name ``"seed"``)
+  is the write-up's ``ColorJitter(0.3, 0.3, 0.3, 0.3)``; ``augment="wide"`` widens the
+  brightness range to 0.25..1.9 and contrast to 0.5..1.5 (exposure changes of a real room go
+  far beyond +-30%); an optional horizontal flip with ``xn -> -xn``; then the same
+  normalization as the runtime (``edgedrive.perception.preprocess``);
+* Adam, batch 24, a loss on the normalized point (:data:`LOSSES`: the write-up's MSE, L1 or
   smooth L1); the best-on-validation checkpoint is kept, chosen on the figure that is
   reported and gated on: the val P95 line-point error in frame px (:data:`BEST_ON`; ties by
   the mean).
 
 Every choice is a field of :class:`edgedrive.learn.configs.TrainLineConfig`, whose defaults
-(cosine schedule, ``wide`` augmentation, smooth L1) are the only ones; the seed's own
-(constant schedule, ``seed`` augmentation, MSE) are values of the same fields.
+(cosine schedule, ``wide`` augmentation, smooth L1) are the only ones; the write-up's own
+(constant schedule, ``originbot`` augmentation, MSE) are values of the same fields.
 
-Unlike the seed, validation uses the dataset's own ``val`` split (assigned per session, so
+Unlike the write-up, validation uses the dataset's own ``val`` split (assigned per session, so
 near-duplicate frames of one session never sit on both sides), never a random 10% of frames.
 
 Outputs in ``out_dir``: ``model.pt`` (best checkpoint, ``torch.load(weights_only=True)``),
@@ -45,7 +45,12 @@ from torch.utils.data import DataLoader, Dataset
 
 from edgedrive.contract import CROP_HEIGHT, CROP_MID_ROW, CROP_WIDTH, crop_to_norm, norm_to_frame
 from edgedrive.errors import UserError
-from edgedrive.learn.configs import LINE_AUGMENTS, LINE_LOSSES, TrainLineConfig
+from edgedrive.learn.configs import (
+    LINE_AUGMENT_ALIASES,
+    LINE_AUGMENTS,
+    LINE_LOSSES,
+    TrainLineConfig,
+)
 from edgedrive.learn.models import build_model, model_info, save_checkpoint, spec_to_dict
 from edgedrive.learn.plots import loss_curve
 from edgedrive.perception.preprocess import InputSpec, crop, resize_rgb
@@ -156,7 +161,7 @@ class LineTorchDataset(Dataset):
         images: np.ndarray | None = None,
         augment: bool = False,
         hflip: bool = False,
-        jitter: str = "seed",
+        jitter: str = "originbot",
     ) -> None:
         from torchvision.transforms import ColorJitter
 
@@ -166,6 +171,7 @@ class LineTorchDataset(Dataset):
         self.targets = torch.from_numpy(targets_of(samples))
         self.augment = augment
         self.hflip = hflip
+        jitter = LINE_AUGMENT_ALIASES.get(jitter, jitter)
         if jitter not in JITTERS:
             raise ValueError(f"augment: expected one of {', '.join(JITTERS)}, got {jitter!r}")
         self.jitter = ColorJitter(**JITTERS[jitter])
@@ -273,7 +279,7 @@ def _plot(history: list[dict[str, Any]], path: Path, title: str, loss: str = "ms
 
 #: Photometric augmentations by name (torchvision ColorJitter arguments).
 JITTERS: dict[str, dict[str, Any]] = {
-    "seed": {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.3},
+    "originbot": {"brightness": 0.3, "contrast": 0.3, "saturation": 0.3, "hue": 0.3},
     # No hue: it is most of the jitter's time per image (docs/models.md), and colour casts come
     # from the simulated light (warm, cool) instead.
     "wide": {"brightness": (0.25, 1.9), "contrast": (0.5, 1.5), "saturation": 0.4, "hue": 0.0},
@@ -290,8 +296,8 @@ LOSSES: dict[str, Callable[[], torch.nn.Module]] = {
 
 
 # The best epoch is the one with the lowest val P95 line-point error (frame px): the figure the
-# demo reports and the target is set on. Val MSE, the seed's choice, weighs the few frames with
-# the largest errors most, and picked an epoch of far worse P95 (docs/models.md).
+# demo reports and the target is set on. Val MSE, the OriginBot write-up's choice, weighs the few
+# frames with the largest errors most, and picked an epoch of far worse P95 (docs/models.md).
 BEST_ON = "val_px_p95"
 
 # The config's names are these tables' keys.
