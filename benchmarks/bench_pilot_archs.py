@@ -67,11 +67,18 @@ def main() -> None:
     p.add_argument("--out", default="runs/bench_pilot")
     p.add_argument(
         "--archs",
-        default="fast,donkey,donkey_categorical,pilotnet,seed",
+        default="fast,donkey,donkey_categorical,pilotnet,resnet18",
         help="comma list; fast@WxH trains fast at another input size",
     )
     p.add_argument("--epochs", type=int, default=8)
-    p.add_argument("--seed-epochs", type=int, default=2, help="epochs of the slow seed arch")
+    p.add_argument(
+        "--resnet18-epochs",
+        "--seed-epochs",
+        dest="resnet18_epochs",
+        type=int,
+        default=2,
+        help="epochs of the slow resnet18 arch (older flag: --seed-epochs)",
+    )
     p.add_argument("--train-seed", type=int, default=0, help="TrainPilotConfig.seed")
     p.add_argument("--duration", type=float, default=30.0, help="simulated s per session")
     a = p.parse_args()
@@ -80,7 +87,7 @@ def main() -> None:
 
     configure_threads()
     from edgedrive.learn.latency import latency_ms
-    from edgedrive.learn.pilot.config import TrainPilotConfig
+    from edgedrive.learn.pilot.config import PILOT_ARCH_ALIASES, TrainPilotConfig
     from edgedrive.learn.pilot.quantize import PilotInt8GateError
     from edgedrive.learn.pilot.steps import export_pilot, train_pilot
 
@@ -95,7 +102,8 @@ def main() -> None:
         arch, _, size = name.partition("@")
         input_size = tuple(int(v) for v in size.split("x")) if size else None
         run = out / name.replace("@", "_")
-        epochs = a.seed_epochs if arch == "seed" else a.epochs
+        arch = PILOT_ARCH_ALIASES.get(arch, arch)  # "seed": the older name of resnet18
+        epochs = a.resnet18_epochs if arch == "resnet18" else a.epochs
         t0 = time.perf_counter()
         cfg = TrainPilotConfig(
             data=[str(ds)], arch=arch, epochs=epochs, input_size=input_size, seed=a.train_seed

@@ -431,7 +431,7 @@ def test_weights_url_is_fetched_and_still_read_weights_only(bucket, tmp_path, ca
     from edgedrive.cli.weights import with_local_weights
     from edgedrive.learn.configs import TrainLineConfig
     from edgedrive.learn.models import build_model
-    from edgedrive.learn.pilot.models import SeedResNet
+    from edgedrive.learn.pilot.models import ResNet18Pilot
 
     (tmp_path / "w").mkdir()
     torch.save({"conv1.weight": torch.zeros(64, 3, 7, 7)}, tmp_path / "w" / "r18.pth")
@@ -455,7 +455,7 @@ def test_weights_url_is_fetched_and_still_read_weights_only(bucket, tmp_path, ca
 
     evil = tmp_path / "evil.pth"
     evil.write_bytes(pickle.dumps({"conv1.weight": Evil()}))
-    for load in (lambda: build_model("resnet18", weights=evil), lambda: SeedResNet(2, evil)):
+    for load in (lambda: build_model("resnet18", weights=evil), lambda: ResNet18Pilot(2, evil)):
         with pytest.raises(pickle.UnpicklingError):
             load()
         assert not marker.exists()

@@ -66,6 +66,19 @@ def test_spec_metadata_round_trip():
         PilotSpec.from_metadata(meta, source="m.onnx")
 
 
+def test_spec_metadata_old_arch_seed_reads_as_resnet18():
+    """Models exported before the rename carry ``edgedrive.pilot.arch = seed``."""
+    meta = _spec(arch="resnet18").to_metadata()
+    assert PilotSpec.from_metadata({**meta, METADATA_PREFIX + "arch": "seed"}).arch == "resnet18"
+    assert PilotSpec.from_metadata(meta).arch == "resnet18"
+    assert PilotSpec.from_metadata({**meta, METADATA_PREFIX + "arch": "fast"}).arch == "fast"
+    # The robot side keeps its own copy of the table (perception imports no learn): in step.
+    from edgedrive.learn.pilot.config import PILOT_ARCH_ALIASES
+    from edgedrive.perception.pilot import ARCH_ALIASES
+
+    assert ARCH_ALIASES == PILOT_ARCH_ALIASES
+
+
 def test_spec_rejects_bad_values():
     with pytest.raises(UserError, match="crop rows"):
         _spec(crop_top=100, crop_bottom=50)

@@ -12,7 +12,7 @@ from edgedrive.data.dataset import DatasetWriter
 from edgedrive.errors import UserError
 from edgedrive.learn.pilot.config import PILOT_ARCHS, TrainPilotConfig
 from edgedrive.learn.pilot.data import read_drive_data
-from edgedrive.learn.pilot.models import ARCHS, build_pilot, steering_bin
+from edgedrive.learn.pilot.models import ARCHS, arch_info, build_pilot, steering_bin
 from edgedrive.learn.pilot.train import EarlyStopping
 from edgedrive.runconfig import build_config
 
@@ -33,13 +33,31 @@ def test_config_unknown_key_and_bad_arch(tmp_path):
     f.write_text("arch: fast\nepochz: 3\n")
     with pytest.raises(ConfigError, match="epochz"):
         build_config(TrainPilotConfig, f)
-    with pytest.raises(ConfigError, match="fast, donkey, donkey_categorical, pilotnet, seed"):
+    with pytest.raises(ConfigError, match="fast, donkey, donkey_categorical, pilotnet, resnet18"):
         build_config(TrainPilotConfig, None, {"arch": "resnet"})
     with pytest.raises(ConfigError, match="steering,throttle"):
         build_config(TrainPilotConfig, None, {"outputs": "throttle"})
     cfg = build_config(TrainPilotConfig, None, {"outputs": "steering"})
     assert cfg.outputs == ("steering",)
     assert tuple(ARCHS) == PILOT_ARCHS
+
+
+def test_old_arch_name_seed_reads_as_resnet18(tmp_path):
+    """Configs, flags and checkpoints written before the rename say ``arch: seed``."""
+    from edgedrive.cli import build_parser
+    from edgedrive.cli.common import config_from_args
+
+    f = tmp_path / "old.yaml"
+    f.write_text("arch: seed\nepochs: 2\n")
+    assert build_config(TrainPilotConfig, f).arch == "resnet18"
+    assert TrainPilotConfig(arch="seed") == TrainPilotConfig(arch="resnet18")
+    assert "seed" not in PILOT_ARCHS and "seed" not in ARCHS
+    # The command line's --arch takes the old name and gives the new one.
+    for given in ("seed", "resnet18"):
+        a = build_parser().parse_args(["train", "pilot", "--out", "r", "--arch", given])
+        assert config_from_args(TrainPilotConfig, a).arch == "resnet18"
+    # A checkpoint's arch goes through arch_info (load_pilot_checkpoint builds with it).
+    assert arch_info("seed") is arch_info("resnet18") is ARCHS["resnet18"]
 
 
 def test_split_is_the_datasets_per_session_split(tmp_path):

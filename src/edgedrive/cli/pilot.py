@@ -18,7 +18,12 @@ from edgedrive.cli.common import (
     verb,
 )
 from edgedrive.errors import UserError
-from edgedrive.learn.pilot.config import PILOT_ARCHS, PILOT_LOSSES, TrainPilotConfig
+from edgedrive.learn.pilot.config import (
+    PILOT_ARCH_ALIASES,
+    PILOT_ARCHS,
+    PILOT_LOSSES,
+    TrainPilotConfig,
+)
 
 
 def data_with_weight(text: str) -> tuple[str, float | None]:
@@ -211,8 +216,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(data_weights=None)
     s.add_argument("--out", required=True, help="run folder (or URL) for model.pt, metrics.json")
     add_config_file(s, C)
-    config_arg(s, C, "arch", "--arch", choices=list(PILOT_ARCHS),
-               help="architecture (docs/pilot.md): fast is the measured default")  # fmt: skip
+    config_arg(s, C, "arch", "--arch", choices=[*PILOT_ARCHS, *PILOT_ARCH_ALIASES],
+               help="architecture (docs/pilot.md): fast is the measured default; seed is "
+               "the older name of resnet18")  # fmt: skip
     # Not dest "outputs": the command line's main() reads args.outputs as the files a verb writes.
     s.add_argument(
         "--outputs",
@@ -227,13 +233,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                help="frames per step (global: split over torchrun's processes)")  # fmt: skip
     config_arg(s, C, "lr", "--lr", type=number(float, 0.0, above=True), help="Adam learning rate")
     config_arg(s, C, "lr_schedule", "--lr-schedule", choices=["cosine", "constant"],
-               help="cosine: decay to 0 over --epochs; constant: the seed's")  # fmt: skip
+               help="cosine: decay to 0 over --epochs; constant: the Donkey "
+               "write-up's")  # fmt: skip
     config_arg(s, C, "patience", "--patience", type=COUNT,
                help="early stopping: epochs without val improvement (0: off)")  # fmt: skip
     config_arg(s, C, "min_delta", "--min-delta", type=number(float, 0.0),
                help="early stopping: the val MSE improvement that counts")  # fmt: skip
     config_arg(s, C, "loss", "--loss", choices=list(PILOT_LOSSES),
-               help="training loss on normalised outputs (mse: DonkeyCar's and the seed's; "
+               help="training loss on normalised outputs (mse: DonkeyCar's and the Donkey "
+               "write-up's; "
                "smooth_l1 sat at the constant on real drives, docs/pilot.md)")  # fmt: skip
     s.add_argument(
         "--flip",
@@ -252,7 +260,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                help="camera profile name stored in the model (none: the profile of the frames' "
                "size)")  # fmt: skip
     config_arg(s, C, "weights", "--weights",
-               help="seed arch: a ResNet18 state-dict file, local or an s3://, gs:// URL; "
+               help="resnet18 arch: a ResNet18 state-dict file, local or an s3://, gs:// URL; "
                "nothing else is downloaded")  # fmt: skip
     config_arg(s, C, "seed", "--seed", type=COUNT, help="random seed of init, order, augmentation")
     config_arg(s, C, "device", "--device", help="torch device (none: CUDA when present)")

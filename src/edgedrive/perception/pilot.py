@@ -60,6 +60,9 @@ COLOR_ORDERS = ("rgb", "bgr")
 UNITS = "normalised [-1, 1]; steering > 0 turns left (REP 103); throttle > 0 forward"
 #: The one interpolation of both resizes (frame to trained size, crop to input).
 RESIZE_INTERPOLATION = cv2.INTER_AREA
+#: Older ``arch`` values in a model's metadata, read as their new name (models exported before
+#: the rename say ``seed`` for ``resnet18``; ``learn.pilot.config.PILOT_ARCH_ALIASES``).
+ARCH_ALIASES: dict[str, str] = {"seed": "resnet18"}
 SPEC_VERSION = 1
 
 
@@ -190,6 +193,7 @@ class PilotSpec:
                 )
         known = {*required, "version", "camera", "throttle_min", "throttle_max", "units",
                  "arch", "created_at", "resize"}  # fmt: skip
+        arch = meta.get(p + "arch", "unknown")
         try:
             return cls(
                 camera_width=int(meta[p + "camera_width"]),
@@ -205,7 +209,7 @@ class PilotSpec:
                 std=_floats(meta[p + "std"]),
                 throttle_min=float(meta.get(p + "throttle_min", -1.0)),
                 throttle_max=float(meta.get(p + "throttle_max", 1.0)),
-                arch=meta.get(p + "arch", "unknown"),
+                arch=ARCH_ALIASES.get(arch, arch),
                 units=meta.get(p + "units", UNITS),
                 created_at=meta.get(p + "created_at", ""),
                 version=int(meta.get(p + "version", SPEC_VERSION)),

@@ -1,11 +1,11 @@
-"""``edgedrive demo pilot``: seed 001's behaviour cloning on a Donkey car, end to end.
+"""``edgedrive demo pilot``: the Donkey behaviour-cloning car's write-up, end to end.
 
 1. record demonstrations from the simulated human (reaction delay, drift, uneven speed) on
    the Donkey car: every training world under every training lighting condition;
 2. build the drive dataset (whole sessions in val, never frames);
 3. train the fast default pilot (steering and throttle) and export ONNX and INT8;
 4. DAgger from that pilot: rollouts labelled by the expert, aggregated, retrained;
-5. the seed's recipe side by side: ResNet18 with a frozen backbone (fc only), a leaky
+5. the Donkey write-up's recipe side by side (``resnet18``): ResNet18 with a frozen backbone (fc only), a leaky
    frame-level split, steering only with a constant throttle;
 6. closed loop on ``test_track``, which no model saw in training, under the training light
    (nominal) and under the held-out lighting conditions, with the expert as safety driver;
@@ -54,9 +54,10 @@ class PilotDemoPlan:
     dagger_every: int = 4
     dagger_eval_laps: int = 1
     dagger_eval_conditions: tuple[str, ...] = ("nominal", "dim")
-    seed_epochs: int = 3
-    seed_every: int = 6  # of the dataset's frames: ResNet18 at 224x224 trains ~30x slower
-    seed_laps: int = 1  # ResNet18 at 224x224 runs ~10x slower per frame than the fast pilot
+    # The Donkey write-up's recipe (arch resnet18):
+    resnet18_epochs: int = 3
+    resnet18_every: int = 6  # of the dataset's frames: ResNet18 at 224x224 trains ~30x slower
+    resnet18_laps: int = 1  # ResNet18 at 224x224 runs ~10x slower per frame than the fast pilot
     eval_world: str = EVAL_WORLD
     eval_conditions: tuple[str, ...] = ("nominal", *HELD_OUT_CONDITIONS)
     laps: int = 10
@@ -78,9 +79,9 @@ PILOT_QUICK = PilotDemoPlan(
     dagger_every=4,
     dagger_eval_laps=1,
     dagger_eval_conditions=("dim",),
-    seed_epochs=1,
-    seed_every=8,
-    seed_laps=1,
+    resnet18_epochs=1,
+    resnet18_every=8,
+    resnet18_laps=1,
     eval_world="oval",
     eval_conditions=("dim",),
     laps=1,
@@ -159,7 +160,7 @@ def _record_one(kw: dict) -> dict:
 
 
 def leaky_copy(src: Path, out: Path, every: int, val_fraction: float = 0.2, seed: int = 0):
-    """The seed's split on a copy of ``src``: every ``every``-th frame, each frame its own
+    """The Donkey write-up's split on a copy of ``src``: every ``every``-th frame, each frame its own
     pseudo-session, 20 % of frames drawn into val at random, so a val frame's neighbours (a
     twentieth of a second apart) are in train. Returns (dataset path, frames)."""
     from edgedrive.data.dataset import Dataset, DatasetWriter
@@ -172,8 +173,8 @@ def leaky_copy(src: Path, out: Path, every: int, val_fraction: float = 0.2, seed
               in enumerate(zip(samples, val, strict=True))}  # fmt: skip
     with DatasetWriter(
         out, "drive", val_fraction=0.0, split_overrides=splits,
-        created_by="edgedrive demo pilot (seed recipe)",
-        notes="seed 001's leaky split: frames, not sessions, drawn into val",
+        created_by="edgedrive demo pilot (the Donkey write-up's recipe)",
+        notes="the Donkey write-up's leaky split: frames, not sessions, drawn into val",
     ) as w:  # fmt: skip
         for i, s in enumerate(samples):
             w.add_file(ds.image_path(s), s.label, f"{s.session}-f{i:06d}", s.provenance,
@@ -305,22 +306,24 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
             for p in {models["dagger"], fp32["dagger"]}:
                 stamp_model(p, plan.train_conditions, {})
 
-    # 5. The seed's recipe.
+    # 5. The Donkey write-up's recipe.
     with timer.step(
-        "seed_s",
-        f"[5/7] the seed's recipe: frozen ResNet18 (fc only), leaky frame split, steering "
-        f"only, {plan.seed_epochs} epochs on every {plan.seed_every}th frame",
+        "resnet18_s",
+        f"[5/7] the Donkey write-up's recipe: frozen ResNet18 (fc only), leaky frame split, "
+        f"steering only, {plan.resnet18_epochs} epochs on every {plan.resnet18_every}th frame",
     ):
         leaky, n_leaky = leaky_copy(
-            out / "dataset", out / "dataset_seed", plan.seed_every, seed=seed
+            out / "dataset", out / "dataset_leaky", plan.resnet18_every, seed=seed
         )
-        seed_cfg = TrainPilotConfig(
-            data=[str(leaky)], arch="seed", outputs=("steering",), epochs=plan.seed_epochs,
-            batch_size=32, loss="mse", photometric=False, shadows=False, patience=0, seed=seed,
+        r18_cfg = TrainPilotConfig(
+            data=[str(leaky)], arch="resnet18", outputs=("steering",),
+            epochs=plan.resnet18_epochs, batch_size=32, loss="mse", photometric=False,
+            shadows=False, patience=0, seed=seed,
         )  # fmt: skip
-        seed_metrics = train_pilot(seed_cfg, out / "seed", progress=False)
-        models["seed"] = export_int8(out / "seed", out / "seed" / "seed.onnx", int8_notes, "seed")
-        stamp_model(models["seed"], plan.train_conditions, {})
+        r18_metrics = train_pilot(r18_cfg, out / "resnet18", progress=False)
+        models["resnet18"] = export_int8(out / "resnet18", out / "resnet18" / "resnet18.onnx",
+                                         int8_notes, "resnet18")  # fmt: skip
+        stamp_model(models["resnet18"], plan.train_conditions, {})
 
     # 6. Closed loop on the unseen track.
     eval_world = world_of.get(plan.eval_world, plan.eval_world)
@@ -338,24 +341,25 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
             progress=True,
             labels=learnt,
         )  # fmt: skip
-        seed_rep = evaluate_pilots(
-            [str(models["seed"])], [eval_world], list(plan.eval_conditions), out / "eval_seed",
-            laps=plan.seed_laps, speed=plan.speed, placement=Placement(jobs=jobs), progress=True,
-            labels={models["seed"].name: "seed"},
+        r18_rep = evaluate_pilots(
+            [str(models["resnet18"])], [eval_world], list(plan.eval_conditions),
+            out / "eval_resnet18", laps=plan.resnet18_laps, speed=plan.speed,
+            placement=Placement(jobs=jobs), progress=True,
+            labels={models["resnet18"].name: "resnet18"},
         )  # fmt: skip
     timer.total()
 
-    runs = main_rep["runs"] + seed_rep["runs"]
+    runs = main_rep["runs"] + r18_rep["runs"]
     summary = {
         "runs": runs,
-        "by_model": main_rep["by_model"] + seed_rep["by_model"],
+        "by_model": main_rep["by_model"] + r18_rep["by_model"],
         "targets": TARGETS,
         "verdict": verdicts(runs, plan),
         "dagger": dagger["iterations"],
         "offline": {
             "bc": _best(bc_metrics),
-            "seed": _best(seed_metrics),
-            "seed_frames": n_leaky,
+            "resnet18": _best(r18_metrics),
+            "resnet18_frames": n_leaky,
         },
         "models": {k: str(final / p.relative_to(out)) for k, p in models.items()},
         "int8_notes": int8_notes,
@@ -404,7 +408,8 @@ def verdicts(runs: list[dict], plan: PilotDemoPlan) -> dict:
 
 
 NAMES = {
-    "seed": "seed's recipe (frozen ResNet18 fc, leaky split, steering + constant throttle)",
+    "resnet18": "the Donkey write-up's recipe (frozen ResNet18 fc, leaky split, steering + "
+    "constant throttle)",
     "bc": "behaviour cloning (fast, steering + throttle), no DAgger",
     "dagger": "behaviour cloning + DAgger",
     "bc_fp32": "bc's FP32 model (the INT8 one is what deploys)",
@@ -418,7 +423,7 @@ def summary_lines(s: dict) -> list[str]:
         ratio = f"{100 * m['speed_ratio']:.0f}%" if m["speed_ratio"] else "-"
         ok = s["verdict"].get(m["model"], {}).get("all")
         lines.append(
-            f"{m['model']:7s} laps {m['laps_completed']}/{m['laps_target']}, autonomy "
+            f"{m['model']:8s} laps {m['laps_completed']}/{m['laps_target']}, autonomy "
             f"{m['autonomy_pct']:.1f}%, cte mean {m['cte_mean_cm']:.1f} cm, speed {ratio}: "
             f"targets {'met' if ok else 'NOT met'}"
         )
@@ -464,7 +469,7 @@ def write_report(out: Path, s: dict) -> Path:
     )
     held_out = [c for c in plan["eval_conditions"] if c not in plan["train_conditions"]]
     held = f"held-out lighting: {', '.join(held_out)}" if held_out else "no held-out lighting"
-    text = f"""# edgedrive demo pilot: behaviour cloning on a Donkey car (seed 001)
+    text = f"""# edgedrive demo pilot: behaviour cloning on a Donkey car (the Donkey write-up)
 
 {smoke}Demonstrations by the simulated human (reaction delay, steering drift, uneven speed) on
 {", ".join(plan["train_worlds"])} under {", ".join(plan["train_conditions"])}; the pilots then
@@ -474,7 +479,7 @@ from the line or after a 3 s stall, and hands back after 1 s within 0.05 m. A la
 if the pilot drove all of it. Autonomy is NVIDIA's: (1 - interventions x 6 s / elapsed) x 100.
 
 Models: {"; ".join(f"**{k}**: {v}" for k, v in NAMES.items())}.
-The seed's recipe drives {plan["seed_laps"]} laps a run, the others {plan["laps"]}. Each drives
+The Donkey write-up's recipe (resnet18) drives {plan["resnet18_laps"]} laps a run, the others {plan["laps"]}. Each drives
 its INT8 model ({", ".join(f"{k}: {Path(v).name}" for k, v in s["models"].items())}).
 {chr(10).join(s["int8_notes"].values())}
 
@@ -492,7 +497,7 @@ its INT8 model ({", ".join(f"{k}: {Path(v).name}" for k, v in s["models"].items(
 
 ![trajectories](eval/trajectories.png)
 
-Seed's recipe: ![seed trajectories](eval_seed/trajectories.png)
+The Donkey write-up's recipe: ![resnet18 trajectories](eval_resnet18/trajectories.png)
 
 ## DAgger (evaluated on {plan["eval_world"]}, {plan["dagger_eval_laps"]} laps under {", ".join(plan["dagger_eval_conditions"])}, FP32 models)
 
@@ -505,14 +510,14 @@ Seed's recipe: ![seed trajectories](eval_seed/trajectories.png)
 Behaviour cloning, val = whole sessions ({", ".join(s["dataset"]["val_sessions"])}): best epoch
 {off["bc"]["best_epoch"]}, steering MAE {off["bc"].get("val_steering_mae", float("nan")):.3f}
 (normalised), throttle MAE {off["bc"].get("val_throttle_mae", float("nan")):.3f}.
-The seed's recipe, val = random frames of the same sessions (leaky): steering MAE
-{off["seed"].get("val_steering_mae", float("nan")):.3f}, on {off["seed_frames"]} frames.
+The Donkey write-up's recipe, val = random frames of the same sessions (leaky): steering MAE
+{off["resnet18"].get("val_steering_mae", float("nan")):.3f}, on {off["resnet18_frames"]} frames.
 
 ## Data and time
 
 {s["dataset"]["frames"]} frames from {len(s["recordings"])} sessions; skipped: {s["dataset"]["skipped"]}.
 record {t["record_s"]:.0f} s, dataset {t["dataset_s"]:.0f} s, training and export {t["train_s"]:.0f} s,
-DAgger {t["dagger_s"]:.0f} s, seed recipe {t["seed_s"]:.0f} s, closed loop {t["eval_s"]:.0f} s:
+DAgger {t["dagger_s"]:.0f} s, resnet18 recipe {t["resnet18_s"]:.0f} s, closed loop {t["eval_s"]:.0f} s:
 **{t["total_s"]:.0f} s in all** on {s["machine"]["cpu_count"]} CPU cores.
 """
     p = out / "report.md"

@@ -15,7 +15,10 @@ from pydantic import Field, field_validator, model_validator
 from edgedrive.config import StrictModel
 
 #: Architecture names (``learn.pilot.models.ARCHS``; a test keeps the two in step).
-PILOT_ARCHS = ("fast", "donkey", "donkey_categorical", "pilotnet", "seed")
+PILOT_ARCHS = ("fast", "donkey", "donkey_categorical", "pilotnet", "resnet18")
+#: Older architecture names, still read from configs, flags and checkpoints (``seed``: the
+#: Donkey write-up's frozen ResNet18, named after that reference system before the rename).
+PILOT_ARCH_ALIASES: dict[str, str] = {"seed": "resnet18"}
 #: Training losses on the normalised outputs; validation always reports MSE and errors.
 PILOT_LOSSES = ("smooth_l1", "mse")
 OUTPUT_CHOICES = (("steering",), ("steering", "throttle"))
@@ -37,16 +40,18 @@ class TrainPilotConfig(StrictModel):
     epochs: int = Field(30, ge=1)
     batch_size: int = Field(64, ge=1)
     lr: float = Field(1e-3, gt=0)
-    #: "cosine": per-step decay from ``lr`` to 0 over ``epochs``; "constant": the seed's.
+    #: "cosine": per-step decay from ``lr`` to 0 over ``epochs``; "constant": the Donkey
+    #: write-up's.
     lr_schedule: Literal["cosine", "constant"] = "cosine"
     weight_decay: float = Field(0.0, ge=0)
     #: Early stopping: stop after ``patience`` epochs without a val loss ``min_delta`` below
     #: the best (DonkeyCar's 5 and 0.0005); 0 disables it.
     patience: int = Field(5, ge=0)
     min_delta: float = Field(0.0005, ge=0)
-    #: mse (the default, DonkeyCar's and the seed's) or smooth_l1 (beta 0.05). Measured on a
-    #: real tub (docs/pilot.md): smooth L1 left a pilot at the constant for epochs, since the
-    #: labels of a real drive are mostly 0 or full lock and an L1-like loss sits at their median.
+    #: mse (the default, DonkeyCar's and the Donkey write-up's) or smooth_l1 (beta 0.05).
+    #: Measured on a real tub (docs/pilot.md): smooth L1 left a pilot at the constant for
+    #: epochs, since the labels of a real drive are mostly 0 or full lock and an L1-like loss
+    #: sits at their median.
     loss: str = "mse"
     #: Random horizontal flip with steering negated. Off by default: a real track is driven
     #: one way round, and mirrored frames are scenes the car never sees with turns it never
@@ -70,7 +75,7 @@ class TrainPilotConfig(StrictModel):
     throttle_range: tuple[float, float] | None = None
     #: ``donkey_categorical``: steering bins over [-1, 1].
     bins: int = Field(15, ge=3)
-    #: ``seed``: a local ResNet18 state-dict file (ImageNet weights); nothing is downloaded.
+    #: ``resnet18``: a local ResNet18 state-dict file (ImageNet weights); nothing is downloaded.
     weights: str | None = None
     seed: int = Field(0, ge=0)
     #: torch device; None: CUDA when present, else the CPU.
@@ -81,6 +86,7 @@ class TrainPilotConfig(StrictModel):
     @field_validator("arch")
     @classmethod
     def _arch(cls, v: str) -> str:
+        v = PILOT_ARCH_ALIASES.get(v, v)
         if v not in PILOT_ARCHS:
             raise ValueError(f"unknown arch {v!r}; choose one of {', '.join(PILOT_ARCHS)}")
         return v

@@ -3,9 +3,10 @@
 Every model's ``forward`` returns the decoded outputs the ONNX graph exports; a categorical
 model also has ``logits`` for its training loss. The architectures (:data:`ARCHS`):
 
-* ``seed``: seed 001's: torchvision ResNet18 at 224x224, the backbone frozen, only ``fc``
-  trained. ImageNet weights only from a local file (``weights``; nothing is downloaded);
-  without one the frozen backbone is random, and the run's metrics say so.
+* ``resnet18`` (older name ``seed``): the Donkey behaviour-cloning write-up's torchvision
+  ResNet18 at 224x224, the backbone frozen, only ``fc`` trained. ImageNet weights only from a
+  local file (``weights``; nothing is downloaded); without one the frozen backbone is random,
+  and the run's metrics say so.
 * ``pilotnet``: NVIDIA's PilotNet (Bojarski et al. 2016): 66x200 input, 5 convs
   (24, 36, 48 5x5 stride 2; 64, 64 3x3), dense 100-50-10.
 * ``donkey``: DonkeyCar's linear pilot: 5 convs (24, 32, 64 5x5 stride 2; 64, 64 3x3), dense
@@ -27,6 +28,7 @@ import torch
 from torch import nn
 
 from edgedrive.errors import UserError
+from edgedrive.learn.pilot.config import PILOT_ARCH_ALIASES
 
 
 @dataclass(frozen=True)
@@ -166,8 +168,8 @@ def build_fast(input_size: tuple[int, int], n_out: int, **_: Any) -> nn.Module:
     return ConvPilot(trunk, input_size, n_out, (64,), dropout=0.1)
 
 
-class SeedResNet(nn.Module):
-    """ResNet18 with a frozen backbone and a trainable ``fc`` (seed 001)."""
+class ResNet18Pilot(nn.Module):
+    """ResNet18 with a frozen backbone and a trainable ``fc`` (the Donkey write-up's)."""
 
     categorical = False
 
@@ -189,7 +191,7 @@ class SeedResNet(nn.Module):
         net.fc = nn.Linear(net.fc.in_features, n_out)
         self.net = net
 
-    def train(self, mode: bool = True) -> SeedResNet:
+    def train(self, mode: bool = True) -> ResNet18Pilot:
         super().train(mode)
         # A frozen backbone keeps its batch-norm statistics too (only fc learns).
         for m in self.net.modules():
@@ -201,10 +203,10 @@ class SeedResNet(nn.Module):
         return self.net(x)
 
 
-def build_seed(
+def build_resnet18(
     input_size: tuple[int, int], n_out: int, weights: str | Path | None = None, **_: Any
 ) -> nn.Module:
-    return SeedResNet(n_out, weights)
+    return ResNet18Pilot(n_out, weights)
 
 
 ARCHS: dict[str, ArchInfo] = {
@@ -216,16 +218,18 @@ ARCHS: dict[str, ArchInfo] = {
                                    build_donkey_categorical,
                                    "DonkeyCar's trunk, steering in 15 bins, 160x120"),
     "pilotnet": ArchInfo("pilotnet", (200, 66), 0.0, build_pilotnet, "NVIDIA PilotNet, 200x66"),
-    "seed": ArchInfo("seed", (224, 224), 0.0, build_seed,
-                     "seed 001: ResNet18, frozen backbone, fc only, 224x224", imagenet_norm=True),
+    "resnet18": ArchInfo("resnet18", (224, 224), 0.0, build_resnet18,
+                         "the Donkey write-up's ResNet18, frozen backbone, fc only, 224x224",
+                         imagenet_norm=True),
 }  # fmt: skip
 DEFAULT_ARCH = "fast"
 
 
 def arch_info(name: str) -> ArchInfo:
-    """An architecture by name; an unknown name lists the choices."""
+    """An architecture by name (or an older name in ``PILOT_ARCH_ALIASES``, as checkpoints
+    written before the rename say ``seed``); an unknown name lists the choices."""
     try:
-        return ARCHS[name]
+        return ARCHS[PILOT_ARCH_ALIASES.get(name, name)]
     except KeyError:
         raise UserError(f"unknown pilot arch {name!r}; choose one of {', '.join(ARCHS)}") from None
 

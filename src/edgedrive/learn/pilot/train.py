@@ -7,7 +7,7 @@
   from learning, docs/pilot.md), photometric changes (``photometric``): brightness
   x0.25..1.6, contrast x0.6..1.4, a per-channel colour cast x0.85..1.15 and pixel noise (std
   0..6 of 255), and random soft-edged shadows drawn on the image (``shadows``, p = 0.5).
-* Loss: MSE (the default; DonkeyCar's and the seed's) or smooth L1 (beta 0.05) on the
+* Loss: MSE (the default; DonkeyCar's and the Donkey write-up's) or smooth L1 (beta 0.05) on the
   normalised outputs;
   ``donkey_categorical`` trains steering with cross-entropy over its bins instead.
 * Adam with a cosine decay over ``epochs`` (or ``lr_schedule="constant"``); the epoch with
@@ -50,7 +50,7 @@ METRICS_NAME = "metrics.json"
 PLOT_NAME = "loss.png"
 #: smooth L1's beta, normalised units: quadratic within 0.05 of the label (2.5 % of the range).
 SMOOTH_L1_BETA = 0.05
-#: Normalisation of the own architectures' inputs (the seed's ResNet18 uses ImageNet's).
+#: Normalisation of the own architectures' inputs (``resnet18`` uses ImageNet's).
 PLAIN_MEAN = (0.5, 0.5, 0.5)
 PLAIN_STD = (0.25, 0.25, 0.25)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -325,13 +325,13 @@ def _train_pilot(
     options: dict[str, Any] = {}
     if cfg.arch == "donkey_categorical":
         options["bins"] = cfg.bins
-    if cfg.arch == "seed" and cfg.weights:
+    if cfg.arch == "resnet18" and cfg.weights:
         options["weights"] = cfg.weights
     model = build_pilot(cfg.arch, (spec.input_width, spec.input_height), len(spec.outputs),
                         **options)  # fmt: skip
-    if cfg.arch == "seed" and not getattr(model, "pretrained", False):
+    if cfg.arch == "resnet18" and not getattr(model, "pretrained", False):
         notes.append(
-            "seed: no ImageNet weights on this machine (none given with weights:), so the "
+            "resnet18: no ImageNet weights on this machine (none given with weights:), so the "
             "frozen ResNet18 backbone is random and only fc trains"
         )
     model.to(dev)
