@@ -25,7 +25,9 @@ from edgedrive.perception.selfcheck import SelfCheckError
 from edgedrive.perception.yolo_onnx import ModelFormatError
 from edgedrive.ros.context import RosUnavailableError
 
-BUG_LINE = "edgedrive eval: unexpected error (a bug): please report it with the traceback below"
+BUG_LINE = (
+    "edgedrive eval signs: unexpected error (a bug): please report it with the traceback below"
+)
 
 
 def _eval_signs(out: Path, *extra: str) -> list[str]:
@@ -57,7 +59,7 @@ def test_user_error_is_one_line_exit_1(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(_eval_signs(out)) == 1  # neither --data nor --world
     err = capsys.readouterr().err
     assert err == (
-        "edgedrive eval: error: give --data DATASET (offline) or --world WORLD (closed loop), "
+        "edgedrive eval signs: error: give --data DATASET (offline) or --world WORLD (closed loop), "
         "not both\n"
     )
     assert not out.exists()
@@ -82,7 +84,7 @@ def test_user_errors_print_the_message(
     monkeypatch.setattr(cli_signs, "_cmd_eval_signs", fails)
     assert main(_eval_signs(tmp_path / "out")) == code
     err = capsys.readouterr().err
-    assert err == f"edgedrive eval: error: {exc}\n"
+    assert err == f"edgedrive eval signs: error: {exc}\n"
 
 
 @pytest.mark.parametrize("exc", [ValueError("an internal contract"), KeyError("missing")])
@@ -139,7 +141,7 @@ def test_command_user_error_has_no_traceback(tmp_path: Path) -> None:
     assert r.returncode == 1
     assert "Traceback" not in r.stderr
     assert r.stderr.strip().splitlines() == [
-        "edgedrive eval: error: give --data DATASET (offline) or --world WORLD (closed loop), "
+        "edgedrive eval signs: error: give --data DATASET (offline) or --world WORLD (closed loop), "
         "not both"
     ]
 

@@ -98,7 +98,7 @@ def test_export_line_of_a_foreign_pt_exits_1_and_leaves_nothing(tmp_path, capsys
         path, expect = files[name]
         assert main(["export", "line", "--checkpoint", str(path), "--out", str(out)]) == 1
         err = capsys.readouterr().err
-        assert err.startswith("edgedrive export: error: ") and expect in err, (name, err)
+        assert err.startswith("edgedrive export line: error: ") and expect in err, (name, err)
         assert not (tmp_path / "out").exists()
 
 

@@ -18,6 +18,7 @@ import pytest
 
 import edgedrive.data.importers.pickle_index as importers
 from edgedrive.cli import main
+from edgedrive.cli import main as cli
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH
 from edgedrive.data.dataset import (
     HEADER_FILE,
@@ -38,7 +39,7 @@ from edgedrive.data.importers import (
     load_data_pickle,
     parse_xy_name,
 )
-from edgedrive.data.inspect import info, main_info, validate
+from edgedrive.data.inspect import info, validate
 
 UID = "0e6f6c1a-0000-1000-8000-000000000001"
 DEEP = "[" * 100_000
@@ -100,7 +101,7 @@ def test_a_lying_header_is_caught_by_export_info_and_load(tmp_path: Path, capsys
         export_yolo(root, tmp_path / "yolo")
     assert not (tmp_path / "yolo").exists()
     assert reasons(info(root).problems) == {"wrong_size": 2}
-    assert main_info(root) == 1
+    assert cli(["dataset", "info", str(root)]) == 1
     assert "PROBLEMS: 2 images (wrong_size 2)" in capsys.readouterr().out
     ds = Dataset.open(root)
     with pytest.raises(ImageFileError, match=r"600x300 px but samples.jsonl line 1 .* 300x150"):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 import shutil
 import uuid
@@ -13,15 +12,13 @@ import numpy as np
 import pytest
 import yaml
 
+from edgedrive.cli import main as cli
 from edgedrive.contract import CROP_HEIGHT, CROP_WIDTH
 from edgedrive.data.dataset import SAMPLES_FILE, Dataset, DatasetWriter
 from edgedrive.data.inspect import (
     detect_format,
     format_info,
     info,
-    main_info,
-    main_preview,
-    main_validate,
     preview,
     text_histogram,
     validate,
@@ -68,14 +65,13 @@ def reasons(report) -> dict[str, list[str]]:
     return out
 
 
-def test_a_good_dataset_validates(line_ds: Path) -> None:
+def test_a_good_dataset_validates(line_ds: Path, capsys) -> None:
     report = validate(line_ds)
     assert report.fmt == "edgedrive" and report.ok and report.checked == 3
-    buf = io.StringIO()
-    assert main_validate(line_ds, out=buf) == 0 and "OK" in buf.getvalue()
+    assert cli(["dataset", "validate", str(line_ds)]) == 0 and "OK" in capsys.readouterr().out
 
 
-def test_corrupt_and_truncated_images_are_decoded_and_caught(line_ds: Path) -> None:
+def test_corrupt_and_truncated_images_are_decoded_and_caught(line_ds: Path, capsys) -> None:
     ds = Dataset.open(line_ds)
     corrupt, truncated = ds.image_path(ds[0]), ds.image_path(ds[1])
     corrupt.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg" * 4)
@@ -84,9 +80,9 @@ def test_corrupt_and_truncated_images_are_decoded_and_caught(line_ds: Path) -> N
     report = validate(line_ds)
     r = reasons(report)
     assert r["corrupt_image"] == [str(corrupt)] and r["truncated_image"] == [str(truncated)]
-    buf = io.StringIO()
-    assert main_validate(line_ds, out=buf) == 1
-    assert str(corrupt) in buf.getvalue() and str(truncated) in buf.getvalue()
+    assert cli(["dataset", "validate", str(line_ds)]) == 1
+    out = capsys.readouterr().out
+    assert str(corrupt) in out and str(truncated) in out
 
 
 def test_missing_image_and_label_outside_image(line_ds: Path) -> None:
@@ -170,7 +166,7 @@ def test_validate_xy_folder_directly(tmp_path: Path) -> None:
     r = reasons(validate(src))
     assert set(r) == {"duplicate_id", "bad_name", "label_outside_image", "corrupt_image"}
     assert r["bad_name"] == [str(src / "xy_12_oops.jpg")]
-    assert main_validate(src, out=io.StringIO()) == 1
+    assert cli(["dataset", "validate", str(src)]) == 1
 
 
 def test_validate_yolo_folder_directly(tmp_path: Path) -> None:
@@ -196,7 +192,7 @@ def test_validate_yolo_folder_directly(tmp_path: Path) -> None:
     assert report.checked == 1
 
 
-def test_info_counts_and_histograms(line_ds: Path, tmp_path: Path) -> None:
+def test_info_counts_and_histograms(line_ds: Path, tmp_path: Path, capsys) -> None:
     inf = info(line_ds)
     assert inf.num_samples == 3 and inf.per_split["val"] == 1
     assert inf.per_session == {"a": ("train", 2), "b": ("val", 1)} or inf.per_session["b"] == (
@@ -213,9 +209,9 @@ def test_info_counts_and_histograms(line_ds: Path, tmp_path: Path) -> None:
         and b.class_counts["left_Uturn"] == 1
         and b.class_counts["bump"] == 0
     )
-    buf = io.StringIO()
-    assert main_info(tmp_path / "b", out=buf) == 0 and "stop" in buf.getvalue()
-    assert main_info(tmp_path / "nope", out=io.StringIO()) == 1
+    assert cli(["dataset", "info", str(tmp_path / "b")]) == 0 and "stop" in capsys.readouterr().out
+    assert cli(["dataset", "info", str(tmp_path / "nope")]) == 1
+    assert "nope" in capsys.readouterr().err
 
 
 def test_text_histogram_bars_scale_with_counts() -> None:
@@ -236,7 +232,10 @@ def test_preview_draws_the_point_and_boxes(line_ds: Path, tmp_path: Path) -> Non
     assert bs.shape == (150 + 16, 600, 3)
     b, g, r = (int(v) for v in bs[36, 10])  # left edge of the stop box (x1=10, y mid)
     assert g > 150 and r < 80
-    assert main_preview(line_ds, tmp_path / "p.png", 2, out=io.StringIO()) == 0
+    assert (
+        cli(["dataset", "preview", str(line_ds), "--out", str(tmp_path / "p.png"), "-n", "2"]) == 0
+    )
+    assert (tmp_path / "p.png").is_file()
 
 
 @pytest.mark.parametrize("size", [(CROP_WIDTH, CROP_HEIGHT), (224, 224)])

@@ -124,6 +124,15 @@ def _redact(err: BaseException | str) -> str:
     return redact(str(err))
 
 
+def _verb_name(args: argparse.Namespace) -> str:
+    """The verb as typed, with its group's sub-verb (``dataset validate``, ``eval signs``)."""
+    from edgedrive.cli.common import GROUPS
+
+    dest = GROUPS[args.verb][1] if args.verb in GROUPS else None
+    sub = getattr(args, dest, None) if dest else None
+    return f"{args.verb} {sub}" if sub else str(args.verb)
+
+
 def _main(argv: Sequence[str] | None) -> int:
     """Run the verb. A :class:`UserError` or one of :data:`USER_OS_ERRORS` prints its message
     (exit 2 for a config, 1 otherwise); any other exception is a bug: one line says so on
@@ -141,10 +150,10 @@ def _main(argv: Sequence[str] | None) -> int:
         with removed_on_failure(*(outputs(args) if outputs else [])):
             return int(args.func(args))
     except ConfigError as err:
-        print(f"edgedrive {args.verb}: error: {_redact(err)}", file=sys.stderr)
+        print(f"edgedrive {_verb_name(args)}: error: {_redact(err)}", file=sys.stderr)
         return 2
     except (UserError, *USER_OS_ERRORS) as err:
-        print(f"edgedrive {args.verb}: error: {_redact(err)}", file=sys.stderr)
+        print(f"edgedrive {_verb_name(args)}: error: {_redact(err)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -153,7 +162,7 @@ def _main(argv: Sequence[str] | None) -> int:
         raise
     except Exception:
         print(
-            f"edgedrive {args.verb}: unexpected error (a bug): please report it with the "
+            f"edgedrive {_verb_name(args)}: unexpected error (a bug): please report it with the "
             "traceback below",
             file=sys.stderr,
         )

@@ -115,15 +115,26 @@ def _cmd_dataset_build(a: argparse.Namespace) -> int:
     return 0
 
 
+def _readable(err: Exception) -> UserError:
+    """A dataset that cannot be read at all, as the user's error (the message names the file)."""
+    return UserError(str(err))
+
+
 def _cmd_dataset_info(a: argparse.Namespace) -> int:
-    from edgedrive.data.inspect import main_info
+    """Prints the summary; exit 1 when an image's header disagrees with the index (PROBLEMS)."""
+    from edgedrive.data.inspect import format_info, info
     from edgedrive.storage.paths import input_dataset
 
-    return main_info(input_dataset(a.path))
+    try:
+        inf = info(input_dataset(a.path))
+    except (ValueError, FileNotFoundError) as err:
+        raise _readable(err) from None
+    print(format_info(inf))
+    return 1 if inf.problems else 0
 
 
 def _cmd_dataset_preview(a: argparse.Namespace) -> int:
-    from edgedrive.data.inspect import main_preview
+    from edgedrive.data.inspect import preview
 
     # OpenCV picks the image format by the file name and fails without one it knows.
     if Path(a.out).suffix.lower() != ".png":
@@ -133,14 +144,25 @@ def _cmd_dataset_preview(a: argparse.Namespace) -> int:
 
     src = input_dataset(a.path)
     with output_file(a.out) as out:
-        return main_preview(src, out, n=a.n, split=a.split)
+        try:
+            preview(src, out, a.n, split=a.split)
+        except ValueError as err:
+            raise _readable(err) from None
+    print(f"wrote {a.out}")
+    return 0
 
 
 def _cmd_dataset_validate(a: argparse.Namespace) -> int:
-    from edgedrive.data.inspect import main_validate
+    """Prints the summary with every offending file; exit 0 when valid, else 1."""
+    from edgedrive.data.inspect import validate
     from edgedrive.storage.paths import input_dataset
 
-    return main_validate(input_dataset(a.path), fmt=a.format, progress=True)
+    try:
+        report = validate(input_dataset(a.path), a.format, progress=True)
+    except (ValueError, FileNotFoundError) as err:
+        raise _readable(err) from None
+    print(report.summary())
+    return 0 if report.ok else 1
 
 
 def _cmd_dataset_import(a: argparse.Namespace) -> int:

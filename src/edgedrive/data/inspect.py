@@ -1,19 +1,18 @@
 """Dataset inspection: ``info`` (counts and label histograms), ``preview`` (a contact sheet with
 the labels drawn) and ``validate`` (every offending file with its reason).
 
-Each returns data; the ``main_*`` functions print a human summary and return a process exit
-code, for the CLI's ``edgedrive dataset info|preview|validate``. ``validate`` works on edgedrive
-datasets and directly on ``xy_`` and YOLO folders (it runs the importers' parsers without writing).
+Each returns data (or raises, naming the file); ``edgedrive dataset info|preview|validate``
+(``cli/data.py``) prints them and picks the exit code. ``validate`` works on edgedrive datasets
+and directly on ``xy_`` and YOLO folders (it runs the importers' parsers without writing).
 """
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import cv2
 import numpy as np
@@ -240,25 +239,6 @@ def format_info(inf: DatasetInfo) -> str:
     return "\n".join(out)
 
 
-def _error(verb: str, err: Exception, stream: TextIO | None) -> int:
-    """Print ``edgedrive dataset VERB: error: ...`` on ``stream`` (default: stderr); returns 1."""
-    print(f"edgedrive dataset {verb}: error: {err}", file=stream or sys.stderr)
-    return 1
-
-
-def main_info(path: str | Path, out: TextIO | None = None, err: TextIO | None = None) -> int:
-    """Print :func:`format_info` of ``path`` on ``out``; returns 0, or 1 when the dataset
-    cannot be read (the error on ``err``, default stderr) or an image's header disagrees with
-    the index (listed under PROBLEMS)."""
-    out = out or sys.stdout
-    try:
-        inf = info(path)
-    except (ValueError, FileNotFoundError) as e:
-        return _error("info", e, err)
-    print(format_info(inf), file=out)
-    return 1 if inf.problems else 0
-
-
 # --------------------------------------------------------------------------------------------
 # preview
 # --------------------------------------------------------------------------------------------
@@ -431,25 +411,6 @@ def contact_sheet(
     return out
 
 
-def main_preview(
-    path: str | Path,
-    out_png: str | Path,
-    n: int = 16,
-    split: str | None = None,
-    out: TextIO | None = None,
-    err: TextIO | None = None,
-) -> int:
-    """Write the contact sheet and print where; returns 0, or 1 on error (printed on ``err``,
-    default stderr)."""
-    out = out or sys.stdout
-    try:
-        p = preview(path, out_png, n, split=split)
-    except (ValueError, OSError) as e:
-        return _error("preview", e, err)
-    print(f"wrote {p}", file=out)
-    return 0
-
-
 # --------------------------------------------------------------------------------------------
 # validate
 # --------------------------------------------------------------------------------------------
@@ -616,24 +577,3 @@ def validate(
     else:
         raise UserError(f"unknown format {fmt!r}; expected auto, edgedrive, xy or yolo")
     return report
-
-
-def main_validate(
-    path: str | Path,
-    fmt: str = "auto",
-    out: TextIO | None = None,
-    decode: bool = True,
-    err: TextIO | None = None,
-    progress: bool = False,
-) -> int:
-    """Print the validation summary with every offending file; returns 0 when valid, else 1.
-
-    A folder that cannot be validated at all is an error on ``err`` (default stderr).
-    """
-    out = out or sys.stdout
-    try:
-        report = validate(path, fmt, decode=decode, progress=progress)
-    except (ValueError, FileNotFoundError) as e:
-        return _error("validate", e, err)
-    print(report.summary(), file=out)
-    return 0 if report.ok else 1
