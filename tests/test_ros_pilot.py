@@ -122,15 +122,15 @@ def test_pilot_drives_in_local_follows_the_human_in_user_and_stops_on_every_faul
         params = AsyncParameterClient(h.node, "/pilot")
         assert params.wait_for_services(timeout_sec=10)
         fut = params.set_parameters([Parameter("mode", value="user")])
+        assert h.spin_until(fut.done, 30, both) and fut.result().results[0].successful
         h.spin(1.0, both)
-        assert fut.done() and fut.result().results[0].successful
         recent = last_since(time.monotonic() - 0.3)
         assert recent and all(
             c == Twist(pytest.approx(0.4 * MAX_LINEAR), pytest.approx(-0.5 * MAX_ANGULAR))
             for c in recent
         ), recent
         bad = params.set_parameters([Parameter("mode", value="autopilot")])
-        h.spin(0.5, both)
+        assert h.spin_until(bad.done, 30, both)
         result = bad.result().results[0]
         assert not result.successful and "local_angle" in result.reason
         assert states[-1]["mode"] == "user"
@@ -518,9 +518,9 @@ def test_estop_stops_the_pilot_at_once_in_every_mode_holds_and_releases(tmp_path
         assert params.wait_for_services(timeout_sec=10)
         for mode in ("local", "local_angle", "user", "local", "local"):
             fut = params.set_parameters([Parameter("mode", value=mode)])
+            assert h.spin_until(fut.done, 30, both) and fut.result().results[0].successful
             t = time.monotonic()
             h.spin(0.5, both)
-            assert fut.done() and fut.result().results[0].successful
             driving = since(t + 0.2)
             assert driving and all(c.throttle > 0.2 for c in driving), (mode, driving[-3:])
             h.spin(0.15, hum)  # no frame from here on: the pilot has no reason to publish
