@@ -1,4 +1,4 @@
-# A Donkey car's camera, seed 001's robot: DonkeyCar's default 160x120 frames (a wide-angle
+# A Donkey car's camera (the Donkey write-up's): DonkeyCar's default 160x120 frames (a wide-angle
 # Raspberry Pi camera) at 20 Hz, DonkeyCar's loop rate, on a mast above the front axle and
 # pitched down so that the floor from about 0.3 m ahead to the horizon is in view.
 name: donkey_160x120

@@ -64,17 +64,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Record simulator data under training conditions, train the fast default line "
         "model, export ONNX and INT8, drive the test track in closed loop under held-out "
         "conditions, and compare the INT8 CNN with a threshold baseline. Writes report.md, "
-        "results.json and the models under --out. `edgedrive demo signs` is seed 002's "
-        "scenario: sign data from the simulator, the detector trained for a fixed budget of "
-        "steps (about 15 minutes idle), the closed-loop sign scenarios and course.",
+        "results.json and the models under --out. `edgedrive demo signs` is the TurtleBot 4 "
+        "sign course's scenario: sign data from the simulator, the detector trained for a fixed "
+        "budget of steps (about 15 minutes idle), the closed-loop sign scenarios and course.",
     )
     s.add_argument(
         "scenario",
         nargs="?",
         default="line",
         choices=["line", "signs", "pilot"],
-        help="line: seed 000's CNN line follower against a threshold; signs: seed 002's "
-        "sign detector and controller; pilot: seed 001's behaviour cloning with DAgger",
+        help="line: the OriginBot CNN line follower against a threshold; signs: the TurtleBot 4 "
+        "course's sign detector and controller; pilot: the Donkey car's behaviour cloning with "
+        "DAgger",
     )
     s.add_argument(
         "--out",

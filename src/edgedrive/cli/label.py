@@ -130,7 +130,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = c.verb(
         sub,
         "label",
-        "label frames in the browser: line points (seed 000), sign boxes (seed 002), review",
+        "label frames in the browser: line points (OriginBot), sign boxes (TurtleBot 4), review",
         "edgedrive label runs/frames --out runs/labelled --mode point\n"
         "edgedrive label runs/signs_photos --out runs/signs_ds --mode box\n"
         "edgedrive label runs/ds --out runs/reviewed --mode review "

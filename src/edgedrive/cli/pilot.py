@@ -1,4 +1,4 @@
-"""Pilot verbs (seed 001, behaviour cloning): ``train pilot`` and ``export pilot``."""
+"""Pilot verbs (the Donkey car's behaviour cloning): ``train pilot`` and ``export pilot``."""
 
 from __future__ import annotations
 
@@ -188,7 +188,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = verb(
         group(sub, "train"),
         "pilot",
-        "train a driving pilot (image -> steering, throttle) on drive datasets (seed 001)",
+        "train a driving pilot (image -> steering, throttle) on drive datasets (the Donkey car)",
         "edgedrive train pilot --data runs/drive --arch fast --outputs steering,throttle "
         "--out runs/pilot\n"
         "edgedrive train pilot --data runs/donkey_real:3 --data runs/drive_sim:1 --out runs/mix\n"

@@ -82,7 +82,7 @@ def _register_train_signs(sub: argparse._SubParsersAction) -> None:
     s = verb(
         group(sub, "train"),
         "signs",
-        "train the road-sign detector on your boxes dataset(s) (seed 002)",
+        "train the road-sign detector on your boxes dataset(s) (the TurtleBot 4 sign course)",
         "edgedrive train signs --data runs/photos_ds --box-steps 3200 --out runs/signs\n"
         "edgedrive train signs --data runs/photos_ds,runs/demo_signs/data --out runs/signs\n"
         "edgedrive train signs --data runs/photos_ds --out runs/signs --resume\n"

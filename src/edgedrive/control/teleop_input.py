@@ -25,7 +25,7 @@ class DriveMode(StrEnum):
 
 
 class TeleopAction(StrEnum):
-    """Discrete requests from a device's buttons (the seed's PS3 buttons and the page's)."""
+    """Discrete requests from a device's buttons (the Donkey car's PS3 buttons and the page's)."""
 
     RECORD_START = "record_start"
     RECORD_STOP = "record_stop"

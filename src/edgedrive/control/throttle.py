@@ -29,7 +29,7 @@ def _check_unit(name: str, value: float, low: float = -1.0) -> float:
 
 
 class ConstantThrottle:
-    """The same throttle whatever the steering (seed 001 drove this way); 0 on NaN steering."""
+    """The same throttle whatever the steering (as the Donkey car drove); 0 on NaN steering."""
 
     def __init__(self, value: float) -> None:
         self.value = _check_unit("ConstantThrottle value", value)

@@ -158,7 +158,8 @@ def plan_bags(
                     "frames from the simulator's ground truth, and edgedrive has no labelling "
                     "tool for robot frames yet. What works on a robot's bag today: `--task "
                     "drive` (labels from the recorded commands, --cmd-topic); or label the "
-                    "frames with seed 000's click tool, which writes xy_<x>_<y>_<uuid>.jpg "
+                    "frames with the OriginBot write-up's click tool, which writes "
+                    "xy_<x>_<y>_<uuid>.jpg "
                     "folders, and `edgedrive dataset import xy FOLDER`"
                 )
             if topics[TRUTH_TOPIC]["type"] != GROUND_TRUTH:

@@ -7,7 +7,7 @@ controller turns its estimate into a Twist; the ground truth is only read to sco
 When a lap fails
 ----------------
 A lap attempt fails when the robot strays more than ``off_track_m`` (default 0.15 m, about where
-the line leaves the seed camera's view at the bottom of the crop) from the line — an
+the line leaves the OriginBot camera's view at the bottom of the crop) from the line — an
 *off-track event* — or when it makes less than 1 cm of progress along the line for
 ``stall_timeout_s`` (default 5 s) — a *stop event*. The robot is then put back on the line at the
 start pose (a fresh appearance sample of the same condition), and the next lap begins.

@@ -52,7 +52,7 @@ from edgedrive.errors import UserError
 
 REPORT_FILE = "report.json"
 PLOT_FILES = ("timeseries.png", "scatter.png", "xcorr.png")
-QUEUE_SIZE = 10  # seed 001's ApproximateTimeSynchronizer
+QUEUE_SIZE = 10  # the Donkey write-up's ApproximateTimeSynchronizer
 SLOP_S = 0.2
 
 

@@ -1,6 +1,6 @@
 """A live ROS 2 camera topic as a labelling source: Enter (or g) grabs the current frame.
 
-As seed 000's annotator does: the PC subscribes to the robot's ``image_raw`` and each grab
+As the OriginBot annotator does: the PC subscribes to the robot's ``image_raw`` and each grab
 takes the newest frame. A frame older than :data:`STALE_S` is not grabbed (the camera may have
 stopped: the page says so instead of labelling an old picture twice). The subscription runs in
 a thread in its own context from :func:`edgedrive.ros.context.ros_context` (discovery kept on

@@ -7,7 +7,7 @@ path leaving the root is listed as a problem, never read). A file that is not a 
 (corrupt, truncated, not an image at all) is listed with its reason and skipped: at listing
 when its header already fails, else when it is first loaded.
 
-Point mode works on the seed's camera frame, 960x544 px, whose crop rows 160..384 become the
+Point mode works on the OriginBot camera frame, 960x544 px, whose crop rows 160..384 become the
 dataset image (``crop_top`` = 160), or on frames that already are the 960x224 crop
 (``crop_top`` = 0). Pixel coordinates are image px, x right, y down.
 """

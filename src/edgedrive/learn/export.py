@@ -1,10 +1,10 @@
-"""Export a line checkpoint to ONNX with the seed's interface, and check it against torch.
+"""Export a line checkpoint to ONNX with the OriginBot interface, and check it against torch.
 
 The graph has one input ``contract.ONNX_INPUT_NAME`` (float32 (1, 3, H, W), normalized RGB as
 ``edgedrive.perception.preprocess.normalize`` makes it) and one output
-``contract.ONNX_OUTPUT_NAME`` (float32 (1, 2) = the seed's normalized (xn, yn)).
+``contract.ONNX_OUTPUT_NAME`` (float32 (1, 2) = the write-up's normalized (xn, yn)).
 
-It uses the TorchScript exporter (``dynamo=False``) because the vendor toolchain of the seed's
+It uses the TorchScript exporter (``dynamo=False``) because the vendor toolchain of the OriginBot's
 board reads opset 10/11 and the dynamo exporter starts at opset 18. The input spec, label
 convention and model name are written into ``metadata_props`` so the runtime reads the input
 size and normalization from the file instead of guessing it.
@@ -174,7 +174,7 @@ def export_onnx(
     opset: int = LINE_ONNX_OPSET,
     check: bool = True,
 ) -> Path:
-    """Export a checkpoint (``model.pt``) to ONNX at ``opset`` (11 = the seed's) and verify it.
+    """Export a checkpoint (``model.pt``) to ONNX at ``opset`` (11: the OriginBot's) and verify it.
 
     The check (``check=True``) compares ONNX Runtime with torch on random inputs and raises
     :class:`ExportMismatchError` on a mismatch; the file is then not left at ``out_path``.

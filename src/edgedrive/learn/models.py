@@ -1,11 +1,12 @@
 """Line-point regression models and their checkpoint format.
 
-Every model maps a normalized RGB image (N, 3, H, W) to the seed's normalized line point
+Every model maps a normalized RGB image (N, 3, H, W) to the OriginBot normalized line point
 (N, 2) = (xn, yn) (``edgedrive.contract.crop_to_norm``). A model is registered by name with the
 :class:`~edgedrive.perception.preprocess.InputSpec` it is trained and deployed at, and the
 checkpoint stores that spec, so export and runtime never guess the input size.
 
-* ``resnet18``: the seed's network: torchvision ResNet18, ``fc -> 2``, 224x224 input.
+* ``resnet18`` (older name ``seed``): the OriginBot write-up's network: torchvision
+  ResNet18, ``fc -> 2``, 224x224 input.
 * ``linecnn`` (alias ``fast``): a 5-layer CNN at 160x64 chosen by measurement (docs/models.md)
   with a per-column heatmap head: the backbone keeps 40 columns (stride 4 across, 16 down), a
   score per column, a soft-argmax over the columns for x and a small refinement (x offset, y)
@@ -78,11 +79,11 @@ class LineCNN(nn.Module):
     becomes a C x 4 x 40 map: one column per 4 input columns (24 frame px). Head:
 
     * a (4 x 1) conv scores each column; p = softmax over the columns;
-    * x_coarse = sum_j p_j * g_j, g_j the normalized x of column j's centre (the seed's xn);
+    * x_coarse = sum_j p_j * g_j, g_j the normalized x of column j's centre (the write-up's xn);
     * the map's column features pooled with p feed a linear layer giving (dx, yn): a sub-column
       offset (and the image edges beyond the outer column centres) and the label's row.
 
-    Output (N, 2) = (x_coarse + dx, yn), the seed's normalized point.
+    Output (N, 2) = (x_coarse + dx, yn), the write-up's normalized point.
 
     The decode is written with ReduceMax, Sub, Exp, ReduceSum, Div, Max and Min only, no
     Softmax, Mul, Add, Concat or Clip, because ONNX Runtime's static INT8 quantizer puts an 8-bit Q/DQ pair after
@@ -107,7 +108,7 @@ class LineCNN(nn.Module):
         self.refine = nn.Linear(ch * h, 2)  # (-K dx, -yn) from the attended column
         nn.init.zeros_(self.refine.weight)  # start from the plain soft-argmax, yn = 0
         nn.init.zeros_(self.refine.bias)
-        # Column j's centre in the seed's xn: the input spans xn -1..1, so (j + 0.5) / w * 2 - 1.
+        # Column j's centre in xn: the input spans xn -1..1, so (j + 0.5) / w * 2 - 1.
         g = (torch.arange(w, dtype=torch.float32) + 0.5) / w * 2 - 1
         # Row 0 divides by 1/(g + 1) (a multiply by the positive g + 1, as a Div); row 1 by 1,
         # giving sum(e)/sum(e) = 1, so subtracting (1, 1) yields (x_coarse, 0) with no Concat.
@@ -135,7 +136,7 @@ class LineCNN(nn.Module):
 
 
 def _build_resnet18(spec: InputSpec, weights: str | Path | None = None) -> nn.Module:
-    """The seed's ResNet18 with ``fc -> 2``; ``weights`` is an optional local state-dict file.
+    """The OriginBot ResNet18 with ``fc -> 2``; ``weights`` is an optional local state-dict file.
 
     The local file (e.g. torchvision's ImageNet ``resnet18-*.pth`` if the user has it) is loaded
     with ``weights_only=True``; its ``fc.*`` entries are dropped because the head here has 2

@@ -50,7 +50,7 @@ from edgedrive.perception.selfcheck import (
 #: The accuracy gate (960x544 frame px).
 GATE_MAX_MEAN_PX = 2.0
 GATE_MAX_P95_PX = 5.0
-#: Calibration images to use by default (the seed's toolchain asks for 20..100).
+#: Calibration images to use by default (the OriginBot's X3 toolchain asks for 20..100).
 DEFAULT_CALIBRATION = 100
 #: Reference frames stored for the runtime's self-check (perception.selfcheck): the gate frames
 #: that drifted most from FP32 (the most sensitive to other arithmetic) and evenly spread ones.

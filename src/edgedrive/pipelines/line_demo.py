@@ -1,10 +1,10 @@
-"""The main job, ``edgedrive demo``: seed 000's claim tested end to end in the simulator.
+"""The main job, ``edgedrive demo``: the OriginBot line follower's claim tested end to end.
 
 1. record simulator bags under the training conditions (the wandering expert, labels from ground
    truth);
 2. build the line dataset from the bags (sessions split, never frames);
 3. train the fast default model;
-4. export ONNX (opset 11, the seed's) and the INT8 model, through the accuracy gate;
+4. export ONNX (opset 11, the OriginBot write-up's) and the INT8 model, through the accuracy gate;
 5. drive the built-in test track in closed loop under conditions the model never saw;
 6. compare the INT8 CNN with the threshold baseline (tuned once on nominal light),
 and write ``report.md`` with the plots and ``results.json`` (the ``edgedrive eval`` schema).
@@ -289,7 +289,8 @@ def write_report(out: Path, s: dict, metrics: dict, latency_md: str) -> Path:
     )
     text = f"""# edgedrive demo: does a CNN follow the line where a tuned threshold fails?
 
-{smoke}Seed 000 claims that a CNN that regresses the line's position follows the line under lighting
+{smoke}The OriginBot write-up claims that a CNN that regresses the line's position follows the
+line under lighting
 changes that break a threshold. Here both drive the same track in closed loop, in the simulator,
 under lighting conditions the CNN never saw in training ({", ".join(s["plan"]["eval_conditions"])}).
 The baseline's threshold was tuned once on nominal light, as a user would. Both use the same

@@ -1,4 +1,4 @@
-"""``edgedrive demo signs``: seed 002 end to end in the simulator.
+"""``edgedrive demo signs``: the TurtleBot 4 sign course end to end in the simulator.
 
 1. build the sign-detection data from simulator scenes (:mod:`edgedrive.data.sign_data`):
    train/val scenes under training conditions, test scenes under held-out conditions; export it
@@ -39,7 +39,7 @@ QUICK_STEPS = (100, 200)
 #: and is recorded in the report, it is not the budget.
 QUICK_MAX_TRAIN_S = 480.0
 FULL_MAX_TRAIN_S = 7200.0
-DETECT_EVERY = 3  # the detector runs at 10 Hz on the 30 Hz camera (the seed's YOLO: ~2-5 Hz)
+DETECT_EVERY = 3  # the detector runs at 10 Hz on the 30 Hz camera (the write-up's YOLO: ~2-5 Hz)
 
 
 class _TimedDetector:
@@ -78,7 +78,7 @@ def run_signs_demo(
     model: str | Path | None = None,
     data: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run the seed-002 pipeline into ``out``; returns the summary written to results.json.
+    """Run the sign-course pipeline into ``out``; returns the summary written to results.json.
 
     ``model`` and ``data`` (an ONNX detector, edgedrive's or an Ultralytics export, and a sign
     dataset, e.g. the one it was trained on) skip
@@ -374,12 +374,13 @@ def write_signs_report(out: Path, s: dict[str, Any]) -> Path:
         )
     else:
         how = f"`{arch}` (docs/detector.md)."
-    text = f"""# edgedrive demo signs: seed 002 in the simulator{" (quick)" if s["quick"] else ""}
+    quick = " (quick)" if s["quick"] else ""
+    text = f"""# edgedrive demo signs: the TurtleBot 4 sign course in the simulator{quick}
 
-Seed 002: a TurtleBot 4 detects ten road signs with a camera (300x150 px), acts on them (bump:
-slow; turns of 90 and 180 deg; speed signs 0.1/0.2/0.35 m/s; stop; straight) and stops for
-obstacles seen by its lidar (+-45 deg, 0.4 m). Here the detector is trained on simulator scenes
-and evaluated on **held-out scenes under held-out lighting** ({", ".join(d.get("conditions", {}).get("test", []))}),
+The TurtleBot 4 sign course: a TurtleBot 4 detects ten road signs with a camera (300x150 px),
+acts on them (bump: slow; turns of 90 and 180 deg; speed signs 0.1/0.2/0.35 m/s; stop;
+straight) and stops for obstacles seen by its lidar (+-45 deg, 0.4 m). Here the detector is
+trained on simulator scenes and evaluated on **held-out scenes under held-out lighting** ({", ".join(d.get("conditions", {}).get("test", []))}),
 then drives the scenarios and the sign course in closed loop.
 
 ## Detection on the held-out test split
@@ -408,8 +409,8 @@ controller acts):
 
 ## Closed loop
 
-The robot drives straight and reacts to signs (the seed's behaviour, `signs_camera.yaml`
-profile), the seed's collision profile stops it for obstacles; the ONNX detector runs on every
+The robot drives straight and reacts to signs (the write-up's behaviour, `signs_camera.yaml`
+profile), the write-up's collision profile stops it for obstacles; the ONNX detector runs on every
 {s["detect_every"]}rd camera frame ({lat["mean"]} ms mean, {lat["p95"]} ms P95 per frame, 1 thread). The
 oracle turns the simulator's sign labels into detections: the same scenarios with a perfect
 detector. Sign actions: right / wrong / missed.

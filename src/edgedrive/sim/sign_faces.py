@@ -1,11 +1,11 @@
-"""Procedural road-sign faces for seed 002's ten classes (no artwork files, Hershey fonts only).
+"""Road-sign faces for the TurtleBot 4 sign course's ten classes (no artwork, Hershey fonts).
 
 :func:`draw_sign_face` returns a square BGRA uint8 image whose alpha is the sign's shape. The
 simulator pastes it on a vertical plane of :data:`SIGN_SIZE_M` x :data:`SIGN_SIZE_M` whose bottom
 edge is :data:`SIGN_POST_HEIGHT_M` above the floor; the synthetic compositor
 (``edgedrive.learn.signs.synth``) uses the same faces.
 
-The seed's detector confused left and right U-turns 25% of the time, so direction-bearing
+The write-up's detector confused left and right U-turns 25% of the time, so direction-bearing
 classes are made as distinct as a shape can be:
 
 * plain turns (``left_turn``/``right_turn``) and ``straight`` are blue **circles** with one
@@ -276,7 +276,7 @@ def face_size_sheet(
 ) -> np.ndarray:
     """Every face at every height in ``sizes_px`` (px), as an ideal camera would see it, as BGR.
 
-    One row per class (seed order), one column per size: the face is area-averaged down to that
+    One row per class (write-up order), one column per size: the face is area-averaged down to that
     many pixels (each camera pixel integrates the face) over a grey ``background``, then shown
     enlarged to ``cell_px`` with nearest-neighbour pixels. It answers "from how many pixels
     can a detector tell this sign?", the question behind a dataset's minimum box height

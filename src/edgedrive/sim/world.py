@@ -15,7 +15,7 @@ A world file looks like::
     distractors:
       - {type: patch, center: [0.5, 0.2], size: [0.1, 0.05], yaw_deg: 30, color: [40, 40, 40]}
     start: {s: 0.0}
-    signs:                 # road signs on thin posts (seed 002's classes)
+    signs:                 # road signs on thin posts (the TurtleBot 4 sign course's classes)
       - {class_name: stop, s: 2.0, offset: -0.3}      # beside the line, facing the robot
       - {class_name: bump, x: 0.5, y: 1.0, yaw_deg: 180}
     obstacles:             # boxes, cylinders and walls; any of them may move

@@ -12,9 +12,9 @@ button is 0 or 1; the d-pad hat (ABS_HAT0X/Y) becomes the four dpad buttons.
 **A mapping** (:class:`GamepadMapping`, a YAML file) says which kernel code is which canonical
 axis or button, and how the canonical layout drives: the steering and throttle axes, deadzone,
 max throttle, inversion, the deadman and E-stop buttons and the buttons' actions. Presets
-(``presets/*.yaml``): ``ps3`` (seed 001's mapping), ``ps4``, ``xbox``, ``f710``. A custom file
-may start from a preset (``base: ps4``) and replace any field; every field is checked, and an
-unknown one is an error naming it.
+(``presets/*.yaml``): ``ps3`` (the Donkey write-up's mapping), ``ps4``, ``xbox``, ``f710``. A
+custom file may start from a preset (``base: ps4``) and replace any field; every field is
+checked, and an unknown one is an error naming it.
 
 **The reading** (:meth:`Gamepad.reading`): steering and throttle in [-1, 1] after the deadzone
 (rescaled so that motion starts from 0 at its edge), inversion and ``max_throttle``;

@@ -1,4 +1,4 @@
-# Seed 002's behaviour with "close" decided by distance, not box width: the pinhole estimate
+# The sign course's behaviour with "close" decided by distance, not box width: the pinhole estimate
 # d = fy_px * sign_height_m / box_height_px carries over to any camera once fy is set.
 # Defaults: the simulator's turtlebot4_yolo camera (300x150 px, fy = 190 px) and its 0.10 m signs;
 # at 0.42 m a sign's box is about 45 px high, where the original's width rule fires.

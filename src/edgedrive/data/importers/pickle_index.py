@@ -143,7 +143,7 @@ def iter_pickle_index(
         if not raw or "\x00" in raw:
             yield Problem(str(p), "bad_record", f"images[{i}]: not a file name: {_short(raw)}")
             continue
-        # Seed 001 stored absolute paths of the recording machine: one under the images
+        # The Donkey write-up stored absolute paths of the recording machine: one under the images
         # folder is used as stored when it exists, any other is looked up by its file name
         # in the folder (as the index's own loader does), so nothing outside the folder is read.
         stored = Path(os.path.normpath(raw)) if Path(raw).is_absolute() else None
@@ -199,7 +199,7 @@ def import_pickle_index(
     """Import a pickle index into a drive-task ``writer``; see :func:`iter_pickle_index`."""
     if writer.task is not Task.DRIVE:
         raise UserError(
-            f"seed 001's index holds drive commands; the writer's task is {writer.task.value}"
+            f"the Donkey index holds drive commands; the writer's task is {writer.task.value}"
         )
     report = ImportReport(str(path), "pickle")
     items = iter_pickle_index(path, images_root=images_root, session=session, condition=condition)

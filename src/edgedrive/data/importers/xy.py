@@ -36,8 +36,8 @@ from edgedrive.data.importers.common import (
 )
 from edgedrive.errors import UserError
 
-# The seed writes 'xy_%03d_%03d_%s' % (x, y, uuid1()); a mouse click left of or above the window
-# gives a negative number, which we parse and then reject as outside the image.
+# The OriginBot write-up writes 'xy_%03d_%03d_%s' % (x, y, uuid1()); a mouse click left of or
+# above the window gives a negative number, which we parse and then reject as outside the image.
 # ASCII digits only: \d would take Arabic-Indic and other digits, which int() then reads.
 XY_NAME = re.compile(r"^xy_(-?[0-9]+)_(-?[0-9]+)_([^_/\\]+)\.(jpe?g|png)$", re.IGNORECASE)
 _UUID_EPOCH_100NS = 0x01B21DD213814000  # 1582-10-15 to 1970-01-01 in 100 ns ticks

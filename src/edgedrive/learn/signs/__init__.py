@@ -1,4 +1,4 @@
-"""The road-sign detector (seed 002, the TurtleBot 4 sign course): synthetic data, model
+"""The road-sign detector (the TurtleBot 4 sign course): synthetic data, model
 building, training, evaluation, ONNX export and INT8. Needs the ``train`` extra (torch); the
 robot side is ``edgedrive.perception.detector``.
 

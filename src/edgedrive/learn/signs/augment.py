@@ -4,7 +4,7 @@
 gamma and sensor noise (torchvision ``transforms.v2.functional`` where it has the operation).
 The horizontal flip **swaps the class** of direction-bearing signs
 (``edgedrive.signs.flip_permutation``). Faces with text (speed, stop) are not mirror images of
-any class, so an image holding one is never flipped (the seed's advice, "no left/right flip",
+any class, so an image holding one is never flipped (the write-up's advice, "no left/right flip",
 is kept for them).
 """
 

@@ -4,7 +4,7 @@ The default (``arch="fcos_cls"``) is two stages: a one-class torchvision FCOS (a
 its own head with GroupNorm, focal/GIoU/centerness losses, target assignment and NMS) on
 :class:`TinyFPNBackbone` proposes sign boxes, and a crop classifier
 (:mod:`edgedrive.learn.signs.classifier`) names them. ``"fcos_tiny"`` is the same FCOS with
-ten classes and no classifier. Both take seed 002's 300x150 px images at their native size
+ten classes and no classifier. Both take the sign course's 300x150 px images at their native size
 and are built with random weights (nothing is downloaded). The architectures kept only for
 comparison are in :mod:`edgedrive.learn.signs.alternatives`; docs/detector.md has the
 measurements behind every choice.

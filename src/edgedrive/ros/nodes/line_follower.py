@@ -1,4 +1,4 @@
-"""``line_follower``: camera frames in, ``cmd_vel`` out (seed 000's node), around the core classes.
+"""``line_follower``: the OriginBot line follower's node: camera frames in, ``cmd_vel`` out.
 
 Subscribes ``image_raw`` (sensor_msgs/Image: bgr8, rgb8, mono8 or nv12) and
 ``image_raw/compressed`` (CompressedImage), runs :class:`~edgedrive.perception.line.OnnxLineDetector`

@@ -1,4 +1,4 @@
-"""``predict_service``: seed 001's inference service, ``PredictCommand``, around PilotDriver.
+"""``predict_service``: the Donkey car's inference service, ``PredictCommand``, around PilotDriver.
 
 Serves ``predict_command`` (edgedrive_msgs/srv/PredictCommand): the request's
 ``sensor_msgs/CompressedImage`` is decoded with OpenCV, the pilot (``model``, an ONNX file
@@ -6,7 +6,7 @@ with its preprocessing in the metadata) predicts once, and the response's
 ``edgedrive_msgs/Command2D`` carries ``x`` = throttle and ``y`` = steering (normalised [-1, 1],
 y > 0 turns left) under the request image's header. A steering-only model's throttle comes
 from ``throttle_policy`` (``constant`` or ``curvature``, as the ``pilot`` node's; a service
-has no human, so no ``joystick``), never left unset as in the seed.
+has no human, so no ``joystick``), never left unset as in the write-up.
 
 An image that cannot be decoded (empty data included), or whose size the model refuses, and a
 non-finite model output are answered with the zero command, logged, and counted by reason in

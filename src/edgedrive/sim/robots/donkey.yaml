@@ -1,4 +1,4 @@
-# A Donkey car (1:16 RC car), seed 001's robot: steering and throttle.
+# A Donkey car (1:16 RC car), the Donkey behaviour-cloning write-up's robot: steering and throttle.
 kind: car
 name: donkey
 wheelbase: 0.17          # m

@@ -1,4 +1,4 @@
-# OriginBot: two driven wheels and a caster, a small maker robot (seed 000).
+# OriginBot: two driven wheels and a caster, a small maker robot (the OriginBot line follower).
 kind: diff_drive
 name: originbot
 wheel_separation: 0.11   # m

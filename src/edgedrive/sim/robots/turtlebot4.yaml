@@ -1,4 +1,4 @@
-# TurtleBot 4 (iRobot Create 3 base), seed 002's robot.
+# TurtleBot 4 (iRobot Create 3 base), the sign course's robot.
 kind: diff_drive
 name: turtlebot4
 wheel_separation: 0.233  # m

@@ -1,9 +1,10 @@
-# A DualShock 3 (Sony PLAYSTATION(R)3 Controller) under Linux's hid-sony driver; seed 001's mapping.
-# The seed read ROS 1 joy's ps3joy layout: axis 3 (right stick up) throttle, axis 0 (left stick
+# A DualShock 3 (Sony PLAYSTATION(R)3 Controller) under Linux's hid-sony driver; the
+# Donkey write-up's mapping.
+# The write-up read ROS 1 joy's ps3joy layout: axis 3 (right stick up) throttle, axis 0 (left stick
 # left) steering, button 9 (R2) new session, 11 (R1) start recording, 10 (L1) stop. In the
 # canonical order those are righty, leftx, righttrigger, rightshoulder and leftshoulder.
 name: ps3
-description: DualShock 3 (hid-sony); seed 001's sticks and recording buttons
+description: DualShock 3 (hid-sony); the Donkey write-up's sticks and recording buttons
 device_names: ["PLAYSTATION(R)3"]
 axes: {ABS_X: leftx, ABS_Y: lefty, ABS_RX: rightx, ABS_RY: righty, ABS_Z: lefttrigger, ABS_RZ: righttrigger}
 buttons:
