@@ -1,4 +1,4 @@
-"""Time the collision monitor per 720-beam scan: the seed profile and the 4-zone profile.
+"""Time the collision monitor per 720-beam scan: the front_sector profile and the 4-zone profile.
 
 Each timed step is one ``update_scan`` plus one ``filter`` (what a 10 Hz control loop does per
 scan). The baseline is a straightforward per-beam Python loop computing the same zone counts and

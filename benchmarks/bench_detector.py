@@ -9,7 +9,7 @@ its cost are the same, but an untrained model's NMS sees a different number of c
 report numbers from a trained model). Frames come from the sign compositor (numpy/OpenCV),
 a fixed seed. Prints one JSON object: median and p90 ms for the whole ``detect`` call
 (BGR frame in, ``Detection`` list out) and for ``session.run`` alone. Target: median <= 20 ms
-on one core (seed 002 saw about 500 ms, camera included).
+on one core (the sign-course write-up saw about 500 ms, camera included).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The labelling app's speed in a real browser: Enter -> the next 960x544 frame on screen with
-its pre-label, and the review rate of a scripted user, against seed 000's OpenCV window.
+its pre-label, and the review rate of a scripted user, against the OriginBot OpenCV window.
 
 What runs: the simulator records a bag (the expert on ``test_track``, 30 frames/s); the label
 server serves it in review mode, pre-labelled from the bag's ground truth (or ``--model``, a
@@ -11,7 +11,7 @@ timestamp to the first animation frame after the next image and its pre-label we
 
 Review rate: with no think time the rate is the app's own; with a person's, it is
 ``60 / (app time + action time)`` per image, actions costed at ``--key-s`` per key press and
-``--click-s`` per aimed click (assumptions, stated in the output). Seed 000's window has no
+``--click-s`` per aimed click (assumptions, stated in the output). The OriginBot window has no
 pre-labels: every frame costs a click and Enter, plus its own save (a crop, an ``xy_`` JPEG
 written with OpenCV: measured here, on this machine). The window itself is not run (it needs a
 display); its figure is the same model with its measured save cost.
@@ -40,8 +40,8 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def seed_save_s(frames: list[np.ndarray], out: Path) -> float:
-    """Mean s per frame of the seed window's own work after the click: crop, name, imwrite."""
+def originbot_save_s(frames: list[np.ndarray], out: Path) -> float:
+    """Mean s per frame of the OriginBot window's own work after the click: crop, name, imwrite."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     for k, f in enumerate(frames):
@@ -125,8 +125,8 @@ def main() -> int:
     n_clicks = statistics.mean(c for _, c in actions)
     human_s = n_keys * a.key_s + n_clicks * a.click_s
     frames = [source.load(it) for it in items[:50]]
-    seed_s = seed_save_s(frames, tmp / "seed_xy")
-    seed_rate = 60.0 / (seed_s + a.key_s + a.click_s)
+    win_s = originbot_save_s(frames, tmp / "originbot_xy")
+    win_rate = 60.0 / (win_s + a.key_s + a.click_s)
     counts = store.counts()
     print(
         f"chromium {browser_ver}; {len(items)} frames 960x544 ({'model' if a.model else 'truth'}"
@@ -144,8 +144,8 @@ def main() -> int:
     )
     print(f"scripted user, review: {60.0 / (app_s + human_s):.1f} images/min (target >= 30)")
     print(
-        f"seed 000 window, same user: {seed_rate:.1f} images/min (a click and Enter each; "
-        f"its save {seed_s * 1e3:.1f} ms measured)"
+        f"OriginBot window, same user: {win_rate:.1f} images/min (a click and Enter each; "
+        f"its save {win_s * 1e3:.1f} ms measured)"
     )
     store.close()
     return 0

@@ -2,11 +2,11 @@
 
 Measures ``OnnxLineDetector.detect`` (decode, crop, resize, normalize, ONNX Runtime, confidence)
 plus the line controller's ``update``, for the fast model, ResNet18 FP32 and ResNet18 INT8, and
-in the same run the seed's equivalent Python pipeline as the baseline: PIL crop, torchvision
-resize / to_tensor / normalize, torch eager ResNet18 (fc -> 2), the seed's pixel mapping and
+in the same run the OriginBot write-up's Python pipeline as the baseline: PIL crop,
+torchvision resize / to_tensor / normalize, torch eager ResNet18 (fc -> 2), its pixel mapping and
 control law. torch is used here only (imported lazily; the baseline is skipped without it).
 
-Targets: ResNet18 INT8 end to end >= 232 frames/s on 2 threads (the seed's X3 BPU figure); the
+Targets: ResNet18 INT8 end to end >= 232 frames/s on 2 threads (the OriginBot's X3 BPU figure); the
 fast default >= 1000 frames/s.
 
 Usage::
@@ -119,7 +119,7 @@ def stage_times(det: OnnxLineDetector, ctrl, frames, n: int, warmup: int) -> dic
 
 
 def bench_seed_torch(threads: int, frames, n: int, warmup: int):
-    """The seed's Python pipeline with torch eager (random weights: timing only)."""
+    """The OriginBot write-up's Python pipeline with torch eager (random weights: timing only)."""
     import torch
     from PIL import Image as PILImage
     from torchvision import transforms
@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 baseline[th] = 1.0 / med
                 rows.append(
                     {
-                        "name": "seed torch eager (baseline)",
+                        "name": "OriginBot torch eager (baseline)",
                         "threads": th,
                         "fps": 1.0 / med,
                         "p90_ms": 1e3 * float(np.percentile(times, 90)),

@@ -408,8 +408,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "format",
         choices=["xy", "jetracer", "yolo", "donkey", "pickle", "lerobot"],
         help="xy: xy_XXX_YYY_<uuid>.jpg folders; jetracer: <x>_<y>_<uuid>.jpg in category "
-        "folders; yolo: images/ + labels/; donkey: tub v2 or v1; pickle: seed 001's index; "
-        "lerobot: a LeRobot v3 dataset (meta/info.json, Parquet, MP4)",
+        "folders; yolo: images/ + labels/; donkey: tub v2 or v1; pickle: the Donkey write-up's "
+        "index; lerobot: a LeRobot v3 dataset (meta/info.json, Parquet, MP4)",
     )
     s.add_argument("sources", nargs="+", help="folders (or the pickle file) to import")
     s.add_argument("--out", required=True, help="dataset folder to write")
