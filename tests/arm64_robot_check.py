@@ -34,7 +34,7 @@ def main(work: Path) -> None:
         frames = [z[k] for k in sorted(z.files)]
     # min_confidence 0: every point steers, so the commands compare on every frame.
     det = OnnxLineDetector(work / "line.onnx", min_confidence=0.0, selfcheck="off")
-    ctrl = load_line_controller("originbot_x3")  # the seed's law: every point steers
+    ctrl = load_line_controller("originbot_x3")  # the OriginBot law: every point steers
     points, twists = [], []
     for i, f in enumerate(frames):
         est = det.detect(Image(stamp=0.1 * i, data=f, encoding="bgr8"))

@@ -192,7 +192,7 @@ def test_the_remains_of_an_old_unfinished_dataset_are_named_as_such(tmp_path: Pa
 
 
 def _build_sessions(root: Path, sessions: list[str], frames: int = 3) -> Dataset:
-    """Sessions of near-duplicate frames plus an 'augmented' copy of each (seed 001's leak)."""
+    """Sessions of near-duplicate frames plus an 'augmented' copy of each (the Donkey leak)."""
     with DatasetWriter(root, "line", val_fraction=0.3, test_fraction=0.2) as w:
         for k, name in enumerate(sessions):
             base = crop_image(seed=100 + k).astype(np.int16)
@@ -279,7 +279,7 @@ def test_reader_refuses_a_session_straddling_splits(tmp_path: Path) -> None:
     p = tmp_path / "ds" / SAMPLES_FILE
     lines = p.read_text().splitlines()
     rec = json.loads(lines[1])
-    rec["split"] = "val"  # a per-frame split, as seed 001 did
+    rec["split"] = "val"  # a per-frame split, as the Donkey write-up did
     p.write_text(lines[0] + "\n" + json.dumps(rec) + "\n")
     with pytest.raises(DatasetError, match=r"samples.jsonl:2: split_leak"):
         Dataset.open(tmp_path / "ds")

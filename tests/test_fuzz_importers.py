@@ -1,7 +1,7 @@
 """Fuzz: each importer's index (issue 13, part 6).
 
 xy_ file names and image bytes, YOLO label lines and data.yaml, Donkey tub manifests and
-catalogs, seed 001's pickle index (random bytes and small generated pickles of lists, dicts and
+catalogs, the Donkey pickle index (random bytes and small generated pickles of lists, dicts and
 strings); and the quirky folders real robots leave (issue 30): JetRacer names at and past the
 frame's border, tub v1 records, tub v2 folders with catalogs the manifest forgot, stray deleted
 indexes, images without records and macOS files, where every frame with a consistent label
@@ -209,7 +209,7 @@ pickle_index = st.fixed_dictionaries(
 def test_pickle_index(payload: bytes) -> None:
     with tempfile.TemporaryDirectory() as d:
         work = Path(d)
-        src = work / "seed001"
+        src = work / "donkey_pickle"
         src.mkdir()
         make_sentinel(work)
         (src / "0.png").write_bytes(fz.png_bytes(32, 16))

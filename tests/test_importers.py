@@ -1,4 +1,4 @@
-"""Importers (xy_, YOLO, Donkey tub v2, seed 001 pickle) and exporters (xy_, YOLO)."""
+"""Importers (xy_, YOLO, Donkey tub v2, the Donkey write-up's pickle) and exporters (xy_, YOLO)."""
 
 from __future__ import annotations
 
@@ -320,10 +320,10 @@ def test_donkey_tub_honours_deleted_indexes_and_flips_steering(tmp_path: Path) -
     assert ds.image_size == (160, 120)
 
 
-# ---- seed 001 pickle ------------------------------------------------------------------------
+# ---- the Donkey write-up's pickle -----------------------------------------------------------
 
 
-def test_seed001_pickle_of_plain_lists_imports(tmp_path: Path) -> None:
+def test_donkey_pickle_of_plain_lists_imports(tmp_path: Path) -> None:
     d = tmp_path / "session_a"
     names = [f"{1522480000000000000 + k * 10**8}.png" for k in range(3)]
     d.mkdir()

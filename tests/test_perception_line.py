@@ -234,7 +234,7 @@ def test_threshold_finds_dark_line_at_middle_row(x_mid, slope):
     assert est.x_px == pytest.approx(x_mid, abs=2.0)
     assert est.y_px == pytest.approx(contract.CROP_TOP + contract.CROP_MID_ROW)
     assert est.confidence == pytest.approx(1.0)
-    # The normalized output follows the seed's label convention.
+    # The normalized output follows the OriginBot label convention.
     assert (est.xn, est.yn) == pytest.approx(contract.crop_to_norm(est.x_px, contract.CROP_MID_ROW))
 
 

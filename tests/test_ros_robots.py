@@ -1,4 +1,4 @@
-"""The seed robots' conventions over DDS: stamped commands from every node kind, a type
+"""The reference robots' conventions over DDS: stamped commands from every node kind, a type
 mismatch in /diagnostics, the Create 3's hazards as a stop, the launcher's neutral for a
 SIGKILLed driver, and the TurtleBot 4 and JetBot profiles driving the simulator."""
 

@@ -138,7 +138,7 @@ def test_a_png_declaring_900_megapixels_is_a_counted_problem(tmp_path: Path, cap
         assert err.value.reason == "image_too_large"
 
 
-# ---- seed 001's pickle -----------------------------------------------------------------------
+# ---- the Donkey write-up's pickle ------------------------------------------------------------
 
 
 @pytest.mark.parametrize("opcode", [b"\x8d", b"\x8e"])  # BINUNICODE8, BINBYTES8

@@ -1,7 +1,7 @@
 """Data safety, part 2: no reader follows a path out of its source.
 
 Hostile sources are built in tmp_path: symbolic links in a dataset, an xy_ folder and a YOLO
-folder, Donkey records and manifests naming files outside the tub, a seed 001 pickle naming an
+folder, Donkey records and manifests naming files outside the tub, a Donkey pickle naming an
 absolute path elsewhere. The outside file is a "secret" beside the source: it must never be
 copied, and each refused file is counted with its reason.
 """
@@ -233,7 +233,7 @@ def test_donkey_manifest_paths_cannot_leave_the_tub(tmp_path: Path) -> None:
     assert not (tmp_path / "ds").exists()
 
 
-# ---- seed 001's pickle --------------------------------------------------------------------------
+# ---- the Donkey write-up's pickle -------------------------------------------------------------
 
 
 def test_pickle_paths_outside_the_folder_are_looked_up_inside_it(tmp_path: Path) -> None:

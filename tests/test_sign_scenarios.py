@@ -1,4 +1,4 @@
-"""Closed-loop sign scenarios with the oracle detector (seed 002 behaviour in the simulator)."""
+"""Closed-loop sign scenarios with the oracle detector (the sign course's behaviour, simulated)."""
 
 from __future__ import annotations
 

@@ -36,7 +36,7 @@ def _latest(out: Path) -> dict[str, dict]:
 
 
 def _sign_frames(root: Path) -> None:
-    """300x150 frames (seed 002's size), each with red pixels at (50, 40) and (120, 100)."""
+    """300x150 frames (the sign course's size), each with red pixels at (50, 40) and (120, 100)."""
     (root / "s").mkdir(parents=True)
     for k in range(3):
         img = np.full((150, 300, 3), (60, 60, 60), np.uint8)
