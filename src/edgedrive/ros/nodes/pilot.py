@@ -1,4 +1,4 @@
-"""``pilot``: camera frames in, the motors' command out, through DonkeyCar's modes (seed 001).
+"""``pilot``: camera frames in, the motors' command out, through DonkeyCar's modes (the Donkey car).
 
 Subscribes ``image_raw`` (sensor_msgs/Image) and ``image_raw/compressed`` (CompressedImage)
 and ``teleop`` (edgedrive_msgs/CarCommand: the human's steering and throttle from any teleop
