@@ -65,12 +65,12 @@ def main() -> int:
     if reason:
         print(f"skipped: {reason}")
         return 1
-    from edgedrive.data.record import record_sim
     from edgedrive.data.record_config import RecordConfig
     from edgedrive.label import prelabels as pl
     from edgedrive.label.bag_source import BagSource
     from edgedrive.label.server import LabelApp
     from edgedrive.label.store import LabelStore
+    from edgedrive.sim.record import record_sim
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_label_"))
     bag = tmp / "track"

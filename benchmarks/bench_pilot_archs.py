@@ -28,7 +28,7 @@ VAL = [("oval", "noisy"), ("figure8", "noisy")]
 
 def _dataset(out: Path, duration: float) -> Path:
     from edgedrive.data.build import build_from_bags
-    from edgedrive.data.record import RecordConfig, record_sim
+    from edgedrive.sim.record import RecordConfig, record_sim
 
     ds = out / "ds"
     if (ds / "dataset.json").is_file():

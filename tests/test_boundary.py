@@ -212,3 +212,9 @@ def test_the_ros_nodes_and_the_view_import_no_eval():
     src = _src()
     paths = [p for name in ("ros", "view") for p in (src / name).rglob("*.py")]
     assert _importers(paths, ("edgedrive.eval",)) == []
+
+
+def test_data_imports_no_sim():
+    """The simulator writes data's formats (sim/record.py, sim/sign_data.py); the bag, dataset
+    and importer code knows nothing of the simulator."""
+    assert _importers((_src() / "data").rglob("*.py"), ("edgedrive.sim",)) == []

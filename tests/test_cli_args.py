@@ -81,9 +81,9 @@ def test_dataset_errors_go_to_stderr(tmp_path, capsys, args):
 
 
 def test_the_python_api_refuses_the_same_numbers(tmp_path: Path) -> None:
-    from edgedrive.data.record import RecordConfig, record_sim
     from edgedrive.eval.line_eval import evaluate
     from edgedrive.pipelines.sim_drive import run_sim_demo
+    from edgedrive.sim.record import RecordConfig, record_sim
 
     with pytest.raises(ValueError, match="duration must be > 0"):
         record_sim(tmp_path / "b", RecordConfig(duration_s=0))

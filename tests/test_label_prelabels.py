@@ -94,8 +94,8 @@ def test_sign_prelabels_keep_confident_boxes_and_rank_by_the_least_certain(monke
 
 
 def test_a_simulator_bag_gives_frames_with_ground_truth_prelabels(tmp_path):
-    from edgedrive.data.record import record_sim
     from edgedrive.data.record_config import RecordConfig
+    from edgedrive.sim.record import record_sim
 
     bag = tmp_path / "oval1"
     record_sim(bag, RecordConfig(world="oval", driver="expert", duration_s=1.0), progress=False)

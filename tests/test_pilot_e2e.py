@@ -12,8 +12,8 @@ import pytest
 
 from edgedrive.cli import main
 from edgedrive.data.build import build_from_bags
-from edgedrive.data.record import RecordConfig, record_sim
 from edgedrive.perception.pilot import PilotDriver
+from edgedrive.sim.record import RecordConfig, record_sim
 
 
 @pytest.fixture(scope="module")

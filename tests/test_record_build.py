@@ -9,7 +9,7 @@ from edgedrive.cli import main
 from edgedrive.data.bag import bag_info, read_bag
 from edgedrive.data.build import build_from_bags
 from edgedrive.data.dataset import Dataset
-from edgedrive.data.record import RecordConfig, record_sim
+from edgedrive.sim.record import RecordConfig, record_sim
 
 
 @pytest.fixture(scope="module")

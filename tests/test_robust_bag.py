@@ -159,7 +159,7 @@ def test_an_intact_bag_reports_no_damage_and_exits_0(tmp_path, capsys):
 
 
 def test_leaving_the_recorder_on_ctrl_c_marks_the_bag_interrupted(tmp_path, caplog):
-    from edgedrive.data.record import Terminated
+    from edgedrive.sim.record import Terminated
 
     for exc, how in ((KeyboardInterrupt(), "SIGINT"), (Terminated(), "SIGTERM")):
         bag = tmp_path / how

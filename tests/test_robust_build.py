@@ -15,7 +15,7 @@ from edgedrive.cli import main
 from edgedrive.data.bag import INTERRUPTED_KEY, BagRecorder
 from edgedrive.data.build import build_from_bags
 from edgedrive.data.dataset import Dataset
-from edgedrive.data.record import RecordConfig, record_sim
+from edgedrive.sim.record import RecordConfig, record_sim
 from edgedrive.types import Image
 
 FRAMES = 30

@@ -11,7 +11,9 @@ import pytest
 
 from edgedrive.config import ConfigError
 from edgedrive.data.dataset import Dataset
-from edgedrive.data.sign_data import (
+from edgedrive.signs import SIGN_CLASSES, SIGN_IGNORE_REASONS
+from edgedrive.sim.objects import SignTruth
+from edgedrive.sim.sign_data import (
     HELD_OUT_CONDITIONS,
     STATS_FILE,
     TRAIN_CONDITIONS,
@@ -23,8 +25,6 @@ from edgedrive.data.sign_data import (
     plan_episodes,
     random_sign_world,
 )
-from edgedrive.signs import SIGN_CLASSES, SIGN_IGNORE_REASONS
-from edgedrive.sim.objects import SignTruth
 
 
 def _t(h=20.0, w=20.0, label=True, facing=True, vis=1.0, view=10.0, trunc=False, cls=3,
@@ -141,7 +141,7 @@ def test_build_small_dataset(tmp_path):
 
 def test_robot_side_modules_do_not_import_torch():
     code = (
-        "import sys, edgedrive.data.sign_data, edgedrive.eval.sign_scenarios; "
+        "import sys, edgedrive.sim.sign_data, edgedrive.eval.sign_scenarios; "
         "sys.exit(1 if 'torch' in sys.modules else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -7,10 +7,10 @@ import pytest
 
 from edgedrive.camera import CameraSpec
 from edgedrive.config import ConfigError, validate
-from edgedrive.data.sign_data import LABEL_MIN_HEIGHT_PX, LABEL_MIN_VISIBLE_FRACTION, in_label_view
 from edgedrive.signs import SIGN_CLASSES, sign_index
 from edgedrive.sim.lidar import LidarSpec
 from edgedrive.sim.objects import Route, WorldObjects
+from edgedrive.sim.sign_data import LABEL_MIN_HEIGHT_PX, LABEL_MIN_VISIBLE_FRACTION, in_label_view
 from edgedrive.sim.sign_faces import SIGN_CENTER_HEIGHT_M, SIGN_SIZE_M, draw_sign_face
 from edgedrive.sim.simulator import Simulator
 from edgedrive.sim.world import MotionSpec, WorldSpec, load_world

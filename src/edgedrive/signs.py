@@ -43,7 +43,7 @@ MIN_SIGN_HEIGHT_PX: Final = 16.0
 # min_confidence all use this number.
 CONTROLLER_CONFIDENCE: Final = 0.6
 
-# Reasons (edgedrive.data.sign_data's box rule) for an ignore region that is a sign in view
+# Reasons (edgedrive.sim.sign_data's box rule) for an ignore region that is a sign in view
 # whose class is not a label: too small, number unreadable, or cut, covered or oblique past
 # the label rule. Only "hidden" (under 20 % visible) is missing. A detector's box stage may
 # learn these as signs.

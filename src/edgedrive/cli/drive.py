@@ -154,8 +154,8 @@ def _cmd_drive(a: argparse.Namespace) -> int:
             f"edgedrive drive needs the web extra ({err}): pip install 'edgedrive[web]'"
         ) from None
     from edgedrive.control.teleop import TeleopMux
-    from edgedrive.data.record import sigterm_as_interrupt
     from edgedrive.data.teleop_record import TeleopRecorder
+    from edgedrive.sim.record import sigterm_as_interrupt
     from edgedrive.storage.paths import refuse_url
     from edgedrive.web.drive_app import create_app
     from edgedrive.web.drive_session import MAX_MESSAGE_BYTES, DriveSession

@@ -135,7 +135,7 @@ def _cmd_record_ros(a: argparse.Namespace) -> int:
 
 def _cmd_record(a: argparse.Namespace) -> int:
     from edgedrive.cli.engine import run_record_episodes, wants_episodes
-    from edgedrive.data.record import Terminated, format_summary, record_sim
+    from edgedrive.sim.record import Terminated, format_summary, record_sim
     from edgedrive.storage.paths import output_recording
 
     if a.ros:

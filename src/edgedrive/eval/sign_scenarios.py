@@ -42,7 +42,6 @@ import numpy as np
 
 from edgedrive.control.collision import CollisionMonitor, Verdict, load_collision_config
 from edgedrive.control.sign_controller import SignController, SignState, load_sign_config
-from edgedrive.data.sign_data import OracleDetector
 from edgedrive.eval.sign_scenario_checks import (
     SPEED_SETTLE_S,
     SPEED_TOL_MPS,
@@ -52,6 +51,7 @@ from edgedrive.eval.sign_scenario_checks import (
 )
 from edgedrive.signs import SIGN_CLASSES
 from edgedrive.sim.lidar import LidarSpec
+from edgedrive.sim.sign_data import OracleDetector
 from edgedrive.sim.sign_scenario_defs import (
     COURSE_CHECKPOINTS,
     COURSE_SIGNS,

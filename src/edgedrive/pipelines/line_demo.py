@@ -67,7 +67,7 @@ QUICK = DemoPlan(
 
 
 def _record_one(kw: dict) -> dict:
-    from edgedrive.data.record import RecordConfig, record_sim
+    from edgedrive.sim.record import RecordConfig, record_sim
 
     summary, facts = record_sim(kw.pop("out"), RecordConfig(**kw), progress=False)
     return {

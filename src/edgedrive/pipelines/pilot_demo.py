@@ -153,7 +153,7 @@ def _look(world_i: int, condition_j: int) -> int:
 
 
 def _record_one(kw: dict) -> dict:
-    from edgedrive.data.record import RecordConfig, record_sim
+    from edgedrive.sim.record import RecordConfig, record_sim
 
     summary, facts = record_sim(kw.pop("out"), RecordConfig(**kw), progress=False)
     return {**facts, "dropped": summary.dropped, "bag": str(summary.path)}

@@ -1,6 +1,6 @@
 """``edgedrive demo signs``: the TurtleBot 4 sign course end to end in the simulator.
 
-1. build the sign-detection data from simulator scenes (:mod:`edgedrive.data.sign_data`):
+1. build the sign-detection data from simulator scenes (:mod:`edgedrive.sim.sign_data`):
    train/val scenes under training conditions, test scenes under held-out conditions; export it
    to YOLO format too;
 2. train the detector (:func:`edgedrive.learn.signs.train.train_detector`) for a fixed
@@ -108,10 +108,10 @@ def _run_signs_demo(
 ) -> dict[str, Any]:
     """The pipeline, writing into ``out`` (the temporary folder); ``final`` is where its
     results will be."""
-    from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.eval import sign_scenarios as ss
     from edgedrive.learn.configs import TrainDetectorConfig
     from edgedrive.learn.runtime import configure_threads
+    from edgedrive.sim.sign_data import SignDataConfig, build_sign_dataset
 
     configure_threads()  # before the training step imports torch
     from edgedrive.learn.export_steps import export_sign_model
@@ -438,7 +438,7 @@ Sign events on the course (ONNX detector):
 
 ## Data
 
-{d.get("samples")} samples; counts by reason: {d.get("counts")}. Box rule: `edgedrive.data.sign_data`
+{d.get("samples")} samples; counts by reason: {d.get("counts")}. Box rule: `edgedrive.sim.sign_data`
 (docs/signs.md).
 
 ## Time

@@ -48,7 +48,7 @@ def bag_digest(bag_dir: str | Path) -> str:
 def record_episode(job: EpisodeJob) -> dict[str, Any]:
     """Record one episode's bag (a Ray task or a pool worker); its summary, message digest
     and where it went."""
-    from edgedrive.data.record import record_sim
+    from edgedrive.sim.record import record_sim
     from edgedrive.storage.paths import output_folder
     from edgedrive.storage.urls import is_remote
 

@@ -10,7 +10,7 @@ face normal); seen from the front, its texture's columns run to the face's right
 :class:`SignTruth` is the geometry of one sign in view, as the camera sees it: its box, how
 much of it is visible, from which angle. The simulator reports geometry only; what counts as
 a label, an ignore region or nothing is decided by one rule in
-:func:`edgedrive.data.sign_data.classify_sign`.
+:func:`edgedrive.sim.sign_data.classify_sign`.
 
 The lidar sees a box or a wall as the four edges of its footprint, a cylinder as a circle and
 a sign as its post only (a circle of ``post_radius``): a 2D lidar's beam plane is assumed to

@@ -280,7 +280,7 @@ def face_size_sheet(
     many pixels (each camera pixel integrates the face) over a grey ``background``, then shown
     enlarged to ``cell_px`` with nearest-neighbour pixels. It answers "from how many pixels
     can a detector tell this sign?", the question behind a dataset's minimum box height
-    (``edgedrive.data.sign_data.SignDataConfig.min_height_px``).
+    (``edgedrive.sim.sign_data.SignDataConfig.min_height_px``).
     """
     if not sizes_px or min(sizes_px) < 2 or max(sizes_px) > cell_px:
         raise ValueError(f"sizes_px: expected sizes in 2..{cell_px}, got {sizes_px}")
@@ -302,7 +302,7 @@ def speed_legibility_sheet(
     cut by the image border (white) so that each of ``shares`` of the leading digit
     (:func:`legend_box`) is left, then squeezed to each of ``widths_px`` (an oblique view).
     It answers "when can the number still be read?", the question behind the dataset's
-    legend rules (``edgedrive.data.sign_data``)."""
+    legend rules (``edgedrive.sim.sign_data``)."""
     if not 2 <= height_px <= cell_px or any(not 1 <= w <= height_px for w in widths_px):
         raise ValueError(
             f"speed_legibility_sheet: expected 2 <= height_px <= {cell_px} and widths in "

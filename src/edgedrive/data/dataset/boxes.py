@@ -2,7 +2,7 @@
 
 Boxes are image px, xyxy (x right, y down), with the class index in the dataset's class list;
 ``provenance.ignored`` holds the signs in view that are not labels (*don't care* regions, see
-:mod:`edgedrive.data.sign_data`). :func:`read_boxes_dataset` checks every line.
+:mod:`edgedrive.sim.sign_data`). :func:`read_boxes_dataset` checks every line.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ class IgnoredBox:
     """A sign in view that is not a label (``provenance.ignored``): a *don't care* region.
 
     ``reason`` is the dataset's rule that made it so (``tiny``, ``hidden``, ``ignore_occluded``,
-    ...; see :mod:`edgedrive.data.sign_data`). Evaluation neither asks for it nor counts a
+    ...; see :mod:`edgedrive.sim.sign_data`). Evaluation neither asks for it nor counts a
     detection on it as a false alarm.
     """
 

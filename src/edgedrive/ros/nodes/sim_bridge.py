@@ -22,7 +22,7 @@ the summary, and scans stop at its ``stale_scan_after_s``. ``lidar_mount``: a co
 profile (``front_sector``) or YAML file whose lidar mounting the simulated lidar takes, as the
 in-process scenario runner does. With ``sign_oracle``, each step also publishes
 ``detections`` (edgedrive_msgs/SignDetections with the frame's header) from the simulator's
-sign truth through :class:`~edgedrive.data.sign_data.OracleDetector`, so the sign nodes
+sign truth through :class:`~edgedrive.sim.sign_data.OracleDetector`, so the sign nodes
 run without a trained detector; the lock-step peer is then the detections' subscriber, and
 ``render: false`` skips the camera (no ``image_raw``).
 
@@ -149,8 +149,8 @@ class SimBridgeNode(NodeAdapter):
             )
         self.oracle = self.det_pub = None
         if p["sign_oracle"]:
-            from edgedrive.data.sign_data import OracleDetector
             from edgedrive.ros.interfaces import import_msgs
+            from edgedrive.sim.sign_data import OracleDetector
 
             self.oracle = OracleDetector()
             self.det_msgs = import_msgs().msg

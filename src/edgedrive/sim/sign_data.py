@@ -174,8 +174,8 @@ class OracleDetector:
     """Ground-truth sign labels as detections (confidence 1.0), for tests without a model.
 
     Takes the simulator's :class:`SignTruth` list; keeps the signs in label view
-    (:func:`~edgedrive.data.sign_data.in_label_view`) with a box at least ``min_height_px``
-    tall (default :data:`~edgedrive.data.sign_data.DETECTABLE_MIN_HEIGHT_PX`).
+    (:func:`~edgedrive.sim.sign_data.in_label_view`) with a box at least ``min_height_px``
+    tall (default :data:`~edgedrive.sim.sign_data.DETECTABLE_MIN_HEIGHT_PX`).
     """
 
     def __init__(self, min_height_px: float = DETECTABLE_MIN_HEIGHT_PX):
@@ -440,7 +440,7 @@ def render_episode(job: EpisodeJob, cfg: SignDataConfig) -> dict[str, Any]:
             "condition": job.condition,
             "pose": [round(v, 4) for v in pose],
             "ignored": fl.ignored,
-            "source": "edgedrive.data.sign_data",
+            "source": "edgedrive.sim.sign_data",
         }
         frames.append((obs.image.data, {"boxes": fl.boxes}, prov))
         counts["frames_kept"] += 1
@@ -504,8 +504,8 @@ def build_sign_dataset(
         split_overrides={j.session: j.split for j in plan},
         jpeg_quality=cfg.jpeg_quality,
         overwrite=overwrite,
-        created_by="edgedrive.data.sign_data",
-        notes="simulator sign scenes; box rule in edgedrive.data.sign_data",
+        created_by="edgedrive.sim.sign_data",
+        notes="simulator sign scenes; box rule in edgedrive.sim.sign_data",
     )
     counts: Counter[str] = Counter()
     per_class: dict[str, Counter[str]] = {s: Counter() for s in ("train", "val", "test")}
