@@ -143,6 +143,39 @@ def test_car_driver_drives_stops_when_quiet_on_estop_and_on_sigterm(tmp_path):
     assert car_pulses(board) == NEUTRAL, out
 
 
+def test_a_car_driver_started_while_the_estop_is_held_never_drives_until_released(tmp_path):
+    """Neutral from start (pulses on the board) through 2 s of commands, then the release
+    drives. No arming to hide a lost stop. Here it passes even with ``estop_wait:=0`` (3/3):
+    the commands are reliable like the stop, so the stop comes first; the wait is for what can
+    overtake it, a pilot's best-effort frames (test_ros_pilot)."""
+    cal_path, board = calibration(tmp_path, "car", "esc.arm_s=0")  # no arming to hide it
+    forward = CarCommand(0.5, 1.0)
+    seen: list[tuple[int | None, int | None]] = []
+    procs: list[subprocess.Popen] = []
+
+    def run(s: Sender) -> None:
+        s.estop.publish(s.bool(data=True))  # held before the driver exists
+        procs.append(start("car_driver", cal_path))
+        drive = lambda: s.send_car(forward)  # noqa: E731
+
+        def read_board() -> bool:
+            seen.append(car_pulses(board))
+            return False
+
+        started = lambda: read_board() or seen[-1] == NEUTRAL  # noqa: E731
+        assert s.spin_until(started, 60, drive), "the driver never wrote neutral"
+        s.spin_until(read_board, 2.0, drive)  # 2 s of commands, the board read at each spin
+        assert DRIVING not in seen, seen[-3:]
+        s.estop.publish(s.bool(data=False))
+        assert s.spin_until(lambda: car_pulses(board) == DRIVING, 10, drive), "no release"
+
+    try:
+        with_sender(run)
+    finally:
+        rc, out = stop_node(procs[0]) if procs else (0, "")
+    assert rc == 0, out
+
+
 def test_car_driver_sigkilled_then_the_one_shot_neutral(tmp_path):
     from edgedrive.hardware.motors.neutral import neutral_for_node
 
