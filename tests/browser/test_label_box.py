@@ -4,15 +4,12 @@ Delete, Space, undo, and a conflict between two tabs shown and resolved with no 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from label_support import (  # noqa: E402
+from label_support import (
     DOT,
     chromium,
     find_dot,

@@ -9,13 +9,10 @@ in the band view, the crop-only view and zoomed in.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from label_support import (  # noqa: E402
+from label_support import (
     canvas_origin,
     chromium,
     find_dot,

@@ -5,13 +5,9 @@ progress bar counts reviewed, left and the rate."""
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from label_support import (  # noqa: E402
+from label_support import (
     chromium,
     find_dot,
     label_server,
