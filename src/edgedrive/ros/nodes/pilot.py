@@ -419,8 +419,8 @@ class PilotNode(NodeAdapter):
         reason = str(self.mux.reason)
         if self.mux.estopped:  # also between frames, before the mux's next step says so
             reason = f"estop (held by {', '.join(self.mux.holders())})"
-        elif self.unheard.start is not None and self.unheard.waiting():
-            reason = f"waiting for the E-stop state of {', '.join(self.unheard.waiting())}"
+        elif self.unheard.start is not None and (waiting := self.unheard.waiting()):
+            reason = f"waiting for the E-stop state of {', '.join(waiting)}"
         estops = f"; E-stops since start: {self.mux.estops}"
         if reason:
             return False, f"stopped: {reason}{estops}"
