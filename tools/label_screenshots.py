@@ -42,13 +42,13 @@ def main() -> int:
         print(f"skipped: {skip_reason()}")
         return 1
     from edgedrive.data.dataset import Dataset
-    from edgedrive.data.record import record_sim
     from edgedrive.data.record_config import RecordConfig
-    from edgedrive.data.sign_data import SignDataConfig, build_sign_dataset
     from edgedrive.label import prelabels as pl
     from edgedrive.label.server import LabelApp
     from edgedrive.label.sources import open_source
     from edgedrive.label.store import LabelStore
+    from edgedrive.sim.record import record_sim
+    from edgedrive.sim.sign_data import SignDataConfig, build_sign_dataset
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
