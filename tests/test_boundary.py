@@ -218,3 +218,30 @@ def test_data_imports_no_sim():
     """The simulator writes data's formats (sim/record.py, sim/sign_data.py); the bag, dataset
     and importer code knows nothing of the simulator."""
     assert _importers((_src() / "data").rglob("*.py"), ("edgedrive.sim",)) == []
+
+
+def test_every_edgedrive_module_named_in_the_tree_exists():
+    """Each ``edgedrive.X`` that a source, tool, benchmark or test imports (function-level
+    imports too) is a module or package of the tree: a move leaves no stale import behind."""
+    import ast
+    from pathlib import Path
+
+    root = _src().parents[1]
+    src = _src()
+    missing = []
+    for folder in ("src", "tools", "benchmarks", "tests"):
+        for p in sorted((root / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                    mods = [node.module]
+                elif isinstance(node, ast.Import):
+                    mods = [a.name for a in node.names]
+                else:
+                    continue
+                for mod in mods:
+                    if mod.split(".")[0] != "edgedrive":
+                        continue
+                    rel = src.parent / Path(*mod.split("."))
+                    if not (rel.with_suffix(".py").is_file() or (rel / "__init__.py").is_file()):
+                        missing.append(f"{p.relative_to(root)}:{node.lineno} {mod}")
+    assert missing == []
