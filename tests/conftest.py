@@ -27,10 +27,29 @@ except ImportError:  # pragma: no cover
     pass
 
 
-def pytest_collection_modifyitems(config, items):
-    """Skip the ROS tests, with the reason, where they may not or cannot run."""
+def _group_by_module_fixture(items) -> None:
+    """The tests that use a module-scoped fixture of their own module go to one xdist worker
+    (``--dist loadgroup``), so the fixture (a trained model, a Ray session, a server, a
+    recorded bag) is built once, not once per worker."""
     import pytest
 
+    for item in items:
+        if item.get_closest_marker("xdist_group"):
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        module = item.nodeid.split("::")[0]
+        for defs in info.name2fixturedefs.values() if info else ():
+            if defs and defs[-1].scope == "module" and defs[-1].baseid == module:
+                item.add_marker(pytest.mark.xdist_group(module))
+                break
+
+
+def pytest_collection_modifyitems(config, items):
+    """Group the tests that share a module fixture; skip the ROS tests, with the reason,
+    where they may not or cannot run."""
+    import pytest
+
+    _group_by_module_fixture(items)
     ros_items = [item for item in items if item.get_closest_marker("ros")]
     if not ros_items:
         return
