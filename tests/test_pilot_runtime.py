@@ -72,11 +72,6 @@ def test_spec_metadata_old_arch_seed_reads_as_resnet18():
     assert PilotSpec.from_metadata({**meta, METADATA_PREFIX + "arch": "seed"}).arch == "resnet18"
     assert PilotSpec.from_metadata(meta).arch == "resnet18"
     assert PilotSpec.from_metadata({**meta, METADATA_PREFIX + "arch": "fast"}).arch == "fast"
-    # The robot side keeps its own copy of the table (perception imports no learn): in step.
-    from edgedrive.learn.pilot.config import PILOT_ARCH_ALIASES
-    from edgedrive.perception.pilot import ARCH_ALIASES
-
-    assert ARCH_ALIASES == PILOT_ARCH_ALIASES
 
 
 def test_spec_rejects_bad_values():

@@ -61,7 +61,7 @@ UNITS = "normalised [-1, 1]; steering > 0 turns left (REP 103); throttle > 0 for
 #: The one interpolation of both resizes (frame to trained size, crop to input).
 RESIZE_INTERPOLATION = cv2.INTER_AREA
 #: Older ``arch`` values in a model's metadata, read as their new name (models exported before
-#: the rename say ``seed`` for ``resnet18``; ``learn.pilot.config.PILOT_ARCH_ALIASES``).
+#: the rename say ``seed`` for ``resnet18``); training reads the same table.
 ARCH_ALIASES: dict[str, str] = {"seed": "resnet18"}
 SPEC_VERSION = 1
 

@@ -13,12 +13,13 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from edgedrive.config import StrictModel
+from edgedrive.perception.pilot import ARCH_ALIASES
 
 #: Architecture names (``learn.pilot.models.ARCHS``; a test keeps the two in step).
 PILOT_ARCHS = ("fast", "donkey", "donkey_categorical", "pilotnet", "resnet18")
-#: Older architecture names, still read from configs, flags and checkpoints (``seed``: the
-#: Donkey write-up's frozen ResNet18, named after that reference system before the rename).
-PILOT_ARCH_ALIASES: dict[str, str] = {"seed": "resnet18"}
+#: Older architecture names, still read from configs, flags and checkpoints: the runtime's
+#: table, one for both (``seed``: the Donkey write-up's frozen ResNet18, before the rename).
+PILOT_ARCH_ALIASES = ARCH_ALIASES
 #: Training losses on the normalised outputs; validation always reports MSE and errors.
 PILOT_LOSSES = ("smooth_l1", "mse")
 OUTPUT_CHOICES = (("steering",), ("steering", "throttle"))
