@@ -121,17 +121,16 @@ def iter_episodes(
     itself (a UserError stays one), not wrapped in Ray's task error."""
     if not items:
         return
-    jobs = placement.jobs
+    if placement.in_process or (placement.engine == "local" and len(items) == 1):
+        yield from map(fn, items)
+        return
     if placement.engine == "local":
         from edgedrive.parallel import process_pool
 
-        if jobs <= 1 or len(items) == 1:
-            yield from map(fn, items)
-            return
-        with process_pool(min(jobs, len(items))) as pool:
+        with process_pool(min(placement.jobs, len(items))) as pool:
             yield from pool.map(fn, items)
         return
-    with ray_session(placement.address, num_cpus=jobs) as ray:
+    with ray_session(placement.address, num_cpus=placement.jobs) as ray:
         task = ray.remote(num_cpus=1)(fn)
         refs = [task.remote(x) for x in items]
         try:

@@ -115,11 +115,6 @@ def _cmd_dataset_build(a: argparse.Namespace) -> int:
     return 0
 
 
-def _readable(err: Exception) -> UserError:
-    """A dataset that cannot be read at all, as the user's error (the message names the file)."""
-    return UserError(str(err))
-
-
 def _cmd_dataset_info(a: argparse.Namespace) -> int:
     """Prints the summary; exit 1 when an image's header disagrees with the index (PROBLEMS)."""
     from edgedrive.data.inspect import format_info, info
@@ -127,8 +122,9 @@ def _cmd_dataset_info(a: argparse.Namespace) -> int:
 
     try:
         inf = info(input_dataset(a.path))
-    except (ValueError, FileNotFoundError) as err:
-        raise _readable(err) from None
+    except ValueError as err:  # unreadable, the message names the file (a missing one is an
+        # OSError, which the CLI reports itself)
+        raise UserError(str(err)) from None
     print(format_info(inf))
     return 1 if inf.problems else 0
 
@@ -147,7 +143,7 @@ def _cmd_dataset_preview(a: argparse.Namespace) -> int:
         try:
             preview(src, out, a.n, split=a.split)
         except ValueError as err:
-            raise _readable(err) from None
+            raise UserError(str(err)) from None
     print(f"wrote {a.out}")
     return 0
 
@@ -159,8 +155,8 @@ def _cmd_dataset_validate(a: argparse.Namespace) -> int:
 
     try:
         report = validate(input_dataset(a.path), a.format, progress=True)
-    except (ValueError, FileNotFoundError) as err:
-        raise _readable(err) from None
+    except ValueError as err:
+        raise UserError(str(err)) from None
     print(report.summary())
     return 0 if report.ok else 1
 

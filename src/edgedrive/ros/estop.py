@@ -112,19 +112,16 @@ def subscribe_estops(
     topic marked heard by its first message."""
     from std_msgs.msg import Bool
 
-    log = node.get_logger()
-    gate = UnheardEstops(
-        [node.resolve_topic_name(t) for t in topics], node.count_publishers, log.warn, wait_s
-    )
+    resolved = [node.resolve_topic_name(t) for t in topics]
+    gate = UnheardEstops(resolved, node.count_publishers, node.get_logger().warn, wait_s)
 
-    def on_message(topic: str, resolved: str, msg: Any) -> None:
-        gate.heard(resolved)
+    def on_message(topic: str, name: str, msg: Any) -> None:
+        gate.heard(name)
         callback(topic, msg)
 
-    for topic in topics:
-        resolved = node.resolve_topic_name(topic)
+    for topic, name in zip(topics, resolved, strict=True):
         node.create_subscription(
-            Bool, topic, lambda msg, t=topic, r=resolved: on_message(t, r, msg), estop_qos()
+            Bool, topic, lambda msg, t=topic, r=name: on_message(t, r, msg), estop_qos()
         )
     return gate
 
