@@ -211,6 +211,12 @@ def _estop_log(h: Listener) -> list[tuple[float, bool]]:
     return held
 
 
+def _graph(h: Listener) -> str:
+    """What the listener's node sees of the DDS graph, for a failure's message."""
+    nodes = sorted(f"{ns.rstrip('/')}/{n}" for n, ns in h.node.get_node_names_and_namespaces())
+    return f"nodes {nodes}, publishers on {ESTOP_TOPIC}: {h.node.count_publishers(ESTOP_TOPIC)}"
+
+
 def _hold(h: Listener, master: int, key: bytes, seconds: float, every=None) -> None:
     """A key held down: a repeat every 50 ms for ``seconds`` (``every`` called with each)."""
     end = time.monotonic() + seconds
@@ -296,8 +302,11 @@ def test_a_pilot_in_local_fed_by_the_keyboard_stops_when_the_keyboard_stops(tmp_
         def since(t: float) -> list:
             return [c for tt, c in h.cars if tt >= t]
 
-        end = time.monotonic() + 20.0  # discovery and the pilot's start
-        while time.monotonic() < end and not any(c.throttle > 0.2 for c in since(end - 20.0)):
+        # The keyboard's held state (transient local) first: each later step reads this topic.
+        h.spin(WAIT_S, until=lambda: bool(held))
+        assert held, f"nothing on {ESTOP_TOPIC} in {WAIT_S} s; {_graph(h)}"
+        start = time.monotonic()  # discovery and the pilot's start
+        while time.monotonic() < start + WAIT_S and not any(c.throttle > 0.2 for c in since(start)):
             _hold(h, master, b"i", 0.2, lambda: cam.publish(frame))
         t = time.monotonic()
         _hold(h, master, b"i", 0.5, lambda: cam.publish(frame))
@@ -324,7 +333,8 @@ def test_a_pilot_in_local_fed_by_the_keyboard_stops_when_the_keyboard_stops(tmp_
         while time.monotonic() < end:
             cam.publish(frame)
             h.spin(0.05)
-        assert held[-1][1] is True, held
+        h.spin(WAIT_S, until=lambda: held[-1][1] is True)
+        assert held[-1][1] is True, (held, _graph(h))
         after = since(t_quit + 0.25)
         assert after and all(c == STOP for c in after), after[-3:]
 
