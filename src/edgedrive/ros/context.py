@@ -304,6 +304,23 @@ def announce_line(text: str) -> None:
         print(f"edgedrive ros: {text}", file=sys.stderr, flush=True)
 
 
+_tidied = False
+
+
+def _tidy_shared_memory() -> None:
+    """Once per process: remove the Fast DDS segments killed processes left in /dev/shm
+    (:mod:`edgedrive.ros.shm`), and say so."""
+    global _tidied
+    if _tidied:
+        return
+    _tidied = True
+    from edgedrive.ros.shm import remove_stale_segments
+
+    said = remove_stale_segments().message()
+    if said:
+        announce_line(said)
+
+
 def import_rclpy() -> Any:
     """``rclpy``, or RosUnavailableError naming what failed and how to install it."""
     try:
@@ -331,7 +348,10 @@ def ros_context(
     """
     discovery_environment()
     announce_line(f"DDS discovery: {describe_discovery()}")
-    announce(transport_environment())
+    choice = transport_environment()
+    announce(choice)
+    if choice.source != "other-rmw":
+        _tidy_shared_memory()
     rclpy = import_rclpy()
     from rclpy.context import Context
 
