@@ -27,7 +27,7 @@ VAL = [("oval", "noisy"), ("figure8", "noisy")]
 
 
 def _dataset(out: Path, duration: float) -> Path:
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
     from edgedrive.sim.record import RecordConfig, record_sim
 
     ds = out / "ds"
@@ -41,7 +41,14 @@ def _dataset(out: Path, duration: float) -> Path:
         record_sim(out / "bags" / name, cfg, progress=False)
         bags.append(out / "bags" / name)
         split[name] = "train" if i < len(TRAIN) else "val"
-    build_from_bags(bags, ds, task="drive", split_overrides=split, progress=False, overwrite=True)
+    build_from_bags(
+        bags,
+        ds,
+        options=BuildOptions(split_overrides=split),
+        task="drive",
+        progress=False,
+        overwrite=True,
+    )
     return ds
 
 

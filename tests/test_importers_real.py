@@ -478,11 +478,11 @@ def test_an_import_of_nothing_but_quirks_is_still_an_empty_import(tmp_path: Path
 def test_dataset_build_cuts_one_bag_by_time_whichever_split_its_name_hashes_to() -> None:
     """The build's one-bag case follows the same rule: a bag whose name hashes to val had
     train empty before."""
-    from edgedrive.data.build import _BagPlan, _time_split
+    from edgedrive.data.build import BagPlan, _time_split
 
     for wanted in ("train", "val"):
         name = next(f"run{d}" for d in range(200) if split_for_session(f"run{d}", 0.2) == wanted)
-        plan = _BagPlan(Path(name), name, "/image_raw", "/cmd_vel", 300, 10.0, 30.0)
+        plan = BagPlan(Path(name), name, "/image_raw", "/cmd_vel", 300, 10.0, 30.0)
         cut = _time_split([plan], 0.2, {}, 2.0)
         assert cut is not None, wanted
         assert (cut[1], cut[2]) == pytest.approx((32.0, 34.0))  # 10 + 0.8 * 30, 2 s before

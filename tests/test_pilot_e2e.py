@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from edgedrive.cli import main
-from edgedrive.data.build import build_from_bags
+from edgedrive.data.build import BuildOptions, build_from_bags
 from edgedrive.perception.pilot import PilotDriver
 from edgedrive.sim.record import RecordConfig, record_sim
 
@@ -27,7 +27,9 @@ def drive_ds(tmp_path_factory):
         record_sim(bag, cfg, progress=False)
         bags.append(bag)
     split = {"s0": "train", "s1": "val", "s2": "train"}
-    build_from_bags(bags, root / "ds", task="drive", split_overrides=split, progress=False)
+    build_from_bags(
+        bags, root / "ds", options=BuildOptions(split_overrides=split), task="drive", progress=False
+    )
     return root
 
 

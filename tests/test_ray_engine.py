@@ -97,12 +97,14 @@ def test_a_ray_task_error_is_the_users_error(ray_local, two_bags, tmp_path, caps
     # nothing is left at --out.
     from pathlib import Path
 
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
     from edgedrive.errors import UserError
 
     with pytest.raises(UserError, match="strict import") as err:
-        build_from_bags(two_bags, tmp_path / "ds", every=1, strict=True, placement=Placement("ray"),
-                        progress=False, val_gap_s=0.0, slop_s=0.2, task="drive")  # fmt: skip
+        options = BuildOptions(every=1, strict=True, val_gap_s=0.0, slop_s=0.2)
+        build_from_bags(
+            two_bags, tmp_path / "ds", "drive", options, placement=Placement("ray"), progress=False
+        )
     assert type(err.value).__module__.startswith("edgedrive")
     assert not Path(tmp_path / "ds").exists()
 

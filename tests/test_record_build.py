@@ -7,7 +7,7 @@ import pytest
 
 from edgedrive.cli import main
 from edgedrive.data.bag import bag_info, read_bag
-from edgedrive.data.build import build_from_bags
+from edgedrive.data.build import BuildOptions, build_from_bags
 from edgedrive.data.dataset import Dataset
 from edgedrive.sim.record import RecordConfig, record_sim
 
@@ -35,7 +35,10 @@ def test_record_writes_every_stream(bag):
 
 def test_build_line_dataset_accounts_for_every_frame(bag, tmp_path):
     r = build_from_bags(
-        [bag], tmp_path / "ds", task="line", every=3, split_overrides={bag.name: "train"}
+        [bag],
+        tmp_path / "ds",
+        options=BuildOptions(every=3, split_overrides={bag.name: "train"}),
+        task="line",
     )
     assert r.imported + r.num_skipped + r.excluded["subsampled"] == 90
     ds = Dataset.open(tmp_path / "ds")
@@ -46,7 +49,9 @@ def test_build_line_dataset_accounts_for_every_frame(bag, tmp_path):
 
 
 def test_build_drive_dataset_pairs_commands(bag, tmp_path):
-    r = build_from_bags([bag], tmp_path / "drive", task="drive", val_fraction=0.0)
+    r = build_from_bags(
+        [bag], tmp_path / "drive", options=BuildOptions(val_fraction=0.0), task="drive"
+    )
     ds = Dataset.open(tmp_path / "drive")
     assert r.imported == len(ds.samples) and r.imported >= 88
     lab = ds.samples[0].label
@@ -83,7 +88,9 @@ def test_cli_record_build_info_validate(tmp_path, capsys):
 
 def test_one_bag_is_split_by_time_with_a_gap_and_says_so(bag, tmp_path):
     # One session: no hash puts it in val, so build cuts its last 20% off as a val session.
-    r = build_from_bags([bag], tmp_path / "ds", every=1, val_gap_s=0.5, progress=False)
+    r = build_from_bags(
+        [bag], tmp_path / "ds", options=BuildOptions(every=1, val_gap_s=0.5), progress=False
+    )
     ds = Dataset.open(tmp_path / "ds")
     splits = {s.session: s.split for s in ds}
     assert splits == {bag.name: "train", f"{bag.name}-tail": "val"}
@@ -98,11 +105,18 @@ def test_one_bag_is_split_by_time_with_a_gap_and_says_so(bag, tmp_path):
 
 
 def test_a_session_placed_in_val_is_not_split(bag, tmp_path):
-    r = build_from_bags([bag], tmp_path / "ds", split_overrides={bag.name: "val"}, progress=False)
+    r = build_from_bags(
+        [bag],
+        tmp_path / "ds",
+        options=BuildOptions(split_overrides={bag.name: "val"}),
+        progress=False,
+    )
     assert not r.notes
     assert {s.split for s in Dataset.open(tmp_path / "ds")} == {"val"}
     with pytest.raises(ValueError, match=r"--val-session nope: no such session.*oval_nominal"):
-        build_from_bags([bag], tmp_path / "ds2", split_overrides={"nope": "val"})
+        build_from_bags(
+            [bag], tmp_path / "ds2", options=BuildOptions(split_overrides={"nope": "val"})
+        )
 
 
 def test_a_failed_build_leaves_nothing_and_the_rerun_needs_no_overwrite(bag, tmp_path, capsys):
@@ -152,9 +166,8 @@ def test_robot_topic_names_are_found_listed_and_chosen_by_flag(tmp_path, capsys)
         build_from_bags(
             [bag],
             tmp_path / "ds",
+            options=BuildOptions(image_topic="/oakd/rgb/preview/image_raw", cmd_topic="/nope"),
             task="drive",
-            image_topic="/oakd/rgb/preview/image_raw",
-            cmd_topic="/nope",
         )
     args = ["dataset", "build", str(bag), "--task", "drive", "--out", str(tmp_path / "ds")]
     assert main([*args, "--image-topic", "/oakd/rgb/preview/image_raw"]) == 0

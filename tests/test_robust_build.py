@@ -13,7 +13,7 @@ import yaml
 
 from edgedrive.cli import main
 from edgedrive.data.bag import INTERRUPTED_KEY, BagRecorder
-from edgedrive.data.build import build_from_bags
+from edgedrive.data.build import BuildOptions, build_from_bags
 from edgedrive.data.dataset import Dataset
 from edgedrive.sim.record import RecordConfig, record_sim
 from edgedrive.types import Image
@@ -88,7 +88,7 @@ def test_frames_listed_but_not_read_are_counted(sim_bag, tmp_path):
                 t["message_count"] += 5
 
     _edit_metadata(bag, more_frames)
-    r = build_from_bags([bag], tmp_path / "ds", val_fraction=0.0)
+    r = build_from_bags([bag], tmp_path / "ds", options=BuildOptions(val_fraction=0.0))
     assert r.skipped["unread"] == 5 and r.imported + r.num_skipped == FRAMES + 5
 
 
@@ -137,6 +137,6 @@ def test_the_same_bag_twice_is_an_error(sim_bag, tmp_path):
 def test_an_interrupted_bag_is_built_with_a_note(sim_bag, tmp_path):
     bag = _copy(sim_bag, tmp_path / "cut")
     _edit_metadata(bag, lambda info: info["custom_data"].update({INTERRUPTED_KEY: "SIGINT"}))
-    r = build_from_bags([bag], tmp_path / "ds", val_fraction=0.0)
+    r = build_from_bags([bag], tmp_path / "ds", options=BuildOptions(val_fraction=0.0))
     assert r.imported == FRAMES
     assert any("interrupted (SIGINT): session cut is incomplete" in n for n in r.notes)

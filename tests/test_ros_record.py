@@ -50,7 +50,7 @@ def _sim() -> subprocess.Popen:
 
 def test_a_live_recording_reads_back_and_builds_a_line_dataset(tmp_path: Path):
     from edgedrive.data.bag import bag_info
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
 
     sim = _sim()
     bag = tmp_path / "live1"
@@ -65,7 +65,9 @@ def test_a_live_recording_reads_back_and_builds_a_line_dataset(tmp_path: Path):
     assert set(counts) == set(TOPICS), out
     assert counts["/image_raw"] >= 30 and counts["/odom"] >= 30, counts
     assert not info["damaged"] and not info["interrupted"]
-    report = build_from_bags([bag], tmp_path / "ds", task="line", val_fraction=0.5)
+    report = build_from_bags(
+        [bag], tmp_path / "ds", options=BuildOptions(val_fraction=0.5), task="line"
+    )
     assert report.imported > 0, report.summary()
 
 

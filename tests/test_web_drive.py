@@ -14,7 +14,7 @@ pytest.importorskip("starlette")
 
 from edgedrive.control.teleop import TeleopMux  # noqa: E402
 from edgedrive.data.bag import read_bag, recover_bag  # noqa: E402
-from edgedrive.data.build import build_from_bags  # noqa: E402
+from edgedrive.data.build import BuildOptions, build_from_bags  # noqa: E402
 from edgedrive.data.teleop_record import TeleopRecorder  # noqa: E402
 from edgedrive.errors import UserError  # noqa: E402
 from edgedrive.web.drive_session import DriveSession, parse_page_input  # noqa: E402
@@ -207,8 +207,8 @@ def test_recording_sessions_build_a_drive_dataset(source_factory, tmp_path):
     report = build_from_bags(
         [first.path, second.path],
         tmp_path / "ds",
+        options=BuildOptions(split_overrides={first.name: "train", second.name: "val"}),
         task="drive",
-        split_overrides={first.name: "train", second.name: "val"},
         progress=False,
     )
     assert report.imported == 57

@@ -33,7 +33,7 @@ pytestmark = [
 ]
 
 from edgedrive.control.teleop import TeleopMux  # noqa: E402
-from edgedrive.data.build import build_from_bags  # noqa: E402
+from edgedrive.data.build import BuildOptions, build_from_bags  # noqa: E402
 from edgedrive.data.teleop_record import TeleopRecorder  # noqa: E402
 from edgedrive.web.drive_app import create_app  # noqa: E402
 from edgedrive.web.drive_session import DriveSession  # noqa: E402
@@ -158,7 +158,11 @@ def test_the_record_key_writes_a_bag_that_builds_a_drive_dataset(app, page, tmp_
     )
     # The split named, so no time split leaves a gap out: every recorded frame is a sample.
     report = build_from_bags(
-        [s.path], tmp_path / "ds", task="drive", split_overrides={s.name: "train"}, progress=False
+        [s.path],
+        tmp_path / "ds",
+        options=BuildOptions(split_overrides={s.name: "train"}),
+        task="drive",
+        progress=False,
     )
     assert report.imported == s.frames >= 20
     assert set(report.sessions) == {s.name}

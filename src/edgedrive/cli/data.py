@@ -80,21 +80,20 @@ def _print_recovery(r: RecoveryReport) -> None:
 
 
 def _cmd_dataset_build(a: argparse.Namespace) -> int:
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
     from edgedrive.storage.paths import expand_patterns, input_folders, output_dataset
     from edgedrive.storage.urls import is_remote
 
     overrides = {v: "val" for v in a.val_session}
-    kw = dict(
-        task=a.task,
+    options = BuildOptions(
         every=a.every,
         val_fraction=a.val_fraction,
         split_overrides=overrides or None,
         strict=a.strict,
-        overwrite=a.overwrite,
         image_topic=a.image_topic,
         cmd_topic=a.cmd_topic,
     )
+    kw = dict(task=a.task, options=options, overwrite=a.overwrite)
     if a.engine == "local" and a.jobs == 1:
         # Bags and --out may be s3:// or gs:// URLs: bags fetched, the dataset a committed shard.
         with output_dataset(a.out) as out:

@@ -70,7 +70,33 @@ VAL_GAP_S = TIME_SPLIT_GAP_S  # s left out between the train and val parts of a 
 
 
 @dataclass(frozen=True)
-class _BagPlan:
+class BuildOptions:
+    """How ``dataset build`` turns bags into samples.
+
+    ``every``: keep one paired frame in ``every``. ``val_fraction``: the share of sessions in
+    val, picked by name (or of the longest session by time, when none falls there).
+    ``split_overrides``: session name -> ``train`` or ``val``. ``queue_size`` / ``slop_s``
+    (s): the pairing of frames with commands (line frames pair with their truth exactly).
+    ``strict``: a bad sample is an error, not a counted skip. ``image_topic`` /
+    ``cmd_topic``: the camera and (drive task) command topics when not the defaults
+    (:data:`IMAGE_TOPICS`, :data:`COMMAND_TOPICS`). ``val_gap_s`` (s): left out between the
+    train and val parts of a time split.
+    """
+
+    every: int = 1
+    val_fraction: float = 0.2
+    split_overrides: dict[str, str] | None = None
+    queue_size: int = 10
+    slop_s: float = 0.2
+    strict: bool = False
+    jpeg_quality: int = 95
+    image_topic: str | None = None
+    cmd_topic: str | None = None
+    val_gap_s: float = VAL_GAP_S
+
+
+@dataclass(frozen=True)
+class BagPlan:
     """One bag as checked before the build: its session, topics and time span (s, log time)."""
 
     path: Path
@@ -137,7 +163,7 @@ def plan_bags(
     task: Task,
     image_topic: str | None = None,
     cmd_topic: str | None = None,
-) -> list[_BagPlan]:
+) -> list[BagPlan]:
     """Open every bag and resolve its topics, so a bad bag fails before anything is written."""
     if not bags:
         raise UserError("no bags given")
@@ -174,7 +200,7 @@ def plan_bags(
                 bag, topics, cmd_topic, COMMAND_TOPICS, COMMAND_TYPES, "command", "--cmd-topic"
             )
         plans.append(
-            _BagPlan(
+            BagPlan(
                 bag,
                 session,
                 img,
@@ -209,11 +235,11 @@ def _session_names(bags: Sequence[Path]) -> list[str]:
 
 
 def _time_split(
-    plans: list[_BagPlan],
+    plans: list[BagPlan],
     val_fraction: float,
     overrides: dict[str, str],
     gap_s: float,
-) -> tuple[_BagPlan, float, float, str] | None:
+) -> tuple[BagPlan, float, float, str] | None:
     """(bag, gap start, val start in s, note) of the session to split by time, or None.
 
     None when some session is in val already (by hash or override), when no val is wanted, or
@@ -247,7 +273,7 @@ def _time_split(
 
 
 def _others_to_train(
-    plans: list[_BagPlan], val_fraction: float, overrides: dict[str, str], report: ImportReport
+    plans: list[BagPlan], val_fraction: float, overrides: dict[str, str], report: ImportReport
 ) -> None:
     """Sessions named in val (``--val-session``) are the val set: every other session is
     fixed in train (added to ``overrides``). Left to their names' hash, some could land in val
@@ -270,28 +296,17 @@ def build_from_bags(
     bags: Sequence[str | Path],
     out: str | Path,
     task: str = "line",
-    every: int = 1,
-    val_fraction: float = 0.2,
-    split_overrides: dict[str, str] | None = None,
-    queue_size: int = 10,
-    slop_s: float = 0.2,
-    strict: bool = False,
-    overwrite: bool = False,
-    jpeg_quality: int = 95,
-    image_topic: str | None = None,
-    cmd_topic: str | None = None,
-    val_gap_s: float = VAL_GAP_S,
-    progress: bool = True,
+    options: BuildOptions = BuildOptions(),
     *,
+    overwrite: bool = False,
+    progress: bool = True,
     placement: Placement = LOCAL,
     sources: Sequence[str] | None = None,
     shard_url: str | None = None,
 ) -> ImportReport:
     """Write a dataset of ``task`` from ``bags``; one session per bag (its directory name).
 
-    ``image_topic`` / ``cmd_topic`` name the camera and (drive task) command topics when they
-    are not the defaults (:data:`IMAGE_TOPICS`, :data:`COMMAND_TOPICS`); ``val_gap_s`` is the
-    gap of a time split (see the module docstring).
+    ``options``: how frames are paired, kept and split (:class:`BuildOptions`).
 
     By default the bags are read one after the other into one writer. Placed elsewhere
     (``placement``: ``jobs`` > 1 or ``engine="ray"``), each bag is one task (:func:`edgedrive.episodes.iter_episodes`) that writes
@@ -304,10 +319,11 @@ def build_from_bags(
     t = Task.parse(task)
     if t is Task.BOXES:
         raise UserError("the boxes task is built from the simulator's sign truth, not from a bag")
-    if every < 1:
-        raise UserError(f"--every must be >= 1 (got {every})")
-    plans = plan_bags(bags, t, image_topic, cmd_topic)
-    overrides = dict(split_overrides or {})
+    o = options
+    if o.every < 1:
+        raise UserError(f"--every must be >= 1 (got {o.every})")
+    plans = plan_bags(bags, t, o.image_topic, o.cmd_topic)
+    overrides = dict(o.split_overrides or {})
     unknown = sorted(set(overrides) - {p.session for p in plans})
     if unknown:
         raise UserError(
@@ -327,8 +343,8 @@ def build_from_bags(
             report.notes.append(
                 f"{p.path} was interrupted ({p.interrupted}): session {p.session} is incomplete"
             )
-    _others_to_train(plans, val_fraction, overrides, report)
-    cut = _time_split(plans, val_fraction, overrides, val_gap_s)
+    _others_to_train(plans, o.val_fraction, overrides, report)
+    cut = _time_split(plans, o.val_fraction, overrides, o.val_gap_s)
     if cut is not None:
         overrides[cut[0].session] = "train"
         overrides[cut[0].session + TAIL_SUFFIX] = "val"
@@ -336,10 +352,7 @@ def build_from_bags(
     if not placement.in_process or shard_url is not None:
         from edgedrive.data.build_parts import PartOptions, build_in_parts
 
-        opts = PartOptions(
-            task=t.value, every=every, queue_size=queue_size, slop_s=slop_s, strict=strict,
-            cut=cut, val_fraction=val_fraction, overrides=overrides, jpeg_quality=jpeg_quality,
-        )  # fmt: skip
+        opts = PartOptions(task=t.value, options=o, cut=cut, overrides=overrides)
         return build_in_parts(
             plans, list(sources) if sources is not None else [str(b) for b in bags], opts,
             report, out, overwrite=overwrite, shard_url=shard_url, placement=placement,
@@ -348,10 +361,10 @@ def build_from_bags(
     writer = DatasetWriter(
         out,
         t,
-        val_fraction=val_fraction,
+        val_fraction=o.val_fraction,
         split_overrides=overrides or None,
         overwrite=overwrite,
-        jpeg_quality=jpeg_quality,
+        jpeg_quality=o.jpeg_quality,
         created_by="edgedrive dataset build",
         sources=list(bags),
     )
@@ -360,17 +373,17 @@ def build_from_bags(
     )
     with writer:
         for plan in plans:
-            _build_one(plan, t, writer, report, every, queue_size, slop_s, strict, cut, bar)
+            build_one(plan, t, writer, report, o, cut, bar)
         if report.imported == 0:
             # Raised inside the writer's block, so no empty dataset is left at --out.
             bar.close()
-            raise UserError(_nothing_usable(plans, report))
+            raise UserError(nothing_usable(plans, report))
     bar.close()
     report.splits = writer.split_counts
     return report
 
 
-def _nothing_usable(plans: Sequence[_BagPlan], report: ImportReport) -> str:
+def nothing_usable(plans: Sequence[BagPlan], report: ImportReport) -> str:
     """Why a build yielded no sample: the topics read and the skips by reason."""
     used = ", ".join(f"{p.path}: {p.image_topic} with {p.partner}" for p in plans)
     skips = ", ".join(f"{n} {r}" for r, n in sorted(report.skipped.items())) or "none"
@@ -380,23 +393,21 @@ def _nothing_usable(plans: Sequence[_BagPlan], report: ImportReport) -> str:
     )
 
 
-def _build_one(
-    plan: _BagPlan,
+def build_one(
+    plan: BagPlan,
     t: Task,
     writer: DatasetWriter,
     report: ImportReport,
-    every: int,
-    queue_size: int,
-    slop_s: float,
-    strict: bool,
-    cut: tuple[_BagPlan, float, float, str] | None,
+    options: BuildOptions,
+    cut: tuple[BagPlan, float, float, str] | None,
     bar,
 ) -> None:
-    """Pair and write the frames of one bag."""
+    """Pair and write the frames of one bag (``cut``: the time split, see ``_time_split``)."""
     bag, image_topic, partner = plan.path, plan.image_topic, plan.partner
+    every, strict = options.every, options.strict
     # Simulator messages of one step share one stamp: an exact match, tiny slop.
-    slop = 1e-6 if t is Task.LINE else slop_s
-    sync = ApproximateTimeSync([image_topic, partner], queue_size, slop)
+    slop = 1e-6 if t is Task.LINE else options.slop_s
+    sync = ApproximateTimeSync([image_topic, partner], options.queue_size, slop)
     # By session, not identity: a plan sent to a worker process is a copy.
     split_here = cut is not None and cut[0].session == plan.session
     paired = 0

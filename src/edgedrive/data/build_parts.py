@@ -21,7 +21,7 @@ from contextlib import suppress
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from edgedrive.data.build import _BagPlan, _build_one, _nothing_usable
+from edgedrive.data.build import BagPlan, BuildOptions, build_one, nothing_usable
 from edgedrive.data.dataset import Dataset, DatasetWriter, Task
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.importers.common import ImportSkipError
@@ -38,14 +38,9 @@ class PartOptions:
     """The build settings every task shares (see ``build_from_bags``)."""
 
     task: str
-    every: int
-    queue_size: int
-    slop_s: float
-    strict: bool
+    options: BuildOptions
     cut: tuple | None  # the time split: (bag plan, gap start s, val start s, note)
-    val_fraction: float
-    overrides: dict[str, str]
-    jpeg_quality: int
+    overrides: dict[str, str]  # the options' split overrides and those the plan added
 
 
 @dataclass(frozen=True)
@@ -53,7 +48,7 @@ class BagJob:
     """One task: a bag, where it came from, and where its part goes (a local folder, or a
     bucket staging dataset URL)."""
 
-    plan: _BagPlan
+    plan: BagPlan
     source: str
     opts: PartOptions
     part_dir: str | None = None
@@ -79,16 +74,14 @@ def build_part(job: BagJob) -> tuple[ImportReport, dict | None]:
         with DatasetWriter(
             folder,
             t,
-            val_fraction=o.val_fraction,
+            val_fraction=o.options.val_fraction,
             split_overrides=o.overrides or None,
-            jpeg_quality=o.jpeg_quality,
+            jpeg_quality=o.options.jpeg_quality,
             created_by=CREATED_BY,
             sources=[str(plan.path)],
         ) as writer:
             try:
-                _build_one(
-                    plan, t, writer, report, o.every, o.queue_size, o.slop_s, o.strict, o.cut, bar
-                )
+                build_one(plan, t, writer, report, o.options, o.cut, bar)
             except ImportSkipError as err:
                 # Re-raised as a plain UserError: it crosses a process boundary by pickle.
                 raise UserError(str(err)) from None
@@ -108,7 +101,7 @@ def build_part(job: BagJob) -> tuple[ImportReport, dict | None]:
 
 
 def build_in_parts(
-    plans: Sequence[_BagPlan],
+    plans: Sequence[BagPlan],
     sources: Sequence[str],
     opts: PartOptions,
     report: ImportReport,
@@ -132,8 +125,9 @@ def build_in_parts(
         out = Path(out)
         # The merged writer first: an --out that may not be replaced fails before any work.
         writer = DatasetWriter(
-            out, t, val_fraction=opts.val_fraction, split_overrides=opts.overrides or None,
-            overwrite=overwrite, jpeg_quality=opts.jpeg_quality, created_by=CREATED_BY,
+            out, t, val_fraction=opts.options.val_fraction,
+            split_overrides=opts.overrides or None, overwrite=overwrite,
+            jpeg_quality=opts.options.jpeg_quality, created_by=CREATED_BY,
             sources=[str(p.path) for p in plans],
         )  # fmt: skip
         part_root = out.parent / f".{out.name}.parts-{token}"
@@ -151,7 +145,7 @@ def build_in_parts(
         for part, _ in results:
             _fold(report, part)
         if report.imported == 0:
-            raise UserError(_nothing_usable(plans, report))
+            raise UserError(nothing_usable(plans, report))
         if writer is not None:
             with writer:
                 for job, (part, _) in zip(jobs_, results, strict=True):

@@ -108,7 +108,7 @@ def run_demo(out: str | Path, plan: DemoPlan = DemoPlan(), jobs: int = 2, seed: 
 def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> dict:
     """The pipeline, writing into ``out`` (the temporary folder); ``final`` is where its
     results will be, for the paths the run records."""
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
     from edgedrive.eval.line_eval import THRESHOLD, evaluate
     from edgedrive.learn.configs import TrainLineConfig
     from edgedrive.learn.export_steps import export_line_model
@@ -158,10 +158,8 @@ def _run_demo(out: Path, final: Path, plan: DemoPlan, jobs: int, seed: int) -> d
         report = build_from_bags(
             bags,
             out / "dataset",
+            options=BuildOptions(every=plan.every, split_overrides=val, val_fraction=0.0),
             task="line",
-            every=plan.every,
-            split_overrides=val,
-            val_fraction=0.0,
         )
     print(
         f"[2/6] dataset: {report.imported} samples, {report.num_skipped} skipped "

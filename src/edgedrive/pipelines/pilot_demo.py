@@ -208,7 +208,7 @@ def run_pilot_demo(
 
 
 def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> dict:
-    from edgedrive.data.build import build_from_bags
+    from edgedrive.data.build import BuildOptions, build_from_bags
     from edgedrive.eval.pilot_eval import evaluate_pilots
     from edgedrive.learn.pilot.config import TrainPilotConfig
     from edgedrive.learn.pilot.steps import export_pilot, train_pilot
@@ -246,10 +246,7 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
     with timer.step("dataset_s"):
         bags = [Path(r["bag"]) for r in recordings]
         val = {s: "val" for s in plan.val_sessions}
-        report = build_from_bags(
-            bags, out / "dataset", task="drive", every=plan.every, split_overrides=val,
-            val_fraction=0.0,
-        )  # fmt: skip
+        report = build_from_bags(bags, out / "dataset", options=BuildOptions(every=plan.every, split_overrides=val, val_fraction=0.0), task="drive")  # fmt: skip
     print(
         f"[2/7] dataset: {report.imported} frames, skipped {dict(report.skipped)}; val "
         f"sessions {', '.join(plan.val_sessions)} ({t['dataset_s']:.0f} s)",
