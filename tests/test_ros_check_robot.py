@@ -285,6 +285,12 @@ def test_the_dry_run_verdicts():
     assert any(line.startswith(f"FAIL  dry run {DRY_RUN_NS}/cmd_vel") for line in lines)
     leak = DryRunResult({f"{DRY_RUN_NS}/cmd_vel": ["x"]}, [], ["/pilot on /cmd_vel"], [], "")
     assert not dry_run_verdicts(leak)[-1].passed
+    assert "a bug in the check" in dry_run_verdicts(leak)[-1].fix
+    late = DryRunResult({f"{DRY_RUN_NS}/cmd_vel": ["x"]}, [], ["/pilot on /cmd_vel"], [], "",
+                        doubled=["/pilot"])  # fmt: skip
+    v = dry_run_verdicts(late)[-1]
+    assert not v.passed and "/pilot already on the DDS graph beside the dry run's" in v.detail
+    assert v.fix.startswith("stop it, then run the check again")
 
 
 def test_a_model_that_is_missing_fails_its_line(tmp_path):
@@ -586,8 +592,15 @@ def test_the_dry_run_is_refused_while_the_profile_already_runs(sim_robot, tmp_pa
     finally:
         stop_node(running)
     assert code == 1, text
-    assert "FAIL  dry run: not run: /line_follower already on the DDS graph" in text, text
-    assert "dry run: line_follower started" not in text
+    if "dry run: line_follower started" in text:
+        # The check's own participant found the running one only after listening: the dry
+        # run then sees the name twice and says the same thing, with the stray commands.
+        assert (
+            "FAIL  dry run motors off: /line_follower on /cmd_vel: /line_follower already on "
+            "the DDS graph beside the dry run's" in text
+        ), text
+    else:
+        assert "FAIL  dry run: not run: /line_follower already on the DDS graph" in text, text
 
 
 @pytest.mark.ros

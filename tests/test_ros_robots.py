@@ -337,7 +337,11 @@ def test_the_create3_hazards_stop_the_robot_through_the_collision_monitor():
                 if i >= n_states and s["reason"].startswith("hazard")
             )
             n_cmds = len(cmds)
-            p.spin_until(lambda n=n_cmds: len(cmds) >= n + 20, 30, feed)
+            # Still reported meanwhile, as the base does while it lasts: a loaded machine can
+            # take longer than hazard_hold to collect these, and the hold is not the question.
+            p.spin_until(
+                lambda n=n_cmds: len(cmds) >= n + 20, 30, lambda k=kind: (feed(), report(k))
+            )
             held = [c.linear.x for c in cmds[n_cmds:]]
             assert held and all(x == 0.0 for x in held), (name, held[:5])
             assert all(s["ratio"] == 0.0 for s in states[first:]), name

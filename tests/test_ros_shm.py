@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import signal
@@ -71,13 +72,28 @@ def _segments() -> set[str]:
     return {n for n in os.listdir("/dev/shm") if n.startswith("fastrtps_") and len(n) == 25}
 
 
+def _locked_by(pid: int) -> set[str]:
+    """The segments whose ``_el`` lock ``pid`` holds (from /proc/locks, by inode): that
+    process's own, not those other test processes make meanwhile."""
+    inodes = set()
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[4] == str(pid):
+            inodes.add(int(f[5].rsplit(":", 1)[1]))
+    mine = set()
+    for name in _segments():
+        with contextlib.suppress(FileNotFoundError):
+            if os.stat(f"/dev/shm/{name}_el").st_ino in inodes:
+                mine.add(name)
+    return mine
+
+
 @pytest.mark.ros
 def test_a_killed_node_s_segment_is_removed_by_the_next_context():
     """A real Fast DDS participant killed with SIGKILL leaves its segment; the next
     edgedrive context (in a process of its own, as a restarted node is) removes it."""
     from ros_support import node_env, start_python
 
-    before = _segments()
     code = (
         "import time\n"
         "from edgedrive.ros.context import ros_context\n"
@@ -90,8 +106,8 @@ def test_a_killed_node_s_segment_is_removed_by_the_next_context():
     proc = start_python(code)
     try:
         assert proc.stdout.readline().strip() == "up", proc.stderr.read()
-        left = _segments() - before
-        assert left, ("the participant made no shared-memory segment", before)
+        left = _locked_by(proc.pid)
+        assert left, f"the participant locked no shared-memory segment: {_segments()}"
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(10)

@@ -8,7 +8,7 @@ import io
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from edgedrive import messages as m
@@ -53,14 +53,16 @@ def dry_run_profile(profile: LaunchProfile, needs: Needs) -> tuple[LaunchProfile
 
 @dataclass
 class DryRunResult:
-    """What the dry run saw: commands per probe topic (printed lines), nodes that ended, and
-    publishers of ours found on a real motor topic."""
+    """What the dry run saw: commands per probe topic (printed lines), nodes that ended,
+    publishers of ours found on a real motor topic, and (``doubled``) those of the profile's
+    node names that were on the graph twice: one ran before the dry run began, found late."""
 
     commands: dict[str, list[str]]
     ended: list[str]
     leaks: list[str]
     skipped: list[str]
     log: str
+    doubled: list[str] = field(default_factory=list)
 
 
 def _describe_command(msg: Any) -> str:
@@ -115,6 +117,7 @@ def dry_run(
     runner = threading.Thread(target=lambda: status.append(launcher.run(stop)), daemon=True)
     names = profile_node_names(run_profile)
     leaks: set[str] = set()
+    doubled: set[str] = set()
     runner.start()
     say(
         f"dry run: {', '.join(s.name for s in run_profile.nodes)} started, their commands to "
@@ -132,6 +135,8 @@ def dry_run(
                 for info in node.get_publishers_info_by_topic(real):
                     if endpoint_name(info) in names:
                         leaks.add(f"{endpoint_name(info)} on {real}")
+            on_graph = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+            doubled.update(n for n in names if on_graph.count(n) > 1)
             if seen and all(len(v) >= commands for v in seen.values()):
                 break
     finally:
@@ -149,7 +154,7 @@ def dry_run(
         for ln in out.getvalue().splitlines()
         if ln.startswith(prefixes) and "] edgedrive ros: " not in ln  # not the DDS set-up lines
     )
-    return DryRunResult(seen, ended, sorted(leaks), skipped, log or out.getvalue())
+    return DryRunResult(seen, ended, sorted(leaks), skipped, log or out.getvalue(), sorted(doubled))
 
 
 def dry_run_verdicts(result: DryRunResult, commands: int = 3) -> list[Verdict]:
@@ -182,14 +187,18 @@ def dry_run_verdicts(result: DryRunResult, commands: int = 3) -> list[Verdict]:
             )
     if not result.commands:
         out.append(Verdict("dry run", False, "the profile sends no motor command to watch", ""))
-    out.append(
-        Verdict(
-            "dry run motors off",
-            not result.leaks,
-            f"ours on a motor topic: {', '.join(result.leaks)}"
-            if result.leaks
-            else "no node of the dry run published on a motor topic",
-            "" if not result.leaks else "a bug in the check (report it): stop the robot",
+    if result.leaks and result.doubled:
+        # The dry run's own nodes publish under DRY_RUN_NS: a second node of the same name
+        # on the motor topic was running before the check, and discovery found it late.
+        said = (
+            f"{', '.join(result.leaks)}: {', '.join(result.doubled)} already on the DDS graph "
+            "beside the dry run's (is `edgedrive up` running this profile?)"
         )
-    )
+        hint = "stop it, then run the check again (or --no-dry-run)"
+    elif result.leaks:
+        said = f"ours on a motor topic: {', '.join(result.leaks)}"
+        hint = "a bug in the check (report it): stop the robot"
+    else:
+        said, hint = "no node of the dry run published on a motor topic", ""
+    out.append(Verdict("dry run motors off", not result.leaks, said, hint))
     return out
