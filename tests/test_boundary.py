@@ -220,6 +220,12 @@ def test_data_imports_no_sim():
     assert _importers((_src() / "data").rglob("*.py"), ("edgedrive.sim",)) == []
 
 
+def test_config_imports_no_storage():
+    """config.py reads local files; a loader that takes a URL fetches it first
+    (profile_source.local_file), so config -> storage -> data -> config is no circle."""
+    assert _importers([_src() / "config.py"], ("edgedrive.storage",)) == []
+
+
 def test_every_edgedrive_module_named_in_the_tree_exists():
     """Each ``edgedrive.X`` that a source, tool, benchmark or test imports (function-level
     imports too) is a module or package of the tree: a move leaves no stale import behind."""

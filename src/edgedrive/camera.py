@@ -32,7 +32,7 @@ from pydantic import Field, model_validator
 
 from edgedrive import contract
 from edgedrive.config import ConfigError, StrictModel, load_model
-from edgedrive.profile_source import names_a_file
+from edgedrive.profile_source import local_file, names_a_file
 
 DistortionModel = Literal["none", "plumb_bob", "rational_polynomial", "equidistant"]
 #: How many coefficients each distortion model takes.
@@ -123,14 +123,14 @@ def load_camera(name_or_path: str | Path) -> CameraSpec:
     ``turtlebot4_yolo`` (300x150, the sign detector's camera), ``donkey_160x120`` (a Donkey
     car's, for pilots), ``jetbot_224`` (a JetBot's 224x224 CSI camera) and ``oakd_preview`` (a
     TurtleBot 4's OAK-D preview, 250x250); the names in :data:`CAMERA_ALIASES` also work. A file may be an ``s3://``/``gs://`` URL of a
-    YAML file in an uploaded folder (fetched and hash-checked by ``load_yaml``).
+    YAML file in an uploaded folder (fetched and hash-checked first).
     """
     source = str(name_or_path)  # not a Path: that would fold a URL's // into /
     name = CAMERA_ALIASES.get(source, source)
     if name in CAMERA_PROFILES:  # a built-in name wins over a file of that name
         return load_model(CameraSpec, CAMERA_DIR / f"{name}.yaml")
-    if names_a_file(source):  # a YAML file, or a URL that load_yaml fetches
-        return load_model(CameraSpec, source)
+    if names_a_file(source):  # a YAML file, or a URL (fetched)
+        return load_model(CameraSpec, local_file(source), source=source)
     raise ConfigError(
         f"unknown camera {source!r}: give a YAML path or URL, or one of "
         f"{', '.join(CAMERA_PROFILES)}"

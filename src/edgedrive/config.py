@@ -18,6 +18,7 @@ structure that contains itself through an alias is refused too.
 
 from __future__ import annotations
 
+import re
 import reprlib
 from enum import Enum
 from pathlib import Path
@@ -202,19 +203,19 @@ def _check_expansion(node: yaml.Node, source: str) -> None:
         stack.extend((c, False) for c in kids if id(c) not in size)
 
 
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+
+
 def load_yaml(path: str | Path) -> Any:
     """Read a YAML file safely (no arbitrary object construction) within the module's limits.
 
     A missing file, a file over :data:`MAX_YAML_BYTES`, bad YAML or UTF-8, nesting past
     :data:`MAX_YAML_DEPTH` or more than :data:`MAX_YAML_VALUES` values after alias expansion
-    raise :class:`ConfigError` naming the file.
+    raise :class:`ConfigError` naming the file. A URL is refused: the loaders that take one
+    fetch it first (:func:`edgedrive.profile_source.local_file`).
     """
-    from edgedrive.storage.urls import is_remote
-
-    if is_remote(path):  # an s3:// or gs:// file in an uploaded folder: fetched, hash-checked
-        from edgedrive.storage.paths import input_file
-
-        path = input_file(str(path))
+    if _URL.match(str(path)):
+        raise ConfigError(f"{path}: a URL where a local file is read")
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: file not found")
@@ -262,6 +263,7 @@ def bounded_err(err: BaseException, limit: int = 400) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def load_model(model: type[M], path: str | Path) -> M:
-    """Load and validate a YAML file into ``model``."""
-    return validate(model, load_yaml(path), source=str(path))
+def load_model(model: type[M], path: str | Path, source: str | None = None) -> M:
+    """Load and validate a YAML file into ``model``; errors name ``source`` (default the
+    path), e.g. the URL a fetched file came from."""
+    return validate(model, load_yaml(path), source=source or str(path))

@@ -17,6 +17,7 @@ import yaml
 
 from edgedrive import __version__
 from edgedrive.config import ConfigError, StrictModel, load_yaml, validate
+from edgedrive.profile_source import local_file
 
 C = TypeVar("C", bound=StrictModel)
 
@@ -34,7 +35,7 @@ def build_config(
     data: dict[str, Any] = {}
     source = "<arguments>"
     if file is not None:
-        loaded = load_yaml(file)
+        loaded = load_yaml(local_file(file))
         if loaded is not None and not isinstance(loaded, dict):
             raise ConfigError(
                 f"{file}: expected a mapping of {cls.__name__} fields, got {type(loaded).__name__}"

@@ -62,9 +62,9 @@ from typing import Any, Literal, TextIO
 import yaml
 from pydantic import Field, field_validator, model_validator
 
-from edgedrive.config import ConfigError, StrictModel, load_model, load_yaml, validate
+from edgedrive.config import ConfigError, StrictModel, load_model, validate
 from edgedrive.errors import UserError
-from edgedrive.profile_source import is_object_url
+from edgedrive.profile_source import is_object_url, local_file
 
 PROFILE_DIR = "profiles"
 #: Older built-in profile names -> the profile they now are.
@@ -182,8 +182,8 @@ def load_profile(name_or_path: str | Path) -> tuple[str, LaunchProfile]:
             f"[up] profile {source} is now called {PROFILE_ALIASES[source]}: loading that",
             file=sys.stderr,
         )
-    if path is None and is_object_url(source):  # load_yaml fetches it; errors name the URL
-        return Path(source).stem, validate(LaunchProfile, load_yaml(source), source=source)
+    if path is None and is_object_url(source):  # fetched; errors name the URL
+        return Path(source).stem, load_model(LaunchProfile, local_file(source), source=source)
     path = path or Path(name_or_path)
     if not path.is_file():
         raise ConfigError(

@@ -17,7 +17,7 @@ from pydantic import Field
 
 from edgedrive.config import ConfigError, StrictModel, load_yaml, validate
 from edgedrive.geometry import wrap_angle
-from edgedrive.profile_source import names_a_file
+from edgedrive.profile_source import local_file, names_a_file
 from edgedrive.types import CarCommand, Twist
 
 
@@ -56,7 +56,7 @@ ROBOT_PROFILES = ("originbot", "turtlebot4", "donkey")
 def load_robot(name_or_path: str | Path) -> RobotSpec:
     """A robot profile by name (:data:`ROBOT_PROFILES`, which wins over a file of that name), a
     YAML file, or an ``s3://``/``gs://`` URL of a YAML file in an uploaded folder (fetched and
-    hash-checked by ``load_yaml``)."""
+    hash-checked first)."""
     source = str(name_or_path)  # not a Path: that would fold a URL's // into /
     if source in ROBOT_PROFILES:
         source = str(resources.files("edgedrive.sim") / "robots" / f"{source}.yaml")
@@ -65,7 +65,7 @@ def load_robot(name_or_path: str | Path) -> RobotSpec:
             f"unknown robot {source!r}: give a YAML path or URL, or one of "
             f"{', '.join(ROBOT_PROFILES)}"
         )
-    data = load_yaml(source)  # read once: a URL is not fetched again to validate
+    data = load_yaml(local_file(source))  # read once: a URL is not fetched again to validate
     kind = data.get("kind", "diff_drive") if isinstance(data, dict) else "diff_drive"
     if kind == "car":
         return validate(CarSpec, data, source=source)

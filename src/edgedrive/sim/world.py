@@ -428,13 +428,13 @@ def builtin_world_path(name: str) -> Path:
 def load_world(name_or_path: str | Path) -> WorldSpec:
     """Load a built-in world by name (a name wins over a file of that name), or a world YAML
     file by path or ``s3://``/``gs://`` URL."""
-    from edgedrive.profile_source import names_a_file
+    from edgedrive.profile_source import local_file, names_a_file
 
     name = str(name_or_path)
     if name in BUILTIN_WORLDS:
         return load_model(WorldSpec, builtin_world_path(name))
     if names_a_file(name):
-        data = load_yaml(name)  # a str: an s3:// URL keeps its //
+        data = load_yaml(local_file(name))  # a str: an s3:// URL keeps its //
         return validate(WorldSpec, _image_beside(data, name), source=name)
     raise ConfigError(
         f"unknown world {str(name_or_path)!r}: give a YAML file path or one of {', '.join(BUILTIN_WORLDS)}"

@@ -34,6 +34,7 @@ from pydantic import Field, field_validator, model_validator
 
 from edgedrive.config import ConfigError, StrictModel, load_yaml, validate
 from edgedrive.control.teleop_input import TeleopAction, TeleopInput
+from edgedrive.profile_source import local_file
 from edgedrive.teleop.events import (
     CODE_NAMES,
     CODES,
@@ -171,7 +172,7 @@ def load_mapping(preset: str | None = None, path: str | Path | None = None) -> G
     data: dict = {}
     source = f"preset {preset}"
     if path is not None:
-        given = load_yaml(path)
+        given = load_yaml(local_file(path))
         if not isinstance(given, dict):
             raise ConfigError(f"{path}: expected a mapping of GamepadMapping fields")
         base = given.pop("base", None)
