@@ -42,7 +42,7 @@ def test_only_unlocked_old_segments_go_and_are_counted(tmp_path):
         again = remove_stale_segments(tmp_path)
     finally:
         os.close(fd)
-    assert (found.removed, found.bytes, found.failed) == (1, 8192, [])
+    assert (found.removed, found.size_bytes, found.failed) == (1, 8192, [])
     assert not dead.exists() and not (tmp_path / "fastrtps_00a088b524863b57").exists()
     for kept in (live, young, port, other, tmp_path / "fastrtps_11b8b5c37c7d0b74"):
         assert kept.exists(), kept
@@ -53,6 +53,20 @@ def test_only_unlocked_old_segments_go_and_are_counted(tmp_path):
 def test_a_missing_directory_is_nothing_to_do(tmp_path):
     found = remove_stale_segments(tmp_path / "absent")
     assert (found.removed, found.failed, found.message()) == (0, [], None)
+
+
+def test_a_lock_that_cannot_be_read_is_left_alone_and_not_called_stale(tmp_path, monkeypatch):
+    import edgedrive.ros.shm as shm
+
+    lock = _segment(tmp_path, "44a088b524863b57")
+
+    def refuse(path):
+        raise PermissionError(13, "Permission denied")  # another user's lock file
+
+    monkeypatch.setattr(shm, "_held", refuse)
+    found = remove_stale_segments(tmp_path)
+    assert (found.removed, found.failed, found.message()) == (0, [], None)
+    assert lock.exists() and (tmp_path / "fastrtps_44a088b524863b57").exists()
 
 
 def test_a_segment_that_cannot_be_removed_is_named(tmp_path, monkeypatch):

@@ -1,9 +1,9 @@
 """Fast DDS shared-memory segments left behind by processes that died.
 
 Each Fast DDS participant with the shared-memory transport maps a segment
-``/dev/shm/fastrtps_<16 hex>`` (edgedrive's profile makes it :data:`SHM_SEGMENT_BYTES`, 64 MB)
+``/dev/shm/fastrtps_<16 hex>`` (edgedrive's profile makes it ``context.SHM_SEGMENT_BYTES``, 64 MB)
 and holds an exclusive ``flock`` on its ``..._el`` file while it lives. A clean exit removes
-both; a process that is killed (SIGKILL, a crash, the OOM killer, a power-cut container)
+both; a process that is killed (SIGKILL, SIGTERM without a handler, a crash, the OOM killer)
 leaves them, and nothing in Fast DDS removes them: they stay in RAM (``/dev/shm`` is tmpfs)
 until the machine reboots. A robot whose node is restarted after crashes fills its memory
 64 MB at a time. :func:`remove_stale_segments` removes the segments whose lock nobody holds,
@@ -28,11 +28,11 @@ _LOCK_NAME = re.compile(r"^fastrtps_[0-9a-f]{16}_el$")
 
 @dataclass
 class StaleSegments:
-    """What :func:`remove_stale_segments` found: segments removed, their bytes, and those it
-    could not remove (``failed``: name and why), e.g. another user's."""
+    """What :func:`remove_stale_segments` found: segments removed, their size (bytes), and
+    stale ones it could not remove (``failed``: name and why), e.g. another user's."""
 
     removed: int = 0
-    bytes: int = 0
+    size_bytes: int = 0
     failed: list[tuple[str, str]] = field(default_factory=list)
 
     def message(self) -> str | None:
@@ -41,7 +41,7 @@ class StaleSegments:
         if self.removed:
             parts.append(
                 f"removed {self.removed} stale Fast DDS shared-memory segment"
-                f"{'s' if self.removed != 1 else ''} ({self.bytes / 2**20:.0f} MB of RAM) "
+                f"{'s' if self.removed != 1 else ''} ({self.size_bytes / 2**20:.0f} MB of RAM) "
                 "left in /dev/shm by processes that were killed"
             )
         if self.failed:
@@ -85,14 +85,17 @@ def remove_stale_segments(
         try:
             if now - lock.stat().st_mtime < min_age_s or _held(lock):
                 continue
+        except OSError:  # tidied by another process meanwhile, or another user's lock file:
+            continue  # not ours to judge
+        try:
             size = segment.stat().st_size if segment.exists() else 0
             segment.unlink(missing_ok=True)
             lock.unlink(missing_ok=True)
         except FileNotFoundError:  # another process tidied it first
             continue
-        except OSError as err:  # another user's files in the shared /dev/shm
+        except OSError as err:  # stale, but in a /dev/shm shared with another user
             found.failed.append((segment.name, err.strerror or str(err)))
             continue
         found.removed += 1
-        found.bytes += size
+        found.size_bytes += size
     return found
