@@ -192,6 +192,8 @@ class NodeAdapter:
                 + ", ".join(f"{k} {v}" for k, v in sorted(dropped.items()))
                 + ")"
             )
+        if snap.get("lost_in_transport"):
+            text += f", lost in transport {snap['lost_in_transport']}"
         counted = ", ".join(f"{k} {v}" for k, v in sorted(self.counts.items()))
         if counted:
             text += f", {counted}"

@@ -22,6 +22,8 @@ class Telemetry:
     received: int = 0
     processed: int = 0
     dropped: Counter = field(default_factory=Counter)
+    #: inputs the middleware reported lost before they reached the node (never ``received``)
+    lost: int = 0
     _stamps: deque = field(default_factory=deque, repr=False)
     _latency_ms: deque = field(default_factory=deque, repr=False)
 
@@ -41,6 +43,10 @@ class Telemetry:
         """An input not used, by reason (``bad_encoding``, ``nan_in_scan``, ...): never silent."""
         self.dropped[reason] += 1
 
+    def on_lost(self, n: int) -> None:
+        """``n`` inputs lost on the way (:mod:`edgedrive.ros.lost_frames`)."""
+        self.lost += n
+
     def snapshot(self) -> dict[str, Any]:
         """Counters, rate (Hz) and latency (ms, mean and p95) over the window."""
         rate = 0.0
@@ -51,6 +57,7 @@ class Telemetry:
             "received": self.received,
             "processed": self.processed,
             "dropped": dict(self.dropped),
+            "lost_in_transport": self.lost,
             "rate_hz": rate,
             "latency_ms_mean": float(lat.mean()) if lat.size else None,
             "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,

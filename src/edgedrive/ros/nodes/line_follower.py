@@ -65,6 +65,7 @@ from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.line import LineEstimate
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.camera_line import CameraLineDetector, FrameSizeError
+from edgedrive.ros.lost_frames import subscribe_camera
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, latched_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
@@ -135,7 +136,6 @@ class LineFollowerNode(NodeAdapter):
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from sensor_msgs.msg import CompressedImage
         from sensor_msgs.msg import Image as ImageMsg
 
         from edgedrive.camera import load_camera
@@ -173,10 +173,7 @@ class LineFollowerNode(NodeAdapter):
             )
         )
         frames = image_qos(str(p["image_qos"]))
-        self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
-        self.node.create_subscription(
-            CompressedImage, "image_raw/compressed", self._on_jpeg, frames
-        )
+        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
         self.timeout_s = float(p["image_timeout"])
         self.stamps = StampGuard(
             rearm_after_s=self.timeout_s, future_tolerance_s=float(p["future_tolerance"])

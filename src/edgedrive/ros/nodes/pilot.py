@@ -77,6 +77,7 @@ from edgedrive.errors import UserError
 from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.ros.estop import ESTOP_WAIT_S
 from edgedrive.ros.interfaces import import_msgs
+from edgedrive.ros.lost_frames import subscribe_camera
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
@@ -197,8 +198,6 @@ class PilotNode(NodeAdapter):
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
         from rcl_interfaces.msg import SetParametersResult
-        from sensor_msgs.msg import CompressedImage
-        from sensor_msgs.msg import Image as ImageMsg
         from std_msgs.msg import String
 
         from edgedrive.control.teleop import TeleopMux
@@ -230,10 +229,7 @@ class PilotNode(NodeAdapter):
         )
         self.state_pub = self.node.create_publisher(String, "~/state", command_qos())
         frames = image_qos(str(p["image_qos"]))
-        self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
-        self.node.create_subscription(
-            CompressedImage, "image_raw/compressed", self._on_jpeg, frames
-        )
+        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
         self.node.create_subscription(msgs.CarCommand, "teleop", self._on_teleop, command_qos())
         from edgedrive.ros.estop import subscribe_estops, topic_list
 

@@ -40,6 +40,7 @@ from edgedrive.perception.jpeg import FrameTooLarge
 from edgedrive.perception.preprocess import to_bgr
 from edgedrive.ros.interfaces import import_msgs
 from edgedrive.ros.latest import LatestSlot
+from edgedrive.ros.lost_frames import subscribe_camera
 from edgedrive.ros.msgs import rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos
 from edgedrive.ros.runner import NodeAdapter, Range
@@ -89,7 +90,6 @@ class SignDetectorNode(NodeAdapter):
 
     def __init__(self, ctx: Any) -> None:
         super().__init__(ctx)
-        from sensor_msgs.msg import CompressedImage
         from sensor_msgs.msg import Image as ImageMsg
 
         from edgedrive.perception.yolo_onnx import open_sign_detector
@@ -114,10 +114,7 @@ class SignDetectorNode(NodeAdapter):
         )
         self.max_frame = (int(p["max_width"]), int(p["max_height"]))
         frames = image_qos(str(p["image_qos"]))
-        self.node.create_subscription(ImageMsg, "image_raw", self._on_image, frames)
-        self.node.create_subscription(
-            CompressedImage, "image_raw/compressed", self._on_jpeg, frames
-        )
+        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
         self.slot: LatestSlot[tuple[Any, Any, str, float]] = LatestSlot()
         self._lock = threading.Lock()  # the telemetry, written by both threads
         self._crash: BaseException | None = None

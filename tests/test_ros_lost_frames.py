@@ -1,0 +1,68 @@
+"""Frames DDS loses before an image node's callback are counted and named, not silent."""
+
+from __future__ import annotations
+
+import re
+from types import SimpleNamespace
+
+import pytest
+
+from edgedrive.ros.lost_frames import on_lost
+from edgedrive.ros.telemetry import Telemetry
+
+
+def test_lost_frames_are_counted_apart_from_drops_and_said_once():
+    t, said = Telemetry(), []
+    callback = on_lost(t, said.append, "/image_raw")
+    for n in (3, 0, 2):
+        callback(SimpleNamespace(total_count_change=n))
+    assert t.lost == 5 and t.received == 0 and not t.dropped
+    assert t.snapshot()["lost_in_transport"] == 5
+    assert len(said) == 1 and said[0].startswith("/image_raw: 3 frame(s) lost in DDS transport")
+    assert "edgedrive's profile" in said[0] and "image_raw/compressed" in said[0]
+
+
+SENT = 150
+FOREIGN_CAMERA = f"""
+import time
+from edgedrive.ros.context import ros_context
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+with ros_context() as ctx:
+    node = rclpy.create_node("foreign_camera", context=ctx)
+    pub = node.create_publisher(Image, "image_raw", qos_profile_sensor_data)
+    end = time.monotonic() + 60  # discovery on a loaded machine: a bound, not a wait
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    msg = Image(height=544, width=960, encoding="bgr8", step=960 * 3)
+    msg.data = bytes(544 * 960 * 3)
+    for _ in range({SENT}):
+        pub.publish(msg)
+        time.sleep(1 / 30)
+    print("sent", {SENT}, "matched", pub.get_subscription_count(), flush=True)
+"""
+
+
+@pytest.mark.ros
+def test_a_default_configured_camera_s_lost_frames_are_counted_and_named():
+    """A camera driver at Fast DDS's defaults (512 KB of shared memory) publishing raw
+    960x544 frames to the line follower: most never arrive, and the node says so."""
+    from ros_support import start_node, start_python, stop_node
+
+    follower = start_node("line_follower")
+    camera = start_python(FOREIGN_CAMERA, EDGEDRIVE_DDS_PROFILE="off")
+    try:
+        out, err = camera.communicate(timeout=180)
+        assert camera.returncode == 0 and f"sent {SENT} matched 1" in out, err
+    finally:
+        camera.kill()
+        code, log = stop_node(follower)
+    assert code == 0, log
+    assert "/image_raw: " in log and "lost in DDS transport before this node got them" in log, log
+    final = [ln for ln in log.splitlines() if ln.startswith("[final] line_follower")]
+    assert final, log
+    got = int(re.search(r"\bin (\d+),", final[0]).group(1))
+    lost = re.search(r"lost in transport (\d+)", final[0])
+    assert lost, final[0]
+    assert int(lost.group(1)) > 0 and got + int(lost.group(1)) <= SENT, final[0]
