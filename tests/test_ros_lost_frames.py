@@ -22,6 +22,34 @@ def test_lost_frames_are_counted_apart_from_drops_and_said_once():
     assert "edgedrive's profile" in said[0] and "image_raw/compressed" in said[0]
 
 
+def test_an_rmw_without_the_event_gets_the_subscription_without_the_count():
+    pytest.importorskip("rclpy")
+    from rclpy.event_handler import UnsupportedEventTypeError
+
+    from edgedrive.ros.lost_frames import subscribe_frames
+
+    made, said = [], []
+
+    class Node:  # refuses the message-lost event, as rclpy does under such an RMW
+        def resolve_topic_name(self, topic):
+            return "/" + topic
+
+        def get_logger(self):
+            return SimpleNamespace(warning=said.append, info=said.append)
+
+        def create_subscription(self, *args, event_callbacks=None):
+            if event_callbacks is not None:
+                raise UnsupportedEventTypeError("message lost")
+            made.append(args)
+            return "subscription"
+
+    assert subscribe_frames(Node(), "Image", "image_raw", print, "qos", Telemetry()) == (
+        "subscription"
+    )
+    assert made == [("Image", "image_raw", print, "qos")]
+    assert said == ["/image_raw: this RMW reports no lost messages; none are counted"]
+
+
 SENT = 150
 FOREIGN_CAMERA = f"""
 import time
