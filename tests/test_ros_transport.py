@@ -96,6 +96,26 @@ def test_off_leaves_fast_dds_at_its_defaults_and_a_bad_value_names_the_variable(
         _choose(tmp_path, {SWITCH_VAR: "shm"})
 
 
+def test_a_child_s_own_switch_holds_over_the_profile_it_inherited(tmp_path):
+    """An edgedrive process's children inherit its profile variables; a child started with
+    EDGEDRIVE_DDS_PROFILE=off (or udp) gets what it asked for, not the parent's profile. A
+    foreign-camera test got edgedrive's profile this way, and no frame was lost."""
+    parent: dict[str, str] = {}
+    first = _choose(tmp_path, parent)
+    off = _choose(tmp_path, {**parent, SWITCH_VAR: "off"})
+    assert off.source == "off"
+    child = {**parent, SWITCH_VAR: "off"}
+    _choose(tmp_path, child)
+    assert child == {SWITCH_VAR: "off"}
+    udp = {**parent, SWITCH_VAR: "udp"}
+    choice = _choose(tmp_path, udp)
+    assert choice.source == "edgedrive" and choice.profile != first.profile
+    assert Path(choice.profile).read_text() == fastdds_profile_xml(shm=False)
+    # The user's own file in a child still wins, marker or not.
+    mine = {**parent, PROFILE_VAR: "/robot/fastdds.xml"}
+    assert _choose(tmp_path, mine).source == "user"
+
+
 def test_udp_alone_has_no_shared_memory_and_warns_under_localhost(tmp_path):
     env = {SWITCH_VAR: "udp", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     choice = _choose(tmp_path, env)

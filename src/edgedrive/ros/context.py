@@ -243,9 +243,13 @@ def transport_environment(
         raise UserError(
             f"{SWITCH_VAR}={env[SWITCH_VAR]!r}: expected one of {', '.join(SWITCH_CHOICES)}"
         )
-    applied = env.get(APPLIED_VAR)
-    if applied and env.get(PROFILE_VAR) == applied and Path(applied).is_file():
-        return TransportChoice("edgedrive", applied, _edgedrive_message(applied, switch, env))
+    applied = env.pop(APPLIED_VAR, None)
+    if applied and env.get(PROFILE_VAR) == applied:
+        # Ours, inherited from the edgedrive process that started this one, not the user's:
+        # decided again below, so that this process's own EDGEDRIVE_DDS_PROFILE holds.
+        for var in (PROFILE_VAR, PROFILE_VAR_V3):
+            if env.get(var) == applied:
+                del env[var]
     user = [v for v in USER_FASTDDS_VARS if env.get(v)]
     if user:
         profile = env.get(PROFILE_VAR) or env.get(PROFILE_VAR_V3)
