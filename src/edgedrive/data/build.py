@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from edgedrive.data.bag import bag_info, read_bag
@@ -93,6 +93,26 @@ class BuildOptions:
     image_topic: str | None = None
     cmd_topic: str | None = None
     val_gap_s: float = VAL_GAP_S
+
+
+def dataset_writer(
+    out: str | Path,
+    task: Task,
+    options: BuildOptions,
+    sources: Sequence[str | Path],
+    overwrite: bool = False,
+) -> DatasetWriter:
+    """The writer of a build (or of one of its parts) with ``options``' splits and quality."""
+    return DatasetWriter(
+        out,
+        task,
+        val_fraction=options.val_fraction,
+        split_overrides=options.split_overrides or None,
+        overwrite=overwrite,
+        jpeg_quality=options.jpeg_quality,
+        created_by="edgedrive dataset build",
+        sources=[str(s) for s in sources],
+    )
 
 
 @dataclass(frozen=True)
@@ -349,25 +369,17 @@ def build_from_bags(
         overrides[cut[0].session] = "train"
         overrides[cut[0].session + TAIL_SUFFIX] = "val"
         report.notes.append(cut[3])
+    o = replace(o, split_overrides=overrides)  # the user's and those the plan added
     if not placement.in_process or shard_url is not None:
         from edgedrive.data.build_parts import PartOptions, build_in_parts
 
-        opts = PartOptions(task=t.value, options=o, cut=cut, overrides=overrides)
+        opts = PartOptions(task=t.value, options=o, cut=cut)
         return build_in_parts(
             plans, list(sources) if sources is not None else [str(b) for b in bags], opts,
             report, out, overwrite=overwrite, shard_url=shard_url, placement=placement,
             progress=progress,
         )  # fmt: skip
-    writer = DatasetWriter(
-        out,
-        t,
-        val_fraction=o.val_fraction,
-        split_overrides=overrides or None,
-        overwrite=overwrite,
-        jpeg_quality=o.jpeg_quality,
-        created_by="edgedrive dataset build",
-        sources=list(bags),
-    )
+    writer = dataset_writer(out, t, o, bags, overwrite=overwrite)
     bar = progress_bar(
         total=sum(p.frames for p in plans), desc="dataset build", unit="frame", disable=not progress
     )

@@ -21,7 +21,7 @@ from contextlib import suppress
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from edgedrive.data.build import BagPlan, BuildOptions, build_one, nothing_usable
+from edgedrive.data.build import BagPlan, BuildOptions, build_one, dataset_writer, nothing_usable
 from edgedrive.data.dataset import Dataset, DatasetWriter, Task
 from edgedrive.data.importers import ImportReport
 from edgedrive.data.importers.common import ImportSkipError
@@ -30,7 +30,6 @@ from edgedrive.errors import UserError
 from edgedrive.progress import progress_bar
 
 STAGING_PREFIX = "_staging-"
-CREATED_BY = "edgedrive dataset build"
 
 
 @dataclass(frozen=True)
@@ -38,9 +37,8 @@ class PartOptions:
     """The build settings every task shares (see ``build_from_bags``)."""
 
     task: str
-    options: BuildOptions
+    options: BuildOptions  # split overrides included: the user's and those the plan added
     cut: tuple | None  # the time split: (bag plan, gap start s, val start s, note)
-    overrides: dict[str, str]  # the options' split overrides and those the plan added
 
 
 @dataclass(frozen=True)
@@ -71,15 +69,7 @@ def build_part(job: BagJob) -> tuple[ImportReport, dict | None]:
     folder = Path(job.part_dir) if job.part_dir else tmp / "dataset"
     bar = progress_bar(total=plan.frames, disable=True)
     try:
-        with DatasetWriter(
-            folder,
-            t,
-            val_fraction=o.options.val_fraction,
-            split_overrides=o.overrides or None,
-            jpeg_quality=o.options.jpeg_quality,
-            created_by=CREATED_BY,
-            sources=[str(plan.path)],
-        ) as writer:
+        with dataset_writer(folder, t, o.options, [plan.path]) as writer:
             try:
                 build_one(plan, t, writer, report, o.options, o.cut, bar)
             except ImportSkipError as err:
@@ -124,12 +114,7 @@ def build_in_parts(
     if stage is None:
         out = Path(out)
         # The merged writer first: an --out that may not be replaced fails before any work.
-        writer = DatasetWriter(
-            out, t, val_fraction=opts.options.val_fraction,
-            split_overrides=opts.overrides or None, overwrite=overwrite,
-            jpeg_quality=opts.options.jpeg_quality, created_by=CREATED_BY,
-            sources=[str(p.path) for p in plans],
-        )  # fmt: skip
+        writer = dataset_writer(out, t, opts.options, [p.path for p in plans], overwrite)
         part_root = out.parent / f".{out.name}.parts-{token}"
     jobs_ = [
         BagJob(p, src, opts, str(part_root / f"{i:05d}") if part_root else None, stage)
