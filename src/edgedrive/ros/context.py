@@ -21,6 +21,7 @@ It reaches only the processes that edgedrive starts and their children.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import sys
@@ -308,16 +309,10 @@ def announce_line(text: str) -> None:
         print(f"edgedrive ros: {text}", file=sys.stderr, flush=True)
 
 
-_tidied = False
-
-
+@functools.cache
 def _tidy_shared_memory() -> None:
     """Once per process: remove the Fast DDS segments killed processes left in /dev/shm
     (:mod:`edgedrive.ros.shm`), and say so."""
-    global _tidied
-    if _tidied:
-        return
-    _tidied = True
     from edgedrive.ros.shm import remove_stale_segments
 
     said = remove_stale_segments().message()

@@ -19,7 +19,7 @@ from edgedrive.ros.check.needs import (
     profile_node_names,
     resolve_topic,
 )
-from edgedrive.ros.check.probe import endpoint_name
+from edgedrive.ros.check.probe import endpoint_name, graph_node_names
 from edgedrive.ros.check.verdicts import Verdict
 from edgedrive.ros.launch import LaunchProfile
 
@@ -135,7 +135,7 @@ def dry_run(
                 for info in node.get_publishers_info_by_topic(real):
                     if endpoint_name(info) in names:
                         leaks.add(f"{endpoint_name(info)} on {real}")
-            on_graph = [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+            on_graph = graph_node_names(node)
             doubled.update(n for n in names if on_graph.count(n) > 1)
             if seen and all(len(v) >= commands for v in seen.values()):
                 break

@@ -20,6 +20,12 @@ def endpoint_name(info: Any) -> str:
     return f"{ns}/{info.node_name}"
 
 
+def graph_node_names(node: Any) -> list[str]:
+    """The full names of the nodes on the DDS graph as ``node`` sees it, one per node (a name
+    twice when two nodes share it)."""
+    return [f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()]
+
+
 class TopicProbe:
     """Listens to the robot's topics: who publishes and takes each, and its messages.
 
@@ -174,7 +180,7 @@ class TopicProbe:
         return self.stats
 
     def _graph_node_names(self) -> set[str]:
-        return {f"{ns.rstrip('/')}/{n}" for n, ns in self.node.get_node_names_and_namespaces()}
+        return set(graph_node_names(self.node))
 
     def close(self) -> None:
         self.ex.shutdown()
