@@ -320,6 +320,14 @@ def _tidy_shared_memory() -> None:
         announce_line(said)
 
 
+@functools.cache
+def _frame_buffers_in_heap() -> None:
+    """Once per process: frame-sized buffers from glibc's heap (:mod:`edgedrive.ros.malloc`)."""
+    from edgedrive.ros.malloc import keep_frame_buffers_in_heap
+
+    announce_line(keep_frame_buffers_in_heap())
+
+
 def import_rclpy() -> Any:
     """``rclpy``, or RosUnavailableError naming what failed and how to install it."""
     try:
@@ -343,7 +351,9 @@ def ros_context(
     ``own_signals``: the caller handles SIGINT and SIGTERM itself (a node that must publish a
     stop before the context goes down); otherwise rclpy's handlers shut the context down.
     Before the first, the discovery range and the transport profile go into ``os.environ``
-    (Fast DDS reads its profile once per process) and the profile in force is printed.
+    (Fast DDS reads its profile once per process) and the profile in force is printed; glibc
+    keeps frame-sized buffers in the heap (:mod:`edgedrive.ros.malloc`) unless
+    ``EDGEDRIVE_DDS_PROFILE=off``.
     """
     discovery_environment()
     announce_line(f"DDS discovery: {describe_discovery()}")
@@ -351,6 +361,8 @@ def ros_context(
     announce(choice)
     if choice.source != "other-rmw":
         _tidy_shared_memory()
+    if choice.source != "off":
+        _frame_buffers_in_heap()
     rclpy = import_rclpy()
     from rclpy.context import Context
 
