@@ -597,7 +597,11 @@ def test_two_stage_checkpoint_keeps_its_anchor_scale_and_classifier_norm(tmp_pat
 def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_dataset, bf16):
     from edgedrive.learn.signs.classifier import SignClassifier
     from edgedrive.learn.signs.schedule import Limit
-    from edgedrive.learn.signs.train_classifier import classifier_bf16_default, fit_classifier
+    from edgedrive.learn.signs.train_classifier import (
+        ClassifierRecipe,
+        classifier_bf16_default,
+        fit_classifier,
+    )
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -610,7 +614,7 @@ def test_classifier_trains_in_either_precision_and_keeps_float32_weights(tiny_da
     before = clf.fc.weight.detach().clone()
     stats = fit_classifier(
         clf, train, [], None, SIGN_CLASSES, np.random.default_rng(0), torch.device("cpu"),
-        Limit(epochs=1, budget_s=None), batch_size=16, bf16=bf16,
+        Limit(epochs=1, budget_s=None), ClassifierRecipe(batch_size=16, bf16=bf16),
     )  # fmt: skip
     assert stats["steps"] >= 1 and stats["bf16"] is bf16
     # Autocast ran the convolutions in bf16; the weights the checkpoint gets stay float32,

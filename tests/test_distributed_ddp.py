@@ -317,7 +317,7 @@ def test_crop_classifier_resumes_mid_stage_as_if_uninterrupted(tmp_path) -> None
     from edgedrive.learn.signs.samples import read_training_samples
     from edgedrive.learn.signs.schedule import Limit
     from edgedrive.learn.signs.synth import SynthConfig, generate_sign_dataset
-    from edgedrive.learn.signs.train_classifier import fit_classifier, rng_state
+    from edgedrive.learn.signs.train_classifier import ClassifierRecipe, fit_classifier, rng_state
 
     data = tmp_path / "signs"
     generate_sign_dataset(data, n_train=4, n_val=0, n_test=0, seed=3,
@@ -330,7 +330,7 @@ def test_crop_classifier_resumes_mid_stage_as_if_uninterrupted(tmp_path) -> None
 
     def run(clf, rng, resume=None, on_epoch=None) -> dict:
         return fit_classifier(clf, by_split["train"], [], None, classes, rng, dev,
-                              Limit(2, None), batch_size=16, resume=resume,
+                              Limit(2, None), ClassifierRecipe(batch_size=16), resume=resume,
                               on_epoch=on_epoch)  # fmt: skip
 
     def keep_first(p: dict, opt) -> None:

@@ -17,6 +17,7 @@ from edgedrive.eval.interventions import (
 )
 from edgedrive.eval.pilot_eval import (
     ModelPilot,
+    PilotEvalOptions,
     aggregate,
     drive,
     evaluate_pilots,
@@ -229,7 +230,7 @@ def test_evaluate_pilots_with_an_onnx_model_writes_report_and_plots(tmp_path):
         ["oval"],
         ["nominal"],
         tmp_path / "out",
-        laps=1,
+        PilotEvalOptions(laps=1),
         progress=False,
     )
     saved = json.loads((tmp_path / "out" / "report.json").read_text())

@@ -84,7 +84,7 @@ def _cmd_eval_pilot_offline(a: argparse.Namespace) -> int:
 
 
 def _cmd_eval_pilot(a: argparse.Namespace) -> int:
-    from edgedrive.eval.pilot_eval import STAND_INS, evaluate_pilots
+    from edgedrive.eval.pilot_eval import STAND_INS, PilotEvalOptions, evaluate_pilots
     from edgedrive.eval.require import PILOT_METRICS
 
     if a.data is not None:
@@ -101,13 +101,15 @@ def _cmd_eval_pilot(a: argparse.Namespace) -> int:
             split_list(a.world),
             split_list(a.condition),
             out,
-            seeds=a.seeds,
-            laps=a.laps,
-            robot=a.robot,
-            camera=a.camera,
-            speed=a.speed,
-            rule=_rule(a),
-            throttle=_throttle(a),
+            PilotEvalOptions(
+                seeds=a.seeds,
+                laps=a.laps,
+                robot=a.robot,
+                camera=a.camera,
+                speed=a.speed,
+                rule=_rule(a),
+                throttle=_throttle(a),
+            ),
             placement=placement_of(a),
             model_sources=sources,
         )

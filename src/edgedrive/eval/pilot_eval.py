@@ -406,26 +406,41 @@ def held_out_for(model: str, condition: str) -> bool | None:
     return None if trained is None else condition not in trained
 
 
+@dataclass(frozen=True)
+class PilotEvalOptions:
+    """How each closed-loop run of :func:`evaluate_pilots` is driven.
+
+    ``seeds``: one run per seed and (model, world, condition). ``laps``: laps a run aims for.
+    ``robot`` / ``camera``: the simulated robot's and camera profile's names. ``speed`` (m/s):
+    the expert's cruise speed (None: the robot's). ``rule``: when the expert takes over.
+    ``throttle``: the throttle of steering-only models, a ThrottleSpec-like dict
+    (:func:`make_throttle`).
+    """
+
+    seeds: Sequence[int] = (0,)
+    laps: int = 10
+    robot: str = "donkey"
+    camera: str = "donkey_160x120"
+    speed: float | None = None
+    rule: InterventionRule = InterventionRule()
+    throttle: dict | None = None
+
+
 def evaluate_pilots(
     models: Sequence[str],
     worlds: Sequence[WorldSpec | str | Path],
     conditions: Sequence[str],
     out: str | Path,
+    options: PilotEvalOptions = PilotEvalOptions(),
     *,
-    seeds: Sequence[int] = (0,),
-    laps: int = 10,
-    robot: str = "donkey",
-    camera: str = "donkey_160x120",
-    speed: float | None = None,
-    rule: InterventionRule | None = None,
-    throttle: dict | None = None,
     placement: Placement = LOCAL,
     progress: bool = True,
     labels: dict[str, str] | None = None,
     model_sources: dict[str, str] | None = None,
 ) -> dict:
-    """Every (model, world, condition, seed) run; writes report.json and trajectories.png
-    under ``out`` and returns the report (runs, and the aggregate per model and world).
+    """Every (model, world, condition, seed) run, driven as ``options`` say; writes report.json
+    and trajectories.png under ``out`` and returns the report (runs, and the aggregate per
+    model and world).
 
     Every name and file is checked before the first run. ``labels`` names models in the
     report (default: the file name). Runs go where ``placement`` says: one after another
@@ -435,7 +450,7 @@ def evaluate_pilots(
     """
     from edgedrive.sim.conditions import get_condition
 
-    rule = rule or InterventionRule()
+    o = options
     specs = [w if isinstance(w, WorldSpec) else load_world(w) for w in worlds]
     for m in models:
         check_pilot_model(m)
@@ -446,14 +461,14 @@ def evaluate_pilots(
             raise UserError(f"world {w.name!r}: pilot laps need a closed line")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    ref = {w.name: expert_reference_speed(w, robot, speed, laps=1) for w in specs}
+    ref = {w.name: expert_reference_speed(w, o.robot, o.speed, laps=1) for w in specs}
     runs = [
         RunSpec(
-            world=w, model=m, condition=c, seed=s, laps=laps, robot=robot, camera=camera,
-            speed=speed, rule=rule, throttle=throttle, held_out=held_out_for(m, c),
+            world=w, model=m, condition=c, seed=s, laps=o.laps, robot=o.robot, camera=o.camera,
+            speed=o.speed, rule=o.rule, throttle=o.throttle, held_out=held_out_for(m, c),
             expert_speed_mps=ref[w.name], model_source=(model_sources or {}).get(m),
         )
-        for m in models for w in specs for c in conditions for s in seeds
+        for m in models for w in specs for c in conditions for s in o.seeds
     ]  # fmt: skip
     t0 = time.perf_counter()
     results: list[PilotRunResult] = []
@@ -463,14 +478,14 @@ def evaluate_pilots(
         results.append(r)
         if progress:
             print(format_run(r), file=sys.stdout, flush=True)
-    report = build_report(results, rule)
+    report = build_report(results, o.rule)
     report["meta"] = {
-        "laps": laps,
-        "seeds": list(seeds),
-        "robot": robot,
-        "camera": camera,
-        "speed": speed,
-        "throttle": throttle,
+        "laps": o.laps,
+        "seeds": list(o.seeds),
+        "robot": o.robot,
+        "camera": o.camera,
+        "speed": o.speed,
+        "throttle": o.throttle,
         "wall_time_s": time.perf_counter() - t0,
         **({"engine": placement.engine} if placement.engine != "local" else {}),
     }

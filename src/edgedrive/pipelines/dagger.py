@@ -34,6 +34,7 @@ from edgedrive.episodes import Placement
 from edgedrive.errors import UserError
 from edgedrive.eval.interventions import Driver, InterventionRule
 from edgedrive.eval.pilot_eval import (
+    PilotEvalOptions,
     drive,
     evaluate_pilots,
     make_expert,
@@ -254,8 +255,10 @@ def run_dagger(
         t_train = time.perf_counter() - t0
         rep = evaluate_pilots(
             [str(model)], list(plan.eval_worlds), list(plan.eval_conditions), it_dir / "eval",
-            seeds=plan.eval_seeds, laps=plan.eval_laps, robot=plan.robot, camera=plan.camera,
-            speed=plan.speed, rule=plan.rule, throttle=plan.throttle,
+            PilotEvalOptions(
+                seeds=plan.eval_seeds, laps=plan.eval_laps, robot=plan.robot,
+                camera=plan.camera, speed=plan.speed, rule=plan.rule, throttle=plan.throttle,
+            ),
             placement=Placement(jobs=plan.jobs),
             progress=False, labels={Path(model).name: f"dagger{k}"},
         )  # fmt: skip

@@ -209,7 +209,7 @@ def run_pilot_demo(
 
 def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> dict:
     from edgedrive.data.build import BuildOptions, build_from_bags
-    from edgedrive.eval.pilot_eval import evaluate_pilots
+    from edgedrive.eval.pilot_eval import PilotEvalOptions, evaluate_pilots
     from edgedrive.learn.pilot.config import TrainPilotConfig
     from edgedrive.learn.pilot.steps import export_pilot, train_pilot
     from edgedrive.parallel import process_pool
@@ -334,13 +334,14 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
         paths = {p.name: p for p in [*models.values(), *fp32.values()]}
         main_rep = evaluate_pilots(
             [str(paths[n]) for n in learnt], [eval_world], list(plan.eval_conditions),
-            out / "eval", laps=plan.laps, speed=plan.speed, placement=Placement(jobs=jobs),
+            out / "eval", PilotEvalOptions(laps=plan.laps, speed=plan.speed),
+            placement=Placement(jobs=jobs),
             progress=True,
             labels=learnt,
         )  # fmt: skip
         r18_rep = evaluate_pilots(
             [str(models["resnet18"])], [eval_world], list(plan.eval_conditions),
-            out / "eval_resnet18", laps=plan.resnet18_laps, speed=plan.speed,
+            out / "eval_resnet18", PilotEvalOptions(laps=plan.resnet18_laps, speed=plan.speed),
             placement=Placement(jobs=jobs), progress=True,
             labels={models["resnet18"].name: "resnet18"},
         )  # fmt: skip

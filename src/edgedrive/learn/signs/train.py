@@ -39,6 +39,7 @@ from edgedrive.learn.signs.model import (
 from edgedrive.learn.signs.samples import as_input, gt_of, load_rgb, read_training_samples
 from edgedrive.learn.signs.schedule import Limit, lr_at, now
 from edgedrive.learn.signs.train_classifier import (
+    ClassifierRecipe,
     classifier_bf16_default,
     fit_classifier,
     rng_state,
@@ -470,9 +471,9 @@ def _train_detector(
         bf16 = classifier_bf16_default(dev) if cfg.classifier_bf16 is None else cfg.classifier_bf16
         on_cls_epoch = elastic.classifier_stage(stats, cls_limit.budget_s)
         extra["classifier"] = fit_classifier(
-            model.classifier, train, by_split["val"], cache, classes, rng, dev,
-            cls_limit, photometric=cfg.photometric,
-            flip_prob=cfg.flip_prob, bf16=bf16, ctx=ctx, resume=cls_resume, on_epoch=on_cls_epoch,
+            model.classifier, train, by_split["val"], cache, classes, rng, dev, cls_limit,
+            ClassifierRecipe(photometric=cfg.photometric, flip_prob=cfg.flip_prob, bf16=bf16),
+            ctx=ctx, resume=cls_resume, on_epoch=on_cls_epoch,
         )  # fmt: skip
         if not main:
             return {}  # calibration, the checkpoint and the metrics are rank 0's

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -108,6 +109,22 @@ def _crop_set(
     )
 
 
+@dataclass(frozen=True)
+class ClassifierRecipe:
+    """The crop classifier's training settings. ``batch_size``: crops a step (the global batch
+    under torchrun). ``lr`` / ``weight_decay``: AdamW's. ``flip_prob``: the share of crops
+    mirrored. ``photometric``: colour jitter on the crops. ``bf16``: the forward pass under
+    bfloat16 autocast, channels-last (weights, optimizer and BatchNorm statistics stay
+    float32); see :func:`classifier_bf16_default`."""
+
+    batch_size: int = 128
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    flip_prob: float = 0.5
+    photometric: bool = True
+    bf16: bool = False
+
+
 def fit_classifier(
     clf: SignClassifier,
     train: Sequence[BoxSample],
@@ -117,26 +134,18 @@ def fit_classifier(
     rng: np.random.Generator,
     dev: torch.device,
     limit: Limit,
+    recipe: ClassifierRecipe = ClassifierRecipe(),
     *,
-    batch_size: int = 128,
-    lr: float = 3e-3,
-    weight_decay: float = 1e-4,
-    flip_prob: float = 0.5,
-    photometric: bool = True,
-    bf16: bool = False,
     ctx: DistContext | None = None,
     resume: dict[str, Any] | None = None,
     on_epoch: Callable[[dict[str, Any], torch.optim.Optimizer], None] | None = None,
 ) -> dict[str, Any]:
     """Train the crop classifier on jittered box crops plus background crops.
 
-    ``bf16``: run the forward pass under bfloat16 autocast, channels-last (weights, optimizer
-    and BatchNorm statistics stay float32); see :func:`classifier_bf16_default`.
-
-    Under torchrun (``ctx.distributed``) ``batch_size`` is the global batch: each process cuts
-    its own crop set with its own ``rng`` and draws its ``batch_size // N`` crops a step from
-    it (with replacement, as one process does), and the processes agree on the budget's
-    progress every step. The validation accuracy is rank 0's alone.
+    Under torchrun (``ctx.distributed``) the recipe's ``batch_size`` is the global batch: each
+    process cuts its own crop set with its own ``rng`` and draws its ``batch_size // N`` crops a
+    step from it (with replacement, as one process does), and the processes agree on the
+    budget's progress every step. The validation accuracy is rank 0's alone.
 
     Elastic resume: ``on_epoch`` is called every ``len(crops) / batch_size`` steps (an epoch's
     worth) with ``{"step", "elapsed_s"}`` and the optimizer. ``resume`` (``{"step",
@@ -145,6 +154,7 @@ def fit_classifier(
     ``rng_state`` (:func:`rng_state`) once the crops are cut.
     """
     ctx = ctx or DistContext(0, 1, 0, dev, None)
+    batch_size, lr, bf16 = recipe.batch_size, recipe.lr, recipe.bf16
     # Not a user setting, so not refused when N does not divide it: rounded down to N's multiple.
     share = max(1, batch_size // ctx.world_size)
     bg = len(classes)
@@ -153,8 +163,8 @@ def fit_classifier(
     can_flip = torch.tensor(
         [perm[c] != c or classes[c] in MIRROR_SYMMETRIC for c in range(bg)] + [True]
     )
-    photo = Photometric(rng) if photometric else None
-    opt = torch.optim.AdamW(clf.parameters(), lr=lr, weight_decay=weight_decay)
+    photo = Photometric(rng) if recipe.photometric else None
+    opt = torch.optim.AdamW(clf.parameters(), lr=lr, weight_decay=recipe.weight_decay)
     step = 0
     if resume is not None:
         opt.load_state_dict(resume["optimizer"])
@@ -179,7 +189,7 @@ def fit_classifier(
             g["lr"] = lr_at(progress, lr)
         idx = torch.from_numpy(rng.integers(0, len(y), share))
         xb, yb = x[idx].float().div_(255.0), y[idx].clone()
-        flip = torch.from_numpy(rng.random(len(idx)) < flip_prob) & can_flip[yb]
+        flip = torch.from_numpy(rng.random(len(idx)) < recipe.flip_prob) & can_flip[yb]
         xb[flip] = xb[flip].flip(-1)
         yb[flip] = perm[yb[flip]]
         if photo is not None:
