@@ -40,7 +40,7 @@ from edgedrive.hardware.cameras.replay import ImageFolderSource  # noqa: E402
 def frames(n: int) -> list[bytes]:
     """JPEGs of the line picture with sensor-like noise (std 6 grey levels), so that they are
     the size of a real camera's (a flat synthetic picture compresses to a tenth of that)."""
-    from test_hardware_camera import jpeg, line_image
+    from camera_support import jpeg, line_image
 
     rng = np.random.default_rng(0)
     out = []
@@ -53,7 +53,7 @@ def frames(n: int) -> list[bytes]:
 
 def http_rate(datas: list[bytes], n: int) -> tuple[float, float]:
     """(frames/s, median capture-to-hand-over latency us) through the pump."""
-    from test_hardware_camera import MjpegServer
+    from camera_support import MjpegServer
 
     lat: list[float] = []
     done = threading.Event()

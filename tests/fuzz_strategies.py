@@ -1,4 +1,5 @@
-"""Shared pieces of the fuzz suite (tests/test_fuzz_*.py, issue 13 part 6).
+"""Shared pieces of the fuzz suite (tests/datasets/test_fuzz_*.py and
+tests/test_fuzz_config.py, issue 13 part 6).
 
 * :func:`bounded` runs one parser call on one generated input and says how it ended: accepted,
   or a project error (a :class:`UserError`) with a message. Any other exception type fails the

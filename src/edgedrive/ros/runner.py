@@ -306,7 +306,7 @@ def run_node(
             status = 1
         finally:
             # No input is answered after the stop: frames still arriving during the flush
-            # below were answered with moving commands after it (tests/test_ros_faults.py).
+            # below were answered with moving commands after it (tests/ros/test_ros_faults.py).
             for sub in list(adapter.node.subscriptions):
                 adapter.node.destroy_subscription(sub)
             adapter.on_stop()
