@@ -73,6 +73,31 @@ def start_python(code: str, **extra_env: str) -> subprocess.Popen:
     )
 
 
+def raw_camera_script(frames: int, name: str = "test_camera") -> str:
+    """Python for a camera process: once a subscriber matched, ``frames`` blank raw 960x544
+    bgr8 frames on ``image_raw`` at 30 Hz (sensor QoS) through edgedrive's ROS context;
+    prints ``sent N matched M``."""
+    return f"""
+import time
+from edgedrive.ros.context import ros_context
+import rclpy
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+with ros_context() as ctx:
+    node = rclpy.create_node({name!r}, context=ctx)
+    pub = node.create_publisher(Image, "image_raw", qos_profile_sensor_data)
+    end = time.monotonic() + 60  # discovery on a loaded machine: a bound, not a wait
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    msg = Image(height=544, width=960, encoding="bgr8", step=960 * 3)
+    msg.data = bytes(544 * 960 * 3)
+    for _ in range({frames}):
+        pub.publish(msg)
+        time.sleep(1 / 30)
+    print("sent", {frames}, "matched", pub.get_subscription_count(), flush=True)
+"""
+
+
 def start_node(name: str, *params: str) -> subprocess.Popen:
     args = ["--ros-args"] + [x for p in params for x in ("-p", p)]
     return subprocess.Popen(

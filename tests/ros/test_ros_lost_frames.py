@@ -51,35 +51,16 @@ def test_an_rmw_without_the_event_gets_the_subscription_without_the_count():
 
 
 SENT = 150
-FOREIGN_CAMERA = f"""
-import time
-from edgedrive.ros.context import ros_context
-import rclpy
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Image
-with ros_context() as ctx:
-    node = rclpy.create_node("foreign_camera", context=ctx)
-    pub = node.create_publisher(Image, "image_raw", qos_profile_sensor_data)
-    end = time.monotonic() + 60  # discovery on a loaded machine: a bound, not a wait
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        time.sleep(0.05)
-    msg = Image(height=544, width=960, encoding="bgr8", step=960 * 3)
-    msg.data = bytes(544 * 960 * 3)
-    for _ in range({SENT}):
-        pub.publish(msg)
-        time.sleep(1 / 30)
-    print("sent", {SENT}, "matched", pub.get_subscription_count(), flush=True)
-"""
 
 
 @pytest.mark.ros
 def test_a_default_configured_camera_s_lost_frames_are_counted_and_named():
     """A camera driver at Fast DDS's defaults (512 KB of shared memory) publishing raw
     960x544 frames to the line follower: most never arrive, and the node says so."""
-    from ros_support import start_node, start_python, stop_node
+    from ros_support import raw_camera_script, start_node, start_python, stop_node
 
     follower = start_node("line_follower")
-    camera = start_python(FOREIGN_CAMERA, EDGEDRIVE_DDS_PROFILE="off")
+    camera = start_python(raw_camera_script(SENT, "foreign_camera"), EDGEDRIVE_DDS_PROFILE="off")
     try:
         out, err = camera.communicate(timeout=180)
         assert camera.returncode == 0 and f"sent {SENT} matched 1" in out, err

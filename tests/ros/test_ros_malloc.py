@@ -62,24 +62,6 @@ def test_glibc_takes_the_settings(monkeypatch):
 
 
 FRAMES = 90
-CAMERA = f"""
-import time
-from edgedrive.ros.context import ros_context
-import rclpy
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Image
-with ros_context() as ctx:
-    node = rclpy.create_node("malloc_camera", context=ctx)
-    pub = node.create_publisher(Image, "image_raw", qos_profile_sensor_data)
-    end = time.monotonic() + 60  # discovery on a loaded machine: a bound, not a wait
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
-        time.sleep(0.05)
-    msg = Image(height=544, width=960, encoding="bgr8", step=960 * 3)
-    msg.data = bytes(544 * 960 * 3)
-    for _ in range({FRAMES}):
-        pub.publish(msg)
-        time.sleep(1 / 30)
-"""
 # Counts the page faults of this process while it takes frames: each fresh 1.5 MB buffer is
 # 383 pages faulted in.
 READER = f"""
@@ -108,10 +90,10 @@ print("faults per frame", round((f1 - f0) / (n1 - n0)), flush=True)
 
 
 def _faults_per_frame(**env: str) -> int:
-    from ros_support import start_python
+    from ros_support import raw_camera_script, start_python
 
     reader = start_python(READER, **env)
-    camera = start_python(CAMERA, **env)
+    camera = start_python(raw_camera_script(FRAMES, "malloc_camera"), **env)
     try:
         out, err = reader.communicate(timeout=180)
         assert reader.returncode == 0, err
