@@ -2,10 +2,10 @@
 
 An episode is one (world, condition, seed); it is a pure function of those and the job's
 config, so the engine changes only where it runs, never what it produces: the same seeds give
-the same bags on both (tests/scale/test_ray_engine.py). With ``engine="ray"`` each episode is one Ray
-task (``num_cpus=1``) on the cluster at ``address`` (None: a Ray started here, on 127.0.0.1,
-dashboard off, usage statistics off; "auto": the cluster this machine has joined, e.g. after
-``ray start``). Results come back in the episodes' order.
+the same bags on both (tests/scale/test_ray_engine.py). With ``engine="ray"`` each episode is
+one Ray task (``num_cpus=1``) on the cluster at ``address`` (None: a Ray started here, on
+127.0.0.1, dashboard off, usage statistics off; "auto": the cluster this machine has joined,
+e.g. after ``ray start``). Results come back in the episodes' order.
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ must be imported. ``import_dataset`` (and ``validate`` where it reads the format
 dataset, raise a project error (EmptyImportError when nothing was importable) or count the
 skips; never another exception, never open or copy the sentinel outside the source.
 
-Fixed cases already tested explicitly: tests/datasets/test_safety_inputs.py (ASCII digits only in xy_
-names and YOLO numbers, Donkey fields of the wrong type, deep nesting, pickles declaring a
-terabyte), tests/datasets/test_safety_paths.py (links and paths leaving the folder),
+Fixed cases already tested explicitly: tests/datasets/test_safety_inputs.py (ASCII digits only
+in xy_ names and YOLO numbers, Donkey fields of the wrong type, deep nesting, pickles declaring
+a terabyte), tests/datasets/test_safety_paths.py (links and paths leaving the folder),
 tests/datasets/test_importers.py (object pickles refused unrun).
 """
 

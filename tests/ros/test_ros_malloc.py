@@ -1,4 +1,5 @@
-"""Frame-sized buffers come from glibc's heap in edgedrive's ROS processes, unless the user chose."""
+"""Frame-sized buffers come from glibc's heap in edgedrive's ROS processes, unless the user
+chose otherwise."""
 
 from __future__ import annotations
 
