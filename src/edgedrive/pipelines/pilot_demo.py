@@ -253,10 +253,13 @@ def _run(out: Path, final: Path, plan: PilotDemoPlan, jobs: int, seed: int) -> d
         flush=True,
     )
 
-    # 3. Behaviour cloning.
+    # 3. Behaviour cloning. The trainer's defaults (no flip, MSE) are for a real car's
+    # one-way track; the simulator's tape-on-floor worlds look the same mirrored. With those
+    # defaults this pilot drove test_track 0/10 laps under every lighting, with the flip and
+    # smooth L1 it was trained with before them 10/10 (docs/pilot_eval.md).
     cfg = TrainPilotConfig(
         data=[str(out / "dataset")], arch=plan.arch, outputs=("steering", "throttle"),
-        epochs=plan.epochs, seed=seed,
+        epochs=plan.epochs, seed=seed, flip=True, loss="smooth_l1",
     )  # fmt: skip
     models: dict[str, Path] = {}
     fp32: dict[str, Path] = {}  # the FP32 models, driven side by side with their INT8 ones
