@@ -220,6 +220,13 @@ def test_data_imports_no_sim():
     assert _importers((_src() / "data").rglob("*.py"), ("edgedrive.sim",)) == []
 
 
+def test_perception_and_control_name_no_sim_or_data_anywhere():
+    """The probe above sees what importing loads; this reads every import statement, so a
+    function-level or type-checking import of the simulator or the data tools is caught too."""
+    paths = [p for name in ("perception", "control") for p in (_src() / name).rglob("*.py")]
+    assert _importers(paths, ("edgedrive.sim", "edgedrive.data")) == []
+
+
 def test_config_imports_no_storage():
     """config.py reads local files; a loader that takes a URL fetches it first
     (profile_source.local_file), so config -> storage -> data -> config is no circle."""

@@ -24,13 +24,12 @@ from edgedrive.control.collision import (
     CollisionMonitor,
     ScanRejected,
     load_collision_config,
-    speed_limits,
 )
 from edgedrive.control.teleop import TeleopMux
 from edgedrive.errors import UserError
 from edgedrive.perception.jpeg import FrameTooLarge, encoded_size
 from edgedrive.ros.stamps import StampGuard
-from edgedrive.sim.robots import load_robot
+from edgedrive.sim.robots import load_robot, speed_limits
 from edgedrive.types import Image, LaserScan, Twist
 
 PROFILES = Path(__file__).parents[2] / "src" / "edgedrive" / "ros" / "profiles"

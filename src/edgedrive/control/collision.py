@@ -43,7 +43,7 @@ does not match ``angle_min + (n - 1) * angle_increment``: the count of ranges is
 A scan that cannot be placed is a bad scan: every command is a stop (``bad_scan``) until the
 next good one, as for a stale one. Commands are clamped to ``max_linear`` (m/s) and
 ``max_angular`` (rad/s), both components by one factor (the arc stays), and counted
-(``totals.clamped``); :func:`speed_limits` gives a simulated robot's.
+(``totals.clamped``); :func:`edgedrive.sim.robots.speed_limits` gives a simulated robot's.
 
 The monitor is the last stage before the motors (``cmd_vel_in -> cmd_vel``, as in Nav2): every
 command goes through it once. Per scan the caller passes a :class:`~edgedrive.types.LaserScan`
@@ -61,7 +61,7 @@ import math
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -69,9 +69,6 @@ from pydantic import Field, model_validator
 from edgedrive.config import ConfigError, StrictModel, load_model
 from edgedrive.errors import UserError
 from edgedrive.types import STOP, LaserScan, Twist
-
-if TYPE_CHECKING:
-    from edgedrive.sim.robots import RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -95,14 +92,6 @@ class ScanRejected(UserError):
     def __init__(self, reason: str, message: str) -> None:
         super().__init__(message)
         self.reason = reason
-
-
-def speed_limits(spec: RobotSpec) -> tuple[float, float]:
-    """(m/s, rad/s): the largest forward speed and turn rate of a simulated robot's spec."""
-    if spec.kind == "car":
-        turn = spec.max_speed * math.tan(math.radians(spec.max_steer_deg)) / spec.wheelbase
-        return spec.max_speed, turn
-    return spec.max_wheel_speed, 2.0 * spec.max_wheel_speed / spec.wheel_separation
 
 
 def scan_geometry_error(scan: LaserScan, n: int) -> str | None:

@@ -53,6 +53,14 @@ RobotSpec = DiffDriveSpec | CarSpec
 ROBOT_PROFILES = ("originbot", "turtlebot4", "donkey")
 
 
+def speed_limits(spec: RobotSpec) -> tuple[float, float]:
+    """(m/s, rad/s): the largest forward speed and turn rate of a simulated robot's spec."""
+    if spec.kind == "car":
+        turn = spec.max_speed * math.tan(math.radians(spec.max_steer_deg)) / spec.wheelbase
+        return spec.max_speed, turn
+    return spec.max_wheel_speed, 2.0 * spec.max_wheel_speed / spec.wheel_separation
+
+
 def load_robot(name_or_path: str | Path) -> RobotSpec:
     """A robot profile by name (:data:`ROBOT_PROFILES`, which wins over a file of that name), a
     YAML file, or an ``s3://``/``gs://`` URL of a YAML file in an uploaded folder (fetched and

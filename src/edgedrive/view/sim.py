@@ -37,8 +37,8 @@ class SimView:
             CollisionMonitor,
             LidarMount,
             load_collision_config,
-            speed_limits,
         )
+        from edgedrive.sim.robots import speed_limits
 
         if not (math.isfinite(speed) and speed >= 0):
             raise UserError(f"view speed must be a finite factor >= 0, got {speed!r}")
