@@ -292,19 +292,35 @@ def expert_reference_speed(
 
 
 @dataclass(frozen=True)
-class RunSpec:
-    """One run, picklable for a worker process. ``throttle`` is a ThrottleSpec-like dict."""
+class PilotEvalOptions:
+    """How each closed-loop run of :func:`evaluate_pilots` is driven.
 
-    world: WorldSpec
-    model: str
-    condition: str
-    seed: int = 0
+    ``seeds``: one run per seed and (model, world, condition). ``laps``: laps a run aims for.
+    ``robot`` / ``camera``: the simulated robot's and camera profile's names. ``speed`` (m/s):
+    the expert's cruise speed (None: the robot's). ``rule``: when the expert takes over.
+    ``throttle``: the throttle of steering-only models, a ThrottleSpec-like dict
+    (:func:`make_throttle`).
+    """
+
+    seeds: Sequence[int] = (0,)
     laps: int = 10
     robot: str = "donkey"
     camera: str = "donkey_160x120"
     speed: float | None = None
     rule: InterventionRule = InterventionRule()
     throttle: dict | None = None
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run, picklable for a worker process: a model on a world under a condition, with
+    ``seed``, driven as ``options`` say (its ``seeds`` unused here)."""
+
+    world: WorldSpec
+    model: str
+    condition: str
+    seed: int = 0
+    options: PilotEvalOptions = PilotEvalOptions()
     held_out: bool | None = None
     expert_speed_mps: float | None = None
     model_source: str | None = None  # the URL ``model`` was fetched from, for other machines
@@ -334,19 +350,20 @@ def run_one(spec: RunSpec) -> PilotRunResult:
 
     cv2.setNumThreads(1)
     spec = replace(spec, model=local_copy(spec.model, spec.model_source))
+    o = spec.options
     sim = Simulator(
-        spec.world, robot=spec.robot, camera=spec.camera, condition=spec.condition, seed=spec.seed
+        spec.world, robot=o.robot, camera=o.camera, condition=spec.condition, seed=spec.seed
     )
-    expert = make_expert(sim, spec.speed)
+    expert = make_expert(sim, o.speed)
     throttle = None
     if spec.model not in STAND_INS:
-        throttle = make_throttle(spec.throttle, sim.robot_spec.max_speed, expert.speed)
-    pilot = make_pilot(spec.model, sim, seed=spec.seed, speed=spec.speed, throttle=throttle)
+        throttle = make_throttle(o.throttle, sim.robot_spec.max_speed, expert.speed)
+    pilot = make_pilot(spec.model, sim, seed=spec.seed, speed=o.speed, throttle=throttle)
     return drive(
         sim,
         pilot,
-        laps=spec.laps,
-        rule=spec.rule,
+        laps=o.laps,
+        rule=o.rule,
         expert=expert,
         model_name=Path(spec.model).name,
         seed=spec.seed,
@@ -406,26 +423,6 @@ def held_out_for(model: str, condition: str) -> bool | None:
     return None if trained is None else condition not in trained
 
 
-@dataclass(frozen=True)
-class PilotEvalOptions:
-    """How each closed-loop run of :func:`evaluate_pilots` is driven.
-
-    ``seeds``: one run per seed and (model, world, condition). ``laps``: laps a run aims for.
-    ``robot`` / ``camera``: the simulated robot's and camera profile's names. ``speed`` (m/s):
-    the expert's cruise speed (None: the robot's). ``rule``: when the expert takes over.
-    ``throttle``: the throttle of steering-only models, a ThrottleSpec-like dict
-    (:func:`make_throttle`).
-    """
-
-    seeds: Sequence[int] = (0,)
-    laps: int = 10
-    robot: str = "donkey"
-    camera: str = "donkey_160x120"
-    speed: float | None = None
-    rule: InterventionRule = InterventionRule()
-    throttle: dict | None = None
-
-
 def evaluate_pilots(
     models: Sequence[str],
     worlds: Sequence[WorldSpec | str | Path],
@@ -464,8 +461,7 @@ def evaluate_pilots(
     ref = {w.name: expert_reference_speed(w, o.robot, o.speed, laps=1) for w in specs}
     runs = [
         RunSpec(
-            world=w, model=m, condition=c, seed=s, laps=o.laps, robot=o.robot, camera=o.camera,
-            speed=o.speed, rule=o.rule, throttle=o.throttle, held_out=held_out_for(m, c),
+            world=w, model=m, condition=c, seed=s, options=o, held_out=held_out_for(m, c),
             expert_speed_mps=ref[w.name], model_source=(model_sources or {}).get(m),
         )
         for m in models for w in specs for c in conditions for s in o.seeds
