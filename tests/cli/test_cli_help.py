@@ -46,6 +46,8 @@ def test_every_flag_has_help_and_a_default_and_every_verb_an_example(path, parse
                 f"edgedrive {' '.join(path)} {name}: no default shown in {text!r}"
             )
     assert parser.epilog and parser.epilog.startswith("example:"), f"{path}: no example"
+    # What --help prints: argparse %-formats each help text, and a stray "%" crashed it.
+    assert "--help" in parser.format_help()
     assert f"edgedrive {' '.join(path)}" in parser.epilog
 
 

@@ -163,8 +163,10 @@ def add_require(parser: argparse.ArgumentParser, metrics: dict[str, Any]) -> Non
         except UserError as err:  # argparse shows an ArgumentTypeError's own words
             raise argparse.ArgumentTypeError(str(err).removeprefix("--require: ")) from None
 
+    # argparse %-formats help texts: a metric's "(%)" must reach it as "(%%)".
     names = ", ".join(
-        f"{k} ({'>=' if m.higher_is_better else '<='}, {m.description})" for k, m in metrics.items()
+        f"{k} ({'>=' if m.higher_is_better else '<='}, {m.description.replace('%', '%%')})"
+        for k, m in metrics.items()
     )
     parser.add_argument(
         "--require",
