@@ -812,9 +812,14 @@ def test_messages_carry_the_capture_stamp_and_the_cameras_own_jpeg():
     msg = image_message(f, "compressed", "cam", 90, classes)
     assert bytes(msg.data) == data and msg.format == "bgr8; jpeg compressed bgr8"
     assert m.stamp_of(msg.header) == pytest.approx(1234.5678, abs=1e-9)
-    raw = image_message(f, "raw", "cam", 90, classes)
-    assert (raw.width, raw.height, raw.encoding) == (960, 544, "bgr8")
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image as ImageMsg
+
+    # Raw frames go out serialized; any subscriber reads the frame itself back.
+    raw = deserialize_message(image_message(f, "raw", "cam", 90, classes), ImageMsg)
+    assert (raw.width, raw.height, raw.encoding, raw.step) == (960, 544, "bgr8", 2880)
     assert m.stamp_of(raw.header) == pytest.approx(1234.5678, abs=1e-9)
+    assert raw.header.frame_id == "cam" and bytes(raw.data) == f.bgr().tobytes()
     info = camera_info_message(load_camera("originbot_x3"), raw.header)
     assert (info.width, info.height) == (960, 544) and info.k[0] == 600.0
     assert info.header.stamp == raw.header.stamp

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from edgedrive.data.bag_messages import typestore
@@ -374,3 +375,33 @@ def test_predict_command_service_cross_processes(msgs):
     commands = response[0].commands
     assert (commands.header.frame_id, commands.header.stamp.sec) == ("camera", 3)
     assert (commands.x, commands.y) == (0.512, -0.25)
+
+
+@pytest.mark.parametrize(
+    ("encoding", "shape", "dtype"),
+    [
+        ("bgr8", (544, 960, 3), np.uint8),
+        ("mono8", (7, 5), np.uint8),
+        ("mono16", (6, 9), np.uint16),
+        ("32FC1", (3, 4), np.float32),
+        ("nv12", (6, 8), np.uint8),
+    ],
+)
+def test_a_frame_serialized_by_image_cdr_is_rclpys_message(encoding, shape, dtype):
+    """The cameras publish frames pre-serialized; rclpy reads back what it would have sent."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Image as ImageMsg
+
+    from edgedrive import messages as m
+    from edgedrive.ros.msgs import image_cdr, rclpy_classes
+    from edgedrive.types import Image
+
+    rng = np.random.default_rng(len(encoding))
+    data = (rng.random(shape) * 200).astype(dtype)
+    img = Image(stamp=1_700_000_000.123456789, data=data, encoding=encoding, frame_id="cam_opt")
+    ours = deserialize_message(image_cdr(img), ImageMsg)
+    theirs = deserialize_message(serialize_message(m.image_to_msg(img, rclpy_classes())), ImageMsg)
+    assert ours == theirs
+    back = m.image_from_msg(ours)
+    assert back.encoding == encoding and np.array_equal(back.data, data)
+    assert back.stamp == pytest.approx(img.stamp, abs=1e-9) and back.frame_id == "cam_opt"

@@ -3,6 +3,9 @@
 The same ``*_to_msg`` functions build the bag writer's rosbags messages and these. Array
 fields are handed to rclpy as bytes: assigning a numpy array to ``Image.data`` goes element by
 element (122 ms for a 960x544 frame, against 0.4 ms for ``tobytes()``).
+
+Raw frames go out already serialized (:func:`image_cdr`): ``Publisher.publish(bytes)`` skips
+rclpy's Python -> C message conversion and rmw's own serialization, two copies of the frame.
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ import functools
 import importlib
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 from edgedrive import messages as m
 
@@ -50,6 +55,25 @@ def _bytes_for(cls: Any, field: str) -> Callable[..., Any]:
         return cls(**kwargs)
 
     return build
+
+
+def image_cdr(img: Any) -> bytes:
+    """An edgedrive Image as a serialized sensor_msgs/Image (CDR, little endian), for
+    ``Publisher.publish``: subscribers get the message ``publish(image_to_msg(...))`` sends.
+
+    rosbags serializes every field but the pixels (an empty ``data``); ``data`` is the
+    message's last field, a uint32 length and the bytes, so the pixels are appended once, one
+    copy of the frame, where building rclpy's message and publishing it makes three."""
+    from edgedrive.data import bag_messages as bm
+
+    msg = bm.image_to_msg(img)
+    pixels = msg.data
+    msg.data = _EMPTY
+    head = bm.typestore().serialize_cdr(msg, m.IMAGE)
+    return b"".join((head[:-4], len(pixels).to_bytes(4, "little"), pixels))
+
+
+_EMPTY = np.zeros(0, np.uint8)
 
 
 @functools.cache

@@ -29,7 +29,7 @@ from edgedrive import messages as m
 from edgedrive.camera import CameraSpec, load_camera
 from edgedrive.errors import UserError
 from edgedrive.hardware.cameras import Backoff, CameraPump, Frame, SourceOptions, open_source
-from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.msgs import image_cdr, rclpy_classes
 from edgedrive.ros.qos import image_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.types import Image
@@ -42,8 +42,9 @@ JPEG_FORMAT = "bgr8; jpeg compressed bgr8"
 def image_message(
     frame: Frame, output: str, frame_id: str, quality: int, classes: m.MessageClasses
 ) -> Any:
-    """The message for one frame, stamped with its capture time: a bgr8 Image (``raw``) or a
-    CompressedImage (``compressed``) holding the camera's own JPEG bytes when it sent JPEG."""
+    """The message for one frame, stamped with its capture time: a bgr8 Image (``raw``, already
+    serialized: :func:`~edgedrive.ros.msgs.image_cdr`) or a CompressedImage (``compressed``)
+    holding the camera's own JPEG bytes when it sent JPEG."""
     if output == "compressed" and frame.jpeg is not None:
         return classes[m.COMPRESSED_IMAGE](
             header=m.header(frame.stamp, frame_id, classes), format=JPEG_FORMAT, data=frame.jpeg
@@ -51,7 +52,7 @@ def image_message(
     img = Image(stamp=frame.stamp, data=frame.bgr(), encoding="bgr8", frame_id=frame_id)
     if output == "compressed":
         return m.image_to_jpeg_msg(img, quality, classes)
-    return m.image_to_msg(img, classes)
+    return image_cdr(img)
 
 
 def camera_info_message(spec: CameraSpec, header: Any) -> Any:
@@ -171,7 +172,8 @@ class CameraNode(NodeAdapter):
         self.telemetry.on_input()
         msg = image_message(frame, self.output, self.frame_id, self.quality, self.classes)
         self.image_pub.publish(msg)
-        self.info_pub.publish(camera_info_message(self.spec, msg.header))
+        header = m.header(frame.stamp, self.frame_id, self.classes)
+        self.info_pub.publish(camera_info_message(self.spec, header))
         # Latency: capture to publish, s (the device's timestamp to now).
         self.telemetry.on_processed(max(0.0, time.time() - frame.stamp))
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from edgedrive import messages as m
 from edgedrive.errors import UserError
-from edgedrive.ros.msgs import rclpy_classes
+from edgedrive.ros.msgs import image_cdr, rclpy_classes
 from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 from edgedrive.ros.runner import NodeAdapter, Range
 from edgedrive.sim.stepping import Stepper
@@ -294,7 +294,7 @@ class SimBridgeNode(NodeAdapter):
             if self.jpeg:
                 msg = m.image_to_jpeg_msg(img, int(self.params["jpeg_quality"]), self.classes)
             else:
-                msg = m.image_to_msg(img, self.classes)
+                msg = image_cdr(img)
             self.image_pub.publish(msg)
             self.info_pub.publish(self._camera_info(obs.stamp, img.frame_id))
         stale_after = self.scenario.stale_scan_after_s if self.scenario else None
