@@ -3,14 +3,18 @@
 This process plays the camera: it publishes simulator frames (``image_raw``, or JPEG on
 ``image_raw/compressed``) at ``--rate`` Hz with best-effort QoS, as a camera driver does
 (``--qos reliable`` on both ends for the lock-step simulator's choice), and
-times each frame until the node's answer arrives: ``cmd_vel`` from ``line_follower`` (matched
-to the newest frame sent before it: the node answers every frame it takes, and faster than the
-frame period) or ``detections`` from ``sign_detector`` (matched by header stamp). The node runs
+times each frame until the node's answer arrives: ``cmd_vel`` from ``line_follower`` (the
+one just before the ``line/estimate`` carrying the frame's stamp, so a watchdog's stop is not
+an answer) or ``detections`` from ``sign_detector`` (matched by header stamp). The node runs
 as its own process (``edgedrive node``), one ONNX Runtime thread. Frames sent and not answered
 are drops; the node's own ``/diagnostics`` (frames it received and processed since it
 started, warm-up included) say whether a frame was lost on the way or never handled. The
-baseline, measured in the same run on the same frames: decoding the message,
-the detector and (line) the controller, called in this process.
+camera builds each raw frame inside the timed span, as a driver does: serialized as
+edgedrive's camera node sends it, or as an rclpy message (``--camera-message``). The
+baselines, measured in the same run on the same frames: decoding the message, the detector
+and (line) the controller, called in this process back to back, and paced at ``--rate`` (a
+node's callback runs once a frame period, with cold caches: on these VMs that alone costs
+about 3x).
 
 Transport: ``--camera-profile`` and ``--node-profile`` pick each end's Fast DDS settings:
 ``edgedrive`` (the profile edgedrive's ROS context applies), ``default`` (Fast DDS's defaults:
@@ -34,6 +38,7 @@ Prints medians and p95 (ms) over DDS and in process, their ratio, and the drops.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import subprocess
@@ -41,6 +46,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -66,8 +72,12 @@ def frames(node: str, n: int) -> list:
     return out
 
 
-def in_process(args: argparse.Namespace, images: list, msgs: list) -> list[float]:
-    """ms per frame: decode + detect (+ controller step), the node's work without DDS."""
+def in_process(args: argparse.Namespace, images: list, msgs: list, paced: bool) -> list[float]:
+    """ms per frame: decode + detect (+ controller step), the node's work without DDS.
+
+    Back to back, or ``paced`` at ``--rate`` (sleeping until the next frame is due, as a node
+    waits between frames): a callback that runs once a frame period starts with cold caches,
+    on this VM 3x slower than in a tight loop (docs/ros.md, "Where the time goes")."""
     from edgedrive.perception.preprocess import to_bgr
 
     if args.node == "line":
@@ -82,8 +92,13 @@ def in_process(args: argparse.Namespace, images: list, msgs: list) -> list[float
         det = open_sign_detector(args.model, threads=1)
     decode = m.image_from_jpeg_msg if args.format == "jpeg" else m.image_from_msg
     times = []
+    period = 1.0 / args.rate if paced else 0.0
+    next_t = time.perf_counter()
     for k in range(max(args.baseline_frames, len(msgs))):
         msg = msgs[k % len(msgs)]
+        if period:
+            next_t += period
+            time.sleep(max(0.0, next_t - time.perf_counter()))
         t0 = time.perf_counter()
         img = decode(msg)
         if args.node == "line":
@@ -136,10 +151,40 @@ def node_transport(log: Path) -> str:
     return "(the node printed no transport line)"
 
 
-def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log: Path) -> dict:
+def frame_builder(args: argparse.Namespace, images: list, msgs: list) -> tuple[str, Any]:
+    """(what the camera sends, a function of (frame index, stamp s) -> the message to publish).
+
+    Raw frames are built per frame, inside the timed span, as a driver builds them:
+    ``--camera-message serialized`` as edgedrive's camera node does (``ros.msgs.image_cdr``),
+    ``rclpy`` as a Python driver building rclpy's message. JPEG frames are ``msgs``, encoded
+    once (a camera in MJPEG sends its own bytes), restamped."""
+    from edgedrive.ros.msgs import image_cdr, rclpy_classes
+
+    classes = rclpy_classes()
+    if args.format == "jpeg":
+
+        def restamp(k: int, stamp_s: float) -> Any:
+            msg = msgs[k]
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(m.to_ns(stamp_s), 10**9)
+            return msg
+
+        return "CompressedImage (JPEG 90)", restamp
+    if args.camera_message == "serialized":
+        return "serialized Image (the camera node's image_cdr)", lambda k, t: image_cdr(
+            dataclasses.replace(images[k], stamp=t)
+        )
+    return "rclpy Image message", lambda k, t: m.image_to_msg(
+        dataclasses.replace(images[k], stamp=t), classes
+    )
+
+
+def over_dds(
+    args: argparse.Namespace, images: list, msgs: list, node_env: dict[str, str], log: Path
+) -> dict:
     """``lat`` (ms per answered frame), ``sent``, ``answered`` in the timed window, ``total``
-    (frames sent since the first, warm-up included), the node's last /diagnostics (``diag``,
-    since its start: frames received, processed, its own latency), the UDP counters' change."""
+    (frames sent since the first, warm-up included), ``publish`` (ms per frame to build and
+    publish it), the node's last /diagnostics (``diag``, since its start: frames received,
+    processed, its own latency), the UDP counters' change."""
     from edgedrive.ros.context import ros_context
     from edgedrive.ros.qos import command_qos, image_qos
 
@@ -153,23 +198,37 @@ def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log
         jpeg = args.format == "jpeg"
         topic = "image_raw/compressed" if jpeg else "image_raw"
         pub = node.create_publisher(CompressedImage if jpeg else Image, topic, image_qos(args.qos))
+        sending, build = frame_builder(args, images, msgs)
         sent: dict[int, float] = {}  # stamp ns -> send time
-        order: list[int] = []
         lat: list[float] = []
+        pub_ms: list[float] = []
         timing = [False]
 
-        def answered(stamp_ns: int | None) -> None:
-            t = time.perf_counter()
+        def answered(stamp_ns: int, t: float) -> None:
+            """Frame ``stamp_ns`` was answered at ``t`` (perf_counter s)."""
             if not timing[0]:
                 return
-            if stamp_ns is None:  # cmd_vel: the newest frame sent before it, not yet answered
-                stamp_ns = order[-1] if order else None
-            t_sent = sent.pop(stamp_ns, None) if stamp_ns is not None else None
-            if t_sent is not None:
+            t_sent = sent.pop(stamp_ns, None)
+            if t_sent is not None and t >= t_sent:
                 lat.append(1000 * (t - t_sent))
 
         if args.node == "line":
-            node.create_subscription(Twist, "cmd_vel", lambda _: answered(None), command_qos())
+            # A frame's answer is its cmd_vel, known as such by the line/estimate the node
+            # publishes right after it with the frame's stamp: a watchdog's stop, sent when
+            # frames are lost, has no estimate and answers nothing. rclpy's executor takes
+            # ready subscriptions in creation order, so cmd_vel's callback runs first.
+            last_cmd = [-1.0]
+
+            def on_cmd(_: Any) -> None:
+                last_cmd[0] = time.perf_counter()
+
+            def on_estimate(est: Any) -> None:
+                answered(est.header.stamp.sec * 10**9 + est.header.stamp.nanosec, last_cmd[0])
+
+            from geometry_msgs.msg import PointStamped
+
+            node.create_subscription(Twist, "cmd_vel", on_cmd, command_qos())
+            node.create_subscription(PointStamped, "line/estimate", on_estimate, command_qos())
         else:
             from edgedrive.ros.interfaces import import_msgs
 
@@ -177,7 +236,9 @@ def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log
             node.create_subscription(
                 det_type,
                 "detections",
-                lambda d: answered(d.header.stamp.sec * 10**9 + d.header.stamp.nanosec),
+                lambda d: answered(
+                    d.header.stamp.sec * 10**9 + d.header.stamp.nanosec, time.perf_counter()
+                ),
                 command_qos(),
             )
         from diagnostic_msgs.msg import DiagnosticArray
@@ -224,13 +285,14 @@ def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log
                     if now >= t_timed and not timing[0]:
                         timing[0] = True
                         sent.clear()
-                        order.clear()
-                    msg = msgs[k % len(msgs)]
-                    ns = time.time_ns()
-                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
-                    sent[ns] = time.perf_counter()
-                    order.append(ns)
-                    pub.publish(msg)
+                    # The key is the ns the message carries (the builders take s, a float).
+                    stamp_s = time.time_ns() / 1e9
+                    ns = m.to_ns(stamp_s)
+                    t_send = time.perf_counter()
+                    sent[ns] = t_send
+                    pub.publish(build(k % len(images), stamp_s))
+                    if timing[0]:
+                        pub_ms.append(1000 * (time.perf_counter() - t_send))
                     n_sent += timing[0]
                     k += 1
                     next_t += period
@@ -256,6 +318,8 @@ def over_dds(args: argparse.Namespace, msgs: list, node_env: dict[str, str], log
 
     return {
         "lat": lat,
+        "publish": pub_ms,
+        "sending": sending,
         "sent": n_sent,
         "answered": len(lat),
         "total": k,
@@ -305,7 +369,17 @@ def main() -> None:
         "DDS always adds its default shared memory",
     )
     ap.add_argument("--node-range", choices=["LOCALHOST", "SUBNET"], default="LOCALHOST")
+    ap.add_argument(
+        "--camera-message",
+        choices=["serialized", "rclpy"],
+        default=None,
+        help="how the camera builds a raw frame: serialized (edgedrive's camera node, "
+        "ros.msgs.image_cdr) or rclpy (an rclpy Image message); default: serialized with "
+        "--camera-profile edgedrive, else rclpy",
+    )
     args = ap.parse_args()
+    if args.camera_message is None:
+        args.camera_message = "serialized" if args.camera_profile == "edgedrive" else "rclpy"
     if args.model is None:
         args.model = (
             "runs/demo/model/model.int8.onnx"
@@ -337,10 +411,11 @@ def main() -> None:
     discovery_environment()
     camera_transport = transport_environment().message
     load0 = os.getloadavg()
-    base = in_process(args, images, msgs)
+    base = in_process(args, images, msgs, paced=False)
+    paced = in_process(args, images, msgs, paced=True)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "node.log"
-        run = over_dds(args, msgs, node_env, log)
+        run = over_dds(args, images, msgs, node_env, log)
         node_said = node_transport(log)
     load1 = os.getloadavg()
     lat, n_sent, n_got, diag = run["lat"], run["sent"], run["answered"], run["diag"]
@@ -353,11 +428,21 @@ def main() -> None:
     print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
     print(f"  node transport:   {node_said}; discovery range {args.node_range}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
+    print(
+        f"  in process, paced at {args.rate:g} Hz: median {statistics.median(paced):.2f} ms, "
+        f"p95 {_p95(paced):.2f} ms"
+    )
     if lat:
         print(
             f"  over DDS:   median {statistics.median(lat):.2f} ms, p95 {_p95(lat):.2f} ms "
             f"(x{statistics.median(lat) / statistics.median(base):.2f} median, "
-            f"x{_p95(lat) / _p95(base):.2f} p95)"
+            f"x{_p95(lat) / _p95(base):.2f} p95; p95 {_p95(lat) - _p95(base):+.2f} ms on the "
+            f"in-process one, {_p95(lat) - _p95(paced):+.2f} ms on the paced one)"
+        )
+        pm = run["publish"]
+        print(
+            f"  the camera sends a {run['sending']}: building and publishing it median "
+            f"{statistics.median(pm):.2f} ms, p95 {_p95(pm):.2f} ms (inside the figures above)"
         )
     print(f"  timed window: frames sent {n_sent}, answered {n_got}, unanswered {n_sent - n_got}")
     if diag:
