@@ -62,3 +62,25 @@ def test_the_default_recipe_learns_on_real_frames(tmp_path):
     # Measured: the default ends at 0.90 of the constant's val MSE; the old recipe (flip on,
     # smooth L1) at 1.14, never below it (its best epoch 1.14 too).
     assert m["best"]["val_mse"] < const_mse, (const_mse, [e["val_mse"] for e in m["epochs"]])
+
+
+def test_the_categorical_pilot_learns_more_than_the_bins_prior(tmp_path):
+    """donkey_categorical, started from PyTorch's default init, sat at the bins' prior on this
+    tub for 20 epochs (docs/pilot.md, "Why donkey_categorical learned only the prior")."""
+    from edgedrive.learn.pilot.config import TrainPilotConfig
+    from edgedrive.learn.pilot.train import train_pilot
+
+    ds = real_subset(tmp_path / "real", stride=4)  # 1098 train, 293 val frames
+    rows = [json.loads(x) for x in (ds / "samples.jsonl").read_text().splitlines()]
+    train = np.array([r["label"]["steering"] for r in rows if r["split"] == "train"])
+    val = np.array([r["label"]["steering"] for r in rows if r["split"] == "val"])
+    const_mse = float(np.mean((val - train.mean()) ** 2))
+    cfg = TrainPilotConfig(
+        data=[str(ds)], arch="donkey_categorical", outputs=("steering",), epochs=6, patience=0
+    )
+    m = train_pilot(cfg, tmp_path / "run", progress=False)
+    # Measured (AMD EPYC Zen 4): He init ends at 0.91 of the constant's val MSE, falling every
+    # epoch; the old init at 0.998-1.0 over all six epochs, the prior's.
+    assert m["best"]["val_mse"] < 0.95 * const_mse, (
+        const_mse, [e["val_mse"] for e in m["epochs"]],
+    )  # fmt: skip

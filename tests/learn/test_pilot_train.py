@@ -109,6 +109,20 @@ def test_categorical_head_exports_the_expected_bin():
     assert steering_bin(torch.tensor([-1.0, 0.0, 1.0, 0.07]), 15).tolist() == [0, 7, 14, 7]
 
 
+@pytest.mark.parametrize("arch", ["donkey", "donkey_categorical", "pilotnet"])
+def test_unnormalised_pilots_tell_frames_apart_at_init(arch):
+    """Without batch norm, PyTorch's default init gave every frame nearly the same output
+    (std across frames 5e-4 and 7e-5), and donkey_categorical never left the bins' prior on a
+    real tub: He init keeps the signal through the ReLUs."""
+    torch.manual_seed(0)
+    w, h = ARCHS[arch].input_size
+    m = build_pilot(arch, (w, h), 2).eval()
+    x = torch.randn(32, 3, h, w)
+    with torch.no_grad():
+        out = m.logits(x)[0] if arch == "donkey_categorical" else m(x)
+    assert float(out.std(0).mean()) > 0.05
+
+
 @pytest.mark.parametrize("arch", ["fast", "donkey", "pilotnet"])
 def test_archs_take_their_inputs(arch):
     w, h = ARCHS[arch].input_size

@@ -141,14 +141,31 @@ def _donkey_trunk() -> nn.Sequential:
     )  # fmt: skip
 
 
+def _he_init(model: nn.Module, outputs: tuple[nn.Module, ...]) -> nn.Module:
+    """He (Kaiming) normal weights and zero biases for every conv and dense layer that feeds a
+    ReLU (all but ``outputs``). PyTorch's default init shrinks each layer's output variance by
+    about 3x; through five unnormalised convs and the dense layers every frame reached the
+    output as nearly the same value (std across frames 5e-4 for ``donkey``, 7e-5 for
+    ``pilotnet``), and ``donkey_categorical`` learned only the bins' prior (docs/pilot.md,
+    "Why donkey_categorical learned only the prior")."""
+    for m in model.modules():
+        if isinstance(m, nn.Conv2d | nn.Linear) and not any(m is o for o in outputs):
+            nn.init.kaiming_normal_(m.weight, mode="fan_in", nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    return model
+
+
 def build_donkey(input_size: tuple[int, int], n_out: int, **_: Any) -> nn.Module:
-    return ConvPilot(_donkey_trunk(), input_size, n_out, (100, 50), dropout=0.1)
+    pilot = ConvPilot(_donkey_trunk(), input_size, n_out, (100, 50), dropout=0.1)
+    return _he_init(pilot, (pilot.head[-1],))
 
 
 def build_donkey_categorical(
     input_size: tuple[int, int], n_out: int, bins: int = 15, **_: Any
 ) -> nn.Module:
-    return CategoricalPilot(_donkey_trunk(), input_size, n_out, bins)
+    pilot = CategoricalPilot(_donkey_trunk(), input_size, n_out, bins)
+    return _he_init(pilot, (pilot.steering, *([pilot.throttle] if pilot.throttle else [])))
 
 
 def build_pilotnet(input_size: tuple[int, int], n_out: int, **_: Any) -> nn.Module:
@@ -156,7 +173,8 @@ def build_pilotnet(input_size: tuple[int, int], n_out: int, **_: Any) -> nn.Modu
         *_conv(3, 24, 5, 2), *_conv(24, 36, 5, 2), *_conv(36, 48, 5, 2),
         *_conv(48, 64, 3, 1), *_conv(64, 64, 3, 1),
     )  # fmt: skip
-    return ConvPilot(trunk, input_size, n_out, (100, 50, 10))
+    pilot = ConvPilot(trunk, input_size, n_out, (100, 50, 10))
+    return _he_init(pilot, (pilot.head[-1],))
 
 
 def build_fast(input_size: tuple[int, int], n_out: int, **_: Any) -> nn.Module:
