@@ -296,3 +296,17 @@ def test_neutral_line_stops_a_board_left_driving(robot: dict[str, Path], tmp_pat
     sim = SimBus(board_file)
     assert sim.pulse(cal.board.address, cal.throttle.channel) == cal.throttle.stopped == 372
     assert sim.pulse(cal.board.address, cal.steering.channel) == cal.steering.center
+
+
+def test_a_real_time_priority_travels_with_its_limit(robot: dict[str, Path]) -> None:
+    """EDGEDRIVE_RT_PRIORITY: the nodes ask for SCHED_FIFO; LimitRTPRIO lets User= have it."""
+    env = {"ROS_DOMAIN_ID": "7", "EDGEDRIVE_RT_PRIORITY": "20"}
+    unit = parse_unit(render_unit(_spec(robot, env=env, scope="system", user="robot")))
+    assert unit_env(unit)["EDGEDRIVE_RT_PRIORITY"] == "20"
+    assert unit["Service.LimitRTPRIO"] == ["20"]
+    assert "Service.LimitRTPRIO" not in parse_unit(render_unit(_spec(robot)))
+    user_unit = parse_unit(render_unit(_spec(robot, env=env)))  # limits.conf decides there
+    assert unit_env(user_unit)["EDGEDRIVE_RT_PRIORITY"] == "20"
+    assert "Service.LimitRTPRIO" not in user_unit
+    with pytest.raises(UserError, match="EDGEDRIVE_RT_PRIORITY='urgent': expected a SCHED_FIFO"):
+        _spec(robot, env={"EDGEDRIVE_RT_PRIORITY": "urgent"})

@@ -328,6 +328,17 @@ def _frame_buffers_in_heap() -> None:
     announce_line(keep_frame_buffers_in_heap())
 
 
+@functools.cache
+def _realtime_scheduling() -> None:
+    """Once per process: SCHED_FIFO when ``EDGEDRIVE_RT_PRIORITY`` asks for it
+    (:mod:`edgedrive.ros.realtime`), before rclpy's threads exist so that they inherit it."""
+    from edgedrive.ros.realtime import realtime_scheduling
+
+    said = realtime_scheduling()
+    if said:
+        announce_line(said)
+
+
 def import_rclpy() -> Any:
     """``rclpy``, or RosUnavailableError naming what failed and how to install it."""
     try:
@@ -353,7 +364,8 @@ def ros_context(
     Before the first, the discovery range and the transport profile go into ``os.environ``
     (Fast DDS reads its profile once per process) and the profile in force is printed; glibc
     keeps frame-sized buffers in the heap (:mod:`edgedrive.ros.malloc`) unless
-    ``EDGEDRIVE_DDS_PROFILE=off``.
+    ``EDGEDRIVE_DDS_PROFILE=off``; ``EDGEDRIVE_RT_PRIORITY`` asks for real-time scheduling
+    (:mod:`edgedrive.ros.realtime`).
     """
     discovery_environment()
     announce_line(f"DDS discovery: {describe_discovery()}")
@@ -363,6 +375,7 @@ def ros_context(
         _tidy_shared_memory()
     if choice.source != "off":
         _frame_buffers_in_heap()
+    _realtime_scheduling()
     rclpy = import_rclpy()
     from rclpy.context import Context
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Literal
 
 from edgedrive.errors import UserError
+from edgedrive.ros.realtime import RT_VAR, requested_priority
 
 Scope = Literal["user", "system"]
 
@@ -61,6 +62,7 @@ CARRIED_ENV = (
     "FASTDDS_DEFAULT_PROFILES_FILE",
     "CYCLONEDDS_URI",
     "EDGEDRIVE_DDS_PROFILE",
+    "EDGEDRIVE_RT_PRIORITY",
 )
 SYSTEM_UNIT_DIR = Path("/etc/systemd/system")
 #: systemd's extra stop time beyond the profile's grace_s (s): the neutral runs after it.
@@ -188,6 +190,7 @@ def spec_for(
             )
         # Relative to the unit's working directory, where the driver reads it too.
         drivers.append((n.name, kind, workdir / cal, str(n.parameters.get("bus") or "")))
+    requested_priority(env)  # a bad EDGEDRIVE_RT_PRIORITY is refused here, at install
     return ServiceSpec(
         profile=target,
         name=name,
@@ -231,6 +234,11 @@ def render_unit(spec: ServiceSpec) -> str:
     lines.append("Environment=PYTHONUNBUFFERED=1")  # node output reaches the journal at once
     for key, value in sorted(spec.env.items()):
         lines.append(f"Environment={key}={_check_safe(key, value)}")
+    if spec.env.get(RT_VAR) and spec.scope == "system":
+        # The nodes ask for SCHED_FIFO themselves; the limit lets a User= process have it. A
+        # user manager cannot raise a limit above the user's own (limits.conf), and a unit
+        # asking for more would not start: there the user's rtprio limit decides.
+        lines.append(f"LimitRTPRIO={requested_priority(spec.env)}")
     lines.append(f"ExecStart={_command(spec, ['up', spec.profile])}")
     for _, kind, cal, bus in spec.drivers:
         args = ["calibrate", kind, str(cal), "--neutral", *(["--bus", bus] if bus else [])]

@@ -1,0 +1,68 @@
+"""Real-time scheduling for a node process, when the user asks for it.
+
+With ``EDGEDRIVE_RT_PRIORITY=N`` (1-99) in its environment, :func:`realtime_scheduling` puts
+the calling thread under ``SCHED_FIFO`` at priority N before rclpy starts, so Fast DDS's
+threads and the executor, created after it, inherit it: a frame that arrives wakes the node
+at once instead of waiting for the scheduler to preempt a busy process (docs/ros.md, "Real-time
+priority": beside one CPU hog, frame-to-``cmd_vel`` p95 6.6 -> 4.0 ms). Off by default: a
+callback stuck in a loop at ``SCHED_FIFO`` keeps ordinary processes waiting, bounded only by
+the kernel's real-time throttling (by default 5 % of each second is left to them).
+
+Setting it needs ``CAP_SYS_NICE`` or an rtprio limit: ``LimitRTPRIO=N`` in a system unit
+(``edgedrive up --install-service --system`` writes it when the variable is set), or
+``@realtime - rtprio 98`` in ``/etc/security/limits.conf`` for a login shell and user units. Refused, the
+process says why and runs at normal priority; it never stops for it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from edgedrive.errors import UserError
+
+RT_VAR = "EDGEDRIVE_RT_PRIORITY"
+#: SCHED_FIFO's priorities on Linux.
+PRIORITY_RANGE = (1, 99)
+HOW = (
+    "give the process CAP_SYS_NICE or an rtprio limit: LimitRTPRIO= in its systemd unit, or "
+    "'@realtime - rtprio 98' in /etc/security/limits.conf"
+)
+
+
+def requested_priority(env: Mapping[str, str]) -> int | None:
+    """The SCHED_FIFO priority ``EDGEDRIVE_RT_PRIORITY`` asks for, None when unset or empty;
+    a UserError naming the variable for anything but an integer in 1..99."""
+    text = env.get(RT_VAR, "").strip()
+    if not text:
+        return None
+    lo, hi = PRIORITY_RANGE
+    try:
+        prio = int(text)
+    except ValueError:
+        prio = 0
+    if not lo <= prio <= hi:
+        raise UserError(f"{RT_VAR}={text!r}: expected a SCHED_FIFO priority, an integer {lo}..{hi}")
+    return prio
+
+
+def realtime_scheduling(
+    env: Mapping[str, str] | None = None,
+    set_scheduler: Callable[[int, int, Any], None] | None = None,
+) -> str | None:
+    """Apply ``EDGEDRIVE_RT_PRIORITY`` to the calling thread; the line to print, or None when
+    it is not set. ``set_scheduler`` defaults to ``os.sched_setscheduler`` (tests pass one)."""
+    env = os.environ if env is None else env
+    prio = requested_priority(env)
+    if prio is None:
+        return None
+    policy = getattr(os, "SCHED_FIFO", None)
+    set_scheduler = set_scheduler or getattr(os, "sched_setscheduler", None)
+    if policy is None or set_scheduler is None:
+        return f"scheduling: {RT_VAR}={prio} ignored, this OS has no SCHED_FIFO; normal priority"
+    try:
+        set_scheduler(0, policy, os.sched_param(prio))
+    except PermissionError:
+        return f"scheduling: {RT_VAR}={prio} refused by the kernel ({HOW}); normal priority"
+    return f"scheduling: SCHED_FIFO priority {prio} ({RT_VAR}; docs/ros.md, 'Real-time priority')"
