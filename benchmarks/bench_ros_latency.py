@@ -377,7 +377,21 @@ def main() -> None:
         "ros.msgs.image_cdr) or rclpy (an rclpy Image message); default: serialized with "
         "--camera-profile edgedrive, else rclpy",
     )
+    ap.add_argument(
+        "--rt-priority",
+        type=int,
+        default=None,
+        help="SCHED_FIFO at this priority for the camera, the node and the in-process "
+        "baselines (EDGEDRIVE_RT_PRIORITY; docs/ros.md, 'Real-time priority'; default: the "
+        "caller's environment, for the camera and the node)",
+    )
     args = ap.parse_args()
+    if args.rt_priority is not None:
+        os.environ["EDGEDRIVE_RT_PRIORITY"] = str(args.rt_priority)
+        from edgedrive.ros.realtime import realtime_scheduling
+
+        # The in-process baselines too, so that both sides run at the node's priority.
+        print(f"bench_ros_latency: {realtime_scheduling()}", file=sys.stderr)
     if args.camera_message is None:
         args.camera_message = "serialized" if args.camera_profile == "edgedrive" else "rclpy"
     if args.model is None:
@@ -425,8 +439,10 @@ def main() -> None:
         f"{args.seconds:g} s, {args.qos} QoS ({run['qos']}), pid {os.getpid()}, "
         f"{os.cpu_count()} CPUs, load average {load0[0]:.2f} before, {load1[0]:.2f} after"
     )
+    rt = os.environ.get("EDGEDRIVE_RT_PRIORITY") or "off (normal priority)"
     print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
     print(f"  node transport:   {node_said}; discovery range {args.node_range}")
+    print(f"  EDGEDRIVE_RT_PRIORITY (camera, node; baselines with --rt-priority): {rt}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
     print(
         f"  in process, paced at {args.rate:g} Hz: median {statistics.median(paced):.2f} ms, "
