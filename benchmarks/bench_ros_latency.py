@@ -387,6 +387,8 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.rt_priority is not None:
+        if not 1 <= args.rt_priority <= 99:
+            ap.error(f"--rt-priority {args.rt_priority}: expected a SCHED_FIFO priority, 1..99")
         os.environ["EDGEDRIVE_RT_PRIORITY"] = str(args.rt_priority)
         from edgedrive.ros.realtime import realtime_scheduling
 
