@@ -102,7 +102,7 @@ def publish(
     """Publish the robot's topics for ``seconds`` once ``proc`` subscribes to all of them;
     (messages published per topic, ``proc``'s CPU share over that window, 1.0 = one core)."""
     from edgedrive.ros.context import ros_context
-    from edgedrive.ros.msgs import rclpy_classes
+    from edgedrive.ros.msgs import image_cdr, rclpy_classes
     from edgedrive.ros.qos import command_qos, image_qos, sensor_qos
 
     classes = rclpy_classes()
@@ -138,8 +138,8 @@ def publish(
         while time.monotonic() - w0 < seconds:
             now = time.time()
             frame = pool[k % len(pool)]
-            img = m.image_to_msg(Image(stamp=now, data=frame, encoding="bgr8"), classes)
-            pubs["/image_raw"].publish(img)
+            # As edgedrive's camera node sends a raw frame: serialized once.
+            pubs["/image_raw"].publish(image_cdr(Image(stamp=now, data=frame, encoding="bgr8")))
             pose = Pose2D(0.01 * k, 0.0, 0.0)
             pubs["/odom"].publish(m.odom_to_msg(Odometry(now, pose, 0.3, 0.0), classes))
             pubs["/cmd_vel"].publish(m.twist_to_msg(Twist(0.3, 0.1), classes))
