@@ -390,10 +390,10 @@ def main() -> None:
         if not 1 <= args.rt_priority <= 99:
             ap.error(f"--rt-priority {args.rt_priority}: expected a SCHED_FIFO priority, 1..99")
         os.environ["EDGEDRIVE_RT_PRIORITY"] = str(args.rt_priority)
-        from edgedrive.ros.realtime import realtime_scheduling
+        from edgedrive.ros.context import apply_realtime_scheduling
 
-        # The in-process baselines too, so that both sides run at the node's priority.
-        print(f"bench_ros_latency: {realtime_scheduling()}", file=sys.stderr)
+        # Now, so that the in-process baselines run at the node's priority too.
+        apply_realtime_scheduling()
     if args.camera_message is None:
         args.camera_message = "serialized" if args.camera_profile == "edgedrive" else "rclpy"
     if args.model is None:

@@ -58,7 +58,7 @@ with ros_context() as ctx:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux scheduling")
-def test_a_node_process_and_its_dds_threads_run_fifo(tmp_path):
+def test_a_node_process_and_its_dds_threads_run_fifo():
     pytest.importorskip("rclpy", reason="ROS 2 is not installed (the ros extra)")
     env = {**os.environ, RT_VAR: "3"}
     res = subprocess.run(

@@ -329,9 +329,10 @@ def _frame_buffers_in_heap() -> None:
 
 
 @functools.cache
-def _realtime_scheduling() -> None:
+def apply_realtime_scheduling() -> None:
     """Once per process: SCHED_FIFO when ``EDGEDRIVE_RT_PRIORITY`` asks for it
-    (:mod:`edgedrive.ros.realtime`), before rclpy's threads exist so that they inherit it."""
+    (:mod:`edgedrive.ros.realtime`), before rclpy's threads exist so that they inherit it;
+    said on stderr. :func:`ros_context` calls it; a process may call it earlier."""
     from edgedrive.ros.realtime import realtime_scheduling
 
     said = realtime_scheduling()
@@ -375,7 +376,7 @@ def ros_context(
         _tidy_shared_memory()
     if choice.source != "off":
         _frame_buffers_in_heap()
-    _realtime_scheduling()
+    apply_realtime_scheduling()
     rclpy = import_rclpy()
     from rclpy.context import Context
 

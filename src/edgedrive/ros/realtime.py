@@ -4,14 +4,14 @@ With ``EDGEDRIVE_RT_PRIORITY=N`` (1-99) in its environment, :func:`realtime_sche
 the calling thread under ``SCHED_FIFO`` at priority N before rclpy starts, so Fast DDS's
 threads and the executor, created after it, inherit it: a frame that arrives wakes the node
 at once instead of waiting for the scheduler to preempt a busy process (docs/ros.md, "Real-time
-priority": beside one CPU hog, frame-to-``cmd_vel`` p95 6.6 -> 4.0 ms). Off by default: a
+priority": beside one CPU hog, frame-to-``cmd_vel`` p95 6.81 -> 4.33 ms). Off by default: a
 callback stuck in a loop at ``SCHED_FIFO`` keeps ordinary processes waiting, bounded only by
 the kernel's real-time throttling (by default 5 % of each second is left to them).
 
 Setting it needs ``CAP_SYS_NICE`` or an rtprio limit: ``LimitRTPRIO=N`` in a system unit
 (``edgedrive up --install-service --system`` writes it when the variable is set), or
-``@realtime - rtprio 98`` in ``/etc/security/limits.conf`` for a login shell and user units. Refused, the
-process says why and runs at normal priority; it never stops for it.
+``@realtime - rtprio 98`` in ``/etc/security/limits.conf`` for a login shell and user units.
+Refused, the process says why and runs at normal priority; it never stops for it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ RT_VAR = "EDGEDRIVE_RT_PRIORITY"
 #: SCHED_FIFO's priorities on Linux.
 PRIORITY_RANGE = (1, 99)
 HOW = (
-    "give the process CAP_SYS_NICE or an rtprio limit: LimitRTPRIO= in its systemd unit, or "
+    "give the process CAP_SYS_NICE or an rtprio limit: LimitRTPRIO= in its system unit, or "
     "'@realtime - rtprio 98' in /etc/security/limits.conf"
 )
 
