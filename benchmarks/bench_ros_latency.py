@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import os
 import statistics
 import subprocess
@@ -51,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from edgedrive import messages as m
+from edgedrive.ros.qos import describe_qos
 
 
 def frames(node: str, n: int) -> list:
@@ -314,8 +316,6 @@ def over_dds(
             ex.shutdown()
             node.destroy_node()
     udp = {k: udp1[k] - udp0[k] for k in udp1}
-    from edgedrive.ros.qos import describe_qos
-
     return {
         "lat": lat,
         "publish": pub_ms,
@@ -326,6 +326,134 @@ def over_dds(
         "diag": dict(node_diag),
         "udp": udp,
         "qos": describe_qos(image_qos(args.qos)),
+    }
+
+
+def camera_commands(args: argparse.Namespace, folder: Path) -> list[list[str]]:
+    """The node processes of ``--camera node`` (camera, then line follower) or ``composed``
+    (both in one process): edgedrive's camera node plays ``folder`` at ``--rate``."""
+    base = [sys.executable, "-m", "edgedrive.cli", "node"]
+    cam = ["-p", f"source:={folder}", "-p", "loop:=true", "-p", f"rate:={float(args.rate)}"]
+    cam += ["-p", f"image_qos:={args.qos}"]
+    line = ["-p", f"model:={args.model}", "-p", "threads:=1", "-p", f"image_qos:={args.qos}"]
+    line += ["-p", "image_timeout:=5.0"]
+    if args.camera == "composed":
+        return [[*base, "camera+line_follower", "--ros-args", *cam, *line]]
+    return [[*base, "camera", "--ros-args", *cam], [*base, "line_follower", "--ros-args", *line]]
+
+
+def from_camera_node(
+    args: argparse.Namespace, images: list, node_env: dict[str, str], tmp: Path
+) -> dict:
+    """``--camera node|composed``: edgedrive's camera node plays the frames (BMP files, read
+    and decoded after the capture stamp, as a driver converts after the exposure), and a
+    frame's latency is its ``cmd_vel``'s arrival here minus its capture stamp (both on the
+    system clock). The same keys as :func:`over_dds`; ``sent`` is the frames whose estimate
+    came back stamped inside the timed window plus those the camera counted and no answer
+    named (from both nodes' /diagnostics)."""
+    import cv2
+
+    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.qos import command_qos, image_qos
+
+    folder = tmp / "frames"
+    folder.mkdir()
+    for k, img in enumerate(images):
+        cv2.imwrite(str(folder / f"{k:04d}.bmp"), img.data)
+    with ros_context(domain_id=args.domain) as ctx:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped, Twist
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import Image
+
+        node = rclpy.create_node("bench_listener", context=ctx)
+        window = [float("inf"), float("inf")]  # stamps timed, system clock s
+        lat: list[float] = []
+        last_cmd = [-1.0]
+        listened = [0]
+        diags: dict[str, dict[str, str]] = {}
+
+        def on_cmd(_: Any) -> None:
+            last_cmd[0] = time.time()
+
+        stamps: list[float] = []
+
+        def on_estimate(est: Any) -> None:
+            stamp = m.stamp_of(est.header)
+            if window[0] <= stamp < window[1] and last_cmd[0] >= stamp:
+                lat.append(1000 * (last_cmd[0] - stamp))
+                stamps.append(stamp)
+
+        def on_diag(arr: Any) -> None:
+            for st in arr.status:
+                diags[st.name] = {kv.key: kv.value for kv in st.values}
+
+        node.create_subscription(Twist, "cmd_vel", on_cmd, command_qos())
+        node.create_subscription(PointStamped, "line/estimate", on_estimate, command_qos())
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+        if args.image_listener:  # a recorder or viewer on the frames
+            node.create_subscription(
+                Image, "image_raw", lambda _: listened.__setitem__(0, listened[0] + 1),
+                image_qos(args.qos),
+            )  # fmt: skip
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        logs = [tmp / f"node{i}.log" for i in range(2)]
+        procs = []
+        for cmd, log in zip(camera_commands(args, folder), logs, strict=False):
+            with open(log, "wb") as out:
+                procs.append(subprocess.Popen(cmd, env=node_env, stdout=out, stderr=out))
+        try:
+            t_end = time.perf_counter() + args.discovery_timeout
+            while last_cmd[0] < 0:
+                if any(p.poll() is not None for p in procs) or time.perf_counter() > t_end:
+                    tail = "\n".join(lg.read_text(errors="replace")[-2000:] for lg in logs
+                                     if lg.exists())  # fmt: skip
+                    raise SystemExit(
+                        f"bench_ros_latency: no cmd_vel from the line follower within "
+                        f"{args.discovery_timeout:g} s (domain {args.domain}); its output:\n{tail}"
+                    )
+                ex.spin_once(timeout_sec=0.05)
+            udp0 = udp_counters()
+            window[0] = time.time() + args.warmup
+            window[1] = window[0] + args.seconds
+            while time.time() < window[1] + 1.2:
+                ex.spin_once(timeout_sec=0.1)
+            diags.clear()  # counts after the window
+            t_drain = time.perf_counter() + 3.0
+            while len(diags) < 2 and time.perf_counter() < t_drain:
+                ex.spin_once(timeout_sec=0.05)
+            udp1 = udp_counters()
+        finally:
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.wait(timeout=20)
+            ex.shutdown()
+            node.destroy_node()
+    camera = next((v for k, v in diags.items() if k.endswith("/camera")), {})
+    follower = next((v for k, v in diags.items() if k.endswith("line_follower")), {})
+    total = int(camera.get("processed", 0))
+    transport = "in process (composed)" if args.camera == "composed" else "over DDS"
+    # The camera's frames come one period apart (its pacer's schedule): a gap of k periods
+    # between two answered stamps is k - 1 frames with no answer.
+    period = 1.0 / args.rate
+    stamps.sort()
+    missed = sum(max(0, round((b - a) / period) - 1) for a, b in itertools.pairwise(stamps))
+    return {
+        "lat": lat,
+        "publish": [],
+        "sending": f"camera node frames ({transport})",
+        "sent": len(lat) + missed,
+        "answered": len(lat),
+        "total": total,
+        "diag": follower,
+        "camera_diag": camera,
+        "listened": listened[0] if args.image_listener else None,
+        "udp": {k: udp1[k] - udp0[k] for k in udp1},
+        "qos": describe_qos(image_qos(args.qos)),
+        "logs": [lg.read_text(errors="replace") for lg in logs if lg.exists()],
     }
 
 
@@ -385,7 +513,26 @@ def main() -> None:
         "baselines (EDGEDRIVE_RT_PRIORITY; docs/ros.md, 'Real-time priority'; default: the "
         "caller's environment, for the camera and the node)",
     )
+    ap.add_argument(
+        "--camera",
+        choices=["bench", "node", "composed"],
+        default="bench",
+        help="who sends the frames: bench (this process, timed from before each frame is "
+        "built), node (edgedrive's camera node as its own process, playing them from files) "
+        "or composed (camera and line follower in one process, the frames handed over with "
+        "no DDS); node and composed are timed from each frame's capture stamp",
+    )
+    ap.add_argument(
+        "--image-listener",
+        action="store_true",
+        help="with --camera node|composed: also subscribe to image_raw here, as a recorder or "
+        "viewer would, so the camera serializes and publishes every frame",
+    )
     args = ap.parse_args()
+    if args.camera != "bench" and (args.node != "line" or args.format != "raw"):
+        ap.error("--camera node|composed: with --node line and --format raw")
+    if args.image_listener and args.camera == "bench":
+        ap.error("--image-listener goes with --camera node or composed")
     if args.rt_priority is not None:
         if not 1 <= args.rt_priority <= 99:
             ap.error(f"--rt-priority {args.rt_priority}: expected a SCHED_FIFO priority, 1..99")
@@ -431,7 +578,11 @@ def main() -> None:
     paced = in_process(args, images, msgs, paced=True)
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "node.log"
-        run = over_dds(args, images, msgs, node_env, log)
+        if args.camera == "bench":
+            run = over_dds(args, images, msgs, node_env, log)
+        else:
+            run = from_camera_node(args, images, node_env, Path(tmp))
+            log.write_text(run["logs"][-1])
         node_said = node_transport(log)
     load1 = os.getloadavg()
     lat, n_sent, n_got, diag = run["lat"], run["sent"], run["answered"], run["diag"]
@@ -442,7 +593,13 @@ def main() -> None:
         f"{os.cpu_count()} CPUs, load average {load0[0]:.2f} before, {load1[0]:.2f} after"
     )
     rt = os.environ.get("EDGEDRIVE_RT_PRIORITY") or "off (normal priority)"
-    print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
+    if args.camera == "bench":
+        print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
+    else:
+        where = "in the line follower's process" if args.camera == "composed" else "own process"
+        print(f"  camera: edgedrive's camera node ({where}), from capture stamp to cmd_vel here")
+        if run["listened"] is not None:
+            print(f"  image_raw listener here (a recorder's place): got {run['listened']} frames")
     print(f"  node transport:   {node_said}; discovery range {args.node_range}")
     print(f"  EDGEDRIVE_RT_PRIORITY (camera, node; baselines with --rt-priority): {rt}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
@@ -451,26 +608,35 @@ def main() -> None:
         f"p95 {_p95(paced):.2f} ms"
     )
     if lat:
+        label = {"bench": "over DDS:  ", "node": "over DDS:  ", "composed": "composed:  "}
         print(
-            f"  over DDS:   median {statistics.median(lat):.2f} ms, p95 {_p95(lat):.2f} ms "
+            f"  {label[args.camera]} median {statistics.median(lat):.2f} ms, p95 {_p95(lat):.2f} ms "
             f"(x{statistics.median(lat) / statistics.median(base):.2f} median, "
             f"x{_p95(lat) / _p95(base):.2f} p95; p95 {_p95(lat) - _p95(base):+.2f} ms on the "
             f"in-process one, {_p95(lat) - _p95(paced):+.2f} ms on the paced one)"
         )
         pm = run["publish"]
-        print(
-            f"  the camera sends a {run['sending']}: building and publishing it median "
-            f"{statistics.median(pm):.2f} ms, p95 {_p95(pm):.2f} ms (inside the figures above)"
-        )
-    print(f"  timed window: frames sent {n_sent}, answered {n_got}, unanswered {n_sent - n_got}")
+        if pm:
+            print(
+                f"  the camera sends a {run['sending']}: building and publishing it median "
+                f"{statistics.median(pm):.2f} ms, p95 {_p95(pm):.2f} ms (inside the figures above)"
+            )
+    sent_what = "sent" if args.camera == "bench" else "captured (answered + gaps)"
+    print(
+        f"  timed window: frames {sent_what} {n_sent}, answered {n_got}, "
+        f"unanswered {n_sent - n_got}"
+    )
     if diag:
         got = int(diag.get("received", 0))
         drops = {k: v for k, v in diag.items() if k.startswith("dropped.")}
+        if args.camera == "bench":
+            lost = f"(lost before its callback {run['total'] - got})"
+        else:  # two nodes' /diagnostics, read up to a second apart: no difference taken
+            lost = "(counts from the two nodes' /diagnostics, up to 1 s apart)"
         print(
             f"  all frames (warm-up included): sent {run['total']}, the node received {got} "
-            f"(lost before its callback {run['total'] - got}), processed "
-            f"{diag.get('processed')}, {drops or 'no drops'}; its own work p95 "
-            f"{diag.get('latency_ms_p95')} ms"
+            f"{lost}, processed {diag.get('processed')}, {drops or 'no drops'}; its own work "
+            f"p95 {diag.get('latency_ms_p95')} ms"
         )
     else:
         print("  the node published no /diagnostics after the run")

@@ -161,8 +161,11 @@ def test_an_unplugged_stream_is_reported_retried_with_backoff_and_recovers():
                 lambda: any(d[0] == 0 and d[2].get("reconnects") == "1" for d in seen.diags),
                 "an OK status after one reconnect",
             )
-            # The follower's watchdog stopped the robot while no frame came.
-            zeros = [c for t, c in h.log if t >= t_lost - 2.0 and c.linear_x == 0.0]
+            # The follower's watchdog stopped the robot while no frame came: a zero after it
+            # drove (the frames always show the line). Not timed from the "lost" status: under
+            # load that came more than 2 s after the stop.
+            t_moving = next(t for t, c in h.log if c.linear_x > 0)
+            zeros = [c for t, c in h.log if t_moving < t and c.linear_x == 0.0]
             assert zeros, [(round(t - t_lost, 2), c.linear_x) for t, c in h.log][-60:]
             assert camera.poll() is None  # the camera node never exited
             _check_frames(seen)

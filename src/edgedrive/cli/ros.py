@@ -10,7 +10,7 @@ from edgedrive.errors import UserError
 
 def _cmd_node(a: argparse.Namespace) -> int:
     from edgedrive.ros.nodes import NODES, resolve
-    from edgedrive.ros.runner import node_help, run_node
+    from edgedrive.ros.runner import node_help, run_nodes
 
     if a.list:
         for name, target in sorted(NODES.items()):
@@ -18,11 +18,16 @@ def _cmd_node(a: argparse.Namespace) -> int:
         return 0
     if not a.name:
         raise UserError("give a node name (see `edgedrive node --list`) or module:Class")
-    cls = resolve(a.name)
+    names = a.name.split("+")
+    if not all(names):
+        raise UserError(f"{a.name!r}: expected NODE or NODE+NODE+... (e.g. camera+line_follower)")
+    if len(set(names)) < len(names):
+        raise UserError(f"{a.name!r}: each node once (two nodes of one kind would share a name)")
+    classes = [resolve(name) for name in names]
     if any(x in ("-h", "--help") for x in a.ros_args):
-        print(node_help(a.name, cls))
+        print("\n\n".join(node_help(n, c) for n, c in zip(names, classes, strict=True)))
         return 0
-    return run_node(cls, a.ros_args)
+    return run_nodes(classes, a.ros_args)
 
 
 def _cmd_up(a: argparse.Namespace) -> int:
@@ -76,12 +81,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "node",
         "run one edgedrive ROS 2 node (needs the ros extra)",
         "edgedrive node line_follower --ros-args -p model:=runs/demo/model/model.int8.onnx\n"
+        "edgedrive node camera+line_follower --ros-args -p source:=/dev/video0\n"
         "edgedrive node --list",
         description="Run one node until Ctrl-C or SIGTERM; it then publishes its safe state (a "
         "zero Twist for nodes that command the robot) and exits 0. Everything after the node "
-        "name is ROS arguments: -r from:=to remaps, -p name:=value, --params-file FILE.",
+        "name is ROS arguments: -r from:=to remaps, -p name:=value, --params-file FILE. "
+        "NODE+NODE runs nodes in one process: a camera given first hands its frames to the "
+        "others with no DDS in between (docs/ros.md, 'Camera and follower in one process'); "
+        "-p reaches every node that has the parameter, -r NODE:from:=to remaps one node.",
     )
-    s.add_argument("name", nargs="?", help="an edgedrive node (see --list) or module:Class")
+    s.add_argument(
+        "name",
+        nargs="?",
+        help="an edgedrive node (see --list) or module:Class; NODE+NODE+... for one process",
+    )
     s.add_argument("ros_args", nargs=argparse.REMAINDER, help="ROS arguments (--ros-args ...)")
     s.add_argument("--list", action="store_true", help="list the edgedrive nodes")
     s.set_defaults(func=_cmd_node)

@@ -91,13 +91,38 @@ TOPIC_PATTERN = r"^/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$"
 
 
 class NodeSpec(StrictModel):
-    """One node of a profile."""
+    """One node of a profile: one process. ``node: camera+line_follower`` composes nodes into
+    that process (the camera hands its frames over with no DDS; ``edgedrive node``'s help):
+    they keep their own node names, and ``parameters`` and ``remap`` reach each of them."""
 
     name: str = Field(pattern=NAME_PATTERN)
-    node: str  # an edgedrive node name (`edgedrive node --list`) or module:Class
+    node: str  # an edgedrive node name (`edgedrive node --list`) or module:Class, or A+B+...
     parameters: dict[str, bool | int | float | str | list[float] | list[str]] = {}
     remap: dict[str, str] = {}
     namespace: str = ""
+
+    @field_validator("node")
+    @classmethod
+    def _composable(cls, node: str) -> str:
+        members = node.split("+")
+        if len(members) == 1:
+            return node
+        if not all(members) or len(set(members)) < len(members):
+            raise ValueError(f"{node!r}: expected A+B+..., each node once")
+        from edgedrive.hardware.motors.neutral import DRIVER_NODES
+
+        drivers = [n for n in members if n in DRIVER_NODES]
+        if drivers:
+            raise ValueError(
+                f"{node!r}: {', '.join(drivers)} runs in a process of its own, so that it "
+                "outlives a crashed follower and the launcher can put its board to neutral"
+            )
+        return node
+
+    @property
+    def members(self) -> list[str]:
+        """The nodes this process runs (one, unless composed)."""
+        return self.node.split("+")
 
 
 class StopTopic(StrictModel):
@@ -196,7 +221,9 @@ def load_profile(name_or_path: str | Path) -> tuple[str, LaunchProfile]:
 
 def node_command(spec: NodeSpec, params_file: Path, use_sim_time: bool) -> list[str]:
     """The command line that runs ``spec`` (parameters from ``params_file``)."""
-    args = ["--ros-args", "-r", f"__node:={spec.name}", "--params-file", str(params_file)]
+    # A composed process's nodes keep their own names: one __node for all would clash.
+    rename = ["-r", f"__node:={spec.name}"] if len(spec.members) == 1 else []
+    args = ["--ros-args", *rename, "--params-file", str(params_file)]
     if spec.namespace:
         args += ["-r", f"__ns:={spec.namespace}"]
     for src, dst in spec.remap.items():
@@ -207,9 +234,11 @@ def node_command(spec: NodeSpec, params_file: Path, use_sim_time: bool) -> list[
 
 
 def write_params(spec: NodeSpec, folder: Path) -> Path:
-    """``<name>.yaml`` in ``folder``, in ROS 2's parameter file layout."""
+    """``<name>.yaml`` in ``folder``, in ROS 2's parameter file layout (for every node of a
+    composed process: ``/**``)."""
     path = folder / f"{spec.name}.yaml"
-    path.write_text(yaml.safe_dump({spec.name: {"ros__parameters": spec.parameters}}))
+    key = spec.name if len(spec.members) == 1 else "/**"
+    path.write_text(yaml.safe_dump({key: {"ros__parameters": spec.parameters}}))
     return path
 
 

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 from edgedrive.ros.telemetry import Telemetry
+from edgedrive.types import Image
 
 REMEDY = (
     "a camera driver at Fast DDS's defaults cannot pass raw frames through its 512 KB shared "
@@ -69,11 +70,28 @@ def subscribe_camera(
     on_jpeg: Callable[[Any], None],
     qos: Any,
     telemetry: Telemetry,
-) -> None:
+    on_local: Callable[[Image], None] | None = None,
+) -> str:
     """The image nodes' two camera inputs, ``image_raw`` (sensor_msgs/Image) and
     ``image_raw/compressed`` (sensor_msgs/CompressedImage), each through
-    :func:`subscribe_frames`."""
-    from sensor_msgs.msg import CompressedImage, Image
+    :func:`subscribe_frames`; or, given ``on_local`` and a camera node composed into this
+    process on the same resolved ``image_raw`` (:mod:`edgedrive.ros.intra`), that camera's
+    frames handed to ``on_local`` on the camera's thread, and no DDS subscription. Says (and
+    returns) which."""
+    from sensor_msgs.msg import CompressedImage
+    from sensor_msgs.msg import Image as ImageMsg
 
-    subscribe_frames(node, Image, "image_raw", on_image, qos, telemetry)
-    subscribe_frames(node, CompressedImage, "image_raw/compressed", on_jpeg, qos, telemetry)
+    from edgedrive.ros.intra import LocalFrames, handoff
+
+    topic = node.resolve_topic_name("image_raw")
+    local = handoff(node.context)
+    producer = local.producer(topic) if on_local is not None else None
+    if producer is not None:
+        local.subscribe(topic, LocalFrames(node, on_local))
+        said = f"{topic}: frames handed over in process from {producer} (no DDS)"
+    else:
+        subscribe_frames(node, ImageMsg, "image_raw", on_image, qos, telemetry)
+        subscribe_frames(node, CompressedImage, "image_raw/compressed", on_jpeg, qos, telemetry)
+        said = f"{topic} and {topic}/compressed over DDS"
+    node.get_logger().info(f"camera input: {said}")
+    return said

@@ -267,6 +267,21 @@ def run_node(
     A mistyped ROS argument (a remap without ``:=``, a missing params file) is a UserError
     naming it before rclpy starts; one rcl refuses anyway becomes the same kind of line.
     """
+    return run_nodes([factory], argv, domain_id, stop)
+
+
+def run_nodes(
+    factories: Sequence[Callable[[Any], NodeAdapter]],
+    argv: Sequence[str] = (),
+    domain_id: int | None = None,
+    stop: threading.Event | None = None,
+) -> int:
+    """Run nodes composed into this process (one ROS context, one executor thread) as
+    :func:`run_node` runs one: built in the order given, so that a camera node given before
+    its consumers hands them its frames in process (:mod:`edgedrive.ros.intra`); ``-p``
+    parameters reach every node that declares them, a params file's section its node, and
+    ``-r NODE:from:=to`` remaps one node. A crash in any callback stops every node
+    (each publishes its safe state, the consumers first), then exit 1."""
     from edgedrive.ros_args import check_ros_args, rcl_error_message
 
     check_ros_args(_ros_args(argv))
@@ -286,20 +301,33 @@ def run_node(
             raise UserError(message) from None
         from rclpy.executors import SingleThreadedExecutor
 
-        adapter = factory(ctx)
+        from edgedrive.ros.intra import handoff
+
+        adapters: list[NodeAdapter] = []
+        try:
+            for factory in factories:
+                adapters.append(factory(ctx))
+        except BaseException:
+            for adapter in reversed(adapters):  # a camera's pump thread must not outlive it
+                adapter.on_stop()
+                adapter.close()
+            raise
         executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(adapter.node)
+        for adapter in adapters:
+            executor.add_node(adapter.node)
         status = 0
-        name = adapter.node.get_name()
+        names = [a.node.get_name() for a in adapters]
         next_status = time.monotonic() + STATUS_PERIOD_S
         try:
             while not stop.is_set() and ctx.ok():
                 executor.spin_once(timeout_sec=0.05)
                 if time.monotonic() >= next_status:  # wall time: lock-step sim time may crawl
                     next_status += STATUS_PERIOD_S
-                    print(f"[status] {name}: {adapter.status_line()}", file=sys.stderr, flush=True)
+                    for name, adapter in zip(names, adapters, strict=True):
+                        line = adapter.status_line()
+                        print(f"[status] {name}: {line}", file=sys.stderr, flush=True)
         except Exception as err:  # a bug in a callback: stop the robot, then report it
-            print(f"{adapter.node.get_name()}: crashed: {err!r}", file=sys.stderr)
+            print(f"{', '.join(names)}: crashed: {err!r}", file=sys.stderr)
             import traceback
 
             traceback.print_exc()
@@ -307,9 +335,12 @@ def run_node(
         finally:
             # No input is answered after the stop: frames still arriving during the flush
             # below were answered with moving commands after it (tests/ros/test_ros_faults.py).
-            for sub in list(adapter.node.subscriptions):
-                adapter.node.destroy_subscription(sub)
-            adapter.on_stop()
+            handoff(ctx).close()  # and no frame handed over in process
+            for adapter in adapters:
+                for sub in list(adapter.node.subscriptions):
+                    adapter.node.destroy_subscription(sub)
+            for adapter in reversed(adapters):  # the consumers' stop before their camera's
+                adapter.on_stop()
             t_end = time.monotonic() + FLUSH_S
             while time.monotonic() < t_end and ctx.ok():
                 try:
@@ -317,6 +348,7 @@ def run_node(
                 except Exception:  # the crashed callback again: the stop is out, keep flushing
                     status = 1
             executor.shutdown()
-            print(f"[final] {name}: {adapter.status_line()}", file=sys.stderr, flush=True)
-            adapter.close()
+            for name, adapter in zip(names, adapters, strict=True):
+                print(f"[final] {name}: {adapter.status_line()}", file=sys.stderr, flush=True)
+                adapter.close()
     return status

@@ -91,6 +91,9 @@ def node_ports(spec: NodeSpec) -> list[Port] | None:
     the node's class), or None for a node whose topics are not known here (``module:Class``)."""
     from edgedrive.ros.nodes import NODES, resolve
 
+    if len(spec.members) > 1:  # a composed process: its nodes' topics together
+        parts = [node_ports(spec.model_copy(update={"node": n})) for n in spec.members]
+        return None if any(p is None for p in parts) else [x for p in parts for x in p or ()]
     if spec.node not in NODES:
         return None
     cls = resolve(spec.node)

@@ -10,7 +10,12 @@ no distortion). ``output``: ``raw`` publishes sensor_msgs/Image bgr8 on ``image_
 frames (a V4L2 camera in MJPEG, an HTTP stream, a folder of JPEG files) go out as the bytes
 the camera sent, with no decode and re-encode, and other frames are JPEG-encoded at
 ``jpeg_quality``. Each message's header stamp is the frame's capture time (the device's own
-timestamp where it has one), ``frame_id`` its frame; ``camera_info`` has the same header.
+timestamp where it has one), ``frame_id`` its frame; ``camera_info`` has the same header. A
+topic nobody subscribes to is not published: no frame is serialized for no reader.
+
+Composed with a line follower in one process (``edgedrive node camera+line_follower``), the
+camera hands it each frame directly, on the camera's thread, before publishing
+(:mod:`edgedrive.ros.intra`; docs/ros.md, "Camera and follower in one process").
 
 Faults: a camera that cannot be opened, is unplugged, or stalls (no data for
 ``stall_timeout`` s) is reported in ``/diagnostics`` (WARN with the reason) and reopened with
@@ -40,19 +45,30 @@ JPEG_FORMAT = "bgr8; jpeg compressed bgr8"
 
 
 def image_message(
-    frame: Frame, output: str, frame_id: str, quality: int, classes: m.MessageClasses
+    frame: Frame,
+    output: str,
+    frame_id: str,
+    quality: int,
+    classes: m.MessageClasses,
+    img: Image | None = None,
 ) -> Any:
     """The message for one frame, stamped with its capture time: a bgr8 Image (``raw``, already
     serialized: :func:`~edgedrive.ros.msgs.image_cdr`) or a CompressedImage (``compressed``)
-    holding the camera's own JPEG bytes when it sent JPEG."""
+    holding the camera's own JPEG bytes when it sent JPEG. ``img``: the frame already decoded
+    (:func:`frame_image`)."""
     if output == "compressed" and frame.jpeg is not None:
         return classes[m.COMPRESSED_IMAGE](
             header=m.header(frame.stamp, frame_id, classes), format=JPEG_FORMAT, data=frame.jpeg
         )
-    img = Image(stamp=frame.stamp, data=frame.bgr(), encoding="bgr8", frame_id=frame_id)
+    img = img or frame_image(frame, frame_id)
     if output == "compressed":
         return m.image_to_jpeg_msg(img, quality, classes)
     return image_cdr(img)
+
+
+def frame_image(frame: Frame, frame_id: str) -> Image:
+    """The frame as a bgr8 Image stamped with its capture time (JPEG decoded)."""
+    return Image(stamp=frame.stamp, data=frame.bgr(), encoding="bgr8", frame_id=frame_id)
 
 
 def camera_info_message(spec: CameraSpec, header: Any) -> Any:
@@ -132,6 +148,12 @@ class CameraNode(NodeAdapter):
         else:
             self.image_pub = self.node.create_publisher(ImageMsg, "image_raw", qos)
         self.info_pub = self.node.create_publisher(CameraInfo, "camera_info", qos)
+        # Nodes composed into this process take the frames from here (ros/intra.py).
+        from edgedrive.ros.intra import handoff
+
+        self.local_topic = self.node.resolve_topic_name("image_raw")
+        self.local = handoff(self.node.context)
+        self.local.offer(self.local_topic, self.node.get_fully_qualified_name())
         options = SourceOptions(
             width=int(p["width"]) or self.spec.width,
             height=int(p["height"]) or self.spec.height,
@@ -168,12 +190,20 @@ class CameraNode(NodeAdapter):
             logger.error(message)
 
     def _publish(self, frame: Frame) -> None:
-        """On the pump's thread: one frame out, with its camera_info (same header)."""
+        """On the pump's thread: one frame to the nodes in this process, then out over DDS
+        with its camera_info (same header), when anyone subscribes: nobody pays for
+        serializing a frame no one reads."""
         self.telemetry.on_input()
-        msg = image_message(frame, self.output, self.frame_id, self.quality, self.classes)
-        self.image_pub.publish(msg)
-        header = m.header(frame.stamp, self.frame_id, self.classes)
-        self.info_pub.publish(camera_info_message(self.spec, header))
+        img = None
+        if self.local.consumers(self.local_topic):
+            img = frame_image(frame, self.frame_id)
+            self.local.publish(self.local_topic, img)
+        if self.image_pub.get_subscription_count():
+            msg = image_message(frame, self.output, self.frame_id, self.quality, self.classes, img)
+            self.image_pub.publish(msg)
+        if self.info_pub.get_subscription_count():
+            header = m.header(frame.stamp, self.frame_id, self.classes)
+            self.info_pub.publish(camera_info_message(self.spec, header))
         # Latency: capture to publish, s (the device's timestamp to now).
         self.telemetry.on_processed(max(0.0, time.time() - frame.stamp))
 

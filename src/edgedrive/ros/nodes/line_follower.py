@@ -44,6 +44,10 @@ controller's back-projection: a ``steering: pursuit`` profile gets this camera i
 its own ``camera:`` (logged when they differ). The ``originbot_x3`` and bearing laws get the
 point in the contract frame's pixels, in which their gains are written.
 
+**In one process with the camera** (``edgedrive node camera+line_follower``): the camera
+node hands each frame over directly (:mod:`edgedrive.ros.intra`), and this node then does not
+subscribe to ``image_raw`` over DDS; the rules above are the same.
+
 **Command type** (``cmd_type``, :mod:`edgedrive.ros.velocity`): ``twist`` (default),
 ``twist_stamped`` (stamped with this node's clock in ``base_link``) or ``car`` (CarCommand,
 throttle 1 at ``max_linear`` m/s, steering 1 at ``max_angular`` rad/s). A listener on
@@ -53,7 +57,9 @@ throttle 1 at ``max_linear`` m/s, steering 1 at ``max_angular`` rad/s). A listen
 from __future__ import annotations
 
 import functools
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -141,6 +147,7 @@ class LineFollowerNode(NodeAdapter):
         from edgedrive.camera import load_camera
 
         p = self.params
+        self._lock = threading.Lock()
         spec = load_camera(str(p["camera"]))
         self.max_frame = (spec.width, spec.height)
         detector = self._detector(str(p["model"]), float(p["threshold"]), int(p["threads"]))
@@ -173,14 +180,16 @@ class LineFollowerNode(NodeAdapter):
             )
         )
         frames = image_qos(str(p["image_qos"]))
-        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
+        subscribe_camera(
+            self.node, self._on_image, self._on_jpeg, frames, self.telemetry, self._on_local
+        )
         self.timeout_s = float(p["image_timeout"])
         self.stamps = StampGuard(
             rearm_after_s=self.timeout_s, future_tolerance_s=float(p["future_tolerance"])
         )
         self._sim_time = bool(self.node.get_parameter("use_sim_time").value)
         self.watchdog = stop_when_stale(
-            self, self.timeout_s, float(p["watchdog_period"]), lambda: self.publish(STOP)
+            self, self.timeout_s, float(p["watchdog_period"]), self._stale_stop
         )
 
     @staticmethod
@@ -214,19 +223,31 @@ class LineFollowerNode(NodeAdapter):
     def publish(self, cmd: Twist) -> None:
         self.cmd_pub.publish(cmd)
 
+    def _stale_stop(self) -> None:
+        with self._lock:
+            self.publish(STOP)
+
     def _on_image(self, msg: Any) -> None:
-        decode = functools.partial(m.image_from_msg, max_size=self.max_frame)
-        self._handle(msg, decode, "bad_image")
+        decode = functools.partial(m.image_from_msg, msg, max_size=self.max_frame)
+        self._handle(m.stamp_of(msg.header), msg.header.frame_id, decode, "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
-        self._handle(msg, decode, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, msg, max_size=self.max_frame)
+        self._handle(m.stamp_of(msg.header), msg.header.frame_id, decode, "bad_jpeg")
 
-    def _handle(self, msg: Any, decode: Any, reason: str) -> None:
+    def _on_local(self, img: Image) -> None:
+        """A frame from a camera node in this process, on its thread (:mod:`edgedrive.ros.intra`):
+        the lock keeps the watchdog's stop from interleaving with it."""
+        with self._lock:
+            self._handle(img.stamp, img.frame_id, lambda: img, "bad_image")
+
+    def _handle(
+        self, stamp: float, frame_id: str, decode: Callable[[], Image], reason: str
+    ) -> None:
+        """One frame taken at ``stamp`` (s) in ``frame_id``; ``decode()`` gives its pixels."""
         t0 = time.perf_counter()
         self.telemetry.on_input()
         now = self.now()
-        stamp = m.stamp_of(msg.header)
         why = self.stamps.check(stamp, now)
         if why is not None:
             # Older than a frame already acted on, or from the future: never drive on it (and
@@ -247,7 +268,7 @@ class LineFollowerNode(NodeAdapter):
         # between frames of a lock-step run.
         self.watchdog.arrived(now, stamp if self._sim_time else None)
         try:
-            img = decode(msg)
+            img = decode()
             est_camera, est_contract = self.frames.detect(img)
         except (ValueError, cv2.error) as err:  # bad encoding, size or data: counted, a stop
             if isinstance(err, FrameTooLarge):
@@ -260,9 +281,7 @@ class LineFollowerNode(NodeAdapter):
             return
         self.publish(self.controller.step(est_camera if self.pursuit else est_contract, img.stamp))
         # After the command, so that it costs the robot's reaction nothing.
-        self.estimate_pub.publish(
-            estimate_to_msg(img.stamp, msg.header.frame_id, est_camera, self.classes)
-        )
+        self.estimate_pub.publish(estimate_to_msg(img.stamp, frame_id, est_camera, self.classes))
         if self.debug_pub is not None:
             dbg = Image(stamp=img.stamp, data=draw_estimate(img, est_camera), encoding="bgr8")
             self.debug_pub.publish(m.image_to_msg(dbg, self.classes))

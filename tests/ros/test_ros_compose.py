@@ -1,0 +1,216 @@
+"""Nodes composed into one process: the camera hands its frames to the line follower with no
+DDS in between (ros/intra.py, runner.run_nodes, ``edgedrive node camera+line_follower``).
+
+The hand-over's rules are checked without ROS (a fake node's guard condition); one test runs
+the composed process over DDS and waits for states (commands, estimates), never for a time.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from camera_support import jpeg, line_image
+from edgedrive import messages as m
+from edgedrive.cli import main
+from edgedrive.ros.intra import FrameHandoff, LocalFrames
+from edgedrive.types import Image
+from ros_support import Harness, node_env, start_node, stop_node, with_harness
+
+
+class FakeGuard:
+    def __init__(self, callback) -> None:
+        self.callback = callback
+        self.triggered = 0
+
+    def trigger(self) -> None:
+        self.triggered += 1
+
+
+class FakeNode:
+    def __init__(self) -> None:
+        self.guards: list[FakeGuard] = []
+
+    def create_guard_condition(self, callback) -> FakeGuard:
+        self.guards.append(FakeGuard(callback))
+        return self.guards[-1]
+
+
+def _image(stamp: float = 1.0) -> Image:
+    return Image(stamp=stamp, data=np.zeros((4, 6, 3), np.uint8), encoding="bgr8")
+
+
+def test_frames_reach_the_consumers_of_their_topic_only_and_read_only():
+    hub = FrameHandoff()
+    hub.offer("/image_raw", "/camera")
+    assert hub.producer("/image_raw") == "/camera" and hub.producer("/other") is None
+    got: list[Image] = []
+    other: list[Image] = []
+    hub.subscribe("/image_raw", LocalFrames(FakeNode(), got.append))
+    hub.subscribe("/other", LocalFrames(FakeNode(), other.append))
+    img = _image()
+    assert hub.publish("/image_raw", img) == 1
+    assert got == [img] and other == []
+    assert not got[0].data.flags.writeable  # one array shared by every consumer
+    with pytest.raises(ValueError, match="already offered in this process by /camera"):
+        hub.offer("/image_raw", "/camera2")
+    hub.offer("/image_raw", "/camera")  # the same node again is no conflict
+
+
+def test_a_consumer_that_raises_is_closed_and_its_error_reaches_the_executor():
+    node = FakeNode()
+    calls = []
+
+    def broken(img: Image) -> None:
+        calls.append(img.stamp)
+        raise RuntimeError("a bug in the follower")
+
+    hub = FrameHandoff()
+    hub.subscribe("/image_raw", LocalFrames(node, broken))
+    hub.publish("/image_raw", _image(1.0))  # the camera's thread is not the one that fails
+    hub.publish("/image_raw", _image(2.0))
+    assert calls == [1.0]  # closed after its error: no frame answered after a crash
+    (guard,) = node.guards
+    assert guard.triggered == 1
+    with pytest.raises(RuntimeError, match="a bug in the follower"):
+        guard.callback()  # what the executor runs: the runner's crash path, every node stopped
+
+
+def test_close_waits_for_the_frame_being_handled_and_hands_over_nothing_after():
+    hub = FrameHandoff()
+    inside, release = threading.Event(), threading.Event()
+    handled: list[float] = []
+
+    def slow(img: Image) -> None:
+        inside.set()
+        release.wait(10)
+        handled.append(img.stamp)
+
+    hub.subscribe("/image_raw", LocalFrames(FakeNode(), slow))
+    camera = threading.Thread(target=hub.publish, args=("/image_raw", _image(1.0)))
+    camera.start()
+    assert inside.wait(10)
+    closed = threading.Event()
+    closer = threading.Thread(target=lambda: (hub.close(), closed.set()))
+    closer.start()
+    assert not closed.wait(0.2)  # still handling frame 1: a stop now could precede its command
+    release.set()
+    camera.join(10)
+    closer.join(10)
+    assert closed.is_set() and handled == [1.0]
+    assert hub.publish("/image_raw", _image(2.0)) == 0 and handled == [1.0]
+
+
+def test_node_names_must_be_composable(capsys):
+    assert main(["node", "camera+camera"]) != 0
+    assert "each node once" in capsys.readouterr().err
+    assert main(["node", "camera+"]) != 0
+    assert "NODE+NODE" in capsys.readouterr().err
+    assert main(["node", "camera+line_follower", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "edgedrive node camera:" in out and "edgedrive node line_follower:" in out
+
+
+def test_a_profile_composes_nodes_but_never_a_motor_driver(tmp_path: Path):
+    import yaml
+
+    from edgedrive.config import ConfigError
+    from edgedrive.ros.check.needs import node_ports
+    from edgedrive.ros.launch import load_profile, node_command, write_params
+
+    path = tmp_path / "p.yaml"
+    path.write_text(
+        "nodes:\n  - name: vision\n    node: camera+line_follower\n"
+        "    parameters: {source: /dev/video0, threshold: 60.0}\n"
+        "    remap: {image_raw: /cam/image_raw}\n"
+    )
+    _, profile = load_profile(path)
+    (spec,) = profile.nodes
+    assert spec.members == ["camera", "line_follower"]
+    cmd = " ".join(node_command(spec, write_params(spec, tmp_path), use_sim_time=False))
+    assert "node camera+line_follower --ros-args --params-file" in cmd and "__node" not in cmd
+    assert "-r image_raw:=/cam/image_raw" in cmd  # both nodes: the camera's topic is theirs
+    params = yaml.safe_load((tmp_path / "vision.yaml").read_text())
+    assert params == {"/**": {"ros__parameters": {"source": "/dev/video0", "threshold": 60.0}}}
+    names = {port.name for port in node_ports(spec)}
+    assert {"image_raw", "cmd_vel"} <= names  # the camera's and the follower's topics
+    for bad, why in (("camera+diff_driver", "process of its own"), ("camera+camera", "once")):
+        path.write_text(f"nodes:\n  - {{name: v, node: '{bad}'}}\n")
+        with pytest.raises(ConfigError, match=why):
+            load_profile(path)
+
+
+@pytest.mark.ros
+def test_up_runs_a_composed_process_and_stops_it(tmp_path: Path):
+    import io
+
+    from edgedrive.ros.launch import Launcher, LaunchProfile
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(4):
+        (folder / f"{i:04d}.jpg").write_bytes(jpeg(line_image(col=480 + i)))
+    profile = LaunchProfile.model_validate({"nodes": [{
+        "name": "vision", "node": "camera+line_follower",
+        "parameters": {"source": str(folder), "rate": 20.0, "loop": True},
+    }]})  # fmt: skip
+    out = io.StringIO()
+    launcher = Launcher(profile, env=node_env(), out=out, stop_robot=lambda stops: [])
+
+    def run(h: Harness) -> None:
+        launcher.start()
+        assert h.spin_until(lambda: any(c.linear_x > 0 for _, c in h.log), timeout=90), (
+            out.getvalue()[-3000:]
+        )
+        launcher.stop("test over")
+
+    with_harness(run)
+    text = out.getvalue()
+    assert "frames handed over in process from /camera (no DDS)" in text, text[-3000:]
+    assert "[vision] [final] line_follower:" in text and launcher.running[0].exit_code == 0
+
+
+@pytest.mark.ros
+def test_a_composed_camera_drives_the_line_follower_with_no_dds_between_them(tmp_path: Path):
+    from geometry_msgs.msg import PointStamped
+
+    from edgedrive.ros.qos import command_qos
+
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(8):  # the line right of the middle: its estimates say whose frames they are
+        (folder / f"{i:04d}.jpg").write_bytes(jpeg(line_image(col=700 + i)))
+    proc = start_node(
+        "camera+line_follower", f"source:={folder}", "rate:=20.0", "loop:=true",
+        "controller:=pursuit",
+    )  # fmt: skip
+    estimates: list[tuple[float, float]] = []
+
+    def run(h: Harness) -> None:
+        h.node.create_subscription(
+            PointStamped, "line/estimate",
+            lambda e: estimates.append((m.stamp_of(e.header), e.point.x)), command_qos(),
+        )  # fmt: skip
+        # Frames of another publisher on image_raw (a line on the left) are not the
+        # composed follower's input: it listens to its own camera alone.
+        assert h.spin_until(
+            lambda: len(estimates) >= 20 and any(c.linear_x > 0 for _, c in h.log),
+            timeout=90,
+            every=lambda: h.send_frame(line_image(col=150)),
+        ), f"estimates {len(estimates)}, commands {len(h.log)}"
+
+    try:
+        with_harness(run)
+    finally:
+        code, out = stop_node(proc)
+    assert code == 0, out
+    assert "frames handed over in process from /camera (no DDS)" in out
+    xs = [x for _, x in estimates]
+    assert all(math.isfinite(x) and x > 600 for x in xs), xs[:10]
+    stamps = [s for s, _ in estimates]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))  # one answer a frame
+    assert "[final] camera:" in out and "[final] line_follower:" in out
