@@ -407,12 +407,17 @@ def from_camera_node(
         try:
             t_end = time.perf_counter() + args.discovery_timeout
             while last_cmd[0] < 0:
-                if any(p.poll() is not None for p in procs) or time.perf_counter() > t_end:
+                ended = [p.returncode for p in procs if p.poll() is not None]
+                if ended or time.perf_counter() > t_end:
                     tail = "\n".join(lg.read_text(errors="replace")[-2000:] for lg in logs
                                      if lg.exists())  # fmt: skip
+                    why = (
+                        f"a node process exited with {ended[0]}"
+                        if ended
+                        else f"no cmd_vel from the line follower within {args.discovery_timeout:g} s"
+                    )
                     raise SystemExit(
-                        f"bench_ros_latency: no cmd_vel from the line follower within "
-                        f"{args.discovery_timeout:g} s (domain {args.domain}); its output:\n{tail}"
+                        f"bench_ros_latency: {why} (domain {args.domain}); its output:\n{tail}"
                     )
                 ex.spin_once(timeout_sec=0.05)
             udp0 = udp_counters()

@@ -214,3 +214,31 @@ def test_a_composed_camera_drives_the_line_follower_with_no_dds_between_them(tmp
     stamps = [s for s, _ in estimates]
     assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))  # one answer a frame
     assert "[final] camera:" in out and "[final] line_follower:" in out
+
+
+@pytest.mark.ros
+def test_a_frame_handed_over_at_once_finds_the_follower_whole(monkeypatch):
+    """The camera's thread may hand a frame over the moment the follower subscribes, before
+    its executor spins: the follower subscribes last in its constructor (a frame that came
+    mid-construction crashed it: 'no attribute stamps')."""
+    from edgedrive.ros.context import ros_context
+    from edgedrive.ros.intra import handoff
+    from edgedrive.ros.nodes.line_follower import LineFollowerNode
+    from ros_support import domain_id
+
+    consumers: list[LocalFrames] = []
+
+    def subscribe_and_deliver(self, topic, consumer):
+        consumers.append(consumer)
+        consumer.deliver(Image(stamp=1.0, data=line_image(), encoding="bgr8"))
+
+    monkeypatch.setattr(FrameHandoff, "subscribe", subscribe_and_deliver)
+    with ros_context(domain_id=domain_id()) as ctx:
+        handoff(ctx).offer("/image_raw", "/a_camera")
+        node = LineFollowerNode(ctx)
+        try:
+            (consumer,) = consumers
+            assert consumer.error is None, repr(consumer.error)
+            assert node.telemetry.snapshot()["processed"] == 1
+        finally:
+            node.close()

@@ -77,7 +77,8 @@ def subscribe_camera(
     :func:`subscribe_frames`; or, given ``on_local`` and a camera node composed into this
     process on the same resolved ``image_raw`` (:mod:`edgedrive.ros.intra`), that camera's
     frames handed to ``on_local`` on the camera's thread, and no DDS subscription. Says (and
-    returns) which."""
+    returns) which. Call it last in a node's constructor: frames handed over in process come
+    at once, before the executor spins."""
     from sensor_msgs.msg import CompressedImage
     from sensor_msgs.msg import Image as ImageMsg
 

@@ -179,10 +179,6 @@ class LineFollowerNode(NodeAdapter):
                 x_offset=0, y_offset=int(top), height=int(bottom - top), width=int(spec.width)
             )
         )
-        frames = image_qos(str(p["image_qos"]))
-        subscribe_camera(
-            self.node, self._on_image, self._on_jpeg, frames, self.telemetry, self._on_local
-        )
         self.timeout_s = float(p["image_timeout"])
         self.stamps = StampGuard(
             rearm_after_s=self.timeout_s, future_tolerance_s=float(p["future_tolerance"])
@@ -190,6 +186,12 @@ class LineFollowerNode(NodeAdapter):
         self._sim_time = bool(self.node.get_parameter("use_sim_time").value)
         self.watchdog = stop_when_stale(
             self, self.timeout_s, float(p["watchdog_period"]), self._stale_stop
+        )
+        # Last: a camera composed into this process hands frames over from now on, on its
+        # own thread, to a node that must be whole by then.
+        frames = image_qos(str(p["image_qos"]))
+        subscribe_camera(
+            self.node, self._on_image, self._on_jpeg, frames, self.telemetry, self._on_local
         )
 
     @staticmethod
