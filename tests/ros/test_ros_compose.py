@@ -242,3 +242,49 @@ def test_a_frame_handed_over_at_once_finds_the_follower_whole(monkeypatch):
             assert node.telemetry.snapshot()["processed"] == 1
         finally:
             node.close()
+
+
+@pytest.mark.ros
+def test_a_composed_camera_hands_its_frames_to_the_sign_detector(tmp_path: Path):
+    """The detector takes the camera's frames in process and still detects in its own
+    worker: each detection carries a frame's capture stamp and frame_id; frames another
+    process publishes on image_raw are not its input."""
+    import cv2
+
+    from edgedrive.ros.interfaces import import_msgs
+    from edgedrive.ros.qos import command_qos
+    from edgedrive.signs import SIGN_CLASSES
+    from ultralytics_models import yolo_model, yolo_rows
+
+    stop = SIGN_CLASSES.index("stop")
+    raw = yolo_rows([[100, 120, 160, 180]], [stop], [0.9], len(SIGN_CLASSES), "v8")
+    model = yolo_model(tmp_path / "best.onnx", raw, dict(enumerate(SIGN_CLASSES)))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), np.full((150, 300, 3), 100 + i, np.uint8))
+    proc = start_node(
+        "camera+sign_detector", f"source:={folder}", "rate:=20.0", "loop:=true",
+        "camera:=turtlebot4_yolo", "frame_id:=composed_cam", f"model:={model}",
+    )  # fmt: skip
+    got: list = []
+
+    def run(h: Harness) -> None:
+        msgs = import_msgs().msg
+        h.node.create_subscription(msgs.SignDetections, "detections", got.append, command_qos())
+        other = np.full((150, 300, 3), 7, np.uint8)
+        assert h.spin_until(lambda: len(got) >= 10, 90, lambda: h.send_frame(other)), out_of(proc)
+
+    def out_of(p) -> str:
+        return "" if p.poll() is None else p.stdout.read()[-3000:]
+
+    try:
+        with_harness(run)
+    finally:
+        code, out = stop_node(proc)
+    assert code == 0, out
+    assert "frames handed over in process from /camera (no DDS)" in out
+    assert {d.header.frame_id for d in got} == {"composed_cam"}  # never the harness's frames
+    assert all(d.detections and d.detections[0].class_id == stop for d in got)
+    stamps = [m.stamp_of(d.header) for d in got]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))

@@ -522,8 +522,8 @@ def test_the_sign_detector_works_on_the_newest_frame_and_counts_the_rest(tmp_pat
         seen: list[int] = []
         started, release = threading.Event(), threading.Event()
 
-        def slow_detect(msg, decode, reason, t0) -> None:  # a detection that takes its time
-            seen.append(msg.header.stamp.sec)
+        def slow_detect(header, decode, reason, t0) -> None:  # a detection that takes its time
+            seen.append(header.stamp.sec)
             started.set()
             release.wait(30)
 

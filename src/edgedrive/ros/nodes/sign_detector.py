@@ -22,6 +22,10 @@ mailbox (:class:`~edgedrive.ros.latest.LatestSlot`); a frame that replaces one n
 counted as ``dropped.superseded`` in /diagnostics. Decoding and detection run in a worker
 thread on the newest frame, so detections never lag behind a queue of old frames. An
 unexpected error in the worker ends the node as a crash in a callback does (exit 1).
+
+In one process with the camera (``edgedrive node camera+sign_detector``) the camera node hands
+each frame over directly (:mod:`edgedrive.ros.intra`): the same check and mailbox, on the
+camera's thread, and no DDS subscription.
 """
 
 from __future__ import annotations
@@ -113,26 +117,37 @@ class SignDetectorNode(NodeAdapter):
             future_tolerance_s=float(p["future_tolerance"]),
         )
         self.max_frame = (int(p["max_width"]), int(p["max_height"]))
-        frames = image_qos(str(p["image_qos"]))
-        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
         self.slot: LatestSlot[tuple[Any, Any, str, float]] = LatestSlot()
-        self._lock = threading.Lock()  # the telemetry, written by both threads
+        self._lock = threading.Lock()  # the telemetry and stamps, written by several threads
         self._crash: BaseException | None = None
         self._worker = threading.Thread(target=self._work, name="sign_detector", daemon=True)
         self._worker.start()
         # The worker's unexpected error is raised in the executor, where the runner stops.
         self.node.create_timer(0.05, self._raise_crash)
+        # Last: a camera composed into this process hands frames over from now on.
+        frames = image_qos(str(p["image_qos"]))
+        subscribe_camera(
+            self.node, self._on_image, self._on_jpeg, frames, self.telemetry, self._on_local
+        )
 
     def _on_image(self, msg: Any) -> None:
-        self._handle(msg, functools.partial(m.image_from_msg, max_size=self.max_frame), "bad_image")
+        decode = functools.partial(m.image_from_msg, msg, max_size=self.max_frame)
+        self._handle(msg.header, decode, "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
-        self._handle(msg, decode, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, msg, max_size=self.max_frame)
+        self._handle(msg.header, decode, "bad_jpeg")
 
-    def _handle(self, msg: Any, decode: Any, reason: str) -> None:
+    def _on_local(self, img: Image) -> None:
+        """A frame from a camera node in this process, on its thread (:mod:`edgedrive.ros.intra`):
+        checked and put in the slot, as a subscription's; the worker detects."""
+        header = m.header(img.stamp, img.frame_id, self.classes)
+        self._handle(header, lambda: img, "bad_image")
+
+    def _handle(self, header: Any, decode: Any, reason: str) -> None:
+        """A frame whose std_msgs/Header is ``header``; ``decode()`` gives its pixels."""
         t0 = time.perf_counter()
-        stamp = m.stamp_of(msg.header)
+        stamp = m.stamp_of(header)
         now = self.now()
         with self._lock:
             self.telemetry.on_input()
@@ -149,7 +164,7 @@ class SignDetectorNode(NodeAdapter):
                 f"frame dropped ({why}): stamp {detail}", throttle_duration_sec=2
             )
             return
-        if self.slot.put((msg, decode, reason, t0)):
+        if self.slot.put((header, decode, reason, t0)):
             with self._lock:  # the one waiting was never looked at: the newest frame wins
                 self.telemetry.on_drop("superseded")
 
@@ -168,9 +183,9 @@ class SignDetectorNode(NodeAdapter):
         if self._crash is not None:
             raise RuntimeError(f"sign detector worker failed: {self._crash!r}") from self._crash
 
-    def _detect(self, msg: Any, decode: Any, reason: str, t0: float) -> None:
+    def _detect(self, header: Any, decode: Any, reason: str, t0: float) -> None:
         try:
-            img = decode(msg)
+            img = decode()
             bgr = to_bgr(img.data, img.encoding)
             dets = self.detector.detect(bgr)
         except (ValueError, cv2.error) as err:  # counted; no message, so the controller stops
@@ -179,7 +194,7 @@ class SignDetectorNode(NodeAdapter):
                 self.telemetry.on_drop(reason)
             self.node.get_logger().warn(f"frame dropped ({reason}): {err}", throttle_duration_sec=2)
             return
-        self.pub.publish(detections_to_msg(dets, msg.header, self.msgs))
+        self.pub.publish(detections_to_msg(dets, header, self.msgs))
         if self.debug_pub is not None:
             dbg = Image(stamp=img.stamp, data=draw_detections(bgr, dets), encoding="bgr8")
             self.debug_pub.publish(m.image_to_msg(dbg, self.classes))
