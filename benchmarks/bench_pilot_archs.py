@@ -9,6 +9,7 @@ dataset, trains each architecture for --epochs, exports FP32 and INT8, and measu
 * PilotDriver.predict median on a 160x120 frame (preprocessing + FP32 network), 1 thread.
 
     .venv/bin/python benchmarks/bench_pilot_archs.py --out runs/bench_pilot --epochs 8
+    ... --set flip=true --set loss=smooth_l1    # the simulator recipe `demo pilot` trains with
 
 Writes results.json and results.md under --out. The figures in docs/pilot.md come from it.
 """
@@ -88,7 +89,21 @@ def main() -> None:
     )
     p.add_argument("--train-seed", type=int, default=0, help="TrainPilotConfig.seed")
     p.add_argument("--duration", type=float, default=30.0, help="simulated s per session")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a TrainPilotConfig field for every run, e.g. --set flip=true --set "
+        "loss=smooth_l1 (the simulator recipe of `demo pilot`); repeatable",
+    )
     a = p.parse_args()
+    import yaml
+
+    bad = [kv for kv in a.set if "=" not in kv]
+    if bad:
+        p.error(f"--set {bad[0]!r}: expected KEY=VALUE")
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
 
     from edgedrive.learn.runtime import configure_threads
 
@@ -113,8 +128,9 @@ def main() -> None:
         epochs = a.resnet18_epochs if arch == "resnet18" else a.epochs
         t0 = time.perf_counter()
         cfg = TrainPilotConfig(
-            data=[str(ds)], arch=arch, epochs=epochs, input_size=input_size, seed=a.train_seed
-        )
+            data=[str(ds)], arch=arch, epochs=epochs, input_size=input_size, seed=a.train_seed,
+            **overrides,
+        )  # fmt: skip
         m = train_pilot(cfg, run, progress=False)
         train_s = time.perf_counter() - t0
         try:
