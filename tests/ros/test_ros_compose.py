@@ -174,6 +174,18 @@ def test_up_runs_a_composed_process_and_stops_it(tmp_path: Path):
     assert "[vision] [final] line_follower:" in text and launcher.running[0].exit_code == 0
 
 
+def _run_composed(proc, run) -> str:
+    """``run(harness)`` beside the composed node process ``proc``, then stop it: its output,
+    after checking that it exited 0 and took its frames in process."""
+    try:
+        with_harness(run)
+    finally:
+        code, out = stop_node(proc)
+    assert code == 0, out
+    assert "frames handed over in process from /camera (no DDS)" in out
+    return out
+
+
 @pytest.mark.ros
 def test_a_composed_camera_drives_the_line_follower_with_no_dds_between_them(tmp_path: Path):
     from geometry_msgs.msg import PointStamped
@@ -203,12 +215,7 @@ def test_a_composed_camera_drives_the_line_follower_with_no_dds_between_them(tmp
             every=lambda: h.send_frame(line_image(col=150)),
         ), f"estimates {len(estimates)}, commands {len(h.log)}"
 
-    try:
-        with_harness(run)
-    finally:
-        code, out = stop_node(proc)
-    assert code == 0, out
-    assert "frames handed over in process from /camera (no DDS)" in out
+    out = _run_composed(proc, run)
     xs = [x for _, x in estimates]
     assert all(math.isfinite(x) and x > 600 for x in xs), xs[:10]
     stamps = [s for s, _ in estimates]
@@ -273,17 +280,9 @@ def test_a_composed_camera_hands_its_frames_to_the_sign_detector(tmp_path: Path)
         msgs = import_msgs().msg
         h.node.create_subscription(msgs.SignDetections, "detections", got.append, command_qos())
         other = np.full((150, 300, 3), 7, np.uint8)
-        assert h.spin_until(lambda: len(got) >= 10, 90, lambda: h.send_frame(other)), out_of(proc)
+        assert h.spin_until(lambda: len(got) >= 10, 90, lambda: h.send_frame(other)), len(got)
 
-    def out_of(p) -> str:
-        return "" if p.poll() is None else p.stdout.read()[-3000:]
-
-    try:
-        with_harness(run)
-    finally:
-        code, out = stop_node(proc)
-    assert code == 0, out
-    assert "frames handed over in process from /camera (no DDS)" in out
+    _run_composed(proc, run)
     assert {d.header.frame_id for d in got} == {"composed_cam"}  # never the harness's frames
     assert all(d.detections and d.detections[0].class_id == stop for d in got)
     stamps = [m.stamp_of(d.header) for d in got]
