@@ -45,7 +45,6 @@ class FrameHandoff:
         self._delivering = threading.Lock()  # held while a frame is being handled
         self._producers: dict[str, str] = {}  # topic -> the node offering it
         self._consumers: dict[str, list[LocalFrames]] = {}
-        self.closed = False
 
     def offer(self, topic: str, node: str) -> None:
         """Node ``node`` publishes frames on ``topic`` through :meth:`publish`."""
@@ -73,7 +72,6 @@ class FrameHandoff:
         done, so that a stop published next is the consumer's last word."""
         with self._delivering, self._lock:
             self._consumers.clear()
-            self.closed = True
 
     def consumers(self, topic: str) -> int:
         with self._lock:

@@ -71,13 +71,13 @@ def subscribe_camera(
     qos: Any,
     telemetry: Telemetry,
     on_local: Callable[[Image], None] | None = None,
-) -> str:
+) -> None:
     """The image nodes' two camera inputs, ``image_raw`` (sensor_msgs/Image) and
     ``image_raw/compressed`` (sensor_msgs/CompressedImage), each through
     :func:`subscribe_frames`; or, given ``on_local`` and a camera node composed into this
     process on the same resolved ``image_raw`` (:mod:`edgedrive.ros.intra`), that camera's
-    frames handed to ``on_local`` on the camera's thread, and no DDS subscription. Says (and
-    returns) which. Call it last in a node's constructor: frames handed over in process come
+    frames handed to ``on_local`` on the camera's thread, and no DDS subscription; the log
+    says which. Call it last in a node's constructor: frames handed over in process come
     at once, before the executor spins."""
     from sensor_msgs.msg import CompressedImage
     from sensor_msgs.msg import Image as ImageMsg
@@ -95,4 +95,3 @@ def subscribe_camera(
         subscribe_frames(node, CompressedImage, "image_raw/compressed", on_jpeg, qos, telemetry)
         said = f"{topic} and {topic}/compressed over DDS"
     node.get_logger().info(f"camera input: {said}")
-    return said

@@ -13,8 +13,9 @@ the camera sent, with no decode and re-encode, and other frames are JPEG-encoded
 timestamp where it has one), ``frame_id`` its frame; ``camera_info`` has the same header. A
 topic nobody subscribes to is not published: no frame is serialized for no reader.
 
-Composed with a line follower in one process (``edgedrive node camera+line_follower``), the
-camera hands it each frame directly, on the camera's thread, before publishing
+Composed with a line follower or a sign detector in one process (``edgedrive node
+camera+line_follower``), the camera hands it each frame directly, on the camera's thread,
+before publishing
 (:mod:`edgedrive.ros.intra`; docs/ros.md, "Camera and follower in one process").
 
 Faults: a camera that cannot be opened, is unplugged, or stalls (no data for
@@ -60,7 +61,7 @@ def image_message(
         return classes[m.COMPRESSED_IMAGE](
             header=m.header(frame.stamp, frame_id, classes), format=JPEG_FORMAT, data=frame.jpeg
         )
-    img = img or frame_image(frame, frame_id)
+    img = img if img is not None else frame_image(frame, frame_id)
     if output == "compressed":
         return m.image_to_jpeg_msg(img, quality, classes)
     return image_cdr(img)
