@@ -287,3 +287,42 @@ def test_a_composed_camera_hands_its_frames_to_the_sign_detector(tmp_path: Path)
     assert all(d.detections and d.detections[0].class_id == stop for d in got)
     stamps = [m.stamp_of(d.header) for d in got]
     assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+
+
+@pytest.mark.ros
+def test_a_composed_camera_drives_the_pilot(tmp_path: Path):
+    """camera+pilot (the Donkey car's camera and pilot in one process): the pilot steers
+    from the camera's frames (a line on the left: steering > 0), never from the harness's
+    (a line on the right), and stops with a zero command."""
+    import cv2
+
+    from edgedrive.ros.interfaces import import_msgs
+    from edgedrive.ros.qos import command_qos
+    from pilot_models import line_pilot
+    from ros_pilot_support import line_frame
+
+    model = line_pilot(tmp_path / "pilot.onnx", throttle=0.2)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(folder / f"{i:04d}.png"), line_frame(left=True))
+    proc = start_node(
+        "camera+pilot", f"source:={folder}", "rate:=20.0", "loop:=true",
+        "camera:=donkey_160x120", f"model:={model}", "cmd_type:=car",
+        "teleop_required:=false",
+    )  # fmt: skip
+    got: list = []
+
+    def run(h: Harness) -> None:
+        msgs = import_msgs().msg
+        h.node.create_subscription(
+            msgs.CarCommand, "cmd_car", lambda c: got.append(m.car_from_msg(c)), command_qos()
+        )
+        right = line_frame(left=False)
+        assert h.spin_until(
+            lambda: sum(c.throttle > 0 for c in got) >= 10, 90, lambda: h.send_frame(right)
+        ), got[-5:]
+
+    _run_composed(proc, run)
+    moving = [c for c in got if c.throttle > 0]
+    assert all(c.steering > 0.1 for c in moving), moving[:10]  # the camera's line, on the left

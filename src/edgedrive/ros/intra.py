@@ -11,11 +11,10 @@ the consumer then listens to this camera alone, no other publisher of the topic.
 
 Threading: the consumer's callback runs **on the camera's thread**, the frame still in the
 caches its decode just filled; a consumer guards the state it shares with its executor's
-callbacks (timers, parameters) with a lock of its own. That suits the line follower (1-2 ms a
-frame at 30 Hz); a consumer slower than the camera's period would make the camera read late,
-so the sign detector only checks the frame and puts it in its newest-wins slot for its own
-worker, and the pilot (whose teleop, E-stop and parameter callbacks share its state) still
-subscribes over DDS. An exception in the
+callbacks (timers, teleop, E-stops, parameters) with a lock of its own. That suits the line
+follower (1-2 ms a frame at 30 Hz) and the pilot (its network, 0.2-1 ms here); a consumer
+slower than the camera's period would make the camera read late, so the sign detector only
+checks the frame and puts it in its newest-wins slot for its own worker. An exception in the
 callback is not the camera's: it closes that consumer and is raised again on the executor's
 thread, so the runner's crash path stops every node (a crashed follower must not leave its
 last command standing while frames keep coming). After :meth:`FrameHandoff.close` (returning

@@ -13,7 +13,7 @@ the camera sent, with no decode and re-encode, and other frames are JPEG-encoded
 timestamp where it has one), ``frame_id`` its frame; ``camera_info`` has the same header. A
 topic nobody subscribes to is not published: no frame is serialized for no reader.
 
-Composed with a line follower or a sign detector in one process (``edgedrive node
+Composed with a line follower, a pilot or a sign detector in one process (``edgedrive node
 camera+line_follower``), the camera hands it each frame directly, on the camera's thread,
 before publishing
 (:mod:`edgedrive.ros.intra`; docs/ros.md, "Camera and follower in one process").

@@ -59,6 +59,10 @@ decoding. With ``collision_profile``, a scan stamped more than ``future_toleranc
 this node's clock is never used, and a bad scan stops the car until a good one. Every timing,
 speed and throttle parameter has a bounded range (``ranges``); a value outside it, or NaN,
 refuses to start the node. Times are on this node's clock (simulated under ``use_sim_time``).
+
+In one process with the camera (``edgedrive node camera+pilot``) the camera node hands each
+frame over directly, on its thread (:mod:`edgedrive.ros.intra`); a lock keeps the teleop,
+E-stop, scan, parameter and watchdog callbacks out while a frame is handled.
 """
 
 from __future__ import annotations
@@ -66,6 +70,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import threading
 import time
 from typing import Any
 
@@ -85,7 +90,7 @@ from edgedrive.ros.velocity import VelocityType, resolve_cmd_type
 from edgedrive.ros.velocity import car_to_twist as _car_to_twist
 from edgedrive.ros.velocity_io import VelocityPublisher
 from edgedrive.ros.watchdog import stop_when_stale
-from edgedrive.types import CarCommand, Twist
+from edgedrive.types import CarCommand, Image, Twist
 
 CAR_STOP = CarCommand(0.0, 0.0)
 OUTPUTS = tuple(str(k) for k in VelocityType)
@@ -203,6 +208,9 @@ class PilotNode(NodeAdapter):
         from edgedrive.control.teleop import TeleopMux
 
         p = self.params
+        # A camera composed into this process runs _handle on its own thread: this lock keeps
+        # the executor's callbacks (teleop, E-stop, scan, parameters, watchdog) out meanwhile.
+        self._lock = threading.Lock()
         if not p["model"]:
             raise UserError("pilot: parameter model is empty; give a pilot ONNX file")
         self.kind = resolve_cmd_type(self.node.get_name(), p, VelocityType.TWIST)
@@ -228,8 +236,6 @@ class PilotNode(NodeAdapter):
             float(p["max_angular"]),
         )
         self.state_pub = self.node.create_publisher(String, "~/state", command_qos())
-        frames = image_qos(str(p["image_qos"]))
-        subscribe_camera(self.node, self._on_image, self._on_jpeg, frames, self.telemetry)
         self.node.create_subscription(msgs.CarCommand, "teleop", self._on_teleop, command_qos())
         from edgedrive.ros.estop import subscribe_estops, topic_list
 
@@ -258,10 +264,12 @@ class PilotNode(NodeAdapter):
         self.teleop_required = bool(p["teleop_required"])
         self.last_output: Any = None
         self.watchdog = stop_when_stale(
-            self,
-            float(p["image_timeout"]),
-            float(p["watchdog_period"]),
-            lambda: self.publish(CAR_STOP),
+            self, float(p["image_timeout"]), float(p["watchdog_period"]), self._stale_stop
+        )
+        # Last: a camera composed into this process hands frames over from now on.
+        frames = image_qos(str(p["image_qos"]))
+        subscribe_camera(
+            self.node, self._on_image, self._on_jpeg, frames, self.telemetry, self._on_local
         )
 
     # --- parameters while running ----------------------------------------------------------
@@ -283,6 +291,12 @@ class PilotNode(NodeAdapter):
                     raise UserError(f"ai_throttle_mult must be >= 0, got {prm.value}")
         except (UserError, TypeError, ValueError) as err:
             return self._result(successful=False, reason=str(err))
+        with self._lock:
+            self._apply(params)
+        self.node.get_logger().info(f"now: {json.dumps(self.mux.state())}")
+        return self._result(successful=True)
+
+    def _apply(self, params: list[Any]) -> None:
         for prm in params:
             if prm.name == "mode":
                 self.mux.set_mode(_mode(prm.value))
@@ -292,8 +306,6 @@ class PilotNode(NodeAdapter):
                 self.mux.ai_throttle_mult = float(prm.value)
             if prm.name in self.params:
                 self.params[prm.name] = prm.value
-        self.node.get_logger().info(f"now: {json.dumps(self.mux.state())}")
-        return self._result(successful=True)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -304,14 +316,16 @@ class PilotNode(NodeAdapter):
         except (TypeError, ValueError):
             self.telemetry.on_drop("bad_teleop")
             return
-        self.mux.human(inp)
+        with self._lock:
+            self.mux.human(inp)
 
     def _on_estop(self, topic: str, msg: Any) -> None:
-        was = self.mux.holders()
-        if self.mux.hold_estop(topic, bool(msg.data)):
-            # Now, not on the next frame: at 2 m/s a 50 ms frame period is 0.1 m.
-            self.publish(self.mux.step(None, self.now()))
-        now = self.mux.holders()
+        with self._lock:
+            was = self.mux.holders()
+            if self.mux.hold_estop(topic, bool(msg.data)):
+                # Now, not on the next frame: at 2 m/s a 50 ms frame period is 0.1 m.
+                self.publish(self.mux.step(None, self.now()))
+            now = self.mux.holders()
         if now != was:
             log = self.node.get_logger()
             if now:
@@ -323,7 +337,8 @@ class PilotNode(NodeAdapter):
         from edgedrive.control.collision import ScanRejected
 
         try:
-            self.monitor.update_scan(m.scan_from_msg(msg), self.now())
+            with self._lock:
+                self.monitor.update_scan(m.scan_from_msg(msg), self.now())
         except ScanRejected as err:  # counted; a bad scan stops the car until a good one
             self.telemetry.on_drop(err.reason)
             self.node.get_logger().warn(
@@ -331,19 +346,32 @@ class PilotNode(NodeAdapter):
             )
 
     def _on_image(self, msg: Any) -> None:
-        self._handle(msg, functools.partial(m.image_from_msg, max_size=self.max_frame), "bad_image")
+        decode = functools.partial(m.image_from_msg, msg, max_size=self.max_frame)
+        with self._lock:
+            self._handle(decode, "bad_image")
 
     def _on_jpeg(self, msg: Any) -> None:
-        decode = functools.partial(m.image_from_jpeg_msg, max_size=self.max_frame)
-        self._handle(msg, decode, "bad_jpeg")
+        decode = functools.partial(m.image_from_jpeg_msg, msg, max_size=self.max_frame)
+        with self._lock:
+            self._handle(decode, "bad_jpeg")
 
-    def _handle(self, msg: Any, decode: Any, reason: str) -> None:
+    def _on_local(self, img: Image) -> None:
+        """A frame from a camera node in this process, on its thread (:mod:`edgedrive.ros.intra`)."""
+        with self._lock:
+            self._handle(lambda: img, "bad_image")
+
+    def _stale_stop(self) -> None:
+        with self._lock:
+            self.publish(CAR_STOP)
+
+    def _handle(self, decode: Any, reason: str) -> None:
+        """One frame, ``decode()`` giving its pixels; the caller holds the lock."""
         t0 = time.perf_counter()
         self.telemetry.on_input()
         now = self.now()
         self.watchdog.arrived(now)
         try:
-            out = self.driver.predict(decode(msg))
+            out = self.driver.predict(decode())
         except (ValueError, cv2.error) as err:  # undecodable, wrong encoding or size: a stop
             reason = "too_large" if isinstance(err, FrameTooLarge) else reason
             self.telemetry.on_drop(reason)
