@@ -7,6 +7,7 @@ beyond what they need; rates are benchmarks/bench_camera.py's.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +38,7 @@ class Seen:
         self.frames: list[tuple[float, float, bytes | None]] = []
         self.infos: list[float] = []
         self.diags: list = []  # (level, message, {key: value})
+        self.follower: list[str] = []  # the line follower's status messages
         qos = image_qos("reliable")
         if compressed:
             h.node.create_subscription(CompressedImage, "image_raw/compressed", self._on_frame, qos)
@@ -57,6 +59,14 @@ class Seen:
             if st.name.endswith("/camera"):
                 level = st.level if isinstance(st.level, int) else ord(st.level)  # a byte field
                 self.diags.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+            elif st.name.endswith("/line_follower"):
+                self.follower.append(st.message)
+
+
+def _stale_stops(message: str) -> int:
+    """The count in a line follower status's "N stale-input stops since start", else 0."""
+    found = re.search(r"(\d+) stale-input stops since start", message)
+    return int(found.group(1)) if found else 0
 
 
 def spin_until(h: Harness, done: Callable[[], bool], what: str, seconds: float = DEADLINE_S):
@@ -132,7 +142,8 @@ def test_http_mjpeg_frames_pass_through_to_the_line_follower_byte_for_byte():
 
 def test_an_unplugged_stream_is_reported_retried_with_backoff_and_recovers():
     datas = [jpeg(line_image(col=480))]
-    with MjpegServer(datas, interval=1 / 15, drop_first_after=30, refuse=2) as server:
+    # 60 frames (4 s) before the drop: under load the follower's first frames come late.
+    with MjpegServer(datas, interval=1 / 15, drop_first_after=60, refuse=2) as server:
         camera = start_node(
             "camera",
             f"source:={server.url}",
@@ -154,19 +165,22 @@ def test_an_unplugged_stream_is_reported_retried_with_backoff_and_recovers():
             lost = next(d for d in seen.diags if d[1].startswith("camera lost"))
             assert lost[0] == 1, lost  # WARN
             n_lost = len(seen.frames)
-            t_lost = time.monotonic()
             spin_until(h, lambda: len(seen.frames) >= n_lost + 10, "frames after the reconnect")
             spin_until(
                 h,
                 lambda: any(d[0] == 0 and d[2].get("reconnects") == "1" for d in seen.diags),
                 "an OK status after one reconnect",
             )
-            # The follower's watchdog stopped the robot while no frame came: a zero after it
-            # drove (the frames always show the line). Not timed from the "lost" status: under
-            # load that came more than 2 s after the stop.
-            t_moving = next(t for t, c in h.log if c.linear_x > 0)
-            zeros = [c for t, c in h.log if t_moving < t and c.linear_x == 0.0]
-            assert zeros, [(round(t - t_lost, 2), c.linear_x) for t, c in h.log][-60:]
+            # The follower's watchdog stopped the robot while no frame came, as its own status
+            # counts. (Zeros in the command log do not tell: under CI load the follower's
+            # first frames, before the drop, came while its speed still ramped from 0.)
+            spin_until(
+                h,
+                lambda: any(_stale_stops(msg) > 0 for msg in seen.follower),
+                f"the follower's stale-input stops ({seen.follower[-1:]})",
+                20,
+            )
+            assert any(c.linear_x == 0.0 for _, c in h.log), h.log[-5:]
             assert camera.poll() is None  # the camera node never exited
             _check_frames(seen)
 
