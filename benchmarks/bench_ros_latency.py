@@ -533,6 +533,15 @@ def main() -> None:
         help="with --camera node|composed: also subscribe to image_raw here, as a recorder or "
         "viewer would, so the camera serializes and publishes every frame",
     )
+    ap.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=None,
+        help="hold the machine's CPUs to idle states at most this many us to leave, for the "
+        "whole run: the camera, the node and the baselines (EDGEDRIVE_CPU_LATENCY_US; "
+        "docs/ros.md, 'Idle states'; default: the caller's environment, for the camera and "
+        "the node)",
+    )
     args = ap.parse_args()
     if args.camera != "bench" and (args.node != "line" or args.format != "raw"):
         ap.error("--camera node|composed: with --node line and --format raw")
@@ -542,9 +551,14 @@ def main() -> None:
         if not 1 <= args.rt_priority <= 99:
             ap.error(f"--rt-priority {args.rt_priority}: expected a SCHED_FIFO priority, 1..99")
         os.environ["EDGEDRIVE_RT_PRIORITY"] = str(args.rt_priority)
+    if args.cpu_latency_us is not None:
+        if not 0 <= args.cpu_latency_us <= 10_000:
+            ap.error(f"--cpu-latency-us {args.cpu_latency_us}: expected 0..10000")
+        os.environ["EDGEDRIVE_CPU_LATENCY_US"] = str(args.cpu_latency_us)
+    if args.rt_priority is not None or args.cpu_latency_us is not None:
         from edgedrive.ros.context import apply_realtime_scheduling
 
-        # Now, so that the in-process baselines run at the node's priority too.
+        # Now, so that the in-process baselines run at the node's priority and idle states.
         apply_realtime_scheduling()
     if args.camera_message is None:
         args.camera_message = "serialized" if args.camera_profile == "edgedrive" else "rclpy"
@@ -607,6 +621,8 @@ def main() -> None:
             print(f"  image_raw listener here (a recorder's place): got {run['listened']} frames")
     print(f"  node transport:   {node_said}; discovery range {args.node_range}")
     print(f"  EDGEDRIVE_RT_PRIORITY (camera, node; baselines with --rt-priority): {rt}")
+    idle = os.environ.get("EDGEDRIVE_CPU_LATENCY_US") or "off (the kernel's idle states)"
+    print(f"  EDGEDRIVE_CPU_LATENCY_US (the whole machine while it is held): {idle}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
     print(
         f"  in process, paced at {args.rate:g} Hz: median {statistics.median(paced):.2f} ms, "

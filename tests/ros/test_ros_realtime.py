@@ -10,7 +10,14 @@ import sys
 import pytest
 
 from edgedrive.errors import UserError
-from edgedrive.ros.realtime import RT_VAR, realtime_scheduling, requested_priority
+from edgedrive.ros.realtime import (
+    LATENCY_VAR,
+    RT_VAR,
+    cpu_latency_request,
+    realtime_scheduling,
+    requested_latency,
+    requested_priority,
+)
 
 
 def test_the_priority_is_an_integer_1_to_99_or_nothing():
@@ -20,6 +27,33 @@ def test_the_priority_is_an_integer_1_to_99_or_nothing():
     for bad in ("0", "100", "high", "5.5"):
         with pytest.raises(UserError, match=f"{RT_VAR}='{bad}': expected a SCHED_FIFO priority"):
             requested_priority({RT_VAR: bad})
+
+
+def test_the_cpu_latency_is_0_to_10000_us_or_nothing():
+    assert requested_latency({}) is None and requested_latency({LATENCY_VAR: ""}) is None
+    assert requested_latency({LATENCY_VAR: "0"}) == 0
+    assert requested_latency({LATENCY_VAR: "50"}) == 50
+    for bad in ("-1", "10001", "low", "2.5"):
+        with pytest.raises(UserError, match=f"{LATENCY_VAR}='{bad}': expected a wake-up"):
+            requested_latency({LATENCY_VAR: bad})
+
+
+def test_the_cpu_latency_request_is_written_and_held_and_a_refusal_is_said(tmp_path):
+    import struct
+
+    device = tmp_path / "cpu_dma_latency"  # the kernel's device reads what is written
+    device.write_bytes(b"")
+    assert cpu_latency_request({}, str(device)) is None and device.read_bytes() == b""
+    said = cpu_latency_request({LATENCY_VAR: "7"}, str(device))
+    assert said.startswith("CPU idle states: none slower than 7 us")
+    assert struct.unpack("i", device.read_bytes()) == (7,)
+    from edgedrive.ros import realtime
+
+    held = realtime._held[-1]
+    os.fstat(held)  # still open: closing it would end the request
+    os.close(realtime._held.pop())
+    said = cpu_latency_request({LATENCY_VAR: "0"}, str(tmp_path / "none" / "device"))
+    assert "not applied" in said and "cannot be opened" in said and "udev rule" in said
 
 
 def test_unset_changes_nothing():

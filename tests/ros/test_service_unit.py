@@ -310,3 +310,11 @@ def test_a_real_time_priority_travels_with_its_limit(robot: dict[str, Path]) -> 
     assert "Service.LimitRTPRIO" not in user_unit
     with pytest.raises(UserError, match="EDGEDRIVE_RT_PRIORITY='urgent': expected a SCHED_FIFO"):
         _spec(robot, env={"EDGEDRIVE_RT_PRIORITY": "urgent"})
+
+
+def test_a_cpu_latency_request_travels_and_a_bad_one_is_refused_at_install(robot) -> None:
+    env = {"EDGEDRIVE_CPU_LATENCY_US": "0"}
+    unit = parse_unit(render_unit(_spec(robot, env=env, scope="system")))
+    assert unit_env(unit)["EDGEDRIVE_CPU_LATENCY_US"] == "0"
+    with pytest.raises(UserError, match="EDGEDRIVE_CPU_LATENCY_US='fast': expected a wake-up"):
+        _spec(robot, env={"EDGEDRIVE_CPU_LATENCY_US": "fast"})

@@ -330,14 +330,15 @@ def _frame_buffers_in_heap() -> None:
 
 @functools.cache
 def apply_realtime_scheduling() -> None:
-    """Once per process: SCHED_FIFO when ``EDGEDRIVE_RT_PRIORITY`` asks for it
-    (:mod:`edgedrive.ros.realtime`), before rclpy's threads exist so that they inherit it;
-    said on stderr. :func:`ros_context` calls it; a process may call it earlier."""
-    from edgedrive.ros.realtime import realtime_scheduling
+    """Once per process: SCHED_FIFO when ``EDGEDRIVE_RT_PRIORITY`` asks for it, before
+    rclpy's threads exist so that they inherit it, and the CPU wake-up latency that
+    ``EDGEDRIVE_CPU_LATENCY_US`` asks for (:mod:`edgedrive.ros.realtime`); said on stderr.
+    :func:`ros_context` calls it; a process may call it earlier."""
+    from edgedrive.ros.realtime import cpu_latency_request, realtime_scheduling
 
-    said = realtime_scheduling()
-    if said:
-        announce_line(said)
+    for said in (realtime_scheduling(), cpu_latency_request()):
+        if said:
+            announce_line(said)
 
 
 def import_rclpy() -> Any:
@@ -366,7 +367,7 @@ def ros_context(
     (Fast DDS reads its profile once per process) and the profile in force is printed; glibc
     keeps frame-sized buffers in the heap (:mod:`edgedrive.ros.malloc`) unless
     ``EDGEDRIVE_DDS_PROFILE=off``; ``EDGEDRIVE_RT_PRIORITY`` asks for real-time scheduling
-    (:mod:`edgedrive.ros.realtime`).
+    and ``EDGEDRIVE_CPU_LATENCY_US`` for shallow CPU idle states (:mod:`edgedrive.ros.realtime`).
     """
     discovery_environment()
     announce_line(f"DDS discovery: {describe_discovery()}")

@@ -12,11 +12,21 @@ Setting it needs ``CAP_SYS_NICE`` or an rtprio limit: ``LimitRTPRIO=N`` in a sys
 (``edgedrive up --install-service --system`` writes it when the variable is set), or
 ``@realtime - rtprio 98`` in ``/etc/security/limits.conf`` for a login shell and user units.
 Refused, the process says why and runs at normal priority; it never stops for it.
+
+With ``EDGEDRIVE_CPU_LATENCY_US=N`` (0-10000), :func:`cpu_latency_request` holds a PM QoS
+request on ``/dev/cpu_dma_latency`` for the process's life: no CPU of the machine enters an
+idle state that takes longer than N us to leave. An idle CPU then wakes for a frame at once,
+with its caches warm (docs/ros.md, "Idle states": composed frame-to-``cmd_vel`` p95 3.33 ->
+2.53 ms at 0 us). The cost is power: CPUs that would sleep keep polling, so it is off by
+default, and a battery robot turns it on for the drive. The request is system-wide while any
+process holds it, and the device is root's: without write access the process says so (a udev
+rule giving a group write access allows it) and runs on.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -66,3 +76,51 @@ def realtime_scheduling(
     except PermissionError:
         return f"scheduling: {RT_VAR}={prio} refused by the kernel ({HOW}); normal priority"
     return f"scheduling: SCHED_FIFO priority {prio} ({RT_VAR}; docs/ros.md, 'Real-time priority')"
+
+
+LATENCY_VAR = "EDGEDRIVE_CPU_LATENCY_US"
+LATENCY_DEVICE = "/dev/cpu_dma_latency"
+#: Accepted values, us: 0 (never leave the polling state) up to 10 ms.
+LATENCY_RANGE = (0, 10_000)
+_held: list[int] = []  # the open request: closing the file ends it
+
+
+def requested_latency(env: Mapping[str, str]) -> int | None:
+    """The CPU wake-up latency (us) ``EDGEDRIVE_CPU_LATENCY_US`` asks for, None when unset or
+    empty; a UserError naming the variable for anything but an integer in 0..10000."""
+    text = env.get(LATENCY_VAR, "").strip()
+    if not text:
+        return None
+    lo, hi = LATENCY_RANGE
+    try:
+        us = int(text)
+    except ValueError:
+        us = -1
+    if not lo <= us <= hi:
+        raise UserError(f"{LATENCY_VAR}={text!r}: expected a wake-up latency in us, {lo}..{hi}")
+    return us
+
+
+def cpu_latency_request(
+    env: Mapping[str, str] | None = None, device: str = LATENCY_DEVICE
+) -> str | None:
+    """Hold ``EDGEDRIVE_CPU_LATENCY_US``'s PM QoS request until the process ends; the line
+    to print, or None when it is not set. ``device``: tests give a file of their own."""
+    env = os.environ if env is None else env
+    us = requested_latency(env)
+    if us is None:
+        return None
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as err:
+        return (
+            f"CPU idle states: {LATENCY_VAR}={us} not applied, {device} cannot be opened "
+            f"({err.strerror}; it is root's unless a udev rule gives a group write access); "
+            "idle states as the kernel chooses"
+        )
+    os.write(fd, struct.pack("i", us))  # the kernel reads a native 32-bit integer
+    _held.append(fd)
+    return (
+        f"CPU idle states: none slower than {us} us to leave while this process runs "
+        f"({LATENCY_VAR}; docs/ros.md, 'Idle states')"
+    )

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Literal
 
 from edgedrive.errors import UserError
-from edgedrive.ros.realtime import RT_VAR, requested_priority
+from edgedrive.ros.realtime import RT_VAR, requested_latency, requested_priority
 
 Scope = Literal["user", "system"]
 
@@ -63,6 +63,7 @@ CARRIED_ENV = (
     "CYCLONEDDS_URI",
     "EDGEDRIVE_DDS_PROFILE",
     "EDGEDRIVE_RT_PRIORITY",
+    "EDGEDRIVE_CPU_LATENCY_US",
 )
 SYSTEM_UNIT_DIR = Path("/etc/systemd/system")
 #: systemd's extra stop time beyond the profile's grace_s (s): the neutral runs after it.
@@ -191,6 +192,7 @@ def spec_for(
         # Relative to the unit's working directory, where the driver reads it too.
         drivers.append((n.name, kind, workdir / cal, str(n.parameters.get("bus") or "")))
     requested_priority(env)  # a bad EDGEDRIVE_RT_PRIORITY is refused here, at install
+    requested_latency(env)  # and a bad EDGEDRIVE_CPU_LATENCY_US
     return ServiceSpec(
         profile=target,
         name=name,
