@@ -41,20 +41,26 @@ HOW = (
 )
 
 
+def _int_var(env: Mapping[str, str], var: str, bounds: tuple[int, int], what: str) -> int | None:
+    """Integer variable ``var`` of ``env`` within ``bounds``, None when unset or empty; a
+    UserError naming it, and ``what`` was expected, for anything else."""
+    text = env.get(var, "").strip()
+    if not text:
+        return None
+    lo, hi = bounds
+    try:
+        value = int(text)
+    except ValueError:
+        value = lo - 1
+    if not lo <= value <= hi:
+        raise UserError(f"{var}={text!r}: expected {what}, an integer {lo}..{hi}")
+    return value
+
+
 def requested_priority(env: Mapping[str, str]) -> int | None:
     """The SCHED_FIFO priority ``EDGEDRIVE_RT_PRIORITY`` asks for, None when unset or empty;
     a UserError naming the variable for anything but an integer in 1..99."""
-    text = env.get(RT_VAR, "").strip()
-    if not text:
-        return None
-    lo, hi = PRIORITY_RANGE
-    try:
-        prio = int(text)
-    except ValueError:
-        prio = 0
-    if not lo <= prio <= hi:
-        raise UserError(f"{RT_VAR}={text!r}: expected a SCHED_FIFO priority, an integer {lo}..{hi}")
-    return prio
+    return _int_var(env, RT_VAR, PRIORITY_RANGE, "a SCHED_FIFO priority")
 
 
 def realtime_scheduling(
@@ -88,17 +94,7 @@ _held: list[int] = []  # the open request: closing the file ends it
 def requested_latency(env: Mapping[str, str]) -> int | None:
     """The CPU wake-up latency (us) ``EDGEDRIVE_CPU_LATENCY_US`` asks for, None when unset or
     empty; a UserError naming the variable for anything but an integer in 0..10000."""
-    text = env.get(LATENCY_VAR, "").strip()
-    if not text:
-        return None
-    lo, hi = LATENCY_RANGE
-    try:
-        us = int(text)
-    except ValueError:
-        us = -1
-    if not lo <= us <= hi:
-        raise UserError(f"{LATENCY_VAR}={text!r}: expected a wake-up latency in us, {lo}..{hi}")
-    return us
+    return _int_var(env, LATENCY_VAR, LATENCY_RANGE, "a wake-up latency in us")
 
 
 def cpu_latency_request(
