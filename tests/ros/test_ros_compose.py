@@ -110,6 +110,8 @@ def test_node_names_must_be_composable(capsys):
     assert "each node once" in capsys.readouterr().err
     assert main(["node", "camera+"]) != 0
     assert "NODE+NODE" in capsys.readouterr().err
+    assert main(["node", "camera+pilot+car_driver"]) != 0
+    assert "run car_driver as a process of its own" in capsys.readouterr().err
     assert main(["node", "camera+line_follower", "--help"]) == 0
     out = capsys.readouterr().out
     assert "edgedrive node camera:" in out and "edgedrive node line_follower:" in out
@@ -138,7 +140,8 @@ def test_a_profile_composes_nodes_but_never_a_motor_driver(tmp_path: Path):
     assert params == {"/**": {"ros__parameters": {"source": "/dev/video0", "threshold": 60.0}}}
     names = {port.name for port in node_ports(spec)}
     assert {"image_raw", "cmd_vel"} <= names  # the camera's and the follower's topics
-    for bad, why in (("camera+diff_driver", "process of its own"), ("camera+camera", "once")):
+    bad_entries = (("camera+diff_driver", "process of its own"), ("camera+camera", "once"))
+    for bad, why in bad_entries:
         path.write_text(f"nodes:\n  - {{name: v, node: '{bad}'}}\n")
         with pytest.raises(ConfigError, match=why):
             load_profile(path)

@@ -10,7 +10,7 @@ from edgedrive.errors import UserError
 
 def _cmd_node(a: argparse.Namespace) -> int:
     from edgedrive.ros.nodes import NODES, resolve
-    from edgedrive.ros.runner import node_help, run_nodes
+    from edgedrive.ros.runner import composition_problem, node_help, run_nodes
 
     if a.list:
         for name, target in sorted(NODES.items()):
@@ -19,10 +19,9 @@ def _cmd_node(a: argparse.Namespace) -> int:
     if not a.name:
         raise UserError("give a node name (see `edgedrive node --list`) or module:Class")
     names = a.name.split("+")
-    if not all(names):
-        raise UserError(f"{a.name!r}: expected NODE or NODE+NODE+... (e.g. camera+line_follower)")
-    if len(set(names)) < len(names):
-        raise UserError(f"{a.name!r}: each node once (two nodes of one kind would share a name)")
+    problem = composition_problem(names)
+    if problem:
+        raise UserError(f"{a.name!r}: {problem}")
     classes = [resolve(name) for name in names]
     if any(x in ("-h", "--help") for x in a.ros_args):
         print("\n\n".join(node_help(n, c) for n, c in zip(names, classes, strict=True)))

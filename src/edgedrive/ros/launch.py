@@ -104,19 +104,11 @@ class NodeSpec(StrictModel):
     @field_validator("node")
     @classmethod
     def _composable(cls, node: str) -> str:
-        members = node.split("+")
-        if len(members) == 1:
-            return node
-        if not all(members) or len(set(members)) < len(members):
-            raise ValueError(f"{node!r}: expected A+B+..., each node once")
-        from edgedrive.hardware.motors.neutral import DRIVER_NODES
+        from edgedrive.ros.runner import composition_problem
 
-        drivers = [n for n in members if n in DRIVER_NODES]
-        if drivers:
-            raise ValueError(
-                f"{node!r}: {', '.join(drivers)} runs in a process of its own, so that it "
-                "outlives a crashed follower and the launcher can put its board to neutral"
-            )
+        problem = composition_problem(node.split("+"))
+        if problem:
+            raise ValueError(f"{node!r}: {problem}")
         return node
 
     @property

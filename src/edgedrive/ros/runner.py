@@ -270,6 +270,26 @@ def run_node(
     return run_nodes([factory], argv, domain_id, stop)
 
 
+def composition_problem(names: Sequence[str]) -> str | None:
+    """What is wrong with running nodes ``names`` in one process, or None: each node once
+    (two of a kind would share a name), and no motor driver beside others (a driver must
+    outlive a crashed follower, stop its motors on its own watchdog and, under ``up``, get
+    its board put to neutral when it ends)."""
+    if not all(names):
+        return "expected NODE or NODE+NODE+... (e.g. camera+line_follower)"
+    if len(set(names)) < len(names):
+        return "each node once (two nodes of one kind would share a name)"
+    from edgedrive.hardware.motors.neutral import DRIVER_NODES
+
+    drivers = [n for n in names if n in DRIVER_NODES]
+    if drivers and len(names) > 1:
+        return (
+            f"run {', '.join(drivers)} as a process of its own, so that it outlives a crashed "
+            "follower and stops the motors on its own watchdog"
+        )
+    return None
+
+
 def run_nodes(
     factories: Sequence[Callable[[Any], NodeAdapter]],
     argv: Sequence[str] = (),
