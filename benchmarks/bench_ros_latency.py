@@ -348,9 +348,8 @@ def from_camera_node(
     """``--camera node|composed``: edgedrive's camera node plays the frames (BMP files, read
     and decoded after the capture stamp, as a driver converts after the exposure), and a
     frame's latency is its ``cmd_vel``'s arrival here minus its capture stamp (both on the
-    system clock). The same keys as :func:`over_dds`; ``sent`` is the frames whose estimate
-    came back stamped inside the timed window plus those the camera counted and no answer
-    named (from both nodes' /diagnostics)."""
+    system clock). The same keys as :func:`over_dds`; ``sent`` is the frames answered inside
+    the timed window plus the gaps between their stamps (frames captured and not answered)."""
     import cv2
 
     from edgedrive.ros.context import ros_context
@@ -454,7 +453,6 @@ def from_camera_node(
         "answered": len(lat),
         "total": total,
         "diag": follower,
-        "camera_diag": camera,
         "listened": listened[0] if args.image_listener else None,
         "udp": {k: udp1[k] - udp0[k] for k in udp1},
         "qos": describe_qos(image_qos(args.qos)),
@@ -547,19 +545,21 @@ def main() -> None:
         ap.error("--camera node|composed: with --node line and --format raw")
     if args.image_listener and args.camera == "bench":
         ap.error("--image-listener goes with --camera node or composed")
-    if args.rt_priority is not None:
-        if not 1 <= args.rt_priority <= 99:
-            ap.error(f"--rt-priority {args.rt_priority}: expected a SCHED_FIFO priority, 1..99")
-        os.environ["EDGEDRIVE_RT_PRIORITY"] = str(args.rt_priority)
-    if args.cpu_latency_us is not None:
-        if not 0 <= args.cpu_latency_us <= 10_000:
-            ap.error(f"--cpu-latency-us {args.cpu_latency_us}: expected 0..10000")
-        os.environ["EDGEDRIVE_CPU_LATENCY_US"] = str(args.cpu_latency_us)
+    from edgedrive.errors import UserError
+    from edgedrive.ros.realtime import LATENCY_VAR, RT_VAR
+
+    for var, value in ((RT_VAR, args.rt_priority), (LATENCY_VAR, args.cpu_latency_us)):
+        if value is not None:
+            os.environ[var] = str(value)
     if args.rt_priority is not None or args.cpu_latency_us is not None:
         from edgedrive.ros.context import apply_realtime_scheduling
 
-        # Now, so that the in-process baselines run at the node's priority and idle states.
-        apply_realtime_scheduling()
+        # Now, so that the in-process baselines run at the node's priority and idle states;
+        # a value out of range is the variable's own error.
+        try:
+            apply_realtime_scheduling()
+        except UserError as err:
+            ap.error(str(err))
     if args.camera_message is None:
         args.camera_message = "serialized" if args.camera_profile == "edgedrive" else "rclpy"
     if args.model is None:
@@ -611,7 +611,7 @@ def main() -> None:
         f"{args.seconds:g} s, {args.qos} QoS ({run['qos']}), pid {os.getpid()}, "
         f"{os.cpu_count()} CPUs, load average {load0[0]:.2f} before, {load1[0]:.2f} after"
     )
-    rt = os.environ.get("EDGEDRIVE_RT_PRIORITY") or "off (normal priority)"
+    rt = os.environ.get(RT_VAR) or "off (normal priority)"
     if args.camera == "bench":
         print(f"  camera transport: {camera_transport}; discovery range {args.camera_range}")
     else:
@@ -621,7 +621,7 @@ def main() -> None:
             print(f"  image_raw listener here (a recorder's place): got {run['listened']} frames")
     print(f"  node transport:   {node_said}; discovery range {args.node_range}")
     print(f"  EDGEDRIVE_RT_PRIORITY (camera, node; baselines with --rt-priority): {rt}")
-    idle = os.environ.get("EDGEDRIVE_CPU_LATENCY_US") or "off (the kernel's idle states)"
+    idle = os.environ.get(LATENCY_VAR) or "off (the kernel's idle states)"
     print(f"  EDGEDRIVE_CPU_LATENCY_US (the whole machine while it is held): {idle}")
     print(f"  in process: median {statistics.median(base):.2f} ms, p95 {_p95(base):.2f} ms")
     print(
@@ -629,9 +629,9 @@ def main() -> None:
         f"p95 {_p95(paced):.2f} ms"
     )
     if lat:
-        label = {"bench": "over DDS:  ", "node": "over DDS:  ", "composed": "composed:  "}
+        label = "composed:  " if args.camera == "composed" else "over DDS:  "
         print(
-            f"  {label[args.camera]} median {statistics.median(lat):.2f} ms, p95 {_p95(lat):.2f} ms "
+            f"  {label} median {statistics.median(lat):.2f} ms, p95 {_p95(lat):.2f} ms "
             f"(x{statistics.median(lat) / statistics.median(base):.2f} median, "
             f"x{_p95(lat) / _p95(base):.2f} p95; p95 {_p95(lat) - _p95(base):+.2f} ms on the "
             f"in-process one, {_p95(lat) - _p95(paced):+.2f} ms on the paced one)"

@@ -19,7 +19,7 @@ from edgedrive import messages as m
 from edgedrive.cli import main
 from edgedrive.ros.intra import FrameHandoff, LocalFrames
 from edgedrive.types import Image
-from ros_support import Harness, node_env, start_node, stop_node, with_harness
+from ros_support import Harness, domain_id, node_env, start_node, stop_node, with_harness
 
 
 class FakeGuard:
@@ -234,7 +234,6 @@ def test_a_frame_handed_over_at_once_finds_the_follower_whole(monkeypatch):
     from edgedrive.ros.context import ros_context
     from edgedrive.ros.intra import handoff
     from edgedrive.ros.nodes.line_follower import LineFollowerNode
-    from ros_support import domain_id
 
     consumers: list[LocalFrames] = []
 

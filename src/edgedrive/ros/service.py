@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Literal
 
 from edgedrive.errors import UserError
-from edgedrive.ros.realtime import RT_VAR, requested_latency, requested_priority
+from edgedrive.ros.realtime import LATENCY_VAR, RT_VAR, requested_latency, requested_priority
 
 Scope = Literal["user", "system"]
 
@@ -62,8 +62,8 @@ CARRIED_ENV = (
     "FASTDDS_DEFAULT_PROFILES_FILE",
     "CYCLONEDDS_URI",
     "EDGEDRIVE_DDS_PROFILE",
-    "EDGEDRIVE_RT_PRIORITY",
-    "EDGEDRIVE_CPU_LATENCY_US",
+    RT_VAR,
+    LATENCY_VAR,
 )
 SYSTEM_UNIT_DIR = Path("/etc/systemd/system")
 #: systemd's extra stop time beyond the profile's grace_s (s): the neutral runs after it.
